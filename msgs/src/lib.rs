@@ -1,0 +1,4 @@
+pub mod scene;
+pub mod wire;
+pub use scene::Scene;
+pub use wire::{ParticleState, StepHeader};
