@@ -1,3 +1,5 @@
+pub mod bus;
+pub mod control;
 pub mod scene;
 pub mod wire;
 pub use scene::Scene;

@@ -1,0 +1,679 @@
+//! The bus: service names, settings and the one helper that opens every service.
+//!
+//! iceoryx2 checks at open time that the properties of a service (payload type and layout,
+//! overflow behaviour, limits) agree with what the creator chose, so every process must ask
+//! for the same ones. They live here, once; nodes never call `service_builder` themselves.
+//!
+//! Every run lives under an iceoryx2 `global.prefix` (flag `--prefix` or the environment
+//! variable [`PREFIX_ENV`]), so that tests and simultaneous runs on one machine never see each
+//! other's services.
+//!
+//! Safe overflow is off on the states service and the publisher picks the backpressure:
+//! `DiscardData` by default (a full subscriber queue drops the new sample for that subscriber
+//! only; the simulation never waits) or `RetryUntilDelivered` for a lossless recorder. Overflow
+//! is a property of the service, so turning it on for one mode would make the two modes
+//! incompatible on one service; backpressure is a property of the publisher.
+
+use std::fmt::Debug;
+use std::time::Duration;
+
+pub use iceoryx2;
+use iceoryx2::config::Config;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
+
+use crate::control::{ControlReply, ControlRequest};
+use crate::wire::{ParticleState, StepHeader};
+
+/// Environment variable holding the iceoryx2 prefix of a run; child processes inherit it.
+pub const PREFIX_ENV: &str = "GRANULAR_IOX2_PREFIX";
+/// Prefix when neither the flag nor the variable is given.
+pub const DEFAULT_PREFIX: &str = "granular_";
+
+/// Service names, in one place.
+pub mod names {
+    /// `[ParticleState]` with a `StepHeader` per sample: one sample per published step.
+    pub const STATES: &str = "granular/states";
+    /// The scene as bincode bytes, history 1, for nodes that attach late.
+    pub const SCENE: &str = "granular/scene";
+    /// `ControlRequest` -> `ControlReply`, served by the simulation between steps.
+    pub const CONTROL: &str = "granular/control";
+    /// `CycleReport`s of the analysis nodes.
+    pub const RESULTS: &str = "granular/results";
+    /// Event: new samples on `STATES`, and publisher created / dropped / dead.
+    pub const WAKE: &str = "granular/states/wake";
+
+    pub const ALL: [&str; 5] = [STATES, SCENE, CONTROL, RESULTS, WAKE];
+}
+
+/// Event ids on the [`names::WAKE`] service.
+pub mod events {
+    use iceoryx2::prelude::EventId;
+    /// New samples are waiting (sent at most about once a millisecond, not per sample).
+    pub const SAMPLES: EventId = EventId::new(1);
+    /// The simulation attached its notifier: a publisher is (again) there.
+    pub const PUBLISHER_CREATED: EventId = EventId::new(2);
+    /// The simulation's notifier went away cleanly: the run ended.
+    pub const PUBLISHER_DROPPED: EventId = EventId::new(3);
+    /// The simulation died (seen once someone cleaned up its stale resources).
+    pub const PUBLISHER_DEAD: EventId = EventId::new(4);
+    /// The run ended; the last sample has been sent.
+    pub const END_OF_RUN: EventId = EventId::new(5);
+}
+
+/// How many subscribers the states service admits (several analysis nodes, a viewer, ...).
+pub const MAX_STATE_SUBSCRIBERS: usize = 8;
+/// Nodes that may open one service at once.
+pub const MAX_NODES: usize = 32;
+/// Shared memory budget for one subscriber's queue of state samples, bytes.
+pub const SUBSCRIBER_QUEUE_BYTES: usize = 16 << 20;
+
+/// Queue length of a states subscriber for N particles: as many samples as fit in
+/// [`SUBSCRIBER_QUEUE_BYTES`], between 4 and 1024. At N = 200 a step costs microseconds, so
+/// a long queue absorbs the analysis node being descheduled for a few milliseconds; at
+/// N = 100,000 a sample is 4.8 MB and a step takes long enough that 4 suffice.
+pub fn state_queue_len(particle_count: usize) -> usize {
+    let bytes = (particle_count.max(1) * std::mem::size_of::<ParticleState>()).max(1);
+    (SUBSCRIBER_QUEUE_BYTES / bytes).clamp(4, 1024)
+}
+
+/// One analysis node's result for one drive cycle, published on [`names::RESULTS`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("granular.CycleReport.v1")]
+pub struct CycleReport {
+    /// Process id of the analysis node (several may publish).
+    pub source: u64,
+    /// Epoch: one per drive setting, counted from 0.
+    pub epoch: u64,
+    /// The cycle ⌊φ / 2π⌋ this report closes.
+    pub cycle: u64,
+    /// Last step of the cycle seen.
+    pub step: u64,
+    /// Samples received in this cycle and lost (sequence gaps) since the start.
+    pub samples: u64,
+    pub lost_samples: u64,
+    /// Whether this cycle counts towards the epoch's averages (false while relaxing).
+    pub measuring: u32,
+    pub reserved: u32,
+    /// Drive of the cycle: f (Hz), A0 (m), B.
+    pub frequency: f64,
+    pub amplitude: f64,
+    pub modulation: f64,
+    /// Mean vertical velocity in the centre and edge regions over the cycle, m/s (MODEL.md §5).
+    pub v1: f64,
+    pub v2: f64,
+    /// Mean total kinetic energy over the cycle, J per unit mass of a d0 disk.
+    pub energy: f64,
+}
+
+pub type Ipc = ipc::Service;
+pub type StatesService = publish_subscribe::PortFactory<Ipc, [ParticleState], StepHeader>;
+pub type StatesPublisher = Publisher<Ipc, [ParticleState], StepHeader>;
+pub type StatesSubscriber = Subscriber<Ipc, [ParticleState], StepHeader>;
+pub type SceneService = publish_subscribe::PortFactory<Ipc, [u8], ()>;
+pub type ResultsService = publish_subscribe::PortFactory<Ipc, CycleReport, ()>;
+pub type ControlService = request_response::PortFactory<Ipc, ControlRequest, (), ControlReply, ()>;
+pub type WakeService = event::PortFactory<Ipc>;
+
+/// Something on the bus failed; the message says what and how to get on.
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    #[error("the iceoryx2 prefix `{0}` is not a valid file name prefix (use letters, digits, `_`, `-`, `.`; set it with --prefix or {PREFIX_ENV})")]
+    BadPrefix(String),
+    #[error("cannot create the iceoryx2 node `{name}`: {detail}")]
+    Node { name: String, detail: String },
+    #[error("cannot open the service `{service}` (prefix `{prefix}`): {detail}")]
+    Open {
+        service: String,
+        prefix: String,
+        detail: String,
+    },
+    #[error("cannot create a port on `{service}` (prefix `{prefix}`): {detail}")]
+    Port {
+        service: String,
+        prefix: String,
+        detail: String,
+    },
+}
+
+/// Iceoryx2 logs at `Error` unless `IOX2_LOG_LEVEL` says otherwise: the default level warns
+/// in every process that no config file exists, which is noise for us.
+pub fn quiet_logging() {
+    iceoryx2::prelude::set_log_level_from_env_or(LogLevel::Error);
+}
+
+/// The prefix to use: the flag if given, else [`PREFIX_ENV`], else [`DEFAULT_PREFIX`].
+pub fn resolve_prefix(flag: Option<&str>) -> String {
+    match flag {
+        Some(p) => p.to_string(),
+        None => std::env::var(PREFIX_ENV).unwrap_or_else(|_| DEFAULT_PREFIX.to_string()),
+    }
+}
+
+/// The iceoryx2 configuration of a run: defaults plus our prefix.
+pub fn config_for(prefix: &str) -> Result<Config, BusError> {
+    let mut config = Config::default();
+    config.global.prefix =
+        FileName::new(prefix.as_bytes()).map_err(|_| BusError::BadPrefix(prefix.to_string()))?;
+    Ok(config)
+}
+
+/// Retries `f` while it fails with an error iceoryx2 documents as transient (another process
+/// is creating, removing or cleaning up the same service). Other errors return at once.
+pub fn retry_transient<T, E: Debug>(mut f: impl FnMut() -> Result<T, E>) -> Result<T, E> {
+    const TRANSIENT: [&str; 7] = [
+        "InternalFailure",
+        "ServiceInCorruptedState",
+        "HangsInCreation",
+        "IsBeingCreatedByAnotherInstance",
+        "SystemInFlux",
+        "IsMarkedForDestruction",
+        "AlreadyExists",
+    ];
+    let mut delay = Duration::from_millis(5);
+    for _ in 0..12 {
+        match f() {
+            Ok(v) => return Ok(v),
+            Err(e) => {
+                let text = format!("{e:?}");
+                if !TRANSIENT.iter().any(|t| text.contains(t)) {
+                    return Err(e);
+                }
+            }
+        }
+        std::thread::sleep(delay);
+        delay = (delay * 2).min(Duration::from_millis(200));
+    }
+    f()
+}
+
+/// One process's view of the bus: its iceoryx2 node under the run's prefix.
+pub struct Bus {
+    node: Node<Ipc>,
+    prefix: String,
+}
+
+impl Debug for Bus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Bus")
+            .field("node", self.node.name())
+            .field("prefix", &self.prefix)
+            .finish()
+    }
+}
+
+impl Bus {
+    /// Creates the node `name` under `prefix`. Signals: the node catches SIGINT/SIGTERM so that
+    /// [`Bus::termination_requested`] can end loops cleanly.
+    pub fn new(name: &str, prefix: &str) -> Result<Bus, BusError> {
+        quiet_logging();
+        let config = config_for(prefix)?;
+        let node_name = NodeName::new(name).map_err(|e| BusError::Node {
+            name: name.into(),
+            detail: format!("{e:?}"),
+        })?;
+        let node = retry_transient(|| {
+            NodeBuilder::new()
+                .name(&node_name)
+                .config(&config)
+                .create::<Ipc>()
+        })
+        .map_err(|e| BusError::Node {
+            name: name.into(),
+            detail: format!("{e:?}"),
+        })?;
+        let bus = Bus {
+            node,
+            prefix: prefix.to_string(),
+        };
+        // Installs the signal handlers now rather than at the first wait.
+        let _ = bus.node.wait(Duration::ZERO);
+        Ok(bus)
+    }
+
+    pub fn node(&self) -> &Node<Ipc> {
+        &self.node
+    }
+
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    pub fn config(&self) -> &Config {
+        self.node.config()
+    }
+
+    /// True once after SIGINT or SIGTERM arrived (the flag is consumed). Costs a mutex and a
+    /// `nanosleep(0)`: call it between steps at most every millisecond or so.
+    pub fn termination_requested(&self) -> bool {
+        self.node.wait(Duration::ZERO).is_err()
+    }
+
+    fn open_err(&self, service: &str, e: impl Debug) -> BusError {
+        BusError::Open {
+            service: service.into(),
+            prefix: self.prefix.clone(),
+            detail: format!("{e:?}"),
+        }
+    }
+
+    pub fn port_err(&self, service: &str, e: impl Debug) -> BusError {
+        BusError::Port {
+            service: service.into(),
+            prefix: self.prefix.clone(),
+            detail: format!("{e:?}"),
+        }
+    }
+
+    fn name(service: &str) -> ServiceName {
+        ServiceName::new(service).expect("service names in `names` are valid")
+    }
+
+    /// The states service for N particles (every process passes the N of the scene).
+    pub fn states(&self, particle_count: usize) -> Result<StatesService, BusError> {
+        let name = Self::name(names::STATES);
+        retry_transient(|| {
+            self.node
+                .service_builder(&name)
+                .publish_subscribe::<[ParticleState]>()
+                .user_header::<StepHeader>()
+                .enable_safe_overflow(false)
+                .history_size(0)
+                .subscriber_max_buffer_size(state_queue_len(particle_count))
+                .subscriber_max_borrowed_samples(2)
+                .max_publishers(1)
+                .max_subscribers(MAX_STATE_SUBSCRIBERS)
+                .max_nodes(MAX_NODES)
+                .open_or_create()
+        })
+        .map_err(|e| self.open_err(names::STATES, e))
+    }
+
+    /// The publisher of the states service: lossless paces the simulation by its slowest
+    /// subscriber; otherwise a full subscriber queue drops the new sample for it.
+    pub fn states_publisher(
+        &self,
+        service: &StatesService,
+        particle_count: usize,
+        lossless: bool,
+    ) -> Result<StatesPublisher, BusError> {
+        let strategy = if lossless {
+            BackpressureStrategy::RetryUntilDelivered
+        } else {
+            BackpressureStrategy::DiscardData
+        };
+        service
+            .publisher_builder()
+            .initial_max_slice_len(particle_count.max(1))
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .max_loaned_samples(2)
+            .backpressure_strategy(strategy)
+            .create()
+            .map_err(|e| {
+                let text = format!("{e:?}");
+                let hint = if text.contains("ExceedsMaxSupportedPublishers") {
+                    format!("{text}: another simulation already publishes on this prefix; stop it or give this run its own prefix (--prefix or {PREFIX_ENV})")
+                } else {
+                    text
+                };
+                self.port_err(names::STATES, hint)
+            })
+    }
+
+    /// A subscriber with the longest queue the service allows.
+    pub fn states_subscriber(&self, service: &StatesService) -> Result<StatesSubscriber, BusError> {
+        service
+            .subscriber_builder()
+            .create()
+            .map_err(|e| self.port_err(names::STATES, e))
+    }
+
+    pub fn scene(&self) -> Result<SceneService, BusError> {
+        let name = Self::name(names::SCENE);
+        retry_transient(|| {
+            self.node
+                .service_builder(&name)
+                .publish_subscribe::<[u8]>()
+                .enable_safe_overflow(true)
+                .history_size(1)
+                .subscriber_max_buffer_size(1)
+                .max_publishers(1)
+                .max_subscribers(16)
+                .max_nodes(MAX_NODES)
+                .open_or_create()
+        })
+        .map_err(|e| self.open_err(names::SCENE, e))
+    }
+
+    pub fn results(&self) -> Result<ResultsService, BusError> {
+        let name = Self::name(names::RESULTS);
+        retry_transient(|| {
+            self.node
+                .service_builder(&name)
+                .publish_subscribe::<CycleReport>()
+                .enable_safe_overflow(true)
+                .history_size(16)
+                .subscriber_max_buffer_size(256)
+                .max_publishers(8)
+                .max_subscribers(16)
+                .max_nodes(MAX_NODES)
+                .open_or_create()
+        })
+        .map_err(|e| self.open_err(names::RESULTS, e))
+    }
+
+    /// The control service; one server (the simulation) at most, so a second simulation on
+    /// the same prefix is refused when it tries to serve.
+    pub fn control(&self) -> Result<ControlService, BusError> {
+        let name = Self::name(names::CONTROL);
+        retry_transient(|| {
+            self.node
+                .service_builder(&name)
+                .request_response::<ControlRequest, ControlReply>()
+                .max_servers(1)
+                .max_clients(16)
+                .max_nodes(MAX_NODES)
+                .open_or_create()
+        })
+        .map_err(|e| self.open_err(names::CONTROL, e))
+    }
+
+    /// Opens the control service only if a simulation created it (clients use this, so that
+    /// asking for status does not leave an empty service behind).
+    pub fn control_if_running(&self) -> Result<Option<ControlService>, BusError> {
+        let name = Self::name(names::CONTROL);
+        match retry_transient(|| {
+            self.node
+                .service_builder(&name)
+                .request_response::<ControlRequest, ControlReply>()
+                .max_servers(1)
+                .max_clients(16)
+                .max_nodes(MAX_NODES)
+                .open()
+        }) {
+            Ok(s) => Ok(Some(s)),
+            Err(e) if format!("{e:?}").contains("DoesNotExist") => Ok(None),
+            Err(e) => Err(self.open_err(names::CONTROL, e)),
+        }
+    }
+
+    pub fn wake(&self) -> Result<WakeService, BusError> {
+        let name = Self::name(names::WAKE);
+        retry_transient(|| {
+            self.node
+                .service_builder(&name)
+                .event()
+                .max_notifiers(4)
+                .max_listeners(16)
+                .max_nodes(MAX_NODES)
+                .event_id_max_value(16)
+                .notifier_created_event(events::PUBLISHER_CREATED)
+                .notifier_dropped_event(events::PUBLISHER_DROPPED)
+                .notifier_dead_event(events::PUBLISHER_DEAD)
+                .open_or_create()
+        })
+        .map_err(|e| self.open_err(names::WAKE, e))
+    }
+
+    /// Removes the stale resources of dead nodes under this prefix; returns how many.
+    /// (iceoryx2 does it on node creation too, but a long-lived node must ask.)
+    pub fn cleanup_dead_nodes(&self) -> u64 {
+        self.node.try_cleanup_dead_nodes().cleanups
+    }
+}
+
+/// Removes every file of `prefix` from shared memory and from iceoryx2's root directory
+/// (`/tmp/iceoryx2`), e.g. the global management segment a node leaves behind. Only for a
+/// prefix no live process uses (tests, `control-cli clean`): deleting the files of a live
+/// service corrupts it. Returns how many entries were removed.
+pub fn remove_prefix_files(prefix: &str) -> std::io::Result<usize> {
+    if prefix.is_empty() {
+        return Ok(0);
+    }
+    let config = config_for(prefix).map_err(|e| std::io::Error::other(e.to_string()))?;
+    let root = std::path::PathBuf::from(config.global.root_path().to_string());
+    let mut removed = 0;
+    fn walk(dir: &std::path::Path, prefix: &str, removed: &mut usize) -> std::io::Result<()> {
+        let entries = match std::fs::read_dir(dir) {
+            Ok(e) => e,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+            Err(e) => return Err(e),
+        };
+        for entry in entries.flatten() {
+            let path = entry.path();
+            let matches = entry.file_name().to_string_lossy().starts_with(prefix);
+            let is_dir = entry.file_type().map(|t| t.is_dir()).unwrap_or(false);
+            if matches {
+                let r = if is_dir {
+                    std::fs::remove_dir_all(&path)
+                } else {
+                    std::fs::remove_file(&path)
+                };
+                if r.is_ok() {
+                    *removed += 1;
+                }
+            } else if is_dir {
+                walk(&path, prefix, removed)?;
+            }
+        }
+        Ok(())
+    }
+    walk(std::path::Path::new("/dev/shm"), prefix, &mut removed)?;
+    walk(&root, prefix, &mut removed)?;
+    Ok(removed)
+}
+
+/// A node seen on the bus.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeInfo {
+    pub name: String,
+    pub pid: i32,
+    pub executable: String,
+    /// `alive`, `dead`, `inaccessible` or `undefined`.
+    pub state: &'static str,
+}
+
+/// Every node under `prefix`, alive or dead.
+pub fn list_nodes(prefix: &str) -> Result<Vec<NodeInfo>, BusError> {
+    use iceoryx2::node::NodeView;
+    quiet_logging();
+    let config = config_for(prefix)?;
+    let mut out = Vec::new();
+    let describe = |view: &dyn NodeView, state: &'static str| match view.details() {
+        Some(d) => NodeInfo {
+            name: d.name().to_string(),
+            pid: d.process_id().value(),
+            executable: d.executable().to_string(),
+            state,
+        },
+        None => NodeInfo {
+            name: String::new(),
+            pid: 0,
+            executable: String::new(),
+            state,
+        },
+    };
+    Node::<Ipc>::list(&config, |n| {
+        out.push(match &n {
+            NodeState::Alive(v) => describe(v, "alive"),
+            NodeState::Dead(v) => describe(v, "dead"),
+            NodeState::Inaccessible(_) => NodeInfo {
+                name: String::new(),
+                pid: 0,
+                executable: String::new(),
+                state: "inaccessible",
+            },
+            NodeState::Undefined(_) => NodeInfo {
+                name: String::new(),
+                pid: 0,
+                executable: String::new(),
+                state: "undefined",
+            },
+        });
+        CallbackProgression::Continue
+    })
+    .map_err(|e| BusError::Open {
+        service: "<node list>".into(),
+        prefix: prefix.into(),
+        detail: format!("{e:?}"),
+    })?;
+    Ok(out)
+}
+
+/// A service seen on the bus.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServiceInfo {
+    pub name: String,
+    /// `publish_subscribe`, `request_response`, `event`, `blackboard`.
+    pub pattern: String,
+    /// Payload (and header) type names, e.g. `granular.ParticleState.v1`.
+    pub types: String,
+    /// Connected ports, e.g. `1 publisher, 2 subscribers`.
+    pub ports: String,
+}
+
+/// Every service under `prefix`.
+pub fn list_services(prefix: &str) -> Result<Vec<ServiceInfo>, BusError> {
+    use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as Mp;
+    quiet_logging();
+    let config = config_for(prefix)?;
+    let mut out = Vec::new();
+    Ipc::list(&config, |s| {
+        let st = &s.static_details;
+        let (pattern, types) = match st.messaging_pattern() {
+            Mp::PublishSubscribe(p) => {
+                let d = p.message_type_details();
+                (
+                    "publish_subscribe",
+                    format!(
+                        "{} + header {}",
+                        d.payload.type_name(),
+                        d.user_header.type_name()
+                    ),
+                )
+            }
+            Mp::RequestResponse(p) => (
+                "request_response",
+                format!(
+                    "{} -> {}",
+                    p.request_message_type_details().payload.type_name(),
+                    p.response_message_type_details().payload.type_name()
+                ),
+            ),
+            Mp::Event(_) => ("event", String::new()),
+            Mp::Blackboard(_) => ("blackboard", String::new()),
+            _ => ("other", String::new()),
+        };
+        let ports = match &s.dynamic_details {
+            Some(d) => format!("{} node(s)", d.nodes.len()),
+            None => String::new(),
+        };
+        out.push(ServiceInfo {
+            name: st.name().to_string(),
+            pattern: pattern.to_string(),
+            types,
+            ports,
+        });
+        CallbackProgression::Continue
+    })
+    .map_err(|e| BusError::Open {
+        service: "<service list>".into(),
+        prefix: prefix.into(),
+        detail: format!("{e:?}"),
+    })?;
+    out.sort_by(|a, b| a.name.cmp(&b.name));
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn prefix(tag: &str) -> String {
+        format!("granular_unit_{}_{tag}_", std::process::id())
+    }
+
+    /// Removes the prefix's files when the test ends, after its nodes are gone.
+    struct Clean(String);
+    impl Drop for Clean {
+        fn drop(&mut self) {
+            let _ = remove_prefix_files(&self.0);
+        }
+    }
+
+    #[test]
+    fn queue_length_follows_the_sample_size() {
+        assert_eq!(state_queue_len(200), 1024);
+        assert_eq!(state_queue_len(100_000), 4);
+        assert!(state_queue_len(10_000) > 16);
+    }
+
+    /// The 0.10 API as we use it: a slice with a user header, growing past the first length.
+    #[test]
+    fn states_round_trip_and_grow() {
+        let _clean = Clean(prefix("states"));
+        let bus = Bus::new("unit", &prefix("states")).unwrap();
+        let service = bus.states(3).unwrap();
+        let publisher = bus.states_publisher(&service, 3, false).unwrap();
+        let subscriber = bus.states_subscriber(&service).unwrap();
+        for n in [3usize, 5000] {
+            let mut sample = publisher.loan_slice_uninit(n).unwrap();
+            sample.user_header_mut().step = n as u64;
+            let sample = sample.write_from_fn(|i| ParticleState {
+                x: i as f64,
+                ..Default::default()
+            });
+            sample.send().unwrap();
+            let got = subscriber.receive().unwrap().expect("a sample");
+            assert_eq!(got.user_header().step, n as u64);
+            assert_eq!(got.payload().len(), n);
+            assert_eq!(got.payload()[n - 1].x, (n - 1) as f64);
+        }
+    }
+
+    #[test]
+    fn control_round_trip() {
+        use crate::control::Command;
+        let _clean = Clean(prefix("control"));
+        let bus = Bus::new("unit", &prefix("control")).unwrap();
+        assert!(bus.control_if_running().unwrap().is_none());
+        let service = bus.control().unwrap();
+        let server = service.server_builder().create().unwrap();
+        let client = service.client_builder().create().unwrap();
+        let pending = client
+            .send_copy(ControlRequest::new(Command::SetFrequency, 60.0))
+            .unwrap();
+        let request = loop {
+            if let Some(r) = server.receive().unwrap() {
+                break r;
+            }
+        };
+        assert_eq!(request.payload().value, 60.0);
+        let mut reply = ControlReply {
+            effective_step: 42,
+            ..Default::default()
+        };
+        reply.set_reason("fine");
+        request.send_copy(reply).unwrap();
+        let got = loop {
+            if let Some(r) = pending.receive().unwrap() {
+                break *r.payload();
+            }
+        };
+        assert_eq!(got.effective_step, 42);
+        assert_eq!(got.reason(), "fine");
+        let names: Vec<String> = list_services(bus.prefix())
+            .unwrap()
+            .into_iter()
+            .map(|s| s.name)
+            .collect();
+        assert!(names.contains(&names::CONTROL.to_string()), "{names:?}");
+        assert!(list_nodes(bus.prefix())
+            .unwrap()
+            .iter()
+            .any(|n| n.name == "unit" && n.state == "alive"));
+    }
+}
