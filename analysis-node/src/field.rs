@@ -1,0 +1,204 @@
+//! The coarse-grained velocity field of Fig. 1b: particle velocities averaged over time in
+//! bins of about one diameter.
+//!
+//! The average is number-weighted: each bin holds the mean velocity of the particle centres
+//! that were in it, over every sample of the averaging window (a particle-sample counts once
+//! whatever its size). With w = 0.5 the masses span 0.56 to 1.56 m0, so a mass-weighted
+//! (momentum) field would differ only slightly; number weighting keeps the bin means equal to
+//! what v1 and v2 average, so the field and the v1/v2 numbers agree.
+
+use msgs::{ParticleState, Scene};
+use serde::{Deserialize, Serialize};
+
+/// Dense random packing in 2D fills about this fraction of the area (also used by the scene
+/// validation for lidded boxes).
+const PACKING_FRACTION: f64 = 0.82;
+/// The grid reaches this many packing heights above the plate: a driven bed expands, and
+/// Γ ≈ 5–20 lifts the top layers well above the resting height.
+const HEIGHT_FACTOR: f64 = 2.0;
+/// Extra rows above that, in d0, for the few particles thrown highest.
+const HEIGHT_MARGIN_D0: f64 = 4.0;
+
+/// Where the bins are: `nx × ny` bins of `bin_width × bin_height` (m), the lower left corner
+/// at `(0, y_origin)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FieldGrid {
+    pub nx: usize,
+    pub ny: usize,
+    pub bin_width: f64,
+    pub bin_height: f64,
+    pub y_origin: f64,
+}
+
+impl FieldGrid {
+    /// Bins of about d0: nx = round(L/d0), so that the bins tile the box exactly, and rows of
+    /// the same height from the lowest plate position up to twice the dense-packing height
+    /// plus a margin.
+    pub fn for_scene(scene: &Scene) -> Self {
+        let d0 = scene.d0();
+        let width = scene.width();
+        let nx = (width / d0).round().max(1.0) as usize;
+        let bin_width = width / nx as f64;
+        let w = scene.particles.polydispersity;
+        // ⟨d²⟩ = d0² (1 + w²/12) for d uniform in d0 (1 ± w/2).
+        let area = scene.particles.count as f64 * std::f64::consts::FRAC_PI_4 * d0 * d0 * (1.0 + w * w / 12.0);
+        let packing_height = area / (PACKING_FRACTION * width);
+        let lowest_plate = scene.amplitude() * (1.0 + scene.plate.modulation);
+        let height = lowest_plate + HEIGHT_FACTOR * packing_height + HEIGHT_MARGIN_D0 * d0;
+        let bin_height = bin_width;
+        let ny = (height / bin_height).ceil().max(1.0) as usize;
+        FieldGrid { nx, ny, bin_width, bin_height, y_origin: -lowest_plate }
+    }
+
+    pub fn bins(&self) -> usize {
+        self.nx * self.ny
+    }
+
+    /// Centre of bin (ix, iy), m.
+    pub fn bin_centre(&self, ix: usize, iy: usize) -> (f64, f64) {
+        (
+            (ix as f64 + 0.5) * self.bin_width,
+            self.y_origin + (iy as f64 + 0.5) * self.bin_height,
+        )
+    }
+}
+
+/// Running sums of the field; the means are taken only when read.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VelocityField {
+    pub grid: FieldGrid,
+    /// Σ vx, Σ vy (m/s) and the number of particle-samples per bin, row-major (ix fastest).
+    sum_vx: Vec<f64>,
+    sum_vy: Vec<f64>,
+    count: Vec<u64>,
+    /// Samples accumulated, for the mean occupancy of a bin.
+    pub samples: u64,
+    /// Particle-samples that fell outside the grid (thrown above it, or outside [0, L)).
+    pub outside: u64,
+    /// Reciprocal bin sizes, so that binning multiplies instead of dividing.
+    inverse_bin_width: f64,
+    inverse_bin_height: f64,
+}
+
+/// One bin of the averaged field, ready for a table or a figure.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FieldBin {
+    pub ix: usize,
+    pub iy: usize,
+    /// Bin centre, m.
+    pub x: f64,
+    pub y: f64,
+    /// Particle-samples that were in the bin.
+    pub count: u64,
+    /// Mean number of particle centres in the bin (count / samples).
+    pub occupancy: f64,
+    /// Number-weighted mean velocity, m/s; `None` for a bin that was never visited.
+    pub velocity: Option<(f64, f64)>,
+}
+
+impl VelocityField {
+    pub fn new(grid: FieldGrid) -> Self {
+        let n = grid.bins();
+        VelocityField {
+            grid,
+            sum_vx: vec![0.0; n],
+            sum_vy: vec![0.0; n],
+            count: vec![0; n],
+            samples: 0,
+            outside: 0,
+            inverse_bin_width: 1.0 / grid.bin_width,
+            inverse_bin_height: 1.0 / grid.bin_height,
+        }
+    }
+
+    /// Forgets every sample (the grid stays).
+    pub fn clear(&mut self) {
+        self.sum_vx.fill(0.0);
+        self.sum_vy.fill(0.0);
+        self.count.fill(0);
+        self.samples = 0;
+        self.outside = 0;
+    }
+
+    /// Adds one sample. Allocation-free; a particle costs two multiplications, four
+    /// comparisons and three additions.
+    pub fn accumulate(&mut self, particles: &[ParticleState]) {
+        let nx = self.grid.nx;
+        let nx_f = nx as f64;
+        let ny_f = self.grid.ny as f64;
+        let y_origin = self.grid.y_origin;
+        let mut outside = 0u64;
+        for p in particles {
+            let fx = p.x * self.inverse_bin_width;
+            let fy = (p.y - y_origin) * self.inverse_bin_height;
+            // Explicit range checks instead of floor(): truncation of a value in [0, n) is
+            // the floor, and anything else (including NaN) is outside.
+            if fx >= 0.0 && fx < nx_f && fy >= 0.0 && fy < ny_f {
+                let k = fy as usize * nx + fx as usize;
+                self.sum_vx[k] += p.vx;
+                self.sum_vy[k] += p.vy;
+                self.count[k] += 1;
+            } else {
+                outside += 1;
+            }
+        }
+        self.outside += outside;
+        self.samples += 1;
+    }
+
+    /// Bin (ix, iy) with its mean velocity.
+    pub fn bin(&self, ix: usize, iy: usize) -> FieldBin {
+        let k = iy * self.grid.nx + ix;
+        let count = self.count[k];
+        let (x, y) = self.grid.bin_centre(ix, iy);
+        let velocity = (count > 0).then(|| (self.sum_vx[k] / count as f64, self.sum_vy[k] / count as f64));
+        let occupancy = if self.samples > 0 { count as f64 / self.samples as f64 } else { 0.0 };
+        FieldBin { ix, iy, x, y, count, occupancy, velocity }
+    }
+
+    /// Every bin, row by row from the bottom.
+    pub fn bins(&self) -> impl Iterator<Item = FieldBin> + '_ {
+        let nx = self.grid.nx;
+        (0..self.grid.bins()).map(move |k| self.bin(k % nx, k / nx))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn particle(x: f64, y: f64, vx: f64, vy: f64) -> ParticleState {
+        ParticleState { x, y, vx, vy, x_unwrapped: x, diameter: 1.0 }
+    }
+
+    #[test]
+    fn bins_average_the_particles_in_them() {
+        let grid = FieldGrid { nx: 4, ny: 3, bin_width: 1.0, bin_height: 1.0, y_origin: -0.5 };
+        let mut field = VelocityField::new(grid);
+        // Bin (1, 1) covers x ∈ [1, 2), y ∈ [0.5, 1.5).
+        field.accumulate(&[particle(1.2, 0.6, 1.0, 2.0), particle(1.9, 1.4, 3.0, -4.0), particle(3.5, -0.4, 5.0, 5.0)]);
+        field.accumulate(&[particle(1.5, 1.0, 2.0, 5.0), particle(9.0, 1.0, 1.0, 1.0), particle(0.5, 2.6, 0.0, 0.0)]);
+        let b = field.bin(1, 1);
+        assert_eq!(b.count, 3);
+        assert_eq!(b.velocity, Some((2.0, 1.0)));
+        assert_eq!(b.occupancy, 1.5);
+        assert_eq!((b.x, b.y), (1.5, 1.0));
+        assert_eq!(field.bin(3, 0).velocity, Some((5.0, 5.0)));
+        // x = 9 is beyond nx bins and y = 2.6 above the top row (ends at 2.5).
+        assert_eq!(field.outside, 2);
+        assert_eq!(field.bin(0, 0).velocity, None);
+        assert_eq!(field.bins().filter(|b| b.count > 0).count(), 2);
+        field.clear();
+        assert_eq!(field.bin(1, 1).count, 0);
+        assert_eq!(field.samples, 0);
+    }
+
+    #[test]
+    fn a_particle_below_the_grid_is_outside_not_in_row_zero() {
+        let grid = FieldGrid { nx: 2, ny: 2, bin_width: 1.0, bin_height: 1.0, y_origin: 0.0 };
+        let mut field = VelocityField::new(grid);
+        field.accumulate(&[particle(0.5, -0.3, 1.0, 1.0), particle(-0.2, 0.5, 1.0, 1.0)]);
+        assert_eq!(field.outside, 2);
+        assert_eq!(field.bin(0, 0).count, 0);
+    }
+}

@@ -1,0 +1,58 @@
+//! Scenes and samples with known answers for the unit tests.
+
+use msgs::{ParticleState, Scene, StepHeader};
+
+/// The Fig. 1 scene (L = 20 d0, periodic, N as given), 100 steps per cycle at 50 Hz.
+pub(crate) fn scene(count: u64, sides: &str, relax: u64, measure: u64) -> Scene {
+    let text = format!(
+        r#"
+        [particles]
+        count = {count}
+        polydispersity = 0.5
+        [container]
+        width_d0 = 20
+        sides = "{sides}"
+        [plate]
+        frequency_hz = 50
+        amplitude_d0 = 0.5
+        modulation = 0.5
+        [contact]
+        stiffness_per_s2 = 5e6
+        normal_damping_per_s = 500
+        [run]
+        integrator = "verlet"
+        steps_per_cycle = 100
+        relax_cycles = {relax}
+        measure_cycles = {measure}
+        "#
+    );
+    Scene::parse(&text, "test", &[]).expect("test scene is valid")
+}
+
+/// Steps per cycle of [`scene`].
+pub(crate) const STEPS_PER_CYCLE: u64 = 100;
+
+/// The header of the state after `step` steps of [`scene`] (phase 0 at step 0).
+pub(crate) fn header(scene: &Scene, step: u64) -> StepHeader {
+    let dt = scene.time_step();
+    let f = scene.plate.frequency_hz;
+    let phase = std::f64::consts::TAU * step as f64 / STEPS_PER_CYCLE as f64;
+    StepHeader {
+        step,
+        time: step as f64 * dt,
+        phase,
+        frequency: f,
+        amplitude: scene.amplitude(),
+        modulation: scene.plate.modulation,
+        cycle: step / STEPS_PER_CYCLE,
+        sequence: step,
+        scene_id: scene.id(),
+        drive_revision: 0,
+        particle_count: scene.particles.count,
+        time_step: dt,
+    }
+}
+
+pub(crate) fn particle(x: f64, y: f64, vx: f64, vy: f64, diameter: f64) -> ParticleState {
+    ParticleState { x, y, vx, vy, x_unwrapped: x, diameter }
+}
