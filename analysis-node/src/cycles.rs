@@ -504,3 +504,328 @@ impl CycleAnalysis {
         self.displacement.is_finished()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_support::{allocations, header, particle, scene, scene_of_width, STEPS_PER_CYCLE};
+
+    /// Feeds steps `from..=to` with particles moved by `state(step, &mut particles)` and
+    /// returns the progress of every sample.
+    fn feed(
+        analysis: &mut CycleAnalysis,
+        scene: &Scene,
+        steps: std::ops::RangeInclusive<u64>,
+        particles: &mut [ParticleState],
+        mut state: impl FnMut(u64, f64, &mut [ParticleState]),
+    ) -> Vec<Progress> {
+        steps
+            .map(|step| {
+                let h = header(scene, step);
+                state(step, h.time, particles);
+                analysis.push(&h, particles).expect("valid sample")
+            })
+            .collect()
+    }
+
+    /// Two particles in the centre moving up at 3 mm/s, one at each edge moving down at
+    /// 2 mm/s, all on straight lines so that the Lagrangian rates are the same.
+    fn convection(scene: &Scene) -> (Vec<ParticleState>, impl FnMut(u64, f64, &mut [ParticleState])) {
+        let d0 = scene.d0();
+        let starts = [(9.0 * d0, 3e-3), (10.5 * d0, 3e-3), (0.5 * d0, -2e-3), (19.5 * d0, -2e-3)];
+        let particles = starts.iter().map(|&(x, v)| particle(x, 5.0 * d0, 0.0, v, d0)).collect();
+        let motion = move |_: u64, t: f64, ps: &mut [ParticleState]| {
+            for (p, &(_, v)) in ps.iter_mut().zip(&starts) {
+                p.vy = v;
+                p.y = 5.0 * d0 + v * t;
+            }
+        };
+        (particles, motion)
+    }
+
+    #[test]
+    fn centre_up_edges_down_gives_v1_and_v2_exactly() {
+        let s = scene(4, "periodic", 2, 5);
+        let mut a = CycleAnalysis::from_scene(&s);
+        let (mut ps, motion) = convection(&s);
+        let progress = feed(&mut a, &s, 0..=7 * STEPS_PER_CYCLE, &mut ps, motion);
+        assert_eq!(*progress.last().unwrap(), Progress::Done);
+        assert!(a.is_done());
+        let sum = a.summary();
+        assert!((sum.v1_mm_s.unwrap() - 3.0).abs() < 1e-12, "{sum:?}");
+        assert!((sum.v2_mm_s.unwrap() + 2.0).abs() < 1e-12, "{sum:?}");
+        assert!(sum.v1_stderr_mm_s.unwrap() < 1e-12 && sum.v2_stderr_mm_s.unwrap() < 1e-12);
+        assert!((sum.v1_lagrangian_mm_s.unwrap() - 3.0).abs() < 1e-9, "{sum:?}");
+        assert!((sum.v2_lagrangian_mm_s.unwrap() + 2.0).abs() < 1e-9, "{sum:?}");
+        assert_eq!(sum.cycles_measured, 5);
+        assert_eq!(sum.samples, 5 * STEPS_PER_CYCLE);
+        assert_eq!((sum.first_step, sum.last_step), (Some(200), Some(699)));
+        assert_eq!((sum.centre_particles_mean, sum.edge_particles_mean), (Some(2.0), Some(2.0)));
+        assert!(sum.done);
+        assert_eq!(sum.frequency_hz, 50.0);
+        assert!((sum.amplitude_d0 - 0.5).abs() < 1e-12);
+        assert!((sum.drive_strength.unwrap() - 4.934_802).abs() < 1e-5);
+        let cycles: Vec<u64> = a.blocks().iter().map(|b| b.cycle).collect();
+        assert_eq!(cycles, [2, 3, 4, 5, 6]);
+        assert!(a.blocks().iter().all(|b| (b.duration - 0.02).abs() < 1e-12 && b.samples == STEPS_PER_CYCLE));
+        // Samples after the end change nothing.
+        let before = a.summary();
+        assert_eq!(a.push(&header(&s, 701), &ps), Ok(Progress::Done));
+        assert_eq!(a.summary(), before);
+    }
+
+    #[test]
+    fn blocks_with_known_values_give_known_mean_and_stderr() {
+        let s = scene(1, "periodic", 0, 5);
+        let mut a = CycleAnalysis::from_scene(&s);
+        let mut ps = vec![particle(10.0 * s.d0(), 0.005, 0.0, 0.0, s.d0())];
+        // vy = cycle mm/s: the blocks are 0, 1, 2, 3, 4.
+        feed(&mut a, &s, 0..=5 * STEPS_PER_CYCLE, &mut ps, |step, _, p| p[0].vy = 1e-3 * (step / STEPS_PER_CYCLE) as f64);
+        let sum = a.summary();
+        assert!((sum.v1_mm_s.unwrap() - 2.0).abs() < 1e-12);
+        assert!((sum.v1_stderr_mm_s.unwrap() - 0.5f64.sqrt()).abs() < 1e-12);
+        assert_eq!(sum.v2_mm_s, None, "no particle was ever at an edge");
+        assert_eq!(sum.v2_stderr_mm_s, None);
+    }
+
+    #[test]
+    fn relaxation_counts_cycles_from_the_first_sample() {
+        let s = scene(4, "periodic", 2, 3);
+        let (mut ps, mut motion) = convection(&s);
+        // First sample in the middle of cycle 1: cycles 1 (partial) and 2 relax, 3 is measured.
+        let mut a = CycleAnalysis::from_scene(&s);
+        let progress = feed(&mut a, &s, 150..=400, &mut ps, &mut motion);
+        assert!(progress[..150].iter().all(|p| *p == Progress::Relaxing));
+        assert_eq!(progress[150], Progress::Measuring, "step 300 is the first measured");
+        assert_eq!(a.summary().first_step, Some(300));
+        assert_eq!(*progress.last().unwrap(), Progress::CycleClosed(3));
+        assert_eq!(a.blocks().len(), 1);
+
+        // Without relaxation a partial first cycle is skipped, not measured as a block.
+        let mut a = CycleAnalysis::new(&s, AnalysisConfig::from_scene(&s).with_cycles(0, 3));
+        feed(&mut a, &s, 150..=300, &mut ps, &mut motion);
+        assert_eq!(a.summary().first_step, Some(200));
+        // A first sample that begins its cycle starts the measurement at once.
+        let mut a = CycleAnalysis::new(&s, AnalysisConfig::from_scene(&s).with_cycles(0, 3));
+        feed(&mut a, &s, 100..=100, &mut ps, &mut motion);
+        assert_eq!(a.summary().first_step, Some(100));
+        // Relaxation counted from a later start: 10 cycles from cycle 7 end at cycle 17.
+        let mut a = CycleAnalysis::new(&s, AnalysisConfig::from_scene(&s).with_cycles(10, 3));
+        let progress = feed(&mut a, &s, 700..=1700, &mut ps, &mut motion);
+        assert_eq!(progress.iter().filter(|p| **p == Progress::Relaxing).count(), 1000);
+        assert_eq!(a.summary().first_step, Some(1700));
+    }
+
+    #[test]
+    fn kinetic_energy_weights_mass_by_diameter_squared() {
+        let s = scene(2, "periodic", 0, 2);
+        let d0 = s.d0();
+        let mut a = CycleAnalysis::from_scene(&s);
+        // ½·1·(3² + 4²) + ½·(1.5)²·(2²) = 12.5 + 4.5 = 17 m0·m²/s².
+        let mut ps = vec![particle(3.0 * d0, 0.01, 3.0, 4.0, d0), particle(6.0 * d0, 0.01, -2.0, 0.0, 1.5 * d0)];
+        feed(&mut a, &s, 0..=2 * STEPS_PER_CYCLE, &mut ps, |_, _, _| {});
+        let sum = a.summary();
+        assert!((sum.kinetic_energy_mean.unwrap() - 17.0).abs() < 1e-12, "{sum:?}");
+        assert_eq!(sum.kinetic_energy_stderr, Some(0.0));
+        assert!(a.blocks().iter().all(|b| (b.kinetic_energy - 17.0).abs() < 1e-12));
+    }
+
+    #[test]
+    fn wall_scenes_measure_v2_within_two_d0_of_the_walls() {
+        // L = 46 d0: 0.1 L = 4.6 d0, so a particle at 3 d0 is an edge particle of a periodic
+        // box but not of a box with walls.
+        let run = |sides: &str| {
+            let s = scene_of_width(3, sides, 46.0, 0, 2);
+            let d0 = s.d0();
+            let mut a = CycleAnalysis::from_scene(&s);
+            let mut ps = vec![
+                particle(1.5 * d0, 0.01, 0.0, -4e-3, d0),
+                particle(3.0 * d0, 0.01, 0.0, 2e-3, d0),
+                particle(45.0 * d0, 0.01, 0.0, -1e-3, d0),
+            ];
+            feed(&mut a, &s, 0..=2 * STEPS_PER_CYCLE, &mut ps, |_, _, _| {});
+            a.summary().v2_mm_s.unwrap()
+        };
+        assert!((run("walls") - (-2.5)).abs() < 1e-12);
+        assert!((run("periodic") - (-1.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn displacements_unwrap_across_the_seam() {
+        let s = scene(1, "periodic", 1, 4);
+        let d0 = s.d0();
+        let width = s.width();
+        let mut config = AnalysisConfig::from_scene(&s);
+        config.displacement_cycles = Some(2);
+        let mut a = CycleAnalysis::new(&s, config);
+        // Moves right at 0.1 m/s from x = 19 d0: 2 cycles (0.04 s) later it has moved 4 d0
+        // and wrapped to x = 3 d0.
+        let speed = 0.1;
+        let mut ps = vec![particle(0.0, 0.004, speed, 0.0, d0)];
+        let t_start = header(&s, 100).time;
+        feed(&mut a, &s, 0..=300, &mut ps, |_, t, p| {
+            let unwrapped = 19.0 * d0 + speed * (t - t_start);
+            p[0].x_unwrapped = unwrapped;
+            p[0].x = unwrapped.rem_euclid(width);
+        });
+        let set = a.displacements().expect("two cycles have passed");
+        assert_eq!((set.cycles, set.start_step, set.end_step), (2, 100, 300));
+        let d = set.particles[0];
+        assert!((d.x0 - 19.0 * d0).abs() < 1e-12);
+        assert!((d.dx - 4.0 * d0).abs() < 1e-12, "dx = {} d0", d.dx / d0);
+        assert_eq!(d.dy, 0.0);
+        assert!(!a.is_done());
+    }
+
+    #[test]
+    fn the_field_averages_only_the_last_k_cycles() {
+        let s = scene(4, "periodic", 0, 5);
+        let mut config = AnalysisConfig::from_scene(&s);
+        config.field_cycles = Some(2);
+        let mut a = CycleAnalysis::new(&s, config);
+        let d0 = s.d0();
+        let mut ps = vec![particle(10.5 * d0, 2.5 * d0, 0.0, 0.0, d0); 4];
+        // vy = 1 mm/s in cycles 0–2 and 7 mm/s in the last two: the field must show 7.
+        feed(&mut a, &s, 0..=500, &mut ps, |step, _, p| {
+            let v = if step < 300 { 1e-3 } else { 7e-3 };
+            p.iter_mut().for_each(|p| p.vy = v);
+        });
+        let field = a.velocity_field();
+        assert_eq!(field.samples, 200);
+        let occupied: Vec<_> = field.bins().filter(|b| b.count > 0).collect();
+        assert_eq!(occupied.len(), 1);
+        let (vx, vy) = occupied[0].velocity.unwrap();
+        assert_eq!(vx, 0.0);
+        assert!((vy - 7e-3).abs() < 1e-15);
+        assert_eq!(occupied[0].occupancy, 4.0);
+        assert_eq!(a.summary().field_samples, 200);
+    }
+
+    #[test]
+    fn snapshot_is_the_end_of_the_last_closed_cycle() {
+        // Cycle 0 relaxes, cycles 1 and 2 are measured: boundaries at steps 200 and 300.
+        let s = scene(4, "periodic", 1, 2);
+        let mut a = CycleAnalysis::from_scene(&s);
+        let (mut ps, mut motion) = convection(&s);
+        feed(&mut a, &s, 0..=150, &mut ps, &mut motion);
+        assert!(a.snapshot().is_none(), "no cycle closed yet");
+        feed(&mut a, &s, 151..=250, &mut ps, &mut motion);
+        let snap = a.snapshot().unwrap();
+        assert_eq!(snap.header.step, 200);
+        assert_eq!(snap.particles[0], ps_at(&s, 200));
+        feed(&mut a, &s, 251..=400, &mut ps, &mut motion);
+        assert!(a.is_done());
+        assert_eq!(a.snapshot().unwrap().header.step, 300);
+        assert_eq!(a.snapshot().unwrap().particles.len(), 4);
+    }
+
+    /// Particle 0 of [`convection`] at `step`.
+    fn ps_at(s: &Scene, step: u64) -> ParticleState {
+        let (mut ps, mut motion) = convection(s);
+        motion(step, header(s, step).time, &mut ps);
+        ps[0]
+    }
+
+    #[test]
+    fn a_new_epoch_forgets_the_measurement_and_relaxes_again() {
+        let s = scene(4, "periodic", 1, 2);
+        let mut a = CycleAnalysis::from_scene(&s);
+        let (mut ps, mut motion) = convection(&s);
+        feed(&mut a, &s, 0..=300, &mut ps, &mut motion);
+        assert!(a.is_done());
+        a.start_epoch(3);
+        assert_eq!(a.epoch(), 1);
+        assert!(!a.is_done() && a.blocks().is_empty() && a.snapshot().is_none() && a.displacements().is_none());
+        assert_eq!(a.velocity_field().samples, 0);
+        // Cycles 4, 5, 6 relax; 7 and 8 are measured at the new drive.
+        let progress: Vec<Progress> = (450..=900)
+            .map(|step| {
+                let mut h = header(&s, step);
+                h.drive_revision = 1;
+                h.frequency = 60.0;
+                motion(step, h.time, &mut ps);
+                a.push(&h, &ps).unwrap()
+            })
+            .collect();
+        assert_eq!(progress.iter().filter(|p| **p == Progress::Relaxing).count(), 250);
+        let sum = a.summary();
+        assert_eq!((sum.epoch, sum.drive_revision, sum.frequency_hz), (1, 1, 60.0));
+        assert_eq!((sum.first_step, sum.cycles_measured, sum.drive_mismatched_samples), (Some(700), 2, 0));
+        assert!((sum.v1_mm_s.unwrap() - 3.0).abs() < 1e-12);
+        assert!(sum.done);
+    }
+
+    #[test]
+    fn lost_samples_are_counted_and_bad_samples_refused() {
+        let s = scene(4, "periodic", 0, 3);
+        let mut a = CycleAnalysis::from_scene(&s);
+        let (mut ps, mut motion) = convection(&s);
+        for step in (0..=120).filter(|s| !(50..53).contains(s)) {
+            let h = header(&s, step);
+            motion(step, h.time, &mut ps);
+            a.push(&h, &ps).unwrap();
+        }
+        assert_eq!(a.summary().samples_lost, 3);
+        assert_eq!(a.summary().samples, 118);
+        assert_eq!(
+            a.push(&header(&s, 121), &ps[..3]),
+            Err(AnalysisError::ParticleCount { expected: 4, got: 3 })
+        );
+        assert!(matches!(a.push(&header(&s, 10), &ps), Err(AnalysisError::CycleWentBack { from: 1, to: 0, step: 10 })));
+    }
+
+    #[test]
+    fn one_block_gives_null_error_bars_in_json() {
+        let s = scene(4, "periodic", 0, 1);
+        let mut a = CycleAnalysis::from_scene(&s);
+        let (mut ps, motion) = convection(&s);
+        feed(&mut a, &s, 0..=100, &mut ps, motion);
+        let sum = a.summary();
+        assert_eq!(sum.v1_stderr_mm_s, None);
+        assert_eq!(sum.kinetic_energy_stderr, None);
+        let json = sum.to_json();
+        assert!(json.contains("\"v1_stderr_mm_s\": null"), "{json}");
+        assert!(!json.contains("NaN"));
+        let back: Summary = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, sum);
+    }
+
+    #[test]
+    fn push_allocates_nothing() {
+        let s = scene(4, "periodic", 1, 3);
+        let mut a = CycleAnalysis::from_scene(&s);
+        let (mut ps, mut motion) = convection(&s);
+        // Through relaxation, measurement, every cycle boundary, the displacement end and done.
+        let headers: Vec<StepHeader> = (0..=450).map(|step| header(&s, step)).collect();
+        let before = allocations::count();
+        for h in &headers {
+            motion(h.step, h.time, &mut ps);
+            a.push(h, &ps).unwrap();
+        }
+        assert_eq!(allocations::count() - before, 0);
+        assert!(a.is_done());
+    }
+
+    /// Throughput of `push` at N = 100 000; run with
+    /// `cargo test -p analysis-node --release -- --ignored --nocapture push_throughput`.
+    #[test]
+    #[ignore]
+    fn push_throughput() {
+        let n = 100_000u64;
+        let s = scene_of_width(n, "periodic", 1000.0, 0, 1_000_000);
+        let mut a = CycleAnalysis::from_scene(&s);
+        let d0 = s.d0();
+        let mut ps: Vec<ParticleState> = (0..n)
+            .map(|i| particle((i % 1000) as f64 * d0, (i / 1000) as f64 * d0, 1e-3, -1e-3, d0))
+            .collect();
+        let steps = 200;
+        let start = std::time::Instant::now();
+        for step in 0..steps {
+            let h = header(&s, step);
+            ps[0].vy = step as f64;
+            a.push(&h, &ps).unwrap();
+        }
+        let per_particle = start.elapsed().as_secs_f64() / (steps * n) as f64;
+        println!("push: {:.2} ns per particle (field on)", per_particle * 1e9);
+    }
+}

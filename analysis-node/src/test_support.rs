@@ -4,13 +4,18 @@ use msgs::{ParticleState, Scene, StepHeader};
 
 /// The Fig. 1 scene (L = 20 d0, periodic, N as given), 100 steps per cycle at 50 Hz.
 pub(crate) fn scene(count: u64, sides: &str, relax: u64, measure: u64) -> Scene {
+    scene_of_width(count, sides, 20.0, relax, measure)
+}
+
+/// [`scene`] with another width L / d0.
+pub(crate) fn scene_of_width(count: u64, sides: &str, width_d0: f64, relax: u64, measure: u64) -> Scene {
     let text = format!(
         r#"
         [particles]
         count = {count}
         polydispersity = 0.5
         [container]
-        width_d0 = 20
+        width_d0 = {width_d0}
         sides = "{sides}"
         [plate]
         frequency_hz = 50
@@ -55,4 +60,40 @@ pub(crate) fn header(scene: &Scene, step: u64) -> StepHeader {
 
 pub(crate) fn particle(x: f64, y: f64, vx: f64, vy: f64, diameter: f64) -> ParticleState {
     ParticleState { x, y, vx, vy, x_unwrapped: x, diameter }
+}
+
+/// Counts the heap allocations of the current thread, so a test can prove that a hot path
+/// allocates nothing.
+pub(crate) mod allocations {
+    use std::alloc::{GlobalAlloc, Layout, System};
+    use std::cell::Cell;
+
+    pub(crate) struct Counting;
+
+    thread_local! {
+        static COUNT: Cell<u64> = const { Cell::new(0) };
+    }
+
+    // SAFETY: every call is forwarded unchanged to the system allocator.
+    unsafe impl GlobalAlloc for Counting {
+        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+            COUNT.with(|c| c.set(c.get() + 1));
+            unsafe { System.alloc(layout) }
+        }
+        unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+            unsafe { System.dealloc(ptr, layout) }
+        }
+        unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+            COUNT.with(|c| c.set(c.get() + 1));
+            unsafe { System.realloc(ptr, layout, new_size) }
+        }
+    }
+
+    #[global_allocator]
+    static GLOBAL: Counting = Counting;
+
+    /// Allocations made by this thread so far.
+    pub(crate) fn count() -> u64 {
+        COUNT.with(|c| c.get())
+    }
 }
