@@ -1,0 +1,370 @@
+//! The simulation node: runs the engine and puts every step on the bus.
+//!
+//! Between steps it serves control requests (set f, A0, B; pause, resume, stop; status) and
+//! answers each with the step at which the change takes effect, or why it was refused. It
+//! writes each step's state straight into a loaned shared-memory sample (no copy through a
+//! `Vec`), never publishes a non-finite state (the engine refuses to produce one), and ends
+//! cleanly on SIGINT, SIGTERM or a stop request.
+//!
+//! Work that is not stepping (control, signals, waking subscribers) happens at most about
+//! once a millisecond of wall time: at N = 200 a step costs microseconds, and an event
+//! notification alone costs tens of them.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use clap::Parser;
+use msgs::bus::{self, events, Bus, StatesPublisher};
+use msgs::control::{Command, ControlReply, ControlRequest, ReplyStatus, RunState};
+use msgs::Scene;
+use serde::Serialize;
+
+use crate::engine::{DriveChange, DriveError, Simulation};
+
+/// `sim-node SCENE [--set k=v]... [--stride K] [--lossless]`
+#[derive(Debug, Clone, Parser)]
+#[command(name = "sim-node", version, about = "Runs a scene and publishes every step on the iceoryx2 bus")]
+pub struct SimArgs {
+    /// Scene file (TOML), e.g. scenes/fig1b.toml.
+    pub scene: PathBuf,
+    /// Override a scene key, e.g. --set plate.frequency_hz=60 (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Publish every K-th step only (1: every step).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub stride: u64,
+    /// Pace the simulation by its slowest subscriber so that no sample is lost (recorders).
+    #[arg(long)]
+    pub lossless: bool,
+    /// Drive cycles to run; default: the scene's relax_cycles + measure_cycles (plus the
+    /// start of one more cycle, whose first sample closes the last measured one).
+    #[arg(long, conflicts_with = "forever")]
+    pub cycles: Option<u64>,
+    /// Run until stopped (control-cli stop, SIGINT or SIGTERM).
+    #[arg(long)]
+    pub forever: bool,
+    /// Start paused; a resume request starts stepping.
+    #[arg(long)]
+    pub paused: bool,
+    /// iceoryx2 prefix of the run (default: $GRANULAR_IOX2_PREFIX, else `granular_`).
+    #[arg(long)]
+    pub prefix: Option<String>,
+    /// Write the run's report (steps, samples, throughput) as JSON to this file.
+    #[arg(long, value_name = "FILE")]
+    pub report: Option<PathBuf>,
+    /// Print nothing but errors.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// What a run did, for scripts and the bus benchmark.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SimReport {
+    pub scene_id: u64,
+    pub particle_count: usize,
+    pub steps: u64,
+    pub samples_sent: u64,
+    pub stride: u64,
+    pub lossless: bool,
+    /// Wall time spent stepping and publishing (not paused, not starting up), s.
+    pub stepping_seconds: f64,
+    pub steps_per_second: f64,
+    pub particle_steps_per_second: f64,
+    pub control_requests: u64,
+    /// Why the run ended: `cycles`, `stop-request`, `signal`.
+    pub ended_by: String,
+}
+
+/// Parses `std::env::args` and runs; what `main` calls.
+pub fn main_from_env() -> anyhow::Result<()> {
+    run(SimArgs::parse()).map(|_| ())
+}
+
+/// Wall time between two rounds of housekeeping.
+const HOUSEKEEPING_EVERY: Duration = Duration::from_millis(1);
+
+/// Runs the scene on the bus until its cycles are done, a stop request or a signal.
+pub fn run(args: SimArgs) -> anyhow::Result<SimReport> {
+    let scene = Scene::load(&args.scene, &args.set)?;
+    let mut sim = Simulation::new(&scene)?;
+    for w in sim.warnings() {
+        if !args.quiet {
+            eprintln!("sim-node: warning: {w}");
+        }
+    }
+    let prefix = bus::resolve_prefix(args.prefix.as_deref());
+    let node = SimNode::open(&scene, &sim, &prefix, args.lossless)?;
+    let target_cycles = if args.forever {
+        None
+    } else {
+        Some(args.cycles.unwrap_or(scene.run.relax_cycles + scene.run.measure_cycles))
+    };
+    if !args.quiet {
+        eprintln!(
+            "sim-node: {} particles, dt = {:.3e} s, prefix `{prefix}`, {}, publishing every {} step(s)",
+            sim.particle_count(),
+            sim.time_step(),
+            if args.lossless { "lossless" } else { "never waits for subscribers" },
+            args.stride
+        );
+    }
+    let report = node.run_loop(&mut sim, &args, target_cycles)?;
+    if !args.quiet {
+        eprintln!(
+            "sim-node: {} steps, {} samples, {:.0} steps/s ({:.3e} particle-steps/s), ended by {}",
+            report.steps,
+            report.samples_sent,
+            report.steps_per_second,
+            report.particle_steps_per_second,
+            report.ended_by
+        );
+    }
+    if let Some(path) = &args.report {
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("cannot write the report to {}", path.display()))?;
+    }
+    Ok(report)
+}
+
+/// The simulation's ports on the bus.
+struct SimNode {
+    bus: Bus,
+    publisher: StatesPublisher,
+    server: iceoryx2::port::server::Server<bus::Ipc, ControlRequest, (), ControlReply, ()>,
+    notifier: iceoryx2::port::notifier::Notifier<bus::Ipc>,
+    // Kept alive: a late subscriber gets the scene from this publisher's history.
+    _scene_publisher: iceoryx2::port::publisher::Publisher<bus::Ipc, [u8], ()>,
+    _services: (bus::StatesService, bus::ControlService, bus::WakeService, bus::SceneService),
+    d0: f64,
+    scene_id: u64,
+    sequence: u64,
+}
+
+use msgs::bus::iceoryx2;
+
+impl SimNode {
+    fn open(scene: &Scene, sim: &Simulation, prefix: &str, lossless: bool) -> anyhow::Result<SimNode> {
+        let bus = Bus::new("sim-node", prefix)?;
+        // A simulation that died left its ports behind; take them away before serving.
+        bus.cleanup_dead_nodes();
+        let n = sim.particle_count();
+        let control = bus.control()?;
+        let server = control.server_builder().create().map_err(|e| {
+            let text = format!("{e:?}");
+            if text.contains("ExceedsMaxSupportedServers") {
+                anyhow::anyhow!(
+                    "another simulation already runs on the iceoryx2 prefix `{prefix}`; stop it \
+                     (control-cli stop) or give this run its own prefix (--prefix or {})",
+                    bus::PREFIX_ENV
+                )
+            } else {
+                anyhow::anyhow!(bus.port_err(msgs::bus::names::CONTROL, text))
+            }
+        })?;
+        let states = bus.states(n)?;
+        let publisher = bus.states_publisher(&states, n, lossless)?;
+        let scene_service = bus.scene()?;
+        let bytes = scene.to_bytes();
+        let scene_publisher = scene_service
+            .publisher_builder()
+            .initial_max_slice_len(bytes.len())
+            .allocation_strategy(iceoryx2::prelude::AllocationStrategy::PowerOfTwo)
+            .create()
+            .map_err(|e| bus.port_err(msgs::bus::names::SCENE, e))?;
+        let sample = scene_publisher
+            .loan_slice_uninit(bytes.len())
+            .map_err(|e| bus.port_err(msgs::bus::names::SCENE, e))?;
+        sample
+            .write_from_slice(&bytes)
+            .send()
+            .map_err(|e| bus.port_err(msgs::bus::names::SCENE, e))?;
+        let wake = bus.wake()?;
+        let notifier = wake
+            .notifier_builder()
+            .default_event_id(events::SAMPLES)
+            .create()
+            .map_err(|e| bus.port_err(msgs::bus::names::WAKE, e))?;
+        Ok(SimNode {
+            publisher,
+            server,
+            notifier,
+            _scene_publisher: scene_publisher,
+            _services: (states, control, wake, scene_service),
+            d0: scene.d0(),
+            scene_id: scene.id(),
+            sequence: 0,
+            bus,
+        })
+    }
+
+    /// Loans a sample, writes the state into it and sends it.
+    fn publish(&mut self, sim: &Simulation) -> anyhow::Result<()> {
+        let n = sim.particle_count();
+        let mut sample = self.publisher.loan_slice_uninit(n).map_err(|e| self.bus.port_err(bus::names::STATES, e))?;
+        let mut header = sim.header();
+        header.sequence = self.sequence;
+        *sample.user_header_mut() = header;
+        sim.write_states(sample.payload_mut());
+        // SAFETY: `write_states` wrote all N slots (it asserts the length).
+        let sample = unsafe { sample.assume_init() };
+        sample.send().map_err(|e| self.bus.port_err(bus::names::STATES, e))?;
+        self.sequence += 1;
+        Ok(())
+    }
+
+    fn reply_base(&self, sim: &Simulation, state: RunState) -> ControlReply {
+        let h = sim.header();
+        ControlReply {
+            effective_step: h.step,
+            step: h.step,
+            state: state as u32,
+            frequency: h.frequency,
+            amplitude: h.amplitude,
+            modulation: h.modulation,
+            drive_revision: h.drive_revision,
+            particle_count: h.particle_count,
+            time: h.time,
+            phase: h.phase,
+            d0: self.d0,
+            time_step: h.time_step,
+            scene_id: self.scene_id,
+            samples_sent: self.sequence,
+            ..ControlReply::default()
+        }
+    }
+
+    /// Answers every waiting request; returns the new run state.
+    fn serve(&mut self, sim: &mut Simulation, mut state: RunState, served: &mut u64) -> anyhow::Result<RunState> {
+        loop {
+            let request = match self.server.receive() {
+                Ok(Some(r)) => r,
+                Ok(None) => return Ok(state),
+                Err(e) => bail!(self.bus.port_err(bus::names::CONTROL, e)),
+            };
+            *served += 1;
+            let asked = *request.payload();
+            let outcome: Result<Option<DriveChange>, String> = match Command::from_code(asked.command) {
+                None => Err(format!(
+                    "unknown command code {} (this simulation speaks granular.ControlRequest.v1: codes 1-7)",
+                    asked.command
+                )),
+                Some(Command::Status) => Ok(None),
+                Some(Command::SetFrequency) => sim.set_frequency(asked.value).map(Some).map_err(drive_reason),
+                Some(Command::SetAmplitude) => sim.set_amplitude(asked.value).map(Some).map_err(drive_reason),
+                Some(Command::SetModulation) => sim.set_modulation(asked.value).map(Some).map_err(drive_reason),
+                Some(Command::Pause) => {
+                    if state == RunState::Running {
+                        state = RunState::Paused;
+                    }
+                    Ok(None)
+                }
+                Some(Command::Resume) => {
+                    if state == RunState::Paused {
+                        state = RunState::Running;
+                    }
+                    Ok(None)
+                }
+                Some(Command::Stop) => {
+                    state = RunState::Stopping;
+                    Ok(None)
+                }
+            };
+            let mut reply = self.reply_base(sim, state);
+            reply.command = asked.command;
+            match outcome {
+                Ok(Some(change)) => reply.effective_step = change.effective_step,
+                Ok(None) => {}
+                Err(reason) => {
+                    reply.status = if Command::from_code(asked.command).is_none() {
+                        ReplyStatus::UnknownCommand as u32
+                    } else {
+                        ReplyStatus::Refused as u32
+                    };
+                    reply.set_reason(&reason);
+                }
+            }
+            // A client that gave up waiting is not our failure.
+            let _ = request.send_copy(reply);
+        }
+    }
+
+    fn run_loop(mut self, sim: &mut Simulation, args: &SimArgs, target_cycles: Option<u64>) -> anyhow::Result<SimReport> {
+        let mut state = if args.paused { RunState::Paused } else { RunState::Running };
+        let mut served = 0u64;
+        let mut stepping = Duration::ZERO;
+        let mut steps_run = 0u64;
+        let mut last_housekeeping = Instant::now();
+        let mut unannounced = 0u64;
+        let mut first_cycle: Option<u64> = None;
+        let ended_by;
+        'run: loop {
+            // Paused: only serve and watch for signals.
+            while state == RunState::Paused {
+                state = self.serve(sim, state, &mut served)?;
+                if self.bus.node().wait(Duration::from_millis(1)).is_err() {
+                    ended_by = "signal";
+                    break 'run;
+                }
+            }
+            if state == RunState::Stopping {
+                ended_by = "stop-request";
+                break;
+            }
+            let started = Instant::now();
+            // Step until the next housekeeping round.
+            loop {
+                sim.step()?;
+                steps_run += 1;
+                if sim.steps() % args.stride == 0 {
+                    self.publish(sim)?;
+                    unannounced += 1;
+                }
+                let cycle = sim.plate().cycle();
+                let first = *first_cycle.get_or_insert(cycle);
+                if let Some(c) = target_cycles {
+                    if cycle >= first + c {
+                        stepping += started.elapsed();
+                        ended_by = "cycles";
+                        break 'run;
+                    }
+                }
+                if last_housekeeping.elapsed() >= HOUSEKEEPING_EVERY {
+                    break;
+                }
+            }
+            stepping += started.elapsed();
+            last_housekeeping = Instant::now();
+            if unannounced > 0 {
+                let _ = self.notifier.notify();
+                unannounced = 0;
+            }
+            state = self.serve(sim, state, &mut served)?;
+            if self.bus.termination_requested() {
+                ended_by = "signal";
+                break;
+            }
+        }
+        // Answer whoever asked in the last millisecond, then say the run is over.
+        let _ = self.serve(sim, RunState::Stopping, &mut served);
+        let _ = self.notifier.notify_with_custom_event_id(events::END_OF_RUN);
+        let seconds = stepping.as_secs_f64().max(1e-9);
+        Ok(SimReport {
+            scene_id: self.scene_id,
+            particle_count: sim.particle_count(),
+            steps: sim.steps(),
+            samples_sent: self.sequence,
+            stride: args.stride,
+            lossless: args.lossless,
+            stepping_seconds: stepping.as_secs_f64(),
+            steps_per_second: steps_run as f64 / seconds,
+            particle_steps_per_second: steps_run as f64 * sim.particle_count() as f64 / seconds,
+            control_requests: served,
+            ended_by: ended_by.to_string(),
+        })
+    }
+}
+
+fn drive_reason(e: DriveError) -> String {
+    e.to_string()
+}
