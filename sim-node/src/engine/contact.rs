@@ -1,0 +1,111 @@
+//! The three contact laws of the paper (eqs. 1a-c divided by m_i), pair by pair.
+//!
+//! Every force carries the particle's own mass, so accelerations do not depend on mass and
+//! each pair is computed once and applied as ±a: exactly antisymmetric. The kernel is
+//! generic over the effects a scene enables; a disabled effect is compiled out.
+
+use super::grid::CellGrid;
+use super::particles::Particles;
+
+/// Pair coefficients, SI.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairLaw {
+    /// Y, s⁻².
+    pub stiffness: f64,
+    /// γ, s⁻¹.
+    pub normal_damping: f64,
+    /// γ_s, s⁻¹.
+    pub shear_damping: f64,
+    /// Clip the normal force so it never attracts (not the paper's law; off by default).
+    pub clip_attraction: bool,
+    /// L, m, for the minimum image.
+    pub width: f64,
+}
+
+/// Signature shared by every specialisation, so one can be picked at start-up.
+pub type PairKernel = fn(&PairLaw, &CellGrid, &mut Particles);
+
+/// Overwrites `ax, ay` with the pair accelerations at the current positions and velocities.
+pub fn pair_accelerations<const DAMP: bool, const SHEAR: bool, const POLY: bool, const PERIODIC: bool>(
+    law: &PairLaw,
+    grid: &CellGrid,
+    p: &mut Particles,
+) {
+    let Particles { x, y, vx, vy, ax, ay, radius, radius0, .. } = p;
+    ax.fill(0.0);
+    ay.fill(0.0);
+    let (x, y, vx, vy, radius, r0) = (&x[..], &y[..], &vx[..], &vy[..], &radius[..], *radius0);
+    let half_width = 0.5 * law.width;
+    let mut pair = |i: usize, j: usize| {
+        let mut dx = x[j] - x[i];
+        if PERIODIC {
+            if dx > half_width {
+                dx -= law.width;
+            } else if dx < -half_width {
+                dx += law.width;
+            }
+        }
+        let dy = y[j] - y[i];
+        let reach = if POLY { radius[i] + radius[j] } else { 2.0 * r0 };
+        let r2 = dx * dx + dy * dy;
+        if r2 >= reach * reach {
+            return;
+        }
+        let r = r2.sqrt();
+        // Coincident centres: a defined direction instead of 0/0.
+        let (nx, ny) = if r > 0.0 { (dx / r, dy / r) } else { (0.0, 1.0) };
+        let dvx = vx[i] - vx[j];
+        let dvy = vy[i] - vy[j];
+        // Coefficient of n in a_i: elastic Y δ (δ < 0) minus the dashpot γ (v_ij·n).
+        let mut normal = law.stiffness * (r - reach);
+        if DAMP {
+            normal -= law.normal_damping * (dvx * nx + dvy * ny);
+        }
+        if law.clip_attraction && normal > 0.0 {
+            normal = 0.0;
+        }
+        let mut axi = normal * nx;
+        let mut ayi = normal * ny;
+        if SHEAR {
+            // t = n rotated by +90°.
+            let (tx, ty) = (-ny, nx);
+            let tangential = law.shear_damping * (dvx * tx + dvy * ty);
+            axi -= tangential * tx;
+            ayi -= tangential * ty;
+        }
+        ax[i] += axi;
+        ay[i] += ayi;
+        ax[j] -= axi;
+        ay[j] -= ayi;
+    };
+    let cells = grid.cols * grid.rows;
+    for c in 0..cells {
+        let members = grid.cell(c);
+        for (k, &i) in members.iter().enumerate() {
+            for &j in &members[k + 1..] {
+                pair(i as usize, j as usize);
+            }
+        }
+    }
+    grid.for_each_neighbour_cell(|c, nc| {
+        for &i in grid.cell(c) {
+            for &j in grid.cell(nc) {
+                pair(i as usize, j as usize);
+            }
+        }
+    });
+}
+
+macro_rules! pick_kernel {
+    ($f:ident [$($acc:tt),*] []) => { $f::<$($acc),*> as _ };
+    ($f:ident [$($acc:tt),*] [$b:expr $(, $rest:expr)*]) => {
+        if $b { pick_kernel!($f [$($acc,)* true] [$($rest),*]) }
+        else { pick_kernel!($f [$($acc,)* false] [$($rest),*]) }
+    };
+}
+pub(crate) use pick_kernel;
+
+/// The specialisation for this set of effects.
+pub fn select_pair_kernel(damp: bool, shear: bool, poly: bool, periodic: bool) -> PairKernel {
+    pick_kernel!(pair_accelerations [] [damp, shear, poly, periodic])
+}

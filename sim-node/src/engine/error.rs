@@ -1,0 +1,50 @@
+//! Why a run could not start, or had to stop.
+
+use msgs::ParticleState;
+use thiserror::Error;
+
+#[derive(Debug, Clone, Error, PartialEq)]
+pub enum EngineError {
+    /// The scene's time step is past the integrator's stability bound (MODEL.md §4).
+    #[error(
+        "time step dt = {dt:.3e} s is past the {integrator} stability bound {bound:.3e} s \
+         ({rule}; ω_max = {omega_max:.4e} s⁻¹, c_max = {c_max:.4e} s⁻¹): \
+         set run.steps_per_cycle to at least {min_steps_per_cycle} (now {steps_per_cycle})"
+    )]
+    Unstable {
+        integrator: String,
+        dt: f64,
+        bound: f64,
+        rule: String,
+        omega_max: f64,
+        c_max: f64,
+        steps_per_cycle: u64,
+        min_steps_per_cycle: u64,
+    },
+    /// The initial condition could not be built (e.g. random placement found no room).
+    #[error("cannot build the initial condition: {0}")]
+    Initial(String),
+    /// A NaN or infinity appeared; the simulation has been rolled back to `last_finite`.
+    #[error(
+        "non-finite state at step {step}: particle {particle} became {bad:?}; its last finite \
+         state (step {last_finite_step}) was {last_finite:?}. The simulation was rolled back to \
+         step {last_finite_step}. Usually the step is too coarse for the contacts: raise \
+         run.steps_per_cycle"
+    )]
+    NonFinite {
+        step: u64,
+        particle: usize,
+        bad: ParticleState,
+        last_finite_step: u64,
+        last_finite: ParticleState,
+    },
+}
+
+/// A drive change that was refused; the simulation is unchanged.
+#[derive(Debug, Clone, Error, PartialEq)]
+pub enum DriveError {
+    #[error("{what} = {value} is out of range: allowed {allowed}")]
+    OutOfRange { what: &'static str, value: f64, allowed: String },
+    #[error("{what} = {value} would break the step's stability bound: {reason}")]
+    Unstable { what: &'static str, value: f64, reason: String },
+}

@@ -1,0 +1,438 @@
+//! The engine: the paper's model, stepped in one process, with no knowledge of the bus.
+//!
+//! [`Simulation`] owns the state. At start-up the scene's set of effects picks one
+//! specialised pair kernel and one fused per-particle pass (see [`params::Effects`]); the
+//! step then runs with no branch or memory for effects the scene does not call for.
+
+pub mod boundary;
+pub mod contact;
+pub mod error;
+pub mod grid;
+pub mod integrate;
+pub mod params;
+pub mod particles;
+pub mod plate;
+pub mod stability;
+
+use std::mem::MaybeUninit;
+
+use boundary::BoundaryLaw;
+use contact::{pick_kernel, select_pair_kernel, PairKernel, PairLaw};
+pub use error::{DriveError, EngineError};
+use grid::CellGrid;
+use integrate::{gear_correct, verlet_kick, Gear, GearCorrect, Verlet, VerletKick};
+use msgs::scene::{IntegratorKind, Scene};
+use msgs::{ParticleState, StepHeader};
+pub use params::{Effects, Physics};
+use particles::Particles;
+use plate::Plate;
+pub use stability::StepBound;
+
+/// Knobs that do not change the physics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimOptions {
+    /// Run every effect through the general kernel (to measure what specialisation saves).
+    pub general_kernels: bool,
+    /// Steps between reorderings of the arrays by cell, which keeps neighbours close in memory.
+    pub resort_every: u64,
+    /// Steps between checkpoints used to report the last finite state after a NaN.
+    pub checkpoint_every: u64,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        SimOptions { general_kernels: false, resort_every: 64, checkpoint_every: 1024 }
+    }
+}
+
+/// A drive change that was accepted: the first step whose header carries it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DriveChange {
+    pub effective_step: u64,
+}
+
+/// The per-integrator state and its selected final pass.
+#[derive(Clone)]
+enum Stepper {
+    Verlet(Verlet, VerletKick),
+    Gear(Gear, GearCorrect),
+}
+
+/// Everything that changes from step to step: what a checkpoint holds.
+#[derive(Clone)]
+struct Dynamic {
+    particles: Particles,
+    stepper: Stepper,
+    plate: Plate,
+    step: u64,
+    pair_law: PairLaw,
+    boundary_law: BoundaryLaw,
+}
+
+/// One run of the paper's model.
+pub struct Simulation {
+    scene: Scene,
+    physics: Physics,
+    effects: Effects,
+    options: SimOptions,
+    scene_id: u64,
+    pair_kernel: PairKernel,
+    grid: CellGrid,
+    now: Dynamic,
+    checkpoint: Option<Dynamic>,
+    warnings: Vec<String>,
+    scratch: Vec<f64>,
+}
+
+impl std::fmt::Debug for Simulation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Simulation")
+            .field("scene", &self.scene.scene.name)
+            .field("step", &self.now.step)
+            .field("effects", &self.effects)
+            .finish()
+    }
+}
+
+impl Simulation {
+    /// Builds the initial condition and checks the step; refuses an unstable scene.
+    pub fn new(scene: &Scene) -> Result<Simulation, EngineError> {
+        Simulation::with_options(scene, SimOptions::default())
+    }
+
+    pub fn with_options(scene: &Scene, options: SimOptions) -> Result<Simulation, EngineError> {
+        let physics = Physics::from_scene(scene);
+        let n = scene.particles.count as usize;
+        let bound = StepBound::of(&physics, n, physics.shear_damping);
+        if !bound.admits(physics.dt) && !scene.run.skip_stability_check {
+            return Err(unstable(&bound, scene, physics.dt, scene.plate.frequency_hz));
+        }
+        let mut warnings = Vec::new();
+        warnings.extend(stability::accuracy_warning(&physics));
+        let scene_effects = Effects::of(scene, &physics);
+        let effects = if options.general_kernels { scene_effects.general() } else { scene_effects };
+        let mut particles = particles::initial_particles(scene, effects.polydisperse, effects.periodic)
+            .map_err(EngineError::Initial)?;
+        if effects.polydisperse && particles.radius.is_empty() {
+            particles.radius = vec![particles.radius0; n];
+        }
+        let plate = Plate::new(
+            scene.plate.frequency_hz,
+            scene.amplitude(),
+            scene.plate.modulation,
+            scene.plate.initial_phase_rad,
+        );
+        let pair_law = PairLaw {
+            stiffness: physics.stiffness,
+            normal_damping: physics.normal_damping,
+            shear_damping: physics.shear_damping,
+            clip_attraction: physics.clip_attraction,
+            width: physics.width,
+        };
+        let boundary_law = BoundaryLaw {
+            stiffness: physics.stiffness,
+            normal_damping: physics.normal_damping,
+            plate_shear: if physics.plate_shear { physics.shear_damping } else { 0.0 },
+            wall_shear: if physics.wall_shear { physics.shear_damping } else { 0.0 },
+            gravity: physics.gravity,
+            virtual_radius: physics.d0 / 2.0,
+            width: physics.width,
+            lid: physics.lid.unwrap_or(f64::INFINITY),
+            clip_attraction: physics.clip_attraction,
+        };
+        let e = effects;
+        let pair_kernel = select_pair_kernel(e.normal_damping, e.pair_shear, e.polydisperse, e.periodic);
+        let flags = [!e.periodic, e.wall_shear, e.plate_shear, e.gravity, e.normal_damping, e.lid];
+        let kick: VerletKick = pick_kernel!(verlet_kick [] [flags[0], flags[1], flags[2], flags[3], flags[4], flags[5]]);
+        let mut grid = CellGrid::new(physics.width, physics.d_max, effects.periodic);
+        // a(0): the Verlet pass with h = 0 adds boundaries to the pair accelerations and
+        // leaves velocities as they are.
+        grid.rebuild(&particles.x, &particles.y);
+        pair_kernel(&pair_law, &grid, &mut particles);
+        let mut at_rest = Verlet { vhx: particles.vx.clone(), vhy: particles.vy.clone() };
+        kick(&mut at_rest, &mut particles, &boundary_law, &plate.now(physics.width), 0.0);
+        let stepper = match physics.integrator {
+            IntegratorKind::Verlet => Stepper::Verlet(Verlet::new(n), kick),
+            IntegratorKind::Gear5 => {
+                let correct: GearCorrect =
+                    pick_kernel!(gear_correct [] [flags[0], flags[1], flags[2], flags[3], flags[4], flags[5]]);
+                Stepper::Gear(Gear::start(&particles, physics.dt), correct)
+            }
+        };
+        Ok(Simulation {
+            scene_id: scene.id(),
+            scene: scene.clone(),
+            physics,
+            effects,
+            options,
+            pair_kernel,
+            grid,
+            now: Dynamic { particles, stepper, plate, step: 0, pair_law, boundary_law },
+            checkpoint: None,
+            warnings,
+            scratch: Vec::new(),
+        })
+    }
+
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    pub fn physics(&self) -> &Physics {
+        &self.physics
+    }
+
+    /// The effects the step was specialised for.
+    pub fn effects(&self) -> Effects {
+        self.effects
+    }
+
+    /// Advice that does not stop the run (e.g. a coarsely resolved contact).
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
+    }
+
+    pub fn steps(&self) -> u64 {
+        self.now.step
+    }
+
+    pub fn time_step(&self) -> f64 {
+        self.physics.dt
+    }
+
+    pub fn particle_count(&self) -> usize {
+        self.now.particles.len()
+    }
+
+    /// The plate as it is now (phase, f, A0, B, pending change).
+    pub fn plate(&self) -> &Plate {
+        &self.now.plate
+    }
+
+    /// One step of dt. A NaN or infinity rolls the state back to the last finite step and
+    /// reports it; nothing non-finite is ever visible through [`Simulation::states`].
+    pub fn step(&mut self) -> Result<(), EngineError> {
+        if self.now.step % self.options.checkpoint_every == 0 {
+            match &mut self.checkpoint {
+                Some(c) => c.clone_from(&self.now),
+                None => self.checkpoint = Some(self.now.clone()),
+            }
+        }
+        let checksum = self.advance();
+        if checksum.is_finite() {
+            Ok(())
+        } else {
+            Err(self.roll_back())
+        }
+    }
+
+    /// Runs `n` steps, stopping at the first error.
+    pub fn run(&mut self, n: u64) -> Result<(), EngineError> {
+        for _ in 0..n {
+            self.step()?;
+        }
+        Ok(())
+    }
+
+    /// The step itself; returns a checksum of the new state (finite iff every value is).
+    fn advance(&mut self) -> f64 {
+        let h = self.physics.dt;
+        let width = self.physics.width;
+        let periodic = self.effects.periodic;
+        let d = &mut self.now;
+        match &mut d.stepper {
+            Stepper::Verlet(v, _) => {
+                if periodic {
+                    v.drift::<true>(&mut d.particles, h, width)
+                } else {
+                    v.drift::<false>(&mut d.particles, h, width)
+                }
+            }
+            Stepper::Gear(g, _) => {
+                if periodic {
+                    g.predict::<true>(&mut d.particles, h, width)
+                } else {
+                    g.predict::<false>(&mut d.particles, h, width)
+                }
+            }
+        }
+        // Forces are evaluated at t + h, with the plate phase of t + h.
+        d.plate.advance(h);
+        self.grid.rebuild(&d.particles.x, &d.particles.y);
+        (self.pair_kernel)(&d.pair_law, &self.grid, &mut d.particles);
+        let plate_now = d.plate.now(width);
+        let checksum = match &mut d.stepper {
+            Stepper::Verlet(v, kick) => kick(v, &mut d.particles, &d.boundary_law, &plate_now, h),
+            Stepper::Gear(g, correct) => correct(g, &mut d.particles, &d.boundary_law, &plate_now, h),
+        };
+        d.step += 1;
+        if d.step % self.options.resort_every == 0 && checksum.is_finite() {
+            self.resort();
+        }
+        checksum
+    }
+
+    /// Reorders every per-particle array by cell so that neighbours sit close in memory.
+    fn resort(&mut self) {
+        let perm = self.grid.order.clone();
+        let d = &mut self.now;
+        d.particles.permute(&perm, &mut self.scratch);
+        if let Stepper::Gear(g, _) = &mut d.stepper {
+            for v in [
+                &mut g.r2x, &mut g.r3x, &mut g.r4x, &mut g.r5x, &mut g.r2y, &mut g.r3y, &mut g.r4y, &mut g.r5y,
+            ] {
+                self.scratch.clear();
+                self.scratch.extend(perm.iter().map(|&p| v[p as usize]));
+                v.copy_from_slice(&self.scratch);
+            }
+        }
+    }
+
+    /// Replays from the checkpoint to the last finite step, and says what went wrong.
+    fn roll_back(&mut self) -> EngineError {
+        let bad_step = self.now.step;
+        let (index, bad) = (0..self.now.particles.len())
+            .map(|i| (i, self.state_of(i)))
+            .find(|(_, s)| ![s.x, s.y, s.vx, s.vy].iter().all(|v| v.is_finite()))
+            .unwrap_or((0, self.state_of(0)));
+        let particle = self.now.particles.id[index] as usize;
+        let checkpoint = self.checkpoint.clone().expect("a checkpoint is taken at step 0");
+        self.now = checkpoint;
+        while self.now.step + 1 < bad_step {
+            self.advance();
+        }
+        let last_finite = self.states()[particle];
+        EngineError::NonFinite { step: bad_step, particle, bad, last_finite_step: self.now.step, last_finite }
+    }
+
+    fn state_of(&self, i: usize) -> ParticleState {
+        let p = &self.now.particles;
+        let wraps = if p.wraps.is_empty() { 0.0 } else { p.wraps[i] as f64 };
+        ParticleState {
+            x: p.x[i],
+            y: p.y[i],
+            vx: p.vx[i],
+            vy: p.vy[i],
+            x_unwrapped: p.x[i] + wraps * self.physics.width,
+            diameter: 2.0 * p.radius_of(i),
+        }
+    }
+
+    /// Writes every particle's state in id order (`out.len()` must be N).
+    pub fn write_states(&self, out: &mut [MaybeUninit<ParticleState>]) {
+        assert_eq!(out.len(), self.particle_count(), "write_states needs one slot per particle");
+        for (i, &id) in self.now.particles.id.iter().enumerate() {
+            out[id as usize].write(self.state_of(i));
+        }
+    }
+
+    /// Every particle's state in id order.
+    pub fn states(&self) -> Vec<ParticleState> {
+        let mut out = vec![ParticleState::default(); self.particle_count()];
+        for (i, &id) in self.now.particles.id.iter().enumerate() {
+            out[id as usize] = self.state_of(i);
+        }
+        out
+    }
+
+    /// The header of the current state (sequence 0: the publisher numbers samples).
+    pub fn header(&self) -> StepHeader {
+        let p = &self.now.plate;
+        StepHeader {
+            step: self.now.step,
+            time: self.now.step as f64 * self.physics.dt,
+            phase: p.phase,
+            frequency: p.frequency,
+            amplitude: p.amplitude,
+            modulation: p.modulation,
+            cycle: p.cycle(),
+            sequence: 0,
+            scene_id: self.scene_id,
+            drive_revision: p.revision,
+            particle_count: self.particle_count() as u64,
+            time_step: self.physics.dt,
+        }
+    }
+
+    /// Total kinetic energy Σ ½ m_i v_i², m_i = (d_i/d0)² (mass unit: a d0 disk), m²/s².
+    pub fn kinetic_energy(&self) -> f64 {
+        let p = &self.now.particles;
+        let r0 = self.physics.d0 / 2.0;
+        (0..p.len())
+            .map(|i| {
+                let m = (p.radius_of(i) / r0).powi(2);
+                0.5 * m * (p.vx[i] * p.vx[i] + p.vy[i] * p.vy[i])
+            })
+            .sum()
+    }
+
+    /// Sets f (Hz) from the next step on; the phase carries on, so the plate does not jump.
+    pub fn set_frequency(&mut self, hz: f64) -> Result<DriveChange, DriveError> {
+        if !(hz.is_finite() && hz > 0.0 && hz <= 1e5) {
+            return Err(DriveError::OutOfRange { what: "f", value: hz, allowed: "(0, 100000] Hz".into() });
+        }
+        let shear = self.physics.shear_damping_times_frequency.map(|gf| gf / hz).unwrap_or(self.physics.shear_damping);
+        let bound = StepBound::of(&self.physics, self.particle_count(), shear);
+        if !bound.admits(self.physics.dt) && !self.scene.run.skip_stability_check {
+            return Err(DriveError::Unstable {
+                what: "f",
+                value: hz,
+                reason: format!(
+                    "γ_s = γ_s·f / f = {shear:.4e} s⁻¹ needs dt ≤ {:.3e} s ({}), the run has dt = {:.3e} s; \
+                     restart with more run.steps_per_cycle",
+                    bound.limit, bound.rule, self.physics.dt
+                ),
+            });
+        }
+        self.physics.shear_damping = shear;
+        let d = &mut self.now;
+        d.pair_law.shear_damping = shear;
+        if self.physics.plate_shear {
+            d.boundary_law.plate_shear = shear;
+        }
+        if self.physics.wall_shear {
+            d.boundary_law.wall_shear = shear;
+        }
+        d.plate.frequency = hz;
+        d.plate.revision += 1;
+        Ok(DriveChange { effective_step: d.step + 1 })
+    }
+
+    /// Sets A0 (m); applied at the next zero of sin φ so that the plate position is continuous.
+    pub fn set_amplitude(&mut self, a0: f64) -> Result<DriveChange, DriveError> {
+        let max = 1e3 * self.physics.d0;
+        if !(a0.is_finite() && (0.0..=max).contains(&a0)) {
+            return Err(DriveError::OutOfRange { what: "A0", value: a0, allowed: format!("[0, {max}] m") });
+        }
+        let b = self.now.plate.pending.map(|p| p.1).unwrap_or(self.now.plate.modulation);
+        Ok(self.schedule(a0, b))
+    }
+
+    /// Sets B; applied at the next zero of sin φ, as [`Simulation::set_amplitude`].
+    pub fn set_modulation(&mut self, b: f64) -> Result<DriveChange, DriveError> {
+        if !(b.is_finite() && (0.0..=1.0).contains(&b)) {
+            return Err(DriveError::OutOfRange { what: "B", value: b, allowed: "[0, 1]".into() });
+        }
+        let a = self.now.plate.pending.map(|p| p.0).unwrap_or(self.now.plate.amplitude);
+        Ok(self.schedule(a, b))
+    }
+
+    fn schedule(&mut self, a0: f64, b: f64) -> DriveChange {
+        let plate = &mut self.now.plate;
+        plate.pending = Some((a0, b));
+        DriveChange { effective_step: self.now.step + plate.steps_to_next_zero(self.physics.dt) }
+    }
+}
+
+fn unstable(bound: &StepBound, scene: &Scene, dt: f64, f: f64) -> EngineError {
+    EngineError::Unstable {
+        integrator: bound.integrator.to_string(),
+        dt,
+        bound: bound.limit,
+        rule: bound.rule.to_string(),
+        omega_max: bound.omega_max,
+        c_max: bound.c_max,
+        steps_per_cycle: scene.run.steps_per_cycle,
+        min_steps_per_cycle: (1.0 / (f * bound.limit)).ceil() as u64,
+    }
+}

@@ -1,0 +1,187 @@
+//! Particle state as one array per field, and the paper's two initial conditions.
+
+use msgs::scene::{Placement, Scene, Velocities};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64;
+
+/// Per-particle state, structure of arrays. Arrays an effect does not need stay empty:
+/// `radius` only for polydisperse scenes, `wraps` only for periodic ones.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Particles {
+    pub x: Vec<f64>,
+    pub y: Vec<f64>,
+    /// Velocity at the point where forces are evaluated (predicted within a step, exact
+    /// at the end of it).
+    pub vx: Vec<f64>,
+    pub vy: Vec<f64>,
+    pub ax: Vec<f64>,
+    pub ay: Vec<f64>,
+    /// Radius r_i = d_i/2 (empty when monodisperse: then every radius is `Particles::radius0`).
+    pub radius: Vec<f64>,
+    /// Times each particle crossed the periodic seam (+1 rightwards): x_unwrapped = x + wraps·L.
+    pub wraps: Vec<i32>,
+    /// Identity of the particle stored at each index (arrays are reordered for locality).
+    pub id: Vec<u32>,
+    /// Radius of every particle when monodisperse, m.
+    pub radius0: f64,
+}
+
+impl Particles {
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    #[inline(always)]
+    pub fn radius_of(&self, i: usize) -> f64 {
+        if self.radius.is_empty() {
+            self.radius0
+        } else {
+            self.radius[i]
+        }
+    }
+
+    /// Reorders every per-particle array by `perm` (new index k holds old index perm[k]).
+    pub fn permute(&mut self, perm: &[u32], scratch: &mut Vec<f64>) {
+        fn apply<T: Copy>(v: &mut [T], perm: &[u32], tmp: &mut Vec<T>) {
+            if v.is_empty() {
+                return;
+            }
+            tmp.clear();
+            tmp.extend(perm.iter().map(|&p| v[p as usize]));
+            v.copy_from_slice(tmp);
+        }
+        for v in [&mut self.x, &mut self.y, &mut self.vx, &mut self.vy, &mut self.ax, &mut self.ay, &mut self.radius] {
+            apply(v, perm, scratch);
+        }
+        let mut ti = Vec::with_capacity(perm.len());
+        apply(&mut self.wraps, perm, &mut ti);
+        let mut tu = Vec::with_capacity(perm.len());
+        apply(&mut self.id, perm, &mut tu);
+    }
+}
+
+/// Builds diameters, positions and velocities from the scene's seed: same seed, same bits.
+pub fn initial_particles(scene: &Scene, polydisperse: bool, periodic: bool) -> Result<Particles, String> {
+    let n = scene.particles.count as usize;
+    let d0 = scene.d0();
+    let w = scene.particles.polydispersity;
+    let width = scene.width();
+    let mut rng = Pcg64::seed_from_u64(scene.particles.seed);
+    let diameters: Vec<f64> = (0..n)
+        .map(|_| if w > 0.0 { d0 * (1.0 - w / 2.0 + w * rng.gen::<f64>()) } else { d0 })
+        .collect();
+    let d_max = d0 * (1.0 + w / 2.0);
+    // Resting on the plate's rest line means y - 0 = (d_i + d0)/2; a row of the largest disks.
+    let bottom = (d_max + d0) / 2.0;
+    let (x, y) = match scene.initial.placement {
+        Placement::Regular => regular(n, width, d_max, bottom),
+        Placement::Random => random(n, width, d_max, bottom, &diameters, scene.initial.height_factor, &mut rng)?,
+    };
+    let (vx, vy) = match scene.initial.velocities {
+        Velocities::Zero => (vec![0.0; n], vec![0.0; n]),
+        Velocities::Random => {
+            let s = scene.initial.speed_m_s;
+            let mut g = || gaussian(&mut rng) * s;
+            let v: Vec<(f64, f64)> = (0..n).map(|_| (g(), g())).collect();
+            v.into_iter().unzip()
+        }
+    };
+    Ok(Particles {
+        x,
+        y,
+        vx,
+        vy,
+        ax: vec![0.0; n],
+        ay: vec![0.0; n],
+        radius: if polydisperse { diameters.iter().map(|d| d / 2.0).collect() } else { Vec::new() },
+        wraps: if periodic { vec![0; n] } else { Vec::new() },
+        id: (0..n as u32).collect(),
+        radius0: d0 / 2.0,
+    })
+}
+
+/// Rows of equal spacing d_max, filled bottom-up: no overlaps whatever the diameters.
+fn regular(n: usize, width: f64, d_max: f64, bottom: f64) -> (Vec<f64>, Vec<f64>) {
+    let per_row = ((width / d_max).floor() as usize).max(1);
+    let spacing = width / per_row as f64;
+    (0..n)
+        .map(|k| {
+            let (row, col) = (k / per_row, k % per_row);
+            // Odd rows shift by half a spacing, as a dense packing would.
+            let shift = if row % 2 == 1 { 0.25 * spacing } else { -0.25 * spacing };
+            let x = ((col as f64 + 0.5) * spacing + shift).clamp(d_max / 2.0, width - d_max / 2.0);
+            (x, bottom + row as f64 * d_max)
+        })
+        .unzip()
+}
+
+/// Random sequential addition in a region `height_factor` times the dense-packing height.
+fn random(
+    n: usize,
+    width: f64,
+    d_max: f64,
+    bottom: f64,
+    diameters: &[f64],
+    height_factor: f64,
+    rng: &mut Pcg64,
+) -> Result<(Vec<f64>, Vec<f64>), String> {
+    // Dense (hexagonal) packing of mean-area disks: area per disk (√3/2) d².
+    let mean_d2 = diameters.iter().map(|d| d * d).sum::<f64>() / n as f64;
+    let dense_height = n as f64 * 3f64.sqrt() / 2.0 * mean_d2 / width;
+    let height = (height_factor * dense_height).max(d_max);
+    let cols = ((width / d_max).floor() as usize).max(1);
+    let rows = ((height / d_max).ceil() as usize).max(1) + 1;
+    let mut cells: Vec<Vec<usize>> = vec![Vec::new(); cols * rows];
+    let (mut xs, mut ys) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    for (i, &d) in diameters.iter().enumerate() {
+        let r = d / 2.0;
+        let mut placed = false;
+        for _ in 0..100_000 {
+            let x = r + rng.gen::<f64>() * (width - d).max(0.0);
+            let y = bottom + rng.gen::<f64>() * height;
+            let cx = ((x / width * cols as f64) as usize).min(cols - 1);
+            let cy = (((y - bottom) / d_max) as usize).min(rows - 1);
+            let clear = (cy.saturating_sub(1)..=(cy + 1).min(rows - 1)).all(|ry| {
+                (0..3).all(|k| {
+                    let rx = (cx + cols + k - 1) % cols;
+                    cells[ry * cols + rx].iter().all(|&j| {
+                        let mut dx = (xs[j] - x) as f64;
+                        if dx > width / 2.0 {
+                            dx -= width;
+                        } else if dx < -width / 2.0 {
+                            dx += width;
+                        }
+                        let dy = ys[j] - y;
+                        dx * dx + dy * dy >= ((diameters[j] + d) / 2.0).powi(2)
+                    })
+                })
+            });
+            if clear {
+                cells[cy * cols + cx].push(i);
+                xs.push(x);
+                ys.push(y);
+                placed = true;
+                break;
+            }
+        }
+        if !placed {
+            return Err(format!(
+                "random placement found no room for particle {i} of {n} in a region {:.1} d0 high; \
+                 raise initial.height_factor or use initial.placement = \"regular\"",
+                height / (d_max)
+            ));
+        }
+    }
+    Ok((xs, ys))
+}
+
+/// A standard normal deviate (Box–Muller): avoids a dependency for one distribution.
+fn gaussian(rng: &mut Pcg64) -> f64 {
+    let u1: f64 = 1.0 - rng.gen::<f64>();
+    let u2: f64 = rng.gen();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}

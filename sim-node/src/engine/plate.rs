@@ -1,0 +1,126 @@
+//! The vibrating bottom: z0(x, t) = A(x) sin φ(t), A(x) = A0 [1 - B cos(2πx/L)].
+//!
+//! φ is accumulated (φ += 2πf dt every step) rather than recomputed as 2πft, so that a new f
+//! continues from the current phase and the plate never jumps. A new A0 or B waits for the
+//! next zero of sin φ, where z0 = 0 for any amplitude: the plate position stays continuous
+//! (its velocity changes there, by design).
+
+use std::f64::consts::{PI, TAU};
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plate {
+    /// φ, accumulated, rad.
+    pub phase: f64,
+    /// f, Hz.
+    pub frequency: f64,
+    /// A0, m.
+    pub amplitude: f64,
+    /// B.
+    pub modulation: f64,
+    /// A0 and B waiting for the next zero of sin φ.
+    pub pending: Option<(f64, f64)>,
+    /// Incremented by every change that took effect.
+    pub revision: u64,
+}
+
+/// What the per-particle kernel needs of the plate at one instant; computed once per step.
+#[derive(Debug, Clone, Copy)]
+pub struct PlateNow {
+    pub sin_phase: f64,
+    /// 2πf cos φ: the plate velocity is A(x) times this.
+    pub omega_cos_phase: f64,
+    pub amplitude: f64,
+    pub modulation: f64,
+    /// 2π / L.
+    pub wave_number: f64,
+    /// Highest point the plate can reach now, m: particles above it plus a contact
+    /// distance skip the cosine.
+    pub max_height: f64,
+}
+
+impl Plate {
+    pub fn new(frequency: f64, amplitude: f64, modulation: f64, phase: f64) -> Plate {
+        Plate { phase, frequency, amplitude, modulation, pending: None, revision: 0 }
+    }
+
+    /// Advances φ by one step of `dt` and applies a pending amplitude at a zero of sin φ.
+    #[inline]
+    pub fn advance(&mut self, dt: f64) {
+        let before = self.phase;
+        self.phase += TAU * self.frequency * dt;
+        if let Some((a, b)) = self.pending {
+            if (self.phase / PI).floor() > (before / PI).floor() {
+                self.amplitude = a;
+                self.modulation = b;
+                self.pending = None;
+                self.revision += 1;
+            }
+        }
+    }
+
+    /// Steps from now until a pending change would apply at the current frequency: the
+    /// same float accumulation as [`Plate::advance`], so the answer is exact.
+    pub fn steps_to_next_zero(&self, dt: f64) -> u64 {
+        let start = (self.phase / PI).floor();
+        let mut phase = self.phase;
+        let mut k = 0u64;
+        loop {
+            phase += TAU * self.frequency * dt;
+            k += 1;
+            if (phase / PI).floor() > start {
+                return k;
+            }
+        }
+    }
+
+    pub fn now(&self, width: f64) -> PlateNow {
+        let (s, c) = self.phase.sin_cos();
+        PlateNow {
+            sin_phase: s,
+            omega_cos_phase: TAU * self.frequency * c,
+            amplitude: self.amplitude,
+            modulation: self.modulation,
+            wave_number: TAU / width,
+            max_height: (self.amplitude * (1.0 + self.modulation) * s).max(0.0),
+        }
+    }
+
+    /// Completed cycles ⌊φ / 2π⌋ (0 before the first full cycle).
+    pub fn cycle(&self) -> u64 {
+        (self.phase / TAU).floor().max(0.0) as u64
+    }
+}
+
+impl PlateNow {
+    /// A(x) at `x`.
+    #[inline(always)]
+    pub fn local_amplitude(&self, x: f64) -> f64 {
+        if self.modulation == 0.0 {
+            self.amplitude
+        } else {
+            self.amplitude * (1.0 - self.modulation * (self.wave_number * x).cos())
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pending_amplitude_applies_at_zero_of_sine() {
+        let mut p = Plate::new(50.0, 1e-3, 0.0, 0.3);
+        p.pending = Some((2e-3, 0.5));
+        let dt = 1e-5;
+        let k = p.steps_to_next_zero(dt);
+        for _ in 0..k - 1 {
+            p.advance(dt);
+            assert!(p.pending.is_some());
+        }
+        p.advance(dt);
+        assert!(p.pending.is_none());
+        assert_eq!((p.amplitude, p.modulation, p.revision), (2e-3, 0.5, 1));
+        // The plate height is continuous: at the switch sin φ ≈ 0 within one step.
+        assert!(p.phase.sin().abs() < TAU * 50.0 * dt);
+    }
+}
