@@ -101,6 +101,29 @@ impl Simulation {
     }
 
     pub fn with_options(scene: &Scene, options: SimOptions) -> Result<Simulation, EngineError> {
+        Simulation::build(scene, options, None)
+    }
+
+    /// Starts from given states (id order) instead of the scene's initial condition: for
+    /// tests of single contacts and for restarting from a recorded state. `diameter`, `x`,
+    /// `y`, `vx`, `vy` are used (unequal diameters switch on per-particle radii); `x_unwrapped` sets the seam crossings of periodic scenes.
+    pub fn with_particles(scene: &Scene, options: SimOptions, states: &[ParticleState]) -> Result<Simulation, EngineError> {
+        if states.len() as u64 != scene.particles.count {
+            return Err(EngineError::Initial(format!(
+                "{} states given for particles.count = {}",
+                states.len(),
+                scene.particles.count
+            )));
+        }
+        if let Some((i, _)) = states.iter().enumerate().find(|(_, s)| {
+            ![s.x, s.y, s.vx, s.vy, s.diameter, s.x_unwrapped].iter().all(|v| v.is_finite()) || s.diameter <= 0.0
+        }) {
+            return Err(EngineError::Initial(format!("state of particle {i} is not finite or has diameter ≤ 0")));
+        }
+        Simulation::build(scene, options, Some(states))
+    }
+
+    fn build(scene: &Scene, options: SimOptions, given: Option<&[ParticleState]>) -> Result<Simulation, EngineError> {
         let physics = Physics::from_scene(scene);
         let n = scene.particles.count as usize;
         let bound = StepBound::of(&physics, n, physics.shear_damping);
@@ -110,11 +133,29 @@ impl Simulation {
         let mut warnings = Vec::new();
         warnings.extend(stability::accuracy_warning(&physics));
         let scene_effects = Effects::of(scene, &physics);
-        let effects = if options.general_kernels { scene_effects.general() } else { scene_effects };
+        let mut effects = if options.general_kernels { scene_effects.general() } else { scene_effects };
+        // Given states with unequal diameters need per-particle radii whatever w says.
+        if given.is_some_and(|g| g.iter().any(|s| s.diameter != physics.d0)) {
+            effects.polydisperse = true;
+        }
         let mut particles = particles::initial_particles(scene, effects.polydisperse, effects.periodic)
             .map_err(EngineError::Initial)?;
         if effects.polydisperse && particles.radius.is_empty() {
             particles.radius = vec![particles.radius0; n];
+        }
+        if let Some(states) = given {
+            for (i, s) in states.iter().enumerate() {
+                particles.x[i] = s.x;
+                particles.y[i] = s.y;
+                particles.vx[i] = s.vx;
+                particles.vy[i] = s.vy;
+                if effects.polydisperse {
+                    particles.radius[i] = s.diameter / 2.0;
+                }
+                if effects.periodic {
+                    particles.wraps[i] = ((s.x_unwrapped - s.x) / physics.width).round() as i32;
+                }
+            }
         }
         let plate = Plate::new(
             scene.plate.frequency_hz,
