@@ -124,7 +124,11 @@ impl Simulation {
     }
 
     fn build(scene: &Scene, options: SimOptions, given: Option<&[ParticleState]>) -> Result<Simulation, EngineError> {
-        let physics = Physics::from_scene(scene);
+        let mut physics = Physics::from_scene(scene);
+        if let Some(g) = given {
+            // The cell size must cover the largest given disk.
+            physics.d_max = g.iter().map(|s| s.diameter).fold(physics.d_max, f64::max);
+        }
         let n = scene.particles.count as usize;
         let bound = StepBound::of(&physics, n, physics.shear_damping);
         if !bound.admits(physics.dt) && !scene.run.skip_stability_check {
