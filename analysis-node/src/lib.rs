@@ -16,6 +16,7 @@ pub mod csv;
 pub mod cycles;
 pub mod displacement;
 pub mod field;
+pub mod node;
 pub mod plot;
 pub mod regions;
 pub mod stats;

@@ -47,6 +47,10 @@ pub struct SimArgs {
     /// Start paused; a resume request starts stepping.
     #[arg(long)]
     pub paused: bool,
+    /// Before the first step, wait until this many subscribers are attached to the states
+    /// (so that a launched analysis sees the run from its first step).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub wait_for_subscribers: usize,
     /// iceoryx2 prefix of the run (default: $GRANULAR_IOX2_PREFIX, else `granular_`).
     #[arg(long)]
     pub prefix: Option<String>,
@@ -298,6 +302,15 @@ impl SimNode {
         let mut unannounced = 0u64;
         let mut first_cycle: Option<u64> = None;
         let ended_by;
+        {
+            use iceoryx2::prelude::PortFactory;
+            while self._services.0.dynamic_config().number_of_subscribers() < args.wait_for_subscribers {
+                state = self.serve(sim, state, &mut served)?;
+                if state == RunState::Stopping || self.bus.node().wait(Duration::from_millis(1)).is_err() {
+                    return Ok(self.report(sim, args, Duration::ZERO, 0, served, "stop-request"));
+                }
+            }
+        }
         'run: loop {
             // Paused: only serve and watch for signals.
             while state == RunState::Paused {
@@ -314,7 +327,10 @@ impl SimNode {
             let started = Instant::now();
             // Step until the next housekeeping round.
             loop {
-                sim.step()?;
+                if let Err(e) = sim.step() {
+                    let _ = self.notifier.notify_with_custom_event_id(events::END_OF_RUN);
+                    return Err(e.into());
+                }
                 steps_run += 1;
                 if sim.steps() % args.stride == 0 {
                     self.publish(sim)?;
@@ -348,8 +364,20 @@ impl SimNode {
         // Answer whoever asked in the last millisecond, then say the run is over.
         let _ = self.serve(sim, RunState::Stopping, &mut served);
         let _ = self.notifier.notify_with_custom_event_id(events::END_OF_RUN);
+        Ok(self.report(sim, args, stepping, steps_run, served, ended_by))
+    }
+
+    fn report(
+        &self,
+        sim: &Simulation,
+        args: &SimArgs,
+        stepping: Duration,
+        steps_run: u64,
+        served: u64,
+        ended_by: &str,
+    ) -> SimReport {
         let seconds = stepping.as_secs_f64().max(1e-9);
-        Ok(SimReport {
+        SimReport {
             scene_id: self.scene_id,
             particle_count: sim.particle_count(),
             steps: sim.steps(),
@@ -361,7 +389,7 @@ impl SimNode {
             particle_steps_per_second: steps_run as f64 * sim.particle_count() as f64 / seconds,
             control_requests: served,
             ended_by: ended_by.to_string(),
-        })
+        }
     }
 }
 

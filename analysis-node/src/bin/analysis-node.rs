@@ -1,0 +1,8 @@
+//! `analysis-node --out DIR [--once]`: see `analysis_node::node`.
+
+fn main() {
+    if let Err(e) = analysis_node::node::main_from_env() {
+        eprintln!("Error: {e:#}");
+        std::process::exit(1);
+    }
+}
