@@ -131,7 +131,9 @@ pub struct Gravity {
 
 impl Default for Gravity {
     fn default() -> Self {
-        Gravity { g_m_s2: PAPER_GRAVITY }
+        Gravity {
+            g_m_s2: PAPER_GRAVITY,
+        }
     }
 }
 
@@ -262,20 +264,32 @@ impl ContactRates {
     pub fn pair(&self) -> CollisionForm {
         let disc = 2.0 * self.stiffness - self.normal_damping.powi(2);
         if disc <= 0.0 {
-            return CollisionForm { restitution: 0.0, contact_time_s: f64::INFINITY };
+            return CollisionForm {
+                restitution: 0.0,
+                contact_time_s: f64::INFINITY,
+            };
         }
         let tc = std::f64::consts::PI / disc.sqrt();
-        CollisionForm { restitution: (-self.normal_damping * tc).exp(), contact_time_s: tc }
+        CollisionForm {
+            restitution: (-self.normal_damping * tc).exp(),
+            contact_time_s: tc,
+        }
     }
 
     /// Plate or wall: ω0² = Y, damping γ, t_c = π / sqrt(Y - γ²/4), e = exp(-γ t_c / 2).
     pub fn wall(&self) -> CollisionForm {
         let disc = self.stiffness - self.normal_damping.powi(2) / 4.0;
         if disc <= 0.0 {
-            return CollisionForm { restitution: 0.0, contact_time_s: f64::INFINITY };
+            return CollisionForm {
+                restitution: 0.0,
+                contact_time_s: f64::INFINITY,
+            };
         }
         let tc = std::f64::consts::PI / disc.sqrt();
-        CollisionForm { restitution: (-self.normal_damping * tc / 2.0).exp(), contact_time_s: tc }
+        CollisionForm {
+            restitution: (-self.normal_damping * tc / 2.0).exp(),
+            contact_time_s: tc,
+        }
     }
 
     /// Inverse of [`ContactRates::pair`]: γ = -ln e / t_c, Y = ((π/t_c)² + γ²) / 2.
@@ -346,21 +360,39 @@ impl Scene {
             value,
             allowed,
         };
-        let mut table: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| err("", String::new(), format!("not valid TOML: {}", e.message())))?;
+        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+            err(
+                "",
+                String::new(),
+                format!("not valid TOML: {}", e.message()),
+            )
+        })?;
         for o in overrides {
             apply_override(&mut table, o).map_err(|m| SceneError {
                 file: format!("{file} (--set {o})"),
                 key: o.split('=').next().unwrap_or("").trim().to_string(),
-                value: o.split_once('=').map(|x| x.1.to_string()).unwrap_or_default(),
+                value: o
+                    .split_once('=')
+                    .map(|x| x.1.to_string())
+                    .unwrap_or_default(),
                 allowed: m,
             })?;
         }
-        let scene: Scene = toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| {
-            err("", String::new(), format!("{} (see scenes/README.md for every key)", e.message().trim()))
-        })?;
-        scene.validate().map_err(|(key, value, allowed)| err(&key, value, allowed))?;
+        let scene: Scene = toml::Value::Table(table)
+            .try_into()
+            .map_err(|e: toml::de::Error| {
+                err(
+                    "",
+                    String::new(),
+                    format!(
+                        "{} (see scenes/README.md for every key)",
+                        e.message().trim()
+                    ),
+                )
+            })?;
+        scene
+            .validate()
+            .map_err(|(key, value, allowed)| err(&key, value, allowed))?;
         Ok(scene)
     }
 
@@ -383,7 +415,10 @@ impl Scene {
     pub fn contact_rates(&self) -> ContactRates {
         let c = &self.contact;
         if let (Some(y), Some(g)) = (c.stiffness_per_s2, c.normal_damping_per_s) {
-            ContactRates { stiffness: y, normal_damping: g }
+            ContactRates {
+                stiffness: y,
+                normal_damping: g,
+            }
         } else if let (Some(e), Some(t)) = (c.pair_restitution, c.pair_contact_time_ms) {
             ContactRates::from_pair(e, t * 1e-3)
         } else if let (Some(e), Some(t)) = (c.wall_restitution, c.wall_contact_time_ms) {
@@ -395,7 +430,10 @@ impl Scene {
 
     /// γ_s at drive frequency `f` (Hz).
     pub fn shear_damping_at(&self, f: f64) -> f64 {
-        match (self.contact.shear_damping_per_s, self.contact.shear_damping_times_frequency) {
+        match (
+            self.contact.shear_damping_per_s,
+            self.contact.shear_damping_times_frequency,
+        ) {
             (Some(g), _) => g,
             (None, Some(gf)) => gf / f,
             (None, None) => 0.0,
@@ -409,13 +447,16 @@ impl Scene {
 
     /// Drive strength Γ = A0 (2πf)² / g (∞ without gravity).
     pub fn drive_strength(&self) -> f64 {
-        self.amplitude() * (std::f64::consts::TAU * self.plate.frequency_hz).powi(2) / self.gravity.g_m_s2
+        self.amplitude() * (std::f64::consts::TAU * self.plate.frequency_hz).powi(2)
+            / self.gravity.g_m_s2
     }
 
     /// A stable identity of the scene: FNV-1a of its bincode encoding.
     pub fn id(&self) -> u64 {
         let bytes = self.to_bytes();
-        bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ *b as u64).wrapping_mul(0x100_0000_01b3))
+        bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ *b as u64).wrapping_mul(0x100_0000_01b3)
+        })
     }
 
     /// bincode encoding, as published on the scene service.
@@ -436,10 +477,22 @@ impl Scene {
 
     /// Range checks; returns (key, value, allowed range and fix).
     fn validate(&self) -> Result<(), (String, String, String)> {
-        fn bad(key: &str, v: impl fmt::Display, allowed: &str) -> Result<(), (String, String, String)> {
+        fn bad(
+            key: &str,
+            v: impl fmt::Display,
+            allowed: &str,
+        ) -> Result<(), (String, String, String)> {
             Err((key.to_string(), v.to_string(), allowed.to_string()))
         }
-        fn range(key: &str, v: f64, lo: f64, hi: f64, lo_open: bool, hi_open: bool, unit: &str) -> Result<(), (String, String, String)> {
+        fn range(
+            key: &str,
+            v: f64,
+            lo: f64,
+            hi: f64,
+            lo_open: bool,
+            hi_open: bool,
+            unit: &str,
+        ) -> Result<(), (String, String, String)> {
             let ok_lo = if lo_open { v > lo } else { v >= lo };
             let ok_hi = if hi_open { v < hi } else { v <= hi };
             if v.is_finite() && ok_lo && ok_hi {
@@ -454,10 +507,34 @@ impl Scene {
         if p.count == 0 || p.count > 10_000_000 {
             bad("particles.count", p.count, "allowed range is [1, 10000000]")?;
         }
-        range("particles.diameter_mm", p.diameter_mm, 0.0, 1000.0, true, false, " mm")?;
-        range("particles.polydispersity", p.polydispersity, 0.0, 2.0, false, true, " (w; diameters span d0(1 ± w/2))")?;
+        range(
+            "particles.diameter_mm",
+            p.diameter_mm,
+            0.0,
+            1000.0,
+            true,
+            false,
+            " mm",
+        )?;
+        range(
+            "particles.polydispersity",
+            p.polydispersity,
+            0.0,
+            2.0,
+            false,
+            true,
+            " (w; diameters span d0(1 ± w/2))",
+        )?;
         let c = &self.container;
-        range("container.width_d0", c.width_d0, 0.0, 1e7, true, false, " d0")?;
+        range(
+            "container.width_d0",
+            c.width_d0,
+            0.0,
+            1e7,
+            true,
+            false,
+            " d0",
+        )?;
         let d_max = 1.0 + p.polydispersity / 2.0;
         let min_width = match c.sides {
             Sides::Periodic => 2.0 * d_max,
@@ -473,7 +550,9 @@ impl Scene {
         if let Some(h) = c.lid_height_d0 {
             range("container.lid_height_d0", h, 0.0, 1e7, true, false, " d0")?;
             // Dense random packing in 2D fills about 0.82 of the area.
-            let area_needed = p.count as f64 * std::f64::consts::FRAC_PI_4 * (1.0 + p.polydispersity.powi(2) / 12.0);
+            let area_needed = p.count as f64
+                * std::f64::consts::FRAC_PI_4
+                * (1.0 + p.polydispersity.powi(2) / 12.0);
             if area_needed > 0.82 * c.width_d0 * h {
                 bad(
                     "particles.count",
@@ -488,19 +567,67 @@ impl Scene {
             }
         }
         let pl = &self.plate;
-        range("plate.frequency_hz", pl.frequency_hz, 0.0, 1e5, true, false, " Hz")?;
-        range("plate.amplitude_d0", pl.amplitude_d0, 0.0, 1e3, false, false, " d0")?;
-        range("plate.modulation", pl.modulation, 0.0, 1.0, false, false, " (B)")?;
-        range("plate.initial_phase_rad", pl.initial_phase_rad, -1e6, 1e6, false, false, " rad")?;
+        range(
+            "plate.frequency_hz",
+            pl.frequency_hz,
+            0.0,
+            1e5,
+            true,
+            false,
+            " Hz",
+        )?;
+        range(
+            "plate.amplitude_d0",
+            pl.amplitude_d0,
+            0.0,
+            1e3,
+            false,
+            false,
+            " d0",
+        )?;
+        range(
+            "plate.modulation",
+            pl.modulation,
+            0.0,
+            1.0,
+            false,
+            false,
+            " (B)",
+        )?;
+        range(
+            "plate.initial_phase_rad",
+            pl.initial_phase_rad,
+            -1e6,
+            1e6,
+            false,
+            false,
+            " rad",
+        )?;
         let ct = &self.contact;
         let forms = [
-            (ct.stiffness_per_s2.is_some(), ct.normal_damping_per_s.is_some(), "stiffness_per_s2 + normal_damping_per_s"),
-            (ct.pair_restitution.is_some(), ct.pair_contact_time_ms.is_some(), "pair_restitution + pair_contact_time_ms"),
-            (ct.wall_restitution.is_some(), ct.wall_contact_time_ms.is_some(), "wall_restitution + wall_contact_time_ms"),
+            (
+                ct.stiffness_per_s2.is_some(),
+                ct.normal_damping_per_s.is_some(),
+                "stiffness_per_s2 + normal_damping_per_s",
+            ),
+            (
+                ct.pair_restitution.is_some(),
+                ct.pair_contact_time_ms.is_some(),
+                "pair_restitution + pair_contact_time_ms",
+            ),
+            (
+                ct.wall_restitution.is_some(),
+                ct.wall_contact_time_ms.is_some(),
+                "wall_restitution + wall_contact_time_ms",
+            ),
         ];
         let complete = forms.iter().filter(|f| f.0 && f.1).count();
         if let Some(half) = forms.iter().find(|f| f.0 != f.1) {
-            bad("contact", half.2, &format!("give both keys of the form `{}`", half.2))?;
+            bad(
+                "contact",
+                half.2,
+                &format!("give both keys of the form `{}`", half.2),
+            )?;
         }
         if complete != 1 {
             bad(
@@ -510,18 +637,50 @@ impl Scene {
             )?;
         }
         if let Some(y) = ct.stiffness_per_s2 {
-            range("contact.stiffness_per_s2", y, 0.0, 1e15, true, false, " s⁻²")?;
+            range(
+                "contact.stiffness_per_s2",
+                y,
+                0.0,
+                1e15,
+                true,
+                false,
+                " s⁻²",
+            )?;
         }
         if let Some(g) = ct.normal_damping_per_s {
-            range("contact.normal_damping_per_s", g, 0.0, 1e12, false, false, " s⁻¹")?;
+            range(
+                "contact.normal_damping_per_s",
+                g,
+                0.0,
+                1e12,
+                false,
+                false,
+                " s⁻¹",
+            )?;
         }
         for (key, e, t) in [
             ("pair", ct.pair_restitution, ct.pair_contact_time_ms),
             ("wall", ct.wall_restitution, ct.wall_contact_time_ms),
         ] {
             if let (Some(e), Some(t)) = (e, t) {
-                range(&format!("contact.{key}_restitution"), e, 0.0, 1.0, true, false, " (e; 1 is elastic)")?;
-                range(&format!("contact.{key}_contact_time_ms"), t, 0.0, 1e6, true, false, " ms")?;
+                range(
+                    &format!("contact.{key}_restitution"),
+                    e,
+                    0.0,
+                    1.0,
+                    true,
+                    false,
+                    " (e; 1 is elastic)",
+                )?;
+                range(
+                    &format!("contact.{key}_contact_time_ms"),
+                    t,
+                    0.0,
+                    1e6,
+                    true,
+                    false,
+                    " ms",
+                )?;
             }
         }
         match (ct.shear_damping_per_s, ct.shear_damping_times_frequency) {
@@ -530,23 +689,75 @@ impl Scene {
                 "set",
                 "give either shear_damping_per_s or shear_damping_times_frequency, not both",
             )?,
-            (Some(g), None) => range("contact.shear_damping_per_s", g, 0.0, 1e12, false, false, " s⁻¹")?,
-            (None, Some(g)) => range("contact.shear_damping_times_frequency", g, 0.0, 1e15, false, false, " (γ_s·f)")?,
+            (Some(g), None) => range(
+                "contact.shear_damping_per_s",
+                g,
+                0.0,
+                1e12,
+                false,
+                false,
+                " s⁻¹",
+            )?,
+            (None, Some(g)) => range(
+                "contact.shear_damping_times_frequency",
+                g,
+                0.0,
+                1e15,
+                false,
+                false,
+                " (γ_s·f)",
+            )?,
             (None, None) => {}
         }
-        range("gravity.g_m_s2", self.gravity.g_m_s2, 0.0, 1e6, false, false, " m/s² (0 switches gravity off)")?;
+        range(
+            "gravity.g_m_s2",
+            self.gravity.g_m_s2,
+            0.0,
+            1e6,
+            false,
+            false,
+            " m/s² (0 switches gravity off)",
+        )?;
         let i = &self.initial;
-        range("initial.speed_m_s", i.speed_m_s, 0.0, 1e3, false, false, " m/s")?;
-        range("initial.height_factor", i.height_factor, 1.0, 1e4, false, false, "")?;
+        range(
+            "initial.speed_m_s",
+            i.speed_m_s,
+            0.0,
+            1e3,
+            false,
+            false,
+            " m/s",
+        )?;
+        range(
+            "initial.height_factor",
+            i.height_factor,
+            1.0,
+            1e4,
+            false,
+            false,
+            "",
+        )?;
         let r = &self.run;
         if r.steps_per_cycle < 4 || r.steps_per_cycle > 100_000_000 {
-            bad("run.steps_per_cycle", r.steps_per_cycle, "allowed range is [4, 100000000]")?;
+            bad(
+                "run.steps_per_cycle",
+                r.steps_per_cycle,
+                "allowed range is [4, 100000000]",
+            )?;
         }
         if r.relax_cycles > 1_000_000 {
-            bad("run.relax_cycles", r.relax_cycles, "allowed range is [0, 1000000]")?;
+            bad(
+                "run.relax_cycles",
+                r.relax_cycles,
+                "allowed range is [0, 1000000]",
+            )?;
         }
         if r.measure_cycles > 1_000_000 {
-            bad("run.measure_cycles", r.measure_cycles, "allowed range is [0, 1000000]")?;
+            bad(
+                "run.measure_cycles",
+                r.measure_cycles,
+                "allowed range is [0, 1000000]",
+            )?;
         }
         Ok(())
     }
@@ -555,9 +766,9 @@ impl Scene {
 /// Applies `section.key=value`; the value is read as TOML (number, bool, string) or, failing
 /// that, as a bare string (`run.integrator=verlet`).
 fn apply_override(table: &mut toml::Table, spec: &str) -> Result<(), String> {
-    let (key, value) = spec
-        .split_once('=')
-        .ok_or_else(|| "an override is `section.key=value`, e.g. --set plate.frequency_hz=60".to_string())?;
+    let (key, value) = spec.split_once('=').ok_or_else(|| {
+        "an override is `section.key=value`, e.g. --set plate.frequency_hz=60".to_string()
+    })?;
     let key = key.trim();
     let value = value.trim();
     let parsed: toml::Value = format!("v = {value}")
@@ -605,7 +816,15 @@ mod tests {
 
     #[test]
     fn parses_and_overrides() {
-        let s = Scene::parse(FIG1, "fig1", &["plate.frequency_hz=60".into(), "run.integrator=verlet".into()]).unwrap();
+        let s = Scene::parse(
+            FIG1,
+            "fig1",
+            &[
+                "plate.frequency_hz=60".into(),
+                "run.integrator=verlet".into(),
+            ],
+        )
+        .unwrap();
         assert_eq!(s.plate.frequency_hz, 60.0);
         assert_eq!(s.run.integrator, IntegratorKind::Verlet);
         assert!((s.shear_damping_at(50.0) - 40.0).abs() < 1e-12);
@@ -633,19 +852,31 @@ mod tests {
     #[test]
     fn restitution_form_round_trips() {
         // Reading C of MODEL.md §3: Y = 5e6, γ = 500 gives e = 0.605, t_c = 1.01 ms.
-        let r = ContactRates { stiffness: 5e6, normal_damping: 500.0 };
+        let r = ContactRates {
+            stiffness: 5e6,
+            normal_damping: 500.0,
+        };
         let p = r.pair();
         assert!((p.restitution - 0.605).abs() < 1e-3, "{p:?}");
         assert!((p.contact_time_s - 1.01e-3).abs() < 1e-5, "{p:?}");
         let w = r.wall();
-        assert!((w.restitution - 0.702).abs() < 1e-3 && (w.contact_time_s - 1.41e-3).abs() < 1e-5, "{w:?}");
+        assert!(
+            (w.restitution - 0.702).abs() < 1e-3 && (w.contact_time_s - 1.41e-3).abs() < 1e-5,
+            "{w:?}"
+        );
         let back = ContactRates::from_pair(p.restitution, p.contact_time_s);
         assert!((back.stiffness - 5e6).abs() < 1e-6 && (back.normal_damping - 500.0).abs() < 1e-9);
         let back = ContactRates::from_wall(w.restitution, w.contact_time_s);
         assert!((back.stiffness - 5e6).abs() < 1e-6 && (back.normal_damping - 500.0).abs() < 1e-9);
         // Reading A: Y = 5e7, γ = 5000 gives e = 0.163 (pair) and 0.305 (wall).
-        let a = ContactRates { stiffness: 5e7, normal_damping: 5000.0 };
-        assert!((a.pair().restitution - 0.163).abs() < 1e-3 && (a.wall().restitution - 0.305).abs() < 1e-3);
+        let a = ContactRates {
+            stiffness: 5e7,
+            normal_damping: 5000.0,
+        };
+        assert!(
+            (a.pair().restitution - 0.163).abs() < 1e-3
+                && (a.wall().restitution - 0.305).abs() < 1e-3
+        );
     }
 
     #[test]

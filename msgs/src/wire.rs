@@ -57,7 +57,8 @@ pub struct StepHeader {
 impl StepHeader {
     /// Plate height z0(x) = A(x) sin φ with A(x) = A0 [1 - B cos(2πx/L)], in m.
     pub fn plate_height(&self, x: f64, width: f64) -> f64 {
-        let a = self.amplitude * (1.0 - self.modulation * (std::f64::consts::TAU * x / width).cos());
+        let a =
+            self.amplitude * (1.0 - self.modulation * (std::f64::consts::TAU * x / width).cos());
         a * self.phase.sin()
     }
 }

@@ -38,10 +38,23 @@ pub trait BoundaryEffects {
 
 /// One combination of [`BoundaryEffects`].
 #[derive(Debug, Clone, Copy)]
-pub struct Fx<const W: bool, const WS: bool, const PS: bool, const G: bool, const D: bool, const L: bool>;
+pub struct Fx<
+    const W: bool,
+    const WS: bool,
+    const PS: bool,
+    const G: bool,
+    const D: bool,
+    const L: bool,
+>;
 
-impl<const W: bool, const WS: bool, const PS: bool, const G: bool, const D: bool, const L: bool> BoundaryEffects
-    for Fx<W, WS, PS, G, D, L>
+impl<
+        const W: bool,
+        const WS: bool,
+        const PS: bool,
+        const G: bool,
+        const D: bool,
+        const L: bool,
+    > BoundaryEffects for Fx<W, WS, PS, G, D, L>
 {
     const WALLS: bool = W;
     const WALL_SHEAR: bool = WS;

@@ -26,12 +26,27 @@ pub struct PairLaw {
 pub type PairKernel = fn(&PairLaw, &CellGrid, &mut Particles);
 
 /// Overwrites `ax, ay` with the pair accelerations at the current positions and velocities.
-pub fn pair_accelerations<const DAMP: bool, const SHEAR: bool, const POLY: bool, const PERIODIC: bool>(
+pub fn pair_accelerations<
+    const DAMP: bool,
+    const SHEAR: bool,
+    const POLY: bool,
+    const PERIODIC: bool,
+>(
     law: &PairLaw,
     grid: &CellGrid,
     p: &mut Particles,
 ) {
-    let Particles { x, y, vx, vy, ax, ay, radius, radius0, .. } = p;
+    let Particles {
+        x,
+        y,
+        vx,
+        vy,
+        ax,
+        ay,
+        radius,
+        radius0,
+        ..
+    } = p;
     ax.fill(0.0);
     ay.fill(0.0);
     let (x, y, vx, vy, radius, r0) = (&x[..], &y[..], &vx[..], &vy[..], &radius[..], *radius0);
@@ -46,14 +61,22 @@ pub fn pair_accelerations<const DAMP: bool, const SHEAR: bool, const POLY: bool,
             }
         }
         let dy = y[j] - y[i];
-        let reach = if POLY { radius[i] + radius[j] } else { 2.0 * r0 };
+        let reach = if POLY {
+            radius[i] + radius[j]
+        } else {
+            2.0 * r0
+        };
         let r2 = dx * dx + dy * dy;
         if r2 >= reach * reach {
             return;
         }
         let r = r2.sqrt();
         // Coincident centres: a defined direction instead of 0/0.
-        let (nx, ny) = if r > 0.0 { (dx / r, dy / r) } else { (0.0, 1.0) };
+        let (nx, ny) = if r > 0.0 {
+            (dx / r, dy / r)
+        } else {
+            (0.0, 1.0)
+        };
         let dvx = vx[i] - vx[j];
         let dvy = vy[i] - vy[j];
         // Coefficient of n in a_i: elastic Y δ (δ < 0) minus the dashpot γ (v_ij·n).

@@ -44,7 +44,15 @@ pub enum EngineError {
 #[derive(Debug, Clone, Error, PartialEq)]
 pub enum DriveError {
     #[error("{what} = {value} is out of range: allowed {allowed}")]
-    OutOfRange { what: &'static str, value: f64, allowed: String },
+    OutOfRange {
+        what: &'static str,
+        value: f64,
+        allowed: String,
+    },
     #[error("{what} = {value} would break the step's stability bound: {reason}")]
-    Unstable { what: &'static str, value: f64, reason: String },
+    Unstable {
+        what: &'static str,
+        value: f64,
+        reason: String,
+    },
 }

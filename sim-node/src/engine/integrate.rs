@@ -30,14 +30,26 @@ pub struct Verlet {
 
 impl Verlet {
     pub fn new(n: usize) -> Verlet {
-        Verlet { vhx: vec![0.0; n], vhy: vec![0.0; n] }
+        Verlet {
+            vhx: vec![0.0; n],
+            vhy: vec![0.0; n],
+        }
     }
 
     /// Kick half a step, drift a full one, predict v(t+h) for the force evaluation.
     pub fn drift<const PERIODIC: bool>(&mut self, p: &mut Particles, h: f64, width: f64) {
         let half = 0.5 * h;
         let n = p.len();
-        let Particles { x, y, vx, vy, ax, ay, wraps, .. } = p;
+        let Particles {
+            x,
+            y,
+            vx,
+            vy,
+            ax,
+            ay,
+            wraps,
+            ..
+        } = p;
         for i in 0..n {
             let vhx = vx[i] + half * ax[i];
             let vhy = vy[i] + half * ay[i];
@@ -58,7 +70,14 @@ impl Verlet {
 pub type VerletKick = fn(&mut Verlet, &mut Particles, &BoundaryLaw, &PlateNow, f64) -> f64;
 
 /// Adds boundary and gravity accelerations to the pair ones and completes v(t+h).
-pub fn verlet_kick<const W: bool, const WS: bool, const PS: bool, const G: bool, const D: bool, const L: bool>(
+pub fn verlet_kick<
+    const W: bool,
+    const WS: bool,
+    const PS: bool,
+    const G: bool,
+    const D: bool,
+    const L: bool,
+>(
     v: &mut Verlet,
     p: &mut Particles,
     law: &BoundaryLaw,
@@ -69,7 +88,9 @@ pub fn verlet_kick<const W: bool, const WS: bool, const PS: bool, const G: bool,
     let mut checksum = 0.0;
     for i in 0..p.len() {
         let r = p.radius_of(i);
-        let (bx, by) = boundary_acceleration::<Fx<W, WS, PS, G, D, L>>(law, plate, p.x[i], p.y[i], p.vx[i], p.vy[i], r);
+        let (bx, by) = boundary_acceleration::<Fx<W, WS, PS, G, D, L>>(
+            law, plate, p.x[i], p.y[i], p.vx[i], p.vy[i], r,
+        );
         let ax = p.ax[i] + bx;
         let ay = p.ay[i] + by;
         p.ax[i] = ax;
@@ -83,7 +104,14 @@ pub fn verlet_kick<const W: bool, const WS: bool, const PS: bool, const G: bool,
 
 /// Gear corrector coefficients for second-order equations with velocity-dependent forces
 /// (Allen & Tildesley; 3/16, not 3/20, because the dashpot depends on velocity).
-const GEAR_C: [f64; 6] = [3.0 / 16.0, 251.0 / 360.0, 1.0, 11.0 / 18.0, 1.0 / 6.0, 1.0 / 60.0];
+const GEAR_C: [f64; 6] = [
+    3.0 / 16.0,
+    251.0 / 360.0,
+    1.0,
+    11.0 / 18.0,
+    1.0 / 6.0,
+    1.0 / 60.0,
+];
 
 /// Gear 5th-order predictor-corrector in second-order form. Position and velocity live in
 /// [`Particles`] (r0 = x, r1 = h v); the higher scaled derivatives r2..r5 live here.
@@ -120,7 +148,14 @@ impl Gear {
     pub fn predict<const PERIODIC: bool>(&mut self, p: &mut Particles, h: f64, width: f64) {
         let inv_h = 1.0 / h;
         let n = p.len();
-        let Particles { x, y, vx, vy, wraps, .. } = p;
+        let Particles {
+            x,
+            y,
+            vx,
+            vy,
+            wraps,
+            ..
+        } = p;
         let g = self;
         for i in 0..n {
             let (r2, r3, r4, r5) = (g.r2x[i], g.r3x[i], g.r4x[i], g.r5x[i]);
@@ -146,7 +181,14 @@ impl Gear {
 pub type GearCorrect = fn(&mut Gear, &mut Particles, &BoundaryLaw, &PlateNow, f64) -> f64;
 
 /// Adds boundary and gravity accelerations and corrects every scaled derivative.
-pub fn gear_correct<const W: bool, const WS: bool, const PS: bool, const G: bool, const D: bool, const L: bool>(
+pub fn gear_correct<
+    const W: bool,
+    const WS: bool,
+    const PS: bool,
+    const G: bool,
+    const D: bool,
+    const L: bool,
+>(
     g: &mut Gear,
     p: &mut Particles,
     law: &BoundaryLaw,
@@ -159,7 +201,9 @@ pub fn gear_correct<const W: bool, const WS: bool, const PS: bool, const G: bool
     let mut checksum = 0.0;
     for i in 0..p.len() {
         let r = p.radius_of(i);
-        let (bx, by) = boundary_acceleration::<Fx<W, WS, PS, G, D, L>>(law, plate, p.x[i], p.y[i], p.vx[i], p.vy[i], r);
+        let (bx, by) = boundary_acceleration::<Fx<W, WS, PS, G, D, L>>(
+            law, plate, p.x[i], p.y[i], p.vx[i], p.vy[i], r,
+        );
         let ax = p.ax[i] + bx;
         let ay = p.ay[i] + by;
         p.ax[i] = ax;

@@ -41,7 +41,11 @@ pub struct SimOptions {
 
 impl Default for SimOptions {
     fn default() -> Self {
-        SimOptions { general_kernels: false, resort_every: 64, checkpoint_every: 1024 }
+        SimOptions {
+            general_kernels: false,
+            resort_every: 64,
+            checkpoint_every: 1024,
+        }
     }
 }
 
@@ -107,7 +111,11 @@ impl Simulation {
     /// Starts from given states (id order) instead of the scene's initial condition: for
     /// tests of single contacts and for restarting from a recorded state. `diameter`, `x`,
     /// `y`, `vx`, `vy` are used (unequal diameters switch on per-particle radii); `x_unwrapped` sets the seam crossings of periodic scenes.
-    pub fn with_particles(scene: &Scene, options: SimOptions, states: &[ParticleState]) -> Result<Simulation, EngineError> {
+    pub fn with_particles(
+        scene: &Scene,
+        options: SimOptions,
+        states: &[ParticleState],
+    ) -> Result<Simulation, EngineError> {
         if states.len() as u64 != scene.particles.count {
             return Err(EngineError::Initial(format!(
                 "{} states given for particles.count = {}",
@@ -116,14 +124,23 @@ impl Simulation {
             )));
         }
         if let Some((i, _)) = states.iter().enumerate().find(|(_, s)| {
-            ![s.x, s.y, s.vx, s.vy, s.diameter, s.x_unwrapped].iter().all(|v| v.is_finite()) || s.diameter <= 0.0
+            ![s.x, s.y, s.vx, s.vy, s.diameter, s.x_unwrapped]
+                .iter()
+                .all(|v| v.is_finite())
+                || s.diameter <= 0.0
         }) {
-            return Err(EngineError::Initial(format!("state of particle {i} is not finite or has diameter ≤ 0")));
+            return Err(EngineError::Initial(format!(
+                "state of particle {i} is not finite or has diameter ≤ 0"
+            )));
         }
         Simulation::build(scene, options, Some(states))
     }
 
-    fn build(scene: &Scene, options: SimOptions, given: Option<&[ParticleState]>) -> Result<Simulation, EngineError> {
+    fn build(
+        scene: &Scene,
+        options: SimOptions,
+        given: Option<&[ParticleState]>,
+    ) -> Result<Simulation, EngineError> {
         let mut physics = Physics::from_scene(scene);
         if let Some(g) = given {
             // The cell size must cover the largest given disk.
@@ -132,18 +149,28 @@ impl Simulation {
         let n = scene.particles.count as usize;
         let bound = StepBound::of(&physics, n, physics.shear_damping);
         if !bound.admits(physics.dt) && !scene.run.skip_stability_check {
-            return Err(unstable(&bound, scene, physics.dt, scene.plate.frequency_hz));
+            return Err(unstable(
+                &bound,
+                scene,
+                physics.dt,
+                scene.plate.frequency_hz,
+            ));
         }
         let mut warnings = Vec::new();
         warnings.extend(stability::accuracy_warning(&physics));
         let scene_effects = Effects::of(scene, &physics);
-        let mut effects = if options.general_kernels { scene_effects.general() } else { scene_effects };
+        let mut effects = if options.general_kernels {
+            scene_effects.general()
+        } else {
+            scene_effects
+        };
         // Given states with unequal diameters need per-particle radii whatever w says.
         if given.is_some_and(|g| g.iter().any(|s| s.diameter != physics.d0)) {
             effects.polydisperse = true;
         }
-        let mut particles = particles::initial_particles(scene, effects.polydisperse, effects.periodic)
-            .map_err(EngineError::Initial)?;
+        let mut particles =
+            particles::initial_particles(scene, effects.polydisperse, effects.periodic)
+                .map_err(EngineError::Initial)?;
         if effects.polydisperse && particles.radius.is_empty() {
             particles.radius = vec![particles.radius0; n];
         }
@@ -177,8 +204,16 @@ impl Simulation {
         let boundary_law = BoundaryLaw {
             stiffness: physics.stiffness,
             normal_damping: physics.normal_damping,
-            plate_shear: if physics.plate_shear { physics.shear_damping } else { 0.0 },
-            wall_shear: if physics.wall_shear { physics.shear_damping } else { 0.0 },
+            plate_shear: if physics.plate_shear {
+                physics.shear_damping
+            } else {
+                0.0
+            },
+            wall_shear: if physics.wall_shear {
+                physics.shear_damping
+            } else {
+                0.0
+            },
             gravity: physics.gravity,
             virtual_radius: physics.d0 / 2.0,
             width: physics.width,
@@ -186,21 +221,37 @@ impl Simulation {
             clip_attraction: physics.clip_attraction,
         };
         let e = effects;
-        let pair_kernel = select_pair_kernel(e.normal_damping, e.pair_shear, e.polydisperse, e.periodic);
-        let flags = [!e.periodic, e.wall_shear, e.plate_shear, e.gravity, e.normal_damping, e.lid];
+        let pair_kernel =
+            select_pair_kernel(e.normal_damping, e.pair_shear, e.polydisperse, e.periodic);
+        let flags = [
+            !e.periodic,
+            e.wall_shear,
+            e.plate_shear,
+            e.gravity,
+            e.normal_damping,
+            e.lid,
+        ];
         let kick: VerletKick = pick_kernel!(verlet_kick [] [flags[0], flags[1], flags[2], flags[3], flags[4], flags[5]]);
         let mut grid = CellGrid::new(physics.width, physics.d_max, effects.periodic);
         // a(0): the Verlet pass with h = 0 adds boundaries to the pair accelerations and
         // leaves velocities as they are.
         grid.rebuild(&particles.x, &particles.y);
         pair_kernel(&pair_law, &grid, &mut particles);
-        let mut at_rest = Verlet { vhx: particles.vx.clone(), vhy: particles.vy.clone() };
-        kick(&mut at_rest, &mut particles, &boundary_law, &plate.now(physics.width), 0.0);
+        let mut at_rest = Verlet {
+            vhx: particles.vx.clone(),
+            vhy: particles.vy.clone(),
+        };
+        kick(
+            &mut at_rest,
+            &mut particles,
+            &boundary_law,
+            &plate.now(physics.width),
+            0.0,
+        );
         let stepper = match physics.integrator {
             IntegratorKind::Verlet => Stepper::Verlet(Verlet::new(n), kick),
             IntegratorKind::Gear5 => {
-                let correct: GearCorrect =
-                    pick_kernel!(gear_correct [] [flags[0], flags[1], flags[2], flags[3], flags[4], flags[5]]);
+                let correct: GearCorrect = pick_kernel!(gear_correct [] [flags[0], flags[1], flags[2], flags[3], flags[4], flags[5]]);
                 Stepper::Gear(Gear::start(&particles, physics.dt), correct)
             }
         };
@@ -212,7 +263,14 @@ impl Simulation {
             options,
             pair_kernel,
             grid,
-            now: Dynamic { particles, stepper, plate, step: 0, pair_law, boundary_law },
+            now: Dynamic {
+                particles,
+                stepper,
+                plate,
+                step: 0,
+                pair_law,
+                boundary_law,
+            },
             checkpoint: None,
             warnings,
             scratch: Vec::new(),
@@ -308,7 +366,9 @@ impl Simulation {
         let plate_now = d.plate.now(width);
         let checksum = match &mut d.stepper {
             Stepper::Verlet(v, kick) => kick(v, &mut d.particles, &d.boundary_law, &plate_now, h),
-            Stepper::Gear(g, correct) => correct(g, &mut d.particles, &d.boundary_law, &plate_now, h),
+            Stepper::Gear(g, correct) => {
+                correct(g, &mut d.particles, &d.boundary_law, &plate_now, h)
+            }
         };
         d.step += 1;
         if d.step % self.options.resort_every == 0 && checksum.is_finite() {
@@ -324,7 +384,8 @@ impl Simulation {
         d.particles.permute(&perm, &mut self.scratch);
         if let Stepper::Gear(g, _) = &mut d.stepper {
             for v in [
-                &mut g.r2x, &mut g.r3x, &mut g.r4x, &mut g.r5x, &mut g.r2y, &mut g.r3y, &mut g.r4y, &mut g.r5y,
+                &mut g.r2x, &mut g.r3x, &mut g.r4x, &mut g.r5x, &mut g.r2y, &mut g.r3y, &mut g.r4y,
+                &mut g.r5y,
             ] {
                 self.scratch.clear();
                 self.scratch.extend(perm.iter().map(|&p| v[p as usize]));
@@ -341,18 +402,31 @@ impl Simulation {
             .find(|(_, s)| ![s.x, s.y, s.vx, s.vy].iter().all(|v| v.is_finite()))
             .unwrap_or((0, self.state_of(0)));
         let particle = self.now.particles.id[index] as usize;
-        let checkpoint = self.checkpoint.clone().expect("a checkpoint is taken at step 0");
+        let checkpoint = self
+            .checkpoint
+            .clone()
+            .expect("a checkpoint is taken at step 0");
         self.now = checkpoint;
         while self.now.step + 1 < bad_step {
             self.advance();
         }
         let last_finite = self.states()[particle];
-        EngineError::NonFinite { step: bad_step, particle, bad, last_finite_step: self.now.step, last_finite }
+        EngineError::NonFinite {
+            step: bad_step,
+            particle,
+            bad,
+            last_finite_step: self.now.step,
+            last_finite,
+        }
     }
 
     fn state_of(&self, i: usize) -> ParticleState {
         let p = &self.now.particles;
-        let wraps = if p.wraps.is_empty() { 0.0 } else { p.wraps[i] as f64 };
+        let wraps = if p.wraps.is_empty() {
+            0.0
+        } else {
+            p.wraps[i] as f64
+        };
         ParticleState {
             x: p.x[i],
             y: p.y[i],
@@ -365,7 +439,11 @@ impl Simulation {
 
     /// Writes every particle's state in id order (`out.len()` must be N).
     pub fn write_states(&self, out: &mut [MaybeUninit<ParticleState>]) {
-        assert_eq!(out.len(), self.particle_count(), "write_states needs one slot per particle");
+        assert_eq!(
+            out.len(),
+            self.particle_count(),
+            "write_states needs one slot per particle"
+        );
         for (i, &id) in self.now.particles.id.iter().enumerate() {
             out[id as usize].write(self.state_of(i));
         }
@@ -373,11 +451,17 @@ impl Simulation {
 
     /// Every particle's state in id order.
     pub fn states(&self) -> Vec<ParticleState> {
-        let mut out = vec![ParticleState::default(); self.particle_count()];
+        let mut out = Vec::new();
+        self.copy_states(&mut out);
+        out
+    }
+
+    /// Every particle's state in id order into `out`, reusing its allocation.
+    pub fn copy_states(&self, out: &mut Vec<ParticleState>) {
+        out.resize(self.particle_count(), ParticleState::default());
         for (i, &id) in self.now.particles.id.iter().enumerate() {
             out[id as usize] = self.state_of(i);
         }
-        out
     }
 
     /// The header of the current state (sequence 0: the publisher numbers samples).
@@ -414,9 +498,17 @@ impl Simulation {
     /// Sets f (Hz) from the next step on; the phase carries on, so the plate does not jump.
     pub fn set_frequency(&mut self, hz: f64) -> Result<DriveChange, DriveError> {
         if !(hz.is_finite() && hz > 0.0 && hz <= 1e5) {
-            return Err(DriveError::OutOfRange { what: "f", value: hz, allowed: "(0, 100000] Hz".into() });
+            return Err(DriveError::OutOfRange {
+                what: "f",
+                value: hz,
+                allowed: "(0, 100000] Hz".into(),
+            });
         }
-        let shear = self.physics.shear_damping_times_frequency.map(|gf| gf / hz).unwrap_or(self.physics.shear_damping);
+        let shear = self
+            .physics
+            .shear_damping_times_frequency
+            .map(|gf| gf / hz)
+            .unwrap_or(self.physics.shear_damping);
         let bound = StepBound::of(&self.physics, self.particle_count(), shear);
         if !bound.admits(self.physics.dt) && !self.scene.run.skip_stability_check {
             return Err(DriveError::Unstable {
@@ -440,32 +532,54 @@ impl Simulation {
         }
         d.plate.frequency = hz;
         d.plate.revision += 1;
-        Ok(DriveChange { effective_step: d.step + 1 })
+        Ok(DriveChange {
+            effective_step: d.step + 1,
+        })
     }
 
     /// Sets A0 (m); applied at the next zero of sin φ so that the plate position is continuous.
     pub fn set_amplitude(&mut self, a0: f64) -> Result<DriveChange, DriveError> {
         let max = 1e3 * self.physics.d0;
         if !(a0.is_finite() && (0.0..=max).contains(&a0)) {
-            return Err(DriveError::OutOfRange { what: "A0", value: a0, allowed: format!("[0, {max}] m") });
+            return Err(DriveError::OutOfRange {
+                what: "A0",
+                value: a0,
+                allowed: format!("[0, {max}] m"),
+            });
         }
-        let b = self.now.plate.pending.map(|p| p.1).unwrap_or(self.now.plate.modulation);
+        let b = self
+            .now
+            .plate
+            .pending
+            .map(|p| p.1)
+            .unwrap_or(self.now.plate.modulation);
         Ok(self.schedule(a0, b))
     }
 
     /// Sets B; applied at the next zero of sin φ, as [`Simulation::set_amplitude`].
     pub fn set_modulation(&mut self, b: f64) -> Result<DriveChange, DriveError> {
         if !(b.is_finite() && (0.0..=1.0).contains(&b)) {
-            return Err(DriveError::OutOfRange { what: "B", value: b, allowed: "[0, 1]".into() });
+            return Err(DriveError::OutOfRange {
+                what: "B",
+                value: b,
+                allowed: "[0, 1]".into(),
+            });
         }
-        let a = self.now.plate.pending.map(|p| p.0).unwrap_or(self.now.plate.amplitude);
+        let a = self
+            .now
+            .plate
+            .pending
+            .map(|p| p.0)
+            .unwrap_or(self.now.plate.amplitude);
         Ok(self.schedule(a, b))
     }
 
     fn schedule(&mut self, a0: f64, b: f64) -> DriveChange {
         let plate = &mut self.now.plate;
         plate.pending = Some((a0, b));
-        DriveChange { effective_step: self.now.step + plate.steps_to_next_zero(self.physics.dt) }
+        DriveChange {
+            effective_step: self.now.step + plate.steps_to_next_zero(self.physics.dt),
+        }
     }
 }
 

@@ -85,7 +85,8 @@ pub struct Effects {
 
 impl Effects {
     pub fn of(scene: &Scene, physics: &Physics) -> Effects {
-        let shear = physics.shear_damping > 0.0 || physics.shear_damping_times_frequency.unwrap_or(0.0) > 0.0;
+        let shear = physics.shear_damping > 0.0
+            || physics.shear_damping_times_frequency.unwrap_or(0.0) > 0.0;
         let periodic = physics.sides == Sides::Periodic;
         Effects {
             normal_damping: physics.normal_damping > 0.0,

@@ -54,7 +54,15 @@ impl Particles {
             tmp.extend(perm.iter().map(|&p| v[p as usize]));
             v.copy_from_slice(tmp);
         }
-        for v in [&mut self.x, &mut self.y, &mut self.vx, &mut self.vy, &mut self.ax, &mut self.ay, &mut self.radius] {
+        for v in [
+            &mut self.x,
+            &mut self.y,
+            &mut self.vx,
+            &mut self.vy,
+            &mut self.ax,
+            &mut self.ay,
+            &mut self.radius,
+        ] {
             apply(v, perm, scratch);
         }
         let mut ti = Vec::with_capacity(perm.len());
@@ -65,21 +73,39 @@ impl Particles {
 }
 
 /// Builds diameters, positions and velocities from the scene's seed: same seed, same bits.
-pub fn initial_particles(scene: &Scene, polydisperse: bool, periodic: bool) -> Result<Particles, String> {
+pub fn initial_particles(
+    scene: &Scene,
+    polydisperse: bool,
+    periodic: bool,
+) -> Result<Particles, String> {
     let n = scene.particles.count as usize;
     let d0 = scene.d0();
     let w = scene.particles.polydispersity;
     let width = scene.width();
     let mut rng = Pcg64::seed_from_u64(scene.particles.seed);
     let diameters: Vec<f64> = (0..n)
-        .map(|_| if w > 0.0 { d0 * (1.0 - w / 2.0 + w * rng.gen::<f64>()) } else { d0 })
+        .map(|_| {
+            if w > 0.0 {
+                d0 * (1.0 - w / 2.0 + w * rng.gen::<f64>())
+            } else {
+                d0
+            }
+        })
         .collect();
     let d_max = d0 * (1.0 + w / 2.0);
     // Resting on the plate's rest line means y - 0 = (d_i + d0)/2; a row of the largest disks.
     let bottom = (d_max + d0) / 2.0;
     let (x, y) = match scene.initial.placement {
         Placement::Regular => regular(n, width, d_max, bottom),
-        Placement::Random => random(n, width, d_max, bottom, &diameters, scene.initial.height_factor, &mut rng)?,
+        Placement::Random => random(
+            n,
+            width,
+            d_max,
+            bottom,
+            &diameters,
+            scene.initial.height_factor,
+            &mut rng,
+        )?,
     };
     let (vx, vy) = match scene.initial.velocities {
         Velocities::Zero => (vec![0.0; n], vec![0.0; n]),
@@ -97,7 +123,11 @@ pub fn initial_particles(scene: &Scene, polydisperse: bool, periodic: bool) -> R
         vy,
         ax: vec![0.0; n],
         ay: vec![0.0; n],
-        radius: if polydisperse { diameters.iter().map(|d| d / 2.0).collect() } else { Vec::new() },
+        radius: if polydisperse {
+            diameters.iter().map(|d| d / 2.0).collect()
+        } else {
+            Vec::new()
+        },
         wraps: if periodic { vec![0; n] } else { Vec::new() },
         id: (0..n as u32).collect(),
         radius0: d0 / 2.0,
@@ -112,7 +142,11 @@ fn regular(n: usize, width: f64, d_max: f64, bottom: f64) -> (Vec<f64>, Vec<f64>
         .map(|k| {
             let (row, col) = (k / per_row, k % per_row);
             // Odd rows shift by half a spacing, as a dense packing would.
-            let shift = if row % 2 == 1 { 0.25 * spacing } else { -0.25 * spacing };
+            let shift = if row % 2 == 1 {
+                0.25 * spacing
+            } else {
+                -0.25 * spacing
+            };
             let x = ((col as f64 + 0.5) * spacing + shift).clamp(d_max / 2.0, width - d_max / 2.0);
             (x, bottom + row as f64 * d_max)
         })

@@ -40,7 +40,14 @@ pub struct PlateNow {
 
 impl Plate {
     pub fn new(frequency: f64, amplitude: f64, modulation: f64, phase: f64) -> Plate {
-        Plate { phase, frequency, amplitude, modulation, pending: None, revision: 0 }
+        Plate {
+            phase,
+            frequency,
+            amplitude,
+            modulation,
+            pending: None,
+            revision: 0,
+        }
     }
 
     /// Advances φ by one step of `dt` and applies a pending amplitude at a zero of sin φ.

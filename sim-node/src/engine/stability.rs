@@ -28,19 +28,34 @@ pub const VERLET_SAFE_PRODUCT: f64 = 1.2;
 impl StepBound {
     /// Bound for `physics` with `n` particles and shear rate `shear` (γ_s may follow f).
     pub fn of(physics: &Physics, n: usize, shear: f64) -> StepBound {
-        let boundaries = 1.0
-            + if physics.sides == Sides::Walls { 1.0 } else { 0.0 }
-            + if physics.lid.is_some() { 1.0 } else { 0.0 };
+        let boundaries =
+            1.0 + if physics.sides == Sides::Walls {
+                1.0
+            } else {
+                0.0
+            } + if physics.lid.is_some() { 1.0 } else { 0.0 };
         // Contacts in units of a pair's stiffness 2Y.
         let units = (2.0 * (n.saturating_sub(1).min(6)) as f64 + boundaries).min(12.0);
         let omega_max = (units * physics.stiffness).sqrt();
         let c_max = units * physics.normal_damping.max(shear);
         let fastest = omega_max.max(c_max);
         let (product, rule) = match physics.integrator {
-            IntegratorKind::Gear5 => (GEAR_SAFE_PRODUCT, "Gear 5th order needs dt ≤ 0.15 / max(ω_max, c_max)"),
-            IntegratorKind::Verlet => (VERLET_SAFE_PRODUCT, "velocity Verlet needs dt ≤ 1.2 / max(ω_max, c_max)"),
+            IntegratorKind::Gear5 => (
+                GEAR_SAFE_PRODUCT,
+                "Gear 5th order needs dt ≤ 0.15 / max(ω_max, c_max)",
+            ),
+            IntegratorKind::Verlet => (
+                VERLET_SAFE_PRODUCT,
+                "velocity Verlet needs dt ≤ 1.2 / max(ω_max, c_max)",
+            ),
         };
-        StepBound { integrator: physics.integrator, limit: product / fastest, omega_max, c_max, rule }
+        StepBound {
+            integrator: physics.integrator,
+            limit: product / fastest,
+            omega_max,
+            c_max,
+            rule,
+        }
     }
 
     pub fn admits(&self, dt: f64) -> bool {

@@ -1,0 +1,345 @@
+//! `control-cli run`: one process, no bus. The engine steps, the analysis sees every step,
+//! and the results land in `--out`: summary.json, CSV tables, figures and, on request, a
+//! LAMMPS dump that OVITO opens.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use analysis_node::{csv, plot, CycleAnalysis, Summary};
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use msgs::scene::{CollisionForm, Scene, Sides};
+use msgs::ParticleState;
+use serde::Serialize;
+use sim_node::engine::Simulation;
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Scene file (TOML), e.g. scenes/fig1b.toml.
+    pub scene: PathBuf,
+    /// Override a scene key: --set plate.frequency_hz=60 (repeatable).
+    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
+    pub overrides: Vec<String>,
+    /// Output folder.
+    #[arg(long, default_value = "out/run")]
+    pub out: PathBuf,
+    /// Also write DIR/dump.lammpstrj every K steps (LAMMPS `dump custom`, mm and mm/s).
+    #[arg(long, value_name = "K")]
+    pub dump_every: Option<u64>,
+    /// Replace results already in --out.
+    #[arg(long)]
+    pub force: bool,
+    /// No figures (tables and summary only).
+    #[arg(long)]
+    pub no_figures: bool,
+}
+
+/// summary.json of a headless run: the analysis' numbers, the cost, and the scene as run.
+#[derive(Debug, Serialize)]
+pub struct RunSummary {
+    pub scene_name: String,
+    pub v1_mm_s: Option<f64>,
+    pub v1_stderr_mm_s: Option<f64>,
+    pub v2_mm_s: Option<f64>,
+    pub v2_stderr_mm_s: Option<f64>,
+    /// ⟨E⟩ in m0·m²/s² (m0: the mass of a disk of diameter d0).
+    pub kinetic_energy_mean: Option<f64>,
+    pub kinetic_energy_stderr: Option<f64>,
+    pub cycles_measured: u64,
+    pub steps: u64,
+    pub wall_seconds: f64,
+    pub particle_steps_per_second: f64,
+    pub integrator: String,
+    pub time_step_s: f64,
+    pub contact: ContactEcho,
+    /// Set when the run stopped early (e.g. a non-finite state); the numbers are what was
+    /// measured until then.
+    pub stopped_early: Option<String>,
+    pub warnings: Vec<String>,
+    pub analysis: Summary,
+    pub scene: Scene,
+}
+
+/// The contact law in both forms (MODEL.md §3), echoed so a user sees what the rates mean.
+#[derive(Debug, Serialize)]
+pub struct ContactEcho {
+    pub stiffness_per_s2: f64,
+    pub normal_damping_per_s: f64,
+    pub shear_damping_per_s: f64,
+    pub pair: CollisionForm,
+    pub wall: CollisionForm,
+}
+
+pub fn run(args: RunArgs) -> Result<()> {
+    let scene = Scene::load(&args.scene, &args.overrides)?;
+    if args.out.join("summary.json").exists() && !args.force {
+        bail!(
+            "{} already holds results (summary.json); choose another --out or pass --force to replace them",
+            args.out.display()
+        );
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let mut sim = Simulation::new(&scene)?;
+    let rates = scene.contact_rates();
+    let contact = ContactEcho {
+        stiffness_per_s2: rates.stiffness,
+        normal_damping_per_s: rates.normal_damping,
+        shear_damping_per_s: sim.physics().shear_damping,
+        pair: rates.pair(),
+        wall: rates.wall(),
+    };
+    eprintln!(
+        "{}: N = {}, {} at dt = {:.3e} s; Y = {:.4e} s⁻², γ = {:.4e} s⁻¹, γ_s = {:.4e} s⁻¹ \
+         ⇔ pair e = {:.4}, t_c = {:.4} ms; wall e = {:.4}, t_c = {:.4} ms",
+        scene.scene.name,
+        scene.particles.count,
+        scene.run.integrator,
+        sim.time_step(),
+        contact.stiffness_per_s2,
+        contact.normal_damping_per_s,
+        contact.shear_damping_per_s,
+        contact.pair.restitution,
+        contact.pair.contact_time_s * 1e3,
+        contact.wall.restitution,
+        contact.wall.contact_time_s * 1e3,
+    );
+    for w in sim.warnings() {
+        eprintln!("warning: {w}");
+    }
+
+    let mut analysis = CycleAnalysis::from_scene(&scene);
+    let cycles = scene.run.relax_cycles + scene.run.measure_cycles;
+    // The analysis ends the run; the cap only guards against a drive that never completes cycles.
+    let planned = cycles * scene.run.steps_per_cycle;
+    let cap = planned + 2 * scene.run.steps_per_cycle;
+    let bar = progress_bar(planned);
+    let mut dump = match args.dump_every {
+        Some(0) => bail!("--dump-every must be at least 1"),
+        Some(k) => Some((
+            k,
+            LammpsDump::create(&args.out.join("dump.lammpstrj"), &scene)?,
+        )),
+        None => None,
+    };
+    let mut states: Vec<ParticleState> = Vec::with_capacity(sim.particle_count());
+    let started = Instant::now();
+    let mut stopped_early = None;
+    sim.copy_states(&mut states);
+    analysis.push(&sim.header(), &states)?;
+    while !analysis.is_done() && sim.steps() < cap {
+        if let Err(e) = sim.step() {
+            stopped_early = Some(e.to_string());
+            break;
+        }
+        sim.copy_states(&mut states);
+        let header = sim.header();
+        analysis.push(&header, &states)?;
+        if let Some((k, d)) = dump.as_mut() {
+            if header.step % *k == 0 {
+                d.frame(header.step, &states, &scene)?;
+            }
+        }
+        if header.step % 1024 == 0 {
+            bar.set_position(header.step.min(planned));
+        }
+    }
+    bar.finish_and_clear();
+    let wall_seconds = started.elapsed().as_secs_f64();
+    if let Some((_, d)) = dump {
+        d.finish()?;
+    }
+
+    let a = analysis.summary();
+    let summary = RunSummary {
+        scene_name: scene.scene.name.clone(),
+        v1_mm_s: a.v1_mm_s,
+        v1_stderr_mm_s: a.v1_stderr_mm_s,
+        v2_mm_s: a.v2_mm_s,
+        v2_stderr_mm_s: a.v2_stderr_mm_s,
+        kinetic_energy_mean: a.kinetic_energy_mean,
+        kinetic_energy_stderr: a.kinetic_energy_stderr,
+        cycles_measured: a.cycles_measured,
+        steps: sim.steps(),
+        wall_seconds,
+        particle_steps_per_second: sim.steps() as f64 * sim.particle_count() as f64
+            / wall_seconds.max(1e-9),
+        integrator: scene.run.integrator.to_string(),
+        time_step_s: sim.time_step(),
+        contact,
+        stopped_early: stopped_early.clone(),
+        warnings: sim.warnings().to_vec(),
+        analysis: a,
+        scene: scene.clone(),
+    };
+    write_outputs(&args, &scene, &analysis, &summary)?;
+    print_summary(&summary, &args.out);
+    if let Some(e) = stopped_early {
+        bail!(
+            "the run stopped early; what was measured until then is in {}: {e}",
+            args.out.display()
+        );
+    }
+    Ok(())
+}
+
+fn progress_bar(len: u64) -> ProgressBar {
+    let bar = ProgressBar::new(len);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} steps, ETA {eta}",
+        )
+        .expect("valid template"),
+    );
+    bar
+}
+
+fn write_outputs(
+    args: &RunArgs,
+    scene: &Scene,
+    analysis: &CycleAnalysis,
+    summary: &RunSummary,
+) -> Result<()> {
+    let out = &args.out;
+    let d0 = scene.d0();
+    csv::write_file(&out.join("blocks.csv"), |w| {
+        csv::write_cycle_blocks(w, analysis.blocks())
+    })?;
+    csv::write_file(&out.join("field.csv"), |w| {
+        csv::write_velocity_field(w, analysis.velocity_field(), d0)
+    })?;
+    if let Some(set) = analysis.displacements() {
+        csv::write_file(&out.join("displacements.csv"), |w| {
+            csv::write_displacements(w, set, d0)
+        })?;
+    }
+    if !args.no_figures {
+        write_figures(scene, analysis, out)?;
+    }
+    write_atomic(
+        &out.join("summary.json"),
+        serde_json::to_string_pretty(summary)?.as_bytes(),
+    )?;
+    Ok(())
+}
+
+/// Fig. 1a/3a (displacements) and Fig. 1b/3b (snapshot with the averaged velocity field).
+fn write_figures(scene: &Scene, analysis: &CycleAnalysis, out: &Path) -> Result<()> {
+    let geometry = plot::BoxGeometry::for_scene(scene);
+    let name = &scene.scene.name;
+    if let Some(set) = analysis.displacements() {
+        plot::plot_displacements(
+            set,
+            &geometry,
+            &format!("{name}: displacements"),
+            &out.join("displacements"),
+        )?;
+    }
+    if let Some(snapshot) = analysis.snapshot() {
+        plot::plot_snapshot_with_field(
+            snapshot,
+            Some(analysis.velocity_field()),
+            &geometry,
+            &plot::FieldStyle::default(),
+            &format!("{name}: snapshot and averaged velocity"),
+            &out.join("snapshot"),
+        )?;
+    }
+    Ok(())
+}
+
+/// Temp file + rename: a reader (or a kill) never sees half a summary.
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
+    Ok(())
+}
+
+fn print_summary(s: &RunSummary, out: &Path) {
+    let pm = |v: Option<f64>, e: Option<f64>| match (v, e) {
+        (Some(v), Some(e)) => format!("{v:.3} ± {e:.3}"),
+        (Some(v), None) => format!("{v:.3}"),
+        _ => "n/a".to_string(),
+    };
+    println!("scene            {}", s.scene_name);
+    println!("v1               {} mm/s", pm(s.v1_mm_s, s.v1_stderr_mm_s));
+    println!("v2               {} mm/s", pm(s.v2_mm_s, s.v2_stderr_mm_s));
+    println!(
+        "<E>              {} m0·m²/s²",
+        pm(s.kinetic_energy_mean, s.kinetic_energy_stderr)
+    );
+    println!("cycles measured  {}", s.cycles_measured);
+    println!(
+        "steps            {} in {:.2} s ({:.3e} particle-steps/s)",
+        s.steps, s.wall_seconds, s.particle_steps_per_second
+    );
+    println!("results          {}", out.display());
+}
+
+/// LAMMPS `dump custom` text: `id type x y z vx vy vz radius`, z = 0, in mm and mm/s.
+struct LammpsDump {
+    out: BufWriter<File>,
+    path: PathBuf,
+}
+
+impl LammpsDump {
+    fn create(path: &Path, _scene: &Scene) -> Result<LammpsDump> {
+        let file =
+            File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        Ok(LammpsDump {
+            out: BufWriter::new(file),
+            path: path.to_path_buf(),
+        })
+    }
+
+    fn frame(&mut self, step: u64, states: &[ParticleState], scene: &Scene) -> Result<()> {
+        let mm = 1e3;
+        let width = scene.width() * mm;
+        let (lo, hi) = states.iter().fold((0.0f64, 0.0f64), |(lo, hi), p| {
+            (
+                lo.min(p.y * mm - p.diameter * mm),
+                hi.max(p.y * mm + p.diameter * mm),
+            )
+        });
+        let xb = if scene.container.sides == Sides::Periodic {
+            "pp"
+        } else {
+            "ff"
+        };
+        let o = &mut self.out;
+        writeln!(
+            o,
+            "ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{}",
+            states.len()
+        )?;
+        writeln!(
+            o,
+            "ITEM: BOX BOUNDS {xb} ff pp\n0 {width}\n{lo} {hi}\n-0.5 0.5"
+        )?;
+        writeln!(o, "ITEM: ATOMS id type x y z vx vy vz radius")?;
+        for (i, p) in states.iter().enumerate() {
+            writeln!(
+                o,
+                "{} 1 {} {} 0 {} {} 0 {}",
+                i + 1,
+                p.x * mm,
+                p.y * mm,
+                p.vx * mm,
+                p.vy * mm,
+                p.diameter * mm / 2.0
+            )?;
+        }
+        Ok(())
+    }
+
+    fn finish(mut self) -> Result<()> {
+        self.out
+            .flush()
+            .with_context(|| format!("cannot write {}", self.path.display()))
+    }
+}
