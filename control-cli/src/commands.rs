@@ -1,0 +1,484 @@
+//! The bus subcommands: `launch`, `param get|set|list`, `node list`, `topic list`, `status`,
+//! `pause`, `resume`, `stop`, `clean`.
+//!
+//! Exit codes a script can rely on:
+//!
+//! | code | meaning |
+//! |---|---|
+//! | 0 | done (a set was accepted; a launched run ended normally) |
+//! | 1 | an error (message on stderr) |
+//! | 2 | bad usage (clap) |
+//! | 3 | no simulation is running on the prefix |
+//! | 4 | refused: out of range (checked before sending) or by the simulation (stability) |
+//! | 5 | the simulation did not answer in time |
+//! | 130 | `launch` was interrupted (Ctrl-C / SIGTERM) and stopped its children cleanly |
+
+use std::time::{Duration, Instant};
+
+use clap::{Args, Subcommand};
+use msgs::bus::{self, Bus, ControlService};
+use msgs::control::{Command, ControlReply, ControlRequest, Param, ReplyStatus, RunState};
+
+use crate::launch::{self, LaunchArgs};
+
+pub const EXIT_ERROR: i32 = 1;
+pub const EXIT_NO_SIMULATION: i32 = 3;
+pub const EXIT_REFUSED: i32 = 4;
+pub const EXIT_TIMEOUT: i32 = 5;
+pub const EXIT_INTERRUPTED: i32 = 130;
+
+/// Options every bus subcommand takes.
+#[derive(Debug, Clone, Args)]
+pub struct BusOptions {
+    /// iceoryx2 prefix of the run (default: $GRANULAR_IOX2_PREFIX, else `granular_`).
+    #[arg(long, global = true)]
+    pub prefix: Option<String>,
+    /// Seconds to wait for the simulation's answer.
+    #[arg(long, global = true, default_value_t = 5.0)]
+    pub timeout: f64,
+    /// Print JSON instead of text.
+    #[arg(long, global = true)]
+    pub json: bool,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BusCommand {
+    /// Start sim-node and analysis-node for a scene, wait, print the results.
+    Launch(LaunchArgs),
+    /// Read or change the drive: f (Hz), A0 (d0), B.
+    Param {
+        #[command(subcommand)]
+        action: ParamAction,
+        #[command(flatten)]
+        bus: BusOptions,
+    },
+    /// Nodes on the bus.
+    Node {
+        #[command(subcommand)]
+        action: ListAction,
+        #[command(flatten)]
+        bus: BusOptions,
+    },
+    /// Services on the bus.
+    Topic {
+        #[command(subcommand)]
+        action: ListAction,
+        #[command(flatten)]
+        bus: BusOptions,
+    },
+    /// The running simulation's step, time, drive and state.
+    Status {
+        #[command(flatten)]
+        bus: BusOptions,
+    },
+    /// Pause stepping (the simulation keeps serving requests).
+    Pause {
+        #[command(flatten)]
+        bus: BusOptions,
+    },
+    /// Resume stepping.
+    Resume {
+        #[command(flatten)]
+        bus: BusOptions,
+    },
+    /// End the run cleanly (the analysis writes its results).
+    Stop {
+        #[command(flatten)]
+        bus: BusOptions,
+    },
+    /// Remove the shared-memory files of a prefix no process uses any more.
+    Clean {
+        #[command(flatten)]
+        bus: BusOptions,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ParamAction {
+    /// Print f, A0 and B with their ranges.
+    List,
+    /// Print one parameter.
+    Get { name: String },
+    /// Change one parameter; prints the step at which it takes effect.
+    Set { name: String, value: f64 },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ListAction {
+    List,
+}
+
+/// A failure with the exit code it maps to.
+#[derive(Debug)]
+pub struct CliError {
+    pub code: i32,
+    pub message: String,
+}
+
+impl CliError {
+    pub fn new(code: i32, message: impl Into<String>) -> CliError {
+        CliError {
+            code,
+            message: message.into(),
+        }
+    }
+}
+
+impl From<anyhow::Error> for CliError {
+    fn from(e: anyhow::Error) -> Self {
+        CliError::new(EXIT_ERROR, format!("{e:#}"))
+    }
+}
+
+impl From<bus::BusError> for CliError {
+    fn from(e: bus::BusError) -> Self {
+        CliError::new(EXIT_ERROR, e.to_string())
+    }
+}
+
+/// Runs a bus subcommand; on failure prints the message and exits with its code.
+pub fn run(command: BusCommand) -> anyhow::Result<()> {
+    match dispatch(command) {
+        Ok(0) => Ok(()),
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!("Error: {}", e.message);
+            std::process::exit(e.code);
+        }
+    }
+}
+
+fn dispatch(command: BusCommand) -> Result<i32, CliError> {
+    match command {
+        BusCommand::Launch(args) => launch::launch(args),
+        BusCommand::Param { action, bus } => param(action, &bus).map(|_| 0),
+        BusCommand::Node { bus, .. } => node_list(&bus).map(|_| 0),
+        BusCommand::Topic { bus, .. } => topic_list(&bus).map(|_| 0),
+        BusCommand::Status { bus } => {
+            let client = SimClient::connect(&bus)?;
+            let reply = client.request(Command::Status, 0.0)?;
+            print_status(&reply, bus.json);
+            Ok(0)
+        }
+        BusCommand::Pause { bus } => simple(&bus, Command::Pause),
+        BusCommand::Resume { bus } => simple(&bus, Command::Resume),
+        BusCommand::Stop { bus } => simple(&bus, Command::Stop),
+        BusCommand::Clean { bus } => {
+            let prefix = bus::resolve_prefix(bus.prefix.as_deref());
+            let alive = bus::list_nodes(&prefix)?
+                .into_iter()
+                .filter(|n| n.state == "alive")
+                .count();
+            if alive > 0 {
+                return Err(CliError::new(
+                    EXIT_ERROR,
+                    format!("{alive} node(s) still alive on prefix `{prefix}`; stop them first (control-cli node list)"),
+                ));
+            }
+            let removed = bus::remove_prefix_files(&prefix)
+                .map_err(|e| CliError::new(EXIT_ERROR, e.to_string()))?;
+            println!("removed {removed} file(s) of prefix `{prefix}`");
+            Ok(0)
+        }
+    }
+}
+
+fn simple(options: &BusOptions, command: Command) -> Result<i32, CliError> {
+    let client = SimClient::connect(options)?;
+    let reply = client.request(command, 0.0)?;
+    if options.json {
+        print_status(&reply, true);
+    } else {
+        println!(
+            "{}: done at step {} (now {})",
+            command.name(),
+            reply.effective_step,
+            state_name(&reply)
+        );
+    }
+    Ok(0)
+}
+
+/// A connection to the running simulation's control service.
+pub struct SimClient {
+    // Declared first so that the ports are dropped before the node.
+    client: iceoryx2::port::client::Client<bus::Ipc, ControlRequest, (), ControlReply, ()>,
+    _service: ControlService,
+    bus: Bus,
+    prefix: String,
+    timeout: Duration,
+}
+
+use msgs::bus::iceoryx2;
+
+impl SimClient {
+    /// Fails with exit code 3 when no simulation serves on the prefix.
+    pub fn connect(options: &BusOptions) -> Result<SimClient, CliError> {
+        use iceoryx2::prelude::PortFactory;
+        let prefix = bus::resolve_prefix(options.prefix.as_deref());
+        let bus = Bus::new("control-cli", &prefix)?;
+        let no_sim = || {
+            CliError::new(
+                EXIT_NO_SIMULATION,
+                format!(
+                    "no simulation is running on the iceoryx2 prefix `{prefix}` (start one with \
+                     `control-cli launch SCENE` or `sim-node SCENE`, or pass its --prefix / set {})",
+                    bus::PREFIX_ENV
+                ),
+            )
+        };
+        // A simulation that died still looks like a server until someone cleans up.
+        bus.cleanup_dead_nodes();
+        let service = bus.control_if_running()?.ok_or_else(no_sim)?;
+        if service.dynamic_config().number_of_servers() == 0 {
+            return Err(no_sim());
+        }
+        let client = service.client_builder().create().map_err(|e| {
+            CliError::new(EXIT_ERROR, bus.port_err(bus::names::CONTROL, e).to_string())
+        })?;
+        Ok(SimClient {
+            client,
+            _service: service,
+            bus,
+            prefix,
+            timeout: Duration::from_secs_f64(options.timeout.max(0.0)),
+        })
+    }
+
+    /// Sends one request and waits for its reply.
+    pub fn request(&self, command: Command, value: f64) -> Result<ControlReply, CliError> {
+        let pending = self
+            .client
+            .send_copy(ControlRequest::new(command, value))
+            .map_err(|e| {
+                CliError::new(
+                    EXIT_ERROR,
+                    format!("cannot send `{}`: {e:?}", command.name()),
+                )
+            })?;
+        let started = Instant::now();
+        loop {
+            match pending.receive() {
+                Ok(Some(reply)) => return Ok(*reply.payload()),
+                Ok(None) => {}
+                Err(e) => {
+                    return Err(CliError::new(
+                        EXIT_ERROR,
+                        format!("cannot receive the reply: {e:?}"),
+                    ))
+                }
+            }
+            if started.elapsed() > self.timeout {
+                let gone = pending.number_of_server_connections() == 0;
+                return Err(if gone {
+                    CliError::new(
+                        EXIT_NO_SIMULATION,
+                        format!("the simulation on prefix `{}` went away", self.prefix),
+                    )
+                } else {
+                    CliError::new(
+                        EXIT_TIMEOUT,
+                        format!(
+                            "the simulation on prefix `{}` did not answer `{}` within {:.1} s (raise --timeout; \
+                             a lossless run paced by a stalled subscriber answers late)",
+                            self.prefix,
+                            command.name(),
+                            self.timeout.as_secs_f64()
+                        ),
+                    )
+                });
+            }
+            if self.bus.node().wait(Duration::from_micros(500)).is_err() {
+                return Err(CliError::new(EXIT_INTERRUPTED, "interrupted"));
+            }
+        }
+    }
+}
+
+fn state_name(reply: &ControlReply) -> &'static str {
+    match reply.run_state() {
+        Some(RunState::Running) => "running",
+        Some(RunState::Paused) => "paused",
+        Some(RunState::Stopping) => "stopping",
+        None => "unknown",
+    }
+}
+
+fn reply_json(reply: &ControlReply) -> serde_json::Value {
+    serde_json::json!({
+        "status": match reply.status() {
+            Some(ReplyStatus::Accepted) => "accepted",
+            Some(ReplyStatus::Refused) => "refused",
+            Some(ReplyStatus::UnknownCommand) => "unknown-command",
+            None => "invalid",
+        },
+        "reason": reply.reason(),
+        "state": state_name(reply),
+        "effective_step": reply.effective_step,
+        "step": reply.step,
+        "time_s": reply.time,
+        "phase_rad": reply.phase,
+        "frequency_hz": reply.frequency,
+        "amplitude_m": reply.amplitude,
+        "amplitude_d0": reply.amplitude / reply.d0,
+        "modulation": reply.modulation,
+        "drive_revision": reply.drive_revision,
+        "particle_count": reply.particle_count,
+        "time_step_s": reply.time_step,
+        "scene_id": reply.scene_id,
+        "samples_sent": reply.samples_sent,
+    })
+}
+
+fn print_status(reply: &ControlReply, json: bool) {
+    if json {
+        println!("{}", reply_json(reply));
+        return;
+    }
+    println!("state          {}", state_name(reply));
+    println!("step           {}", reply.step);
+    println!("time           {:.6} s", reply.time);
+    println!(
+        "cycle          {}",
+        (reply.phase / std::f64::consts::TAU).floor()
+    );
+    println!("f              {} Hz", reply.frequency);
+    println!(
+        "A0             {} d0 ({:.4e} m)",
+        reply.amplitude / reply.d0,
+        reply.amplitude
+    );
+    println!("B              {}", reply.modulation);
+    println!("drive revision {}", reply.drive_revision);
+    println!("particles      {}", reply.particle_count);
+    println!("dt             {:.3e} s", reply.time_step);
+    println!("samples sent   {}", reply.samples_sent);
+}
+
+fn parse_param(name: &str) -> Result<Param, CliError> {
+    Param::parse(name).ok_or_else(|| {
+        CliError::new(
+            EXIT_ERROR,
+            format!("unknown parameter `{name}`; the parameters are f (Hz), A0 (d0) and B"),
+        )
+    })
+}
+
+fn param(action: ParamAction, options: &BusOptions) -> Result<(), CliError> {
+    match action {
+        ParamAction::List => {
+            let client = SimClient::connect(options)?;
+            let reply = client.request(Command::Status, 0.0)?;
+            if options.json {
+                let list: Vec<_> = Param::ALL
+                    .iter()
+                    .map(|p| serde_json::json!({"name": p.symbol(), "value": p.read(&reply), "unit": p.unit(), "range": p.range().2}))
+                    .collect();
+                println!("{}", serde_json::Value::Array(list));
+            } else {
+                for p in Param::ALL {
+                    println!(
+                        "{:<3} = {:<12} {:<3} allowed {}",
+                        p.symbol(),
+                        p.read(&reply),
+                        p.unit(),
+                        p.range().2
+                    );
+                }
+            }
+            Ok(())
+        }
+        ParamAction::Get { name } => {
+            let p = parse_param(&name)?;
+            let client = SimClient::connect(options)?;
+            let reply = client.request(Command::Status, 0.0)?;
+            if options.json {
+                println!(
+                    "{}",
+                    serde_json::json!({"name": p.symbol(), "value": p.read(&reply), "unit": p.unit()})
+                );
+            } else {
+                println!("{}", p.read(&reply));
+            }
+            Ok(())
+        }
+        ParamAction::Set { name, value } => {
+            let p = parse_param(&name)?;
+            p.check(value)
+                .map_err(|m| CliError::new(EXIT_REFUSED, format!("{m}; nothing was sent")))?;
+            let client = SimClient::connect(options)?;
+            let d0 = if p == Param::Amplitude {
+                client.request(Command::Status, 0.0)?.d0
+            } else {
+                1.0
+            };
+            let reply = client.request(p.command(), p.to_si(value, d0))?;
+            if options.json {
+                println!("{}", reply_json(&reply));
+            }
+            if reply.accepted() {
+                if !options.json {
+                    println!(
+                        "{} = {value} {}: accepted, effective at step {} (now step {})",
+                        p.symbol(),
+                        p.unit(),
+                        reply.effective_step,
+                        reply.step
+                    );
+                }
+                Ok(())
+            } else {
+                Err(CliError::new(
+                    EXIT_REFUSED,
+                    format!("{} = {value} refused: {}", p.symbol(), reply.reason()),
+                ))
+            }
+        }
+    }
+}
+
+fn node_list(options: &BusOptions) -> Result<(), CliError> {
+    let prefix = bus::resolve_prefix(options.prefix.as_deref());
+    let nodes = bus::list_nodes(&prefix)?;
+    if options.json {
+        let list: Vec<_> = nodes
+            .iter()
+            .map(|n| serde_json::json!({"name": n.name, "pid": n.pid, "state": n.state, "executable": n.executable}))
+            .collect();
+        println!("{}", serde_json::Value::Array(list));
+        return Ok(());
+    }
+    if nodes.is_empty() {
+        println!("no nodes on prefix `{prefix}`");
+    }
+    for n in nodes {
+        println!(
+            "{:<16} pid {:<8} {:<6} {}",
+            n.name, n.pid, n.state, n.executable
+        );
+    }
+    Ok(())
+}
+
+fn topic_list(options: &BusOptions) -> Result<(), CliError> {
+    let prefix = bus::resolve_prefix(options.prefix.as_deref());
+    let services = bus::list_services(&prefix)?;
+    if options.json {
+        let list: Vec<_> = services
+            .iter()
+            .map(|s| serde_json::json!({"name": s.name, "pattern": s.pattern, "types": s.types, "ports": s.ports}))
+            .collect();
+        println!("{}", serde_json::Value::Array(list));
+        return Ok(());
+    }
+    if services.is_empty() {
+        println!("no services on prefix `{prefix}`");
+    }
+    for s in services {
+        println!(
+            "{:<24} {:<17} {:<10} {}",
+            s.name, s.pattern, s.ports, s.types
+        );
+    }
+    Ok(())
+}

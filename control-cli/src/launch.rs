@@ -1,0 +1,216 @@
+//! `control-cli launch SCENE`: starts analysis-node and sim-node as child processes on one
+//! prefix, waits for the run to end, prints the results; Ctrl-C stops both cleanly.
+//!
+//! The analysis node starts first and the simulation waits for its subscriber before the
+//! first step, so the analysis sees the whole run. The binaries are looked up next to this
+//! executable, then in `$GRANULAR_BIN_DIR`, then on `PATH`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus};
+use std::time::{Duration, Instant};
+
+use clap::Args;
+use msgs::bus::{self, Bus};
+
+use crate::commands::{CliError, EXIT_ERROR, EXIT_INTERRUPTED};
+
+#[derive(Debug, Clone, Args)]
+pub struct LaunchArgs {
+    /// Scene file (TOML).
+    pub scene: PathBuf,
+    /// Override a scene key, e.g. --set plate.frequency_hz=60 (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Results folder (default: out/<scene file stem>).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Publish every K-th step only.
+    #[arg(long, default_value_t = 1)]
+    pub stride: u64,
+    /// Lossless: the simulation waits for the analysis (every sample analysed).
+    #[arg(long)]
+    pub lossless: bool,
+    /// Drive cycles to run (default: the scene's relax + measure cycles).
+    #[arg(long, conflicts_with = "forever")]
+    pub cycles: Option<u64>,
+    /// Run until `control-cli stop` or Ctrl-C.
+    #[arg(long)]
+    pub forever: bool,
+    /// Relaxation cycles of an epoch started by a drive change.
+    #[arg(long)]
+    pub relax_cycles: Option<u64>,
+    /// iceoryx2 prefix (default: $GRANULAR_IOX2_PREFIX, else `granular_`).
+    #[arg(long)]
+    pub prefix: Option<String>,
+}
+
+/// Finds a sibling binary of this executable, else `$GRANULAR_BIN_DIR/name`, else `name` on PATH.
+pub fn locate(name: &str) -> PathBuf {
+    if let Ok(me) = std::env::current_exe() {
+        if let Some(dir) = me.parent() {
+            let candidate = dir.join(name);
+            if candidate.is_file() {
+                return candidate;
+            }
+        }
+    }
+    if let Ok(dir) = std::env::var("GRANULAR_BIN_DIR") {
+        let candidate = Path::new(&dir).join(name);
+        if candidate.is_file() {
+            return candidate;
+        }
+    }
+    PathBuf::from(name)
+}
+
+/// Sends SIGTERM (the nodes end cleanly on it).
+pub fn terminate(child: &Child) {
+    // SAFETY: kill(2) with a pid we spawned and have not reaped yet.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+    }
+}
+
+fn wait_timeout(child: &mut Child, timeout: Duration) -> std::io::Result<Option<ExitStatus>> {
+    let started = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait()? {
+            return Ok(Some(s));
+        }
+        if started.elapsed() > timeout {
+            return Ok(None);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+pub fn launch(args: LaunchArgs) -> Result<i32, CliError> {
+    let prefix = bus::resolve_prefix(args.prefix.as_deref());
+    let out = args.out.clone().unwrap_or_else(|| {
+        let stem = args
+            .scene
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "run".into());
+        PathBuf::from("out").join(stem)
+    });
+    // Fail early, with the scene's own message, rather than in a child.
+    msgs::Scene::load(&args.scene, &args.set)
+        .map_err(|e| CliError::new(EXIT_ERROR, e.to_string()))?;
+    // Our node catches Ctrl-C / SIGTERM for us; the children get their own SIGINT from the
+    // terminal and end cleanly on it, or our SIGTERM.
+    let watcher = Bus::new("control-cli-launch", &prefix)?;
+    let spawn_error = |what: &str, e: std::io::Error| {
+        CliError::new(EXIT_ERROR, format!("cannot start {what} ({e}); build it (cargo build) or put it on PATH / in $GRANULAR_BIN_DIR"))
+    };
+    let mut analysis_cmd = Command::new(locate("analysis-node"));
+    analysis_cmd
+        .arg("--out")
+        .arg(&out)
+        .arg("--once")
+        .env(bus::PREFIX_ENV, &prefix);
+    if let Some(r) = args.relax_cycles {
+        analysis_cmd.arg("--relax-cycles").arg(r.to_string());
+    }
+    let mut analysis = analysis_cmd
+        .spawn()
+        .map_err(|e| spawn_error("analysis-node", e))?;
+    let mut sim_cmd = Command::new(locate("sim-node"));
+    sim_cmd
+        .arg(&args.scene)
+        .arg("--stride")
+        .arg(args.stride.to_string())
+        .arg("--wait-for-subscribers")
+        .arg("1");
+    sim_cmd.env(bus::PREFIX_ENV, &prefix);
+    for s in &args.set {
+        sim_cmd.arg("--set").arg(s);
+    }
+    if args.lossless {
+        sim_cmd.arg("--lossless");
+    }
+    if let Some(c) = args.cycles {
+        sim_cmd.arg("--cycles").arg(c.to_string());
+    }
+    if args.forever {
+        sim_cmd.arg("--forever");
+    }
+    let mut sim = match sim_cmd.spawn() {
+        Ok(c) => c,
+        Err(e) => {
+            terminate(&analysis);
+            let _ = analysis.wait();
+            return Err(spawn_error("sim-node", e));
+        }
+    };
+    eprintln!(
+        "launch: sim-node pid {}, analysis-node pid {}, prefix `{prefix}`, results in {}",
+        sim.id(),
+        analysis.id(),
+        out.display()
+    );
+    let mut interrupted = false;
+    let sim_status = loop {
+        if let Some(s) = sim
+            .try_wait()
+            .map_err(|e| CliError::new(EXIT_ERROR, e.to_string()))?
+        {
+            break s;
+        }
+        if let Some(s) = analysis
+            .try_wait()
+            .map_err(|e| CliError::new(EXIT_ERROR, e.to_string()))?
+        {
+            // The analysis ended first (an error): the simulation alone is of no use.
+            eprintln!("launch: analysis-node exited first ({s}); stopping sim-node");
+            terminate(&sim);
+            let _ = sim.wait();
+            return Ok(if s.success() { 0 } else { EXIT_ERROR });
+        }
+        if watcher.node().wait(Duration::from_millis(50)).is_err() {
+            interrupted = true;
+            terminate(&sim);
+            let s = wait_timeout(&mut sim, Duration::from_secs(10))
+                .map_err(|e| CliError::new(EXIT_ERROR, e.to_string()))?;
+            break match s {
+                Some(s) => s,
+                None => {
+                    let _ = sim.kill();
+                    sim.wait()
+                        .map_err(|e| CliError::new(EXIT_ERROR, e.to_string()))?
+                }
+            };
+        }
+    };
+    // The analysis sees the end of the run (or the publisher vanish) and writes its files.
+    let analysis_status = match wait_timeout(&mut analysis, Duration::from_secs(30))
+        .map_err(|e| CliError::new(EXIT_ERROR, e.to_string()))?
+    {
+        Some(s) => s,
+        None => {
+            eprintln!(
+                "launch: analysis-node did not finish within 30 s of the run's end; stopping it"
+            );
+            terminate(&analysis);
+            analysis
+                .wait()
+                .map_err(|e| CliError::new(EXIT_ERROR, e.to_string()))?
+        }
+    };
+    let summary = out.join("summary.json");
+    if summary.is_file() {
+        eprintln!("launch: results in {}", summary.display());
+    }
+    if interrupted {
+        return Ok(EXIT_INTERRUPTED);
+    }
+    if !sim_status.success() {
+        eprintln!("launch: sim-node failed ({sim_status})");
+        return Ok(EXIT_ERROR);
+    }
+    if !analysis_status.success() {
+        eprintln!("launch: analysis-node failed ({analysis_status})");
+        return Ok(EXIT_ERROR);
+    }
+    Ok(0)
+}
