@@ -26,7 +26,11 @@ use crate::{CycleAnalysis, Progress, Summary};
 
 /// `analysis-node --out DIR [--once]`
 #[derive(Debug, Clone, Parser)]
-#[command(name = "analysis-node", version, about = "Subscribes to a simulation on the iceoryx2 bus and measures v1, v2, ⟨E⟩, fields and displacements")]
+#[command(
+    name = "analysis-node",
+    version,
+    about = "Subscribes to a simulation on the iceoryx2 bus and measures v1, v2, ⟨E⟩, fields and displacements"
+)]
 pub struct AnalysisArgs {
     /// Folder for summary.json, one sub-folder per epoch (CSV and figures).
     #[arg(long, value_name = "DIR")]
@@ -112,7 +116,10 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
         .create()
         .map_err(|e| bus.port_err(bus::names::SCENE, e))?;
     let wake = bus.wake()?;
-    let listener = wake.listener_builder().create().map_err(|e| bus.port_err(bus::names::WAKE, e))?;
+    let listener = wake
+        .listener_builder()
+        .create()
+        .map_err(|e| bus.port_err(bus::names::WAKE, e))?;
     let results = bus.results()?;
     let results_publisher = results
         .publisher_builder()
@@ -120,7 +127,8 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
         .map_err(|e| bus.port_err(bus::names::RESULTS, e))?;
     let mut trace = match &args.trace {
         Some(p) => Some(std::io::BufWriter::new(
-            std::fs::File::create(p).with_context(|| format!("cannot create the trace file {}", p.display()))?,
+            std::fs::File::create(p)
+                .with_context(|| format!("cannot create the trace file {}", p.display()))?,
         )),
         None => None,
     };
@@ -129,10 +137,15 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
     loop {
         // Wait for a scene: a simulation (alive) published it, history 1 keeps it for us.
         let scene = loop {
-            if let Some(sample) = scene_subscriber.receive().map_err(|e| bus.port_err(bus::names::SCENE, e))? {
+            if let Some(sample) = scene_subscriber
+                .receive()
+                .map_err(|e| bus.port_err(bus::names::SCENE, e))?
+            {
                 match Scene::from_bytes(sample.payload()) {
                     Ok(s) => break Some(s),
-                    Err(e) => eprintln!("analysis-node: ignoring a scene that does not decode: {e}"),
+                    Err(e) => {
+                        eprintln!("analysis-node: ignoring a scene that does not decode: {e}")
+                    }
                 }
             }
             if bus.termination_requested() {
@@ -152,7 +165,11 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
             let summary = RunSummary::empty(&prefix);
             return Ok(summary);
         };
-        let out = if run_index == 0 { args.out.clone() } else { args.out.join(format!("run-{run_index}")) };
+        let out = if run_index == 0 {
+            args.out.clone()
+        } else {
+            args.out.join(format!("run-{run_index}"))
+        };
         let states = bus.states(scene.particles.count as usize)?;
         let subscriber = bus.states_subscriber(&states)?;
         if !args.quiet {
@@ -163,8 +180,20 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
                 out.display()
             );
         }
-        let mut session = Session::new(&scene, &prefix, &out, args.relax_cycles.unwrap_or(scene.run.relax_cycles));
-        let end = session.follow(&bus, &states, &subscriber, &listener, &results_publisher, trace.as_mut())?;
+        let mut session = Session::new(
+            &scene,
+            &prefix,
+            &out,
+            args.relax_cycles.unwrap_or(scene.run.relax_cycles),
+        );
+        let end = session.follow(
+            &bus,
+            &states,
+            &subscriber,
+            &listener,
+            &results_publisher,
+            trace.as_mut(),
+        )?;
         session.summary.publisher = end;
         session.write_all()?;
         if !args.quiet {
@@ -254,12 +283,22 @@ impl Session {
         let mut saw_publisher = false;
         loop {
             let mut got = 0u64;
-            while let Some(sample) = subscriber.receive().map_err(|e| bus.port_err(bus::names::STATES, e))? {
+            while let Some(sample) = subscriber
+                .receive()
+                .map_err(|e| bus.port_err(bus::names::STATES, e))?
+            {
                 got += 1;
                 self.take(sample.user_header(), sample.payload(), results)?;
                 if let Some(t) = trace.as_deref_mut() {
                     let h = sample.user_header();
-                    writeln!(t, "{} {} {} {:016x}", h.sequence, h.step, h.cycle, checksum(sample.payload()))?;
+                    writeln!(
+                        t,
+                        "{} {} {} {:016x}",
+                        h.sequence,
+                        h.step,
+                        h.cycle,
+                        checksum(sample.payload())
+                    )?;
                 }
                 if got % 256 == 0 && last_signal_check.elapsed() > Duration::from_millis(5) {
                     break;
@@ -306,7 +345,11 @@ impl Session {
                     saw_publisher = true;
                     continue;
                 }
-                if !saw_publisher && self.summary.samples_received == 0 && !end_announced && cleaned == 0 {
+                if !saw_publisher
+                    && self.summary.samples_received == 0
+                    && !end_announced
+                    && cleaned == 0
+                {
                     // The states service exists but the simulation has not opened its
                     // publisher yet (or is between runs): keep waiting.
                     continue;
@@ -337,7 +380,14 @@ impl Session {
             self.take(sample.user_header(), sample.payload(), results)?;
             if let Some(t) = trace.as_deref_mut() {
                 let h = sample.user_header();
-                writeln!(t, "{} {} {} {:016x}", h.sequence, h.step, h.cycle, checksum(sample.payload()))?;
+                writeln!(
+                    t,
+                    "{} {} {} {:016x}",
+                    h.sequence,
+                    h.step,
+                    h.cycle,
+                    checksum(sample.payload())
+                )?;
             }
         }
         let _ = bus;
@@ -441,7 +491,8 @@ impl Session {
     /// The epoch's files: summary.json, blocks.csv and the figures.
     fn write_epoch(&self) -> anyhow::Result<()> {
         let dir = self.epoch_dir(self.analysis.epoch());
-        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("cannot create {}", dir.display()))?;
         let summary = self.analysis.summary();
         write_atomic(&dir.join("summary.json"), summary.to_json().as_bytes())?;
         write_blocks_csv(&dir.join("blocks.csv"), self.analysis.blocks())?;
@@ -457,7 +508,8 @@ impl Session {
         if let (Some(a), Some(b)) = (self.first_sample_at, self.last_sample_at) {
             self.summary.receiving_seconds = (b - a).as_secs_f64();
         }
-        std::fs::create_dir_all(&self.out).with_context(|| format!("cannot create {}", self.out.display()))?;
+        std::fs::create_dir_all(&self.out)
+            .with_context(|| format!("cannot create {}", self.out.display()))?;
         let json = serde_json::to_string_pretty(&self.summary)?;
         write_atomic(&self.out.join("summary.json"), json.as_bytes())?;
         Ok(())
@@ -507,14 +559,18 @@ pub fn checksum(particles: &[ParticleState]) -> u64 {
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     let tmp = path.with_extension(format!(
         "{}.tmp",
-        path.extension().map(|e| e.to_string_lossy().into_owned()).unwrap_or_default()
+        path.extension()
+            .map(|e| e.to_string_lossy().into_owned())
+            .unwrap_or_default()
     ));
     {
-        let mut f = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+        let mut f = std::fs::File::create(&tmp)
+            .with_context(|| format!("cannot create {}", tmp.display()))?;
         f.write_all(bytes)?;
         f.sync_all()?;
     }
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
     Ok(())
 }
 

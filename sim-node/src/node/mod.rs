@@ -24,7 +24,11 @@ use crate::engine::{DriveChange, DriveError, Simulation};
 
 /// `sim-node SCENE [--set k=v]... [--stride K] [--lossless]`
 #[derive(Debug, Clone, Parser)]
-#[command(name = "sim-node", version, about = "Runs a scene and publishes every step on the iceoryx2 bus")]
+#[command(
+    name = "sim-node",
+    version,
+    about = "Runs a scene and publishes every step on the iceoryx2 bus"
+)]
 pub struct SimArgs {
     /// Scene file (TOML), e.g. scenes/fig1b.toml.
     pub scene: PathBuf,
@@ -102,7 +106,10 @@ pub fn run(args: SimArgs) -> anyhow::Result<SimReport> {
     let target_cycles = if args.forever {
         None
     } else {
-        Some(args.cycles.unwrap_or(scene.run.relax_cycles + scene.run.measure_cycles))
+        Some(
+            args.cycles
+                .unwrap_or(scene.run.relax_cycles + scene.run.measure_cycles),
+        )
     };
     if !args.quiet {
         eprintln!(
@@ -139,7 +146,12 @@ struct SimNode {
     notifier: iceoryx2::port::notifier::Notifier<bus::Ipc>,
     // Kept alive: a late subscriber gets the scene from this publisher's history.
     _scene_publisher: iceoryx2::port::publisher::Publisher<bus::Ipc, [u8], ()>,
-    _services: (bus::StatesService, bus::ControlService, bus::WakeService, bus::SceneService),
+    _services: (
+        bus::StatesService,
+        bus::ControlService,
+        bus::WakeService,
+        bus::SceneService,
+    ),
     d0: f64,
     scene_id: u64,
     sequence: u64,
@@ -148,7 +160,12 @@ struct SimNode {
 use msgs::bus::iceoryx2;
 
 impl SimNode {
-    fn open(scene: &Scene, sim: &Simulation, prefix: &str, lossless: bool) -> anyhow::Result<SimNode> {
+    fn open(
+        scene: &Scene,
+        sim: &Simulation,
+        prefix: &str,
+        lossless: bool,
+    ) -> anyhow::Result<SimNode> {
         let bus = Bus::new("sim-node", prefix)?;
         // A simulation that died left its ports behind; take them away before serving.
         bus.cleanup_dead_nodes();
@@ -205,14 +222,19 @@ impl SimNode {
     /// Loans a sample, writes the state into it and sends it.
     fn publish(&mut self, sim: &Simulation) -> anyhow::Result<()> {
         let n = sim.particle_count();
-        let mut sample = self.publisher.loan_slice_uninit(n).map_err(|e| self.bus.port_err(bus::names::STATES, e))?;
+        let mut sample = self
+            .publisher
+            .loan_slice_uninit(n)
+            .map_err(|e| self.bus.port_err(bus::names::STATES, e))?;
         let mut header = sim.header();
         header.sequence = self.sequence;
         *sample.user_header_mut() = header;
         sim.write_states(sample.payload_mut());
         // SAFETY: `write_states` wrote all N slots (it asserts the length).
         let sample = unsafe { sample.assume_init() };
-        sample.send().map_err(|e| self.bus.port_err(bus::names::STATES, e))?;
+        sample
+            .send()
+            .map_err(|e| self.bus.port_err(bus::names::STATES, e))?;
         self.sequence += 1;
         Ok(())
     }
@@ -239,7 +261,12 @@ impl SimNode {
     }
 
     /// Answers every waiting request; returns the new run state.
-    fn serve(&mut self, sim: &mut Simulation, mut state: RunState, served: &mut u64) -> anyhow::Result<RunState> {
+    fn serve(
+        &mut self,
+        sim: &mut Simulation,
+        mut state: RunState,
+        served: &mut u64,
+    ) -> anyhow::Result<RunState> {
         loop {
             let request = match self.server.receive() {
                 Ok(Some(r)) => r,
@@ -293,8 +320,17 @@ impl SimNode {
         }
     }
 
-    fn run_loop(mut self, sim: &mut Simulation, args: &SimArgs, target_cycles: Option<u64>) -> anyhow::Result<SimReport> {
-        let mut state = if args.paused { RunState::Paused } else { RunState::Running };
+    fn run_loop(
+        mut self,
+        sim: &mut Simulation,
+        args: &SimArgs,
+        target_cycles: Option<u64>,
+    ) -> anyhow::Result<SimReport> {
+        let mut state = if args.paused {
+            RunState::Paused
+        } else {
+            RunState::Running
+        };
         let mut served = 0u64;
         let mut stepping = Duration::ZERO;
         let mut steps_run = 0u64;
@@ -304,9 +340,13 @@ impl SimNode {
         let ended_by;
         {
             use iceoryx2::prelude::PortFactory;
-            while self._services.0.dynamic_config().number_of_subscribers() < args.wait_for_subscribers {
+            while self._services.0.dynamic_config().number_of_subscribers()
+                < args.wait_for_subscribers
+            {
                 state = self.serve(sim, state, &mut served)?;
-                if state == RunState::Stopping || self.bus.node().wait(Duration::from_millis(1)).is_err() {
+                if state == RunState::Stopping
+                    || self.bus.node().wait(Duration::from_millis(1)).is_err()
+                {
                     return Ok(self.report(sim, args, Duration::ZERO, 0, served, "stop-request"));
                 }
             }
@@ -328,7 +368,9 @@ impl SimNode {
             // Step until the next housekeeping round.
             loop {
                 if let Err(e) = sim.step() {
-                    let _ = self.notifier.notify_with_custom_event_id(events::END_OF_RUN);
+                    let _ = self
+                        .notifier
+                        .notify_with_custom_event_id(events::END_OF_RUN);
                     return Err(e.into());
                 }
                 steps_run += 1;
@@ -363,7 +405,9 @@ impl SimNode {
         }
         // Answer whoever asked in the last millisecond, then say the run is over.
         let _ = self.serve(sim, RunState::Stopping, &mut served);
-        let _ = self.notifier.notify_with_custom_event_id(events::END_OF_RUN);
+        let _ = self
+            .notifier
+            .notify_with_custom_event_id(events::END_OF_RUN);
         Ok(self.report(sim, args, stepping, steps_run, served, ended_by))
     }
 
