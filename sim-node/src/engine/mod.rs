@@ -592,6 +592,6 @@ fn unstable(bound: &StepBound, scene: &Scene, dt: f64, f: f64) -> EngineError {
         omega_max: bound.omega_max,
         c_max: bound.c_max,
         steps_per_cycle: scene.run.steps_per_cycle,
-        min_steps_per_cycle: (1.0 / (f * bound.limit)).ceil() as u64,
+        min_steps_per_cycle: bound.min_steps_per_cycle(f),
     }
 }

@@ -58,8 +58,15 @@ impl StepBound {
         }
     }
 
+    /// Whether `dt` is within the bound; a relative 1e-9 absorbs the rounding of
+    /// dt = 1/(f · steps) for a step count chosen exactly at the bound.
     pub fn admits(&self, dt: f64) -> bool {
-        dt <= self.limit
+        dt <= self.limit * (1.0 + 1e-9)
+    }
+
+    /// The fewest steps per cycle at frequency `f` that the bound admits.
+    pub fn min_steps_per_cycle(&self, f: f64) -> u64 {
+        (1.0 / (f * self.limit) * (1.0 - 1e-9)).ceil() as u64
     }
 }
 
