@@ -22,7 +22,7 @@ use msgs::bus::{self, events, Bus, CycleReport, StatesService, StatesSubscriber}
 use msgs::{ParticleState, Scene, StepHeader};
 use serde::Serialize;
 
-use crate::{CycleAnalysis, Progress, Summary};
+use crate::{csv, plot, CycleAnalysis, Progress, Summary};
 
 /// `analysis-node --out DIR [--once]`
 #[derive(Debug, Clone, Parser)]
@@ -52,6 +52,9 @@ pub struct AnalysisArgs {
     /// iceoryx2 prefix of the run (default: $GRANULAR_IOX2_PREFIX, else `granular_`).
     #[arg(long)]
     pub prefix: Option<String>,
+    /// No figures (tables and summaries only).
+    #[arg(long)]
+    pub no_figures: bool,
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
@@ -186,6 +189,7 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
             &out,
             args.relax_cycles.unwrap_or(scene.run.relax_cycles),
         );
+        session.no_figures = args.no_figures;
         let end = session.follow(
             &bus,
             &states,
@@ -242,6 +246,7 @@ struct Session {
     last_sample_at: Option<Instant>,
     /// Epoch numbers whose files have been written (finished epochs).
     written: Vec<u64>,
+    no_figures: bool,
 }
 
 impl Session {
@@ -262,6 +267,7 @@ impl Session {
             first_sample_at: None,
             last_sample_at: None,
             written: Vec::new(),
+            no_figures: false,
         }
     }
 
@@ -488,15 +494,30 @@ impl Session {
         self.out.join(format!("epoch-{epoch:02}"))
     }
 
-    /// The epoch's files: summary.json, blocks.csv and the figures.
+    /// The epoch's files: summary.json, the CSV tables (as a headless run writes them) and
+    /// the figures.
     fn write_epoch(&self) -> anyhow::Result<()> {
         let dir = self.epoch_dir(self.analysis.epoch());
         std::fs::create_dir_all(&dir)
             .with_context(|| format!("cannot create {}", dir.display()))?;
         let summary = self.analysis.summary();
         write_atomic(&dir.join("summary.json"), summary.to_json().as_bytes())?;
-        write_blocks_csv(&dir.join("blocks.csv"), self.analysis.blocks())?;
-        write_figures(&self.scene, &self.analysis, &dir)?;
+        let d0 = self.scene.d0();
+        let a = &self.analysis;
+        csv::write_file(&dir.join("blocks.csv"), |w| {
+            csv::write_cycle_blocks(w, a.blocks())
+        })?;
+        csv::write_file(&dir.join("field.csv"), |w| {
+            csv::write_velocity_field(w, a.velocity_field(), d0)
+        })?;
+        if let Some(set) = a.displacements() {
+            csv::write_file(&dir.join("displacements.csv"), |w| {
+                csv::write_displacements(w, set, d0)
+            })?;
+        }
+        if !self.no_figures {
+            write_figures(&self.scene, a, &dir)?;
+        }
         Ok(())
     }
 
@@ -574,31 +595,29 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn write_blocks_csv(path: &Path, blocks: &[crate::CycleBlock]) -> anyhow::Result<()> {
-    let opt = |v: Option<f64>| v.map(|v| format!("{v:e}")).unwrap_or_default();
-    let mut text = String::from("cycle,first_step,samples,duration_s,v1_m_s,v2_m_s,v1_lagrangian_m_s,v2_lagrangian_m_s,centre_particles,edge_particles,kinetic_energy\n");
-    for b in blocks {
-        text.push_str(&format!(
-            "{},{},{},{:e},{},{},{},{},{:e},{:e},{:e}\n",
-            b.cycle,
-            b.first_step,
-            b.samples,
-            b.duration,
-            opt(b.v1),
-            opt(b.v2),
-            opt(b.v1_lagrangian),
-            opt(b.v2_lagrangian),
-            b.centre_particles,
-            b.edge_particles,
-            b.kinetic_energy
-        ));
-    }
-    write_atomic(path, text.as_bytes())
-}
-
 /// Figures of an epoch (Fig. 1a displacements, Fig. 1b snapshot with the velocity field),
 /// drawn by [`crate::plot`].
 fn write_figures(scene: &Scene, analysis: &CycleAnalysis, dir: &Path) -> anyhow::Result<()> {
-    let _ = (scene, analysis, dir);
+    let geometry = plot::BoxGeometry::for_scene(scene);
+    let name = &scene.scene.name;
+    let epoch = analysis.epoch();
+    if let Some(set) = analysis.displacements() {
+        plot::plot_displacements(
+            set,
+            &geometry,
+            &format!("{name}, epoch {epoch}: displacements"),
+            &dir.join("displacements"),
+        )?;
+    }
+    if let Some(snapshot) = analysis.snapshot() {
+        plot::plot_snapshot_with_field(
+            snapshot,
+            Some(analysis.velocity_field()),
+            &geometry,
+            &plot::FieldStyle::default(),
+            &format!("{name}, epoch {epoch}: snapshot and averaged velocity"),
+            &dir.join("snapshot"),
+        )?;
+    }
     Ok(())
 }

@@ -336,7 +336,9 @@ impl SimNode {
         let mut steps_run = 0u64;
         let mut last_housekeeping = Instant::now();
         let mut unannounced = 0u64;
-        let mut first_cycle: Option<u64> = None;
+        // The run is counted in cycles from the initial state, which is the first sample (as
+        // in a headless run, so that both feed the analysis the same samples).
+        let first_cycle = sim.plate().cycle();
         let ended_by;
         {
             use iceoryx2::prelude::PortFactory;
@@ -350,6 +352,10 @@ impl SimNode {
                     return Ok(self.report(sim, args, Duration::ZERO, 0, served, "stop-request"));
                 }
             }
+        }
+        if sim.steps() % args.stride == 0 {
+            self.publish(sim)?;
+            unannounced += 1;
         }
         'run: loop {
             // Paused: only serve and watch for signals.
@@ -379,7 +385,7 @@ impl SimNode {
                     unannounced += 1;
                 }
                 let cycle = sim.plate().cycle();
-                let first = *first_cycle.get_or_insert(cycle);
+                let first = first_cycle;
                 if let Some(c) = target_cycles {
                     if cycle >= first + c {
                         stepping += started.elapsed();
