@@ -352,6 +352,7 @@ impl CycleAnalysis {
     fn open_block(&mut self, header: &StepHeader, particles: &[ParticleState]) {
         self.sums = BlockSums { cycle: header.cycle, first_step: header.step, start_time: header.time, ..Default::default() };
         self.field_active = header.cycle >= self.field_from;
+        self.field.cycles += u64::from(self.field_active);
         let regions = self.regions;
         for ((region, y), p) in self.start_region.iter_mut().zip(self.start_y.iter_mut()).zip(particles) {
             *region = (u8::from(regions.in_centre(p.x)) * IN_CENTRE) | (u8::from(regions.in_edge(p.x)) * IN_EDGE);
@@ -489,6 +490,7 @@ impl CycleAnalysis {
                 last_step: self.last_step,
                 displacement_cycles: self.displacement.result().map(|d| d.cycles),
                 field_samples: self.field.samples,
+                field_cycles: self.field.cycles,
                 done: self.is_done(),
             },
         )
@@ -691,7 +693,7 @@ mod tests {
             p.iter_mut().for_each(|p| p.vy = v);
         });
         let field = a.velocity_field();
-        assert_eq!(field.samples, 200);
+        assert_eq!((field.samples, field.cycles), (200, 2));
         let occupied: Vec<_> = field.bins().filter(|b| b.count > 0).collect();
         assert_eq!(occupied.len(), 1);
         let (vx, vy) = occupied[0].velocity.unwrap();

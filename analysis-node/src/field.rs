@@ -73,6 +73,8 @@ pub struct VelocityField {
     count: Vec<u64>,
     /// Samples accumulated, for the mean occupancy of a bin.
     pub samples: u64,
+    /// Drive cycles that contributed samples (counted by the cycle analysis).
+    pub cycles: u64,
     /// Particle-samples that fell outside the grid (thrown above it, or outside [0, L)).
     pub outside: u64,
     /// Reciprocal bin sizes, so that binning multiplies instead of dividing.
@@ -105,6 +107,7 @@ impl VelocityField {
             sum_vy: vec![0.0; n],
             count: vec![0; n],
             samples: 0,
+            cycles: 0,
             outside: 0,
             inverse_bin_width: 1.0 / grid.bin_width,
             inverse_bin_height: 1.0 / grid.bin_height,
@@ -117,6 +120,7 @@ impl VelocityField {
         self.sum_vy.fill(0.0);
         self.count.fill(0);
         self.samples = 0;
+        self.cycles = 0;
         self.outside = 0;
     }
 

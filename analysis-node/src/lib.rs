@@ -8,6 +8,7 @@
 //! - [`csv`]: tables of blocks, the field and the displacements.
 //! - [`plot`]: Fig. 1a/3a (displacements), Fig. 1b/3b (snapshot with the velocity field) and
 //!   Fig. 2/4 (series with error bars), as PNG and SVG with an embedded font.
+//! - [`outputs`]: all files of an epoch in one call ([`write_epoch_outputs`]).
 //!
 //! The bus node (`node`) and the headless runner feed the same [`CycleAnalysis`], so a run on
 //! the bus and a run in one process produce the same files.
@@ -17,6 +18,7 @@ pub mod cycles;
 pub mod displacement;
 pub mod field;
 pub mod node;
+pub mod outputs;
 pub mod plot;
 pub mod regions;
 pub mod stats;
@@ -28,6 +30,7 @@ mod test_support;
 pub use cycles::{AnalysisConfig, AnalysisError, CycleAnalysis, CycleBlock, Progress, Snapshot};
 pub use displacement::{Displacement, DisplacementSet};
 pub use field::{FieldBin, FieldGrid, VelocityField};
+pub use outputs::{write_epoch_outputs, EpochFiles, OutputOptions};
 pub use regions::Regions;
 pub use stats::MeanWithError;
 pub use summary::Summary;

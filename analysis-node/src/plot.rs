@@ -374,14 +374,23 @@ impl Figure for SnapshotFigure<'_> {
             .draw_series(self.snapshot.particles.iter().map(|p| Circle::new(centre(p), radius(p), DISK_EDGE.stroke_width(1))))
             .map_err(drawing)?;
         if let Some(field) = self.field {
-            self.draw_field(&mut chart, field)?;
+            let fastest = self.draw_field(&mut chart, field)?;
+            if fastest > 0.0 {
+                // The scale of the lines, in the title band at the right.
+                let note = format!("longest line: {:.2} mm/s", fastest * 1e3);
+                let style = font(LABEL_SIZE - 2);
+                let width = root.estimate_text_size(&note, &style).map_err(drawing)?.0 as i32;
+                let x = self.frame.size.0 as i32 - RIGHT_MARGIN as i32 - width;
+                root.draw_text(&note, &style, (x, 14)).map_err(drawing)?;
+            }
         }
         Ok(())
     }
 }
 
 impl SnapshotFigure<'_> {
-    fn draw_field<DB: DrawingBackend>(&self, chart: &mut Chart<'_, DB>, field: &VelocityField) -> Result<(), String> {
+    /// Draws the field lines; returns the speed of the longest line (0 if none is drawn).
+    fn draw_field<DB: DrawingBackend>(&self, chart: &mut Chart<'_, DB>, field: &VelocityField) -> Result<f64, String> {
         let inverse_d0 = 1.0 / self.geometry.d0;
         let shown: Vec<_> = field
             .bins()
@@ -390,7 +399,7 @@ impl SnapshotFigure<'_> {
             .collect();
         let fastest = shown.iter().map(|(_, v)| v.0.hypot(v.1)).fold(0.0, f64::max);
         if fastest <= 0.0 {
-            return Ok(());
+            return Ok(0.0);
         }
         let scale = self.style.longest_line_bins * field.grid.bin_width * inverse_d0 / fastest;
         let line = FIELD_LINE.stroke_width(2);
@@ -404,10 +413,7 @@ impl SnapshotFigure<'_> {
         chart
             .draw_series(shown.iter().map(|(b, _)| Circle::new((b.x * inverse_d0, b.y * inverse_d0), 2, FIELD_LINE.filled())))
             .map_err(drawing)?;
-        let note = format!("longest line: {:.3} mm/s", fastest * 1e3);
-        // Pixel offsets from the top left corner of the plotting area.
-        chart.plotting_area().strip_coord_spec().draw_text(&note, &font(LABEL_SIZE - 2), (8, 4)).map_err(drawing)?;
-        Ok(())
+        Ok(fastest)
     }
 }
 
@@ -519,7 +525,7 @@ impl Figure for SeriesFigure<'_> {
             let points = || series.points.iter().filter(|p| p.x.is_finite() && p.y.is_finite());
             chart
                 .draw_series(points().filter_map(|p| {
-                    p.error.filter(|e| e.is_finite()).map(|e| ErrorBar::new_vertical(p.x, p.y - e, p.y, p.y + e, colour.stroke_width(1), 8))
+                    p.error.filter(|e| e.is_finite()).map(|e| ErrorBarGlyph { ends: [(p.x, p.y - e), (p.x, p.y + e)], colour })
                 }))
                 .map_err(drawing)?;
             if series.line {
@@ -607,6 +613,33 @@ fn draw_marker<DB: DrawingBackend>(backend: &mut DB, centre: BackendCoord, marke
         backend.draw_path(path.into_iter().map(|(dx, dy)| (centre.0 + dx, centre.1 + dy)), &style)?;
     }
     Ok(())
+}
+
+/// A vertical error bar with caps, and no tick at the mean (the marker shows it).
+struct ErrorBarGlyph<C> {
+    ends: [C; 2],
+    colour: RGBColor,
+}
+
+impl<'a, C> PointCollection<'a, C> for &'a ErrorBarGlyph<C> {
+    type Point = &'a C;
+    type IntoIter = std::slice::Iter<'a, C>;
+    fn point_iter(self) -> Self::IntoIter {
+        self.ends.iter()
+    }
+}
+
+impl<C, DB: DrawingBackend> Drawable<DB> for ErrorBarGlyph<C> {
+    fn draw<I: Iterator<Item = BackendCoord>>(&self, mut points: I, backend: &mut DB, _: (u32, u32)) -> Result<(), DrawingErrorKind<DB::ErrorType>> {
+        let (Some(low), Some(high)) = (points.next(), points.next()) else { return Ok(()) };
+        let style = self.colour.stroke_width(1);
+        let cap = 4;
+        backend.draw_path([low, high].into_iter(), &style)?;
+        for end in [low, high] {
+            backend.draw_path([(end.0 - cap, end.1), (end.0 + cap, end.1)].into_iter(), &style)?;
+        }
+        Ok(())
+    }
 }
 
 /// A legend entry: a short line and/or a marker, in pixel coordinates.

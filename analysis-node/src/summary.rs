@@ -70,8 +70,9 @@ pub struct Summary {
     pub edge_particles_mean: Option<f64>,
     /// Cycles the displacements span, once they are complete.
     pub displacement_cycles: Option<u64>,
-    /// Samples averaged into the velocity field.
+    /// Samples and cycles averaged into the velocity field.
     pub field_samples: u64,
+    pub field_cycles: u64,
 }
 
 /// What the summary needs besides the blocks.
@@ -91,6 +92,7 @@ pub(crate) struct EpochFacts {
     pub(crate) last_step: Option<u64>,
     pub(crate) displacement_cycles: Option<u64>,
     pub(crate) field_samples: u64,
+    pub(crate) field_cycles: u64,
     pub(crate) done: bool,
 }
 
@@ -144,6 +146,7 @@ impl Summary {
             edge_particles_mean: edge,
             displacement_cycles: facts.displacement_cycles,
             field_samples: facts.field_samples,
+            field_cycles: facts.field_cycles,
         }
     }
 
