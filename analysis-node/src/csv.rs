@@ -60,7 +60,11 @@ pub fn write_cycle_blocks<W: Write>(mut out: W, blocks: &[CycleBlock]) -> io::Re
 }
 
 /// One row per bin, from the bottom row up; `d0` (m) sets the length unit.
-pub fn write_velocity_field<W: Write>(mut out: W, field: &VelocityField, d0: f64) -> io::Result<()> {
+pub fn write_velocity_field<W: Write>(
+    mut out: W,
+    field: &VelocityField,
+    d0: f64,
+) -> io::Result<()> {
     writeln!(out, "ix,iy,x_d0,y_d0,count,occupancy,vx_mm_s,vy_mm_s")?;
     for b in field.bins() {
         writeln!(
@@ -83,14 +87,26 @@ pub fn write_velocity_field<W: Write>(mut out: W, field: &VelocityField, d0: f64
 pub fn write_displacements<W: Write>(mut out: W, set: &DisplacementSet, d0: f64) -> io::Result<()> {
     writeln!(out, "id,x0_d0,y0_d0,dx_d0,dy_d0,diameter_d0")?;
     for (id, d) in set.particles.iter().enumerate() {
-        writeln!(out, "{},{},{},{},{},{}", id, d.x0 / d0, d.y0 / d0, d.dx / d0, d.dy / d0, d.diameter / d0)?;
+        writeln!(
+            out,
+            "{},{},{},{},{},{}",
+            id,
+            d.x0 / d0,
+            d.y0 / d0,
+            d.dx / d0,
+            d.dy / d0,
+            d.diameter / d0
+        )?;
     }
     out.flush()
 }
 
 /// Creates `path` (and its directory) and writes a table into it with `write`, e.g.
 /// `write_file(&dir.join("cycles.csv"), |w| write_cycle_blocks(w, analysis.blocks()))`.
-pub fn write_file(path: &Path, write: impl FnOnce(&mut BufWriter<File>) -> io::Result<()>) -> io::Result<()> {
+pub fn write_file(
+    path: &Path,
+    write: impl FnOnce(&mut BufWriter<File>) -> io::Result<()>,
+) -> io::Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)?;
     }
@@ -134,7 +150,13 @@ mod tests {
 
     #[test]
     fn field_table_lists_every_bin_in_d0_and_mm_s() {
-        let grid = FieldGrid { nx: 2, ny: 2, bin_width: 1e-3, bin_height: 1e-3, y_origin: 0.0 };
+        let grid = FieldGrid {
+            nx: 2,
+            ny: 2,
+            bin_width: 1e-3,
+            bin_height: 1e-3,
+            y_origin: 0.0,
+        };
         let mut field = VelocityField::new(grid);
         field.accumulate(&[particle(1.5e-3, 0.5e-3, 2e-3, -4e-3, 1e-3)]);
         let mut out = Vec::new();
@@ -153,12 +175,21 @@ mod tests {
             start_step: 0,
             end_step: 1500,
             duration: 0.3,
-            particles: vec![Displacement { x0: 19.5e-3, y0: 2e-3, dx: 1e-3, dy: -0.5e-3, diameter: 1.25e-3 }],
+            particles: vec![Displacement {
+                x0: 19.5e-3,
+                y0: 2e-3,
+                dx: 1e-3,
+                dy: -0.5e-3,
+                diameter: 1.25e-3,
+            }],
         };
         let mut out = Vec::new();
         write_displacements(&mut out, &set, 1e-3).unwrap();
         let text = String::from_utf8(out).unwrap();
-        assert_eq!(text, "id,x0_d0,y0_d0,dx_d0,dy_d0,diameter_d0\n0,19.5,2,1,-0.5,1.25\n");
+        assert_eq!(
+            text,
+            "id,x0_d0,y0_d0,dx_d0,dy_d0,diameter_d0\n0,19.5,2,1,-0.5,1.25\n"
+        );
     }
 
     #[test]

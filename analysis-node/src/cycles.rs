@@ -212,7 +212,10 @@ impl CycleAnalysis {
             blocks,
             field,
             displacement: DisplacementTracker::with_capacity(n),
-            snapshot: Snapshot { header: StepHeader::default(), particles: Vec::with_capacity(n) },
+            snapshot: Snapshot {
+                header: StepHeader::default(),
+                particles: Vec::with_capacity(n),
+            },
             snapshot_taken: false,
             drive: EpochDrive {
                 frequency: scene.plate.frequency_hz,
@@ -258,9 +261,16 @@ impl CycleAnalysis {
     }
 
     /// Takes one sample (`particles` in id order, the same order every sample).
-    pub fn push(&mut self, header: &StepHeader, particles: &[ParticleState]) -> Result<Progress, AnalysisError> {
+    pub fn push(
+        &mut self,
+        header: &StepHeader,
+        particles: &[ParticleState],
+    ) -> Result<Progress, AnalysisError> {
         if particles.len() != self.particle_count {
-            return Err(AnalysisError::ParticleCount { expected: self.particle_count, got: particles.len() });
+            return Err(AnalysisError::ParticleCount {
+                expected: self.particle_count,
+                got: particles.len(),
+            });
         }
         if self.stage == Stage::Done {
             return Ok(Progress::Done);
@@ -286,15 +296,21 @@ impl CycleAnalysis {
             return Ok(Progress::Measuring);
         }
         if cycle < self.sums.cycle {
-            return Err(AnalysisError::CycleWentBack { from: self.sums.cycle, to: cycle, step: header.step });
+            return Err(AnalysisError::CycleWentBack {
+                from: self.sums.cycle,
+                to: cycle,
+                step: header.step,
+            });
         }
         let closed = self.sums.cycle;
         self.close_block(header, particles);
         if cycle >= self.displacement_until {
-            self.displacement.finish(header.step, cycle, header.time, particles);
+            self.displacement
+                .finish(header.step, cycle, header.time, particles);
         }
         if cycle >= self.measure_until {
-            self.displacement.finish(header.step, cycle, header.time, particles);
+            self.displacement
+                .finish(header.step, cycle, header.time, particles);
             self.stage = Stage::Done;
             return Ok(Progress::Done);
         }
@@ -332,11 +348,20 @@ impl CycleAnalysis {
         // gap (lost samples) shortens the measurement instead of stretching it.
         self.measure_from = cycle;
         self.measure_until = cycle + self.config.measure_cycles;
-        let field_span = self.config.field_cycles.unwrap_or(u64::MAX).min(self.config.measure_cycles);
+        let field_span = self
+            .config
+            .field_cycles
+            .unwrap_or(u64::MAX)
+            .min(self.config.measure_cycles);
         self.field_from = self.measure_until - field_span;
-        let displacement_span = self.config.displacement_cycles.unwrap_or(u64::MAX).min(self.config.measure_cycles);
+        let displacement_span = self
+            .config
+            .displacement_cycles
+            .unwrap_or(u64::MAX)
+            .min(self.config.measure_cycles);
         self.displacement_until = cycle + displacement_span;
-        self.displacement.start(header.step, cycle, header.time, particles);
+        self.displacement
+            .start(header.step, cycle, header.time, particles);
         self.drive = EpochDrive {
             frequency: header.frequency,
             amplitude: header.amplitude,
@@ -350,12 +375,23 @@ impl CycleAnalysis {
     }
 
     fn open_block(&mut self, header: &StepHeader, particles: &[ParticleState]) {
-        self.sums = BlockSums { cycle: header.cycle, first_step: header.step, start_time: header.time, ..Default::default() };
+        self.sums = BlockSums {
+            cycle: header.cycle,
+            first_step: header.step,
+            start_time: header.time,
+            ..Default::default()
+        };
         self.field_active = header.cycle >= self.field_from;
         self.field.cycles += u64::from(self.field_active);
         let regions = self.regions;
-        for ((region, y), p) in self.start_region.iter_mut().zip(self.start_y.iter_mut()).zip(particles) {
-            *region = (u8::from(regions.in_centre(p.x)) * IN_CENTRE) | (u8::from(regions.in_edge(p.x)) * IN_EDGE);
+        for ((region, y), p) in self
+            .start_region
+            .iter_mut()
+            .zip(self.start_y.iter_mut())
+            .zip(particles)
+        {
+            *region = (u8::from(regions.in_centre(p.x)) * IN_CENTRE)
+                | (u8::from(regions.in_edge(p.x)) * IN_EDGE);
             *y = p.y;
         }
     }
@@ -365,7 +401,8 @@ impl CycleAnalysis {
     fn accumulate(&mut self, header: &StepHeader, particles: &[ParticleState]) {
         let regions = self.regions;
         let inverse_d0 = self.inverse_d0;
-        let (mut centre_vy, mut centre_count, mut edge_vy, mut edge_count, mut twice_energy) = (0.0, 0u64, 0.0, 0u64, 0.0);
+        let (mut centre_vy, mut centre_count, mut edge_vy, mut edge_count, mut twice_energy) =
+            (0.0, 0u64, 0.0, 0u64, 0.0);
         for p in particles {
             let centre = regions.in_centre(p.x);
             let edge = regions.in_edge(p.x);
@@ -407,7 +444,9 @@ impl CycleAnalysis {
             edge_dy += if edge { dy } else { 0.0 };
             edge_count += u64::from(edge);
         }
-        let rate = |sum: f64, count: u64| (count > 0 && duration > 0.0).then(|| sum / (count as f64 * duration));
+        let rate = |sum: f64, count: u64| {
+            (count > 0 && duration > 0.0).then(|| sum / (count as f64 * duration))
+        };
         let mean = |sum: f64, count: u64| (count > 0).then(|| sum / count as f64);
         let per_sample = 1.0 / s.samples as f64;
         self.blocks.push(CycleBlock {
@@ -510,7 +549,9 @@ impl CycleAnalysis {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::test_support::{allocations, header, particle, scene, scene_of_width, STEPS_PER_CYCLE};
+    use crate::test_support::{
+        allocations, header, particle, scene, scene_of_width, STEPS_PER_CYCLE,
+    };
 
     /// Feeds steps `from..=to` with particles moved by `state(step, &mut particles)` and
     /// returns the progress of every sample.
@@ -532,10 +573,23 @@ mod tests {
 
     /// Two particles in the centre moving up at 3 mm/s, one at each edge moving down at
     /// 2 mm/s, all on straight lines so that the Lagrangian rates are the same.
-    fn convection(scene: &Scene) -> (Vec<ParticleState>, impl FnMut(u64, f64, &mut [ParticleState])) {
+    fn convection(
+        scene: &Scene,
+    ) -> (
+        Vec<ParticleState>,
+        impl FnMut(u64, f64, &mut [ParticleState]),
+    ) {
         let d0 = scene.d0();
-        let starts = [(9.0 * d0, 3e-3), (10.5 * d0, 3e-3), (0.5 * d0, -2e-3), (19.5 * d0, -2e-3)];
-        let particles = starts.iter().map(|&(x, v)| particle(x, 5.0 * d0, 0.0, v, d0)).collect();
+        let starts = [
+            (9.0 * d0, 3e-3),
+            (10.5 * d0, 3e-3),
+            (0.5 * d0, -2e-3),
+            (19.5 * d0, -2e-3),
+        ];
+        let particles = starts
+            .iter()
+            .map(|&(x, v)| particle(x, 5.0 * d0, 0.0, v, d0))
+            .collect();
         let motion = move |_: u64, t: f64, ps: &mut [ParticleState]| {
             for (p, &(_, v)) in ps.iter_mut().zip(&starts) {
                 p.vy = v;
@@ -557,19 +611,31 @@ mod tests {
         assert!((sum.v1_mm_s.unwrap() - 3.0).abs() < 1e-12, "{sum:?}");
         assert!((sum.v2_mm_s.unwrap() + 2.0).abs() < 1e-12, "{sum:?}");
         assert!(sum.v1_stderr_mm_s.unwrap() < 1e-12 && sum.v2_stderr_mm_s.unwrap() < 1e-12);
-        assert!((sum.v1_lagrangian_mm_s.unwrap() - 3.0).abs() < 1e-9, "{sum:?}");
-        assert!((sum.v2_lagrangian_mm_s.unwrap() + 2.0).abs() < 1e-9, "{sum:?}");
+        assert!(
+            (sum.v1_lagrangian_mm_s.unwrap() - 3.0).abs() < 1e-9,
+            "{sum:?}"
+        );
+        assert!(
+            (sum.v2_lagrangian_mm_s.unwrap() + 2.0).abs() < 1e-9,
+            "{sum:?}"
+        );
         assert_eq!(sum.cycles_measured, 5);
         assert_eq!(sum.samples, 5 * STEPS_PER_CYCLE);
         assert_eq!((sum.first_step, sum.last_step), (Some(200), Some(699)));
-        assert_eq!((sum.centre_particles_mean, sum.edge_particles_mean), (Some(2.0), Some(2.0)));
+        assert_eq!(
+            (sum.centre_particles_mean, sum.edge_particles_mean),
+            (Some(2.0), Some(2.0))
+        );
         assert!(sum.done);
         assert_eq!(sum.frequency_hz, 50.0);
         assert!((sum.amplitude_d0 - 0.5).abs() < 1e-12);
         assert!((sum.drive_strength.unwrap() - 4.934_802).abs() < 1e-5);
         let cycles: Vec<u64> = a.blocks().iter().map(|b| b.cycle).collect();
         assert_eq!(cycles, [2, 3, 4, 5, 6]);
-        assert!(a.blocks().iter().all(|b| (b.duration - 0.02).abs() < 1e-12 && b.samples == STEPS_PER_CYCLE));
+        assert!(a
+            .blocks()
+            .iter()
+            .all(|b| (b.duration - 0.02).abs() < 1e-12 && b.samples == STEPS_PER_CYCLE));
         // Samples after the end change nothing.
         let before = a.summary();
         assert_eq!(a.push(&header(&s, 701), &ps), Ok(Progress::Done));
@@ -582,7 +648,13 @@ mod tests {
         let mut a = CycleAnalysis::from_scene(&s);
         let mut ps = vec![particle(10.0 * s.d0(), 0.005, 0.0, 0.0, s.d0())];
         // vy = cycle mm/s: the blocks are 0, 1, 2, 3, 4.
-        feed(&mut a, &s, 0..=5 * STEPS_PER_CYCLE, &mut ps, |step, _, p| p[0].vy = 1e-3 * (step / STEPS_PER_CYCLE) as f64);
+        feed(
+            &mut a,
+            &s,
+            0..=5 * STEPS_PER_CYCLE,
+            &mut ps,
+            |step, _, p| p[0].vy = 1e-3 * (step / STEPS_PER_CYCLE) as f64,
+        );
         let sum = a.summary();
         assert!((sum.v1_mm_s.unwrap() - 2.0).abs() < 1e-12);
         assert!((sum.v1_stderr_mm_s.unwrap() - 0.5f64.sqrt()).abs() < 1e-12);
@@ -598,7 +670,11 @@ mod tests {
         let mut a = CycleAnalysis::from_scene(&s);
         let progress = feed(&mut a, &s, 150..=400, &mut ps, &mut motion);
         assert!(progress[..150].iter().all(|p| *p == Progress::Relaxing));
-        assert_eq!(progress[150], Progress::Measuring, "step 300 is the first measured");
+        assert_eq!(
+            progress[150],
+            Progress::Measuring,
+            "step 300 is the first measured"
+        );
         assert_eq!(a.summary().first_step, Some(300));
         assert_eq!(*progress.last().unwrap(), Progress::CycleClosed(3));
         assert_eq!(a.blocks().len(), 1);
@@ -614,7 +690,13 @@ mod tests {
         // Relaxation counted from a later start: 10 cycles from cycle 7 end at cycle 17.
         let mut a = CycleAnalysis::new(&s, AnalysisConfig::from_scene(&s).with_cycles(10, 3));
         let progress = feed(&mut a, &s, 700..=1700, &mut ps, &mut motion);
-        assert_eq!(progress.iter().filter(|p| **p == Progress::Relaxing).count(), 1000);
+        assert_eq!(
+            progress
+                .iter()
+                .filter(|p| **p == Progress::Relaxing)
+                .count(),
+            1000
+        );
         assert_eq!(a.summary().first_step, Some(1700));
     }
 
@@ -624,12 +706,21 @@ mod tests {
         let d0 = s.d0();
         let mut a = CycleAnalysis::from_scene(&s);
         // ½·1·(3² + 4²) + ½·(1.5)²·(2²) = 12.5 + 4.5 = 17 m0·m²/s².
-        let mut ps = vec![particle(3.0 * d0, 0.01, 3.0, 4.0, d0), particle(6.0 * d0, 0.01, -2.0, 0.0, 1.5 * d0)];
+        let mut ps = vec![
+            particle(3.0 * d0, 0.01, 3.0, 4.0, d0),
+            particle(6.0 * d0, 0.01, -2.0, 0.0, 1.5 * d0),
+        ];
         feed(&mut a, &s, 0..=2 * STEPS_PER_CYCLE, &mut ps, |_, _, _| {});
         let sum = a.summary();
-        assert!((sum.kinetic_energy_mean.unwrap() - 17.0).abs() < 1e-12, "{sum:?}");
+        assert!(
+            (sum.kinetic_energy_mean.unwrap() - 17.0).abs() < 1e-12,
+            "{sum:?}"
+        );
         assert_eq!(sum.kinetic_energy_stderr, Some(0.0));
-        assert!(a.blocks().iter().all(|b| (b.kinetic_energy - 17.0).abs() < 1e-12));
+        assert!(a
+            .blocks()
+            .iter()
+            .all(|b| (b.kinetic_energy - 17.0).abs() < 1e-12));
     }
 
     #[test]
@@ -737,7 +828,12 @@ mod tests {
         assert!(a.is_done());
         a.start_epoch(3);
         assert_eq!(a.epoch(), 1);
-        assert!(!a.is_done() && a.blocks().is_empty() && a.snapshot().is_none() && a.displacements().is_none());
+        assert!(
+            !a.is_done()
+                && a.blocks().is_empty()
+                && a.snapshot().is_none()
+                && a.displacements().is_none()
+        );
         assert_eq!(a.velocity_field().samples, 0);
         // Cycles 4, 5, 6 relax; 7 and 8 are measured at the new drive.
         let progress: Vec<Progress> = (450..=900)
@@ -749,10 +845,26 @@ mod tests {
                 a.push(&h, &ps).unwrap()
             })
             .collect();
-        assert_eq!(progress.iter().filter(|p| **p == Progress::Relaxing).count(), 250);
+        assert_eq!(
+            progress
+                .iter()
+                .filter(|p| **p == Progress::Relaxing)
+                .count(),
+            250
+        );
         let sum = a.summary();
-        assert_eq!((sum.epoch, sum.drive_revision, sum.frequency_hz), (1, 1, 60.0));
-        assert_eq!((sum.first_step, sum.cycles_measured, sum.drive_mismatched_samples), (Some(700), 2, 0));
+        assert_eq!(
+            (sum.epoch, sum.drive_revision, sum.frequency_hz),
+            (1, 1, 60.0)
+        );
+        assert_eq!(
+            (
+                sum.first_step,
+                sum.cycles_measured,
+                sum.drive_mismatched_samples
+            ),
+            (Some(700), 2, 0)
+        );
         assert!((sum.v1_mm_s.unwrap() - 3.0).abs() < 1e-12);
         assert!(sum.done);
     }
@@ -771,9 +883,19 @@ mod tests {
         assert_eq!(a.summary().samples, 118);
         assert_eq!(
             a.push(&header(&s, 121), &ps[..3]),
-            Err(AnalysisError::ParticleCount { expected: 4, got: 3 })
+            Err(AnalysisError::ParticleCount {
+                expected: 4,
+                got: 3
+            })
         );
-        assert!(matches!(a.push(&header(&s, 10), &ps), Err(AnalysisError::CycleWentBack { from: 1, to: 0, step: 10 })));
+        assert!(matches!(
+            a.push(&header(&s, 10), &ps),
+            Err(AnalysisError::CycleWentBack {
+                from: 1,
+                to: 0,
+                step: 10
+            })
+        ));
     }
 
     #[test]
@@ -818,7 +940,15 @@ mod tests {
         let mut a = CycleAnalysis::from_scene(&s);
         let d0 = s.d0();
         let mut ps: Vec<ParticleState> = (0..n)
-            .map(|i| particle((i % 1000) as f64 * d0, (i / 1000) as f64 * d0, 1e-3, -1e-3, d0))
+            .map(|i| {
+                particle(
+                    (i % 1000) as f64 * d0,
+                    (i / 1000) as f64 * d0,
+                    1e-3,
+                    -1e-3,
+                    d0,
+                )
+            })
             .collect();
         let steps = 200;
         let start = std::time::Instant::now();

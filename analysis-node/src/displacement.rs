@@ -48,16 +48,31 @@ impl DisplacementTracker {
             start_cycle: 0,
             start_time: 0.0,
             finished: false,
-            set: DisplacementSet { cycles: 0, start_step: 0, end_step: 0, duration: 0.0, particles: Vec::with_capacity(particles) },
+            set: DisplacementSet {
+                cycles: 0,
+                start_step: 0,
+                end_step: 0,
+                duration: 0.0,
+                particles: Vec::with_capacity(particles),
+            },
         }
     }
 
     /// Records the start (reuses the buffers of an earlier epoch).
     pub(crate) fn start(&mut self, step: u64, cycle: u64, time: f64, particles: &[ParticleState]) {
         self.start_x_unwrapped.clear();
-        self.start_x_unwrapped.extend(particles.iter().map(|p| p.x_unwrapped));
+        self.start_x_unwrapped
+            .extend(particles.iter().map(|p| p.x_unwrapped));
         self.set.particles.clear();
-        self.set.particles.extend(particles.iter().map(|p| Displacement { x0: p.x, y0: p.y, dx: 0.0, dy: 0.0, diameter: p.diameter }));
+        self.set
+            .particles
+            .extend(particles.iter().map(|p| Displacement {
+                x0: p.x,
+                y0: p.y,
+                dx: 0.0,
+                dy: 0.0,
+                diameter: p.diameter,
+            }));
         self.set.start_step = step;
         self.set.end_step = step;
         self.set.cycles = 0;
@@ -72,7 +87,13 @@ impl DisplacementTracker {
         if self.finished {
             return;
         }
-        for ((d, x_start), p) in self.set.particles.iter_mut().zip(&self.start_x_unwrapped).zip(particles) {
+        for ((d, x_start), p) in self
+            .set
+            .particles
+            .iter_mut()
+            .zip(&self.start_x_unwrapped)
+            .zip(particles)
+        {
             d.dx = p.x_unwrapped - x_start;
             d.dy = p.y - d.y0;
         }
@@ -110,12 +131,36 @@ mod tests {
         let width = 20.0;
         // Particle 0 starts at x = 19.5 and moves right by 1 across the seam: wrapped x = 0.5.
         let start = [
-            ParticleState { x: 19.5, y: 2.0, x_unwrapped: 19.5, diameter: 1.1, ..Default::default() },
-            ParticleState { x: 5.0, y: 1.0, x_unwrapped: 5.0 - width, diameter: 0.9, ..Default::default() },
+            ParticleState {
+                x: 19.5,
+                y: 2.0,
+                x_unwrapped: 19.5,
+                diameter: 1.1,
+                ..Default::default()
+            },
+            ParticleState {
+                x: 5.0,
+                y: 1.0,
+                x_unwrapped: 5.0 - width,
+                diameter: 0.9,
+                ..Default::default()
+            },
         ];
         let end = [
-            ParticleState { x: 0.5, y: 2.5, x_unwrapped: 20.5, diameter: 1.1, ..Default::default() },
-            ParticleState { x: 4.0, y: 3.0, x_unwrapped: 4.0 - width, diameter: 0.9, ..Default::default() },
+            ParticleState {
+                x: 0.5,
+                y: 2.5,
+                x_unwrapped: 20.5,
+                diameter: 1.1,
+                ..Default::default()
+            },
+            ParticleState {
+                x: 4.0,
+                y: 3.0,
+                x_unwrapped: 4.0 - width,
+                diameter: 0.9,
+                ..Default::default()
+            },
         ];
         let mut t = DisplacementTracker::with_capacity(2);
         t.start(100, 12, 0.24, &start);
@@ -125,7 +170,10 @@ mod tests {
         assert_eq!((set.cycles, set.start_step, set.end_step), (15, 100, 900));
         assert!((set.duration - 0.3).abs() < 1e-12);
         let d = set.particles[0];
-        assert_eq!((d.x0, d.y0, d.dx, d.dy, d.diameter), (19.5, 2.0, 1.0, 0.5, 1.1));
+        assert_eq!(
+            (d.x0, d.y0, d.dx, d.dy, d.diameter),
+            (19.5, 2.0, 1.0, 0.5, 1.1)
+        );
         assert_eq!((set.particles[1].dx, set.particles[1].dy), (-1.0, 2.0));
         // A later end sample does not overwrite the result.
         t.finish(1000, 30, 0.6, &start);

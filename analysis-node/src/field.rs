@@ -41,13 +41,23 @@ impl FieldGrid {
         let bin_width = width / nx as f64;
         let w = scene.particles.polydispersity;
         // ⟨d²⟩ = d0² (1 + w²/12) for d uniform in d0 (1 ± w/2).
-        let area = scene.particles.count as f64 * std::f64::consts::FRAC_PI_4 * d0 * d0 * (1.0 + w * w / 12.0);
+        let area = scene.particles.count as f64
+            * std::f64::consts::FRAC_PI_4
+            * d0
+            * d0
+            * (1.0 + w * w / 12.0);
         let packing_height = area / (PACKING_FRACTION * width);
         let lowest_plate = scene.amplitude() * (1.0 + scene.plate.modulation);
         let height = lowest_plate + HEIGHT_FACTOR * packing_height + HEIGHT_MARGIN_D0 * d0;
         let bin_height = bin_width;
         let ny = (height / bin_height).ceil().max(1.0) as usize;
-        FieldGrid { nx, ny, bin_width, bin_height, y_origin: -lowest_plate }
+        FieldGrid {
+            nx,
+            ny,
+            bin_width,
+            bin_height,
+            y_origin: -lowest_plate,
+        }
     }
 
     pub fn bins(&self) -> usize {
@@ -155,9 +165,22 @@ impl VelocityField {
         let k = iy * self.grid.nx + ix;
         let count = self.count[k];
         let (x, y) = self.grid.bin_centre(ix, iy);
-        let velocity = (count > 0).then(|| (self.sum_vx[k] / count as f64, self.sum_vy[k] / count as f64));
-        let occupancy = if self.samples > 0 { count as f64 / self.samples as f64 } else { 0.0 };
-        FieldBin { ix, iy, x, y, count, occupancy, velocity }
+        let velocity =
+            (count > 0).then(|| (self.sum_vx[k] / count as f64, self.sum_vy[k] / count as f64));
+        let occupancy = if self.samples > 0 {
+            count as f64 / self.samples as f64
+        } else {
+            0.0
+        };
+        FieldBin {
+            ix,
+            iy,
+            x,
+            y,
+            count,
+            occupancy,
+            velocity,
+        }
     }
 
     /// Every bin, row by row from the bottom.
@@ -172,16 +195,37 @@ mod tests {
     use super::*;
 
     fn particle(x: f64, y: f64, vx: f64, vy: f64) -> ParticleState {
-        ParticleState { x, y, vx, vy, x_unwrapped: x, diameter: 1.0 }
+        ParticleState {
+            x,
+            y,
+            vx,
+            vy,
+            x_unwrapped: x,
+            diameter: 1.0,
+        }
     }
 
     #[test]
     fn bins_average_the_particles_in_them() {
-        let grid = FieldGrid { nx: 4, ny: 3, bin_width: 1.0, bin_height: 1.0, y_origin: -0.5 };
+        let grid = FieldGrid {
+            nx: 4,
+            ny: 3,
+            bin_width: 1.0,
+            bin_height: 1.0,
+            y_origin: -0.5,
+        };
         let mut field = VelocityField::new(grid);
         // Bin (1, 1) covers x ∈ [1, 2), y ∈ [0.5, 1.5).
-        field.accumulate(&[particle(1.2, 0.6, 1.0, 2.0), particle(1.9, 1.4, 3.0, -4.0), particle(3.5, -0.4, 5.0, 5.0)]);
-        field.accumulate(&[particle(1.5, 1.0, 2.0, 5.0), particle(9.0, 1.0, 1.0, 1.0), particle(0.5, 2.6, 0.0, 0.0)]);
+        field.accumulate(&[
+            particle(1.2, 0.6, 1.0, 2.0),
+            particle(1.9, 1.4, 3.0, -4.0),
+            particle(3.5, -0.4, 5.0, 5.0),
+        ]);
+        field.accumulate(&[
+            particle(1.5, 1.0, 2.0, 5.0),
+            particle(9.0, 1.0, 1.0, 1.0),
+            particle(0.5, 2.6, 0.0, 0.0),
+        ]);
         let b = field.bin(1, 1);
         assert_eq!(b.count, 3);
         assert_eq!(b.velocity, Some((2.0, 1.0)));
@@ -199,7 +243,13 @@ mod tests {
 
     #[test]
     fn a_particle_below_the_grid_is_outside_not_in_row_zero() {
-        let grid = FieldGrid { nx: 2, ny: 2, bin_width: 1.0, bin_height: 1.0, y_origin: 0.0 };
+        let grid = FieldGrid {
+            nx: 2,
+            ny: 2,
+            bin_width: 1.0,
+            bin_height: 1.0,
+            y_origin: 0.0,
+        };
         let mut field = VelocityField::new(grid);
         field.accumulate(&[particle(0.5, -0.3, 1.0, 1.0), particle(-0.2, 0.5, 1.0, 1.0)]);
         assert_eq!(field.outside, 2);

@@ -29,7 +29,10 @@ pub struct OutputOptions {
 
 impl Default for OutputOptions {
     fn default() -> Self {
-        OutputOptions { figures: true, field_style: FieldStyle::default() }
+        OutputOptions {
+            figures: true,
+            field_style: FieldStyle::default(),
+        }
     }
 }
 
@@ -47,17 +50,28 @@ pub struct EpochFiles {
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
     #[error("cannot write {file}: {source}")]
-    Io { file: String, source: std::io::Error },
+    Io {
+        file: String,
+        source: std::io::Error,
+    },
     #[error(transparent)]
     Plot(#[from] PlotError),
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
-    move |source| OutputError::Io { file: path.display().to_string(), source }
+    move |source| OutputError::Io {
+        file: path.display().to_string(),
+        source,
+    }
 }
 
 /// Writes the epoch's files into `dir` (created if missing).
-pub fn write_epoch_outputs(scene: &Scene, analysis: &CycleAnalysis, dir: &Path, options: &OutputOptions) -> Result<EpochFiles, OutputError> {
+pub fn write_epoch_outputs(
+    scene: &Scene,
+    analysis: &CycleAnalysis,
+    dir: &Path,
+    options: &OutputOptions,
+) -> Result<EpochFiles, OutputError> {
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let d0 = scene.d0();
     let summary = analysis.summary();
@@ -67,11 +81,20 @@ pub fn write_epoch_outputs(scene: &Scene, analysis: &CycleAnalysis, dir: &Path, 
         velocity_field_csv: dir.join("velocity_field.csv"),
         ..Default::default()
     };
-    std::fs::write(&files.summary_json, summary.to_json() + "\n").map_err(io(&files.summary_json))?;
-    csv::write_file(&files.blocks_csv, |w| csv::write_cycle_blocks(w, analysis.blocks())).map_err(io(&files.blocks_csv))?;
-    csv::write_file(&files.velocity_field_csv, |w| csv::write_velocity_field(w, analysis.velocity_field(), d0))
-        .map_err(io(&files.velocity_field_csv))?;
-    let drive = format!("f = {} Hz, A0 = {:.2} d0, B = {}", summary.frequency_hz, summary.amplitude_d0, summary.modulation);
+    std::fs::write(&files.summary_json, summary.to_json() + "\n")
+        .map_err(io(&files.summary_json))?;
+    csv::write_file(&files.blocks_csv, |w| {
+        csv::write_cycle_blocks(w, analysis.blocks())
+    })
+    .map_err(io(&files.blocks_csv))?;
+    csv::write_file(&files.velocity_field_csv, |w| {
+        csv::write_velocity_field(w, analysis.velocity_field(), d0)
+    })
+    .map_err(io(&files.velocity_field_csv))?;
+    let drive = format!(
+        "f = {} Hz, A0 = {:.2} d0, B = {}",
+        summary.frequency_hz, summary.amplitude_d0, summary.modulation
+    );
     let geometry = BoxGeometry::for_scene(scene);
     if let Some(set) = analysis.displacements() {
         let path = dir.join("displacements.csv");
@@ -79,15 +102,29 @@ pub fn write_epoch_outputs(scene: &Scene, analysis: &CycleAnalysis, dir: &Path, 
         files.displacements_csv = Some(path);
         if options.figures {
             let title = format!("Displacements over {} cycles, {drive}", set.cycles);
-            files.displacement_figure = Some(plot::plot_displacements(set, &geometry, &title, &dir.join("displacements"))?);
+            files.displacement_figure = Some(plot::plot_displacements(
+                set,
+                &geometry,
+                &title,
+                &dir.join("displacements"),
+            )?);
         }
     }
     if let (Some(snapshot), true) = (analysis.snapshot(), options.figures) {
         let field = analysis.velocity_field();
-        let title = format!("Step {}, mean velocities over {} cycles, {drive}", snapshot.header.step, field.cycles);
+        let title = format!(
+            "Step {}, mean velocities over {} cycles, {drive}",
+            snapshot.header.step, field.cycles
+        );
         let field = (field.samples > 0).then_some(field);
-        files.snapshot_figure =
-            Some(plot::plot_snapshot_with_field(snapshot, field, &geometry, &options.field_style, &title, &dir.join("snapshot_field"))?);
+        files.snapshot_figure = Some(plot::plot_snapshot_with_field(
+            snapshot,
+            field,
+            &geometry,
+            &options.field_style,
+            &title,
+            &dir.join("snapshot_field"),
+        )?);
     }
     Ok(files)
 }
@@ -116,15 +153,35 @@ mod tests {
             a.push(&h, &ps).unwrap();
         }
         assert!(a.is_done());
-        let dir = std::env::temp_dir().join(format!("analysis-node-outputs-{}", std::process::id()));
+        let dir =
+            std::env::temp_dir().join(format!("analysis-node-outputs-{}", std::process::id()));
         let files = write_epoch_outputs(&s, &a, &dir, &OutputOptions::default()).unwrap();
-        let summary: crate::Summary = serde_json::from_str(&std::fs::read_to_string(&files.summary_json).unwrap()).unwrap();
+        let summary: crate::Summary =
+            serde_json::from_str(&std::fs::read_to_string(&files.summary_json).unwrap()).unwrap();
         assert!((summary.v1_mm_s.unwrap() - 3.0).abs() < 1e-12);
-        assert_eq!(std::fs::read_to_string(&files.blocks_csv).unwrap().lines().count(), 3);
-        let field_rows = std::fs::read_to_string(&files.velocity_field_csv).unwrap().lines().count();
+        assert_eq!(
+            std::fs::read_to_string(&files.blocks_csv)
+                .unwrap()
+                .lines()
+                .count(),
+            3
+        );
+        let field_rows = std::fs::read_to_string(&files.velocity_field_csv)
+            .unwrap()
+            .lines()
+            .count();
         assert_eq!(field_rows, 1 + a.velocity_field().grid.bins());
-        assert_eq!(std::fs::read_to_string(files.displacements_csv.as_ref().unwrap()).unwrap().lines().count(), 5);
-        for figure in [files.displacement_figure.as_ref().unwrap(), files.snapshot_figure.as_ref().unwrap()] {
+        assert_eq!(
+            std::fs::read_to_string(files.displacements_csv.as_ref().unwrap())
+                .unwrap()
+                .lines()
+                .count(),
+            5
+        );
+        for figure in [
+            files.displacement_figure.as_ref().unwrap(),
+            files.snapshot_figure.as_ref().unwrap(),
+        ] {
             assert!(std::fs::metadata(&figure.png).unwrap().len() > 1000);
             assert!(std::fs::metadata(&figure.svg).unwrap().len() > 1000);
         }
@@ -137,10 +194,23 @@ mod tests {
         let mut a = CycleAnalysis::from_scene(&s);
         let ps = vec![particle(0.001, 0.001, 0.0, 0.0, 0.001); 4];
         a.push(&header(&s, 0), &ps).unwrap();
-        let dir = std::env::temp_dir().join(format!("analysis-node-outputs-relax-{}", std::process::id()));
+        let dir = std::env::temp_dir().join(format!(
+            "analysis-node-outputs-relax-{}",
+            std::process::id()
+        ));
         let files = write_epoch_outputs(&s, &a, &dir, &OutputOptions::default()).unwrap();
-        assert!(files.displacements_csv.is_none() && files.displacement_figure.is_none() && files.snapshot_figure.is_none());
-        assert_eq!(std::fs::read_to_string(&files.blocks_csv).unwrap().lines().count(), 1);
+        assert!(
+            files.displacements_csv.is_none()
+                && files.displacement_figure.is_none()
+                && files.snapshot_figure.is_none()
+        );
+        assert_eq!(
+            std::fs::read_to_string(&files.blocks_csv)
+                .unwrap()
+                .lines()
+                .count(),
+            1
+        );
         let json = std::fs::read_to_string(&files.summary_json).unwrap();
         assert!(json.contains("\"v1_mm_s\": null") && json.contains("\"done\": false"));
         std::fs::remove_dir_all(&dir).unwrap();

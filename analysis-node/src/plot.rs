@@ -32,7 +32,8 @@ const FAMILY: &str = "sans-serif";
 /// Registers the embedded font once per process; plotters keeps it in a global table.
 fn ensure_font() -> Result<(), PlotError> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
-    let ok = *REGISTERED.get_or_init(|| plotters::style::register_font(FAMILY, FontStyle::Normal, FONT).is_ok());
+    let ok = *REGISTERED
+        .get_or_init(|| plotters::style::register_font(FAMILY, FontStyle::Normal, FONT).is_ok());
     if ok {
         Ok(())
     } else {
@@ -48,7 +49,10 @@ pub enum PlotError {
     #[error("drawing {file} failed: {message}")]
     Draw { file: String, message: String },
     #[error("cannot create the directory of {file}: {source}")]
-    Io { file: String, source: std::io::Error },
+    Io {
+        file: String,
+        source: std::io::Error,
+    },
     #[error("nothing to plot: {0}")]
     Empty(String),
 }
@@ -72,7 +76,11 @@ pub struct BoxGeometry {
 
 impl BoxGeometry {
     pub fn for_scene(scene: &Scene) -> Self {
-        BoxGeometry { width: scene.width(), d0: scene.d0(), sides: scene.container.sides }
+        BoxGeometry {
+            width: scene.width(),
+            d0: scene.d0(),
+            sides: scene.container.sides,
+        }
     }
 
     fn width_d0(&self) -> f64 {
@@ -126,7 +134,10 @@ fn render(figure: &impl Figure, stem: &Path) -> Result<FigureFiles, PlotError> {
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
     if let Some(dir) = png.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|source| PlotError::Io { file: png.display().to_string(), source })?;
+        std::fs::create_dir_all(dir).map_err(|source| PlotError::Io {
+            file: png.display().to_string(),
+            source,
+        })?;
     }
     let size = figure.size();
     let failed = |file: &Path| {
@@ -135,11 +146,17 @@ fn render(figure: &impl Figure, stem: &Path) -> Result<FigureFiles, PlotError> {
     };
     {
         let root = BitMapBackend::new(&png, size).into_drawing_area();
-        figure.draw(&root).and_then(|()| root.present().map_err(drawing)).map_err(failed(&png))?;
+        figure
+            .draw(&root)
+            .and_then(|()| root.present().map_err(drawing))
+            .map_err(failed(&png))?;
     }
     {
         let root = SVGBackend::new(&svg, size).into_drawing_area();
-        figure.draw(&root).and_then(|()| root.present().map_err(drawing)).map_err(failed(&svg))?;
+        figure
+            .draw(&root)
+            .and_then(|()| root.present().map_err(drawing))
+            .map_err(failed(&svg))?;
     }
     Ok(FigureFiles { png, svg })
 }
@@ -149,9 +166,17 @@ fn font(size: u32) -> TextStyle<'static> {
 }
 
 /// White background, the title on top; returns the area below the title.
-fn titled<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str) -> Result<DrawingArea<DB, Shift>, String> {
+fn titled<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+) -> Result<DrawingArea<DB, Shift>, String> {
     root.fill(&WHITE).map_err(drawing)?;
-    root.draw_text(title, &font(TITLE_SIZE), (MARGIN as i32 + Y_LABEL_AREA as i32, 10)).map_err(drawing)?;
+    root.draw_text(
+        title,
+        &font(TITLE_SIZE),
+        (MARGIN as i32 + Y_LABEL_AREA as i32, 10),
+    )
+    .map_err(drawing)?;
     Ok(root.margin(TITLE_HEIGHT, MARGIN, MARGIN, RIGHT_MARGIN))
 }
 
@@ -182,11 +207,17 @@ impl BoxFrame {
         BoxFrame {
             x,
             y: (y.0, y.0 + plot_height as f64 / scale),
-            size: (plot_width + horizontal_overhead, plot_height + vertical_overhead),
+            size: (
+                plot_width + horizontal_overhead,
+                plot_height + vertical_overhead,
+            ),
         }
     }
 
-    fn chart<'a, DB: DrawingBackend>(&self, area: &'a DrawingArea<DB, Shift>) -> Result<Chart<'a, DB>, String> {
+    fn chart<'a, DB: DrawingBackend>(
+        &self,
+        area: &'a DrawingArea<DB, Shift>,
+    ) -> Result<Chart<'a, DB>, String> {
         let mut chart = ChartBuilder::on(area)
             .x_label_area_size(X_LABEL_AREA)
             .y_label_area_size(Y_LABEL_AREA)
@@ -214,16 +245,30 @@ fn pixels_per_d0<DB: DrawingBackend>(chart: &Chart<'_, DB>, x: (f64, f64)) -> f6
 }
 
 /// Side walls as thick lines, periodic seams as dashed ones.
-fn draw_sides<DB: DrawingBackend>(chart: &mut Chart<'_, DB>, geometry: &BoxGeometry, y: (f64, f64)) -> Result<(), String> {
+fn draw_sides<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    geometry: &BoxGeometry,
+    y: (f64, f64),
+) -> Result<(), String> {
     let l = geometry.width_d0();
     for x in [0.0, l] {
         match geometry.sides {
             Sides::Walls => {
-                chart.draw_series(std::iter::once(PathElement::new(vec![(x, y.0), (x, y.1)], BLACK.stroke_width(3)))).map_err(drawing)?;
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![(x, y.0), (x, y.1)],
+                        BLACK.stroke_width(3),
+                    )))
+                    .map_err(drawing)?;
             }
             Sides::Periodic => {
                 chart
-                    .draw_series(std::iter::once(DashedPathElement::new(vec![(x, y.0), (x, y.1)], 6, 6, BLACK.mix(0.5))))
+                    .draw_series(std::iter::once(DashedPathElement::new(
+                        vec![(x, y.0), (x, y.1)],
+                        6,
+                        6,
+                        BLACK.mix(0.5),
+                    )))
                     .map_err(drawing)?;
             }
         }
@@ -233,14 +278,25 @@ fn draw_sides<DB: DrawingBackend>(chart: &mut Chart<'_, DB>, geometry: &BoxGeome
 
 /// The plate as a grey band whose top is the surface a resting disk sits on: a plate acts as
 /// a virtual disk of diameter d0 centred on z0 (MODEL.md §2), so disks touch it at z0 + d0/2.
-fn draw_plate<DB: DrawingBackend>(chart: &mut Chart<'_, DB>, surface: &[(f64, f64)], bottom: f64) -> Result<(), String> {
+fn draw_plate<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    surface: &[(f64, f64)],
+    bottom: f64,
+) -> Result<(), String> {
     let mut outline: Vec<(f64, f64)> = surface.to_vec();
     if let (Some(first), Some(last)) = (surface.first(), surface.last()) {
         outline.push((last.0, bottom));
         outline.push((first.0, bottom));
     }
-    chart.draw_series(std::iter::once(Polygon::new(outline, PLATE_FILL.filled()))).map_err(drawing)?;
-    chart.draw_series(std::iter::once(PathElement::new(surface.to_vec(), BLACK.stroke_width(2)))).map_err(drawing)?;
+    chart
+        .draw_series(std::iter::once(Polygon::new(outline, PLATE_FILL.filled())))
+        .map_err(drawing)?;
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            surface.to_vec(),
+            BLACK.stroke_width(2),
+        )))
+        .map_err(drawing)?;
     Ok(())
 }
 
@@ -268,7 +324,13 @@ impl Figure for DisplacementFigure<'_> {
         for d in &self.set.particles {
             let start = (d.x0 * inverse_d0, d.y0 * inverse_d0);
             let end = (start.0 + d.dx * inverse_d0, start.1 + d.dy * inverse_d0);
-            chart.draw_series(arrow(start, end).into_iter().map(|path| PathElement::new(path, style))).map_err(drawing)?;
+            chart
+                .draw_series(
+                    arrow(start, end)
+                        .into_iter()
+                        .map(|path| PathElement::new(path, style)),
+                )
+                .map_err(drawing)?;
         }
         Ok(())
     }
@@ -290,17 +352,30 @@ fn arrow(start: (f64, f64), end: (f64, f64)) -> Vec<Vec<(f64, f64)>> {
     let (ux, uy) = (dx / length, dy / length);
     // Head sides at ±25° from the shaft, pointing back from the tip.
     let (c, s) = (25f64.to_radians().cos(), 25f64.to_radians().sin());
-    let left = (end.0 - head * (ux * c - uy * s), end.1 - head * (uy * c + ux * s));
-    let right = (end.0 - head * (ux * c + uy * s), end.1 - head * (uy * c - ux * s));
+    let left = (
+        end.0 - head * (ux * c - uy * s),
+        end.1 - head * (uy * c + ux * s),
+    );
+    let right = (
+        end.0 - head * (ux * c + uy * s),
+        end.1 - head * (uy * c - ux * s),
+    );
     vec![vec![start, end], vec![left, end, right]]
 }
 
 /// Fig. 1a / 3a: each particle's unwrapped displacement as an arrow from its start position
 /// (wrapped into the box), over a box of width L with the plate at the bottom; axes in d0.
 /// Writes `stem.png` and `stem.svg`.
-pub fn plot_displacements(set: &DisplacementSet, geometry: &BoxGeometry, title: &str, stem: &Path) -> Result<FigureFiles, PlotError> {
+pub fn plot_displacements(
+    set: &DisplacementSet,
+    geometry: &BoxGeometry,
+    title: &str,
+    stem: &Path,
+) -> Result<FigureFiles, PlotError> {
     if set.particles.is_empty() {
-        return Err(PlotError::Empty("the displacement set has no particles".into()));
+        return Err(PlotError::Empty(
+            "the displacement set has no particles".into(),
+        ));
     }
     let inverse_d0 = 1.0 / geometry.d0;
     let (mut y_low, mut y_high) = (0.0f64, 1.0f64);
@@ -314,7 +389,15 @@ pub fn plot_displacements(set: &DisplacementSet, geometry: &BoxGeometry, title: 
         }
     }
     let frame = BoxFrame::new((x_low - 0.5, x_high + 0.5), (y_low - 1.0, y_high + 1.0));
-    render(&DisplacementFigure { set, geometry: *geometry, title, frame }, stem)
+    render(
+        &DisplacementFigure {
+            set,
+            geometry: *geometry,
+            title,
+            frame,
+        },
+        stem,
+    )
 }
 
 /// How the velocity field of [`plot_snapshot_with_field`] is drawn.
@@ -329,7 +412,10 @@ pub struct FieldStyle {
 
 impl Default for FieldStyle {
     fn default() -> Self {
-        FieldStyle { min_occupancy: 0.1, longest_line_bins: 1.0 }
+        FieldStyle {
+            min_occupancy: 0.1,
+            longest_line_bins: 1.0,
+        }
     }
 }
 
@@ -359,7 +445,10 @@ impl Figure for SnapshotFigure<'_> {
         let surface: Vec<(f64, f64)> = (0..=200)
             .map(|i| {
                 let x = l * i as f64 / 200.0;
-                (x, header.plate_height(x * d0, self.geometry.width) * inverse_d0 + 0.5)
+                (
+                    x,
+                    header.plate_height(x * d0, self.geometry.width) * inverse_d0 + 0.5,
+                )
             })
             .collect();
         draw_plate(&mut chart, &surface, y.0)?;
@@ -368,10 +457,20 @@ impl Figure for SnapshotFigure<'_> {
         let radius = |p: &msgs::ParticleState| 0.5 * p.diameter * inverse_d0 * px;
         let centre = |p: &msgs::ParticleState| (p.x * inverse_d0, p.y * inverse_d0);
         chart
-            .draw_series(self.snapshot.particles.iter().map(|p| Circle::new(centre(p), radius(p), DISK_FILL.filled())))
+            .draw_series(
+                self.snapshot
+                    .particles
+                    .iter()
+                    .map(|p| Circle::new(centre(p), radius(p), DISK_FILL.filled())),
+            )
             .map_err(drawing)?;
         chart
-            .draw_series(self.snapshot.particles.iter().map(|p| Circle::new(centre(p), radius(p), DISK_EDGE.stroke_width(1))))
+            .draw_series(
+                self.snapshot
+                    .particles
+                    .iter()
+                    .map(|p| Circle::new(centre(p), radius(p), DISK_EDGE.stroke_width(1))),
+            )
             .map_err(drawing)?;
         if let Some(field) = self.field {
             let fastest = self.draw_field(&mut chart, field)?;
@@ -390,14 +489,21 @@ impl Figure for SnapshotFigure<'_> {
 
 impl SnapshotFigure<'_> {
     /// Draws the field lines; returns the speed of the longest line (0 if none is drawn).
-    fn draw_field<DB: DrawingBackend>(&self, chart: &mut Chart<'_, DB>, field: &VelocityField) -> Result<f64, String> {
+    fn draw_field<DB: DrawingBackend>(
+        &self,
+        chart: &mut Chart<'_, DB>,
+        field: &VelocityField,
+    ) -> Result<f64, String> {
         let inverse_d0 = 1.0 / self.geometry.d0;
         let shown: Vec<_> = field
             .bins()
             .filter(|b| b.occupancy >= self.style.min_occupancy)
             .filter_map(|b| b.velocity.map(|v| (b, v)))
             .collect();
-        let fastest = shown.iter().map(|(_, v)| v.0.hypot(v.1)).fold(0.0, f64::max);
+        let fastest = shown
+            .iter()
+            .map(|(_, v)| v.0.hypot(v.1))
+            .fold(0.0, f64::max);
         if fastest <= 0.0 {
             return Ok(0.0);
         }
@@ -406,12 +512,17 @@ impl SnapshotFigure<'_> {
         chart
             .draw_series(shown.iter().map(|(b, v)| {
                 let from = (b.x * inverse_d0, b.y * inverse_d0);
-                PathElement::new(vec![from, (from.0 + v.0 * scale, from.1 + v.1 * scale)], line)
+                PathElement::new(
+                    vec![from, (from.0 + v.0 * scale, from.1 + v.1 * scale)],
+                    line,
+                )
             }))
             .map_err(drawing)?;
         // A dot marks where each line starts, so its direction reads without arrowheads.
         chart
-            .draw_series(shown.iter().map(|(b, _)| Circle::new((b.x * inverse_d0, b.y * inverse_d0), 2, FIELD_LINE.filled())))
+            .draw_series(shown.iter().map(|(b, _)| {
+                Circle::new((b.x * inverse_d0, b.y * inverse_d0), 2, FIELD_LINE.filled())
+            }))
             .map_err(drawing)?;
         Ok(fastest)
     }
@@ -433,7 +544,8 @@ pub fn plot_snapshot_with_field(
         return Err(PlotError::Empty("the snapshot has no particles".into()));
     }
     let inverse_d0 = 1.0 / geometry.d0;
-    let lowest_plate = snapshot.header.amplitude * (1.0 + snapshot.header.modulation.abs()) * inverse_d0;
+    let lowest_plate =
+        snapshot.header.amplitude * (1.0 + snapshot.header.modulation.abs()) * inverse_d0;
     let mut y_low = 0.5 - lowest_plate;
     let mut y_high = 1.0f64;
     for p in &snapshot.particles {
@@ -441,8 +553,21 @@ pub fn plot_snapshot_with_field(
         y_low = y_low.min(p.y * inverse_d0 - r);
         y_high = y_high.max(p.y * inverse_d0 + r);
     }
-    let frame = BoxFrame::new((-0.5, geometry.width_d0() + 0.5), (y_low - 0.5, y_high + 1.0));
-    render(&SnapshotFigure { snapshot, field, geometry: *geometry, style: *style, title, frame }, stem)
+    let frame = BoxFrame::new(
+        (-0.5, geometry.width_d0() + 0.5),
+        (y_low - 0.5, y_high + 1.0),
+    );
+    render(
+        &SnapshotFigure {
+            snapshot,
+            field,
+            geometry: *geometry,
+            style: *style,
+            title,
+            frame,
+        },
+        stem,
+    )
 }
 
 /// How a series is marked (the paper's Fig. 2 uses +, *, ×, ○, ◇).
@@ -515,32 +640,51 @@ impl Figure for SeriesFigure<'_> {
             .map_err(drawing)?;
         if self.y.0 < 0.0 && self.y.1 > 0.0 {
             chart
-                .draw_series(std::iter::once(PathElement::new(vec![(self.x.0, 0.0), (self.x.1, 0.0)], BLACK.mix(0.6))))
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![(self.x.0, 0.0), (self.x.1, 0.0)],
+                    BLACK.mix(0.6),
+                )))
                 .map_err(drawing)?;
         }
         let mut labelled = false;
         for (k, series) in self.plot.series.iter().enumerate() {
             let colour = PALETTE[k % PALETTE.len()];
             let stroke = colour.stroke_width(2);
-            let points = || series.points.iter().filter(|p| p.x.is_finite() && p.y.is_finite());
+            let points = || {
+                series
+                    .points
+                    .iter()
+                    .filter(|p| p.x.is_finite() && p.y.is_finite())
+            };
             chart
                 .draw_series(points().filter_map(|p| {
-                    p.error.filter(|e| e.is_finite()).map(|e| ErrorBarGlyph { ends: [(p.x, p.y - e), (p.x, p.y + e)], colour })
+                    p.error.filter(|e| e.is_finite()).map(|e| ErrorBarGlyph {
+                        ends: [(p.x, p.y - e), (p.x, p.y + e)],
+                        colour,
+                    })
                 }))
                 .map_err(drawing)?;
             if series.line {
-                let drawn = chart.draw_series(LineSeries::new(points().map(|p| (p.x, p.y)), stroke)).map_err(drawing)?;
+                let drawn = chart
+                    .draw_series(LineSeries::new(points().map(|p| (p.x, p.y)), stroke))
+                    .map_err(drawing)?;
                 // The legend entry goes with the markers when there are any.
                 if series.marker.is_none() && !series.label.is_empty() {
-                    drawn.label(series.label.as_str()).legend(move |(x, y)| LegendGlyph::new((x, y), true, None, colour));
+                    drawn
+                        .label(series.label.as_str())
+                        .legend(move |(x, y)| LegendGlyph::new((x, y), true, None, colour));
                     labelled = true;
                 }
             }
             if let Some(marker) = series.marker {
-                let drawn = chart.draw_series(points().map(|p| marker_element((p.x, p.y), marker, colour))).map_err(drawing)?;
+                let drawn = chart
+                    .draw_series(points().map(|p| marker_element((p.x, p.y), marker, colour)))
+                    .map_err(drawing)?;
                 if !series.label.is_empty() {
                     let line = series.line;
-                    drawn.label(series.label.as_str()).legend(move |(x, y)| LegendGlyph::new((x, y), line, Some(marker), colour));
+                    drawn
+                        .label(series.label.as_str())
+                        .legend(move |(x, y)| LegendGlyph::new((x, y), line, Some(marker), colour));
                     labelled = true;
                 }
             }
@@ -569,7 +713,10 @@ fn marker_paths(marker: Marker) -> Vec<Vec<(i32, i32)>> {
         Marker::Circle => vec![(0..=16)
             .map(|i| {
                 let a = std::f64::consts::TAU * i as f64 / 16.0;
-                ((s as f64 * a.cos()).round() as i32, (s as f64 * a.sin()).round() as i32)
+                (
+                    (s as f64 * a.cos()).round() as i32,
+                    (s as f64 * a.sin()).round() as i32,
+                )
             })
             .collect()],
         Marker::Square => vec![vec![(-s, -s), (s, -s), (s, s), (-s, s), (-s, -s)]],
@@ -598,7 +745,12 @@ impl<'a, C> PointCollection<'a, C> for &'a MarkerGlyph<C> {
 }
 
 impl<C, DB: DrawingBackend> Drawable<DB> for MarkerGlyph<C> {
-    fn draw<I: Iterator<Item = BackendCoord>>(&self, mut points: I, backend: &mut DB, _: (u32, u32)) -> Result<(), DrawingErrorKind<DB::ErrorType>> {
+    fn draw<I: Iterator<Item = BackendCoord>>(
+        &self,
+        mut points: I,
+        backend: &mut DB,
+        _: (u32, u32),
+    ) -> Result<(), DrawingErrorKind<DB::ErrorType>> {
         match points.next() {
             Some(centre) => draw_marker(backend, centre, self.marker, self.colour),
             None => Ok(()),
@@ -606,11 +758,20 @@ impl<C, DB: DrawingBackend> Drawable<DB> for MarkerGlyph<C> {
     }
 }
 
-fn draw_marker<DB: DrawingBackend>(backend: &mut DB, centre: BackendCoord, marker: Marker, colour: RGBColor) -> Result<(), DrawingErrorKind<DB::ErrorType>> {
+fn draw_marker<DB: DrawingBackend>(
+    backend: &mut DB,
+    centre: BackendCoord,
+    marker: Marker,
+    colour: RGBColor,
+) -> Result<(), DrawingErrorKind<DB::ErrorType>> {
     let paths = marker_paths(marker);
     let style = colour.stroke_width(2);
     for path in paths {
-        backend.draw_path(path.into_iter().map(|(dx, dy)| (centre.0 + dx, centre.1 + dy)), &style)?;
+        backend.draw_path(
+            path.into_iter()
+                .map(|(dx, dy)| (centre.0 + dx, centre.1 + dy)),
+            &style,
+        )?;
     }
     Ok(())
 }
@@ -630,13 +791,20 @@ impl<'a, C> PointCollection<'a, C> for &'a ErrorBarGlyph<C> {
 }
 
 impl<C, DB: DrawingBackend> Drawable<DB> for ErrorBarGlyph<C> {
-    fn draw<I: Iterator<Item = BackendCoord>>(&self, mut points: I, backend: &mut DB, _: (u32, u32)) -> Result<(), DrawingErrorKind<DB::ErrorType>> {
-        let (Some(low), Some(high)) = (points.next(), points.next()) else { return Ok(()) };
+    fn draw<I: Iterator<Item = BackendCoord>>(
+        &self,
+        mut points: I,
+        backend: &mut DB,
+        _: (u32, u32),
+    ) -> Result<(), DrawingErrorKind<DB::ErrorType>> {
+        let (Some(low), Some(high)) = (points.next(), points.next()) else {
+            return Ok(());
+        };
         let style = self.colour.stroke_width(1);
         let cap = 4;
-        backend.draw_path([low, high].into_iter(), &style)?;
+        backend.draw_path([low, high], &style)?;
         for end in [low, high] {
-            backend.draw_path([(end.0 - cap, end.1), (end.0 + cap, end.1)].into_iter(), &style)?;
+            backend.draw_path([(end.0 - cap, end.1), (end.0 + cap, end.1)], &style)?;
         }
         Ok(())
     }
@@ -652,7 +820,12 @@ struct LegendGlyph {
 
 impl LegendGlyph {
     fn new(at: BackendCoord, line: bool, marker: Option<Marker>, colour: RGBColor) -> Self {
-        LegendGlyph { at, line, marker, colour }
+        LegendGlyph {
+            at,
+            line,
+            marker,
+            colour,
+        }
     }
 }
 
@@ -665,10 +838,20 @@ impl<'a> PointCollection<'a, BackendCoord> for &'a LegendGlyph {
 }
 
 impl<DB: DrawingBackend> Drawable<DB> for LegendGlyph {
-    fn draw<I: Iterator<Item = BackendCoord>>(&self, mut points: I, backend: &mut DB, _: (u32, u32)) -> Result<(), DrawingErrorKind<DB::ErrorType>> {
-        let Some(centre) = points.next() else { return Ok(()) };
+    fn draw<I: Iterator<Item = BackendCoord>>(
+        &self,
+        mut points: I,
+        backend: &mut DB,
+        _: (u32, u32),
+    ) -> Result<(), DrawingErrorKind<DB::ErrorType>> {
+        let Some(centre) = points.next() else {
+            return Ok(());
+        };
         if self.line {
-            backend.draw_path([(centre.0 - 12, centre.1), (centre.0 + 12, centre.1)].into_iter(), &self.colour.stroke_width(2))?;
+            backend.draw_path(
+                [(centre.0 - 12, centre.1), (centre.0 + 12, centre.1)],
+                &self.colour.stroke_width(2),
+            )?;
         }
         if let Some(marker) = self.marker {
             draw_marker(backend, centre, marker, self.colour)?;
@@ -679,11 +862,19 @@ impl<DB: DrawingBackend> Drawable<DB> for LegendGlyph {
 
 /// Data range padded by 5 % (or ±1 around a single value), over finite values only.
 fn padded_range(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
-    let (low, high) = values.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let (low, high) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
     if !low.is_finite() {
         return None;
     }
-    let pad = if high > low { 0.05 * (high - low) } else { low.abs().max(1.0) * 0.1 };
+    let pad = if high > low {
+        0.05 * (high - low)
+    } else {
+        low.abs().max(1.0) * 0.1
+    };
     Some((low - pad, high + pad))
 }
 
@@ -692,7 +883,8 @@ fn padded_range(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
 /// Writes `stem.png` and `stem.svg`.
 pub fn plot_series(plot: &SeriesPlot, stem: &Path) -> Result<FigureFiles, PlotError> {
     let all = || plot.series.iter().flat_map(|s| s.points.iter());
-    let x = padded_range(all().map(|p| p.x)).ok_or_else(|| PlotError::Empty(format!("`{}` has no finite point", plot.title)))?;
+    let x = padded_range(all().map(|p| p.x))
+        .ok_or_else(|| PlotError::Empty(format!("`{}` has no finite point", plot.title)))?;
     let y = padded_range(all().flat_map(|p| {
         let e = p.error.filter(|e| e.is_finite()).unwrap_or(0.0);
         [p.y - e, p.y + e]
@@ -709,7 +901,8 @@ mod tests {
     use msgs::{ParticleState, StepHeader};
 
     fn out_dir(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("analysis-node-plot-{}-{name}", std::process::id()));
+        let dir =
+            std::env::temp_dir().join(format!("analysis-node-plot-{}-{name}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         dir
     }
@@ -718,14 +911,22 @@ mod tests {
     /// (text or line) pixels in the title band, which proves the embedded font rendered.
     fn check_png(path: &Path, size: (u32, u32)) -> image::RgbImage {
         let bytes = std::fs::read(path).unwrap();
-        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{} is not a PNG", path.display());
+        assert_eq!(
+            &bytes[..8],
+            b"\x89PNG\r\n\x1a\n",
+            "{} is not a PNG",
+            path.display()
+        );
         let img = image::load_from_memory(&bytes).unwrap().to_rgb8();
         assert_eq!(img.dimensions(), size);
         let dark_in_title = (0..img.width())
             .flat_map(|x| (0..TITLE_HEIGHT).map(move |y| (x, y)))
             .filter(|&(x, y)| img.get_pixel(x, y).0.iter().all(|&c| c < 100))
             .count();
-        assert!(dark_in_title > 50, "title text missing ({dark_in_title} dark pixels)");
+        assert!(
+            dark_in_title > 50,
+            "title text missing ({dark_in_title} dark pixels)"
+        );
         img
     }
 
@@ -753,13 +954,23 @@ mod tests {
                 });
             }
         }
-        DisplacementSet { cycles: 15, start_step: 0, end_step: 30_000, duration: 0.15, particles }
+        DisplacementSet {
+            cycles: 15,
+            start_step: 0,
+            end_step: 30_000,
+            duration: 0.15,
+            particles,
+        }
     }
 
     #[test]
     fn displacement_figure_is_written_as_png_and_svg() {
         let d0 = 1e-3;
-        let geometry = BoxGeometry { width: 20.0 * d0, d0, sides: Sides::Periodic };
+        let geometry = BoxGeometry {
+            width: 20.0 * d0,
+            d0,
+            sides: Sides::Periodic,
+        };
         let dir = out_dir("displacements");
         let title = "Fig. 1a: displacements over 15 cycles";
         let files = plot_displacements(&cells(d0), &geometry, title, &dir.join("fig1a")).unwrap();
@@ -769,7 +980,10 @@ mod tests {
         assert!(img.width() == BOX_FIGURE_WIDTH && img.height() < img.width());
         check_svg(&files.svg, title);
         let svg = std::fs::read_to_string(&files.svg).unwrap();
-        assert!(svg.matches("<polyline").count() >= 400, "an arrow has a shaft and a head per particle");
+        assert!(
+            svg.matches("<polyline").count() >= 400,
+            "an arrow has a shaft and a head per particle"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -791,17 +1005,38 @@ mod tests {
         let particles = cells(d0)
             .particles
             .iter()
-            .map(|d| ParticleState { x: d.x0, y: d.y0 + 0.2 * d0, x_unwrapped: d.x0, diameter: d.diameter, ..Default::default() })
+            .map(|d| ParticleState {
+                x: d.x0,
+                y: d.y0 + 0.2 * d0,
+                x_unwrapped: d.x0,
+                diameter: d.diameter,
+                ..Default::default()
+            })
             .collect();
-        let header = StepHeader { amplitude: 0.5 * d0, modulation: 0.5, phase: 1.0, ..Default::default() };
+        let header = StepHeader {
+            amplitude: 0.5 * d0,
+            modulation: 0.5,
+            phase: 1.0,
+            ..Default::default()
+        };
         Snapshot { header, particles }
     }
 
     #[test]
     fn snapshot_figure_draws_disks_and_field_lines() {
         let d0 = 1e-3;
-        let geometry = BoxGeometry { width: 20.0 * d0, d0, sides: Sides::Walls };
-        let grid = FieldGrid { nx: 20, ny: 12, bin_width: d0, bin_height: d0, y_origin: -0.75 * d0 };
+        let geometry = BoxGeometry {
+            width: 20.0 * d0,
+            d0,
+            sides: Sides::Walls,
+        };
+        let grid = FieldGrid {
+            nx: 20,
+            ny: 12,
+            bin_width: d0,
+            bin_height: d0,
+            y_origin: -0.75 * d0,
+        };
         let mut field = VelocityField::new(grid);
         let mut moving = snapshot(d0).particles;
         for p in &mut moving {
@@ -813,7 +1048,15 @@ mod tests {
         let dir = out_dir("snapshot");
         let title = "Fig. 1b: snapshot and mean velocities";
         let snap = snapshot(d0);
-        let files = plot_snapshot_with_field(&snap, Some(&field), &geometry, &FieldStyle::default(), title, &dir.join("fig1b")).unwrap();
+        let files = plot_snapshot_with_field(
+            &snap,
+            Some(&field),
+            &geometry,
+            &FieldStyle::default(),
+            title,
+            &dir.join("fig1b"),
+        )
+        .unwrap();
         let img = check_png(&files.png, image::image_dimensions(&files.png).unwrap());
         // Disk fill and field-line colours are both present.
         let has = |c: RGBColor| img.pixels().any(|p| p.0 == [c.0, c.1, c.2]);
@@ -821,11 +1064,24 @@ mod tests {
         assert!(has(FIELD_LINE), "field lines are drawn");
         check_svg(&files.svg, title);
         let svg = std::fs::read_to_string(&files.svg).unwrap();
-        assert!(svg.matches("<circle").count() >= 400, "each disk is filled and outlined");
+        assert!(
+            svg.matches("<circle").count() >= 400,
+            "each disk is filled and outlined"
+        );
         // Without a field only the disks are drawn.
-        let files = plot_snapshot_with_field(&snap, None, &geometry, &FieldStyle::default(), title, &dir.join("plain")).unwrap();
+        let files = plot_snapshot_with_field(
+            &snap,
+            None,
+            &geometry,
+            &FieldStyle::default(),
+            title,
+            &dir.join("plain"),
+        )
+        .unwrap();
         let img = check_png(&files.png, image::image_dimensions(&files.png).unwrap());
-        assert!(!img.pixels().any(|p| p.0 == [FIELD_LINE.0, FIELD_LINE.1, FIELD_LINE.2]));
+        assert!(!img
+            .pixels()
+            .any(|p| p.0 == [FIELD_LINE.0, FIELD_LINE.1, FIELD_LINE.2]));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -833,20 +1089,47 @@ mod tests {
     fn disks_are_drawn_at_their_true_diameter() {
         // One disk of 4 d0 in a 20 d0 box: its filled width in pixels is 4 d0 at the scale.
         let d0 = 1e-3;
-        let geometry = BoxGeometry { width: 20.0 * d0, d0, sides: Sides::Periodic };
+        let geometry = BoxGeometry {
+            width: 20.0 * d0,
+            d0,
+            sides: Sides::Periodic,
+        };
         let header = StepHeader::default();
-        let snap = Snapshot { header, particles: vec![ParticleState { x: 10.0 * d0, y: 3.0 * d0, diameter: 4.0 * d0, ..Default::default() }] };
+        let snap = Snapshot {
+            header,
+            particles: vec![ParticleState {
+                x: 10.0 * d0,
+                y: 3.0 * d0,
+                diameter: 4.0 * d0,
+                ..Default::default()
+            }],
+        };
         let dir = out_dir("diameter");
-        let files = plot_snapshot_with_field(&snap, None, &geometry, &FieldStyle::default(), "one disk", &dir.join("disk")).unwrap();
+        let files = plot_snapshot_with_field(
+            &snap,
+            None,
+            &geometry,
+            &FieldStyle::default(),
+            "one disk",
+            &dir.join("disk"),
+        )
+        .unwrap();
         let img = image::open(&files.png).unwrap().to_rgb8();
         let frame = BoxFrame::new((-0.5, 20.5), (0.0, 1.0));
         let px_per_d0 = (frame.size.0 - MARGIN - Y_LABEL_AREA - RIGHT_MARGIN) as f64 / 21.0;
         let widest_row = (0..img.height())
-            .map(|y| (0..img.width()).filter(|&x| img.get_pixel(x, y).0 == [DISK_FILL.0, DISK_FILL.1, DISK_FILL.2]).count())
+            .map(|y| {
+                (0..img.width())
+                    .filter(|&x| img.get_pixel(x, y).0 == [DISK_FILL.0, DISK_FILL.1, DISK_FILL.2])
+                    .count()
+            })
             .max()
             .unwrap();
         let expected = 4.0 * px_per_d0;
-        assert!((widest_row as f64 - expected).abs() < 4.0, "disk is {widest_row} px wide, expected {expected:.1}");
+        assert!(
+            (widest_row as f64 - expected).abs() < 4.0,
+            "disk is {widest_row} px wide, expected {expected:.1}"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -855,7 +1138,14 @@ mod tests {
         let v = |f: f64, a: f64| 10.0 * a * (-(f - 60.0f64).powi(2) / 400.0).exp();
         let series = |label: &str, a: f64, sign: f64, marker| Series {
             label: label.into(),
-            points: (2..=10).map(|k| k as f64 * 10.0).map(|f| SeriesPoint { x: f, y: sign * v(f, a), error: Some(0.3 + 0.1 * a) }).collect(),
+            points: (2..=10)
+                .map(|k| k as f64 * 10.0)
+                .map(|f| SeriesPoint {
+                    x: f,
+                    y: sign * v(f, a),
+                    error: Some(0.3 + 0.1 * a),
+                })
+                .collect(),
             marker: Some(marker),
             line: true,
         };
@@ -868,7 +1158,23 @@ mod tests {
                 series("v2, A0 = 0.7 d0", 0.7, -1.0, Marker::Cross),
                 series("v1, A0 = 0.5 d0", 0.5, 1.0, Marker::Circle),
                 series("v2, A0 = 0.5 d0", 0.5, -1.0, Marker::Diamond),
-                Series { label: "fit".into(), points: vec![SeriesPoint { x: 20.0, y: 1.0, error: None }, SeriesPoint { x: 100.0, y: 2.0, error: None }], marker: None, line: true },
+                Series {
+                    label: "fit".into(),
+                    points: vec![
+                        SeriesPoint {
+                            x: 20.0,
+                            y: 1.0,
+                            error: None,
+                        },
+                        SeriesPoint {
+                            x: 100.0,
+                            y: 2.0,
+                            error: None,
+                        },
+                    ],
+                    marker: None,
+                    line: true,
+                },
             ],
         };
         let dir = out_dir("series");
@@ -876,19 +1182,43 @@ mod tests {
         check_png(&files.png, SERIES_FIGURE_SIZE);
         check_svg(&files.svg, "Fig. 2");
         let svg = std::fs::read_to_string(&files.svg).unwrap();
-        assert!(svg.contains("v2, A0 = 0.5 d0") && svg.contains("fit"), "legend entries");
-        assert!(svg.contains("f / Hz") && svg.contains("v / (mm/s)"), "axis labels");
+        assert!(
+            svg.contains("v2, A0 = 0.5 d0") && svg.contains("fit"),
+            "legend entries"
+        );
+        assert!(
+            svg.contains("f / Hz") && svg.contains("v / (mm/s)"),
+            "axis labels"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn empty_inputs_are_refused_with_a_reason() {
-        let plot = SeriesPlot { title: "nothing".into(), x_label: "x".into(), y_label: "y".into(), series: vec![] };
+        let plot = SeriesPlot {
+            title: "nothing".into(),
+            x_label: "x".into(),
+            y_label: "y".into(),
+            series: vec![],
+        };
         let e = plot_series(&plot, Path::new("/nonexistent/never")).unwrap_err();
         assert!(matches!(e, PlotError::Empty(_)), "{e}");
-        let geometry = BoxGeometry { width: 1.0, d0: 0.1, sides: Sides::Walls };
-        let set = DisplacementSet { cycles: 0, start_step: 0, end_step: 0, duration: 0.0, particles: vec![] };
-        assert!(matches!(plot_displacements(&set, &geometry, "t", Path::new("x")), Err(PlotError::Empty(_))));
+        let geometry = BoxGeometry {
+            width: 1.0,
+            d0: 0.1,
+            sides: Sides::Walls,
+        };
+        let set = DisplacementSet {
+            cycles: 0,
+            start_step: 0,
+            end_step: 0,
+            duration: 0.0,
+            particles: vec![],
+        };
+        assert!(matches!(
+            plot_displacements(&set, &geometry, "t", Path::new("x")),
+            Err(PlotError::Empty(_))
+        ));
     }
 
     /// Writes the test figures to $ANALYSIS_NODE_FIGURES for a look by eye:
@@ -896,11 +1226,30 @@ mod tests {
     #[test]
     #[ignore]
     fn write_example_figures() {
-        let dir = PathBuf::from(std::env::var("ANALYSIS_NODE_FIGURES").unwrap_or_else(|_| "/tmp/analysis-node-figures".into()));
+        let dir = PathBuf::from(
+            std::env::var("ANALYSIS_NODE_FIGURES")
+                .unwrap_or_else(|_| "/tmp/analysis-node-figures".into()),
+        );
         let d0 = 1e-3;
-        let geometry = BoxGeometry { width: 20.0 * d0, d0, sides: Sides::Periodic };
-        plot_displacements(&cells(d0), &geometry, "Fig. 1a: displacements over 15 cycles", &dir.join("fig1a")).unwrap();
-        let grid = FieldGrid { nx: 20, ny: 12, bin_width: d0, bin_height: d0, y_origin: -0.75 * d0 };
+        let geometry = BoxGeometry {
+            width: 20.0 * d0,
+            d0,
+            sides: Sides::Periodic,
+        };
+        plot_displacements(
+            &cells(d0),
+            &geometry,
+            "Fig. 1a: displacements over 15 cycles",
+            &dir.join("fig1a"),
+        )
+        .unwrap();
+        let grid = FieldGrid {
+            nx: 20,
+            ny: 12,
+            bin_width: d0,
+            bin_height: d0,
+            y_origin: -0.75 * d0,
+        };
         let mut field = VelocityField::new(grid);
         let mut moving = snapshot(d0).particles;
         for p in &mut moving {
@@ -909,14 +1258,28 @@ mod tests {
             p.vy = -0.01 * phase.cos();
         }
         field.accumulate(&moving);
-        plot_snapshot_with_field(&snapshot(d0), Some(&field), &geometry, &FieldStyle::default(), "Fig. 1b: snapshot, f = 50 Hz", &dir.join("fig1b")).unwrap();
+        plot_snapshot_with_field(
+            &snapshot(d0),
+            Some(&field),
+            &geometry,
+            &FieldStyle::default(),
+            "Fig. 1b: snapshot, f = 50 Hz",
+            &dir.join("fig1b"),
+        )
+        .unwrap();
         let plot = SeriesPlot {
             title: "Fig. 4: ⟨E⟩ against γ".into(),
             x_label: "γ / s⁻¹".into(),
             y_label: "⟨E⟩ / (m0·m²/s²)".into(),
             series: vec![Series {
                 label: "⟨E⟩".into(),
-                points: (1..=6).map(|k| SeriesPoint { x: 100.0 * k as f64, y: 1e-3 * (7.0 - k as f64), error: Some(3e-4) }).collect(),
+                points: (1..=6)
+                    .map(|k| SeriesPoint {
+                        x: 100.0 * k as f64,
+                        y: 1e-3 * (7.0 - k as f64),
+                        error: Some(3e-4),
+                    })
+                    .collect(),
                 marker: Some(Marker::Square),
                 line: false,
             }],

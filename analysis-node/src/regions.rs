@@ -39,7 +39,12 @@ impl Regions {
             Sides::Periodic => (PERIODIC_EDGE * width, (1.0 - PERIODIC_EDGE) * width),
             Sides::Walls => (WALL_STRIP_D0 * d0, width - WALL_STRIP_D0 * d0),
         };
-        Regions { centre_from: CENTRE_FROM * width, centre_to: CENTRE_TO * width, edge_below, edge_from }
+        Regions {
+            centre_from: CENTRE_FROM * width,
+            centre_to: CENTRE_TO * width,
+            edge_below,
+            edge_from,
+        }
     }
 
     pub fn for_scene(scene: &Scene) -> Self {
@@ -66,7 +71,9 @@ mod tests {
     #[test]
     fn periodic_regions_follow_the_fractions_of_l() {
         let r = Regions::new(20.0, 1.0, Sides::Periodic);
-        assert!(r.in_centre(8.0) && r.in_centre(11.999) && !r.in_centre(12.0) && !r.in_centre(7.999));
+        assert!(
+            r.in_centre(8.0) && r.in_centre(11.999) && !r.in_centre(12.0) && !r.in_centre(7.999)
+        );
         assert!(r.in_edge(0.0) && r.in_edge(1.999) && !r.in_edge(2.0));
         assert!(r.in_edge(18.0) && r.in_edge(19.999) && !r.in_edge(17.999));
         assert!(!r.in_edge(10.0) && !r.in_centre(5.0) && !r.in_edge(5.0));

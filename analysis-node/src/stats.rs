@@ -38,12 +38,20 @@ impl MeanWithError {
             return None;
         }
         let stderr = (n >= 2).then(|| (sum_sq.max(0.0) / (n - 1) as f64 / n as f64).sqrt());
-        Some(MeanWithError { mean, stderr, blocks: n })
+        Some(MeanWithError {
+            mean,
+            stderr,
+            blocks: n,
+        })
     }
 
     /// The same quantity in other units (e.g. m/s to mm/s).
     pub fn scaled(self, factor: f64) -> MeanWithError {
-        MeanWithError { mean: self.mean * factor, stderr: self.stderr.map(|s| s * factor.abs()), blocks: self.blocks }
+        MeanWithError {
+            mean: self.mean * factor,
+            stderr: self.stderr.map(|s| s * factor.abs()),
+            blocks: self.blocks,
+        }
     }
 }
 
@@ -85,7 +93,9 @@ mod tests {
 
     #[test]
     fn scaling_keeps_the_stderr_positive() {
-        let m = MeanWithError::of_blocks([1.0, 3.0].map(Some)).unwrap().scaled(-1000.0);
+        let m = MeanWithError::of_blocks([1.0, 3.0].map(Some))
+            .unwrap()
+            .scaled(-1000.0);
         assert_eq!(m.mean, -2000.0);
         assert!((m.stderr.unwrap() - 1000.0).abs() < 1e-9);
     }

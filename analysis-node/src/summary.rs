@@ -103,7 +103,10 @@ impl Summary {
             // The engine never publishes a non-finite state, but a summary must stay valid
             // JSON with numbers in it even if one slipped through.
             let finite = |v: f64| v.is_finite().then_some(v);
-            (m.and_then(|m| finite(m.mean)), m.and_then(|m| m.stderr.and_then(finite)))
+            (
+                m.and_then(|m| finite(m.mean)),
+                m.and_then(|m| m.stderr.and_then(finite)),
+            )
         };
         let (v1, v1_err) = stat(|b| b.v1, MM_PER_M);
         let (v2, v2_err) = stat(|b| b.v2, MM_PER_M);
@@ -113,8 +116,9 @@ impl Summary {
         let (centre, _) = stat(|b| Some(b.centre_particles), 1.0);
         let (edge, _) = stat(|b| Some(b.edge_particles), 1.0);
         let drive = facts.drive;
-        let drive_strength = (facts.gravity > 0.0)
-            .then(|| drive.amplitude * (std::f64::consts::TAU * drive.frequency).powi(2) / facts.gravity);
+        let drive_strength = (facts.gravity > 0.0).then(|| {
+            drive.amplitude * (std::f64::consts::TAU * drive.frequency).powi(2) / facts.gravity
+        });
         Summary {
             scene_id: facts.scene_id,
             epoch: facts.epoch,

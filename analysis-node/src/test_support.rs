@@ -8,7 +8,13 @@ pub(crate) fn scene(count: u64, sides: &str, relax: u64, measure: u64) -> Scene 
 }
 
 /// [`scene`] with another width L / d0.
-pub(crate) fn scene_of_width(count: u64, sides: &str, width_d0: f64, relax: u64, measure: u64) -> Scene {
+pub(crate) fn scene_of_width(
+    count: u64,
+    sides: &str,
+    width_d0: f64,
+    relax: u64,
+    measure: u64,
+) -> Scene {
     let text = format!(
         r#"
         [particles]
@@ -59,7 +65,14 @@ pub(crate) fn header(scene: &Scene, step: u64) -> StepHeader {
 }
 
 pub(crate) fn particle(x: f64, y: f64, vx: f64, vy: f64, diameter: f64) -> ParticleState {
-    ParticleState { x, y, vx, vy, x_unwrapped: x, diameter }
+    ParticleState {
+        x,
+        y,
+        vx,
+        vy,
+        x_unwrapped: x,
+        diameter,
+    }
 }
 
 /// Counts the heap allocations of the current thread, so a test can prove that a hot path
