@@ -29,6 +29,12 @@ pub struct AnalysisConfig {
     pub measure_cycles: u64,
     /// The velocity field averages the last K measured cycles (Fig. 1b: 15); `None`: all.
     pub field_cycles: Option<u64>,
+    /// The field takes every k-th sample of its window (1: every sample, as the paper).
+    /// The field streams its whole grid (24 bytes per bin, about one bin per particle)
+    /// through memory on each sample it takes: at N = 10⁵ that is ~6 ns per particle
+    /// against ~2 ns for everything else, and successive steps are nearly identical, so a
+    /// large run can take every 10th sample at no statistical cost.
+    pub field_sample_interval: u64,
     /// Displacements span this many cycles from the first measured sample (Fig. 1a: 15,
     /// Fig. 3a: 8); `None`, or more than `measure_cycles`: the whole measurement.
     pub displacement_cycles: Option<u64>,
@@ -43,6 +49,7 @@ impl AnalysisConfig {
             relax_cycles: scene.run.relax_cycles,
             measure_cycles: scene.run.measure_cycles,
             field_cycles: None,
+            field_sample_interval: 1,
             displacement_cycles: None,
             grid: FieldGrid::for_scene(scene),
         }
@@ -164,6 +171,8 @@ pub struct CycleAnalysis {
     measure_until: u64,
     field_from: u64,
     field_active: bool,
+    /// Samples to skip before the field takes the next one.
+    field_countdown: u64,
     displacement_until: u64,
 
     sums: BlockSums,
@@ -205,6 +214,7 @@ impl CycleAnalysis {
             measure_until: 0,
             field_from: 0,
             field_active: false,
+            field_countdown: 0,
             displacement_until: 0,
             sums: BlockSums::default(),
             start_region: vec![0; n],
@@ -249,6 +259,7 @@ impl CycleAnalysis {
         self.blocks.clear();
         self.field.clear();
         self.field_active = false;
+        self.field_countdown = 0;
         self.snapshot_taken = false;
         self.drive_mismatches = 0;
         self.samples = 0;
@@ -421,7 +432,11 @@ impl CycleAnalysis {
         s.twice_energy += twice_energy;
         s.samples += 1;
         if self.field_active {
-            self.field.accumulate(particles);
+            if self.field_countdown == 0 {
+                self.field.accumulate(particles);
+                self.field_countdown = self.config.field_sample_interval.max(1);
+            }
+            self.field_countdown -= 1;
         }
         if header.drive_revision != self.drive.revision {
             self.drive_mismatches += 1;
@@ -792,6 +807,14 @@ mod tests {
         assert!((vy - 7e-3).abs() < 1e-15);
         assert_eq!(occupied[0].occupancy, 4.0);
         assert_eq!(a.summary().field_samples, 200);
+
+        // Every 10th sample of the same window.
+        let mut config = AnalysisConfig::from_scene(&s);
+        config.field_cycles = Some(2);
+        config.field_sample_interval = 10;
+        let mut a = CycleAnalysis::new(&s, config);
+        feed(&mut a, &s, 0..=500, &mut ps, |_, _, _| {});
+        assert_eq!(a.velocity_field().samples, 20);
     }
 
     #[test]
@@ -930,34 +953,46 @@ mod tests {
         assert!(a.is_done());
     }
 
-    /// Throughput of `push` at N = 100 000; run with
-    /// `cargo test -p analysis-node --release -- --ignored --nocapture push_throughput`.
+    /// Throughput of `push` at N = 100 000, with and without the velocity field; run with
+    /// `cargo test -p analysis-node --release --lib -- --ignored --nocapture push_throughput`.
     #[test]
     #[ignore]
     fn push_throughput() {
         let n = 100_000u64;
         let s = scene_of_width(n, "periodic", 1000.0, 0, 1_000_000);
-        let mut a = CycleAnalysis::from_scene(&s);
         let d0 = s.d0();
+        // Shuffled ids, as after many cycles of convection: neighbours in memory are not
+        // neighbours in space.
         let mut ps: Vec<ParticleState> = (0..n)
             .map(|i| {
+                let k = (i * 7919) % n;
                 particle(
-                    (i % 1000) as f64 * d0,
-                    (i / 1000) as f64 * d0,
+                    (k % 1000) as f64 * d0,
+                    (k / 1000) as f64 * d0,
                     1e-3,
                     -1e-3,
                     d0,
                 )
             })
             .collect();
-        let steps = 200;
-        let start = std::time::Instant::now();
-        for step in 0..steps {
-            let h = header(&s, step);
-            ps[0].vy = step as f64;
-            a.push(&h, &ps).unwrap();
+        for (label, field_cycles, interval) in [
+            ("field on", None, 1),
+            ("field every 10th sample", None, 10),
+            ("field off", Some(0), 1),
+        ] {
+            let mut config = AnalysisConfig::from_scene(&s);
+            config.field_cycles = field_cycles;
+            config.field_sample_interval = interval;
+            let mut a = CycleAnalysis::new(&s, config);
+            let steps = 300;
+            let start = std::time::Instant::now();
+            for step in 0..steps {
+                let h = header(&s, step);
+                ps[0].vy = step as f64;
+                a.push(&h, &ps).unwrap();
+            }
+            let per_particle = start.elapsed().as_secs_f64() / (steps * n) as f64;
+            println!("push ({label}): {:.2} ns per particle", per_particle * 1e9);
         }
-        let per_particle = start.elapsed().as_secs_f64() / (steps * n) as f64;
-        println!("push: {:.2} ns per particle (field on)", per_particle * 1e9);
     }
 }

@@ -77,10 +77,10 @@ impl FieldGrid {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct VelocityField {
     pub grid: FieldGrid,
-    /// Σ vx, Σ vy (m/s) and the number of particle-samples per bin, row-major (ix fastest).
-    sum_vx: Vec<f64>,
-    sum_vy: Vec<f64>,
-    count: Vec<u64>,
+    /// Row-major (ix fastest). One record per bin, so that a particle landing in a bin
+    /// touches one cache line: at N = 10⁵ the grid is megabytes and the bins a shuffled bed
+    /// visits are far apart in memory.
+    sums: Vec<BinSums>,
     /// Samples accumulated, for the mean occupancy of a bin.
     pub samples: u64,
     /// Drive cycles that contributed samples (counted by the cycle analysis).
@@ -90,6 +90,14 @@ pub struct VelocityField {
     /// Reciprocal bin sizes, so that binning multiplies instead of dividing.
     inverse_bin_width: f64,
     inverse_bin_height: f64,
+}
+
+/// Σ vx, Σ vy (m/s) and the number of particle-samples of one bin.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+struct BinSums {
+    vx: f64,
+    vy: f64,
+    count: u64,
 }
 
 /// One bin of the averaged field, ready for a table or a figure.
@@ -113,9 +121,7 @@ impl VelocityField {
         let n = grid.bins();
         VelocityField {
             grid,
-            sum_vx: vec![0.0; n],
-            sum_vy: vec![0.0; n],
-            count: vec![0; n],
+            sums: vec![BinSums::default(); n],
             samples: 0,
             cycles: 0,
             outside: 0,
@@ -126,9 +132,7 @@ impl VelocityField {
 
     /// Forgets every sample (the grid stays).
     pub fn clear(&mut self) {
-        self.sum_vx.fill(0.0);
-        self.sum_vy.fill(0.0);
-        self.count.fill(0);
+        self.sums.fill(BinSums::default());
         self.samples = 0;
         self.cycles = 0;
         self.outside = 0;
@@ -149,9 +153,10 @@ impl VelocityField {
             // the floor, and anything else (including NaN) is outside.
             if fx >= 0.0 && fx < nx_f && fy >= 0.0 && fy < ny_f {
                 let k = fy as usize * nx + fx as usize;
-                self.sum_vx[k] += p.vx;
-                self.sum_vy[k] += p.vy;
-                self.count[k] += 1;
+                let bin = &mut self.sums[k];
+                bin.vx += p.vx;
+                bin.vy += p.vy;
+                bin.count += 1;
             } else {
                 outside += 1;
             }
@@ -163,10 +168,9 @@ impl VelocityField {
     /// Bin (ix, iy) with its mean velocity.
     pub fn bin(&self, ix: usize, iy: usize) -> FieldBin {
         let k = iy * self.grid.nx + ix;
-        let count = self.count[k];
+        let BinSums { vx, vy, count } = self.sums[k];
         let (x, y) = self.grid.bin_centre(ix, iy);
-        let velocity =
-            (count > 0).then(|| (self.sum_vx[k] / count as f64, self.sum_vy[k] / count as f64));
+        let velocity = (count > 0).then(|| (vx / count as f64, vy / count as f64));
         let occupancy = if self.samples > 0 {
             count as f64 / self.samples as f64
         } else {
