@@ -22,8 +22,11 @@ pub struct StepBound {
 
 /// Gear 5th order: stable to ωh = 0.31 undamped, 0.156 at c = ω; 0.15 keeps a margin.
 pub const GEAR_SAFE_PRODUCT: f64 = 0.15;
-/// Velocity Verlet: stable to ωh = 2 undamped, ch = 2 damped, 1.24 at c = ω; 1.2 keeps a margin.
-pub const VERLET_SAFE_PRODUCT: f64 = 1.2;
+/// Velocity Verlet as integrated here (the dashpot at the predicted velocity v + h·a, see
+/// `integrate.rs`): stable to ωh = 2 undamped but only to ch = 1 with pure damping and to
+/// ωh = 2(√2 − 1) ≈ 0.83 at c = ω (the 2.0 and 1.24 of MODEL.md §4's table hold for the
+/// dashpot at the half-step velocity); 0.8 keeps a margin at c = ω.
+pub const VERLET_SAFE_PRODUCT: f64 = 0.8;
 
 impl StepBound {
     /// Bound for `physics` with `n` particles and shear rate `shear` (γ_s may follow f).
@@ -46,7 +49,7 @@ impl StepBound {
             ),
             IntegratorKind::Verlet => (
                 VERLET_SAFE_PRODUCT,
-                "velocity Verlet needs dt ≤ 1.2 / max(ω_max, c_max)",
+                "velocity Verlet needs dt ≤ 0.8 / max(ω_max, c_max)",
             ),
         };
         StepBound {
