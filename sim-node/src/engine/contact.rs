@@ -4,7 +4,7 @@
 //! each pair is computed once and applied as ±a: exactly antisymmetric. The kernel is
 //! generic over the effects a scene enables; a disabled effect is compiled out.
 
-use super::grid::CellGrid;
+use super::neighbours::NeighbourList;
 use super::particles::Particles;
 
 /// Pair coefficients, SI.
@@ -23,7 +23,7 @@ pub struct PairLaw {
 }
 
 /// Signature shared by every specialisation, so one can be picked at start-up.
-pub type PairKernel = fn(&PairLaw, &CellGrid, &mut Particles);
+pub type PairKernel = fn(&PairLaw, &NeighbourList, &mut Particles);
 
 /// Overwrites `ax, ay` with the pair accelerations at the current positions and velocities.
 pub fn pair_accelerations<
@@ -33,7 +33,7 @@ pub fn pair_accelerations<
     const PERIODIC: bool,
 >(
     law: &PairLaw,
-    grid: &CellGrid,
+    list: &NeighbourList,
     p: &mut Particles,
 ) {
     let Particles {
@@ -47,76 +47,67 @@ pub fn pair_accelerations<
         radius0,
         ..
     } = p;
+    let n = x.len();
     ax.fill(0.0);
     ay.fill(0.0);
-    let (x, y, vx, vy, radius, r0) = (&x[..], &y[..], &vx[..], &vy[..], &radius[..], *radius0);
+    let (x, y, vx, vy, radius, r0) = (&x[..n], &y[..n], &vx[..n], &vy[..n], &radius[..], *radius0);
+    let (ax, ay) = (&mut ax[..n], &mut ay[..n]);
     let half_width = 0.5 * law.width;
-    let mut pair = |i: usize, j: usize| {
-        let mut dx = x[j] - x[i];
-        if PERIODIC {
-            if dx > half_width {
-                dx -= law.width;
-            } else if dx < -half_width {
-                dx += law.width;
+    let (start, partners) = (&list.start[..n + 1], &list.partners[..]);
+    for i in 0..n {
+        let (xi, yi, vxi, vyi) = (x[i], y[i], vx[i], vy[i]);
+        let ri = if POLY { radius[i] } else { r0 };
+        let (mut axi, mut ayi) = (0.0, 0.0);
+        for &j in &partners[start[i] as usize..start[i + 1] as usize] {
+            let j = j as usize;
+            let mut dx = x[j] - xi;
+            if PERIODIC {
+                if dx > half_width {
+                    dx -= law.width;
+                } else if dx < -half_width {
+                    dx += law.width;
+                }
             }
-        }
-        let dy = y[j] - y[i];
-        let reach = if POLY {
-            radius[i] + radius[j]
-        } else {
-            2.0 * r0
-        };
-        let r2 = dx * dx + dy * dy;
-        if r2 >= reach * reach {
-            return;
-        }
-        let r = r2.sqrt();
-        // Coincident centres: a defined direction instead of 0/0.
-        let (nx, ny) = if r > 0.0 {
-            (dx / r, dy / r)
-        } else {
-            (0.0, 1.0)
-        };
-        let dvx = vx[i] - vx[j];
-        let dvy = vy[i] - vy[j];
-        // Coefficient of n in a_i: elastic Y δ (δ < 0) minus the dashpot γ (v_ij·n).
-        let mut normal = law.stiffness * (r - reach);
-        if DAMP {
-            normal -= law.normal_damping * (dvx * nx + dvy * ny);
-        }
-        if law.clip_attraction && normal > 0.0 {
-            normal = 0.0;
-        }
-        let mut axi = normal * nx;
-        let mut ayi = normal * ny;
-        if SHEAR {
-            // t = n rotated by +90°.
-            let (tx, ty) = (-ny, nx);
-            let tangential = law.shear_damping * (dvx * tx + dvy * ty);
-            axi -= tangential * tx;
-            ayi -= tangential * ty;
+            let dy = y[j] - yi;
+            let reach = if POLY { ri + radius[j] } else { 2.0 * r0 };
+            let r2 = dx * dx + dy * dy;
+            if r2 >= reach * reach {
+                continue;
+            }
+            let r = r2.sqrt();
+            // Coincident centres: a defined direction instead of 0/0.
+            let (nx, ny) = if r > 0.0 {
+                (dx / r, dy / r)
+            } else {
+                (0.0, 1.0)
+            };
+            let dvx = vxi - vx[j];
+            let dvy = vyi - vy[j];
+            // Coefficient of n in a_i: elastic Y δ (δ < 0) minus the dashpot γ (v_ij·n).
+            let mut normal = law.stiffness * (r - reach);
+            if DAMP {
+                normal -= law.normal_damping * (dvx * nx + dvy * ny);
+            }
+            if law.clip_attraction && normal > 0.0 {
+                normal = 0.0;
+            }
+            let mut pair_x = normal * nx;
+            let mut pair_y = normal * ny;
+            if SHEAR {
+                // t = n rotated by +90°.
+                let (tx, ty) = (-ny, nx);
+                let tangential = law.shear_damping * (dvx * tx + dvy * ty);
+                pair_x -= tangential * tx;
+                pair_y -= tangential * ty;
+            }
+            axi += pair_x;
+            ayi += pair_y;
+            ax[j] -= pair_x;
+            ay[j] -= pair_y;
         }
         ax[i] += axi;
         ay[i] += ayi;
-        ax[j] -= axi;
-        ay[j] -= ayi;
-    };
-    let cells = grid.cols * grid.rows;
-    for c in 0..cells {
-        let members = grid.cell(c);
-        for (k, &i) in members.iter().enumerate() {
-            for &j in &members[k + 1..] {
-                pair(i as usize, j as usize);
-            }
-        }
     }
-    grid.for_each_neighbour_cell(|c, nc| {
-        for &i in grid.cell(c) {
-            for &j in grid.cell(nc) {
-                pair(i as usize, j as usize);
-            }
-        }
-    });
 }
 
 macro_rules! pick_kernel {

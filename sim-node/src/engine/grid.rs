@@ -1,6 +1,7 @@
-//! Neighbour search in O(N): a cell list rebuilt every step by counting sort.
+//! Neighbour search in O(N): a cell list built by counting sort, from which the
+//! [`super::neighbours::NeighbourList`] is made.
 //!
-//! Cells are at least one largest diameter wide, so every touching pair lies in the same or
+//! Cells are at least one largest diameter (plus the skin) wide, so every near pair lies in the same or
 //! an adjacent cell; each pair is visited once through a half stencil (same cell, right,
 //! and the three cells above). Periodic sides wrap the stencil's columns; a box narrower
 //! than three cells uses a single column, whose pairs the minimum image resolves.
@@ -26,7 +27,9 @@ pub struct CellGrid {
 }
 
 impl CellGrid {
-    pub fn new(width: f64, d_max: f64, periodic: bool) -> CellGrid {
+    /// A grid for pairs closer than `cell`: the cells are at least that wide and high.
+    pub fn new(width: f64, cell: f64, periodic: bool) -> CellGrid {
+        let d_max = cell;
         let mut cols = ((width / d_max).floor() as usize).max(1);
         if periodic && cols < 3 {
             cols = 1;

@@ -9,6 +9,7 @@ pub mod contact;
 pub mod error;
 pub mod grid;
 pub mod integrate;
+pub mod neighbours;
 pub mod params;
 pub mod particles;
 pub mod plate;
@@ -23,6 +24,7 @@ use grid::CellGrid;
 use integrate::{gear_correct, verlet_kick, Gear, GearCorrect, Verlet, VerletKick};
 use msgs::scene::{IntegratorKind, Scene};
 use msgs::{ParticleState, StepHeader};
+use neighbours::NeighbourList;
 pub use params::{Effects, Physics};
 use particles::Particles;
 use plate::Plate;
@@ -33,8 +35,8 @@ pub use stability::StepBound;
 pub struct SimOptions {
     /// Run every effect through the general kernel (to measure what specialisation saves).
     pub general_kernels: bool,
-    /// Steps between reorderings of the arrays by cell, which keeps neighbours close in memory.
-    pub resort_every: u64,
+    /// Skin of the neighbour list in d0: larger means fewer rebuilds but more listed pairs.
+    pub skin_d0: f64,
     /// Steps between checkpoints used to report the last finite state after a NaN.
     pub checkpoint_every: u64,
 }
@@ -43,7 +45,7 @@ impl Default for SimOptions {
     fn default() -> Self {
         SimOptions {
             general_kernels: false,
-            resort_every: 64,
+            skin_d0: 0.1,
             checkpoint_every: 1024,
         }
     }
@@ -71,6 +73,7 @@ struct Dynamic {
     step: u64,
     pair_law: PairLaw,
     boundary_law: BoundaryLaw,
+    neighbours: NeighbourList,
 }
 
 /// One run of the paper's model.
@@ -86,6 +89,7 @@ pub struct Simulation {
     checkpoint: Option<Dynamic>,
     warnings: Vec<String>,
     scratch: Vec<f64>,
+    perm: Vec<u32>,
 }
 
 impl std::fmt::Debug for Simulation {
@@ -232,30 +236,9 @@ impl Simulation {
             e.lid,
         ];
         let kick: VerletKick = pick_kernel!(verlet_kick [] [flags[0], flags[1], flags[2], flags[3], flags[4], flags[5]]);
-        let mut grid = CellGrid::new(physics.width, physics.d_max, effects.periodic);
-        // a(0): the Verlet pass with h = 0 adds boundaries to the pair accelerations and
-        // leaves velocities as they are.
-        grid.rebuild(&particles.x, &particles.y);
-        pair_kernel(&pair_law, &grid, &mut particles);
-        let mut at_rest = Verlet {
-            vhx: particles.vx.clone(),
-            vhy: particles.vy.clone(),
-        };
-        kick(
-            &mut at_rest,
-            &mut particles,
-            &boundary_law,
-            &plate.now(physics.width),
-            0.0,
-        );
-        let stepper = match physics.integrator {
-            IntegratorKind::Verlet => Stepper::Verlet(Verlet::new(n), kick),
-            IntegratorKind::Gear5 => {
-                let correct: GearCorrect = pick_kernel!(gear_correct [] [flags[0], flags[1], flags[2], flags[3], flags[4], flags[5]]);
-                Stepper::Gear(Gear::start(&particles, physics.dt), correct)
-            }
-        };
-        Ok(Simulation {
+        let skin = options.skin_d0 * physics.d0;
+        let grid = CellGrid::new(physics.width, physics.d_max + skin, effects.periodic);
+        let mut sim = Simulation {
             scene_id: scene.id(),
             scene: scene.clone(),
             physics,
@@ -265,16 +248,40 @@ impl Simulation {
             grid,
             now: Dynamic {
                 particles,
-                stepper,
+                stepper: Stepper::Verlet(Verlet::new(n), kick),
                 plate,
                 step: 0,
                 pair_law,
                 boundary_law,
+                neighbours: NeighbourList::new(skin),
             },
             checkpoint: None,
             warnings,
             scratch: Vec::new(),
-        })
+            perm: Vec::new(),
+        };
+        sim.rebuild_neighbours();
+        // a(0): the Verlet pass with h = 0 adds boundaries to the pair accelerations and
+        // leaves velocities as they are.
+        let d = &mut sim.now;
+        (sim.pair_kernel)(&d.pair_law, &d.neighbours, &mut d.particles);
+        let mut at_rest = Verlet {
+            vhx: d.particles.vx.clone(),
+            vhy: d.particles.vy.clone(),
+        };
+        let plate_now = d.plate.now(sim.physics.width);
+        kick(
+            &mut at_rest,
+            &mut d.particles,
+            &d.boundary_law,
+            &plate_now,
+            0.0,
+        );
+        if sim.physics.integrator == IntegratorKind::Gear5 {
+            let correct: GearCorrect = pick_kernel!(gear_correct [] [flags[0], flags[1], flags[2], flags[3], flags[4], flags[5]]);
+            d.stepper = Stepper::Gear(Gear::start(&d.particles, sim.physics.dt), correct);
+        }
+        Ok(sim)
     }
 
     pub fn scene(&self) -> &Scene {
@@ -361,8 +368,16 @@ impl Simulation {
         }
         // Forces are evaluated at t + h, with the plate phase of t + h.
         d.plate.advance(h);
-        self.grid.rebuild(&d.particles.x, &d.particles.y);
-        (self.pair_kernel)(&d.pair_law, &self.grid, &mut d.particles);
+        let moved = if periodic {
+            d.neighbours.max_displacement2::<true>(&d.particles, width)
+        } else {
+            d.neighbours.max_displacement2::<false>(&d.particles, width)
+        };
+        if moved > d.neighbours.trigger() {
+            self.rebuild_neighbours();
+        }
+        let d = &mut self.now;
+        (self.pair_kernel)(&d.pair_law, &d.neighbours, &mut d.particles);
         let plate_now = d.plate.now(width);
         let checksum = match &mut d.stepper {
             Stepper::Verlet(v, kick) => kick(v, &mut d.particles, &d.boundary_law, &plate_now, h),
@@ -371,27 +386,56 @@ impl Simulation {
             }
         };
         d.step += 1;
-        if d.step % self.options.resort_every == 0 && checksum.is_finite() {
-            self.resort();
-        }
         checksum
     }
 
-    /// Reorders every per-particle array by cell so that neighbours sit close in memory.
-    fn resort(&mut self) {
-        let perm = self.grid.order.clone();
+    /// Bins the particles, reorders every per-particle array by cell (so that neighbours sit
+    /// close in memory) and lists the pairs within contact + skin.
+    fn rebuild_neighbours(&mut self) {
         let d = &mut self.now;
-        d.particles.permute(&perm, &mut self.scratch);
-        if let Stepper::Gear(g, _) = &mut d.stepper {
-            for v in [
-                &mut g.r2x, &mut g.r3x, &mut g.r4x, &mut g.r5x, &mut g.r2y, &mut g.r3y, &mut g.r4y,
-                &mut g.r5y,
-            ] {
-                self.scratch.clear();
-                self.scratch.extend(perm.iter().map(|&p| v[p as usize]));
-                v.copy_from_slice(&self.scratch);
+        self.grid.rebuild(&d.particles.x, &d.particles.y);
+        self.perm.clear();
+        self.perm.extend_from_slice(&self.grid.order);
+        let perm = &self.perm;
+        d.particles.permute(perm, &mut self.scratch);
+        let scratch = &mut self.scratch;
+        let mut apply = |v: &mut Vec<f64>| {
+            scratch.clear();
+            scratch.extend(perm.iter().map(|&p| v[p as usize]));
+            v.copy_from_slice(scratch);
+        };
+        match &mut d.stepper {
+            Stepper::Gear(g, _) => {
+                for v in [
+                    &mut g.r2x, &mut g.r3x, &mut g.r4x, &mut g.r5x, &mut g.r2y, &mut g.r3y,
+                    &mut g.r4y, &mut g.r5y,
+                ] {
+                    apply(v);
+                }
+            }
+            // Half-step velocities are live between the drift and the kick.
+            Stepper::Verlet(v, _) => {
+                apply(&mut v.vhx);
+                apply(&mut v.vhy);
             }
         }
+        let (width, list, grid, p) = (
+            self.physics.width,
+            &mut d.neighbours,
+            &self.grid,
+            &d.particles,
+        );
+        match (self.effects.polydisperse, self.effects.periodic) {
+            (true, true) => list.build::<true, true>(grid, p, width),
+            (true, false) => list.build::<true, false>(grid, p, width),
+            (false, true) => list.build::<false, true>(grid, p, width),
+            (false, false) => list.build::<false, false>(grid, p, width),
+        }
+    }
+
+    /// Neighbour-list builds so far (each also reorders the arrays).
+    pub fn neighbour_builds(&self) -> u64 {
+        self.now.neighbours.builds
     }
 
     /// Replays from the checkpoint to the last finite step, and says what went wrong.

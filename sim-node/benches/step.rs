@@ -1,0 +1,71 @@
+//! Cost of one step, reported by criterion as particle-steps per second (divide 1e9 by it
+//! for ns per particle-step).
+//!
+//! - `step/fig1/200/*`: the Fig. 1 scene (periodic, modulated, polydisperse), both integrators.
+//! - `step/walls/{10000,100000}/*`: the Fig. 3d wall scene (~10 layers, γ_s = 0) made wider.
+//! - `effects/shear_off/*`: a γ_s = 0 scene through its specialised kernel against the same
+//!   scene forced through the general kernel (same trajectory, see tests/specialisation.rs).
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use msgs::Scene;
+use sim_node::engine::{SimOptions, Simulation};
+use std::time::Duration;
+
+fn scene(file: &str, overrides: &[String]) -> Scene {
+    let path = format!("{}/../scenes/{file}", env!("CARGO_MANIFEST_DIR"));
+    Scene::load(path.as_ref(), overrides).expect("bench scene loads")
+}
+
+/// The Fig. 3d wall scene with `n` disks in a box `n / 10` d0 wide (the same ~10 layers).
+fn walls(n: u64, integrator: &str) -> Scene {
+    scene(
+        "fig3d.toml",
+        &[
+            format!("particles.count={n}"),
+            format!("container.width_d0={}", n / 10),
+            format!("run.integrator={integrator}"),
+        ],
+    )
+}
+
+/// Lets the regular rows fall into contact so that the step costs what a packing costs.
+fn settled(scene: &Scene, options: SimOptions) -> Simulation {
+    let mut sim = Simulation::with_options(scene, options).expect("bench scene is stable");
+    sim.run(1500).expect("warm-up stays finite");
+    sim
+}
+
+fn step(c: &mut Criterion) {
+    let mut group = c.benchmark_group("step");
+    group.sample_size(20).measurement_time(Duration::from_secs(4)).warm_up_time(Duration::from_secs(1));
+    for integrator in ["verlet", "gear5"] {
+        let cases = [
+            ("fig1", 200, scene("fig1b.toml", &[format!("run.integrator={integrator}")])),
+            ("walls", 10_000, walls(10_000, integrator)),
+            ("walls", 100_000, walls(100_000, integrator)),
+        ];
+        for (name, n, s) in cases {
+            let mut sim = settled(&s, SimOptions::default());
+            group.throughput(Throughput::Elements(n));
+            group.bench_function(BenchmarkId::new(format!("{name}/{n}"), integrator), |b| {
+                b.iter(|| sim.step().expect("finite"))
+            });
+        }
+    }
+    group.finish();
+}
+
+fn specialisation(c: &mut Criterion) {
+    let mut group = c.benchmark_group("effects/shear_off");
+    group.sample_size(20).measurement_time(Duration::from_secs(4)).warm_up_time(Duration::from_secs(1));
+    let s = walls(10_000, "verlet");
+    group.throughput(Throughput::Elements(10_000));
+    for (label, general) in [("specialised", false), ("general", true)] {
+        let mut sim = settled(&s, SimOptions { general_kernels: general, ..SimOptions::default() });
+        group.bench_function(label, |b| b.iter(|| sim.step().expect("finite")));
+    }
+    group.finish();
+}
+
+criterion_group!(benches, step, specialisation);
+criterion_main!(benches);

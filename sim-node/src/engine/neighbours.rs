@@ -1,0 +1,125 @@
+//! Verlet neighbour list with a skin, rebuilt from the cell grid only when some particle has
+//! moved more than half the skin since the last build.
+//!
+//! Every pair closer than r_i + r_j + skin at build time is listed once (j after i in the
+//! half stencil). A pair that touches now was listed as long as neither particle moved more
+//! than skin/2, so the list stays exact between builds. Each build also reorders the particle
+//! arrays by cell, which keeps listed partners close in memory (and makes N = 10⁶ scale).
+
+use super::grid::CellGrid;
+use super::particles::Particles;
+
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct NeighbourList {
+    /// Extra distance beyond contact, m.
+    pub skin: f64,
+    /// Partners of particle i: `partners[start[i]..start[i + 1]]`.
+    pub start: Vec<u32>,
+    pub partners: Vec<u32>,
+    /// Positions at the last build, for the displacement test.
+    pub x_build: Vec<f64>,
+    pub y_build: Vec<f64>,
+    /// Builds so far (a diagnostic of how well the skin is chosen).
+    pub builds: u64,
+}
+
+impl NeighbourList {
+    pub fn new(skin: f64) -> NeighbourList {
+        NeighbourList {
+            skin,
+            ..Default::default()
+        }
+    }
+
+    /// Half the skin squared: the squared displacement that forces a rebuild.
+    #[inline]
+    pub fn trigger(&self) -> f64 {
+        0.25 * self.skin * self.skin
+    }
+
+    /// Lists every pair within contact + skin. `grid` must have been rebuilt from `p` and `p`
+    /// reordered by it, so that the particles of cell c are `start[c]..start[c + 1]`.
+    pub fn build<const POLY: bool, const PERIODIC: bool>(
+        &mut self,
+        grid: &CellGrid,
+        p: &Particles,
+        width: f64,
+    ) {
+        let n = p.len();
+        let (x, y, radius, r0) = (&p.x[..], &p.y[..], &p.radius[..], p.radius0);
+        let half_width = 0.5 * width;
+        let skin = self.skin;
+        self.start.clear();
+        self.start.reserve(n + 1);
+        self.partners.clear();
+        let near = |i: usize, j: usize| {
+            let mut dx = x[j] - x[i];
+            if PERIODIC {
+                if dx > half_width {
+                    dx -= width;
+                } else if dx < -half_width {
+                    dx += width;
+                }
+            }
+            let dy = y[j] - y[i];
+            let reach = if POLY {
+                radius[i] + radius[j]
+            } else {
+                2.0 * r0
+            } + skin;
+            dx * dx + dy * dy < reach * reach
+        };
+        // Forward neighbour cells of every cell, collected once per build.
+        let cells = grid.cols * grid.rows;
+        let mut stencil: Vec<[u32; 4]> = vec![[u32::MAX; 4]; cells];
+        let mut fill: Vec<u8> = vec![0; cells];
+        grid.for_each_neighbour_cell(|c, nc| {
+            stencil[c][fill[c] as usize] = nc as u32;
+            fill[c] += 1;
+        });
+        for c in 0..cells {
+            let (lo, hi) = (grid.start[c] as usize, grid.start[c + 1] as usize);
+            for i in lo..hi {
+                self.start.push(self.partners.len() as u32);
+                for j in i + 1..hi {
+                    if near(i, j) {
+                        self.partners.push(j as u32);
+                    }
+                }
+                for &nc in &stencil[c][..fill[c] as usize] {
+                    let nc = nc as usize;
+                    for j in grid.start[nc] as usize..grid.start[nc + 1] as usize {
+                        if near(i, j) {
+                            self.partners.push(j as u32);
+                        }
+                    }
+                }
+            }
+        }
+        self.start.push(self.partners.len() as u32);
+        self.x_build.clear();
+        self.x_build.extend_from_slice(x);
+        self.y_build.clear();
+        self.y_build.extend_from_slice(y);
+        self.builds += 1;
+    }
+
+    /// Largest squared displacement since the last build (minimum image across the seam).
+    pub fn max_displacement2<const PERIODIC: bool>(&self, p: &Particles, width: f64) -> f64 {
+        let half_width = 0.5 * width;
+        let mut worst = 0.0f64;
+        for i in 0..p.len() {
+            let mut dx = p.x[i] - self.x_build[i];
+            if PERIODIC {
+                if dx > half_width {
+                    dx -= width;
+                } else if dx < -half_width {
+                    dx += width;
+                }
+            }
+            let dy = p.y[i] - self.y_build[i];
+            worst = worst.max(dx * dx + dy * dy);
+        }
+        worst
+    }
+}
