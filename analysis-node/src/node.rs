@@ -296,15 +296,7 @@ impl Session {
                 got += 1;
                 self.take(sample.user_header(), sample.payload(), results)?;
                 if let Some(t) = trace.as_deref_mut() {
-                    let h = sample.user_header();
-                    writeln!(
-                        t,
-                        "{} {} {} {:016x}",
-                        h.sequence,
-                        h.step,
-                        h.cycle,
-                        checksum(sample.payload())
-                    )?;
+                    trace_line(t, sample.user_header(), sample.payload())?;
                 }
                 if got % 256 == 0 && last_signal_check.elapsed() > Duration::from_millis(5) {
                     break;
@@ -385,15 +377,7 @@ impl Session {
         while let Ok(Some(sample)) = subscriber.receive() {
             self.take(sample.user_header(), sample.payload(), results)?;
             if let Some(t) = trace.as_deref_mut() {
-                let h = sample.user_header();
-                writeln!(
-                    t,
-                    "{} {} {} {:016x}",
-                    h.sequence,
-                    h.step,
-                    h.cycle,
-                    checksum(sample.payload())
-                )?;
+                trace_line(t, sample.user_header(), sample.payload())?;
             }
         }
         let _ = bus;
@@ -561,6 +545,24 @@ impl Session {
             );
         }
     }
+}
+
+/// `sequence step cycle checksum f φ`, floats printed so that they read back exactly.
+fn trace_line(
+    out: &mut impl Write,
+    h: &StepHeader,
+    particles: &[ParticleState],
+) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "{} {} {} {:016x} {:?} {:?}",
+        h.sequence,
+        h.step,
+        h.cycle,
+        checksum(particles),
+        h.frequency,
+        h.phase
+    )
 }
 
 /// FNV-1a over the particle bytes: enough to tell two subscribers saw the same sample.

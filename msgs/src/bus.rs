@@ -436,7 +436,12 @@ pub fn remove_prefix_files(prefix: &str) -> std::io::Result<usize> {
     let config = config_for(prefix).map_err(|e| std::io::Error::other(e.to_string()))?;
     let root = std::path::PathBuf::from(config.global.root_path().to_string());
     let mut removed = 0;
-    fn walk(dir: &std::path::Path, prefix: &str, removed: &mut usize) -> std::io::Result<()> {
+    fn walk(
+        dir: &std::path::Path,
+        prefix: &str,
+        depth: usize,
+        removed: &mut usize,
+    ) -> std::io::Result<()> {
         let entries = match std::fs::read_dir(dir) {
             Ok(e) => e,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
@@ -456,13 +461,19 @@ pub fn remove_prefix_files(prefix: &str) -> std::io::Result<usize> {
                     *removed += 1;
                 }
             } else if is_dir {
-                walk(&path, prefix, removed)?;
+                let before = *removed;
+                walk(&path, prefix, depth + 1, removed)?;
+                // A node's folder (named by its id, not the prefix) emptied by us goes too;
+                // iceoryx2's own folders (`nodes`, `services`) stay.
+                if *removed > before && depth >= 1 {
+                    let _ = std::fs::remove_dir(&path);
+                }
             }
         }
         Ok(())
     }
-    walk(std::path::Path::new("/dev/shm"), prefix, &mut removed)?;
-    walk(&root, prefix, &mut removed)?;
+    walk(std::path::Path::new("/dev/shm"), prefix, 0, &mut removed)?;
+    walk(&root, prefix, 0, &mut removed)?;
     Ok(removed)
 }
 

@@ -144,8 +144,9 @@ struct SimNode {
     publisher: StatesPublisher,
     server: iceoryx2::port::server::Server<bus::Ipc, ControlRequest, (), ControlReply, ()>,
     notifier: iceoryx2::port::notifier::Notifier<bus::Ipc>,
-    // Kept alive: a late subscriber gets the scene from this publisher's history.
-    _scene_publisher: iceoryx2::port::publisher::Publisher<bus::Ipc, [u8], ()>,
+    // A late subscriber gets the scene from this publisher's history, delivered when the
+    // publisher updates its connections (it sends only once, so `serve` does it).
+    scene_publisher: iceoryx2::port::publisher::Publisher<bus::Ipc, [u8], ()>,
     _services: (
         bus::StatesService,
         bus::ControlService,
@@ -210,7 +211,7 @@ impl SimNode {
             publisher,
             server,
             notifier,
-            _scene_publisher: scene_publisher,
+            scene_publisher: scene_publisher,
             _services: (states, control, wake, scene_service),
             d0: scene.d0(),
             scene_id: scene.id(),
@@ -260,13 +261,18 @@ impl SimNode {
         }
     }
 
-    /// Answers every waiting request; returns the new run state.
+    /// Answers every waiting request and hands the scene to new subscribers; returns the new
+    /// run state.
     fn serve(
         &mut self,
         sim: &mut Simulation,
         mut state: RunState,
         served: &mut u64,
     ) -> anyhow::Result<RunState> {
+        {
+            use iceoryx2::port::update_connections::UpdateConnections;
+            let _ = self.scene_publisher.update_connections();
+        }
         loop {
             let request = match self.server.receive() {
                 Ok(Some(r)) => r,

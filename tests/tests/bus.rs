@@ -1,0 +1,385 @@
+//! Cross-process tests of the bus with the real binaries and real shared memory.
+//!
+//! Each test has its own iceoryx2 prefix and a watchdog (see `tests::Harness`); deadlines
+//! only bound waits, no test asserts how fast anything ran. The scene is Fig. 1b (N = 200)
+//! shortened to a few cycles.
+
+use std::time::Duration;
+
+use tests::{read_json, read_trace, scene, Harness};
+
+const SHORT: [&str; 4] = [
+    "--set",
+    "run.relax_cycles=1",
+    "--set",
+    "run.measure_cycles=2",
+];
+const DEADLINE: Duration = Duration::from_secs(300);
+const PATIENCE: Duration = Duration::from_secs(120);
+
+fn fig1b() -> String {
+    scene("fig1b.toml").display().to_string()
+}
+
+/// (1) `launch` on the bus and `run` headless give the same numbers to the last bit.
+///
+/// Lossless mode, so that the analysis sees every sample as the headless run does; the
+/// simulation publishes its initial state first, as the headless run feeds it.
+#[test]
+fn launch_matches_headless_run() {
+    let h = Harness::new("launch", DEADLINE);
+    let bus_out = h.dir.join("bus");
+    let headless_out = h.dir.join("headless");
+    let scene_path = fig1b();
+    let mut args = vec!["launch", &scene_path, "--lossless", "--out"];
+    let bus_out_s = bus_out.display().to_string();
+    args.push(&bus_out_s);
+    args.extend(SHORT);
+    let launched = h.cli(&args);
+    assert!(
+        launched.status.success(),
+        "launch failed: {}",
+        String::from_utf8_lossy(&launched.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&launched.stdout);
+    assert!(
+        stdout.contains("epoch 0"),
+        "launch prints the results: {stdout}"
+    );
+
+    let headless_out_s = headless_out.display().to_string();
+    let mut args = vec!["run", &scene_path, "--no-figures", "--out", &headless_out_s];
+    args.extend(SHORT);
+    let ran = h.cli(&args);
+    assert!(
+        ran.status.success(),
+        "run failed: {}",
+        String::from_utf8_lossy(&ran.stderr)
+    );
+
+    let bus = read_json(&bus_out.join("summary.json"));
+    let headless = read_json(&headless_out.join("summary.json"));
+    assert_eq!(bus["publisher"], "ended");
+    assert_eq!(bus["samples_lost"], 0);
+    let bus_epoch = &bus["epochs"][0];
+    let headless_analysis = &headless["analysis"];
+    assert!(bus_epoch["v1_mm_s"].is_number(), "{bus_epoch}");
+    // Every number of the analysis, compared as JSON values (f64 printed round-trip exact).
+    assert_eq!(bus_epoch, headless_analysis);
+    let blocks = |p: &std::path::Path| std::fs::read_to_string(p).unwrap();
+    assert_eq!(
+        blocks(&bus_out.join("epoch-00/blocks.csv")),
+        blocks(&headless_out.join("blocks.csv"))
+    );
+    assert_eq!(
+        blocks(&bus_out.join("epoch-00/field.csv")),
+        blocks(&headless_out.join("field.csv"))
+    );
+    assert!(bus_out.join("epoch-00/snapshot.png").is_file());
+    h.finish();
+}
+
+/// (2) f changes mid-run: the acknowledged step is the first whose header carries the new f,
+/// and the plate phase advances continuously across it.
+#[test]
+fn frequency_change_is_acknowledged_and_phase_continuous() {
+    let mut h = Harness::new("freq", DEADLINE);
+    let trace = h.dir.join("trace.txt");
+    let mut analysis = h.command("analysis-node");
+    analysis
+        .arg("--once")
+        .arg("--no-figures")
+        .arg("--out")
+        .arg(h.dir.join("out"))
+        .arg("--trace")
+        .arg(&trace);
+    h.spawn("analysis", analysis);
+    let mut sim = h.command("sim-node");
+    sim.arg(fig1b())
+        .args(["--forever", "--lossless", "--wait-for-subscribers", "1"]);
+    h.spawn("sim", sim);
+    h.wait_until("the simulation to pass step 500", PATIENCE, || {
+        h.sim_step().is_some_and(|s| s > 500)
+    });
+
+    let set = h.cli(&["param", "set", "f", "60", "--json"]);
+    assert!(
+        set.status.success(),
+        "{}",
+        String::from_utf8_lossy(&set.stderr)
+    );
+    let reply: serde_json::Value = serde_json::from_slice(&set.stdout).unwrap();
+    assert_eq!(reply["status"], "accepted");
+    let k = reply["effective_step"].as_u64().unwrap();
+    h.wait_until("the simulation to pass the change", PATIENCE, || {
+        h.sim_step().is_some_and(|s| s > k + 200)
+    });
+    assert!(h.cli(&["stop"]).status.success());
+    assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
+    assert!(
+        h.wait("analysis", PATIENCE).success(),
+        "{}",
+        h.log("analysis")
+    );
+
+    let lines = read_trace(&trace);
+    let at = |step: u64| {
+        lines
+            .iter()
+            .find(|l| l.step == step)
+            .unwrap_or_else(|| panic!("no sample of step {step}"))
+    };
+    assert_eq!(at(k - 1).frequency, 50.0);
+    assert_eq!(
+        at(k).frequency,
+        60.0,
+        "the acknowledged step carries the new f"
+    );
+    assert!(lines
+        .iter()
+        .filter(|l| l.step >= k)
+        .all(|l| l.frequency == 60.0));
+    assert!(lines
+        .iter()
+        .filter(|l| l.step < k)
+        .all(|l| l.frequency == 50.0));
+    // dt = 1 / (50 Hz · 2000): the phase advances by 2π f dt per step, with no jump.
+    let dt = 1.0 / (50.0 * 2000.0);
+    let advance = |step: u64| at(step).phase - at(step - 1).phase;
+    let tau = std::f64::consts::TAU;
+    assert!(
+        (advance(k - 1) - tau * 50.0 * dt).abs() < 1e-9,
+        "{}",
+        advance(k - 1)
+    );
+    assert!(
+        (advance(k) - tau * 60.0 * dt).abs() < 1e-9,
+        "{}",
+        advance(k)
+    );
+    assert!((advance(k + 1) - tau * 60.0 * dt).abs() < 1e-9);
+    // The analysis started a new epoch at the drive change.
+    let summary = read_json(&h.dir.join("out/summary.json"));
+    assert_eq!(summary["samples_lost"], 0);
+    assert!(
+        summary["epochs"].as_array().unwrap().len() >= 2,
+        "{summary}"
+    );
+    h.finish();
+}
+
+/// (3) A second analysis node attaching mid-run receives exactly the samples the first one
+/// receives from then on.
+#[test]
+fn late_subscriber_gets_the_same_samples() {
+    let mut h = Harness::new("late", DEADLINE);
+    let (first, second) = (h.dir.join("first.txt"), h.dir.join("second.txt"));
+    let mut a = h.command("analysis-node");
+    a.arg("--once")
+        .arg("--no-figures")
+        .arg("--out")
+        .arg(h.dir.join("a"))
+        .arg("--trace")
+        .arg(&first);
+    h.spawn("a", a);
+    let mut sim = h.command("sim-node");
+    sim.arg(fig1b())
+        .args(["--forever", "--lossless", "--wait-for-subscribers", "1"]);
+    h.spawn("sim", sim);
+    h.wait_until("the simulation to pass step 1000", PATIENCE, || {
+        h.sim_step().is_some_and(|s| s > 1000)
+    });
+    let mut b = h.command("analysis-node");
+    b.arg("--once")
+        .arg("--no-figures")
+        .arg("--out")
+        .arg(h.dir.join("b"))
+        .arg("--trace")
+        .arg(&second);
+    h.spawn("b", b);
+    let attached_at = h.sim_step().unwrap();
+    h.wait_until("the second node to receive", PATIENCE, || {
+        h.sim_step().is_some_and(|s| s > attached_at + 2000)
+    });
+    assert!(h.cli(&["stop"]).status.success());
+    assert!(h.wait("sim", PATIENCE).success());
+    assert!(h.wait("a", PATIENCE).success(), "{}", h.log("a"));
+    assert!(h.wait("b", PATIENCE).success(), "{}", h.log("b"));
+
+    let (a, b) = (read_trace(&first), read_trace(&second));
+    assert_eq!(
+        a[0].sequence, 0,
+        "the first node saw the run from its start"
+    );
+    assert!(
+        b.len() > 1000,
+        "the second node received {} samples",
+        b.len()
+    );
+    let start = b[0].sequence;
+    assert!(start > 0, "the second node attached mid-run");
+    let a_from: Vec<_> = a.iter().filter(|l| l.sequence >= start).cloned().collect();
+    assert_eq!(a_from, b, "same samples, same order, same bytes");
+    h.finish();
+}
+
+/// (4) Killing the analysis node leaves the simulation running; a restarted one attaches.
+#[test]
+fn killed_analysis_leaves_the_sim_running_and_a_new_one_attaches() {
+    let mut h = Harness::new("killan", DEADLINE);
+    let mut a = h.command("analysis-node");
+    a.arg("--once")
+        .arg("--no-figures")
+        .arg("--out")
+        .arg(h.dir.join("a"));
+    h.spawn("a", a);
+    let mut sim = h.command("sim-node");
+    sim.arg(fig1b())
+        .args(["--forever", "--wait-for-subscribers", "1"]);
+    h.spawn("sim", sim);
+    h.wait_until("the simulation to pass step 500", PATIENCE, || {
+        h.sim_step().is_some_and(|s| s > 500)
+    });
+    h.kill("a");
+    let after_kill = h.sim_step().expect("the simulation still answers");
+    h.wait_until("the simulation to keep stepping", PATIENCE, || {
+        h.sim_step().is_some_and(|s| s > after_kill + 1000)
+    });
+    let mut b = h.command("analysis-node");
+    b.arg("--once")
+        .arg("--no-figures")
+        .arg("--out")
+        .arg(h.dir.join("b"));
+    h.spawn("b", b);
+    let attached = h.sim_step().unwrap();
+    h.wait_until("the new node to follow", PATIENCE, || {
+        h.sim_step().is_some_and(|s| s > attached + 2000)
+    });
+    assert!(h.cli(&["stop"]).status.success());
+    assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
+    assert!(h.wait("b", PATIENCE).success(), "{}", h.log("b"));
+    let summary = read_json(&h.dir.join("b/summary.json"));
+    assert_eq!(summary["publisher"], "ended");
+    assert!(
+        summary["samples_received"].as_u64().unwrap() > 1000,
+        "{summary}"
+    );
+    assert!(summary["first_sequence"].as_u64().unwrap() > 0);
+    h.finish();
+}
+
+/// (5) Killing the simulation is noticed by the analysis node, which writes what it has.
+#[test]
+fn killed_sim_is_detected_and_the_analysis_writes_what_it_has() {
+    let mut h = Harness::new("killsim", DEADLINE);
+    let mut a = h.command("analysis-node");
+    a.arg("--once")
+        .arg("--no-figures")
+        .arg("--out")
+        .arg(h.dir.join("a"));
+    h.spawn("a", a);
+    let mut sim = h.command("sim-node");
+    sim.arg(fig1b()).args([
+        "--forever",
+        "--wait-for-subscribers",
+        "1",
+        "--set",
+        "run.relax_cycles=1",
+    ]);
+    h.spawn("sim", sim);
+    // Past the relaxation and into the measurement (2000 steps per cycle).
+    h.wait_until("the simulation to pass step 5000", PATIENCE, || {
+        h.sim_step().is_some_and(|s| s > 5000)
+    });
+    h.kill("sim");
+    assert!(h.wait("a", PATIENCE).success(), "{}", h.log("a"));
+    let summary = read_json(&h.dir.join("a/summary.json"));
+    assert!(
+        matches!(
+            summary["publisher"].as_str(),
+            Some("dead") | Some("vanished")
+        ),
+        "{summary}"
+    );
+    assert!(
+        summary["samples_received"].as_u64().unwrap() > 4000,
+        "{summary}"
+    );
+    let epoch = read_json(&h.dir.join("a/epoch-00/summary.json"));
+    assert!(epoch["cycles_measured"].as_u64().unwrap() >= 1, "{epoch}");
+    assert!(epoch["v1_mm_s"].is_number());
+    h.finish();
+}
+
+/// No simulation: a clear message and exit code 3; out of range: exit 4, nothing sent.
+#[test]
+fn control_cli_exit_codes() {
+    let mut h = Harness::new("codes", DEADLINE);
+    let none = h.cli(&["status"]);
+    assert_eq!(none.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&none.stderr).contains("no simulation is running"));
+    let mut sim = h.command("sim-node");
+    sim.arg(fig1b()).args(["--forever", "--paused"]);
+    h.spawn("sim", sim);
+    h.wait_until("the simulation to answer", PATIENCE, || {
+        h.sim_step().is_some()
+    });
+    let out_of_range = h.cli(&["param", "set", "B", "1.5"]);
+    assert_eq!(out_of_range.status.code(), Some(4));
+    assert!(String::from_utf8_lossy(&out_of_range.stderr).contains("[0, 1]"));
+    // Past the stability bound: γ_s = 2000/f grows as f falls, refused by the simulation.
+    let unstable = h.cli(&["param", "set", "f", "0.001"]);
+    assert_eq!(
+        unstable.status.code(),
+        Some(4),
+        "{}",
+        String::from_utf8_lossy(&unstable.stderr)
+    );
+    assert!(String::from_utf8_lossy(&unstable.stderr).contains("refused"));
+    let get = h.cli(&["param", "get", "f"]);
+    assert_eq!(
+        String::from_utf8_lossy(&get.stdout).trim(),
+        "50",
+        "the refused changes left f alone"
+    );
+    // A second simulation on the same prefix is refused clearly.
+    let mut second = h.command("sim-node");
+    second.arg(fig1b()).arg("--forever");
+    let second = h.output(second);
+    assert_eq!(second.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&second.stderr).contains("another simulation"),
+        "{}",
+        String::from_utf8_lossy(&second.stderr)
+    );
+    assert!(h.cli(&["stop"]).status.success());
+    assert!(h.wait("sim", PATIENCE).success());
+    h.finish();
+}
+
+/// SIGTERM ends a running simulation cleanly (exit 0) and the analysis still writes its files.
+#[test]
+fn sigterm_stops_cleanly() {
+    let mut h = Harness::new("sigterm", DEADLINE);
+    let mut a = h.command("analysis-node");
+    a.arg("--once")
+        .arg("--no-figures")
+        .arg("--out")
+        .arg(h.dir.join("a"));
+    h.spawn("a", a);
+    let mut sim = h.command("sim-node");
+    sim.arg(fig1b())
+        .args(["--forever", "--wait-for-subscribers", "1"]);
+    h.spawn("sim", sim);
+    h.wait_until("the simulation to pass step 500", PATIENCE, || {
+        h.sim_step().is_some_and(|s| s > 500)
+    });
+    h.signal("sim", libc::SIGTERM);
+    assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
+    assert!(h.wait("a", PATIENCE).success(), "{}", h.log("a"));
+    assert_eq!(
+        read_json(&h.dir.join("a/summary.json"))["publisher"],
+        "ended"
+    );
+    h.finish();
+}
