@@ -433,6 +433,20 @@ impl Simulation {
         }
     }
 
+    /// Bytes of per-particle state held for the step (particles and integrator): what the
+    /// enabled effects cost in memory.
+    pub fn state_bytes(&self) -> usize {
+        let p = &self.now.particles;
+        let f = std::mem::size_of::<f64>();
+        let mut bytes = f * (p.x.len() + p.y.len() + p.vx.len() + p.vy.len() + p.ax.len() + p.ay.len() + p.radius.len());
+        bytes += std::mem::size_of::<i32>() * p.wraps.len() + std::mem::size_of::<u32>() * p.id.len();
+        bytes += match &self.now.stepper {
+            Stepper::Verlet(v, _) => f * (v.vhx.len() + v.vhy.len()),
+            Stepper::Gear(g, _) => f * 8 * g.r2x.len(),
+        };
+        bytes
+    }
+
     /// Neighbour-list builds so far (each also reorders the arrays).
     pub fn neighbour_builds(&self) -> u64 {
         self.now.neighbours.builds
