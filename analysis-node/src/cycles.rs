@@ -625,6 +625,10 @@ mod tests {
         let sum = a.summary();
         assert!((sum.v1_mm_s.unwrap() - 3.0).abs() < 1e-12, "{sum:?}");
         assert!((sum.v2_mm_s.unwrap() + 2.0).abs() < 1e-12, "{sum:?}");
+        assert!(
+            (sum.v1_minus_v2_mm_s.unwrap() - 5.0).abs() < 1e-12,
+            "{sum:?}"
+        );
         assert!(sum.v1_stderr_mm_s.unwrap() < 1e-12 && sum.v2_stderr_mm_s.unwrap() < 1e-12);
         assert!(
             (sum.v1_lagrangian_mm_s.unwrap() - 3.0).abs() < 1e-9,
@@ -675,6 +679,42 @@ mod tests {
         assert!((sum.v1_stderr_mm_s.unwrap() - 0.5f64.sqrt()).abs() < 1e-12);
         assert_eq!(sum.v2_mm_s, None, "no particle was ever at an edge");
         assert_eq!(sum.v2_stderr_mm_s, None);
+    }
+
+    #[test]
+    fn v1_minus_v2_cancels_the_motion_of_the_whole_bed() {
+        // The bed rises and falls by ±40 mm/s on alternate cycles (period doubling) on top
+        // of a convection of v1 = 3, v2 = -2 mm/s.
+        let s = scene(2, "periodic", 0, 6);
+        let d0 = s.d0();
+        let mut a = CycleAnalysis::from_scene(&s);
+        let mut ps = vec![
+            particle(10.0 * d0, 3.0 * d0, 0.0, 0.0, d0),
+            particle(0.5 * d0, 3.0 * d0, 0.0, 0.0, d0),
+        ];
+        feed(
+            &mut a,
+            &s,
+            0..=6 * STEPS_PER_CYCLE,
+            &mut ps,
+            |step, _, p| {
+                let bed = if (step / STEPS_PER_CYCLE) % 2 == 0 {
+                    40e-3
+                } else {
+                    -40e-3
+                };
+                p[0].vy = 3e-3 + bed;
+                p[1].vy = -2e-3 + bed;
+            },
+        );
+        let sum = a.summary();
+        assert!((sum.v1_mm_s.unwrap() - 3.0).abs() < 1e-9);
+        assert!(
+            sum.v1_stderr_mm_s.unwrap() > 10.0,
+            "single cycles scatter with the bed"
+        );
+        assert!((sum.v1_minus_v2_mm_s.unwrap() - 5.0).abs() < 1e-9);
+        assert!(sum.v1_minus_v2_stderr_mm_s.unwrap() < 1e-9);
     }
 
     #[test]

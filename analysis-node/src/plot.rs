@@ -475,12 +475,13 @@ impl Figure for SnapshotFigure<'_> {
         if let Some(field) = self.field {
             let fastest = self.draw_field(&mut chart, field)?;
             if fastest > 0.0 {
-                // The scale of the lines, in the title band at the right.
+                // The scale of the lines, bottom right beside the x axis label.
                 let note = format!("longest line: {:.2} mm/s", fastest * 1e3);
                 let style = font(LABEL_SIZE - 2);
-                let width = root.estimate_text_size(&note, &style).map_err(drawing)?.0 as i32;
-                let x = self.frame.size.0 as i32 - RIGHT_MARGIN as i32 - width;
-                root.draw_text(&note, &style, (x, 14)).map_err(drawing)?;
+                let (width, height) = root.estimate_text_size(&note, &style).map_err(drawing)?;
+                let x = self.frame.size.0 as i32 - RIGHT_MARGIN as i32 - width as i32;
+                let y = self.frame.size.1 as i32 - MARGIN as i32 - height as i32;
+                root.draw_text(&note, &style, (x, y)).map_err(drawing)?;
             }
         }
         Ok(())

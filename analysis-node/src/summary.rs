@@ -53,6 +53,13 @@ pub struct Summary {
     /// 2 d0 of a wall), mm/s.
     pub v2_mm_s: Option<f64>,
     pub v2_stderr_mm_s: Option<f64>,
+    /// v1 - v2 (Eulerian), the strength of the convection: the mean and error bar of the
+    /// per-cycle differences. The whole bed's vertical motion over a cycle is common to v1
+    /// and v2 and cancels in each block; at Γ ≈ 5 the bed's flights alternate between
+    /// cycles (period doubling), which makes single-cycle v1 and v2 scatter by tens of mm/s
+    /// while their difference stays sharp.
+    pub v1_minus_v2_mm_s: Option<f64>,
+    pub v1_minus_v2_stderr_mm_s: Option<f64>,
     /// v1, Lagrangian: displacement rate over a cycle of the particles that start it in the
     /// centre, mm/s.
     pub v1_lagrangian_mm_s: Option<f64>,
@@ -110,6 +117,7 @@ impl Summary {
         };
         let (v1, v1_err) = stat(|b| b.v1, MM_PER_M);
         let (v2, v2_err) = stat(|b| b.v2, MM_PER_M);
+        let (difference, difference_err) = stat(|b| Some(b.v1? - b.v2?), MM_PER_M);
         let (v1_l, v1_l_err) = stat(|b| b.v1_lagrangian, MM_PER_M);
         let (v2_l, v2_l_err) = stat(|b| b.v2_lagrangian, MM_PER_M);
         let (energy, energy_err) = stat(|b| Some(b.kinetic_energy), 1.0);
@@ -140,6 +148,8 @@ impl Summary {
             v1_stderr_mm_s: v1_err,
             v2_mm_s: v2,
             v2_stderr_mm_s: v2_err,
+            v1_minus_v2_mm_s: difference,
+            v1_minus_v2_stderr_mm_s: difference_err,
             v1_lagrangian_mm_s: v1_l,
             v1_lagrangian_stderr_mm_s: v1_l_err,
             v2_lagrangian_mm_s: v2_l,
