@@ -298,7 +298,7 @@ impl Session {
                 if let Some(t) = trace.as_deref_mut() {
                     trace_line(t, sample.user_header(), sample.payload())?;
                 }
-                if got % 256 == 0 && last_signal_check.elapsed() > Duration::from_millis(5) {
+                if got.checked_rem(256) == Some(0) && last_signal_check.elapsed() > Duration::from_millis(5) {
                     break;
                 }
             }

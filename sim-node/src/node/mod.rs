@@ -48,6 +48,9 @@ pub struct SimArgs {
     /// Run until stopped (control-cli stop, SIGINT or SIGTERM).
     #[arg(long)]
     pub forever: bool,
+    /// Run exactly this many steps (benchmarks), instead of counting cycles.
+    #[arg(long, conflicts_with_all = ["forever", "cycles"])]
+    pub steps: Option<u64>,
     /// Start paused; a resume request starts stepping.
     #[arg(long)]
     pub paused: bool,
@@ -103,7 +106,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<SimReport> {
     }
     let prefix = bus::resolve_prefix(args.prefix.as_deref());
     let node = SimNode::open(&scene, &sim, &prefix, args.lossless)?;
-    let target_cycles = if args.forever {
+    let target_cycles = if args.forever || args.steps.is_some() {
         None
     } else {
         Some(
@@ -211,7 +214,7 @@ impl SimNode {
             publisher,
             server,
             notifier,
-            scene_publisher: scene_publisher,
+            scene_publisher,
             _services: (states, control, wake, scene_service),
             d0: scene.d0(),
             scene_id: scene.id(),
@@ -359,7 +362,7 @@ impl SimNode {
                 }
             }
         }
-        if sim.steps() % args.stride == 0 {
+        if sim.steps().checked_rem(args.stride) == Some(0) {
             self.publish(sim)?;
             unannounced += 1;
         }
@@ -386,7 +389,7 @@ impl SimNode {
                     return Err(e.into());
                 }
                 steps_run += 1;
-                if sim.steps() % args.stride == 0 {
+                if sim.steps().checked_rem(args.stride) == Some(0) {
                     self.publish(sim)?;
                     unannounced += 1;
                 }
@@ -398,6 +401,11 @@ impl SimNode {
                         ended_by = "cycles";
                         break 'run;
                     }
+                }
+                if args.steps.is_some_and(|n| steps_run >= n) {
+                    stepping += started.elapsed();
+                    ended_by = "steps";
+                    break 'run;
                 }
                 if last_housekeeping.elapsed() >= HOUSEKEEPING_EVERY {
                     break;
