@@ -404,17 +404,22 @@ pub fn plot_displacements(
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FieldStyle {
     /// Bins whose mean occupancy (particle centres per sample) is below this are left out:
-    /// their mean rests on a few flying particles and would set the scale for the rest.
+    /// their mean rests on a few particles thrown above the bed, which are fast and noisy.
     pub min_occupancy: f64,
-    /// The longest line spans this many bin widths.
-    pub longest_line_bins: f64,
+    /// The line of the speed at this quantile of the drawn bins spans one bin width
+    /// (1.0: the fastest bin does). Below 1 the few fastest bins at the surface no longer
+    /// shrink every line in the bulk to a dot.
+    pub reference_quantile: f64,
+    /// Lines longer than this many bin widths are cut to it (only above the quantile).
+    pub max_line_bins: f64,
 }
 
 impl Default for FieldStyle {
     fn default() -> Self {
         FieldStyle {
-            min_occupancy: 0.1,
-            longest_line_bins: 1.0,
+            min_occupancy: 0.25,
+            reference_quantile: 0.95,
+            max_line_bins: 1.5,
         }
     }
 }
@@ -473,10 +478,10 @@ impl Figure for SnapshotFigure<'_> {
             )
             .map_err(drawing)?;
         if let Some(field) = self.field {
-            let fastest = self.draw_field(&mut chart, field)?;
-            if fastest > 0.0 {
+            let one_bin = self.draw_field(&mut chart, field)?;
+            if one_bin > 0.0 {
                 // The scale of the lines, bottom right beside the x axis label.
-                let note = format!("longest line: {:.2} mm/s", fastest * 1e3);
+                let note = format!("line of one bin: {:.2} mm/s", one_bin * 1e3);
                 let style = font(LABEL_SIZE - 2);
                 let (width, height) = root.estimate_text_size(&note, &style).map_err(drawing)?;
                 let x = self.frame.size.0 as i32 - RIGHT_MARGIN as i32 - width as i32;
@@ -489,7 +494,7 @@ impl Figure for SnapshotFigure<'_> {
 }
 
 impl SnapshotFigure<'_> {
-    /// Draws the field lines; returns the speed of the longest line (0 if none is drawn).
+    /// Draws the field lines; returns the speed drawn as one bin width (0 if none is drawn).
     fn draw_field<DB: DrawingBackend>(
         &self,
         chart: &mut Chart<'_, DB>,
@@ -501,22 +506,31 @@ impl SnapshotFigure<'_> {
             .filter(|b| b.occupancy >= self.style.min_occupancy)
             .filter_map(|b| b.velocity.map(|v| (b, v)))
             .collect();
-        let fastest = shown
-            .iter()
-            .map(|(_, v)| v.0.hypot(v.1))
-            .fold(0.0, f64::max);
-        if fastest <= 0.0 {
+        let mut speeds: Vec<f64> = shown.iter().map(|(_, v)| v.0.hypot(v.1)).collect();
+        speeds.sort_by(f64::total_cmp);
+        let Some(&reference) = speeds
+            .get(
+                ((speeds.len() as f64 - 1.0) * self.style.reference_quantile.clamp(0.0, 1.0))
+                    .round() as usize,
+            )
+            .filter(|&&v| v > 0.0)
+        else {
             return Ok(0.0);
-        }
-        let scale = self.style.longest_line_bins * field.grid.bin_width * inverse_d0 / fastest;
+        };
+        let bin = field.grid.bin_width * inverse_d0;
+        let scale = bin / reference;
+        let longest = self.style.max_line_bins * bin;
         let line = FIELD_LINE.stroke_width(2);
         chart
             .draw_series(shown.iter().map(|(b, v)| {
                 let from = (b.x * inverse_d0, b.y * inverse_d0);
-                PathElement::new(
-                    vec![from, (from.0 + v.0 * scale, from.1 + v.1 * scale)],
-                    line,
-                )
+                let (mut dx, mut dy) = (v.0 * scale, v.1 * scale);
+                let length = dx.hypot(dy);
+                if length > longest {
+                    dx *= longest / length;
+                    dy *= longest / length;
+                }
+                PathElement::new(vec![from, (from.0 + dx, from.1 + dy)], line)
             }))
             .map_err(drawing)?;
         // A dot marks where each line starts, so its direction reads without arrowheads.
@@ -525,13 +539,14 @@ impl SnapshotFigure<'_> {
                 Circle::new((b.x * inverse_d0, b.y * inverse_d0), 2, FIELD_LINE.filled())
             }))
             .map_err(drawing)?;
-        Ok(fastest)
+        Ok(reference)
     }
 }
 
 /// Fig. 1b / 3b: the disks at their true diameter (filled light, outlined) and, if given, the
-/// averaged velocity field as a line from each bin centre, scaled so that the longest spans
-/// `style.longest_line_bins` bins; the plate at its height at the snapshot; axes in d0.
+/// averaged velocity field as a line from each bin centre (one bin width for the speed at
+/// `style.reference_quantile`, see [`FieldStyle`]); the plate at its height at the snapshot;
+/// axes in d0.
 /// Writes `stem.png` and `stem.svg`.
 pub fn plot_snapshot_with_field(
     snapshot: &Snapshot,
