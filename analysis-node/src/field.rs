@@ -117,7 +117,15 @@ pub struct FieldBin {
 }
 
 impl VelocityField {
+    /// Panics if `nx` or `ny` exceeds u32 (binning casts through u32), or is zero.
     pub fn new(grid: FieldGrid) -> Self {
+        assert!(
+            (1..=u32::MAX as usize).contains(&grid.nx)
+                && (1..=u32::MAX as usize).contains(&grid.ny),
+            "field grid of {} × {} bins: each side must be in 1..=u32::MAX",
+            grid.nx,
+            grid.ny
+        );
         let n = grid.bins();
         VelocityField {
             grid,
@@ -152,7 +160,8 @@ impl VelocityField {
             // Explicit range checks instead of floor(): truncation of a value in [0, n) is
             // the floor, and anything else (including NaN) is outside.
             if fx >= 0.0 && fx < nx_f && fy >= 0.0 && fy < ny_f {
-                let k = fy as usize * nx + fx as usize;
+                // u32 casts: in range already, and far cheaper than f64 -> usize on x86-64.
+                let k = fy as u32 as usize * nx + fx as u32 as usize;
                 let bin = &mut self.sums[k];
                 bin.vx += p.vx;
                 bin.vy += p.vy;
