@@ -255,6 +255,26 @@ mod tests {
     }
 
     #[test]
+    fn the_default_grid_has_bins_of_about_d0_and_covers_the_bed() {
+        let s = crate::test_support::scene(200, "periodic", 10, 10);
+        let d0 = s.d0();
+        let g = FieldGrid::for_scene(&s);
+        assert_eq!(g.nx, 20);
+        assert!((g.bin_width - d0).abs() < 1e-15 && g.bin_height == g.bin_width);
+        // The plate goes down to -A0 (1 + B) = -0.75 d0.
+        assert!((g.y_origin + 0.75 * d0).abs() < 1e-15);
+        // Dense packing of 200 disks (w = 0.5) over 20 d0 is about 9.8 d0 high; the grid
+        // reaches twice that and a margin.
+        let top = g.y_origin + g.ny as f64 * g.bin_height;
+        assert!(top > 23.0 * d0 && top < 25.0 * d0, "top at {} d0", top / d0);
+        // A width that is no multiple of d0 keeps whole bins across the box.
+        let s = crate::test_support::scene_of_width(200, "walls", 20.4, 10, 10);
+        let g = FieldGrid::for_scene(&s);
+        assert_eq!(g.nx, 20);
+        assert!((g.nx as f64 * g.bin_width - s.width()).abs() < 1e-15);
+    }
+
+    #[test]
     fn a_particle_below_the_grid_is_outside_not_in_row_zero() {
         let grid = FieldGrid {
             nx: 2,
