@@ -698,7 +698,7 @@ mod tests {
             0..=6 * STEPS_PER_CYCLE,
             &mut ps,
             |step, _, p| {
-                let bed = if (step / STEPS_PER_CYCLE) % 2 == 0 {
+                let bed = if (step / STEPS_PER_CYCLE) & 1 == 0 {
                     40e-3
                 } else {
                     -40e-3
