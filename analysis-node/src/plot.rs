@@ -616,6 +616,35 @@ pub struct Series {
     pub line: bool,
 }
 
+impl Series {
+    /// One quantity of many runs against another, e.g. v1 against f for one A0 (Fig. 2):
+    /// `Series::from_summaries("v1, A0 = 0.5 d0", &runs, |s| s.frequency_hz,
+    /// |s| (s.v1_mm_s, s.v1_stderr_mm_s), Some(Marker::Cross))`. Runs without the quantity
+    /// are left out; the points are sorted by x and not connected.
+    pub fn from_summaries(
+        label: &str,
+        summaries: &[crate::Summary],
+        x: impl Fn(&crate::Summary) -> f64,
+        y: impl Fn(&crate::Summary) -> (Option<f64>, Option<f64>),
+        marker: Option<Marker>,
+    ) -> Series {
+        let mut points: Vec<SeriesPoint> = summaries
+            .iter()
+            .filter_map(|s| {
+                let (mean, error) = y(s);
+                mean.map(|y| SeriesPoint { x: x(s), y, error })
+            })
+            .collect();
+        points.sort_by(|a, b| a.x.total_cmp(&b.x));
+        Series {
+            label: label.to_string(),
+            points,
+            marker,
+            line: false,
+        }
+    }
+}
+
 /// A plot of several series against one x axis, e.g. v1 and v2 against f for three A0
 /// (Fig. 2) or ⟨E⟩ against γ (Fig. 4).
 #[derive(Debug, Clone, PartialEq)]
@@ -1208,6 +1237,55 @@ mod tests {
         );
         std::fs::remove_dir_all(&dir).unwrap();
     }
+
+    #[test]
+    fn series_from_summaries_sorts_and_skips_missing_values() {
+        let summary = |f: f64, v1: Option<f64>| {
+            let mut s: crate::Summary = serde_json::from_str(EMPTY_SUMMARY).unwrap();
+            s.frequency_hz = f;
+            s.v1_mm_s = v1;
+            s.v1_stderr_mm_s = v1.map(|_| 0.5);
+            s
+        };
+        let runs = [
+            summary(60.0, Some(6.0)),
+            summary(20.0, Some(1.0)),
+            summary(40.0, None),
+        ];
+        let series = Series::from_summaries(
+            "v1",
+            &runs,
+            |s| s.frequency_hz,
+            |s| (s.v1_mm_s, s.v1_stderr_mm_s),
+            Some(Marker::Plus),
+        );
+        assert_eq!(
+            series.points,
+            [
+                SeriesPoint {
+                    x: 20.0,
+                    y: 1.0,
+                    error: Some(0.5)
+                },
+                SeriesPoint {
+                    x: 60.0,
+                    y: 6.0,
+                    error: Some(0.5)
+                }
+            ]
+        );
+    }
+
+    /// A summary with nothing measured, as JSON.
+    const EMPTY_SUMMARY: &str = r#"{"scene_id":1,"epoch":0,"drive_revision":0,"frequency_hz":50.0,
+        "amplitude_d0":0.5,"modulation":0.5,"drive_strength":null,"relax_cycles":0,"measure_cycles":0,
+        "cycles_measured":0,"samples":0,"samples_lost":0,"drive_mismatched_samples":0,"first_step":null,
+        "last_step":null,"done":false,"v1_mm_s":null,"v1_stderr_mm_s":null,"v2_mm_s":null,
+        "v2_stderr_mm_s":null,"v1_minus_v2_mm_s":null,"v1_minus_v2_stderr_mm_s":null,
+        "v1_lagrangian_mm_s":null,"v1_lagrangian_stderr_mm_s":null,"v2_lagrangian_mm_s":null,
+        "v2_lagrangian_stderr_mm_s":null,"kinetic_energy_mean":null,"kinetic_energy_stderr":null,
+        "centre_particles_mean":null,"edge_particles_mean":null,"displacement_cycles":null,
+        "field_samples":0,"field_cycles":0}"#;
 
     #[test]
     fn empty_inputs_are_refused_with_a_reason() {

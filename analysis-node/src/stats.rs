@@ -37,7 +37,9 @@ impl MeanWithError {
         if n == 0 {
             return None;
         }
-        let stderr = (n >= 2).then(|| (sum_sq.max(0.0) / (n - 1) as f64 / n as f64).sqrt());
+        // Rounding can leave a tiny negative sum of squares; clamp it without hiding a NaN.
+        let sum_sq = if sum_sq < 0.0 { 0.0 } else { sum_sq };
+        let stderr = (n >= 2).then(|| (sum_sq / (n - 1) as f64 / n as f64).sqrt());
         Some(MeanWithError {
             mean,
             stderr,

@@ -106,13 +106,15 @@ pub(crate) struct EpochFacts {
 impl Summary {
     pub(crate) fn from_blocks(blocks: &[CycleBlock], facts: EpochFacts) -> Summary {
         let stat = |pick: fn(&CycleBlock) -> Option<f64>, scale: f64| {
-            let m = MeanWithError::of_blocks(blocks.iter().map(pick)).map(|m| m.scaled(scale));
             // The engine never publishes a non-finite state, but a summary must stay valid
-            // JSON with numbers in it even if one slipped through.
-            let finite = |v: f64| v.is_finite().then_some(v);
+            // JSON with numbers in it even if one slipped through: a non-finite mean drops
+            // its error bar too.
+            let m = MeanWithError::of_blocks(blocks.iter().map(pick))
+                .map(|m| m.scaled(scale))
+                .filter(|m| m.mean.is_finite());
             (
-                m.and_then(|m| finite(m.mean)),
-                m.and_then(|m| m.stderr.and_then(finite)),
+                m.map(|m| m.mean),
+                m.and_then(|m| m.stderr.filter(|e| e.is_finite())),
             )
         };
         let (v1, v1_err) = stat(|b| b.v1, MM_PER_M);
@@ -167,5 +169,81 @@ impl Summary {
     /// Pretty JSON for summary.json.
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("a summary has no map keys or NaN to refuse")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn block(v1: Option<f64>, energy: f64) -> CycleBlock {
+        CycleBlock {
+            cycle: 0,
+            first_step: 0,
+            samples: 1,
+            duration: 0.02,
+            v1,
+            v2: Some(-1e-3),
+            v1_lagrangian: None,
+            v2_lagrangian: None,
+            centre_particles: 1.0,
+            edge_particles: 1.0,
+            kinetic_energy: energy,
+        }
+    }
+
+    fn facts() -> EpochFacts {
+        EpochFacts {
+            scene_id: 7,
+            epoch: 2,
+            drive: EpochDrive {
+                frequency: 20.0,
+                amplitude: 1.25e-3,
+                modulation: 0.0,
+                revision: 3,
+            },
+            d0: 1e-3,
+            gravity: 0.0,
+            relax_cycles: 10,
+            measure_cycles: 20,
+            samples: 2,
+            samples_lost: 0,
+            drive_mismatches: 0,
+            first_step: Some(1),
+            last_step: Some(2),
+            displacement_cycles: None,
+            field_samples: 0,
+            field_cycles: 0,
+            done: false,
+        }
+    }
+
+    #[test]
+    fn a_non_finite_block_never_reaches_the_json() {
+        let s = Summary::from_blocks(
+            &[block(Some(f64::NAN), f64::INFINITY), block(Some(1e-3), 1.0)],
+            facts(),
+        );
+        assert_eq!((s.v1_mm_s, s.v1_stderr_mm_s), (None, None));
+        assert_eq!(s.kinetic_energy_mean, None);
+        // v1 - v2 inherits the NaN of v1 in the first block; v2 alone is fine.
+        assert_eq!(s.v1_minus_v2_mm_s, None);
+        assert!((s.v2_mm_s.unwrap() + 1.0).abs() < 1e-12);
+        assert!(!s.to_json().contains("NaN"));
+    }
+
+    #[test]
+    fn drive_is_reported_in_d0_and_without_gravity_no_drive_strength() {
+        let s = Summary::from_blocks(&[], facts());
+        assert!((s.amplitude_d0 - 1.25).abs() < 1e-12);
+        assert_eq!(
+            (s.frequency_hz, s.drive_revision, s.epoch, s.scene_id),
+            (20.0, 3, 2, 7)
+        );
+        assert_eq!(s.drive_strength, None);
+        assert_eq!(
+            (s.cycles_measured, s.v1_mm_s, s.kinetic_energy_mean),
+            (0, None, None)
+        );
     }
 }
