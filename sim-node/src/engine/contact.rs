@@ -25,7 +25,8 @@ pub struct PairLaw {
 /// Signature shared by every specialisation, so one can be picked at start-up.
 pub type PairKernel = fn(&PairLaw, &NeighbourList, &mut Particles);
 
-/// Overwrites `ax, ay` with the pair accelerations at the current positions and velocities.
+/// Adds the pair accelerations at the current positions and velocities to `ax, ay`, which
+/// the integrator's first pass has cleared.
 pub fn pair_accelerations<
     const DAMP: bool,
     const SHEAR: bool,
@@ -48,8 +49,6 @@ pub fn pair_accelerations<
         ..
     } = p;
     let n = x.len();
-    ax.fill(0.0);
-    ay.fill(0.0);
     let (x, y, vx, vy, radius, r0) = (&x[..n], &y[..n], &vx[..n], &vy[..n], &radius[..], *radius0);
     let (ax, ay) = (&mut ax[..n], &mut ay[..n]);
     let half_width = 0.5 * law.width;

@@ -3,6 +3,7 @@
 //! (boundaries + gravity + update).
 
 use super::boundary::{boundary_acceleration, BoundaryLaw, Fx};
+use super::neighbours::NeighbourList;
 use super::particles::Particles;
 use super::plate::PlateNow;
 
@@ -16,6 +17,23 @@ fn wrap(x: &mut f64, wraps: &mut i32, width: f64) {
         *x += width;
         *wraps -= 1;
     }
+}
+
+/// Squared displacement of (x, y) from its position at the last neighbour-list build
+/// (minimum image across the seam): folded into the position update so that the
+/// rebuild test costs no pass of its own.
+#[inline(always)]
+fn moved2<const PERIODIC: bool>(x: f64, y: f64, xb: f64, yb: f64, width: f64) -> f64 {
+    let mut dx = x - xb;
+    if PERIODIC {
+        if dx > 0.5 * width {
+            dx -= width;
+        } else if dx < -0.5 * width {
+            dx += width;
+        }
+    }
+    let dy = y - yb;
+    dx * dx + dy * dy
 }
 
 /// Velocity Verlet. Velocity-dependent forces are evaluated at the predicted velocity
@@ -36,8 +54,16 @@ impl Verlet {
         }
     }
 
-    /// Kick half a step, drift a full one, predict v(t+h) for the force evaluation.
-    pub fn drift<const PERIODIC: bool>(&mut self, p: &mut Particles, h: f64, width: f64) {
+    /// Kick half a step, drift a full one, predict v(t+h) for the force evaluation, and
+    /// clear the accelerations for the pair kernel. Returns the largest squared displacement
+    /// since the neighbour list was built.
+    pub fn drift<const PERIODIC: bool>(
+        &mut self,
+        p: &mut Particles,
+        list: &NeighbourList,
+        h: f64,
+        width: f64,
+    ) -> f64 {
         let half = 0.5 * h;
         let n = p.len();
         let Particles {
@@ -50,24 +76,39 @@ impl Verlet {
             wraps,
             ..
         } = p;
+        let (x, y, vx, vy, ax, ay) = (
+            &mut x[..n],
+            &mut y[..n],
+            &mut vx[..n],
+            &mut vy[..n],
+            &mut ax[..n],
+            &mut ay[..n],
+        );
+        let (vhx_all, vhy_all) = (&mut self.vhx[..n], &mut self.vhy[..n]);
+        let (xb, yb) = (&list.x_build[..n], &list.y_build[..n]);
+        let mut worst = 0.0f64;
         for i in 0..n {
             let vhx = vx[i] + half * ax[i];
             let vhy = vy[i] + half * ay[i];
-            self.vhx[i] = vhx;
-            self.vhy[i] = vhy;
+            vhx_all[i] = vhx;
+            vhy_all[i] = vhy;
             x[i] += h * vhx;
             y[i] += h * vhy;
             vx[i] = vhx + half * ax[i];
             vy[i] = vhy + half * ay[i];
+            ax[i] = 0.0;
+            ay[i] = 0.0;
             if PERIODIC {
                 wrap(&mut x[i], &mut wraps[i], width);
             }
+            worst = worst.max(moved2::<PERIODIC>(x[i], y[i], xb[i], yb[i], width));
         }
+        worst
     }
 }
 
-/// Signature of the fused final Verlet pass; returns a checksum that is finite iff the state is.
-pub type VerletKick = fn(&mut Verlet, &mut Particles, &BoundaryLaw, &PlateNow, f64) -> f64;
+/// Signature of the fused final Verlet pass.
+pub type VerletKick = fn(&mut Verlet, &mut Particles, &BoundaryLaw, &PlateNow, f64);
 
 /// Adds boundary and gravity accelerations to the pair ones and completes v(t+h).
 pub fn verlet_kick<
@@ -83,23 +124,43 @@ pub fn verlet_kick<
     law: &BoundaryLaw,
     plate: &PlateNow,
     h: f64,
-) -> f64 {
+) {
     let half = 0.5 * h;
-    let mut checksum = 0.0;
-    for i in 0..p.len() {
-        let r = p.radius_of(i);
+    let n = p.len();
+    let r0 = p.radius0;
+    // Slices of one length let the compiler drop the bounds checks in the loop.
+    let Particles {
+        x,
+        y,
+        vx,
+        vy,
+        ax,
+        ay,
+        radius,
+        ..
+    } = p;
+    let (x, y, vx, vy, ax, ay) = (
+        &x[..n],
+        &y[..n],
+        &mut vx[..n],
+        &mut vy[..n],
+        &mut ax[..n],
+        &mut ay[..n],
+    );
+    let (vhx, vhy) = (&v.vhx[..n], &v.vhy[..n]);
+    let poly = !radius.is_empty();
+    for i in 0..n {
+        let r = if poly { radius[i] } else { r0 };
         let (bx, by) = boundary_acceleration::<Fx<W, WS, PS, G, D, L>>(
-            law, plate, p.x[i], p.y[i], p.vx[i], p.vy[i], r,
+            law, plate, x[i], y[i], vx[i], vy[i], r,
         );
-        let ax = p.ax[i] + bx;
-        let ay = p.ay[i] + by;
-        p.ax[i] = ax;
-        p.ay[i] = ay;
-        p.vx[i] = v.vhx[i] + half * ax;
-        p.vy[i] = v.vhy[i] + half * ay;
-        checksum += p.x[i] + p.y[i] + p.vx[i] + p.vy[i];
+        let axi = ax[i] + bx;
+        let ayi = ay[i] + by;
+        ax[i] = axi;
+        ay[i] = ayi;
+        vx[i] = vhx[i] + half * axi;
+        vy[i] = vhy[i] + half * ayi;
     }
-    checksum
 }
 
 /// Gear corrector coefficients for second-order equations with velocity-dependent forces
@@ -144,8 +205,15 @@ impl Gear {
         }
     }
 
-    /// Taylor predictor (Pascal triangle) for every particle.
-    pub fn predict<const PERIODIC: bool>(&mut self, p: &mut Particles, h: f64, width: f64) {
+    /// Taylor predictor (Pascal triangle) for every particle; clears the accelerations for
+    /// the pair kernel and returns the largest squared displacement since the list build.
+    pub fn predict<const PERIODIC: bool>(
+        &mut self,
+        p: &mut Particles,
+        list: &NeighbourList,
+        h: f64,
+        width: f64,
+    ) -> f64 {
         let inv_h = 1.0 / h;
         let n = p.len();
         let Particles {
@@ -153,10 +221,14 @@ impl Gear {
             y,
             vx,
             vy,
+            ax,
+            ay,
             wraps,
             ..
         } = p;
         let g = self;
+        let (xb, yb) = (&list.x_build[..n], &list.y_build[..n]);
+        let mut worst = 0.0f64;
         for i in 0..n {
             let (r2, r3, r4, r5) = (g.r2x[i], g.r3x[i], g.r4x[i], g.r5x[i]);
             x[i] += h * vx[i] + r2 + r3 + r4 + r5;
@@ -170,15 +242,19 @@ impl Gear {
             g.r2y[i] = r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5;
             g.r3y[i] = r3 + 4.0 * r4 + 10.0 * r5;
             g.r4y[i] = r4 + 5.0 * r5;
+            ax[i] = 0.0;
+            ay[i] = 0.0;
             if PERIODIC {
                 wrap(&mut x[i], &mut wraps[i], width);
             }
+            worst = worst.max(moved2::<PERIODIC>(x[i], y[i], xb[i], yb[i], width));
         }
+        worst
     }
 }
 
-/// Signature of the fused Gear corrector pass; returns a checksum as [`VerletKick`].
-pub type GearCorrect = fn(&mut Gear, &mut Particles, &BoundaryLaw, &PlateNow, f64) -> f64;
+/// Signature of the fused Gear corrector pass.
+pub type GearCorrect = fn(&mut Gear, &mut Particles, &BoundaryLaw, &PlateNow, f64);
 
 /// Adds boundary and gravity accelerations and corrects every scaled derivative.
 pub fn gear_correct<
@@ -194,11 +270,10 @@ pub fn gear_correct<
     law: &BoundaryLaw,
     plate: &PlateNow,
     h: f64,
-) -> f64 {
+) {
     let s = 0.5 * h * h;
     let inv_h = 1.0 / h;
     let [c0, c1, _, c3, c4, c5] = GEAR_C;
-    let mut checksum = 0.0;
     for i in 0..p.len() {
         let r = p.radius_of(i);
         let (bx, by) = boundary_acceleration::<Fx<W, WS, PS, G, D, L>>(
@@ -225,7 +300,24 @@ pub fn gear_correct<
         if !W {
             wrap(&mut p.x[i], &mut p.wraps[i], law.width);
         }
-        checksum += p.x[i] + p.y[i] + p.vx[i] + p.vy[i];
     }
-    checksum
+}
+
+/// Whether every position and velocity is finite. A separate pass with eight independent
+/// sums, which the compiler vectorises: a running sum inside the update loops would be one
+/// long chain of dependent adds and cost more than the update itself. (A sum that overflows
+/// to infinity also counts as non-finite: such a state is lost anyway.)
+pub fn all_finite(p: &Particles) -> bool {
+    fn sum(v: &[f64]) -> f64 {
+        let mut lanes = [0.0f64; 8];
+        let chunks = v.chunks_exact(8);
+        let tail: f64 = chunks.remainder().iter().sum();
+        for c in chunks {
+            for k in 0..8 {
+                lanes[k] += c[k];
+            }
+        }
+        lanes.iter().sum::<f64>() + tail
+    }
+    (sum(&p.x) + sum(&p.y) + sum(&p.vx) + sum(&p.vy)).is_finite()
 }

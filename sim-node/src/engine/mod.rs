@@ -21,7 +21,7 @@ use boundary::BoundaryLaw;
 use contact::{pick_kernel, select_pair_kernel, PairKernel, PairLaw};
 pub use error::{DriveError, EngineError};
 use grid::CellGrid;
-use integrate::{gear_correct, verlet_kick, Gear, GearCorrect, Verlet, VerletKick};
+use integrate::{all_finite, gear_correct, verlet_kick, Gear, GearCorrect, Verlet, VerletKick};
 use msgs::scene::{IntegratorKind, Scene};
 use msgs::{ParticleState, StepHeader};
 use neighbours::NeighbourList;
@@ -264,6 +264,8 @@ impl Simulation {
         // a(0): the Verlet pass with h = 0 adds boundaries to the pair accelerations and
         // leaves velocities as they are.
         let d = &mut sim.now;
+        d.particles.ax.fill(0.0);
+        d.particles.ay.fill(0.0);
         (sim.pair_kernel)(&d.pair_law, &d.neighbours, &mut d.particles);
         let mut at_rest = Verlet {
             vhx: d.particles.vx.clone(),
@@ -328,8 +330,8 @@ impl Simulation {
                 None => self.checkpoint = Some(self.now.clone()),
             }
         }
-        let checksum = self.advance();
-        if checksum.is_finite() {
+        self.advance();
+        if all_finite(&self.now.particles) {
             Ok(())
         } else {
             Err(self.roll_back())
@@ -344,49 +346,34 @@ impl Simulation {
         Ok(())
     }
 
-    /// The step itself; returns a checksum of the new state (finite iff every value is).
-    fn advance(&mut self) -> f64 {
+    /// The step itself.
+    fn advance(&mut self) {
         let h = self.physics.dt;
         let width = self.physics.width;
         let periodic = self.effects.periodic;
         let d = &mut self.now;
-        match &mut d.stepper {
-            Stepper::Verlet(v, _) => {
-                if periodic {
-                    v.drift::<true>(&mut d.particles, h, width)
-                } else {
-                    v.drift::<false>(&mut d.particles, h, width)
-                }
-            }
-            Stepper::Gear(g, _) => {
-                if periodic {
-                    g.predict::<true>(&mut d.particles, h, width)
-                } else {
-                    g.predict::<false>(&mut d.particles, h, width)
-                }
-            }
-        }
+        let (p, list) = (&mut d.particles, &d.neighbours);
+        let moved = match (&mut d.stepper, periodic) {
+            (Stepper::Verlet(v, _), true) => v.drift::<true>(p, list, h, width),
+            (Stepper::Verlet(v, _), false) => v.drift::<false>(p, list, h, width),
+            (Stepper::Gear(g, _), true) => g.predict::<true>(p, list, h, width),
+            (Stepper::Gear(g, _), false) => g.predict::<false>(p, list, h, width),
+        };
         // Forces are evaluated at t + h, with the plate phase of t + h.
         d.plate.advance(h);
-        let moved = if periodic {
-            d.neighbours.max_displacement2::<true>(&d.particles, width)
-        } else {
-            d.neighbours.max_displacement2::<false>(&d.particles, width)
-        };
         if moved > d.neighbours.trigger() {
             self.rebuild_neighbours();
         }
         let d = &mut self.now;
         (self.pair_kernel)(&d.pair_law, &d.neighbours, &mut d.particles);
         let plate_now = d.plate.now(width);
-        let checksum = match &mut d.stepper {
+        match &mut d.stepper {
             Stepper::Verlet(v, kick) => kick(v, &mut d.particles, &d.boundary_law, &plate_now, h),
             Stepper::Gear(g, correct) => {
                 correct(g, &mut d.particles, &d.boundary_law, &plate_now, h)
             }
-        };
+        }
         d.step += 1;
-        checksum
     }
 
     /// Bins the particles, reorders every per-particle array by cell (so that neighbours sit
@@ -438,8 +425,16 @@ impl Simulation {
     pub fn state_bytes(&self) -> usize {
         let p = &self.now.particles;
         let f = std::mem::size_of::<f64>();
-        let mut bytes = f * (p.x.len() + p.y.len() + p.vx.len() + p.vy.len() + p.ax.len() + p.ay.len() + p.radius.len());
-        bytes += std::mem::size_of::<i32>() * p.wraps.len() + std::mem::size_of::<u32>() * p.id.len();
+        let mut bytes = f
+            * (p.x.len()
+                + p.y.len()
+                + p.vx.len()
+                + p.vy.len()
+                + p.ax.len()
+                + p.ay.len()
+                + p.radius.len());
+        bytes +=
+            std::mem::size_of::<i32>() * p.wraps.len() + std::mem::size_of::<u32>() * p.id.len();
         bytes += match &self.now.stepper {
             Stepper::Verlet(v, _) => f * (v.vhx.len() + v.vhy.len()),
             Stepper::Gear(g, _) => f * 8 * g.r2x.len(),

@@ -103,23 +103,4 @@ impl NeighbourList {
         self.y_build.extend_from_slice(y);
         self.builds += 1;
     }
-
-    /// Largest squared displacement since the last build (minimum image across the seam).
-    pub fn max_displacement2<const PERIODIC: bool>(&self, p: &Particles, width: f64) -> f64 {
-        let half_width = 0.5 * width;
-        let mut worst = 0.0f64;
-        for i in 0..p.len() {
-            let mut dx = p.x[i] - self.x_build[i];
-            if PERIODIC {
-                if dx > half_width {
-                    dx -= width;
-                } else if dx < -half_width {
-                    dx += width;
-                }
-            }
-            let dy = p.y[i] - self.y_build[i];
-            worst = worst.max(dx * dx + dy * dy);
-        }
-        worst
-    }
 }
