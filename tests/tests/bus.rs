@@ -383,3 +383,63 @@ fn sigterm_stops_cleanly() {
     );
     h.finish();
 }
+
+/// Without `--once`, the analysis node writes a run when its simulation ends and attaches to
+/// the next simulation on the prefix (its files go to `run-1/`).
+#[test]
+fn analysis_resumes_with_the_next_simulation() {
+    let mut h = Harness::new("resume", DEADLINE);
+    let out = h.dir.join("out");
+    let mut a = h.command("analysis-node");
+    a.arg("--no-figures").arg("--out").arg(&out);
+    h.spawn("a", a);
+    for (name, f) in [("sim1", "50"), ("sim2", "55")] {
+        let mut sim = h.command("sim-node");
+        sim.arg(fig1b())
+            .args(SHORT)
+            .args(["--cycles", "2", "--wait-for-subscribers", "1"]);
+        sim.args(["--set", &format!("plate.frequency_hz={f}")]);
+        h.spawn(name, sim);
+        assert!(h.wait(name, PATIENCE).success(), "{}", h.log(name));
+    }
+    let second = out.join("run-1/summary.json");
+    h.wait_until("the second run's summary", PATIENCE, || second.is_file());
+    assert!(
+        h.running("a"),
+        "the analysis node keeps waiting for the next run"
+    );
+    h.signal("a", libc::SIGTERM);
+    assert!(h.wait("a", PATIENCE).success(), "{}", h.log("a"));
+    let first = read_json(&out.join("summary.json"));
+    let second = read_json(&second);
+    for s in [&first, &second] {
+        assert_eq!(s["publisher"], "ended");
+        assert_eq!(s["first_sequence"], 0);
+        assert_eq!(s["samples_lost"], 0);
+    }
+    assert_eq!(second["epochs"][0]["frequency_hz"], 55.0);
+    h.finish();
+}
+
+/// Ctrl-C on `launch` stops both children cleanly: the analysis writes its files, nothing
+/// stays alive on the prefix, and launch exits 130.
+#[test]
+fn launch_interrupted_stops_its_children() {
+    let mut h = Harness::new("launchint", DEADLINE);
+    let out = h.dir.join("out");
+    let mut launch = h.command("control-cli");
+    launch
+        .args(["launch", &fig1b(), "--forever", "--out"])
+        .arg(&out);
+    h.spawn("launch", launch);
+    h.wait_until("the simulation to pass step 500", PATIENCE, || {
+        h.sim_step().is_some_and(|s| s > 500)
+    });
+    h.signal("launch", libc::SIGINT);
+    let status = h.wait("launch", PATIENCE);
+    assert_eq!(status.code(), Some(130), "{}", h.log("launch"));
+    assert_eq!(read_json(&out.join("summary.json"))["publisher"], "ended");
+    let alive = msgs::bus::list_nodes(&h.prefix).unwrap();
+    assert!(alive.iter().all(|n| n.state != "alive"), "{alive:?}");
+    h.finish();
+}
