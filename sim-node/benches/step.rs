@@ -37,10 +37,17 @@ fn settled(scene: &Scene, options: SimOptions) -> Simulation {
 
 fn step(c: &mut Criterion) {
     let mut group = c.benchmark_group("step");
-    group.sample_size(20).measurement_time(Duration::from_secs(4)).warm_up_time(Duration::from_secs(1));
+    group
+        .sample_size(20)
+        .measurement_time(Duration::from_secs(4))
+        .warm_up_time(Duration::from_secs(1));
     for integrator in ["verlet", "gear5"] {
         let cases = [
-            ("fig1", 200, scene("fig1b.toml", &[format!("run.integrator={integrator}")])),
+            (
+                "fig1",
+                200,
+                scene("fig1b.toml", &[format!("run.integrator={integrator}")]),
+            ),
             ("walls", 10_000, walls(10_000, integrator)),
             ("walls", 100_000, walls(100_000, integrator)),
         ];
@@ -57,11 +64,20 @@ fn step(c: &mut Criterion) {
 
 fn specialisation(c: &mut Criterion) {
     let mut group = c.benchmark_group("effects/shear_off");
-    group.sample_size(20).measurement_time(Duration::from_secs(4)).warm_up_time(Duration::from_secs(1));
+    group
+        .sample_size(20)
+        .measurement_time(Duration::from_secs(4))
+        .warm_up_time(Duration::from_secs(1));
     let s = walls(10_000, "verlet");
     group.throughput(Throughput::Elements(10_000));
     for (label, general) in [("specialised", false), ("general", true)] {
-        let mut sim = settled(&s, SimOptions { general_kernels: general, ..SimOptions::default() });
+        let mut sim = settled(
+            &s,
+            SimOptions {
+                general_kernels: general,
+                ..SimOptions::default()
+            },
+        );
         group.bench_function(label, |b| b.iter(|| sim.step().expect("finite")));
     }
     group.finish();

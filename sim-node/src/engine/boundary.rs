@@ -64,7 +64,92 @@ impl<
     const LID: bool = L;
 }
 
-/// Acceleration of one particle from gravity and every boundary it touches.
+/// One contact of a particle with the plate, a wall or the lid, seen as a pair with a
+/// virtual particle of diameter d0 (MODEL.md §2).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoundaryContact {
+    /// δ = distance − (r_i + d0/2), negative while touching.
+    pub overlap: f64,
+    /// Unit vector from the particle towards the boundary.
+    pub nx: f64,
+    pub ny: f64,
+    /// Velocity of the boundary at the contact point.
+    pub vx: f64,
+    pub vy: f64,
+    /// γ_s of this boundary (0 where the scene switches it off).
+    pub shear: f64,
+}
+
+/// Calls `touch` for every boundary the particle at (x, y) with radius `radius` overlaps.
+/// Both the step and the energy ledger enumerate contacts here, so they cannot disagree.
+#[inline(always)]
+pub fn for_each_boundary_contact<E: BoundaryEffects>(
+    law: &BoundaryLaw,
+    plate: &PlateNow,
+    x: f64,
+    y: f64,
+    radius: f64,
+    mut touch: impl FnMut(BoundaryContact),
+) {
+    let reach = radius + law.virtual_radius;
+    // Cheap test against the highest the plate can be, before the cosine of A(x).
+    if y - plate.max_height < reach {
+        let local = plate.local_amplitude(x);
+        let gap = y - local * plate.sin_phase;
+        if gap < reach {
+            let shear = if E::PLATE_SHEAR { law.plate_shear } else { 0.0 };
+            let vy = local * plate.omega_cos_phase;
+            touch(BoundaryContact {
+                overlap: gap - reach,
+                nx: 0.0,
+                ny: -1.0,
+                vx: 0.0,
+                vy,
+                shear,
+            });
+        }
+    }
+    if E::WALLS {
+        let shear = if E::WALL_SHEAR { law.wall_shear } else { 0.0 };
+        if x < reach {
+            touch(BoundaryContact {
+                overlap: x - reach,
+                nx: -1.0,
+                ny: 0.0,
+                vx: 0.0,
+                vy: 0.0,
+                shear,
+            });
+        }
+        let gap = law.width - x;
+        if gap < reach {
+            touch(BoundaryContact {
+                overlap: gap - reach,
+                nx: 1.0,
+                ny: 0.0,
+                vx: 0.0,
+                vy: 0.0,
+                shear,
+            });
+        }
+    }
+    if E::LID {
+        let gap = law.lid - y;
+        if gap < reach {
+            touch(BoundaryContact {
+                overlap: gap - reach,
+                nx: 0.0,
+                ny: 1.0,
+                vx: 0.0,
+                vy: 0.0,
+                shear: 0.0,
+            });
+        }
+    }
+}
+
+/// Acceleration of one particle from gravity and every boundary it touches: the pair laws
+/// of `contact.rs` with the boundary's velocity in place of the partner's.
 #[inline(always)]
 pub fn boundary_acceleration<E: BoundaryEffects>(
     law: &BoundaryLaw,
@@ -77,66 +162,23 @@ pub fn boundary_acceleration<E: BoundaryEffects>(
 ) -> (f64, f64) {
     let mut ax = 0.0;
     let mut ay = if E::GRAVITY { -law.gravity } else { 0.0 };
-    let reach = radius + law.virtual_radius;
-    // Cheap test against the highest the plate can be, before the cosine of A(x).
-    if y - plate.max_height < reach {
-        let local = plate.local_amplitude(x);
-        let gap = y - local * plate.sin_phase;
-        if gap < reach {
-            let mut up = -law.stiffness * (gap - reach);
-            if E::DAMP {
-                up -= law.normal_damping * (vy - local * plate.omega_cos_phase);
-            }
-            if law.clip_attraction && up < 0.0 {
-                up = 0.0;
-            }
-            ay += up;
-            if E::PLATE_SHEAR {
-                ax -= law.plate_shear * vx;
-            }
+    for_each_boundary_contact::<E>(law, plate, x, y, radius, |c| {
+        let (dvx, dvy) = (vx - c.vx, vy - c.vy);
+        let mut normal = law.stiffness * c.overlap;
+        if E::DAMP {
+            normal -= law.normal_damping * (dvx * c.nx + dvy * c.ny);
         }
-    }
-    if E::WALLS {
-        if x < reach {
-            let mut right = -law.stiffness * (x - reach);
-            if E::DAMP {
-                right -= law.normal_damping * vx;
-            }
-            if law.clip_attraction && right < 0.0 {
-                right = 0.0;
-            }
-            ax += right;
-            if E::WALL_SHEAR {
-                ay -= law.wall_shear * vy;
-            }
+        if law.clip_attraction && normal > 0.0 {
+            normal = 0.0;
         }
-        let gap = law.width - x;
-        if gap < reach {
-            let mut left = law.stiffness * (gap - reach);
-            if E::DAMP {
-                left -= law.normal_damping * vx;
-            }
-            if law.clip_attraction && left > 0.0 {
-                left = 0.0;
-            }
-            ax += left;
-            if E::WALL_SHEAR {
-                ay -= law.wall_shear * vy;
-            }
+        ax += normal * c.nx;
+        ay += normal * c.ny;
+        if E::WALL_SHEAR || E::PLATE_SHEAR {
+            let (tx, ty) = (-c.ny, c.nx);
+            let tangential = c.shear * (dvx * tx + dvy * ty);
+            ax -= tangential * tx;
+            ay -= tangential * ty;
         }
-    }
-    if E::LID {
-        let gap = law.lid - y;
-        if gap < reach {
-            let mut down = law.stiffness * (gap - reach);
-            if E::DAMP {
-                down -= law.normal_damping * vy;
-            }
-            if law.clip_attraction && down > 0.0 {
-                down = 0.0;
-            }
-            ay += down;
-        }
-    }
+    });
     (ax, ay)
 }

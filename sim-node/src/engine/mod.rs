@@ -6,6 +6,7 @@
 
 pub mod boundary;
 pub mod contact;
+pub mod energy;
 pub mod error;
 pub mod grid;
 pub mod integrate;
@@ -19,6 +20,7 @@ use std::mem::MaybeUninit;
 
 use boundary::BoundaryLaw;
 use contact::{pick_kernel, select_pair_kernel, PairKernel, PairLaw};
+use energy::{EnergyLedger, EnergyState};
 pub use error::{DriveError, EngineError};
 use grid::CellGrid;
 use integrate::{all_finite, gear_correct, verlet_kick, Gear, GearCorrect, Verlet, VerletKick};
@@ -39,6 +41,8 @@ pub struct SimOptions {
     pub skin_d0: f64,
     /// Steps between checkpoints used to report the last finite state after a NaN.
     pub checkpoint_every: u64,
+    /// Keep the energy ledger (plate work, dissipation): one extra pass over the pairs per step.
+    pub energy_ledger: bool,
 }
 
 impl Default for SimOptions {
@@ -47,6 +51,7 @@ impl Default for SimOptions {
             general_kernels: false,
             skin_d0: 0.1,
             checkpoint_every: 1024,
+            energy_ledger: false,
         }
     }
 }
@@ -74,6 +79,7 @@ struct Dynamic {
     pair_law: PairLaw,
     boundary_law: BoundaryLaw,
     neighbours: NeighbourList,
+    ledger: Option<EnergyLedger>,
 }
 
 /// One run of the paper's model.
@@ -254,6 +260,7 @@ impl Simulation {
                 pair_law,
                 boundary_law,
                 neighbours: NeighbourList::new(skin),
+                ledger: None,
             },
             checkpoint: None,
             warnings,
@@ -282,6 +289,11 @@ impl Simulation {
         if sim.physics.integrator == IntegratorKind::Gear5 {
             let correct: GearCorrect = pick_kernel!(gear_correct [] [flags[0], flags[1], flags[2], flags[3], flags[4], flags[5]]);
             d.stepper = Stepper::Gear(Gear::start(&d.particles, sim.physics.dt), correct);
+        }
+        if options.energy_ledger {
+            let view = sim.energy_view();
+            let ledger = EnergyLedger::open(view.state(), view.powers());
+            sim.now.ledger = Some(ledger);
         }
         Ok(sim)
     }
@@ -374,6 +386,33 @@ impl Simulation {
             }
         }
         d.step += 1;
+        if let Some(mut ledger) = self.now.ledger.take() {
+            ledger.step(h, &self.energy_view());
+            self.now.ledger = Some(ledger);
+        }
+    }
+
+    fn energy_view(&self) -> energy::View<'_> {
+        let d = &self.now;
+        energy::View {
+            particles: &d.particles,
+            neighbours: &d.neighbours,
+            pair_law: &d.pair_law,
+            boundary_law: &d.boundary_law,
+            plate: d.plate.now(self.physics.width),
+            d0: self.physics.d0,
+            periodic: self.effects.periodic,
+        }
+    }
+
+    /// Kinetic, gravitational and elastic energy of the current state, m0·m²/s².
+    pub fn energy(&self) -> EnergyState {
+        self.energy_view().state()
+    }
+
+    /// Plate work and dissipation since the start, if [`SimOptions::energy_ledger`] is on.
+    pub fn energy_ledger(&self) -> Option<&EnergyLedger> {
+        self.now.ledger.as_ref()
     }
 
     /// Bins the particles, reorders every per-particle array by cell (so that neighbours sit
