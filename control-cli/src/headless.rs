@@ -14,7 +14,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use msgs::scene::{CollisionForm, Scene, Sides};
 use msgs::ParticleState;
 use serde::Serialize;
-use sim_node::engine::Simulation;
+use sim_node::engine::energy::EnergyState;
+use sim_node::engine::{SimOptions, Simulation};
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
@@ -35,6 +36,10 @@ pub struct RunArgs {
     /// No figures (tables and summary only).
     #[arg(long)]
     pub no_figures: bool,
+    /// Skip the energy ledger (plate work and dissipation), which costs one extra pass over
+    /// the pairs per step.
+    #[arg(long)]
+    pub no_energy_ledger: bool,
 }
 
 /// summary.json of a headless run: the analysis' numbers, the cost, and the scene as run.
@@ -55,12 +60,30 @@ pub struct RunSummary {
     pub integrator: String,
     pub time_step_s: f64,
     pub contact: ContactEcho,
+    /// Energy flows over the whole run (relaxation included), m0·m²/s²; `None` with
+    /// --no-energy-ledger.
+    pub energy: Option<EnergyReport>,
     /// Set when the run stopped early (e.g. a non-finite state); the numbers are what was
     /// measured until then.
     pub stopped_early: Option<String>,
     pub warnings: Vec<String>,
     pub analysis: Summary,
     pub scene: Scene,
+}
+
+/// The energy ledger of the run: where the plate's work went.
+#[derive(Debug, Serialize)]
+pub struct EnergyReport {
+    pub plate_work: f64,
+    pub dissipated_normal: f64,
+    pub dissipated_shear: f64,
+    /// Work of the unequal pair forces of unequal masses (MODEL.md §1); 0 when monodisperse.
+    pub asymmetry_work: f64,
+    pub initial: EnergyState,
+    #[serde(rename = "final")]
+    pub end: EnergyState,
+    /// Δ energy − (plate work − dissipation + asymmetry work): the integration error.
+    pub balance_residual: f64,
 }
 
 /// The contact law in both forms (MODEL.md §3), echoed so a user sees what the rates mean.
@@ -83,7 +106,11 @@ pub fn run(args: RunArgs) -> Result<()> {
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
-    let mut sim = Simulation::new(&scene)?;
+    let options = SimOptions {
+        energy_ledger: !args.no_energy_ledger,
+        ..SimOptions::default()
+    };
+    let mut sim = Simulation::with_options(&scene, options)?;
     let rates = scene.contact_rates();
     let contact = ContactEcho {
         stiffness_per_s2: rates.stiffness,
@@ -170,6 +197,18 @@ pub fn run(args: RunArgs) -> Result<()> {
         integrator: scene.run.integrator.to_string(),
         time_step_s: sim.time_step(),
         contact,
+        energy: sim.energy_ledger().map(|l| {
+            let end = sim.energy();
+            EnergyReport {
+                plate_work: l.plate_work,
+                dissipated_normal: l.dissipated_normal,
+                dissipated_shear: l.dissipated_shear,
+                asymmetry_work: l.asymmetry_work,
+                initial: l.initial,
+                end,
+                balance_residual: l.residual(&end),
+            }
+        }),
         stopped_early: stopped_early.clone(),
         warnings: sim.warnings().to_vec(),
         analysis: a,
