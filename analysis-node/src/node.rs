@@ -298,7 +298,9 @@ impl Session {
                 if let Some(t) = trace.as_deref_mut() {
                     trace_line(t, sample.user_header(), sample.payload())?;
                 }
-                if got.checked_rem(256) == Some(0) && last_signal_check.elapsed() > Duration::from_millis(5) {
+                if got.checked_rem(256) == Some(0)
+                    && last_signal_check.elapsed() > Duration::from_millis(5)
+                {
                     break;
                 }
             }
@@ -419,28 +421,31 @@ impl Session {
             _ => {}
         }
         self.revision = Some(header.drive_revision);
-        match self.analysis.push(header, particles) {
-            Ok(Progress::CycleClosed(_)) => {
-                if let Some(block) = self.analysis.blocks().last() {
-                    let report = CycleReport {
-                        source: std::process::id() as u64,
-                        epoch: self.analysis.epoch(),
-                        cycle: block.cycle,
-                        step: header.step,
-                        samples: block.samples,
-                        lost_samples: self.summary.samples_lost,
-                        measuring: 1,
-                        reserved: 0,
-                        frequency: header.frequency,
-                        amplitude: header.amplitude,
-                        modulation: header.modulation,
-                        v1: block.v1.unwrap_or(f64::NAN),
-                        v2: block.v2.unwrap_or(f64::NAN),
-                        energy: block.kinetic_energy,
-                    };
-                    let _ = results.send_copy(report);
-                }
+        let blocks_before = self.analysis.blocks().len();
+        let progress = self.analysis.push(header, particles);
+        // A block closed (also by the sample that ends the measurement): report it.
+        if self.analysis.blocks().len() > blocks_before {
+            if let Some(block) = self.analysis.blocks().last() {
+                let report = CycleReport {
+                    source: std::process::id() as u64,
+                    epoch: self.analysis.epoch(),
+                    cycle: block.cycle,
+                    step: header.step,
+                    samples: block.samples,
+                    lost_samples: self.summary.samples_lost,
+                    measuring: 1,
+                    reserved: 0,
+                    frequency: header.frequency,
+                    amplitude: header.amplitude,
+                    modulation: header.modulation,
+                    v1: block.v1.unwrap_or(f64::NAN),
+                    v2: block.v2.unwrap_or(f64::NAN),
+                    energy: block.kinetic_energy,
+                };
+                let _ = results.send_copy(report);
             }
+        }
+        match progress {
             Ok(Progress::Done) => {
                 let epoch = self.analysis.epoch();
                 if !self.written.contains(&epoch) {

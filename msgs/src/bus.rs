@@ -102,7 +102,8 @@ pub struct CycleReport {
     pub frequency: f64,
     pub amplitude: f64,
     pub modulation: f64,
-    /// Mean vertical velocity in the centre and edge regions over the cycle, m/s (MODEL.md §5).
+    /// Mean vertical velocity in the centre and edge regions over the cycle, m/s (MODEL.md §5);
+    /// NaN when no particle was in the region.
     pub v1: f64,
     pub v2: f64,
     /// Mean total kinetic energy over the cycle, J per unit mass of a d0 disk.

@@ -443,3 +443,45 @@ fn launch_interrupted_stops_its_children() {
     assert!(alive.iter().all(|n| n.state != "alive"), "{alive:?}");
     h.finish();
 }
+
+/// The analysis node publishes one `CycleReport` per closed measured cycle, and they carry
+/// the same v1 as the epoch's blocks.csv.
+#[test]
+fn cycle_results_are_published() {
+    use msgs::bus::Bus;
+    let mut h = Harness::new("results", DEADLINE);
+    let watcher = Bus::new("test-watcher", &h.prefix).unwrap();
+    let results = watcher.results().unwrap();
+    let subscriber = results.subscriber_builder().create().unwrap();
+    let mut a = h.command("analysis-node");
+    a.arg("--once")
+        .arg("--no-figures")
+        .arg("--out")
+        .arg(h.dir.join("a"));
+    h.spawn("a", a);
+    let mut sim = h.command("sim-node");
+    sim.arg(fig1b())
+        .args(SHORT)
+        .args(["--wait-for-subscribers", "1", "--lossless"]);
+    h.spawn("sim", sim);
+    let mut reports = Vec::new();
+    h.wait_until("two cycle reports", PATIENCE, || {
+        while let Ok(Some(r)) = subscriber.receive() {
+            reports.push(*r.payload());
+        }
+        reports.len() >= 2
+    });
+    assert!(h.wait("sim", PATIENCE).success());
+    assert!(h.wait("a", PATIENCE).success());
+    let blocks = std::fs::read_to_string(h.dir.join("a/epoch-00/blocks.csv")).unwrap();
+    assert_eq!(blocks.lines().count(), 1 + reports.len(), "{blocks}");
+    for r in &reports {
+        assert_eq!(r.measuring, 1);
+        assert_eq!(r.frequency, 50.0);
+        assert!(r.v1.is_finite() && r.energy > 0.0, "{r:?}");
+    }
+    drop(subscriber);
+    drop(results);
+    drop(watcher);
+    h.finish();
+}
