@@ -336,7 +336,7 @@ impl Simulation {
     /// One step of dt. A NaN or infinity rolls the state back to the last finite step and
     /// reports it; nothing non-finite is ever visible through [`Simulation::states`].
     pub fn step(&mut self) -> Result<(), EngineError> {
-        if self.now.step % self.options.checkpoint_every == 0 {
+        if self.now.step.is_multiple_of(self.options.checkpoint_every) {
             match &mut self.checkpoint {
                 Some(c) => c.clone_from(&self.now),
                 None => self.checkpoint = Some(self.now.clone()),

@@ -183,7 +183,7 @@ fn random(
                 (0..3).all(|k| {
                     let rx = (cx + cols + k - 1) % cols;
                     cells[ry * cols + rx].iter().all(|&j| {
-                        let mut dx = (xs[j] - x) as f64;
+                        let mut dx = xs[j] - x;
                         if dx > width / 2.0 {
                             dx -= width;
                         } else if dx < -width / 2.0 {
