@@ -106,6 +106,7 @@ fn collision_energy_error(integrator: &'static str, omega_h: f64, phases: usize)
 /// halving the step divides it by about four, and a gas of a thousand collisions keeps its
 /// energy to a random walk of such errors.
 #[test]
+#[cfg_attr(debug_assertions, ignore = "slow without optimisation: run with cargo test --release")]
 fn collision_energy_error_is_second_order_in_the_step() {
     for integrator in INTEGRATORS {
         let errors: Vec<(f64, f64)> = [0.1, 0.05, 0.025, 0.0125]
@@ -127,6 +128,7 @@ fn collision_energy_error_is_second_order_in_the_step() {
 }
 
 #[test]
+#[cfg_attr(debug_assertions, ignore = "slow without optimisation: run with cargo test --release")]
 fn elastic_gas_keeps_its_energy_to_second_order() {
     for integrator in INTEGRATORS {
         let (drift, collisions, _) = gas(integrator, 0.05, 100_000);

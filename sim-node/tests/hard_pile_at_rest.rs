@@ -71,11 +71,13 @@ fn settle(integrator: &'static str, dt: f64) {
 }
 
 #[test]
+#[cfg_attr(debug_assertions, ignore = "slow without optimisation: run with cargo test --release")]
 fn gear_pile_settles_into_static_balance() {
     settle("gear5", 1e-5);
 }
 
 #[test]
+#[cfg_attr(debug_assertions, ignore = "slow without optimisation: run with cargo test --release")]
 fn verlet_pile_settles_into_static_balance() {
     settle("verlet", 2e-5);
 }

@@ -14,6 +14,7 @@ mod common;
 use common::*;
 
 #[test]
+#[cfg_attr(debug_assertions, ignore = "slow without optimisation: run with cargo test --release")]
 fn strong_drive_stays_finite_above_the_plate_and_bounded() {
     let cycles = 100;
     let spc = 600;
