@@ -58,7 +58,9 @@ impl CellGrid {
         }
         let max_rows = 2 * n / self.cols + 8;
         self.y_origin = lo;
-        self.rows = (((hi - lo) * self.row_height_inv) as usize + 1).min(max_rows);
+        // Saturating: a span that overflows (a particle at 1e300 m) clamps to the top row.
+        let span = ((hi - lo) * self.row_height_inv) as usize;
+        self.rows = span.saturating_add(1).clamp(1, max_rows);
         let cells = self.cols * self.rows;
         self.start.clear();
         self.start.resize(cells + 1, 0);

@@ -303,21 +303,22 @@ pub fn gear_correct<
     }
 }
 
-/// Whether every position and velocity is finite. A separate pass with eight independent
+/// Whether every position and velocity is finite. v·0 is 0 for a finite v and NaN for an
+/// infinite or NaN one, so the sum of v·0 is 0 exactly when all are finite, and cannot
+/// overflow as a plain sum of large values would. A separate pass with eight independent
 /// sums, which the compiler vectorises: a running sum inside the update loops would be one
-/// long chain of dependent adds and cost more than the update itself. (A sum that overflows
-/// to infinity also counts as non-finite: such a state is lost anyway.)
+/// long chain of dependent adds and cost more than the update itself.
 pub fn all_finite(p: &Particles) -> bool {
-    fn sum(v: &[f64]) -> f64 {
+    fn zeros(v: &[f64]) -> f64 {
         let mut lanes = [0.0f64; 8];
         let chunks = v.chunks_exact(8);
-        let tail: f64 = chunks.remainder().iter().sum();
+        let tail: f64 = chunks.remainder().iter().map(|x| x * 0.0).sum();
         for c in chunks {
             for k in 0..8 {
-                lanes[k] += c[k];
+                lanes[k] += c[k] * 0.0;
             }
         }
         lanes.iter().sum::<f64>() + tail
     }
-    (sum(&p.x) + sum(&p.y) + sum(&p.vx) + sum(&p.vy)).is_finite()
+    zeros(&p.x) + zeros(&p.y) + zeros(&p.vx) + zeros(&p.vy) == 0.0
 }

@@ -134,21 +134,14 @@ pub fn initial_particles(
     })
 }
 
-/// Rows of equal spacing d_max, filled bottom-up: no overlaps whatever the diameters.
+/// Rows of equal spacing (at least d_max), filled bottom-up: no overlaps whatever the diameters.
 fn regular(n: usize, width: f64, d_max: f64, bottom: f64) -> (Vec<f64>, Vec<f64>) {
     let per_row = ((width / d_max).floor() as usize).max(1);
     let spacing = width / per_row as f64;
     (0..n)
         .map(|k| {
             let (row, col) = (k / per_row, k % per_row);
-            // Odd rows shift by half a spacing, as a dense packing would.
-            let shift = if row % 2 == 1 {
-                0.25 * spacing
-            } else {
-                -0.25 * spacing
-            };
-            let x = ((col as f64 + 0.5) * spacing + shift).clamp(d_max / 2.0, width - d_max / 2.0);
-            (x, bottom + row as f64 * d_max)
+            ((col as f64 + 0.5) * spacing, bottom + row as f64 * d_max)
         })
         .unzip()
 }
