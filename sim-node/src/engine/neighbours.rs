@@ -104,3 +104,72 @@ impl NeighbourList {
         self.builds += 1;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// Every pair within contact + skin, by brute force with the minimum image.
+    fn brute_force(p: &Particles, width: f64, skin: f64, periodic: bool) -> Vec<(u32, u32)> {
+        let mut pairs = Vec::new();
+        for i in 0..p.len() {
+            for j in i + 1..p.len() {
+                let mut dx = p.x[j] - p.x[i];
+                if periodic {
+                    dx -= width * (dx / width).round();
+                }
+                let dy = p.y[j] - p.y[i];
+                let reach = p.radius_of(i) + p.radius_of(j) + skin;
+                if dx * dx + dy * dy < reach * reach {
+                    pairs.push((p.id[i].min(p.id[j]), p.id[i].max(p.id[j])));
+                }
+            }
+        }
+        pairs.sort_unstable();
+        pairs
+    }
+
+    #[test]
+    fn the_list_holds_exactly_the_near_pairs_also_across_the_seam() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
+        for (periodic, width) in [(true, 7.3), (false, 7.3), (true, 2.6), (true, 40.0)] {
+            let n = 400;
+            let radius: Vec<f64> = (0..n)
+                .map(|_| 0.5 * (0.75 + 0.5 * rng.gen::<f64>()))
+                .collect();
+            let mut p = Particles {
+                x: (0..n).map(|_| rng.gen::<f64>() * width).collect(),
+                y: (0..n).map(|_| rng.gen::<f64>() * 4000.0 / width).collect(),
+                radius,
+                id: (0..n as u32).collect(),
+                radius0: 0.5,
+                ..Default::default()
+            };
+            let skin = 0.1;
+            let mut grid = CellGrid::new(width, 1.25 + skin, periodic);
+            grid.rebuild(&p.x, &p.y);
+            let perm = grid.order.clone();
+            p.permute(&perm, &mut Vec::new());
+            let mut list = NeighbourList::new(skin);
+            if periodic {
+                list.build::<true, true>(&grid, &p, width);
+            } else {
+                list.build::<true, false>(&grid, &p, width);
+            }
+            let mut listed: Vec<(u32, u32)> = (0..p.len())
+                .flat_map(|i| {
+                    let (a, b) = (list.start[i] as usize, list.start[i + 1] as usize);
+                    let id = &p.id;
+                    list.partners[a..b]
+                        .iter()
+                        .map(move |&j| (id[i].min(id[j as usize]), id[i].max(id[j as usize])))
+                })
+                .collect();
+            listed.sort_unstable();
+            let expected = brute_force(&p, width, skin, periodic);
+            assert!(!expected.is_empty());
+            assert_eq!(listed, expected, "periodic = {periodic}, L = {width}");
+        }
+    }
+}
