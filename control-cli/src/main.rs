@@ -4,8 +4,10 @@
 //! subcommands talk to running nodes over the bus.
 
 mod commands;
+mod figures;
 mod headless;
 mod launch;
+mod sweep;
 
 use clap::{Parser, Subcommand};
 
@@ -24,6 +26,10 @@ struct Cli {
 enum Command {
     /// Run a scene headless: engine and analysis in one process, results in --out.
     Run(headless::RunArgs),
+    /// Run a parameter sweep, one headless child per point; `sweep plan`, `sweep collect`.
+    Sweep(sweep::SweepArgs),
+    /// Draw a figure of the paper (PNG, SVG, CSV, JSON) from its scenes: fig1a ... fig4, claims, all.
+    Figure(figures::FigureArgs),
     #[command(flatten)]
     Bus(commands::BusCommand),
 }
@@ -32,6 +38,8 @@ fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(args) => headless::run(args),
+        Command::Sweep(args) => sweep::run(args),
+        Command::Figure(args) => figures::run(args),
         Command::Bus(command) => commands::run(command),
     };
     if let Err(e) = result {
