@@ -3,8 +3,9 @@
 //!
 //! - `step/fig1/200/*`: the Fig. 1 scene (periodic, modulated, polydisperse), both integrators.
 //! - `step/walls/{10000,100000}/*`: the Fig. 3d wall scene (~10 layers, γ_s = 0) made wider.
-//! - `effects/shear_off/*`: a γ_s = 0 scene through its specialised kernel against the same
-//!   scene forced through the general kernel (same trajectory, see tests/specialisation.rs).
+//! - `effects/{shear_off,shear_off_mono}/*`: a γ_s = 0 scene (polydisperse, and monodisperse)
+//!   through its specialised kernel against the same scene forced through the general kernel
+//!   (same trajectory, see tests/specialisation.rs).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use msgs::Scene;
@@ -63,22 +64,26 @@ fn step(c: &mut Criterion) {
 }
 
 fn specialisation(c: &mut Criterion) {
-    let mut group = c.benchmark_group("effects/shear_off");
+    let mut group = c.benchmark_group("effects");
     group
         .sample_size(20)
         .measurement_time(Duration::from_secs(4))
         .warm_up_time(Duration::from_secs(1));
-    let s = walls(10_000, "verlet");
     group.throughput(Throughput::Elements(10_000));
-    for (label, general) in [("specialised", false), ("general", true)] {
-        let mut sim = settled(
-            &s,
-            SimOptions {
+    // Fig. 3d (γ_s = 0) as it is, and monodisperse (w = 0) as well.
+    for (case, w) in [("shear_off", 0.5), ("shear_off_mono", 0.0)] {
+        let mut s = walls(10_000, "verlet");
+        s.particles.polydispersity = w;
+        for (label, general) in [("specialised", false), ("general", true)] {
+            let options = SimOptions {
                 general_kernels: general,
                 ..SimOptions::default()
-            },
-        );
-        group.bench_function(label, |b| b.iter(|| sim.step().expect("finite")));
+            };
+            let mut sim = settled(&s, options);
+            group.bench_function(format!("{case}/{label}"), |b| {
+                b.iter(|| sim.step().expect("finite"))
+            });
+        }
     }
     group.finish();
 }

@@ -1,6 +1,7 @@
 //! Runs the wall scene of the step benchmark for a fixed number of steps, for profilers
 //! (`perf record`, `valgrind --tool=callgrind`) that want a plain binary:
-//! `cargo run --release -p sim-node --example profile_step -- [N] [STEPS] [verlet|gear5] [general]`.
+//! `cargo run --release -p sim-node --example profile_step -- [N] [STEPS] [verlet|gear5] [special|general] [KEY=VALUE]...`
+//! (the trailing arguments override scene keys, e.g. `particles.polydispersity=0`).
 
 use msgs::Scene;
 use sim_node::engine::{SimOptions, Simulation};
@@ -15,11 +16,12 @@ fn main() {
     let integrator = args.get(3).cloned().unwrap_or_else(|| "verlet".into());
     let general = args.get(4).is_some_and(|s| s == "general");
     let path = format!("{}/../scenes/fig3d.toml", env!("CARGO_MANIFEST_DIR"));
-    let overrides = vec![
+    let mut overrides = vec![
         format!("particles.count={n}"),
         format!("container.width_d0={}", n / 10),
         format!("run.integrator={integrator}"),
     ];
+    overrides.extend(args.iter().skip(5).cloned());
     let scene = Scene::load(path.as_ref(), &overrides).expect("scene");
     let options = SimOptions {
         general_kernels: general,
