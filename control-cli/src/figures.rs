@@ -47,6 +47,9 @@ pub enum Which {
     Fig4,
     /// Claims 2 and 3 of MODEL.md §8: γ×10, γ_s = 0, Y, w = 0, random start, B = 0 at 50 Hz.
     Claims,
+    /// The Fig. 2 sweep at A0 = 0.5 on the bus: one running simulation, control-cli steps f,
+    /// the analysis node's epochs; compared with the headless points of `fig2`.
+    Fig2Bus,
     All,
 }
 
@@ -246,6 +249,7 @@ pub fn run(args: FigureArgs) -> Result<()> {
             Which::Fig4,
             Which::Claims,
             Which::Fig2,
+            Which::Fig2Bus,
         ],
         ref w => std::slice::from_ref(w),
     };
@@ -258,6 +262,7 @@ pub fn run(args: FigureArgs) -> Result<()> {
             Which::Fig3 => ("fig3", fig3(&ctx)?),
             Which::Fig4 => ("fig4", fig4(&ctx)?),
             Which::Claims => ("claims", claims(&ctx)?),
+            Which::Fig2Bus => ("fig2_bus", fig2_bus(&ctx)?),
             Which::All => unreachable!(),
         };
         summary["figure"] = json!(name);
@@ -699,6 +704,206 @@ impl Gauss {
         self.spare = Some(r * t.sin());
         r * t.cos()
     }
+}
+
+// ---------------------------------------------------------------------------------------
+// Fig. 2 on the bus
+// ---------------------------------------------------------------------------------------
+
+/// A0 = 0.5 d0, f stepped from 20 to 100 Hz on one running simulation (`control-cli launch
+/// --forever`, then `param set f` whenever the analysis node has closed the epoch). The step
+/// is fixed for the whole run: dt = 1/(20 Hz · 9000) = 5.56e-6 s, the headless dt at 60 Hz
+/// (9000 steps per cycle at 20 Hz, 1800 at 100 Hz; the headless points have 3000 at every f).
+/// Each epoch relaxes 10 cycles from the state the previous f left and measures 100.
+fn fig2_bus(ctx: &Context_) -> Result<Value> {
+    use std::process::{Command, Stdio};
+    let exe = std::env::current_exe().context("cannot find this binary")?;
+    let dir = ctx.work.join("fig2").join("bus");
+    let freqs: Vec<f64> = if ctx.quick {
+        vec![40.0, 60.0, 80.0]
+    } else {
+        (2..=10).map(|k| 10.0 * k as f64).collect()
+    };
+    let (relax, measure) = if ctx.quick { (3, 10) } else { (10, 100) };
+    let t0 = Instant::now();
+    let epoch_file = |k: usize| dir.join(format!("epoch-{k:02}")).join("summary.json");
+    let read = |k: usize| -> Option<Value> {
+        serde_json::from_str(&std::fs::read_to_string(epoch_file(k)).ok()?).ok()
+    };
+    let complete = |k: usize, f: f64| {
+        read(k).is_some_and(|s| {
+            s["done"].as_bool() == Some(true)
+                && s["frequency_hz"]
+                    .as_f64()
+                    .is_some_and(|x| (x - f).abs() < 1e-9)
+        })
+    };
+    let reused =
+        dir.join("summary.json").exists() && freqs.iter().enumerate().all(|(k, &f)| complete(k, f));
+    if !reused {
+        // A fresh folder rather than `launch --force` (which analysis-node refused when this
+        // was written: "unexpected argument '--force'").
+        if dir.exists() {
+            std::fs::remove_dir_all(&dir)
+                .with_context(|| format!("cannot clear {}", dir.display()))?;
+        }
+        std::fs::create_dir_all(&dir)?;
+        let prefix = format!("iss4fig2_{}_", std::process::id());
+        let log = std::fs::File::create(dir.join("launch.log"))?;
+        let mut child = Command::new(&exe)
+            .args([
+                "launch",
+                "scenes/fig2.toml",
+                "--forever",
+                "--lossless",
+                "--no-figures",
+            ])
+            .args([
+                "--relax-cycles",
+                &relax.to_string(),
+                "--prefix",
+                &prefix,
+                "--out",
+            ])
+            .arg(&dir)
+            .args(["--set", &format!("plate.frequency_hz={}", freqs[0])])
+            .args(["--set", "run.steps_per_cycle=9000"])
+            .args(["--set", &format!("run.relax_cycles={relax}")])
+            .args(["--set", &format!("run.measure_cycles={measure}")])
+            .stdin(Stdio::null())
+            .stdout(log.try_clone()?)
+            .stderr(log)
+            .spawn()
+            .context("cannot start control-cli launch")?;
+        let bus = |args: &[&str]| -> Result<()> {
+            let out = Command::new(&exe)
+                .args(args)
+                .args(["--prefix", &prefix])
+                .output()
+                .with_context(|| format!("cannot run control-cli {}", args.join(" ")))?;
+            if !out.status.success() {
+                bail!(
+                    "control-cli {} failed: {}",
+                    args.join(" "),
+                    String::from_utf8_lossy(&out.stderr).trim()
+                );
+            }
+            Ok(())
+        };
+        let result = (|| -> Result<()> {
+            for (k, &f) in freqs.iter().enumerate() {
+                if k > 0 {
+                    bus(&["param", "set", "f", &f.to_string()])?;
+                }
+                eprintln!("fig2_bus: epoch {k}, f = {f} Hz");
+                while !complete(k, f) {
+                    if let Some(status) = child.try_wait()? {
+                        bail!("control-cli launch ended ({status}) before epoch {k} (f = {f} Hz) closed; see {}",
+                            dir.join("launch.log").display());
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(200));
+                }
+            }
+            Ok(())
+        })();
+        let stopped = bus(&["stop"]);
+        let status = child.wait()?;
+        result?;
+        stopped?;
+        if !status.success() {
+            bail!(
+                "control-cli launch exited with {status}; see {}",
+                dir.join("launch.log").display()
+            );
+        }
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    // The headless points at A0 = 0.5 (fig2/main), if they have been run.
+    let headless: Vec<AveragedRow> = sweep::collect(&ctx.work.join("fig2").join("main"))
+        .map(|rows| sweep::average_over_seeds(&rows))
+        .unwrap_or_default()
+        .into_iter()
+        .filter(|r| r.param(A0).is_some_and(|a| (a - 0.5).abs() < 1e-9))
+        .collect();
+    let mut bus_pts = vec![];
+    let mut csv = String::from(
+        "f_hz,epoch,bus_v1_mm_s,bus_v1_err,bus_v2_mm_s,bus_v2_err,bus_v1_minus_v2_mm_s,bus_v1_minus_v2_err,\
+         bus_kinetic_energy_mean,bus_cycles,headless_v1_minus_v2_mm_s,headless_v1_minus_v2_err,difference_over_error\n",
+    );
+    let mut chi2 = 0.0;
+    let mut compared = 0usize;
+    for (k, &f) in freqs.iter().enumerate() {
+        let Some(s) = read(k) else { continue };
+        let d = s["v1_minus_v2_mm_s"].as_f64();
+        let de = s["v1_minus_v2_stderr_mm_s"].as_f64();
+        if let Some(y) = d {
+            bus_pts.push(SeriesPoint { x: f, y, error: de });
+        }
+        let h = headless
+            .iter()
+            .find(|r| r.param(F).is_some_and(|x| (x - f).abs() < 1e-9))
+            .and_then(|r| r.v1_minus_v2);
+        let z = match (d, de, h) {
+            (Some(d), Some(de), Some(h)) => {
+                let e = (de * de + h.error.unwrap_or(0.0).powi(2)).sqrt();
+                let z = (d - h.mean) / e;
+                chi2 += z * z;
+                compared += 1;
+                Some(z)
+            }
+            _ => None,
+        };
+        let o = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
+        csv.push_str(&format!(
+            "{f},{k},{},{},{},{},{},{},{},{},{},{},{}\n",
+            o(s["v1_mm_s"].as_f64()),
+            o(s["v1_stderr_mm_s"].as_f64()),
+            o(s["v2_mm_s"].as_f64()),
+            o(s["v2_stderr_mm_s"].as_f64()),
+            o(d),
+            o(de),
+            o(s["kinetic_energy_mean"].as_f64()),
+            o(s["cycles_measured"].as_f64()),
+            o(h.map(|h| h.mean)),
+            o(h.and_then(|h| h.error)),
+            o(z)
+        ));
+    }
+    ctx.write_text("fig2_bus.csv", &csv)?;
+    let headless_rows: Vec<&AveragedRow> = headless.iter().collect();
+    let mut series = vec![Series {
+        label: format!("bus: one run, f stepped, {relax} + {measure} cycles per epoch"),
+        points: bus_pts,
+        marker: Some(Marker::Circle),
+        line: true,
+    }];
+    if !headless_rows.is_empty() {
+        series.push(series_of(
+            "headless: fresh start per f, 20 + 200 cycles, 3 seeds".into(),
+            &headless_rows,
+            F,
+            |r| r.v1_minus_v2,
+            Marker::Cross,
+        ));
+    }
+    plot::plot_series(
+        &SeriesPlot {
+            title: "Fig. 2 on the bus vs headless: v1 − v2 against f, A0 = 0.5 d0".into(),
+            x_label: "f / Hz".into(),
+            y_label: "v1 − v2 / (mm/s)".into(),
+            series,
+        },
+        &ctx.path("fig2_bus"),
+    )?;
+    Ok(json!({
+        "reused_previous_run": reused,
+        "bus_run_wall_seconds": if reused { Value::Null } else { json!(wall) },
+        "chi2_bus_vs_headless": chi2,
+        "frequencies_compared": compared,
+        "epochs": (0..freqs.len()).filter_map(read).collect::<Vec<_>>(),
+        "files": ["fig2_bus.png", "fig2_bus.svg", "fig2_bus.csv"],
+        "dir": dir.display().to_string(),
+    }))
 }
 
 // ---------------------------------------------------------------------------------------
