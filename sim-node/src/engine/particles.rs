@@ -96,7 +96,7 @@ pub fn initial_particles(
     // Resting on the plate's rest line means y - 0 = (d_i + d0)/2; a row of the largest disks.
     let bottom = (d_max + d0) / 2.0;
     let (x, y) = match scene.initial.placement {
-        Placement::Regular => regular(n, width, d_max, bottom),
+        Placement::Regular => regular(n, width, d_max, bottom, periodic),
         Placement::Random => random(
             n,
             width,
@@ -135,13 +135,18 @@ pub fn initial_particles(
 }
 
 /// Rows of equal spacing (at least d_max), filled bottom-up: no overlaps whatever the diameters.
-fn regular(n: usize, width: f64, d_max: f64, bottom: f64) -> (Vec<f64>, Vec<f64>) {
+/// In a periodic box odd rows are shifted by half a spacing (wrapped into [0, L)), so that the
+/// rows fall into each other's hollows: exactly stacked columns touch only vertically and
+/// stay a metastable lattice of independent columns, which suppresses the convection.
+fn regular(n: usize, width: f64, d_max: f64, bottom: f64, periodic: bool) -> (Vec<f64>, Vec<f64>) {
     let per_row = ((width / d_max).floor() as usize).max(1);
     let spacing = width / per_row as f64;
     (0..n)
         .map(|k| {
             let (row, col) = (k / per_row, k % per_row);
-            ((col as f64 + 0.5) * spacing, bottom + row as f64 * d_max)
+            let shift = if periodic && row % 2 == 1 { 0.5 } else { 0.0 };
+            let x = (col as f64 + 0.5 + shift) * spacing;
+            (if x >= width { x - width } else { x }, bottom + row as f64 * d_max)
         })
         .unzip()
 }

@@ -343,14 +343,26 @@ impl ConvectionMeter {
 /// Runs `scene` from its own initial condition for `relax` cycles, then measures v1 and v2 at
 /// every step of `measure` cycles. Returns (v1, v2) in m/s.
 pub fn convection(scene: &Scene, relax: u64, measure: u64) -> (f64, f64) {
+    convection_windows(scene, relax, &[measure])[0]
+}
+
+/// As [`convection`], for several measuring windows that all start after `relax` cycles
+/// (one run, as long as the longest window): (v1, v2) in m/s per window.
+pub fn convection_windows(scene: &Scene, relax: u64, windows: &[u64]) -> Vec<(f64, f64)> {
     let mut sim = Simulation::new(scene).unwrap_or_else(|e| panic!("{e}"));
     let spc = scene.run.steps_per_cycle;
     sim.run(relax * spc).unwrap_or_else(|e| panic!("{e}"));
-    let mut meter = ConvectionMeter::default();
+    let mut meters = vec![ConvectionMeter::default(); windows.len()];
     let width = scene.width();
-    for _ in 0..measure * spc {
+    let longest = windows.iter().copied().max().unwrap_or(0);
+    for k in 0..longest * spc {
         sim.step().unwrap_or_else(|e| panic!("{e}"));
-        meter.sample(&sim.states(), width);
+        let states = sim.states();
+        for (m, &w) in meters.iter_mut().zip(windows) {
+            if k < w * spc {
+                m.sample(&states, width);
+            }
+        }
     }
-    meter.velocities()
+    meters.iter().map(|m| m.velocities()).collect()
 }
