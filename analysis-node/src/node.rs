@@ -55,6 +55,9 @@ pub struct AnalysisArgs {
     /// No figures (tables and summaries only).
     #[arg(long)]
     pub no_figures: bool,
+    /// Replace results already in --out.
+    #[arg(long)]
+    pub force: bool,
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
@@ -111,6 +114,12 @@ const LIVENESS_EVERY: Duration = Duration::from_millis(100);
 
 /// Runs until the simulation ends (`--once`) or a signal; returns the last run's summary.
 pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
+    if args.out.join("summary.json").exists() && !args.force {
+        anyhow::bail!(
+            "{} already holds results (summary.json); choose another --out or pass --force to replace them",
+            args.out.display()
+        );
+    }
     let prefix = bus::resolve_prefix(args.prefix.as_deref());
     let bus = Bus::new("analysis-node", &prefix)?;
     let scene_service = bus.scene()?;

@@ -42,6 +42,12 @@ pub struct LaunchArgs {
     /// iceoryx2 prefix (default: $GRANULAR_IOX2_PREFIX, else `granular_`).
     #[arg(long)]
     pub prefix: Option<String>,
+    /// Replace results already in --out.
+    #[arg(long)]
+    pub force: bool,
+    /// No figures (tables and summaries only).
+    #[arg(long)]
+    pub no_figures: bool,
 }
 
 /// Finds a sibling binary of this executable, else `$GRANULAR_BIN_DIR/name`, else `name` on PATH.
@@ -94,6 +100,15 @@ pub fn launch(args: LaunchArgs) -> Result<i32, CliError> {
             .unwrap_or_else(|| "run".into());
         PathBuf::from("out").join(stem)
     });
+    if out.join("summary.json").exists() && !args.force {
+        return Err(CliError::new(
+            EXIT_ERROR,
+            format!(
+                "{} already holds results (summary.json); choose another --out or pass --force to replace them",
+                out.display()
+            ),
+        ));
+    }
     // Fail early, with the scene's own message, rather than in a child.
     msgs::Scene::load(&args.scene, &args.set)
         .map_err(|e| CliError::new(EXIT_ERROR, e.to_string()))?;
@@ -111,6 +126,12 @@ pub fn launch(args: LaunchArgs) -> Result<i32, CliError> {
         .env(bus::PREFIX_ENV, &prefix);
     if let Some(r) = args.relax_cycles {
         analysis_cmd.arg("--relax-cycles").arg(r.to_string());
+    }
+    if args.force {
+        analysis_cmd.arg("--force");
+    }
+    if args.no_figures {
+        analysis_cmd.arg("--no-figures");
     }
     let mut analysis = analysis_cmd
         .spawn()

@@ -19,7 +19,7 @@ use msgs::Scene;
 use sim_node::engine::Simulation;
 use tests::{read_json, scene, Harness};
 
-const REPEATS: usize = 3;
+const REPEATS: usize = 5;
 
 fn overrides(n: u64) -> Vec<String> {
     vec![

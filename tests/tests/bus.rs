@@ -485,3 +485,45 @@ fn cycle_results_are_published() {
     drop(watcher);
     h.finish();
 }
+
+/// `--stride K` publishes every K-th step; the sequence numbers stay contiguous, so nothing
+/// counts as lost, and a rerun into the same folder is refused rather than overwriting.
+#[test]
+fn stride_publishes_every_kth_step() {
+    let mut h = Harness::new("stride", DEADLINE);
+    let trace = h.dir.join("trace.txt");
+    let out = h.dir.join("a");
+    let mut a = h.command("analysis-node");
+    a.arg("--once")
+        .arg("--no-figures")
+        .arg("--out")
+        .arg(&out)
+        .arg("--trace")
+        .arg(&trace);
+    h.spawn("a", a);
+    let mut sim = h.command("sim-node");
+    sim.arg(fig1b()).args(SHORT).args([
+        "--stride",
+        "10",
+        "--wait-for-subscribers",
+        "1",
+        "--lossless",
+    ]);
+    h.spawn("sim", sim);
+    assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
+    assert!(h.wait("a", PATIENCE).success(), "{}", h.log("a"));
+    let lines = read_trace(&trace);
+    assert!(lines.iter().all(|l| l.step % 10 == 0));
+    assert!(lines
+        .windows(2)
+        .all(|w| w[1].step == w[0].step + 10 && w[1].sequence == w[0].sequence + 1));
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(summary["samples_lost"], 0);
+    assert_eq!(summary["epochs"][0]["cycles_measured"], 2);
+    let mut again = h.command("analysis-node");
+    again.arg("--once").arg("--out").arg(&out);
+    let again = h.output(again);
+    assert_eq!(again.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--force"));
+    h.finish();
+}
