@@ -36,11 +36,16 @@ const MEASURED_AT_50_HZ: u64 = 200;
 /// steps per contact oscillation it warns (a coarse contact), and the test resolves it.
 fn scene(f: f64, seed: u64, integrator: &'static str) -> msgs::Scene {
     let mut spc = 2000;
-    if let Err(EngineError::Unstable { min_steps_per_cycle, .. }) = Simulation::new(&Spec::fig1(f, seed, integrator, spc).build()) {
+    if let Err(EngineError::Unstable {
+        min_steps_per_cycle,
+        ..
+    }) = Simulation::new(&Spec::fig1(f, seed, integrator, spc).build())
+    {
         spc = min_steps_per_cycle;
     }
     let scene = Spec::fig1(f, seed, integrator, spc).build();
-    let sim = Simulation::new(&scene).unwrap_or_else(|e| panic!("the advised {spc} steps per cycle are refused: {e}"));
+    let sim = Simulation::new(&scene)
+        .unwrap_or_else(|e| panic!("the advised {spc} steps per cycle are refused: {e}"));
     if sim.warnings().is_empty() {
         return scene;
     }
@@ -53,7 +58,10 @@ fn scene(f: f64, seed: u64, integrator: &'static str) -> msgs::Scene {
 }
 
 #[test]
-#[cfg_attr(debug_assertions, ignore = "slow without optimisation: run with cargo test --release")]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "slow without optimisation: run with cargo test --release"
+)]
 fn modulated_drive_at_50_hz_convects_up_in_the_centre() {
     for integrator in INTEGRATORS {
         for seed in [1, 2] {
@@ -70,14 +78,24 @@ fn modulated_drive_at_50_hz_convects_up_in_the_centre() {
                 s2 * 1e3,
                 (s1 - s2) * 1e3
             );
-            assert!(v1 > 0.0 && v2 < 0.0, "{integrator} seed {seed}: v1 = {v1}, v2 = {v2} m/s");
-            assert!(v1 - v2 > 5e-3, "{integrator} seed {seed}: v1 - v2 = {} m/s", v1 - v2);
+            assert!(
+                v1 > 0.0 && v2 < 0.0,
+                "{integrator} seed {seed}: v1 = {v1}, v2 = {v2} m/s"
+            );
+            assert!(
+                v1 - v2 > 5e-3,
+                "{integrator} seed {seed}: v1 - v2 = {} m/s",
+                v1 - v2
+            );
         }
     }
 }
 
 #[test]
-#[cfg_attr(debug_assertions, ignore = "slow without optimisation: run with cargo test --release")]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "slow without optimisation: run with cargo test --release"
+)]
 fn below_gamma_one_at_20_hz_there_is_no_convection() {
     for integrator in INTEGRATORS {
         for seed in [1, 2] {
@@ -91,7 +109,11 @@ fn below_gamma_one_at_20_hz_there_is_no_convection() {
                 v2 * 1e3,
                 (v1 - v2).abs() * 1e3
             );
-            assert!((v1 - v2).abs() < 2e-3, "{integrator} seed {seed}: |v1 - v2| = {} m/s", (v1 - v2).abs());
+            assert!(
+                (v1 - v2).abs() < 2e-3,
+                "{integrator} seed {seed}: |v1 - v2| = {} m/s",
+                (v1 - v2).abs()
+            );
         }
     }
 }

@@ -42,7 +42,13 @@ fn gas(integrator: &'static str, omega_h: f64, steps: u64) -> (f64, usize, f64) 
         .map(|k| {
             let (i, j) = (k % 10, k / 10);
             let angle = rng.gen::<f64>() * std::f64::consts::TAU;
-            state((2.0 + 2.9 * i as f64) * D0, (3.0 + 5.0 * j as f64) * D0, SPEED * angle.cos(), SPEED * angle.sin(), D0)
+            state(
+                (2.0 + 2.9 * i as f64) * D0,
+                (3.0 + 5.0 * j as f64) * D0,
+                SPEED * angle.cos(),
+                SPEED * angle.sin(),
+                D0,
+            )
         })
         .collect();
     let mut sim = start(&scene, &states);
@@ -71,7 +77,10 @@ fn gas(integrator: &'static str, omega_h: f64, steps: u64) -> (f64, usize, f64) 
             }
         }
     }
-    assert!(samples > 1000, "{integrator}: only {samples} contact-free samples");
+    assert!(
+        samples > 1000,
+        "{integrator}: only {samples} contact-free samples"
+    );
     (drift, contacts, e0)
 }
 
@@ -91,8 +100,15 @@ fn collision_energy_error(integrator: &'static str, omega_h: f64, phases: usize)
         // The gap closes at 2v: shifting it by 2v·dt/phases moves the entry through one step.
         let gap = 0.02 * D0 + 2.0 * v * dt * k as f64 / phases as f64;
         let xc = 10.0 * D0;
-        let mut sim = start(&scene, &[state(xc - 0.5 * D0 - gap / 2.0, 30.0 * D0, v, 0.0, D0), state(xc + 0.5 * D0 + gap / 2.0, 30.0 * D0, -v, 0.0, D0)]);
-        sim.run(((gap / (2.0 * v) + 3.0 * tc) / dt) as u64 + 100).unwrap_or_else(|e| panic!("{e}"));
+        let mut sim = start(
+            &scene,
+            &[
+                state(xc - 0.5 * D0 - gap / 2.0, 30.0 * D0, v, 0.0, D0),
+                state(xc + 0.5 * D0 + gap / 2.0, 30.0 * D0, -v, 0.0, D0),
+            ],
+        );
+        sim.run(((gap / (2.0 * v) + 3.0 * tc) / dt) as u64 + 100)
+            .unwrap_or_else(|e| panic!("{e}"));
         assert!(!any_contact(&sim));
         let de = elastic_energy(&sim) / (v * v) - 1.0;
         sum2 += de * de;
@@ -106,7 +122,10 @@ fn collision_energy_error(integrator: &'static str, omega_h: f64, phases: usize)
 /// halving the step divides it by about four, and a gas of a thousand collisions keeps its
 /// energy to a random walk of such errors.
 #[test]
-#[cfg_attr(debug_assertions, ignore = "slow without optimisation: run with cargo test --release")]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "slow without optimisation: run with cargo test --release"
+)]
 fn collision_energy_error_is_second_order_in_the_step() {
     for integrator in INTEGRATORS {
         let errors: Vec<(f64, f64)> = [0.1, 0.05, 0.025, 0.0125]
@@ -128,12 +147,18 @@ fn collision_energy_error_is_second_order_in_the_step() {
 }
 
 #[test]
-#[cfg_attr(debug_assertions, ignore = "slow without optimisation: run with cargo test --release")]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "slow without optimisation: run with cargo test --release"
+)]
 fn elastic_gas_keeps_its_energy_to_second_order() {
     for integrator in INTEGRATORS {
         let (drift, collisions, _) = gas(integrator, 0.05, 100_000);
         eprintln!("{integrator} ω0h = 0.05: max relative energy drift {drift:.2e} over 1e5 steps, {collisions} pair collisions");
-        assert!(collisions > 300, "too few collisions ({collisions}) to test anything");
+        assert!(
+            collisions > 300,
+            "too few collisions ({collisions}) to test anything"
+        );
         assert!(drift < 5e-3, "{integrator}: drift {drift:e}");
     }
 }

@@ -27,7 +27,11 @@ const SQUEEZE: f64 = 0.01;
 fn rule(integrator: &str) -> f64 {
     let (y, g) = READING_C;
     let fastest = (12.0 * y).sqrt().max(12.0 * g.max(GAMMA_S));
-    let product = if integrator == "gear5" { 0.15 } else { sim_node::engine::stability::VERLET_SAFE_PRODUCT };
+    let product = if integrator == "gear5" {
+        0.15
+    } else {
+        sim_node::engine::stability::VERLET_SAFE_PRODUCT
+    };
     product / fastest
 }
 
@@ -67,8 +71,16 @@ fn patch(integrator: &'static str, factor: f64, duration: f64) -> (f64, f64, usi
         }
     }
     let end = sim.states();
-    let centre_contacts = pair_overlaps(&end, scene.width(), false).iter().filter(|p| p.0 == 0).count();
-    (worst, sim.kinetic_energy() / k0, centre_contacts, all_finite(&end))
+    let centre_contacts = pair_overlaps(&end, scene.width(), false)
+        .iter()
+        .filter(|p| p.0 == 0)
+        .count();
+    (
+        worst,
+        sim.kinetic_energy() / k0,
+        centre_contacts,
+        all_finite(&end),
+    )
 }
 
 #[test]
@@ -77,9 +89,18 @@ fn hexagonal_patch_with_large_shear_damping_is_bounded_at_the_rule() {
         let (worst, last, contacts, finite) = patch(integrator, 1.0, 5e-3);
         eprintln!("{integrator} at the §4 rule (dt = {:.3e} s): max E/E0 = {worst:.6}, kinetic energy after 5 ms = {last:.2e} of its start, centre contacts {contacts}", 0.999 * rule(integrator));
         assert!(finite, "{integrator}: non-finite state at the rule");
-        assert!(worst <= 1.0 + 1e-3, "{integrator}: energy rose to {worst} E0 at the rule");
-        assert!(last < 1e-2, "{integrator}: kinetic energy only fell to {last} of its start");
-        assert_eq!(contacts, 6, "{integrator}: the centre lost contacts; the patch was not squeezed");
+        assert!(
+            worst <= 1.0 + 1e-3,
+            "{integrator}: energy rose to {worst} E0 at the rule"
+        );
+        assert!(
+            last < 1e-2,
+            "{integrator}: kinetic energy only fell to {last} of its start"
+        );
+        assert_eq!(
+            contacts, 6,
+            "{integrator}: the centre lost contacts; the patch was not squeezed"
+        );
     }
 }
 

@@ -27,11 +27,20 @@ fn overdamped_pair_never_rebounds_nor_overshoots() {
             let fastest = (3.0 * y).sqrt().max(3.0 * gamma);
             let product = if integrator == "gear5" { 0.15 } else { 0.8 };
             let dt = (0.9 * product / fastest).min(1.0 / (200.0 * lambda));
-            let scene = Spec::quiet(2, integrator).reading((y, gamma)).with_dt(dt).build();
+            let scene = Spec::quiet(2, integrator)
+                .reading((y, gamma))
+                .with_dt(dt)
+                .build();
             let width = scene.width();
             let (xc, yc) = (0.5 * width, 30.0 * D0);
             let gap = 1.02 * D0;
-            let mut sim = start(&scene, &[state(xc - gap / 2.0, yc, V0, 0.0, D0), state(xc + gap / 2.0, yc, -V0, 0.0, D0)]);
+            let mut sim = start(
+                &scene,
+                &[
+                    state(xc - gap / 2.0, yc, V0, 0.0, D0),
+                    state(xc + gap / 2.0, yc, -V0, 0.0, D0),
+                ],
+            );
             // v_ij·n: positive while approaching.
             let approach = |s: &[msgs::ParticleState]| s[0].vx - s[1].vx;
             let mut reversals = 0;
@@ -56,14 +65,20 @@ fn overdamped_pair_never_rebounds_nor_overshoots() {
                     trace.push((k as f64 * dt, v));
                 }
             }
-            assert_eq!(reversals, 1, "{integrator} reading {name}: the relative velocity reversed {reversals} times");
+            assert_eq!(
+                reversals, 1,
+                "{integrator} reading {name}: the relative velocity reversed {reversals} times"
+            );
             // The release follows the slow mode: v ∝ e^{-λt} late in the contact.
             let n = trace.len();
             let (t_a, v_a) = trace[n - (10.0 / lambda / dt) as usize];
             let (t_b, v_b) = trace[n - 1];
             let rate = -(v_b / v_a).ln() / (t_b - t_a);
             eprintln!("{integrator} reading {name}: γ = {gamma}, reversals = {reversals}, release decay rate {rate:.2} vs λ = {lambda:.2} s⁻¹, final release speed {:.2e} m/s", -v_b);
-            assert!((rate / lambda - 1.0).abs() < 0.02, "{integrator} reading {name}: decay rate {rate} vs λ = {lambda}");
+            assert!(
+                (rate / lambda - 1.0).abs() < 0.02,
+                "{integrator} reading {name}: decay rate {rate} vs λ = {lambda}"
+            );
         }
     }
 }

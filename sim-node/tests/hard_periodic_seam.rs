@@ -24,7 +24,12 @@ fn spec(integrator: &'static str, width_d0: f64) -> Spec {
 }
 
 /// Velocity changes of both disks for `steps` steps, starting from `states`.
-fn kicks(integrator: &'static str, width_d0: f64, states: &[ParticleState], steps: usize) -> Vec<[f64; 4]> {
+fn kicks(
+    integrator: &'static str,
+    width_d0: f64,
+    states: &[ParticleState],
+    steps: usize,
+) -> Vec<[f64; 4]> {
     let scene = spec(integrator, width_d0).build();
     let mut sim = start(&scene, states);
     let mut before = sim.states();
@@ -32,7 +37,12 @@ fn kicks(integrator: &'static str, width_d0: f64, states: &[ParticleState], step
         .map(|_| {
             sim.step().unwrap_or_else(|e| panic!("{e}"));
             let after = sim.states();
-            let k = [after[0].vx - before[0].vx, after[0].vy - before[0].vy, after[1].vx - before[1].vx, after[1].vy - before[1].vy];
+            let k = [
+                after[0].vx - before[0].vx,
+                after[0].vy - before[0].vy,
+                after[1].vx - before[1].vx,
+                after[1].vy - before[1].vy,
+            ];
             before = after;
             k
         })
@@ -47,7 +57,10 @@ fn a_contact_across_the_seam_gives_the_forces_of_the_shifted_contact() {
                 let l = width_d0 * D0;
                 let y = 30.0 * D0;
                 // Overlap ≈ 0.27 d0, sliding: every term of the pair law is active.
-                let seam = [state(l - 0.3 * D0, y, 0.05, -0.02, d1), state(0.4 * D0, y + 0.2 * D0, -0.03, 0.04, d2)];
+                let seam = [
+                    state(l - 0.3 * D0, y, 0.05, -0.02, d1),
+                    state(0.4 * D0, y + 0.2 * D0, -0.03, 0.04, d2),
+                ];
                 let shifted: Vec<ParticleState> = seam
                     .iter()
                     .map(|s| {
@@ -59,7 +72,11 @@ fn a_contact_across_the_seam_gives_the_forces_of_the_shifted_contact() {
                 let b = kicks(integrator, width_d0, &shifted, 20);
                 let scale = a[0].iter().fold(0.0f64, |m, v| m.max(v.abs()));
                 assert!(scale > 0.0);
-                let worst = a.iter().zip(&b).flat_map(|(p, q)| p.iter().zip(q).map(|(u, v)| (u - v).abs())).fold(0.0, f64::max);
+                let worst = a
+                    .iter()
+                    .zip(&b)
+                    .flat_map(|(p, q)| p.iter().zip(q).map(|(u, v)| (u - v).abs()))
+                    .fold(0.0, f64::max);
                 eprintln!("{integrator} L = {width_d0} d0, d = {:.1}/{:.1}: max |Δv_seam - Δv_shifted| / |Δv| = {:.2e}", d1 / D0, d2 / D0, worst / scale);
                 assert!(worst <= 1e-12 * scale, "{integrator} L = {width_d0}: seam and shifted forces differ by {worst:e} of {scale:e}");
             }
@@ -75,8 +92,11 @@ fn displacements_unwrap_across_many_crossings() {
         let l = scene.width();
         let y = 30.0 * D0;
         let u = 1.0; // mean drift, m/s: one crossing every 4 ms
-        // Straddling the seam and closing on each other.
-        let states = [state(l - 0.6 * D0, y, u + 0.2, 0.0, D0), state(0.5 * D0, y + 0.3 * D0, u - 0.2, 0.0, D0)];
+                     // Straddling the seam and closing on each other.
+        let states = [
+            state(l - 0.6 * D0, y, u + 0.2, 0.0, D0),
+            state(0.5 * D0, y + 0.3 * D0, u - 0.2, 0.0, D0),
+        ];
         let mean0 = 0.5 * (states[0].x_unwrapped + states[1].x_unwrapped);
         let mut sim = start(&scene, &states);
         let dt = sim.time_step();
@@ -86,18 +106,34 @@ fn displacements_unwrap_across_many_crossings() {
             let s = sim.states();
             touched |= !pair_overlaps(&s, l, true).is_empty();
             for p in &s {
-                assert!((0.0..l).contains(&p.x), "{integrator}: x = {} outside [0, L)", p.x);
+                assert!(
+                    (0.0..l).contains(&p.x),
+                    "{integrator}: x = {} outside [0, L)",
+                    p.x
+                );
                 let turns = (p.x_unwrapped - p.x) / l;
-                assert!((turns - turns.round()).abs() < 1e-9, "{integrator}: x_unwrapped - x = {turns} L");
+                assert!(
+                    (turns - turns.round()).abs() < 1e-9,
+                    "{integrator}: x_unwrapped - x = {turns} L"
+                );
             }
         }
         let s = sim.states();
         let t = sim.steps() as f64 * dt;
         let mean = 0.5 * (s[0].x_unwrapped + s[1].x_unwrapped);
         let turns = ((s[0].x_unwrapped - s[0].x) / l).round();
-        eprintln!("{integrator}: {turns} crossings; mean unwrapped x moved {:.9e} m vs u t = {:.9e} m", mean - mean0, u * t);
+        eprintln!(
+            "{integrator}: {turns} crossings; mean unwrapped x moved {:.9e} m vs u t = {:.9e} m",
+            mean - mean0,
+            u * t
+        );
         assert!(touched, "{integrator}: the pair never collided");
         assert!(turns >= 10.0, "{integrator}: only {turns} crossings");
-        assert!((mean - mean0 - u * t).abs() < 1e-9, "{integrator}: mean moved {} vs {}", mean - mean0, u * t);
+        assert!(
+            (mean - mean0 - u * t).abs() < 1e-9,
+            "{integrator}: mean moved {} vs {}",
+            mean - mean0,
+            u * t
+        );
     }
 }

@@ -37,7 +37,10 @@ fn settle(integrator: &'static str, dt: f64) {
         if window <= 0.1 * target {
             break;
         }
-        assert!(sim.steps() < limit, "{integrator}: still moving after 3 s: E/N up to {window:.3e} m²/s²");
+        assert!(
+            sim.steps() < limit,
+            "{integrator}: still moving after 3 s: E/N up to {window:.3e} m²/s²"
+        );
     }
     let settled_at = sim.steps() as f64 * dt;
     // Measure over 2000 further steps: stillness, overlaps, plate force.
@@ -55,8 +58,15 @@ fn settle(integrator: &'static str, dt: f64) {
     let states = sim.states();
     let b = Boundaries::of(&scene);
     let h = sim.header();
-    let pair_max = pair_overlaps(&states, b.width, true).iter().map(|p| -p.2).fold(0.0, f64::max);
-    let plate_max = states.iter().filter_map(|s| b.plate_overlap(s, &h)).map(|d| -d).fold(0.0, f64::max);
+    let pair_max = pair_overlaps(&states, b.width, true)
+        .iter()
+        .map(|p| -p.2)
+        .fold(0.0, f64::max);
+    let plate_max = states
+        .iter()
+        .filter_map(|s| b.plate_overlap(s, &h))
+        .map(|d| -d)
+        .fold(0.0, f64::max);
     let max_overlap = pair_max.max(plate_max);
     eprintln!(
         "{integrator} dt = {dt:e}: settled after {settled_at:.3} s; E/N = {worst_energy:.2e} vs {target:.0e} m²/s²; max overlap {:.4e} m (plate {:.4e}, pairs {:.4e}) vs n g/Y = {expected_overlap:.4e}; plate force {force:.6} vs N g = {}",
@@ -65,19 +75,35 @@ fn settle(integrator: &'static str, dt: f64) {
         pair_max,
         N as f64 * G
     );
-    assert!(worst_energy < target, "{integrator}: kinetic energy per particle {worst_energy:e} ≥ {target:e}");
-    assert!((max_overlap / expected_overlap - 1.0).abs() < 0.2, "{integrator}: max overlap {max_overlap:e} vs {expected_overlap:e}");
-    assert!((force / (N as f64 * G) - 1.0).abs() < 1e-3, "{integrator}: plate force {force} vs {}", N as f64 * G);
+    assert!(
+        worst_energy < target,
+        "{integrator}: kinetic energy per particle {worst_energy:e} ≥ {target:e}"
+    );
+    assert!(
+        (max_overlap / expected_overlap - 1.0).abs() < 0.2,
+        "{integrator}: max overlap {max_overlap:e} vs {expected_overlap:e}"
+    );
+    assert!(
+        (force / (N as f64 * G) - 1.0).abs() < 1e-3,
+        "{integrator}: plate force {force} vs {}",
+        N as f64 * G
+    );
 }
 
 #[test]
-#[cfg_attr(debug_assertions, ignore = "slow without optimisation: run with cargo test --release")]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "slow without optimisation: run with cargo test --release"
+)]
 fn gear_pile_settles_into_static_balance() {
     settle("gear5", 1e-5);
 }
 
 #[test]
-#[cfg_attr(debug_assertions, ignore = "slow without optimisation: run with cargo test --release")]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "slow without optimisation: run with cargo test --release"
+)]
 fn verlet_pile_settles_into_static_balance() {
     settle("verlet", 2e-5);
 }

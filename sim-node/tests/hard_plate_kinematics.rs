@@ -54,7 +54,10 @@ fn first_lift_off(integrator: &'static str, gamma_drive: f64, cycles: u64) -> Op
 fn below_gamma_one_the_disk_never_lifts_off() {
     for integrator in INTEGRATORS {
         let lift = first_lift_off(integrator, 0.8, 5);
-        assert!(lift.is_none(), "{integrator}: the disk lifted off at Γ = 0.8: step, phase = {lift:?}");
+        assert!(
+            lift.is_none(),
+            "{integrator}: the disk lifted off at Γ = 0.8: step, phase = {lift:?}"
+        );
     }
 }
 
@@ -63,10 +66,17 @@ fn above_gamma_one_it_lifts_off_where_the_plate_decelerates_faster_than_g() {
     let gamma_drive: f64 = 1.2;
     let expected = (1.0 / gamma_drive).asin();
     for integrator in INTEGRATORS {
-        let (step, phase) = first_lift_off(integrator, gamma_drive, 2).unwrap_or_else(|| panic!("{integrator}: no lift-off at Γ = 1.2"));
+        let (step, phase) = first_lift_off(integrator, gamma_drive, 2)
+            .unwrap_or_else(|| panic!("{integrator}: no lift-off at Γ = 1.2"));
         let off = (phase - expected) / TAU;
         eprintln!("{integrator}: lift-off at step {step}, φ = {phase:.4} rad vs asin(1/Γ) = {expected:.4} rad: {:.2} % of a period", 100.0 * off);
-        assert!(step <= 2000, "{integrator}: lift-off only at step {step}, after the first period");
-        assert!(off.abs() < 0.02, "{integrator}: lift-off at φ = {phase}, expected {expected} (off by {off} periods)");
+        assert!(
+            step <= 2000,
+            "{integrator}: lift-off only at step {step}, after the first period"
+        );
+        assert!(
+            off.abs() < 0.02,
+            "{integrator}: lift-off at φ = {phase}, expected {expected} (off by {off} periods)"
+        );
     }
 }

@@ -33,7 +33,16 @@ struct Collision {
 
 /// Collides disks of diameters `d1`, `d2` with impact parameter `b` (in d0) at
 /// `per_contact` steps per analytic contact time.
-fn collide(integrator: &'static str, reading: (f64, f64), d1: f64, d2: f64, b: f64, shear: f64, per_contact: f64, skip: bool) -> Collision {
+fn collide(
+    integrator: &'static str,
+    reading: (f64, f64),
+    d1: f64,
+    d2: f64,
+    b: f64,
+    shear: f64,
+    per_contact: f64,
+    skip: bool,
+) -> Collision {
     let (_, tc) = analytic(reading.0, reading.1);
     let dt = tc / per_contact;
     let mut spec = Spec::quiet(2, integrator).reading(reading).with_dt(dt);
@@ -45,7 +54,10 @@ fn collide(integrator: &'static str, reading: (f64, f64), d1: f64, d2: f64, b: f
     let (xc, yc) = (0.5 * width, 30.0 * D0);
     // Start 0.02 d0 apart along x so that the contact begins at an arbitrary point of a step.
     let dx = (reach * reach - (b * D0).powi(2)).sqrt() + 0.02 * D0;
-    let states = [state(xc - dx / 2.0, yc - b * D0 / 2.0, V0, 0.0, d1), state(xc + dx / 2.0, yc + b * D0 / 2.0, -V0, 0.0, d2)];
+    let states = [
+        state(xc - dx / 2.0, yc - b * D0 / 2.0, V0, 0.0, d1),
+        state(xc + dx / 2.0, yc + b * D0 / 2.0, -V0, 0.0, d2),
+    ];
     let mut sim = start(&scene, &states);
     let normal_speed = |s: &[msgs::ParticleState]| {
         let (nx, ny) = (separation_x(&s[0], &s[1], width, true), s[1].y - s[0].y);
@@ -73,7 +85,12 @@ fn collide(integrator: &'static str, reading: (f64, f64), d1: f64, d2: f64, b: f
         assert!(sim.steps() < 100 * per_contact as u64, "no collision");
     }
     let after = normal_speed(&sim.states());
-    Collision { e: -after / before, steps_in_contact, dt, antisymmetric }
+    Collision {
+        e: -after / before,
+        steps_in_contact,
+        dt,
+        antisymmetric,
+    }
 }
 
 #[test]
@@ -93,9 +110,19 @@ fn restitution_matches_the_spring_dashpot_at_100_steps_per_contact() {
                     tc_measured * 1e3,
                     tc * 1e3
                 );
-                assert!((c.e - e).abs() < 1e-3, "{integrator} reading {name}, d = {d1}/{d2}: e = {} vs {e}", c.e);
-                assert!((tc_measured - tc).abs() <= 2.0 * c.dt, "{integrator} reading {name}: t_c = {tc_measured} vs {tc}");
-                assert!(c.antisymmetric, "{integrator} reading {name}, d = {d1}/{d2}: v_1 ≠ -v_2 at some step");
+                assert!(
+                    (c.e - e).abs() < 1e-3,
+                    "{integrator} reading {name}, d = {d1}/{d2}: e = {} vs {e}",
+                    c.e
+                );
+                assert!(
+                    (tc_measured - tc).abs() <= 2.0 * c.dt,
+                    "{integrator} reading {name}: t_c = {tc_measured} vs {tc}"
+                );
+                assert!(
+                    c.antisymmetric,
+                    "{integrator} reading {name}, d = {d1}/{d2}: v_1 ≠ -v_2 at some step"
+                );
             }
         }
     }
@@ -106,13 +133,43 @@ fn unequal_diameters_give_the_same_restitution_and_antisymmetric_accelerations()
     for integrator in INTEGRATORS {
         for (name, reading) in READINGS {
             let equal = collide(integrator, reading, D0, D0, 0.0, 0.0, 100.0, false);
-            let unequal = collide(integrator, reading, 0.75 * D0, 1.25 * D0, 0.0, 0.0, 100.0, false);
+            let unequal = collide(
+                integrator,
+                reading,
+                0.75 * D0,
+                1.25 * D0,
+                0.0,
+                0.0,
+                100.0,
+                false,
+            );
             // Only the start within a step differs (the gap is the same): e agrees closely.
-            assert!((equal.e - unequal.e).abs() < 1e-4, "{integrator} {name}: e = {} (equal) vs {} (unequal)", equal.e, unequal.e);
+            assert!(
+                (equal.e - unequal.e).abs() < 1e-4,
+                "{integrator} {name}: e = {} (equal) vs {} (unequal)",
+                equal.e,
+                unequal.e
+            );
             // Oblique, with shear friction: tangential terms must be antisymmetric too.
-            let oblique = collide(integrator, reading, 0.75 * D0, 1.25 * D0, 0.4, reading.1, 100.0, false);
-            assert!(oblique.antisymmetric, "{integrator} {name}: oblique collision with γ_s: v_1 ≠ -v_2 at some step");
-            assert!(oblique.e > 0.0 && oblique.e < 1.0, "{integrator} {name}: oblique e = {}", oblique.e);
+            let oblique = collide(
+                integrator,
+                reading,
+                0.75 * D0,
+                1.25 * D0,
+                0.4,
+                reading.1,
+                100.0,
+                false,
+            );
+            assert!(
+                oblique.antisymmetric,
+                "{integrator} {name}: oblique collision with γ_s: v_1 ≠ -v_2 at some step"
+            );
+            assert!(
+                oblique.e > 0.0 && oblique.e < 1.0,
+                "{integrator} {name}: oblique e = {}",
+                oblique.e
+            );
         }
     }
 }
@@ -123,8 +180,15 @@ fn coarse_contact_stays_finite() {
         for (name, reading) in READINGS {
             let (e, _) = analytic(reading.0, reading.1);
             let c = collide(integrator, reading, D0, D0, 0.0, 0.0, 20.0, true);
-            eprintln!("{integrator} reading {name}, 20 steps per contact: e = {:.4} (analytic {e:.4})", c.e);
-            assert!(c.e.is_finite() && c.e.abs() < 1.1, "{integrator} {name}: e = {} at 20 steps per contact", c.e);
+            eprintln!(
+                "{integrator} reading {name}, 20 steps per contact: e = {:.4} (analytic {e:.4})",
+                c.e
+            );
+            assert!(
+                c.e.is_finite() && c.e.abs() < 1.1,
+                "{integrator} {name}: e = {} at 20 steps per contact",
+                c.e
+            );
         }
     }
 }

@@ -61,7 +61,10 @@ fn run_contact(integrator: &'static str, factor: f64, steps: usize) -> (f64, f64
     }
     let q = steps / 4;
     let first = devs[..q].iter().cloned().fold(0.0, f64::max);
-    let last = devs[devs.len().saturating_sub(q)..].iter().cloned().fold(0.0, f64::max);
+    let last = devs[devs.len().saturating_sub(q)..]
+        .iter()
+        .cloned()
+        .fold(0.0, f64::max);
     let max = devs.iter().cloned().fold(0.0, f64::max);
     (first, last, max)
 }
@@ -95,11 +98,23 @@ fn the_engine_refuses_the_step_past_its_bound() {
         let msg = err.to_string();
         eprintln!("{integrator}: {msg}");
         let dt = scene.time_step();
-        for part in [format!("{b:.3e}"), format!("{dt:.3e}"), "run.steps_per_cycle".to_string(), "bound".to_string()] {
-            assert!(msg.contains(&part), "{integrator}: the refusal does not name `{part}`: {msg}");
+        for part in [
+            format!("{b:.3e}"),
+            format!("{dt:.3e}"),
+            "run.steps_per_cycle".to_string(),
+            "bound".to_string(),
+        ] {
+            assert!(
+                msg.contains(&part),
+                "{integrator}: the refusal does not name `{part}`: {msg}"
+            );
         }
         // The advice is right: the suggested steps per cycle are accepted.
-        let sim_node::engine::EngineError::Unstable { min_steps_per_cycle, .. } = err else {
+        let sim_node::engine::EngineError::Unstable {
+            min_steps_per_cycle,
+            ..
+        } = err
+        else {
             panic!("{integrator}: wrong error {err:?}")
         };
         let mut fixed = spec(integrator, 1.1 * b, false);

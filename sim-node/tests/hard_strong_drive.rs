@@ -14,7 +14,10 @@ mod common;
 use common::*;
 
 #[test]
-#[cfg_attr(debug_assertions, ignore = "slow without optimisation: run with cargo test --release")]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "slow without optimisation: run with cargo test --release"
+)]
 fn strong_drive_stays_finite_above_the_plate_and_bounded() {
     let cycles = 100;
     let spc = 600;
@@ -25,7 +28,8 @@ fn strong_drive_stays_finite_above_the_plate_and_bounded() {
         assert!(scene.drive_strength() > 10.0);
         let mut sim = sim_node::engine::Simulation::new(&scene).unwrap_or_else(|e| panic!("{e}"));
         let b = Boundaries::of(&scene);
-        let (mut worst_overlap, mut lowest_gap, mut highest_com): (f64, f64, f64) = (0.0, f64::INFINITY, 0.0);
+        let (mut worst_overlap, mut lowest_gap, mut highest_com): (f64, f64, f64) =
+            (0.0, f64::INFINITY, 0.0);
         let (mut early, mut late) = (0.0, 0.0);
         for k in 0..cycles * spc {
             sim.step().unwrap_or_else(|e| panic!("{integrator}: {e}"));
@@ -59,9 +63,21 @@ fn strong_drive_stays_finite_above_the_plate_and_bounded() {
             early / D0,
             late / D0
         );
-        assert!(worst_overlap < 0.5 * D0, "{integrator}: plate overlap {worst_overlap:e} m");
-        assert!(lowest_gap > 0.0, "{integrator}: a particle centre reached the plate line ({lowest_gap:e} m)");
-        assert!(highest_com < 40.0 * D0, "{integrator}: centre of mass rose to {highest_com:e} m");
-        assert!(late < 1.5 * early, "{integrator}: centre of mass grows: {early:e} m then {late:e} m");
+        assert!(
+            worst_overlap < 0.5 * D0,
+            "{integrator}: plate overlap {worst_overlap:e} m"
+        );
+        assert!(
+            lowest_gap > 0.0,
+            "{integrator}: a particle centre reached the plate line ({lowest_gap:e} m)"
+        );
+        assert!(
+            highest_com < 40.0 * D0,
+            "{integrator}: centre of mass rose to {highest_com:e} m"
+        );
+        assert!(
+            late < 1.5 * early,
+            "{integrator}: centre of mass grows: {early:e} m then {late:e} m"
+        );
     }
 }

@@ -36,7 +36,11 @@ fn slide(integrator: &'static str, right_wall: bool, wall_shear: bool) -> Slide 
     let scene = spec.build();
     let l = scene.width();
     let b = Boundaries::of(&scene);
-    let (x0, vx) = if right_wall { (l - 1.01 * D0, VX) } else { (1.01 * D0, -VX) };
+    let (x0, vx) = if right_wall {
+        (l - 1.01 * D0, VX)
+    } else {
+        (1.01 * D0, -VX)
+    };
     let mut sim = start(&scene, &[state(x0, 30.0 * D0, vx, VY, D0)]);
     let dt = sim.time_step();
     let mut inside = Vec::new();
@@ -65,11 +69,26 @@ fn slide(integrator: &'static str, right_wall: bool, wall_shear: bool) -> Slide 
         last = s.vy;
     }
     if wall_shear {
-        let (c, t) = (first_change.expect("v_y never changed"), first_touch.expect("no contact"));
-        assert!(t >= c && t - c <= 1, "{integrator}: v_y first changed at step {c}, the disk touched the wall at step {t}");
+        let (c, t) = (
+            first_change.expect("v_y never changed"),
+            first_touch.expect("no contact"),
+        );
+        assert!(
+            t >= c && t - c <= 1,
+            "{integrator}: v_y first changed at step {c}, the disk touched the wall at step {t}"
+        );
     }
-    assert!(!inside.is_empty(), "{integrator}: the disk never reached the wall");
-    Slide { inside, before, after: last, opposing, dt }
+    assert!(
+        !inside.is_empty(),
+        "{integrator}: the disk never reached the wall"
+    );
+    Slide {
+        inside,
+        before,
+        after: last,
+        opposing,
+        dt,
+    }
 }
 
 #[test]
@@ -91,9 +110,18 @@ fn tangential_speed_decays_as_exp_minus_gamma_s_t_in_wall_contact() {
                 if right { "right" } else { "left" },
                 (measured / expected - 1.0).abs()
             );
-            assert!(s.opposing, "{integrator}: the wall friction did not oppose the motion at every step");
-            assert!((measured / expected - 1.0).abs() < 1e-4, "{integrator}: ratio {measured} vs {expected}");
-            assert!((total / total_expected - 1.0).abs() < 2.0 * GAMMA_S * s.dt, "{integrator}: whole contact {total} vs {total_expected}");
+            assert!(
+                s.opposing,
+                "{integrator}: the wall friction did not oppose the motion at every step"
+            );
+            assert!(
+                (measured / expected - 1.0).abs() < 1e-4,
+                "{integrator}: ratio {measured} vs {expected}"
+            );
+            assert!(
+                (total / total_expected - 1.0).abs() < 2.0 * GAMMA_S * s.dt,
+                "{integrator}: whole contact {total} vs {total_expected}"
+            );
         }
     }
 }
@@ -102,7 +130,10 @@ fn tangential_speed_decays_as_exp_minus_gamma_s_t_in_wall_contact() {
 fn without_wall_shear_the_tangential_speed_is_kept() {
     for integrator in INTEGRATORS {
         let s = slide(integrator, false, false);
-        assert!(s.inside.iter().all(|&(_, v)| v == VY), "{integrator}: v_y changed with wall_shear = false");
+        assert!(
+            s.inside.iter().all(|&(_, v)| v == VY),
+            "{integrator}: v_y changed with wall_shear = false"
+        );
         assert_eq!(s.after, VY);
     }
 }

@@ -125,7 +125,10 @@ impl Spec {
             Shear::PerS(g) => format!("shear_damping_per_s = {g:?}"),
             Shear::TimesFrequency(g) => format!("shear_damping_times_frequency = {g:?}"),
         };
-        let lid = self.lid_d0.map(|h| format!("lid_height_d0 = {h:?}")).unwrap_or_default();
+        let lid = self
+            .lid_d0
+            .map(|h| format!("lid_height_d0 = {h:?}"))
+            .unwrap_or_default();
         format!(
             r#"[scene]
 name = "hard-case"
@@ -184,22 +187,35 @@ skip_stability_check = {skip}
 
     pub fn build(&self) -> Scene {
         let text = self.toml();
-        Scene::parse(&text, "hard-case", &[]).unwrap_or_else(|e| panic!("test scene does not parse: {e}\n{text}"))
+        Scene::parse(&text, "hard-case", &[])
+            .unwrap_or_else(|e| panic!("test scene does not parse: {e}\n{text}"))
     }
 }
 
 /// A particle state at rest in a frame where x needs no unwrapping.
 pub fn state(x: f64, y: f64, vx: f64, vy: f64, diameter: f64) -> ParticleState {
-    ParticleState { x, y, vx, vy, x_unwrapped: x, diameter }
+    ParticleState {
+        x,
+        y,
+        vx,
+        vy,
+        x_unwrapped: x,
+        diameter,
+    }
 }
 
 /// The engine started from `states`; panics with the engine's message if it refuses.
 pub fn start(scene: &Scene, states: &[ParticleState]) -> Simulation {
-    Simulation::with_particles(scene, SimOptions::default(), states).unwrap_or_else(|e| panic!("{e}"))
+    Simulation::with_particles(scene, SimOptions::default(), states)
+        .unwrap_or_else(|e| panic!("{e}"))
 }
 
 pub fn all_finite(states: &[ParticleState]) -> bool {
-    states.iter().all(|s| [s.x, s.y, s.vx, s.vy, s.x_unwrapped].iter().all(|v| v.is_finite()))
+    states.iter().all(|s| {
+        [s.x, s.y, s.vx, s.vy, s.x_unwrapped]
+            .iter()
+            .all(|v| v.is_finite())
+    })
 }
 
 /// Minimum-image x separation from i to j.
@@ -212,7 +228,11 @@ pub fn separation_x(a: &ParticleState, b: &ParticleState, width: f64, periodic: 
 }
 
 /// Every overlapping pair (i < j) with its overlap δ = |r_ij| - (d_i + d_j)/2 < 0. O(N²).
-pub fn pair_overlaps(states: &[ParticleState], width: f64, periodic: bool) -> Vec<(usize, usize, f64)> {
+pub fn pair_overlaps(
+    states: &[ParticleState],
+    width: f64,
+    periodic: bool,
+) -> Vec<(usize, usize, f64)> {
     let mut out = Vec::new();
     for i in 0..states.len() {
         for j in i + 1..states.len() {
@@ -280,9 +300,19 @@ pub fn elastic_energy(sim: &Simulation) -> f64 {
     let b = Boundaries::of(sim.scene());
     let header = sim.header();
     let periodic = !b.walls;
-    let kinetic: f64 = states.iter().map(|s| 0.5 * (s.vx * s.vx + s.vy * s.vy)).sum();
-    let pairs: f64 = pair_overlaps(&states, b.width, periodic).iter().map(|(_, _, d)| 0.5 * y * d * d).sum();
-    let walls: f64 = states.iter().flat_map(|s| b.overlaps(s, &header)).map(|d| 0.5 * y * d * d).sum();
+    let kinetic: f64 = states
+        .iter()
+        .map(|s| 0.5 * (s.vx * s.vx + s.vy * s.vy))
+        .sum();
+    let pairs: f64 = pair_overlaps(&states, b.width, periodic)
+        .iter()
+        .map(|(_, _, d)| 0.5 * y * d * d)
+        .sum();
+    let walls: f64 = states
+        .iter()
+        .flat_map(|s| b.overlaps(s, &header))
+        .map(|d| 0.5 * y * d * d)
+        .sum();
     kinetic + pairs + walls
 }
 
@@ -291,7 +321,8 @@ pub fn any_contact(sim: &Simulation) -> bool {
     let states = sim.states();
     let b = Boundaries::of(sim.scene());
     let header = sim.header();
-    !pair_overlaps(&states, b.width, !b.walls).is_empty() || states.iter().any(|s| !b.overlaps(s, &header).is_empty())
+    !pair_overlaps(&states, b.width, !b.walls).is_empty()
+        || states.iter().any(|s| !b.overlaps(s, &header).is_empty())
 }
 
 /// Σ over particles of the plate's acceleration on them (elastic + dashpot, MODEL.md §1-2):
@@ -306,7 +337,8 @@ pub fn plate_acceleration_sum(sim: &Simulation) -> f64 {
         .iter()
         .filter_map(|s| {
             let d = b.plate_overlap(s, &header)?;
-            let a_x = header.amplitude * (1.0 - header.modulation * (std::f64::consts::TAU * s.x / b.width).cos());
+            let a_x = header.amplitude
+                * (1.0 - header.modulation * (std::f64::consts::TAU * s.x / b.width).cos());
             let plate_v = a_x * omega * header.phase.cos();
             Some(-p.stiffness * d - p.normal_damping * (s.vy - plate_v))
         })
@@ -336,7 +368,10 @@ impl ConvectionMeter {
 
     /// (v1, v2), m/s.
     pub fn velocities(&self) -> (f64, f64) {
-        (self.centre.0 / self.centre.1 as f64, self.edge.0 / self.edge.1 as f64)
+        (
+            self.centre.0 / self.centre.1 as f64,
+            self.edge.0 / self.edge.1 as f64,
+        )
     }
 }
 
