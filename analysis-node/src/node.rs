@@ -561,7 +561,7 @@ impl Session {
     }
 }
 
-/// `sequence step cycle checksum f φ`, floats printed so that they read back exactly.
+/// `sequence step cycle checksum f φ A0 B`, floats printed so that they read back exactly.
 fn trace_line(
     out: &mut impl Write,
     h: &StepHeader,
@@ -569,13 +569,15 @@ fn trace_line(
 ) -> std::io::Result<()> {
     writeln!(
         out,
-        "{} {} {} {:016x} {:?} {:?}",
+        "{} {} {} {:016x} {:?} {:?} {:?} {:?}",
         h.sequence,
         h.step,
         h.cycle,
         checksum(particles),
         h.frequency,
-        h.phase
+        h.phase,
+        h.amplitude,
+        h.modulation
     )
 }
 

@@ -284,7 +284,7 @@ impl Drop for Harness {
     }
 }
 
-/// Lines of an analysis-node `--trace` file: (sequence, step, cycle, checksum, f, phase).
+/// Lines of an analysis-node `--trace` file: sequence, step, cycle, checksum, f, φ, A0, B.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TraceLine {
     pub sequence: u64,
@@ -293,6 +293,8 @@ pub struct TraceLine {
     pub checksum: String,
     pub frequency: f64,
     pub phase: f64,
+    pub amplitude: f64,
+    pub modulation: f64,
 }
 
 pub fn read_trace(path: &Path) -> Vec<TraceLine> {
@@ -308,6 +310,8 @@ pub fn read_trace(path: &Path) -> Vec<TraceLine> {
                 checksum: f[3].to_string(),
                 frequency: f[4].parse().unwrap(),
                 phase: f[5].parse().unwrap(),
+                amplitude: f[6].parse().unwrap(),
+                modulation: f[7].parse().unwrap(),
             }
         })
         .collect()

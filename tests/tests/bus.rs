@@ -114,6 +114,18 @@ fn frequency_change_is_acknowledged_and_phase_continuous() {
     h.wait_until("the simulation to pass the change", PATIENCE, || {
         h.sim_step().is_some_and(|s| s > k + 200)
     });
+    // A0 waits for the next zero of sin φ, so that the plate position stays continuous.
+    let set = h.cli(&["param", "set", "A0", "0.6", "--json"]);
+    assert!(
+        set.status.success(),
+        "{}",
+        String::from_utf8_lossy(&set.stderr)
+    );
+    let reply: serde_json::Value = serde_json::from_slice(&set.stdout).unwrap();
+    let k_amplitude = reply["effective_step"].as_u64().unwrap();
+    h.wait_until("the amplitude change", PATIENCE, || {
+        h.sim_step().is_some_and(|s| s > k_amplitude + 200)
+    });
     assert!(h.cli(&["stop"]).status.success());
     assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
     assert!(
@@ -158,6 +170,20 @@ fn frequency_change_is_acknowledged_and_phase_continuous() {
         advance(k)
     );
     assert!((advance(k + 1) - tau * 60.0 * dt).abs() < 1e-9);
+    let a0 = 0.5e-3;
+    assert_eq!(at(k_amplitude - 1).amplitude, a0);
+    assert!(
+        (at(k_amplitude).amplitude - 0.6e-3).abs() < 1e-15,
+        "{:?}",
+        at(k_amplitude)
+    );
+    // z0 = A(x) sin φ: at the switch sin φ is within one step of zero, so the jump in z0 is
+    // at most (0.6 - 0.5) d0 · 2π f dt.
+    let sin_at_switch = at(k_amplitude).phase.sin().abs();
+    assert!(
+        sin_at_switch <= tau * 60.0 * dt,
+        "sin φ = {sin_at_switch} at the switch"
+    );
     // The analysis started a new epoch at the drive change.
     let summary = read_json(&h.dir.join("out/summary.json"));
     assert_eq!(summary["samples_lost"], 0);
@@ -525,5 +551,44 @@ fn stride_publishes_every_kth_step() {
     let again = h.output(again);
     assert_eq!(again.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&again.stderr).contains("--force"));
+    h.finish();
+}
+
+/// A subscriber that stops reading (SIGSTOP) never stalls the simulation in the default
+/// mode; once it reads again it reports the samples it lost.
+#[test]
+fn stalled_subscriber_does_not_stall_the_sim() {
+    let mut h = Harness::new("stall", DEADLINE);
+    let out = h.dir.join("a");
+    let mut a = h.command("analysis-node");
+    a.arg("--once").arg("--no-figures").arg("--out").arg(&out);
+    h.spawn("a", a);
+    let mut sim = h.command("sim-node");
+    sim.arg(fig1b())
+        .args(["--forever", "--wait-for-subscribers", "1"]);
+    h.spawn("sim", sim);
+    h.wait_until("the simulation to pass step 500", PATIENCE, || {
+        h.sim_step().is_some_and(|s| s > 500)
+    });
+    h.signal("a", libc::SIGSTOP);
+    let stalled_at = h.sim_step().unwrap();
+    // Far more steps than the subscriber's queue holds (1024 at N = 200).
+    h.wait_until("the simulation to run on", PATIENCE, || {
+        h.sim_step().is_some_and(|s| s > stalled_at + 5000)
+    });
+    h.signal("a", libc::SIGCONT);
+    assert!(h.cli(&["stop"]).status.success());
+    assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
+    assert!(h.wait("a", PATIENCE).success(), "{}", h.log("a"));
+    let summary = read_json(&out.join("summary.json"));
+    let lost = summary["samples_lost"].as_u64().unwrap();
+    assert!(lost > 3000, "lost {lost}: {summary}");
+    let received = summary["samples_received"].as_u64().unwrap();
+    let sent = summary["last_sequence"].as_u64().unwrap() + 1;
+    assert_eq!(
+        received + lost,
+        sent,
+        "every sample is either received or counted lost"
+    );
     h.finish();
 }
