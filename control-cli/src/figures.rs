@@ -425,12 +425,14 @@ fn fig2(ctx: &Context_) -> Result<Value> {
             .raise()
     };
     let gamma = ctx.run("fig2", gamma)?;
+    // Reading A from 40 Hz: its step bound needs 1.6e8/f² Gear steps per cycle (4e5 at 20 Hz,
+    // 1.8e5 at 30 Hz), which alone would cost more than the rest of the figure; Γ < 1.8 there.
     let reading_a = (!q)
         .then(|| {
             ctx.run(
                 "fig2",
                 Job::new("reading_a", "scenes/fig2.toml")
-                    .vary("plate.frequency_hz=20:100:10")
+                    .vary("plate.frequency_hz=40:100:10")
                     .set("contact.stiffness_per_s2=5.0e7")
                     .set("contact.normal_damping_per_s=5000")
                     .set("contact.shear_damping_times_frequency=2.0e6")
