@@ -20,36 +20,46 @@ fn wall_scene(integrator: &str, steps_per_cycle: u64, polydispersity: f64) -> Sc
     Scene::load(path.as_ref(), &overrides).unwrap()
 }
 
-/// |residual| / plate work after `cycles` drive cycles.
+/// Largest |residual| over the run, sampled every tenth of a cycle, relative to the plate's
+/// work by then. The maximum over time is a robust norm: the residual at one instant can
+/// pass through zero by chance.
 fn relative_residual(scene: &Scene, cycles: u64) -> (f64, f64) {
     let options = SimOptions {
         energy_ledger: true,
         ..SimOptions::default()
     };
     let mut sim = Simulation::with_options(scene, options).unwrap();
-    sim.run(cycles * scene.run.steps_per_cycle).unwrap();
+    let mut worst = 0.0f64;
+    for _ in 0..10 * cycles {
+        sim.run(scene.run.steps_per_cycle / 10).unwrap();
+        let ledger = sim.energy_ledger().unwrap();
+        worst = worst.max(ledger.residual(&sim.energy()).abs());
+    }
     let ledger = sim.energy_ledger().unwrap();
-    let residual = ledger.residual(&sim.energy());
     assert!(
         ledger.plate_work > 0.0 && ledger.dissipated_normal > 0.0 && ledger.dissipated_shear > 0.0,
         "{ledger:?}"
     );
-    (residual.abs() / ledger.plate_work, ledger.plate_work)
+    (worst / ledger.plate_work, ledger.plate_work)
 }
 
+/// Verlet's own O(h²) error dominates its residual, which falls 16x for a 4x finer step.
+/// Gear's integration error is far smaller; what remains is the ledger's trapezoidal rule
+/// across the instants where a contact opens or closes (the dashpot's power jumps there),
+/// an O(h) term per event, so its residual only has to stay small and fall.
 #[test]
 fn the_ledger_closes_and_converges_with_the_step() {
-    for integrator in ["verlet", "gear5"] {
+    for (integrator, bound, factor) in [("verlet", 1e-3, 8.0), ("gear5", 1e-4, 1.0)] {
         for w in [0.0, 0.5] {
             let coarse = relative_residual(&wall_scene(integrator, 2000, w), 3).0;
             let fine = relative_residual(&wall_scene(integrator, 8000, w), 3).0;
             eprintln!("{integrator} w = {w}: relative residual {coarse:.3e} at 2000 steps/cycle, {fine:.3e} at 8000");
             assert!(
-                coarse < 1e-2,
+                coarse < bound,
                 "{integrator} w = {w}: residual {coarse:e} of the plate work"
             );
             assert!(
-                fine < coarse / 3.0,
+                fine < coarse / factor,
                 "{integrator} w = {w}: {coarse:e} -> {fine:e} does not converge"
             );
         }

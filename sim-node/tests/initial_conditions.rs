@@ -88,3 +88,23 @@ fn random_placement_that_cannot_fit_is_refused_with_the_fix() {
     let e = Simulation::new(&s).unwrap_err().to_string();
     assert!(e.contains("initial.height_factor"), "{e}");
 }
+
+#[test]
+fn between_walls_nothing_starts_pressed_into_a_wall() {
+    for placement in ["regular", "random"] {
+        let path = format!("{}/../scenes/fig3a.toml", env!("CARGO_MANIFEST_DIR"));
+        let s = Scene::load(path.as_ref(), &[format!("initial.placement={placement}")]).unwrap();
+        let sim = Simulation::new(&s).unwrap();
+        let (d0, l) = (s.d0(), s.width());
+        for p in sim.states() {
+            // A wall acts as a virtual disk of diameter d0 centred on the wall line.
+            let reach = (p.diameter + d0) / 2.0;
+            assert!(
+                p.x >= reach - 1e-12 && l - p.x >= reach - 1e-12,
+                "{placement}: x = {} d0",
+                p.x / d0
+            );
+        }
+        assert!(min_gap_d0(&s, &sim) > -1e-12, "{placement}: disks overlap");
+    }
+}

@@ -96,11 +96,13 @@ pub fn initial_particles(
     // Resting on the plate's rest line means y - 0 = (d_i + d0)/2; a row of the largest disks.
     let bottom = (d_max + d0) / 2.0;
     let (x, y) = match scene.initial.placement {
-        Placement::Regular => regular(n, width, d_max, bottom, periodic),
+        Placement::Regular => regular(n, width, d_max, d0, bottom, periodic),
         Placement::Random => random(
             n,
             width,
             d_max,
+            // Between walls, keep clear of the walls' virtual particles.
+            if periodic { 0.0 } else { d0 / 2.0 },
             bottom,
             &diameters,
             scene.initial.height_factor,
@@ -138,17 +140,67 @@ pub fn initial_particles(
 /// In a periodic box odd rows are shifted by half a spacing (wrapped into [0, L)), so that the
 /// rows fall into each other's hollows: exactly stacked columns touch only vertically and
 /// stay a metastable lattice of independent columns, which suppresses the convection.
-fn regular(n: usize, width: f64, d_max: f64, bottom: f64, periodic: bool) -> (Vec<f64>, Vec<f64>) {
+fn regular(
+    n: usize,
+    width: f64,
+    d_max: f64,
+    d0: f64,
+    bottom: f64,
+    periodic: bool,
+) -> (Vec<f64>, Vec<f64>) {
+    if !periodic {
+        return regular_between_walls(n, width, d_max, d0, bottom);
+    }
     let per_row = ((width / d_max).floor() as usize).max(1);
     let spacing = width / per_row as f64;
     (0..n)
         .map(|k| {
             let (row, col) = (k / per_row, k % per_row);
-            let shift = if periodic && row % 2 == 1 { 0.5 } else { 0.0 };
+            let shift = if row % 2 == 1 { 0.5 } else { 0.0 };
             let x = (col as f64 + 0.5 + shift) * spacing;
-            (if x >= width { x - width } else { x }, bottom + row as f64 * d_max)
+            (
+                if x >= width { x - width } else { x },
+                bottom + row as f64 * d_max,
+            )
         })
         .unzip()
+}
+
+/// Rows between walls: centres stay (d_max + d0)/2 from each wall, where the largest disk
+/// just touches the wall's virtual particle, so nothing starts pressed into a wall; odd rows
+/// hold one disk less, in the hollows of the row below.
+fn regular_between_walls(
+    n: usize,
+    width: f64,
+    d_max: f64,
+    d0: f64,
+    bottom: f64,
+) -> (Vec<f64>, Vec<f64>) {
+    let margin = (d_max + d0) / 2.0;
+    let span = width - 2.0 * margin;
+    if span < d_max {
+        // Room for one column only: stack it in the middle.
+        return (0..n)
+            .map(|k| (width / 2.0, bottom + k as f64 * d_max))
+            .unzip();
+    }
+    let per_row = (span / d_max).floor() as usize + 1;
+    let spacing = span / (per_row - 1) as f64;
+    let (mut x, mut y) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    let mut row = 0;
+    while x.len() < n {
+        let (count, offset) = if row % 2 == 0 {
+            (per_row, 0.0)
+        } else {
+            (per_row - 1, 0.5)
+        };
+        for k in 0..count.min(n - x.len()) {
+            x.push(margin + (k as f64 + offset) * spacing);
+            y.push(bottom + row as f64 * d_max);
+        }
+        row += 1;
+    }
+    (x, y)
 }
 
 /// Random sequential addition in a region `height_factor` times the dense-packing height.
@@ -156,6 +208,7 @@ fn random(
     n: usize,
     width: f64,
     d_max: f64,
+    wall_gap: f64,
     bottom: f64,
     diameters: &[f64],
     height_factor: f64,
@@ -173,7 +226,7 @@ fn random(
         let r = d / 2.0;
         let mut placed = false;
         for _ in 0..100_000 {
-            let x = r + rng.gen::<f64>() * (width - d).max(0.0);
+            let x = r + wall_gap + rng.gen::<f64>() * (width - d - 2.0 * wall_gap).max(0.0);
             let y = bottom + rng.gen::<f64>() * height;
             let cx = ((x / width * cols as f64) as usize).min(cols - 1);
             let cy = (((y - bottom) / d_max) as usize).min(rows - 1);
