@@ -15,6 +15,8 @@
 //! incompatible on one service; backpressure is a property of the publisher.
 
 use std::fmt::Debug;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 pub use iceoryx2;
@@ -191,10 +193,54 @@ pub fn retry_transient<T, E: Debug>(mut f: impl FnMut() -> Result<T, E>) -> Resu
     f()
 }
 
+/// In lossless mode a full subscriber queue makes `send` retry until it has room. A subscriber
+/// that was killed never makes room, and its connection lasts until someone cleans up its
+/// node. So after a queue has been full for [`DEAD_RECEIVER_CHECK_AFTER`], the handler looks
+/// for dead nodes on the prefix (at most every 100 ms): if there is one, it cleans it up and
+/// drops this sample for the stuck queue and raises a flag; the simulation then removes the
+/// dead node between steps ([`Bus::cleanup_if_a_receiver_died`]), which disconnects it. A live
+/// but slow subscriber keeps pacing the run.
+pub const DEAD_RECEIVER_CHECK_AFTER: Duration = Duration::from_millis(200);
+
+fn lossless_handler(
+    config: Config,
+    dead_receiver: Arc<AtomicBool>,
+) -> impl Fn(&iceoryx2::port::BackpressureInfo) -> iceoryx2::port::BackpressureAction + Send {
+    use iceoryx2::port::BackpressureAction;
+    let last_check = std::sync::Mutex::new(std::time::Instant::now());
+    move |info| {
+        if info.elapsed_time < DEAD_RECEIVER_CHECK_AFTER {
+            std::thread::yield_now();
+            return BackpressureAction::Retry;
+        }
+        {
+            let mut last = last_check.lock().unwrap_or_else(|e| e.into_inner());
+            if last.elapsed() < Duration::from_millis(100) {
+                std::thread::sleep(Duration::from_micros(200));
+                return BackpressureAction::Retry;
+            }
+            *last = std::time::Instant::now();
+        }
+        let mut dead = false;
+        let _ = Node::<Ipc>::list(&config, |n| {
+            dead |= matches!(n, NodeState::Dead(_));
+            CallbackProgression::Continue
+        });
+        if dead {
+            dead_receiver.store(true, Ordering::Relaxed);
+            BackpressureAction::DiscardData
+        } else {
+            BackpressureAction::Retry
+        }
+    }
+}
+
 /// One process's view of the bus: its iceoryx2 node under the run's prefix.
 pub struct Bus {
     node: Node<Ipc>,
     prefix: String,
+    /// Raised by the lossless backpressure handler when a stuck queue belongs to a dead node.
+    dead_receiver: Arc<AtomicBool>,
 }
 
 impl Debug for Bus {
@@ -229,6 +275,7 @@ impl Bus {
         let bus = Bus {
             node,
             prefix: prefix.to_string(),
+            dead_receiver: Arc::new(AtomicBool::new(false)),
         };
         // Installs the signal handlers now rather than at the first wait.
         let _ = bus.node.wait(Duration::ZERO);
@@ -306,12 +353,19 @@ impl Bus {
         } else {
             BackpressureStrategy::DiscardData
         };
-        service
+        let mut builder = service
             .publisher_builder()
             .initial_max_slice_len(particle_count.max(1))
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .max_loaned_samples(2)
-            .backpressure_strategy(strategy)
+            .backpressure_strategy(strategy);
+        if lossless {
+            builder = builder.set_backpressure_handler(lossless_handler(
+                self.config().clone(),
+                self.dead_receiver.clone(),
+            ));
+        }
+        builder
             .create()
             .map_err(|e| {
                 let text = format!("{e:?}");
@@ -417,6 +471,15 @@ impl Bus {
                 .open_or_create()
         })
         .map_err(|e| self.open_err(names::WAKE, e))
+    }
+
+    /// Cleans up dead nodes if the lossless publisher found a queue of a dead one stuck.
+    pub fn cleanup_if_a_receiver_died(&self) -> u64 {
+        if self.dead_receiver.swap(false, Ordering::Relaxed) {
+            self.cleanup_dead_nodes()
+        } else {
+            0
+        }
     }
 
     /// Removes the stale resources of dead nodes under this prefix; returns how many.

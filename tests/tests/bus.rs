@@ -592,3 +592,35 @@ fn stalled_subscriber_does_not_stall_the_sim() {
     );
     h.finish();
 }
+
+/// In lossless mode a killed subscriber stalls the simulation only until it is found dead:
+/// the publisher drops its stuck queue, cleans the node up and runs to its end by itself.
+/// (No other node is created after the kill: a new node would clean up the dead one.)
+#[test]
+fn lossless_run_survives_a_killed_subscriber() {
+    let mut h = Harness::new("lossdead", DEADLINE);
+    let mut a = h.command("analysis-node");
+    a.arg("--once")
+        .arg("--no-figures")
+        .arg("--out")
+        .arg(h.dir.join("a"));
+    h.spawn("a", a);
+    let report = h.dir.join("report.json");
+    let mut sim = h.command("sim-node");
+    sim.arg(fig1b()).args([
+        "--steps",
+        "6000",
+        "--lossless",
+        "--wait-for-subscribers",
+        "1",
+    ]);
+    sim.arg("--report").arg(&report);
+    h.spawn("sim", sim);
+    h.wait_until("the simulation to pass step 500", PATIENCE, || {
+        h.sim_step().is_some_and(|s| s > 500)
+    });
+    h.kill("a");
+    assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
+    assert_eq!(read_json(&report)["steps"], 6000);
+    h.finish();
+}

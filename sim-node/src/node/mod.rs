@@ -418,6 +418,7 @@ impl SimNode {
                 unannounced = 0;
             }
             state = self.serve(sim, state, &mut served)?;
+            self.bus.cleanup_if_a_receiver_died();
             if self.bus.termination_requested() {
                 ended_by = "signal";
                 break;
