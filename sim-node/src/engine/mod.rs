@@ -536,8 +536,14 @@ impl Simulation {
             self.particle_count(),
             "write_states needs one slot per particle"
         );
-        for (i, &id) in self.now.particles.id.iter().enumerate() {
-            out[id as usize].write(self.state_of(i));
+        let p = &self.now.particles;
+        let width = self.physics.width;
+        let r0 = p.radius0;
+        match (p.radius.is_empty(), p.wraps.is_empty()) {
+            (true, true) => fill(p, out, |_| r0, |_| 0.0, width),
+            (true, false) => fill(p, out, |_| r0, |i| p.wraps[i] as f64, width),
+            (false, true) => fill(p, out, |i| p.radius[i], |_| 0.0, width),
+            (false, false) => fill(p, out, |i| p.radius[i], |i| p.wraps[i] as f64, width),
         }
     }
 
@@ -550,10 +556,13 @@ impl Simulation {
 
     /// Every particle's state in id order into `out`, reusing its allocation.
     pub fn copy_states(&self, out: &mut Vec<ParticleState>) {
-        out.resize(self.particle_count(), ParticleState::default());
-        for (i, &id) in self.now.particles.id.iter().enumerate() {
-            out[id as usize] = self.state_of(i);
-        }
+        let n = self.particle_count();
+        out.clear();
+        out.reserve(n);
+        self.write_states(&mut out.spare_capacity_mut()[..n]);
+        // SAFETY: `write_states` wrote all n slots: `id` is a permutation of 0..n (built as
+        // 0..n and only ever permuted), so every slot below n was written exactly once.
+        unsafe { out.set_len(n) };
     }
 
     /// The header of the current state (sequence 0: the publisher numbers samples).
@@ -685,5 +694,29 @@ fn unstable(bound: &StepBound, scene: &Scene, dt: f64, f: f64) -> EngineError {
         c_max: bound.c_max,
         steps_per_cycle: scene.run.steps_per_cycle,
         min_steps_per_cycle: bound.min_steps_per_cycle(f),
+    }
+}
+
+/// One pass in storage order; the optional arrays are chosen by the caller, so the loop has
+/// no branch, and the slices are cut to N so that only the scatter index is bounds-checked.
+#[inline(always)]
+fn fill(
+    p: &Particles,
+    out: &mut [MaybeUninit<ParticleState>],
+    radius: impl Fn(usize) -> f64,
+    wraps: impl Fn(usize) -> f64,
+    width: f64,
+) {
+    let n = p.x.len();
+    let (x, y, vx, vy, id) = (&p.x[..n], &p.y[..n], &p.vx[..n], &p.vy[..n], &p.id[..n]);
+    for i in 0..n {
+        out[id[i] as usize].write(ParticleState {
+            x: x[i],
+            y: y[i],
+            vx: vx[i],
+            vy: vy[i],
+            x_unwrapped: x[i] + wraps(i) * width,
+            diameter: 2.0 * radius(i),
+        });
     }
 }
