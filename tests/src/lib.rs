@@ -96,6 +96,8 @@ pub struct Harness {
 impl Harness {
     /// `deadline` bounds the whole test; past it the watchdog kills the children and aborts.
     pub fn new(tag: &str, deadline: Duration) -> Harness {
+        // Build (once) before the watchdog's clock starts: a cold build is not a hang.
+        bin_dir();
         let n = COUNTER.fetch_add(1, Ordering::SeqCst);
         let prefix = format!("grt{}_{n}_{tag}_", std::process::id());
         let dir =
@@ -131,8 +133,6 @@ impl Harness {
                 std::process::abort();
             });
         }
-        // Build (once) before the clock of the test matters.
-        bin_dir();
         Harness {
             prefix,
             dir,
