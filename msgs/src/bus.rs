@@ -301,10 +301,21 @@ impl Bus {
     }
 
     fn open_err(&self, service: &str, e: impl Debug) -> BusError {
+        let text = format!("{e:?}");
+        let hint = if text.contains("IncompatibleTypes") {
+            " — a process built with other message types (another version?) holds this service; \
+             run it under another prefix or rebuild it"
+        } else if text.contains("DoesNotSupport") || text.contains("IncompatibleOverflowBehavior") {
+            " — the service was created with other settings (another version, or a scene with \
+             another particle count still attached); stop the processes on this prefix or use \
+             another prefix"
+        } else {
+            ""
+        };
         BusError::Open {
             service: service.into(),
             prefix: self.prefix.clone(),
-            detail: format!("{e:?}"),
+            detail: format!("{text}{hint}"),
         }
     }
 
@@ -743,6 +754,25 @@ mod tests {
             "termination check: {:.2} µs",
             started.elapsed().as_secs_f64() / 20_000.0 * 1e6
         );
+    }
+
+    /// Another layout on the same name is refused at open, with a message that says so.
+    #[test]
+    fn another_layout_is_refused_at_open() {
+        let _clean = Clean(prefix("layout"));
+        let bus = Bus::new("unit", &prefix("layout")).unwrap();
+        let _states = bus.states(10).unwrap();
+        let other = bus
+            .node()
+            .service_builder(&ServiceName::new(names::STATES).unwrap())
+            .publish_subscribe::<[u64]>()
+            .open_or_create();
+        assert!(format!("{:?}", other.err()).contains("IncompatibleTypes"));
+        let err = bus.open_err(
+            names::STATES,
+            "PublishSubscribeOpenError(IncompatibleTypes)",
+        );
+        assert!(err.to_string().contains("another version"), "{err}");
     }
 
     #[test]
