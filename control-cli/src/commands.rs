@@ -466,7 +466,7 @@ fn topic_list(options: &BusOptions) -> Result<(), CliError> {
     if options.json {
         let list: Vec<_> = services
             .iter()
-            .map(|s| serde_json::json!({"name": s.name, "pattern": s.pattern, "types": s.types, "ports": s.ports}))
+            .map(|s| serde_json::json!({"name": s.name, "pattern": s.pattern, "types": s.types, "nodes": s.ports}))
             .collect();
         println!("{}", serde_json::Value::Array(list));
         return Ok(());
@@ -476,8 +476,8 @@ fn topic_list(options: &BusOptions) -> Result<(), CliError> {
     }
     for s in services {
         println!(
-            "{:<24} {:<17} {:<10} {}",
-            s.name, s.pattern, s.ports, s.types
+            "{:<22} {:<17} {:<64} [{}]",
+            s.name, s.pattern, s.types, s.ports
         );
     }
     Ok(())

@@ -617,7 +617,7 @@ pub struct ServiceInfo {
     pub pattern: String,
     /// Payload (and header) type names, e.g. `granular.ParticleState.v1`.
     pub types: String,
-    /// Connected ports, e.g. `1 publisher, 2 subscribers`.
+    /// The nodes that have the service open, e.g. `sim-node, analysis-node`.
     pub ports: String,
 }
 
@@ -654,7 +654,22 @@ pub fn list_services(prefix: &str) -> Result<Vec<ServiceInfo>, BusError> {
             _ => ("other", String::new()),
         };
         let ports = match &s.dynamic_details {
-            Some(d) => format!("{} node(s)", d.nodes.len()),
+            Some(d) => {
+                use iceoryx2::node::NodeView;
+                let names: Vec<String> = d
+                    .nodes
+                    .iter()
+                    .map(|n| match n {
+                        NodeState::Alive(v) => v.details().as_ref().map(|d| d.name().to_string()),
+                        NodeState::Dead(v) => {
+                            v.details().as_ref().map(|d| format!("{} (dead)", d.name()))
+                        }
+                        _ => None,
+                    })
+                    .map(|n| n.unwrap_or_else(|| "?".into()))
+                    .collect();
+                names.join(", ")
+            }
             None => String::new(),
         };
         out.push(ServiceInfo {
