@@ -327,6 +327,12 @@ impl fmt::Display for SceneError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         if self.key.is_empty() {
             write!(f, "{}: {}", self.file, self.allowed)
+        } else if self.value.is_empty() {
+            write!(
+                f,
+                "{}: key `{}` is not allowed: {}",
+                self.file, self.key, self.allowed
+            )
         } else {
             write!(
                 f,
@@ -378,18 +384,35 @@ impl Scene {
                 allowed: m,
             })?;
         }
-        let scene: Scene = toml::Value::Table(table)
-            .try_into()
-            .map_err(|e: toml::de::Error| {
-                err(
-                    "",
-                    String::new(),
-                    format!(
-                        "{} (see scenes/README.md for every key)",
-                        e.message().trim()
-                    ),
-                )
-            })?;
+        // The path of the offending key comes from serde_path_to_error, so that a wrong type
+        // or an unknown key is named as precisely as a value out of range.
+        let value_at = |path: &str| -> String {
+            let mut v = Some(&table);
+            let mut leaf = None;
+            for (k, part) in path.split('.').enumerate() {
+                match v.and_then(|t| t.get(part)) {
+                    Some(toml::Value::Table(t)) => v = Some(t),
+                    Some(other) if k + 1 == path.split('.').count() => {
+                        leaf = Some(other.to_string())
+                    }
+                    _ => v = None,
+                }
+            }
+            leaf.unwrap_or_default()
+        };
+        let scene: Scene = serde_path_to_error::deserialize(toml::Value::Table(table.clone())).map_err(
+            |e: serde_path_to_error::Error<toml::de::Error>| {
+                let path = e.path().to_string();
+                let key = if path == "." { String::new() } else { path };
+                let message = e.inner().message().trim().to_string();
+                let allowed = if key.is_empty() {
+                    format!("{message} (every key is listed in scenes/README.md)")
+                } else {
+                    format!("{message}; every key, its unit and its range are listed in scenes/README.md")
+                };
+                err(&key, value_at(&key), allowed)
+            },
+        )?;
         scene
             .validate()
             .map_err(|(key, value, allowed)| err(&key, value, allowed))?;
