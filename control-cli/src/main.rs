@@ -7,6 +7,7 @@ mod commands;
 mod figures;
 mod headless;
 mod launch;
+mod study;
 mod sweep;
 
 use clap::{Parser, Subcommand};
@@ -30,6 +31,8 @@ enum Command {
     Sweep(sweep::SweepArgs),
     /// Draw a figure of the paper (PNG, SVG, CSV, JSON) from its scenes: fig1a ... fig4, claims, all.
     Figure(figures::FigureArgs),
+    /// Studies of the numerics: `study accuracy` (work-precision and stability map).
+    Study(study::StudyArgs),
     #[command(flatten)]
     Bus(commands::BusCommand),
 }
@@ -40,6 +43,7 @@ fn main() {
         Command::Run(args) => headless::run(args),
         Command::Sweep(args) => sweep::run(args),
         Command::Figure(args) => figures::run(args),
+        Command::Study(args) => study::run(args),
         Command::Bus(command) => commands::run(command),
     };
     if let Err(e) = result {

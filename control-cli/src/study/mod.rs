@@ -1,0 +1,114 @@
+//! `control-cli study accuracy`: what accuracy costs in time (issue 5).
+//!
+//! For each integrator the engine offers (Gear 5th order and velocity Verlet, f64 only) and a
+//! ladder of steps per cycle from the a-priori stability bound to 16× finer plus the
+//! paper's 2000-6000, the study measures the two-body collision against MODEL.md §3, a
+//! short trajectory of the Fig. 1 scene against a finer reference, the energy ledger's
+//! residual, and v1, v2, ⟨E⟩ after the relaxation; each point carries the wall time per
+//! simulated cycle. Then the stability map: the measured largest stable step of the hard
+//! cases against the engine's `StepBound`. Output: CSV, figures and a markdown report
+//! (ACCURACY.md with `--doc`).
+
+mod accuracy;
+mod figures;
+mod measure;
+mod report;
+mod scenes;
+mod stability;
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+
+#[derive(Debug, Args)]
+pub struct StudyArgs {
+    #[command(subcommand)]
+    pub study: StudyCommand,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum StudyCommand {
+    /// Work-precision study and stability map of both integrators (issue 5).
+    Accuracy(AccuracyArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct AccuracyArgs {
+    /// Folder of the CSV tables, figures and report.md.
+    #[arg(long, default_value = "figures/accuracy")]
+    pub out: PathBuf,
+    /// A small ladder and short runs (under a minute), to check that everything works.
+    #[arg(long)]
+    pub quick: bool,
+    /// Also write the report to this file (figure links relative to it), e.g. ACCURACY.md.
+    #[arg(long, value_name = "FILE")]
+    pub doc: Option<PathBuf>,
+    /// Leave out the stability map.
+    #[arg(long)]
+    pub no_stability: bool,
+}
+
+pub fn run(args: StudyArgs) -> Result<()> {
+    match args.study {
+        StudyCommand::Accuracy(a) => accuracy_study(a),
+    }
+}
+
+fn accuracy_study(args: AccuracyArgs) -> Result<()> {
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let started = Instant::now();
+    let cpu0 = cpu_seconds();
+    let load0 = load_average();
+    let (plan, stability_plan) = if args.quick {
+        (accuracy::Plan::quick(), stability::StabilityPlan::quick())
+    } else {
+        (accuracy::Plan::full(), stability::StabilityPlan::full())
+    };
+    let results = accuracy::run(&plan)?;
+    let accuracy_seconds = started.elapsed().as_secs_f64();
+    let edges = if args.no_stability {
+        Vec::new()
+    } else {
+        stability::run(&stability_plan)?
+    };
+    let facts = report::Facts {
+        quick: args.quick,
+        wall_seconds: started.elapsed().as_secs_f64(),
+        accuracy_seconds,
+        cpu_seconds: cpu_seconds() - cpu0,
+        load: format!("{load0} at the start, {} at the end", load_average()),
+        plan,
+        stability_plan,
+    };
+    report::write(&args.out, args.doc.as_deref(), &results, &edges, &facts)?;
+    eprintln!(
+        "study: done in {:.0} s ({:.0} s of CPU); results in {}",
+        facts.wall_seconds,
+        facts.cpu_seconds,
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// The 1-minute load average, or "unknown".
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().map(str::to_string))
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// CPU time of this process so far (user + system), s.
+fn cpu_seconds() -> f64 {
+    // SAFETY: getrusage writes into the struct we own; RUSAGE_SELF is always valid.
+    let usage = unsafe {
+        let mut u: libc::rusage = std::mem::zeroed();
+        libc::getrusage(libc::RUSAGE_SELF, &mut u);
+        u
+    };
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(usage.ru_utime) + t(usage.ru_stime)
+}
