@@ -91,6 +91,14 @@ pub enum BusCommand {
         #[command(flatten)]
         bus: BusOptions,
     },
+    /// Print the analysis nodes' per-cycle results as they are published.
+    Results {
+        /// Exit after this many reports (default: until Ctrl-C).
+        #[arg(long)]
+        count: Option<usize>,
+        #[command(flatten)]
+        bus: BusOptions,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -163,6 +171,7 @@ fn dispatch(command: BusCommand) -> Result<i32, CliError> {
         BusCommand::Pause { bus } => simple(&bus, Command::Pause),
         BusCommand::Resume { bus } => simple(&bus, Command::Resume),
         BusCommand::Stop { bus } => simple(&bus, Command::Stop),
+        BusCommand::Results { count, bus } => results(count, &bus).map(|_| 0),
         BusCommand::Clean { bus } => {
             let prefix = bus::resolve_prefix(bus.prefix.as_deref());
             let alive = bus::list_nodes(&prefix)?
@@ -481,4 +490,63 @@ fn topic_list(options: &BusOptions) -> Result<(), CliError> {
         );
     }
     Ok(())
+}
+
+fn results(count: Option<usize>, options: &BusOptions) -> Result<(), CliError> {
+    let prefix = bus::resolve_prefix(options.prefix.as_deref());
+    let bus = Bus::new("control-cli", &prefix)?;
+    let service = bus.results()?;
+    let subscriber = service
+        .subscriber_builder()
+        .create()
+        .map_err(|e| CliError::new(EXIT_ERROR, bus.port_err(bus::names::RESULTS, e).to_string()))?;
+    if !options.json {
+        println!("source   epoch cycle  step        f/Hz    A0/mm     B      v1/(mm/s)  v2/(mm/s)  <E>        lost");
+    }
+    let mut seen = 0usize;
+    loop {
+        while let Some(sample) = subscriber
+            .receive()
+            .map_err(|e| CliError::new(EXIT_ERROR, format!("cannot receive results: {e:?}")))?
+        {
+            let r = *sample.payload();
+            if options.json {
+                println!(
+                    "{}",
+                    serde_json::json!({
+                        "source": r.source, "epoch": r.epoch, "cycle": r.cycle, "step": r.step,
+                        "samples": r.samples, "lost_samples": r.lost_samples,
+                        "frequency_hz": r.frequency, "amplitude_m": r.amplitude, "modulation": r.modulation,
+                        "v1_mm_s": finite(r.v1 * 1e3), "v2_mm_s": finite(r.v2 * 1e3), "kinetic_energy": r.energy,
+                    })
+                );
+            } else {
+                println!(
+                    "{:<8} {:<5} {:<6} {:<11} {:<7} {:<9.4} {:<6} {:<10.4} {:<10.4} {:<10.4e} {}",
+                    r.source,
+                    r.epoch,
+                    r.cycle,
+                    r.step,
+                    r.frequency,
+                    r.amplitude * 1e3,
+                    r.modulation,
+                    r.v1 * 1e3,
+                    r.v2 * 1e3,
+                    r.energy,
+                    r.lost_samples
+                );
+            }
+            seen += 1;
+            if count.is_some_and(|c| seen >= c) {
+                return Ok(());
+            }
+        }
+        if bus.node().wait(Duration::from_millis(20)).is_err() {
+            return Ok(());
+        }
+    }
+}
+
+fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
 }
