@@ -64,8 +64,41 @@ fn launch_matches_headless_run() {
     let bus_epoch = &bus["epochs"][0];
     let headless_analysis = &headless["analysis"];
     assert!(bus_epoch["v1_mm_s"].is_number(), "{bus_epoch}");
-    // Every number of the analysis, compared as JSON values (f64 printed round-trip exact).
     assert_eq!(bus_epoch, headless_analysis);
+    // To the last bit: serde_json prints the shortest text that reads back as the same f64,
+    // so equal text is equal bits (comparing parsed values could hide one ulp).
+    let bus_text = std::fs::read_to_string(bus_out.join("epoch-00/summary.json")).unwrap();
+    let headless_text = std::fs::read_to_string(headless_out.join("summary.json")).unwrap();
+    let analysis_lines = |text: &str| -> Vec<String> {
+        let mut depth = 0;
+        let mut out = Vec::new();
+        for line in text.lines().map(str::trim) {
+            if depth == 0 && line.starts_with("\"analysis\": {") {
+                depth = 1;
+                continue;
+            }
+            if depth > 0 {
+                depth += line.matches('{').count();
+                depth -= line.matches('}').count();
+                if depth == 0 {
+                    break;
+                }
+                out.push(line.trim_end_matches(',').to_string());
+            }
+        }
+        out
+    };
+    let bus_lines: Vec<String> = bus_text
+        .lines()
+        .map(|l| l.trim().trim_end_matches(',').to_string())
+        .filter(|l| l != "{" && l != "}")
+        .collect();
+    let headless_lines = analysis_lines(&headless_text);
+    assert!(
+        headless_lines.iter().any(|l| l.starts_with("\"v1_mm_s\"")),
+        "{headless_text}"
+    );
+    assert_eq!(bus_lines, headless_lines);
     let blocks = |p: &std::path::Path| std::fs::read_to_string(p).unwrap();
     assert_eq!(
         blocks(&bus_out.join("epoch-00/blocks.csv")),
@@ -479,6 +512,13 @@ fn cycle_results_are_published() {
     let watcher = Bus::new("test-watcher", &h.prefix).unwrap();
     let results = watcher.results().unwrap();
     let subscriber = results.subscriber_builder().create().unwrap();
+    let mut cli = h.command("control-cli");
+    cli.args(["results", "--count", "2", "--json"]);
+    h.spawn("cli", cli);
+    h.wait_until("control-cli to subscribe to the results", PATIENCE, || {
+        use msgs::bus::iceoryx2::prelude::PortFactory;
+        results.dynamic_config().number_of_subscribers() >= 2
+    });
     let mut a = h.command("analysis-node");
     a.arg("--once")
         .arg("--no-figures")
@@ -505,6 +545,24 @@ fn cycle_results_are_published() {
         assert_eq!(r.measuring, 1);
         assert_eq!(r.frequency, 50.0);
         assert!(r.v1.is_finite() && r.energy > 0.0, "{r:?}");
+    }
+    // `control-cli results` printed the same reports.
+    assert!(h.wait("cli", PATIENCE).success(), "{}", h.log("cli"));
+    let printed = std::fs::read_to_string(h.dir.join("cli.out")).unwrap();
+    let printed: Vec<serde_json::Value> = printed
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(printed.len(), 2);
+    for (p, r) in printed.iter().zip(&reports) {
+        assert_eq!(p["cycle"], r.cycle);
+        // serde_json's default parser may differ from the printed value in the last bit.
+        let v1 = p["v1_mm_s"].as_f64().unwrap();
+        assert!(
+            (v1 - r.v1 * 1e3).abs() <= 1e-12 * v1.abs(),
+            "{v1} vs {}",
+            r.v1 * 1e3
+        );
     }
     drop(subscriber);
     drop(results);
