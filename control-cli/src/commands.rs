@@ -108,7 +108,11 @@ pub enum ParamAction {
     /// Print one parameter.
     Get { name: String },
     /// Change one parameter; prints the step at which it takes effect.
-    Set { name: String, value: f64 },
+    Set {
+        name: String,
+        #[arg(allow_negative_numbers = true)]
+        value: f64,
+    },
 }
 
 #[derive(Debug, Subcommand)]

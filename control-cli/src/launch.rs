@@ -27,7 +27,9 @@ pub struct LaunchArgs {
     /// Publish every K-th step only.
     #[arg(long, default_value_t = 1)]
     pub stride: u64,
-    /// Lossless: the simulation waits for the analysis (every sample analysed).
+    /// Lossless: the simulation waits for the analysis, so every sample is analysed and the
+    /// results equal a headless `run` of the same scene bit for bit. Without it a loaded
+    /// machine may drop samples (counted in summary.json).
     #[arg(long)]
     pub lossless: bool,
     /// Drive cycles to run (default: the scene's relax + measure cycles).

@@ -383,6 +383,12 @@ fn control_cli_exit_codes() {
     h.wait_until("the simulation to answer", PATIENCE, || {
         h.sim_step().is_some()
     });
+    let negative = h.cli(&["param", "set", "B", "-0.5"]);
+    assert_eq!(
+        negative.status.code(),
+        Some(4),
+        "a negative value is a value, not a flag"
+    );
     let out_of_range = h.cli(&["param", "set", "B", "1.5"]);
     assert_eq!(out_of_range.status.code(), Some(4));
     assert!(String::from_utf8_lossy(&out_of_range.stderr).contains("[0, 1]"));
