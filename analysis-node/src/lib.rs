@@ -74,6 +74,7 @@
 pub mod csv;
 pub mod cycles;
 pub mod displacement;
+pub mod export;
 pub mod field;
 pub mod node;
 pub mod outputs;

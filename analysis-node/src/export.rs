@@ -1,0 +1,711 @@
+//! Exports of a run for other tools, pure Rust: VTK PolyData (`.vtp`, one file per frame) with
+//! a `.pvd` time series that ParaView opens as one animated data set, and an animated GIF.
+//!
+//! Units follow the LAMMPS dump of `control-cli run --dump-every` (for OVITO): positions and
+//! radii in mm, velocities in mm/s, time in s, so the three exports show the same numbers.
+//!
+//! A run (headless, a recording, a live subscriber) drives them the same way:
+//!
+//! ```no_run
+//! # use analysis_node::export::{ExportArgs, Exports};
+//! # fn demo(scene: &msgs::Scene, samples: &[(msgs::StepHeader, Vec<msgs::ParticleState>)]) -> anyhow::Result<()> {
+//! let args = ExportArgs { vtk_every: Some(100), gif: true, ..ExportArgs::default() };
+//! let mut exports = Exports::new(&args, std::path::Path::new("out/run"), scene)?;
+//! for (header, states) in samples {
+//!     exports.push(header, states)?;
+//! }
+//! exports.finish()?;
+//! # Ok(()) }
+//! ```
+
+use std::borrow::Cow;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use msgs::scene::Sides;
+use msgs::{ParticleState, Scene, StepHeader};
+
+/// The command-line flags of the exports (flatten them into a command's arguments).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct ExportArgs {
+    /// Write DIR/vtk/frame-STEP.vtp every K steps and DIR/vtk/run.pvd (ParaView time series).
+    #[arg(long, value_name = "K")]
+    pub vtk_every: Option<u64>,
+    /// Write an animated GIF of the run to DIR/run.gif.
+    #[arg(long)]
+    pub gif: bool,
+    /// GIF: one frame every K steps (default: 8 frames per drive cycle).
+    #[arg(long, value_name = "K")]
+    pub gif_every: Option<u64>,
+    /// GIF: image width in pixels (the height follows the bed).
+    #[arg(long, value_name = "PX", default_value_t = 400)]
+    pub gif_width: u32,
+    /// GIF: frames per second when played.
+    #[arg(long, value_name = "FPS", default_value_t = 20)]
+    pub gif_fps: u32,
+}
+
+impl ExportArgs {
+    /// Whether any export was asked for.
+    pub fn any(&self) -> bool {
+        self.vtk_every.is_some() || self.gif
+    }
+}
+
+/// Every export asked for by [`ExportArgs`], fed one sample at a time.
+pub struct Exports {
+    vtk: Option<(u64, VtkSeries)>,
+    gif: Option<(u64, GifWriter)>,
+}
+
+impl std::fmt::Debug for Exports {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Exports")
+            .field("vtk", &self.vtk.as_ref().map(|(k, v)| (k, v.frames())))
+            .field("gif", &self.gif.as_ref().map(|(k, g)| (k, g.frames())))
+            .finish()
+    }
+}
+
+impl Exports {
+    /// Creates the exports `args` asks for under `out` (nothing when it asks for none).
+    pub fn new(args: &ExportArgs, out: &Path, scene: &Scene) -> Result<Exports> {
+        let vtk = match args.vtk_every {
+            Some(0) => bail!("--vtk-every must be at least 1"),
+            Some(k) => Some((k, VtkSeries::create(&out.join("vtk"), "frame")?)),
+            None => None,
+        };
+        let gif = if args.gif {
+            let every = match args.gif_every {
+                Some(0) => bail!("--gif-every must be at least 1"),
+                Some(k) => k,
+                None => (scene.run.steps_per_cycle / 8).max(1),
+            };
+            let options = GifOptions {
+                width: args.gif_width,
+                fps: args.gif_fps,
+            };
+            Some((
+                every,
+                GifWriter::create(&out.join("run.gif"), scene, options)?,
+            ))
+        } else {
+            None
+        };
+        Ok(Exports { vtk, gif })
+    }
+
+    /// Writes the sample to every export whose interval it falls on.
+    pub fn push(&mut self, header: &StepHeader, states: &[ParticleState]) -> Result<()> {
+        if let Some((k, v)) = self.vtk.as_mut() {
+            if header.step % *k == 0 {
+                v.frame(header, states)?;
+            }
+        }
+        if let Some((k, g)) = self.gif.as_mut() {
+            if header.step % *k == 0 {
+                g.frame(header, states)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the `.pvd` index and closes the GIF; returns the files written.
+    pub fn finish(self) -> Result<Vec<PathBuf>> {
+        let mut files = Vec::new();
+        if let Some((_, v)) = self.vtk {
+            files.push(v.finish()?);
+        }
+        if let Some((_, g)) = self.gif {
+            files.push(g.finish()?);
+        }
+        Ok(files)
+    }
+}
+
+const MM: f64 = 1e3;
+
+/// A `.vtp` file per frame plus the `.pvd` collection that lists them with their times.
+#[derive(Debug)]
+pub struct VtkSeries {
+    dir: PathBuf,
+    stem: String,
+    /// (time in s, file name relative to `dir`).
+    entries: Vec<(f64, String)>,
+}
+
+impl VtkSeries {
+    /// Files go to `dir` (created): `STEM-STEP.vtp`, and `run.pvd` on [`VtkSeries::finish`].
+    pub fn create(dir: &Path, stem: &str) -> Result<VtkSeries> {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        Ok(VtkSeries {
+            dir: dir.to_path_buf(),
+            stem: stem.to_string(),
+            entries: Vec::new(),
+        })
+    }
+
+    pub fn frames(&self) -> usize {
+        self.entries.len()
+    }
+
+    /// Writes one frame; returns its path.
+    pub fn frame(&mut self, header: &StepHeader, states: &[ParticleState]) -> Result<PathBuf> {
+        let name = format!("{}-{:09}.vtp", self.stem, header.step);
+        let path = self.dir.join(&name);
+        let file =
+            File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
+        let mut w = BufWriter::new(file);
+        write_vtp(&mut w, header, states)
+            .and_then(|_| w.flush())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        self.entries.push((header.time, name));
+        Ok(path)
+    }
+
+    /// Writes `run.pvd`; returns its path.
+    pub fn finish(self) -> Result<PathBuf> {
+        let path = self.dir.join("run.pvd");
+        let mut text = String::from(
+            "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n  <Collection>\n",
+        );
+        for (time, file) in &self.entries {
+            text.push_str(&format!(
+                "    <DataSet timestep=\"{time}\" group=\"\" part=\"0\" file=\"{file}\"/>\n"
+            ));
+        }
+        text.push_str("  </Collection>\n</VTKFile>\n");
+        std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;
+        Ok(path)
+    }
+}
+
+/// One frame as VTK XML PolyData (ASCII): the disk centres as points and vertices, point data
+/// `velocity` (mm/s, 3 components), `radius` (mm) and `id`; field data with the time, step,
+/// phase and drive. In ParaView: Glyph filter, sphere or 2D disk, scale by `radius`.
+pub fn write_vtp(
+    w: &mut impl Write,
+    header: &StepHeader,
+    states: &[ParticleState],
+) -> std::io::Result<()> {
+    let n = states.len();
+    writeln!(w, "<?xml version=\"1.0\"?>")?;
+    writeln!(
+        w,
+        "<VTKFile type=\"PolyData\" version=\"0.1\" byte_order=\"LittleEndian\">"
+    )?;
+    writeln!(w, "  <PolyData>")?;
+    writeln!(w, "    <FieldData>")?;
+    for (name, kind, value) in [
+        ("TIME", "Float64", header.time.to_string()),
+        ("STEP", "Int64", header.step.to_string()),
+        ("CYCLE", "Int64", header.cycle.to_string()),
+        ("PHASE", "Float64", header.phase.to_string()),
+        ("FREQUENCY_HZ", "Float64", header.frequency.to_string()),
+        (
+            "AMPLITUDE_MM",
+            "Float64",
+            (header.amplitude * MM).to_string(),
+        ),
+        ("MODULATION", "Float64", header.modulation.to_string()),
+    ] {
+        writeln!(
+            w,
+            "      <DataArray type=\"{kind}\" Name=\"{name}\" NumberOfTuples=\"1\" format=\"ascii\">{value}</DataArray>"
+        )?;
+    }
+    writeln!(w, "    </FieldData>")?;
+    writeln!(
+        w,
+        "    <Piece NumberOfPoints=\"{n}\" NumberOfVerts=\"{n}\" NumberOfLines=\"0\" NumberOfStrips=\"0\" NumberOfPolys=\"0\">"
+    )?;
+    writeln!(
+        w,
+        "      <PointData Vectors=\"velocity\" Scalars=\"radius\">"
+    )?;
+    writeln!(
+        w,
+        "        <DataArray type=\"Float64\" Name=\"velocity\" NumberOfComponents=\"3\" format=\"ascii\">"
+    )?;
+    for p in states {
+        writeln!(w, "          {} {} 0", p.vx * MM, p.vy * MM)?;
+    }
+    writeln!(w, "        </DataArray>")?;
+    writeln!(
+        w,
+        "        <DataArray type=\"Float64\" Name=\"radius\" format=\"ascii\">"
+    )?;
+    for p in states {
+        writeln!(w, "          {}", p.diameter * MM / 2.0)?;
+    }
+    writeln!(w, "        </DataArray>")?;
+    writeln!(
+        w,
+        "        <DataArray type=\"Int64\" Name=\"id\" format=\"ascii\">"
+    )?;
+    write_range(w, 0..n, "          ")?;
+    writeln!(w, "        </DataArray>")?;
+    writeln!(w, "      </PointData>")?;
+    writeln!(w, "      <Points>")?;
+    writeln!(
+        w,
+        "        <DataArray type=\"Float64\" Name=\"position\" NumberOfComponents=\"3\" format=\"ascii\">"
+    )?;
+    for p in states {
+        writeln!(w, "          {} {} 0", p.x * MM, p.y * MM)?;
+    }
+    writeln!(w, "        </DataArray>")?;
+    writeln!(w, "      </Points>")?;
+    writeln!(w, "      <Verts>")?;
+    writeln!(
+        w,
+        "        <DataArray type=\"Int64\" Name=\"connectivity\" format=\"ascii\">"
+    )?;
+    write_range(w, 0..n, "          ")?;
+    writeln!(w, "        </DataArray>")?;
+    writeln!(
+        w,
+        "        <DataArray type=\"Int64\" Name=\"offsets\" format=\"ascii\">"
+    )?;
+    write_range(w, 1..n + 1, "          ")?;
+    writeln!(w, "        </DataArray>")?;
+    writeln!(w, "      </Verts>")?;
+    writeln!(w, "    </Piece>")?;
+    writeln!(w, "  </PolyData>")?;
+    writeln!(w, "</VTKFile>")
+}
+
+fn write_range(
+    w: &mut impl Write,
+    range: std::ops::Range<usize>,
+    indent: &str,
+) -> std::io::Result<()> {
+    let items: Vec<usize> = range.collect();
+    for chunk in items.chunks(16) {
+        let line: Vec<String> = chunk.iter().map(|i| i.to_string()).collect();
+        writeln!(w, "{indent}{}", line.join(" "))?;
+    }
+    Ok(())
+}
+
+/// Size and speed of the GIF.
+#[derive(Debug, Clone, Copy)]
+pub struct GifOptions {
+    pub width: u32,
+    pub fps: u32,
+}
+
+impl Default for GifOptions {
+    fn default() -> Self {
+        GifOptions {
+            width: 400,
+            fps: 20,
+        }
+    }
+}
+
+// Palette indices.
+const BACKGROUND: u8 = 0;
+const DISK: u8 = 1;
+const EDGE: u8 = 2;
+const PLATE: u8 = 3;
+const RISING: u8 = 4;
+const PALETTE: [u8; 15] = [
+    255, 255, 255, // background
+    86, 150, 210, // disk falling or at rest
+    30, 45, 80, // disk edge
+    120, 120, 120, // plate
+    213, 94, 0, // disk rising
+];
+
+/// An animated GIF: the disks (rising ones orange), the plate as a grey band below the bed.
+pub struct GifWriter {
+    encoder: gif::Encoder<BufWriter<File>>,
+    path: PathBuf,
+    width: u16,
+    height: u16,
+    /// Pixels per m.
+    scale: f64,
+    /// Height (m) at the top row.
+    top: f64,
+    /// Height (m) at the bottom row.
+    bottom: f64,
+    box_width: f64,
+    periodic: bool,
+    delay: u16,
+    pixels: Vec<u8>,
+    frames: usize,
+}
+
+impl GifWriter {
+    /// The height of the picture is fixed from the scene: the plate's lowest point up to the
+    /// lid, or to the initial bed's height (rows of N / (L/d0) disks) plus room to fly.
+    pub fn create(path: &Path, scene: &Scene, options: GifOptions) -> Result<GifWriter> {
+        if options.width < 16 || options.width > 4096 {
+            bail!("--gif-width must be between 16 and 4096 pixels");
+        }
+        let d0 = scene.d0();
+        let box_width = scene.width();
+        let amplitude = scene.amplitude() * (1.0 + scene.plate.modulation.abs());
+        let rows = (scene.particles.count as f64 / scene.container.width_d0.max(1.0)).ceil();
+        let top = match scene.container.lid_height_d0 {
+            Some(h) => h * d0,
+            None => (rows * 1.6 + 6.0) * d0 + 2.0 * amplitude,
+        };
+        let bottom = -amplitude - 1.5 * d0;
+        let scale = options.width as f64 / box_width;
+        let height = (((top - bottom) * scale).ceil() as u32).clamp(8, 4096);
+        let file =
+            File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        let mut encoder = gif::Encoder::new(
+            BufWriter::new(file),
+            options.width as u16,
+            height as u16,
+            &PALETTE,
+        )
+        .with_context(|| format!("cannot write {}", path.display()))?;
+        encoder
+            .set_repeat(gif::Repeat::Infinite)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        Ok(GifWriter {
+            encoder,
+            path: path.to_path_buf(),
+            width: options.width as u16,
+            height: height as u16,
+            scale,
+            top,
+            bottom,
+            box_width,
+            periodic: scene.container.sides == Sides::Periodic,
+            delay: (100 / options.fps.clamp(1, 100)) as u16,
+            pixels: vec![BACKGROUND; options.width as usize * height as usize],
+            frames: 0,
+        })
+    }
+
+    pub fn frames(&self) -> usize {
+        self.frames
+    }
+
+    /// (width, height) in pixels.
+    pub fn size(&self) -> (u16, u16) {
+        (self.width, self.height)
+    }
+
+    /// Draws and appends one frame.
+    pub fn frame(&mut self, header: &StepHeader, states: &[ParticleState]) -> Result<()> {
+        let (w, h) = (self.width as usize, self.height as usize);
+        self.pixels.fill(BACKGROUND);
+        // The plate: everything below z0(x) = A(x) sin φ.
+        for col in 0..w {
+            let x = (col as f64 + 0.5) / self.scale;
+            let z0 = header.plate_height(x, self.box_width);
+            let row0 = self.row(z0).clamp(0, h as i64) as usize;
+            for row in row0..h {
+                self.pixels[row * w + col] = PLATE;
+            }
+        }
+        for p in states {
+            let r = p.diameter / 2.0 * self.scale;
+            let fill = if p.vy > 0.0 { RISING } else { DISK };
+            let cx = p.x * self.scale;
+            self.disk(cx, p.y, r, fill);
+            if self.periodic {
+                let l = self.box_width * self.scale;
+                if cx < r {
+                    self.disk(cx + l, p.y, r, fill);
+                }
+                if cx > l - r {
+                    self.disk(cx - l, p.y, r, fill);
+                }
+            }
+        }
+        let frame = gif::Frame {
+            width: self.width,
+            height: self.height,
+            delay: self.delay,
+            buffer: Cow::Borrowed(&self.pixels),
+            ..gif::Frame::default()
+        };
+        self.encoder
+            .write_frame(&frame)
+            .with_context(|| format!("cannot write {}", self.path.display()))?;
+        self.frames += 1;
+        Ok(())
+    }
+
+    fn row(&self, height: f64) -> i64 {
+        ((self.top - height) * self.scale).floor() as i64
+    }
+
+    /// A filled disk with a one-pixel edge; `cx` in pixels, `y` in m, `r` in pixels.
+    fn disk(&mut self, cx: f64, y: f64, r: f64, fill: u8) {
+        if y > self.top + r / self.scale || y < self.bottom - r / self.scale {
+            return;
+        }
+        let (w, h) = (self.width as i64, self.height as i64);
+        let cy = (self.top - y) * self.scale;
+        let r = r.max(0.75);
+        let inner = (r - 1.0).max(0.0);
+        for row in ((cy - r).floor() as i64).max(0)..=((cy + r).ceil() as i64).min(h - 1) {
+            for col in ((cx - r).floor() as i64).max(0)..=((cx + r).ceil() as i64).min(w - 1) {
+                let dx = col as f64 + 0.5 - cx;
+                let dy = row as f64 + 0.5 - cy;
+                let d2 = dx * dx + dy * dy;
+                if d2 <= r * r {
+                    self.pixels[(row * w + col) as usize] = if d2 >= inner * inner && r > 2.0 {
+                        EDGE
+                    } else {
+                        fill
+                    };
+                }
+            }
+        }
+    }
+
+    /// Ends the GIF; returns its path.
+    pub fn finish(self) -> Result<PathBuf> {
+        let path = self.path.clone();
+        let mut inner = self
+            .encoder
+            .into_inner()
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        inner
+            .flush()
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        Ok(path)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scene() -> Scene {
+        Scene::parse(
+            r#"
+            [particles]
+            count = 20
+            [container]
+            width_d0 = 10
+            sides = "periodic"
+            [plate]
+            frequency_hz = 50
+            amplitude_d0 = 0.5
+            modulation = 0.3
+            [contact]
+            stiffness_per_s2 = 5e6
+            normal_damping_per_s = 500
+            [run]
+            integrator = "verlet"
+            steps_per_cycle = 16
+            "#,
+            "export-test",
+            &[],
+        )
+        .unwrap()
+    }
+
+    fn sample(scene: &Scene, step: u64) -> (StepHeader, Vec<ParticleState>) {
+        let d0 = scene.d0();
+        let header = StepHeader {
+            step,
+            time: step as f64 * scene.time_step(),
+            phase: std::f64::consts::TAU * step as f64 / 16.0,
+            cycle: step / 16,
+            frequency: 50.0,
+            amplitude: scene.amplitude(),
+            modulation: 0.3,
+            particle_count: 20,
+            time_step: scene.time_step(),
+            ..Default::default()
+        };
+        let states = (0..20)
+            .map(|i| ParticleState {
+                x: ((i % 10) as f64 + 0.5) * d0,
+                y: ((i / 10) as f64 + 0.6) * d0 + step as f64 * 1e-5,
+                vx: 1e-3 * i as f64,
+                vy: if i % 2 == 0 { 0.01 } else { -0.02 },
+                x_unwrapped: ((i % 10) as f64 + 0.5) * d0,
+                diameter: d0 * (1.0 + 0.01 * i as f64),
+            })
+            .collect();
+        (header, states)
+    }
+
+    fn dir(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("export-test-{}-{tag}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    /// A minimal XML well-formedness check: every tag closes in order, attributes quoted.
+    fn check_xml(text: &str) -> Vec<String> {
+        assert!(text.starts_with("<?xml version=\"1.0\"?>"));
+        let mut stack: Vec<String> = Vec::new();
+        let mut opened = Vec::new();
+        let mut rest = &text[text.find("?>").unwrap() + 2..];
+        while let Some(start) = rest.find('<') {
+            let end = rest[start..].find('>').expect("tag closes") + start;
+            let tag = &rest[start + 1..end];
+            assert_eq!(tag.matches('"').count() % 2, 0, "quoted attributes: {tag}");
+            if let Some(name) = tag.strip_prefix('/') {
+                assert_eq!(stack.pop().as_deref(), Some(name), "closing order");
+            } else {
+                let name = tag.split_whitespace().next().unwrap().trim_end_matches('/');
+                opened.push(name.to_string());
+                if !tag.ends_with('/') {
+                    stack.push(name.to_string());
+                }
+            }
+            rest = &rest[end + 1..];
+        }
+        assert!(stack.is_empty(), "unclosed: {stack:?}");
+        assert!(rest.trim().is_empty());
+        opened
+    }
+
+    fn array<'a>(text: &'a str, name: &str) -> Vec<&'a str> {
+        let key = format!("Name=\"{name}\"");
+        let at = text.find(&key).unwrap_or_else(|| panic!("array {name}"));
+        let body = &text[at..];
+        let body = &body[body.find('>').unwrap() + 1..body.find("</DataArray>").unwrap()];
+        body.split_whitespace().collect()
+    }
+
+    #[test]
+    fn vtp_is_well_formed_and_holds_every_particle_losslessly() {
+        let scene = scene();
+        let (header, states) = sample(&scene, 32);
+        let mut bytes = Vec::new();
+        write_vtp(&mut bytes, &header, &states).unwrap();
+        let text = String::from_utf8(bytes).unwrap();
+        let tags = check_xml(&text);
+        assert!(tags.contains(&"Piece".to_string()) && tags.contains(&"Verts".to_string()));
+        assert!(text.contains("NumberOfPoints=\"20\""));
+        let positions = array(&text, "position");
+        assert_eq!(positions.len(), 60);
+        let velocity = array(&text, "velocity");
+        assert_eq!(velocity.len(), 60);
+        let radius = array(&text, "radius");
+        assert_eq!(radius.len(), 20);
+        // Shortest round-trip text: the numbers read back bit for bit.
+        for (i, p) in states.iter().enumerate() {
+            assert_eq!(positions[3 * i].parse::<f64>().unwrap(), p.x * MM);
+            assert_eq!(positions[3 * i + 1].parse::<f64>().unwrap(), p.y * MM);
+            assert_eq!(velocity[3 * i + 1].parse::<f64>().unwrap(), p.vy * MM);
+            assert_eq!(radius[i].parse::<f64>().unwrap(), p.diameter * MM / 2.0);
+        }
+        assert_eq!(array(&text, "offsets").last(), Some(&"20"));
+        assert_eq!(array(&text, "connectivity").len(), 20);
+        assert_eq!(array(&text, "TIME"), vec![header.time.to_string()]);
+    }
+
+    #[test]
+    fn pvd_lists_every_frame_in_order_with_its_time() {
+        let scene = scene();
+        let out = dir("pvd");
+        let args = ExportArgs {
+            vtk_every: Some(4),
+            ..ExportArgs::default()
+        };
+        let mut exports = Exports::new(&args, &out, &scene).unwrap();
+        for step in 0..=40 {
+            let (h, s) = sample(&scene, step);
+            exports.push(&h, &s).unwrap();
+        }
+        let files = exports.finish().unwrap();
+        assert_eq!(files, vec![out.join("vtk/run.pvd")]);
+        let text = std::fs::read_to_string(&files[0]).unwrap();
+        let tags = check_xml(&text);
+        assert_eq!(tags.iter().filter(|t| *t == "DataSet").count(), 11);
+        let mut last = -1.0;
+        for line in text.lines().filter(|l| l.contains("<DataSet")) {
+            let file = line
+                .split("file=\"")
+                .nth(1)
+                .unwrap()
+                .split('"')
+                .next()
+                .unwrap();
+            let vtp = std::fs::read_to_string(out.join("vtk").join(file)).unwrap();
+            check_xml(&vtp);
+            let t: f64 = line
+                .split("timestep=\"")
+                .nth(1)
+                .unwrap()
+                .split('"')
+                .next()
+                .unwrap()
+                .parse()
+                .unwrap();
+            assert!(t > last);
+            last = t;
+        }
+        let _ = std::fs::remove_dir_all(&out);
+    }
+
+    #[test]
+    fn gif_decodes_with_one_frame_per_interval() {
+        let scene = scene();
+        let out = dir("gif");
+        let args = ExportArgs {
+            gif: true,
+            gif_width: 120,
+            ..ExportArgs::default()
+        };
+        let mut exports = Exports::new(&args, &out, &scene).unwrap();
+        // 16 steps per cycle, 8 frames per cycle by default: every 2nd step.
+        for step in 0..32 {
+            let (h, s) = sample(&scene, step);
+            exports.push(&h, &s).unwrap();
+        }
+        exports.finish().unwrap();
+        let file = File::open(out.join("run.gif")).unwrap();
+        let mut options = gif::DecodeOptions::new();
+        options.set_color_output(gif::ColorOutput::Indexed);
+        let mut decoder = options.read_info(file).unwrap();
+        assert_eq!(decoder.width(), 120);
+        let height = decoder.height();
+        assert!(height > 20, "{height}");
+        let mut frames = 0;
+        let mut first: Option<Vec<u8>> = None;
+        while let Some(frame) = decoder.read_next_frame().unwrap() {
+            assert_eq!((frame.width, frame.height), (120, height));
+            let buffer = frame.buffer.to_vec();
+            // Disks, both colours, and the plate are drawn.
+            for colour in [DISK, RISING, PLATE, BACKGROUND] {
+                assert!(
+                    buffer.contains(&colour),
+                    "colour {colour} in frame {frames}"
+                );
+            }
+            if let Some(f) = &first {
+                assert_ne!(f, &buffer, "the plate moves between frames");
+            } else {
+                first = Some(buffer);
+            }
+            frames += 1;
+        }
+        assert_eq!(frames, 16);
+        let _ = std::fs::remove_dir_all(&out);
+    }
+
+    #[test]
+    fn bad_intervals_are_refused() {
+        let scene = scene();
+        let out = dir("bad");
+        let args = ExportArgs {
+            vtk_every: Some(0),
+            ..ExportArgs::default()
+        };
+        assert!(Exports::new(&args, &out, &scene)
+            .unwrap_err()
+            .to_string()
+            .contains("at least 1"));
+        let _ = std::fs::remove_dir_all(&out);
+    }
+}
