@@ -205,10 +205,19 @@ pub const DEAD_RECEIVER_CHECK_AFTER: Duration = Duration::from_millis(200);
 fn lossless_handler(
     config: Config,
     dead_receiver: Arc<AtomicBool>,
+    terminate: Arc<AtomicBool>,
 ) -> impl Fn(&iceoryx2::port::BackpressureInfo) -> iceoryx2::port::BackpressureAction + Send {
     use iceoryx2::port::BackpressureAction;
     let last_check = std::sync::Mutex::new(std::time::Instant::now());
     move |info| {
+        // SIGINT/SIGTERM while a live subscriber stalls the run: give up this sample so the
+        // simulation can end cleanly (the flag is consumed here, so keep it for the node).
+        if terminate.load(Ordering::Relaxed)
+            || iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+        {
+            terminate.store(true, Ordering::Relaxed);
+            return BackpressureAction::DiscardData;
+        }
         if info.elapsed_time < DEAD_RECEIVER_CHECK_AFTER {
             std::thread::yield_now();
             return BackpressureAction::Retry;
@@ -241,6 +250,8 @@ pub struct Bus {
     prefix: String,
     /// Raised by the lossless backpressure handler when a stuck queue belongs to a dead node.
     dead_receiver: Arc<AtomicBool>,
+    /// A termination request the lossless backpressure handler consumed.
+    terminate: Arc<AtomicBool>,
 }
 
 impl Debug for Bus {
@@ -276,6 +287,7 @@ impl Bus {
             node,
             prefix: prefix.to_string(),
             dead_receiver: Arc::new(AtomicBool::new(false)),
+            terminate: Arc::new(AtomicBool::new(false)),
         };
         // Installs the signal handlers now rather than at the first wait.
         let _ = bus.node.wait(Duration::ZERO);
@@ -297,7 +309,7 @@ impl Bus {
     /// True once after SIGINT or SIGTERM arrived (the flag is consumed). Costs a mutex and a
     /// `nanosleep(0)`: call it between steps at most every millisecond or so.
     pub fn termination_requested(&self) -> bool {
-        self.node.wait(Duration::ZERO).is_err()
+        self.terminate.swap(false, Ordering::Relaxed) || self.node.wait(Duration::ZERO).is_err()
     }
 
     fn open_err(&self, service: &str, e: impl Debug) -> BusError {
@@ -374,6 +386,7 @@ impl Bus {
             builder = builder.set_backpressure_handler(lossless_handler(
                 self.config().clone(),
                 self.dead_receiver.clone(),
+                self.terminate.clone(),
             ));
         }
         builder

@@ -688,3 +688,35 @@ fn lossless_run_survives_a_killed_subscriber() {
     assert_eq!(read_json(&report)["steps"], 6000);
     h.finish();
 }
+
+/// SIGTERM ends a lossless run even while a live subscriber stalls it (SIGSTOP).
+#[test]
+fn sigterm_ends_a_lossless_run_stalled_by_a_subscriber() {
+    let mut h = Harness::new("lossterm", DEADLINE);
+    let mut a = h.command("analysis-node");
+    a.arg("--once")
+        .arg("--no-figures")
+        .arg("--out")
+        .arg(h.dir.join("a"));
+    h.spawn("a", a);
+    let mut sim = h.command("sim-node");
+    sim.arg(fig1b())
+        .args(["--forever", "--lossless", "--wait-for-subscribers", "1"]);
+    h.spawn("sim", sim);
+    h.wait_until("the simulation to pass step 500", PATIENCE, || {
+        h.sim_step().is_some_and(|s| s > 500)
+    });
+    h.signal("a", libc::SIGSTOP);
+    // Past the subscriber's queue (1024 samples): the simulation now waits in `send`.
+    std::thread::sleep(Duration::from_millis(500));
+    h.signal("sim", libc::SIGTERM);
+    assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
+    h.signal("a", libc::SIGCONT);
+    assert!(h.wait("a", PATIENCE).success(), "{}", h.log("a"));
+    let summary = read_json(&h.dir.join("a/summary.json"));
+    assert_eq!(
+        summary["samples_lost"], 0,
+        "lossless up to the end: {summary}"
+    );
+    h.finish();
+}

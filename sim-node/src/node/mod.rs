@@ -159,6 +159,8 @@ struct SimNode {
     d0: f64,
     scene_id: u64,
     sequence: u64,
+    /// A signal arrived while sending.
+    signalled: bool,
 }
 
 use msgs::bus::iceoryx2;
@@ -219,6 +221,7 @@ impl SimNode {
             d0: scene.d0(),
             scene_id: scene.id(),
             sequence: 0,
+            signalled: false,
             bus,
         })
     }
@@ -236,9 +239,15 @@ impl SimNode {
         sim.write_states(sample.payload_mut());
         // SAFETY: `write_states` wrote all N slots (it asserts the length).
         let sample = unsafe { sample.assume_init() };
-        sample
-            .send()
-            .map_err(|e| self.bus.port_err(bus::names::STATES, e))?;
+        if let Err(e) = sample.send() {
+            // A lossless send waiting for a stalled subscriber is cut short by a signal: that
+            // is the end of the run, not a failure (the sample was delivered to nobody).
+            if self.bus.termination_requested() {
+                self.signalled = true;
+                return Ok(());
+            }
+            bail!(self.bus.port_err(bus::names::STATES, e));
+        }
         self.sequence += 1;
         Ok(())
     }
@@ -392,6 +401,11 @@ impl SimNode {
                 if sim.steps().checked_rem(args.stride) == Some(0) {
                     self.publish(sim)?;
                     unannounced += 1;
+                    if self.signalled {
+                        stepping += started.elapsed();
+                        ended_by = "signal";
+                        break 'run;
+                    }
                 }
                 let cycle = sim.plate().cycle();
                 let first = first_cycle;
