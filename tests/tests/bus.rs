@@ -376,6 +376,13 @@ fn control_cli_exit_codes() {
     let mut h = Harness::new("codes", DEADLINE);
     let none = h.cli(&["status"]);
     assert_eq!(none.status.code(), Some(3));
+    let mut lonely = h.command("analysis-node");
+    lonely
+        .args(["--once", "--wait-for-sim", "0.5", "--out"])
+        .arg(h.dir.join("lonely"));
+    let lonely = h.output(lonely);
+    assert_eq!(lonely.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&lonely.stderr).contains("no simulation appeared"));
     assert!(String::from_utf8_lossy(&none.stderr).contains("no simulation is running"));
     let mut sim = h.command("sim-node");
     sim.arg(fig1b()).args(["--forever", "--paused"]);
