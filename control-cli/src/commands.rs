@@ -59,10 +59,10 @@ pub enum BusCommand {
         #[command(flatten)]
         bus: BusOptions,
     },
-    /// Services on the bus.
+    /// Services on the bus: list, echo, hz, info.
     Topic {
         #[command(subcommand)]
-        action: ListAction,
+        action: crate::topic::TopicAction,
         #[command(flatten)]
         bus: BusOptions,
     },
@@ -165,7 +165,10 @@ fn dispatch(command: BusCommand) -> Result<i32, CliError> {
         BusCommand::Launch(args) => launch::launch(args),
         BusCommand::Param { action, bus } => param(action, &bus).map(|_| 0),
         BusCommand::Node { bus, .. } => node_list(&bus).map(|_| 0),
-        BusCommand::Topic { bus, .. } => topic_list(&bus).map(|_| 0),
+        BusCommand::Topic { action, bus } => match action {
+            crate::topic::TopicAction::List => topic_list(&bus).map(|_| 0),
+            other => crate::topic::run(other, &bus),
+        },
         BusCommand::Status { bus } => {
             let client = SimClient::connect(&bus)?;
             let reply = client.request(Command::Status, 0.0)?;

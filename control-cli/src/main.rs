@@ -4,11 +4,14 @@
 //! subcommands talk to running nodes over the bus.
 
 mod commands;
+mod completions;
 mod figures;
 mod headless;
 mod launch;
+mod record;
 mod study;
 mod sweep;
+mod topic;
 
 use clap::{Parser, Subcommand};
 
@@ -35,6 +38,12 @@ enum Command {
     Study(study::StudyArgs),
     #[command(flatten)]
     Bus(commands::BusCommand),
+    /// Record the states of a run to FILE (bincode frames with an index).
+    Record(record::RecordArgs),
+    /// Publish a recording again on a prefix, e.g. for an analysis node.
+    Replay(record::ReplayArgs),
+    /// Print a shell completion script (bash, zsh, fish, elvish, powershell).
+    Completions(completions::CompletionsArgs),
 }
 
 fn main() {
@@ -45,6 +54,11 @@ fn main() {
         Command::Figure(args) => figures::run(args),
         Command::Study(args) => study::run(args),
         Command::Bus(command) => commands::run(command),
+        Command::Record(args) => record::exit_with(record::record(args)),
+        Command::Replay(args) => record::exit_with(record::replay(args)),
+        Command::Completions(args) => {
+            completions::run(args, <Cli as clap::CommandFactory>::command())
+        }
     };
     if let Err(e) = result {
         eprintln!("Error: {e:#}");

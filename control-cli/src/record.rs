@@ -1,0 +1,752 @@
+//! `control-cli record -o FILE` and `control-cli replay FILE [--rate x]`: a run's samples on
+//! disk, and back on the bus, so that an analysis node (or a viewer, or `topic echo`) can be
+//! run against a recorded run and give the same numbers as live.
+//!
+//! ## The file (`.grec`)
+//!
+//! ```text
+//! magic  "GRANREC1"                        8 bytes
+//! u32 LE scene length, scene bytes         the scene exactly as published (bincode)
+//! frames: u32 LE length, bincode(Frame)    one per received sample, in arrival order
+//! index:  bincode(Index)                   step, sequence and byte offset of every frame
+//! u64 LE offset of the index, "GRANIDX1"   the last 16 bytes
+//! ```
+//!
+//! A reader seeks to any step through the index. A recording cut short (the recorder killed)
+//! has no index; the reader rebuilds it by walking the length prefixes, and drops a torn last
+//! frame. Floating-point numbers are stored as their bits: a replay is bit for bit the run.
+//!
+//! ## Lossless
+//!
+//! The recorder is one more states subscriber. Backpressure is the publisher's choice, so the
+//! recording is complete when the simulation runs `--lossless` (it then waits for the
+//! recorder); otherwise samples the recorder could not keep up with are lost, and counted
+//! (sequence gaps, in the index and on stderr). `replay` publishes losslessly by default.
+
+use std::fs::File;
+use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use clap::Args;
+use msgs::bus::{self, events, iceoryx2, Bus};
+use msgs::{ParticleState, Scene, StepHeader};
+use serde::{Deserialize, Serialize};
+
+use crate::commands::{BusOptions, CliError, EXIT_ERROR, EXIT_INTERRUPTED};
+use crate::topic::{attach, follow_states, End};
+use analysis_node::export::{ExportArgs, Exports};
+
+const MAGIC: &[u8; 8] = b"GRANREC1";
+const INDEX_MAGIC: &[u8; 8] = b"GRANIDX1";
+
+fn config() -> bincode::config::Configuration {
+    bincode::config::standard()
+}
+
+/// [`StepHeader`] as stored (the wire type has no serde derive: it is plain shared memory).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct HeaderRecord {
+    pub step: u64,
+    pub time: f64,
+    pub phase: f64,
+    pub frequency: f64,
+    pub amplitude: f64,
+    pub modulation: f64,
+    pub cycle: u64,
+    pub sequence: u64,
+    pub scene_id: u64,
+    pub drive_revision: u64,
+    pub particle_count: u64,
+    pub time_step: f64,
+}
+
+impl From<&StepHeader> for HeaderRecord {
+    fn from(h: &StepHeader) -> Self {
+        HeaderRecord {
+            step: h.step,
+            time: h.time,
+            phase: h.phase,
+            frequency: h.frequency,
+            amplitude: h.amplitude,
+            modulation: h.modulation,
+            cycle: h.cycle,
+            sequence: h.sequence,
+            scene_id: h.scene_id,
+            drive_revision: h.drive_revision,
+            particle_count: h.particle_count,
+            time_step: h.time_step,
+        }
+    }
+}
+
+impl From<&HeaderRecord> for StepHeader {
+    fn from(h: &HeaderRecord) -> Self {
+        StepHeader {
+            step: h.step,
+            time: h.time,
+            phase: h.phase,
+            frequency: h.frequency,
+            amplitude: h.amplitude,
+            modulation: h.modulation,
+            cycle: h.cycle,
+            sequence: h.sequence,
+            scene_id: h.scene_id,
+            drive_revision: h.drive_revision,
+            particle_count: h.particle_count,
+            time_step: h.time_step,
+        }
+    }
+}
+
+/// One sample: the header and, per particle, x, y, vx, vy, x_unwrapped, diameter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Frame {
+    pub header: HeaderRecord,
+    pub particles: Vec<[f64; 6]>,
+}
+
+impl Frame {
+    pub fn from_sample(header: &StepHeader, states: &[ParticleState]) -> Frame {
+        Frame {
+            header: header.into(),
+            particles: states
+                .iter()
+                .map(|p| [p.x, p.y, p.vx, p.vy, p.x_unwrapped, p.diameter])
+                .collect(),
+        }
+    }
+
+    pub fn header(&self) -> StepHeader {
+        (&self.header).into()
+    }
+
+    pub fn state(&self, i: usize) -> ParticleState {
+        let [x, y, vx, vy, x_unwrapped, diameter] = self.particles[i];
+        ParticleState {
+            x,
+            y,
+            vx,
+            vy,
+            x_unwrapped,
+            diameter,
+        }
+    }
+
+    pub fn states(&self) -> Vec<ParticleState> {
+        (0..self.particles.len()).map(|i| self.state(i)).collect()
+    }
+}
+
+/// Where each frame is.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Index {
+    /// (step, sequence, byte offset of the frame's length prefix).
+    pub frames: Vec<(u64, u64, u64)>,
+    /// Samples the recorder missed (sequence gaps).
+    pub lost: u64,
+}
+
+/// Writes a recording.
+pub struct RecordWriter {
+    out: BufWriter<File>,
+    path: PathBuf,
+    offset: u64,
+    index: Index,
+    expected: Option<u64>,
+    buffer: Vec<u8>,
+}
+
+impl RecordWriter {
+    pub fn create(path: &Path, scene_bytes: &[u8]) -> std::io::Result<RecordWriter> {
+        let mut out = BufWriter::with_capacity(1 << 20, File::create(path)?);
+        out.write_all(MAGIC)?;
+        out.write_all(&(scene_bytes.len() as u32).to_le_bytes())?;
+        out.write_all(scene_bytes)?;
+        Ok(RecordWriter {
+            out,
+            path: path.to_path_buf(),
+            offset: (MAGIC.len() + 4 + scene_bytes.len()) as u64,
+            index: Index::default(),
+            expected: None,
+            buffer: Vec::new(),
+        })
+    }
+
+    pub fn push(&mut self, header: &StepHeader, states: &[ParticleState]) -> std::io::Result<()> {
+        if let Some(e) = self.expected {
+            self.index.lost += header.sequence.saturating_sub(e);
+        }
+        self.expected = Some(header.sequence + 1);
+        self.buffer.clear();
+        bincode::serde::encode_into_std_write(
+            Frame::from_sample(header, states),
+            &mut self.buffer,
+            config(),
+        )
+        .map_err(std::io::Error::other)?;
+        self.out
+            .write_all(&(self.buffer.len() as u32).to_le_bytes())?;
+        self.out.write_all(&self.buffer)?;
+        self.index
+            .frames
+            .push((header.step, header.sequence, self.offset));
+        self.offset += 4 + self.buffer.len() as u64;
+        Ok(())
+    }
+
+    pub fn frames(&self) -> usize {
+        self.index.frames.len()
+    }
+
+    pub fn lost(&self) -> u64 {
+        self.index.lost
+    }
+
+    /// Writes the index and the trailer.
+    pub fn finish(mut self) -> std::io::Result<(PathBuf, Index)> {
+        let bytes =
+            bincode::serde::encode_to_vec(&self.index, config()).map_err(std::io::Error::other)?;
+        self.out.write_all(&bytes)?;
+        self.out.write_all(&self.offset.to_le_bytes())?;
+        self.out.write_all(INDEX_MAGIC)?;
+        self.out.flush()?;
+        Ok((self.path, self.index))
+    }
+}
+
+/// Reads a recording: the scene, the index, any frame.
+pub struct RecordReader {
+    file: BufReader<File>,
+    pub scene_bytes: Vec<u8>,
+    pub scene: Scene,
+    pub index: Index,
+    /// False when the index was rebuilt (the recording was cut short).
+    pub complete: bool,
+}
+
+fn bad(path: &Path, what: impl std::fmt::Display) -> std::io::Error {
+    std::io::Error::new(
+        std::io::ErrorKind::InvalidData,
+        format!("{} is not a readable recording: {what}", path.display()),
+    )
+}
+
+impl RecordReader {
+    pub fn open(path: &Path) -> std::io::Result<RecordReader> {
+        let mut file = BufReader::new(File::open(path)?);
+        let len = file.get_ref().metadata()?.len();
+        let mut magic = [0u8; 8];
+        file.read_exact(&mut magic)
+            .map_err(|_| bad(path, "too short"))?;
+        if &magic != MAGIC {
+            return Err(bad(path, "no GRANREC1 magic"));
+        }
+        let mut n = [0u8; 4];
+        file.read_exact(&mut n)?;
+        let mut scene_bytes = vec![0u8; u32::from_le_bytes(n) as usize];
+        file.read_exact(&mut scene_bytes)
+            .map_err(|_| bad(path, "the scene is cut"))?;
+        let scene = Scene::from_bytes(&scene_bytes).map_err(|e| bad(path, e))?;
+        let first_frame = (MAGIC.len() + 4 + scene_bytes.len()) as u64;
+        // The trailer, if the recorder finished.
+        let mut index = None;
+        if len >= first_frame + 16 {
+            file.seek(SeekFrom::Start(len - 16))?;
+            let mut trailer = [0u8; 16];
+            file.read_exact(&mut trailer)?;
+            if &trailer[8..] == INDEX_MAGIC {
+                let at = u64::from_le_bytes(trailer[..8].try_into().expect("8 bytes"));
+                if (first_frame..len - 16).contains(&at) || at == len - 16 {
+                    file.seek(SeekFrom::Start(at))?;
+                    let mut bytes = vec![0u8; (len - 16 - at) as usize];
+                    file.read_exact(&mut bytes)?;
+                    index = bincode::serde::decode_from_slice::<Index, _>(&bytes, config())
+                        .ok()
+                        .map(|(i, _)| i);
+                }
+            }
+        }
+        let complete = index.is_some();
+        let index = match index {
+            Some(i) => i,
+            None => Self::rebuild(&mut file, first_frame, len)?,
+        };
+        Ok(RecordReader {
+            file,
+            scene_bytes,
+            scene,
+            index,
+            complete,
+        })
+    }
+
+    /// Walks the frames of a recording without an index.
+    fn rebuild(file: &mut BufReader<File>, first: u64, len: u64) -> std::io::Result<Index> {
+        let mut index = Index::default();
+        let mut at = first;
+        let mut expected: Option<u64> = None;
+        file.seek(SeekFrom::Start(at))?;
+        while at + 4 <= len {
+            let mut n = [0u8; 4];
+            file.read_exact(&mut n)?;
+            let n = u32::from_le_bytes(n) as u64;
+            if at + 4 + n > len {
+                break; // torn last frame
+            }
+            let mut bytes = vec![0u8; n as usize];
+            file.read_exact(&mut bytes)?;
+            let Ok((frame, _)) = bincode::serde::decode_from_slice::<Frame, _>(&bytes, config())
+            else {
+                break;
+            };
+            if let Some(e) = expected {
+                index.lost += frame.header.sequence.saturating_sub(e);
+            }
+            expected = Some(frame.header.sequence + 1);
+            index
+                .frames
+                .push((frame.header.step, frame.header.sequence, at));
+            at += 4 + n;
+        }
+        Ok(index)
+    }
+
+    pub fn len(&self) -> usize {
+        self.index.frames.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.index.frames.is_empty()
+    }
+
+    /// The first frame whose step is at least `step`.
+    pub fn position_of_step(&self, step: u64) -> usize {
+        self.index.frames.partition_point(|(s, _, _)| *s < step)
+    }
+
+    /// Frame `i` of the index.
+    pub fn frame(&mut self, i: usize) -> std::io::Result<Frame> {
+        let (_, _, at) = self.index.frames[i];
+        self.file.seek(SeekFrom::Start(at))?;
+        self.next_frame()
+    }
+
+    /// The frame after the one read last (sequential reading without seeks).
+    pub fn next_frame(&mut self) -> std::io::Result<Frame> {
+        let mut n = [0u8; 4];
+        self.file.read_exact(&mut n)?;
+        let mut bytes = vec![0u8; u32::from_le_bytes(n) as usize];
+        self.file.read_exact(&mut bytes)?;
+        bincode::serde::decode_from_slice::<Frame, _>(&bytes, config())
+            .map(|(f, _)| f)
+            .map_err(std::io::Error::other)
+    }
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct RecordArgs {
+    /// The recording to write (e.g. run.grec).
+    #[arg(short = 'o', long = "output", value_name = "FILE")]
+    pub output: PathBuf,
+    /// Stop after this many samples (default: until the run ends or Ctrl-C).
+    #[arg(short = 'n', long = "count", value_name = "N")]
+    pub count: Option<u64>,
+    /// Seconds to wait for a simulation to appear (default: until Ctrl-C).
+    #[arg(long, value_name = "S")]
+    pub wait_for_sim: Option<f64>,
+    /// Replace FILE if it exists.
+    #[arg(long)]
+    pub force: bool,
+    #[command(flatten)]
+    pub bus: BusOptions,
+}
+
+/// Runs a command that reports an exit code; prints its error and exits with its code.
+pub fn exit_with(result: Result<i32, CliError>) -> anyhow::Result<()> {
+    match result {
+        Ok(0) => Ok(()),
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!("Error: {}", e.message);
+            std::process::exit(e.code);
+        }
+    }
+}
+
+pub fn record(args: RecordArgs) -> Result<i32, CliError> {
+    if args.output.exists() && !args.force {
+        return Err(CliError::new(
+            EXIT_ERROR,
+            format!(
+                "{} exists; choose another -o or pass --force",
+                args.output.display()
+            ),
+        ));
+    }
+    let prefix = bus::resolve_prefix(args.bus.prefix.as_deref());
+    let bus = Bus::new("control-cli-record", &prefix)?;
+    let wait = args
+        .wait_for_sim
+        .map(|s| Duration::from_secs_f64(s.max(0.0)));
+    let Some(a) = attach(&bus, wait)? else {
+        return Ok(EXIT_INTERRUPTED);
+    };
+    let io =
+        |e: std::io::Error| CliError::new(EXIT_ERROR, format!("cannot write the recording: {e}"));
+    let mut writer = RecordWriter::create(&args.output, &a.scene_bytes).map_err(io)?;
+    eprintln!(
+        "record: `{}` ({} particles, prefix `{prefix}`) to {}",
+        a.scene.scene.name,
+        a.scene.particles.count,
+        args.output.display()
+    );
+    let mut failure = None;
+    let end = follow_states(&bus, &a, |h, p| {
+        if let Err(e) = writer.push(h, p) {
+            failure = Some(e);
+            return Ok(false);
+        }
+        Ok(args.count.is_none_or(|c| (writer.frames() as u64) < c))
+    })?;
+    if let Some(e) = failure {
+        return Err(io(e));
+    }
+    let frames = writer.frames();
+    let lost = writer.lost();
+    let (path, index) = writer.finish().map_err(io)?;
+    let steps = match (index.frames.first(), index.frames.last()) {
+        (Some(a), Some(b)) => format!("steps {}..={}", a.0, b.0),
+        _ => "no samples".into(),
+    };
+    if args.bus.json {
+        println!(
+            "{}",
+            serde_json::json!({"file": path, "frames": frames, "lost": lost,
+                "first_step": index.frames.first().map(|f| f.0), "last_step": index.frames.last().map(|f| f.0),
+                "ended_by": format!("{end:?}").to_lowercase()})
+        );
+    } else {
+        println!(
+            "recorded {frames} samples ({steps}), {lost} lost, to {}",
+            path.display()
+        );
+    }
+    if lost > 0 {
+        eprintln!("record: {lost} samples were lost; run the simulation with --lossless for a complete recording");
+    }
+    if end == End::Signal {
+        eprintln!("record: interrupted; the recording is complete up to here");
+    }
+    Ok(0)
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ReplayArgs {
+    /// A recording written by `control-cli record`.
+    pub file: PathBuf,
+    /// Speed in simulated seconds per wall second (1: as recorded in simulated time;
+    /// 0: as fast as the subscribers take them).
+    #[arg(long, default_value_t = 1.0)]
+    pub rate: f64,
+    /// Start at the first sample of this step (seeks through the index).
+    #[arg(long, value_name = "STEP")]
+    pub start: Option<u64>,
+    /// Stop after the last sample of this step.
+    #[arg(long, value_name = "STEP")]
+    pub end: Option<u64>,
+    /// Before the first sample, wait for this many states subscribers (an analysis node
+    /// started next to the replay then sees every sample).
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub wait_for_subscribers: usize,
+    /// Drop samples for a subscriber whose queue is full instead of waiting for it.
+    #[arg(long)]
+    pub lossy: bool,
+    /// Print what the recording holds and exit.
+    #[arg(long)]
+    pub info: bool,
+    /// Write the exports (--vtk-every, --gif) of the recording to DIR instead of publishing.
+    #[arg(long, value_name = "DIR")]
+    pub export_to: Option<PathBuf>,
+    #[command(flatten)]
+    pub export: ExportArgs,
+    #[command(flatten)]
+    pub bus: BusOptions,
+}
+
+pub fn replay(args: ReplayArgs) -> Result<i32, CliError> {
+    let io = |e: std::io::Error| CliError::new(EXIT_ERROR, e.to_string());
+    let mut reader = RecordReader::open(&args.file).map_err(io)?;
+    let first = args.start.map_or(0, |s| reader.position_of_step(s));
+    let last = match args.end {
+        Some(e) => reader.index.frames.partition_point(|(s, _, _)| *s <= e),
+        None => reader.len(),
+    };
+    if args.info {
+        let f = &reader.index.frames;
+        let v = serde_json::json!({
+            "file": args.file, "scene": reader.scene.scene.name, "particle_count": reader.scene.particles.count,
+            "scene_id": reader.scene.id(), "frames": f.len(), "lost": reader.index.lost,
+            "first_step": f.first().map(|x| x.0), "last_step": f.last().map(|x| x.0),
+            "complete": reader.complete,
+        });
+        if args.bus.json {
+            println!("{v}");
+        } else if let Some(map) = v.as_object() {
+            for (k, value) in map {
+                println!("{k:<16} {value}");
+            }
+        }
+        return Ok(0);
+    }
+    if let Some(dir) = &args.export_to {
+        if !args.export.any() {
+            return Err(CliError::new(
+                EXIT_ERROR,
+                "--export-to needs --vtk-every K and/or --gif",
+            ));
+        }
+        std::fs::create_dir_all(dir).map_err(io)?;
+        let mut exports = Exports::new(&args.export, dir, &reader.scene)?;
+        if first < last {
+            let mut frame = reader.frame(first).map_err(io)?;
+            for i in first..last {
+                if i > first {
+                    frame = reader.next_frame().map_err(io)?;
+                }
+                exports.push(&frame.header(), &frame.states())?;
+            }
+        }
+        for file in exports.finish()? {
+            println!("{}", file.display());
+        }
+        return Ok(0);
+    }
+    if reader.is_empty() {
+        eprintln!("replay: {} holds no samples", args.file.display());
+    }
+    if !args.rate.is_finite() || args.rate < 0.0 {
+        return Err(CliError::new(
+            EXIT_ERROR,
+            "--rate must be 0 (as fast as possible) or positive",
+        ));
+    }
+    let prefix = bus::resolve_prefix(args.bus.prefix.as_deref());
+    let n = reader.scene.particles.count as usize;
+    let bus = Bus::new("control-cli-replay", &prefix)?;
+    bus.cleanup_dead_nodes();
+    let states = bus.states(n)?;
+    let publisher = bus.states_publisher(&states, n, !args.lossy).map_err(|e| {
+        CliError::new(
+            EXIT_ERROR,
+            format!("{e} (a simulation or another replay publishes on this prefix?)"),
+        )
+    })?;
+    let scene_service = bus.scene()?;
+    let bytes = &reader.scene_bytes;
+    let scene_publisher = scene_service
+        .publisher_builder()
+        .initial_max_slice_len(bytes.len())
+        .allocation_strategy(iceoryx2::prelude::AllocationStrategy::PowerOfTwo)
+        .create()
+        .map_err(|e| CliError::new(EXIT_ERROR, bus.port_err(bus::names::SCENE, e).to_string()))?;
+    let sample = scene_publisher
+        .loan_slice_uninit(bytes.len())
+        .map_err(|e| CliError::new(EXIT_ERROR, bus.port_err(bus::names::SCENE, e).to_string()))?;
+    sample
+        .write_from_slice(bytes)
+        .send()
+        .map_err(|e| CliError::new(EXIT_ERROR, bus.port_err(bus::names::SCENE, e).to_string()))?;
+    let wake = bus.wake()?;
+    let notifier = wake
+        .notifier_builder()
+        .default_event_id(events::SAMPLES)
+        .create()
+        .map_err(|e| CliError::new(EXIT_ERROR, bus.port_err(bus::names::WAKE, e).to_string()))?;
+    eprintln!(
+        "replay: `{}` ({n} particles), frames {first}..{last} of {}, prefix `{prefix}`, rate {}",
+        reader.scene.scene.name,
+        reader.len(),
+        if args.rate == 0.0 {
+            "max".to_string()
+        } else {
+            format!("{}x", args.rate)
+        }
+    );
+    let update = || {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        let _ = scene_publisher.update_connections();
+    };
+    {
+        use iceoryx2::prelude::PortFactory;
+        while states.dynamic_config().number_of_subscribers() < args.wait_for_subscribers {
+            update();
+            if bus.node().wait(Duration::from_millis(1)).is_err() {
+                return Ok(EXIT_INTERRUPTED);
+            }
+        }
+    }
+    let started = Instant::now();
+    let mut t0 = None;
+    let mut sent = 0u64;
+    let mut last_housekeeping = Instant::now();
+    let mut interrupted = false;
+    if first < last {
+        // Seek once, then read on.
+        let mut frame = reader.frame(first).map_err(io)?;
+        for i in first..last {
+            if i > first {
+                frame = reader.next_frame().map_err(io)?;
+            }
+            let header = frame.header();
+            if args.rate > 0.0 {
+                let t0 = *t0.get_or_insert(header.time);
+                let due = Duration::from_secs_f64(((header.time - t0) / args.rate).max(0.0));
+                while started.elapsed() < due {
+                    let left = due - started.elapsed();
+                    if bus.node().wait(left.min(Duration::from_millis(1))).is_err() {
+                        interrupted = true;
+                        break;
+                    }
+                    update();
+                }
+            }
+            if interrupted {
+                break;
+            }
+            let count = frame.particles.len();
+            let mut sample = publisher.loan_slice_uninit(count).map_err(|e| {
+                CliError::new(EXIT_ERROR, bus.port_err(bus::names::STATES, e).to_string())
+            })?;
+            *sample.user_header_mut() = header;
+            let sample = sample.write_from_fn(|k| frame.state(k));
+            if let Err(e) = sample.send() {
+                if bus.termination_requested() {
+                    interrupted = true;
+                    break;
+                }
+                return Err(CliError::new(
+                    EXIT_ERROR,
+                    bus.port_err(bus::names::STATES, e).to_string(),
+                ));
+            }
+            sent += 1;
+            if last_housekeeping.elapsed() >= Duration::from_millis(1) {
+                last_housekeeping = Instant::now();
+                let _ = notifier.notify();
+                update();
+                bus.cleanup_if_a_receiver_died();
+                if bus.termination_requested() {
+                    interrupted = true;
+                    break;
+                }
+            }
+        }
+    }
+    let _ = notifier.notify();
+    let _ = notifier.notify_with_custom_event_id(events::END_OF_RUN);
+    eprintln!(
+        "replay: sent {sent} samples in {:.2} s{}",
+        started.elapsed().as_secs_f64(),
+        if interrupted { " (interrupted)" } else { "" }
+    );
+    Ok(if interrupted { EXIT_INTERRUPTED } else { 0 })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scene() -> Scene {
+        Scene::parse(
+            "[particles]\ncount = 3\n[container]\nwidth_d0 = 10\nsides = \"periodic\"\n[plate]\nfrequency_hz = 50\namplitude_d0 = 0.5\n[contact]\nstiffness_per_s2 = 5e6\nnormal_damping_per_s = 500\n[run]\nintegrator = \"verlet\"\nsteps_per_cycle = 10\n",
+            "rec-test",
+            &[],
+        )
+        .unwrap()
+    }
+
+    fn sample(step: u64, sequence: u64) -> (StepHeader, Vec<ParticleState>) {
+        let h = StepHeader {
+            step,
+            sequence,
+            time: step as f64 * 1e-3 + 1e-17,
+            phase: 0.1 * step as f64,
+            particle_count: 3,
+            ..Default::default()
+        };
+        let s = (0..3)
+            .map(|i| ParticleState {
+                x: i as f64 / 3.0,
+                y: std::f64::consts::PI * step as f64,
+                vx: -1e-300,
+                vy: f64::MIN_POSITIVE,
+                x_unwrapped: 1.0 / 7.0,
+                diameter: 1e-3,
+            })
+            .collect();
+        (h, s)
+    }
+
+    fn path(tag: &str) -> PathBuf {
+        std::env::temp_dir().join(format!("rec-test-{}-{tag}.grec", std::process::id()))
+    }
+
+    #[test]
+    fn frames_round_trip_bit_for_bit_and_seek_by_step() {
+        let scene = scene();
+        let p = path("round");
+        let mut w = RecordWriter::create(&p, &scene.to_bytes()).unwrap();
+        // A gap: sequence 3 is missing.
+        for (step, seq) in [(0, 0), (2, 1), (4, 2), (8, 4), (10, 5)] {
+            let (h, s) = sample(step, seq);
+            w.push(&h, &s).unwrap();
+        }
+        w.finish().unwrap();
+        let mut r = RecordReader::open(&p).unwrap();
+        assert!(r.complete);
+        assert_eq!(r.scene, scene);
+        assert_eq!(r.len(), 5);
+        assert_eq!(r.index.lost, 1);
+        let i = r.position_of_step(5);
+        assert_eq!(i, 3);
+        let f = r.frame(i).unwrap();
+        let (h, s) = sample(8, 4);
+        assert_eq!(f.header(), h);
+        assert_eq!(f.states(), s);
+        assert_eq!(r.next_frame().unwrap().header().step, 10);
+        assert_eq!(r.frame(0).unwrap().header().step, 0);
+        let _ = std::fs::remove_file(&p);
+    }
+
+    #[test]
+    fn a_recording_cut_short_is_read_without_its_index() {
+        let scene = scene();
+        let p = path("cut");
+        let mut w = RecordWriter::create(&p, &scene.to_bytes()).unwrap();
+        for step in 0..6 {
+            let (h, s) = sample(step, step);
+            w.push(&h, &s).unwrap();
+        }
+        w.finish().unwrap();
+        // Drop the trailer, the index and half of the last frame.
+        let bytes = std::fs::read(&p).unwrap();
+        let full = RecordReader::open(&p).unwrap();
+        let last_at = full.index.frames[5].2 as usize;
+        std::fs::write(&p, &bytes[..last_at + 20]).unwrap();
+        let mut r = RecordReader::open(&p).unwrap();
+        assert!(!r.complete);
+        assert_eq!(r.len(), 5);
+        assert_eq!(r.frame(4).unwrap().header().step, 4);
+        let _ = std::fs::remove_file(&p);
+    }
+
+    #[test]
+    fn not_a_recording_is_refused() {
+        let p = path("bad");
+        std::fs::write(&p, b"hello world, not a recording").unwrap();
+        let e = RecordReader::open(&p).err().unwrap();
+        assert!(e.to_string().contains("not a readable recording"), "{e}");
+        let _ = std::fs::remove_file(&p);
+    }
+}
