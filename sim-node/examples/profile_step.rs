@@ -1,7 +1,9 @@
 //! Runs the wall scene of the step benchmark for a fixed number of steps, for profilers
 //! (`perf record`, `valgrind --tool=callgrind`) that want a plain binary:
 //! `cargo run --release -p sim-node --example profile_step -- [N] [STEPS] [verlet|gear5] [special|general] [KEY=VALUE]...`
-//! (the trailing arguments override scene keys, e.g. `particles.polydispersity=0`).
+//! (the trailing arguments override scene keys, e.g. `particles.polydispersity=0`; `threads=T`
+//! sets `SimOptions::threads`, `skin=S` the skin in d0, `scene=FILE` another scene from
+//! `scenes/` with its own N and width, e.g. `scene=fig1b.toml`).
 
 use msgs::Scene;
 use sim_node::engine::{SimOptions, Simulation};
@@ -21,10 +23,27 @@ fn main() {
         format!("container.width_d0={}", n / 10),
         format!("run.integrator={integrator}"),
     ];
-    overrides.extend(args.iter().skip(5).cloned());
+    let mut threads = 1;
+    let mut skin = SimOptions::default().skin_d0;
+    let mut path = path;
+    for a in args.iter().skip(5) {
+        if let Some(t) = a.strip_prefix("threads=") {
+            threads = t.parse().expect("threads=T");
+        } else if let Some(s) = a.strip_prefix("skin=") {
+            skin = s.parse().expect("skin=S");
+        } else if let Some(f) = a.strip_prefix("scene=") {
+            path = format!("{}/../scenes/{f}", env!("CARGO_MANIFEST_DIR"));
+            overrides.retain(|o| o.starts_with("run."));
+        } else {
+            overrides.push(a.clone());
+        }
+    }
     let scene = Scene::load(path.as_ref(), &overrides).expect("scene");
+    let n = scene.particles.count;
     let options = SimOptions {
         general_kernels: general,
+        threads,
+        skin_d0: skin,
         ..SimOptions::default()
     };
     let mut sim = Simulation::with_options(&scene, options).expect("stable");
@@ -33,7 +52,7 @@ fn main() {
     sim.run(steps).expect("finite");
     let ns = t.elapsed().as_secs_f64() * 1e9 / (steps * n) as f64;
     println!(
-        "{n} particles, {steps} steps, {integrator}: {ns:.2} ns per particle-step, {} list builds",
+        "{n} particles, {steps} steps, {integrator}, {threads} thread(s): {ns:.2} ns per particle-step, {} list builds",
         sim.neighbour_builds()
     );
 }

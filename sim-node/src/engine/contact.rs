@@ -5,7 +5,7 @@
 //! generic over the effects a scene enables; a disabled effect is compiled out.
 
 use super::neighbours::NeighbourList;
-use super::particles::Particles;
+use super::particles::ParticlesRaw;
 
 /// Pair coefficients, SI.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -22,11 +22,17 @@ pub struct PairLaw {
     pub width: f64,
 }
 
-/// Signature shared by every specialisation, so one can be picked at start-up.
-pub type PairKernel = fn(&PairLaw, &NeighbourList, &mut Particles);
+/// Signature shared by every specialisation, so one can be picked at start-up: adds the
+/// accelerations of the listed pairs (i, j) with i in `lo..hi`.
+pub type PairKernel = fn(&PairLaw, &NeighbourList, &ParticlesRaw, usize, usize);
 
 /// Adds the pair accelerations at the current positions and velocities to `ax, ay`, which
-/// the integrator's first pass has cleared.
+/// the integrator's first pass has cleared, for the pairs listed under i in `lo..hi`.
+///
+/// Threads may run disjoint ranges at once as long as no two of them write the same
+/// particle: the step's strips guarantee it (see `Simulation::advance`). The list's
+/// invariants (`start.len() == n + 1`, every partner `< n`) are checked once here, so the
+/// loop needs no bounds checks.
 pub fn pair_accelerations<
     const DAMP: bool,
     const SHEAR: bool,
@@ -35,77 +41,83 @@ pub fn pair_accelerations<
 >(
     law: &PairLaw,
     list: &NeighbourList,
-    p: &mut Particles,
+    p: &ParticlesRaw,
+    lo: usize,
+    hi: usize,
 ) {
-    let Particles {
-        x,
-        y,
-        vx,
-        vy,
-        ax,
-        ay,
-        radius,
-        radius0,
-        ..
-    } = p;
-    let n = x.len();
-    let (x, y, vx, vy, radius, r0) = (&x[..n], &y[..n], &vx[..n], &vy[..n], &radius[..], *radius0);
-    let (ax, ay) = (&mut ax[..n], &mut ay[..n]);
-    let half_width = 0.5 * law.width;
-    let (start, partners) = (&list.start[..n + 1], &list.partners[..]);
-    for i in 0..n {
-        let (xi, yi, vxi, vyi) = (x[i], y[i], vx[i], vy[i]);
-        let ri = if POLY { radius[i] } else { r0 };
-        let (mut axi, mut ayi) = (0.0, 0.0);
-        for &j in &partners[start[i] as usize..start[i + 1] as usize] {
-            let j = j as usize;
-            let mut dx = x[j] - xi;
-            if PERIODIC {
-                if dx > half_width {
-                    dx -= law.width;
-                } else if dx < -half_width {
-                    dx += law.width;
+    let n = p.n;
+    assert!(list.start.len() == n + 1 && hi <= n && lo <= hi);
+    assert!(list.partners.len() == list.start[n] as usize);
+    assert!(!POLY || p.radius.len() == n);
+    let r0 = p.radius0;
+    let (width, half_width) = (law.width, 0.5 * law.width);
+    let (start, partners) = (&list.start[..], &list.partners[..]);
+    let (stiffness, damping, shear) = (law.stiffness, law.normal_damping, law.shear_damping);
+    let clip = law.clip_attraction;
+    // SAFETY: indices are < n by the asserts above and the list's construction; this range's
+    // writes touch particles no other thread writes meanwhile (the caller's strips).
+    unsafe {
+        for i in lo..hi {
+            let (xi, yi, vxi, vyi) = (p.x.get(i), p.y.get(i), p.vx.get(i), p.vy.get(i));
+            let ri = if POLY { p.radius.get(i) } else { r0 };
+            let (mut axi, mut ayi) = (0.0, 0.0);
+            let (a, b) = (
+                *start.get_unchecked(i) as usize,
+                *start.get_unchecked(i + 1) as usize,
+            );
+            for &j in partners.get_unchecked(a..b) {
+                let j = j as usize;
+                let mut dx = p.x.get(j) - xi;
+                if PERIODIC {
+                    dx -= if dx > half_width {
+                        width
+                    } else if dx < -half_width {
+                        -width
+                    } else {
+                        0.0
+                    };
                 }
+                let dy = p.y.get(j) - yi;
+                let reach = if POLY { ri + p.radius.get(j) } else { 2.0 * r0 };
+                let r2 = dx * dx + dy * dy;
+                if r2 >= reach * reach {
+                    continue;
+                }
+                let r = r2.sqrt();
+                // Coincident centres: a defined direction instead of 0/0.
+                let (nx, ny) = if r > 0.0 {
+                    let inv = 1.0 / r;
+                    (dx * inv, dy * inv)
+                } else {
+                    (0.0, 1.0)
+                };
+                let dvx = vxi - p.vx.get(j);
+                let dvy = vyi - p.vy.get(j);
+                // Coefficient of n in a_i: elastic Y δ (δ < 0) minus the dashpot γ (v_ij·n).
+                let mut normal = stiffness * (r - reach);
+                if DAMP {
+                    normal -= damping * (dvx * nx + dvy * ny);
+                }
+                if clip && normal > 0.0 {
+                    normal = 0.0;
+                }
+                let mut pair_x = normal * nx;
+                let mut pair_y = normal * ny;
+                if SHEAR {
+                    // t = n rotated by +90°.
+                    let (tx, ty) = (-ny, nx);
+                    let tangential = shear * (dvx * tx + dvy * ty);
+                    pair_x -= tangential * tx;
+                    pair_y -= tangential * ty;
+                }
+                axi += pair_x;
+                ayi += pair_y;
+                p.ax.set(j, p.ax.get(j) - pair_x);
+                p.ay.set(j, p.ay.get(j) - pair_y);
             }
-            let dy = y[j] - yi;
-            let reach = if POLY { ri + radius[j] } else { 2.0 * r0 };
-            let r2 = dx * dx + dy * dy;
-            if r2 >= reach * reach {
-                continue;
-            }
-            let r = r2.sqrt();
-            // Coincident centres: a defined direction instead of 0/0.
-            let (nx, ny) = if r > 0.0 {
-                (dx / r, dy / r)
-            } else {
-                (0.0, 1.0)
-            };
-            let dvx = vxi - vx[j];
-            let dvy = vyi - vy[j];
-            // Coefficient of n in a_i: elastic Y δ (δ < 0) minus the dashpot γ (v_ij·n).
-            let mut normal = law.stiffness * (r - reach);
-            if DAMP {
-                normal -= law.normal_damping * (dvx * nx + dvy * ny);
-            }
-            if law.clip_attraction && normal > 0.0 {
-                normal = 0.0;
-            }
-            let mut pair_x = normal * nx;
-            let mut pair_y = normal * ny;
-            if SHEAR {
-                // t = n rotated by +90°.
-                let (tx, ty) = (-ny, nx);
-                let tangential = law.shear_damping * (dvx * tx + dvy * ty);
-                pair_x -= tangential * tx;
-                pair_y -= tangential * ty;
-            }
-            axi += pair_x;
-            ayi += pair_y;
-            ax[j] -= pair_x;
-            ay[j] -= pair_y;
+            p.ax.set(i, p.ax.get(i) + axi);
+            p.ay.set(i, p.ay.get(i) + ayi);
         }
-        ax[i] += axi;
-        ay[i] += ayi;
     }
 }
 

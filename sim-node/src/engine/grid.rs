@@ -2,8 +2,11 @@
 //! [`super::neighbours::NeighbourList`] is made.
 //!
 //! Cells are at least one largest diameter (plus the skin) wide, so every near pair lies in the same or
-//! an adjacent cell; each pair is visited once through a half stencil (same cell, right,
-//! and the three cells above). Periodic sides wrap the stencil's columns; a box narrower
+//! an adjacent cell; each pair is visited once through a half stencil (same cell, the cell
+//! above, and the three cells of the next column).
+//! Cells are numbered column by column (c = cx · rows + cy): the bed is much wider than it is
+//! high, so partners sit a column (a few tens of particles) apart in memory whatever N is,
+//! and a range of whole columns is a vertical strip that one thread can own. Periodic sides wrap the stencil's columns; a box narrower
 //! than three cells uses a single column, whose pairs the minimum image resolves.
 //! Rows span the current height of the packing; a particle flung far above the others is
 //! clamped into the top row, which keeps the grid O(N) and stays correct (just slower).
@@ -70,7 +73,7 @@ impl CellGrid {
             // Float-to-int casts saturate (NaN -> 0), so a bad value cannot index out of range.
             let cx = ((x[i] * self.col_width_inv) as usize).min(cmax);
             let cy = (((y[i] - self.y_origin) * self.row_height_inv) as usize).min(rmax);
-            let c = cy * self.cols + cx;
+            let c = cx * self.rows + cy;
             self.cell_of[i] = c as u32;
             self.start[c + 1] += 1;
         }
@@ -88,42 +91,54 @@ impl CellGrid {
     }
 
     /// Calls `visit(cell, neighbour)` for the half stencil of every cell: each unordered
-    /// pair of adjacent cells once (the cell with itself is the caller's job).
+    /// pair of adjacent cells once (the cell with itself is the caller's job). Every
+    /// neighbour comes later in the numbering than its cell, except across the periodic
+    /// seam (the last column's neighbours are in column 0).
     #[inline]
-    pub fn for_each_neighbour_cell(&self, mut visit: impl FnMut(usize, usize)) {
+    pub fn for_each_neighbour_cell(&self, visit: impl FnMut(usize, usize)) {
+        self.for_each_neighbour_cell_in(0, self.cols, visit)
+    }
+
+    /// [`CellGrid::for_each_neighbour_cell`] for the cells of columns `col_lo..col_hi`.
+    #[inline]
+    pub fn for_each_neighbour_cell_in(
+        &self,
+        col_lo: usize,
+        col_hi: usize,
+        mut visit: impl FnMut(usize, usize),
+    ) {
         let (cols, rows) = (self.cols, self.rows);
-        for cy in 0..rows {
-            for cx in 0..cols {
-                let c = cy * cols + cx;
-                let right = if cx + 1 < cols {
-                    Some(cx + 1)
-                } else if self.periodic && cols > 1 {
-                    Some(0)
-                } else {
-                    None
-                };
-                let left = if cx > 0 {
-                    Some(cx - 1)
-                } else if self.periodic && cols > 1 {
-                    Some(cols - 1)
-                } else {
-                    None
-                };
-                if let Some(r) = right {
-                    visit(c, cy * cols + r);
-                }
+        for cx in col_lo..col_hi {
+            let right = if cx + 1 < cols {
+                Some(cx + 1)
+            } else if self.periodic && cols > 1 {
+                Some(0)
+            } else {
+                None
+            };
+            for cy in 0..rows {
+                let c = cx * rows + cy;
                 if cy + 1 < rows {
-                    let up = (cy + 1) * cols;
-                    if let Some(l) = left {
-                        visit(c, up + l);
+                    visit(c, c + 1);
+                }
+                if let Some(r) = right {
+                    let next = r * rows;
+                    if cy > 0 {
+                        visit(c, next + cy - 1);
                     }
-                    visit(c, up + cx);
-                    if let Some(r) = right {
-                        visit(c, up + r);
+                    visit(c, next + cy);
+                    if cy + 1 < rows {
+                        visit(c, next + cy + 1);
                     }
                 }
             }
         }
+    }
+
+    /// First particle index of column `cx` (`cx == cols` gives N).
+    #[inline]
+    pub fn column_start(&self, cx: usize) -> usize {
+        self.start[cx * self.rows] as usize
     }
 
     #[inline(always)]

@@ -4,7 +4,8 @@
 
 use super::boundary::{boundary_acceleration, BoundaryLaw, Fx};
 use super::neighbours::NeighbourList;
-use super::particles::Particles;
+use super::par::Raw;
+use super::particles::{Particles, ParticlesRaw};
 use super::plate::PlateNow;
 
 /// Keeps x in [0, L) and counts seam crossings for the unwrapped position.
@@ -54,64 +55,100 @@ impl Verlet {
         }
     }
 
-    /// Kick half a step, drift a full one, predict v(t+h) for the force evaluation, and
-    /// clear the accelerations for the pair kernel. Returns the largest squared displacement
-    /// since the neighbour list was built.
-    pub fn drift<const PERIODIC: bool>(
-        &mut self,
-        p: &mut Particles,
-        list: &NeighbourList,
-        h: f64,
-        width: f64,
-    ) -> f64 {
-        let half = 0.5 * h;
-        let n = p.len();
-        let Particles {
-            x,
-            y,
-            vx,
-            vy,
-            ax,
-            ay,
-            wraps,
-            ..
-        } = p;
-        let (x, y, vx, vy, ax, ay) = (
-            &mut x[..n],
-            &mut y[..n],
-            &mut vx[..n],
-            &mut vy[..n],
-            &mut ax[..n],
-            &mut ay[..n],
-        );
-        let (vhx_all, vhy_all) = (&mut self.vhx[..n], &mut self.vhy[..n]);
-        let (xb, yb) = (&list.x_build[..n], &list.y_build[..n]);
-        let mut worst = 0.0f64;
-        for i in 0..n {
-            let vhx = vx[i] + half * ax[i];
-            let vhy = vy[i] + half * ay[i];
-            vhx_all[i] = vhx;
-            vhy_all[i] = vhy;
-            x[i] += h * vhx;
-            y[i] += h * vhy;
-            vx[i] = vhx + half * ax[i];
-            vy[i] = vhy + half * ay[i];
-            ax[i] = 0.0;
-            ay[i] = 0.0;
-            if PERIODIC {
-                wrap(&mut x[i], &mut wraps[i], width);
-            }
-            worst = worst.max(moved2::<PERIODIC>(x[i], y[i], xb[i], yb[i], width));
+    pub fn raw(&mut self) -> VerletRaw {
+        VerletRaw {
+            vhx: Raw::new(&mut self.vhx),
+            vhy: Raw::new(&mut self.vhy),
         }
-        worst
     }
 }
 
-/// Signature of the fused final Verlet pass.
-pub type VerletKick = fn(&mut Verlet, &mut Particles, &BoundaryLaw, &PlateNow, f64);
+/// [`Verlet`]'s arrays as raw views for the step's threads.
+#[derive(Debug, Clone, Copy)]
+pub struct VerletRaw {
+    pub vhx: Raw<f64>,
+    pub vhy: Raw<f64>,
+}
 
-/// Adds boundary and gravity accelerations to the pair ones and completes v(t+h).
-pub fn verlet_kick<
+/// Largest of the squared displacements, with four independent running maxima (one chain
+/// of dependent maxima would cost more than the update it sits in).
+#[derive(Debug, Clone, Copy, Default)]
+struct Worst([f64; 4]);
+
+impl Worst {
+    #[inline(always)]
+    fn take(&mut self, k: usize, d: f64) {
+        // Not f64::max: NaN is ignored all the same (the comparison is false), and this is
+        // one maxsd instead of a NaN-aware sequence.
+        let w = &mut self.0[k & 3];
+        *w = if d > *w { d } else { *w };
+    }
+
+    fn get(self) -> f64 {
+        let [a, b, c, d] = self.0;
+        a.max(b).max(c.max(d))
+    }
+}
+
+/// Kick half a step, drift a full one, predict v(t+h) for the force evaluation, and clear
+/// the accelerations for the pair kernel, for particles `lo..hi`. Returns the largest
+/// squared displacement there since the neighbour list was built.
+///
+/// # Safety
+/// No other thread touches particles `lo..hi` meanwhile.
+pub unsafe fn verlet_drift<const PERIODIC: bool>(
+    v: &VerletRaw,
+    p: &ParticlesRaw,
+    list: &NeighbourList,
+    h: f64,
+    width: f64,
+    lo: usize,
+    hi: usize,
+) -> f64 {
+    let half = 0.5 * h;
+    let n = hi - lo;
+    let (x, y, vx, vy, ax, ay) = unsafe {
+        (
+            p.x.part(lo, hi),
+            p.y.part(lo, hi),
+            p.vx.part(lo, hi),
+            p.vy.part(lo, hi),
+            p.ax.part(lo, hi),
+            p.ay.part(lo, hi),
+        )
+    };
+    let wraps = unsafe { p.wraps.part(lo, hi) };
+    let (vhx_all, vhy_all) = unsafe { (&mut v.vhx.part(lo, hi)[..n], &mut v.vhy.part(lo, hi)[..n]) };
+    let (xb, yb) = (&list.x_build[lo..hi], &list.y_build[lo..hi]);
+    let mut worst = Worst::default();
+    for i in 0..n {
+        let vhx = vx[i] + half * ax[i];
+        let vhy = vy[i] + half * ay[i];
+        vhx_all[i] = vhx;
+        vhy_all[i] = vhy;
+        x[i] += h * vhx;
+        y[i] += h * vhy;
+        vx[i] = vhx + half * ax[i];
+        vy[i] = vhy + half * ay[i];
+        ax[i] = 0.0;
+        ay[i] = 0.0;
+        if PERIODIC {
+            wrap(&mut x[i], &mut wraps[i], width);
+        }
+        worst.take(i, moved2::<PERIODIC>(x[i], y[i], xb[i], yb[i], width));
+    }
+    worst.get()
+}
+
+/// Signature of the fused final Verlet pass over particles `lo..hi`.
+pub type VerletKick = unsafe fn(&VerletRaw, &ParticlesRaw, &BoundaryLaw, &PlateNow, f64, usize, usize);
+
+/// Adds boundary and gravity accelerations to the pair ones and completes v(t+h), for
+/// particles `lo..hi`.
+///
+/// # Safety
+/// No other thread touches particles `lo..hi` meanwhile.
+pub unsafe fn verlet_kick<
     const W: bool,
     const WS: bool,
     const PS: bool,
@@ -119,35 +156,30 @@ pub fn verlet_kick<
     const D: bool,
     const L: bool,
 >(
-    v: &mut Verlet,
-    p: &mut Particles,
+    v: &VerletRaw,
+    p: &ParticlesRaw,
     law: &BoundaryLaw,
     plate: &PlateNow,
     h: f64,
+    lo: usize,
+    hi: usize,
 ) {
     let half = 0.5 * h;
-    let n = p.len();
+    let n = hi - lo;
     let r0 = p.radius0;
     // Slices of one length let the compiler drop the bounds checks in the loop.
-    let Particles {
-        x,
-        y,
-        vx,
-        vy,
-        ax,
-        ay,
-        radius,
-        ..
-    } = p;
-    let (x, y, vx, vy, ax, ay) = (
-        &x[..n],
-        &y[..n],
-        &mut vx[..n],
-        &mut vy[..n],
-        &mut ax[..n],
-        &mut ay[..n],
-    );
-    let (vhx, vhy) = (&v.vhx[..n], &v.vhy[..n]);
+    let (x, y, vx, vy, ax, ay) = unsafe {
+        (
+            &p.x.part(lo, hi)[..n],
+            &p.y.part(lo, hi)[..n],
+            &mut p.vx.part(lo, hi)[..n],
+            &mut p.vy.part(lo, hi)[..n],
+            &mut p.ax.part(lo, hi)[..n],
+            &mut p.ay.part(lo, hi)[..n],
+        )
+    };
+    let radius = unsafe { p.radius.part(lo, hi) };
+    let (vhx, vhy) = unsafe { (&v.vhx.part(lo, hi)[..n], &v.vhy.part(lo, hi)[..n]) };
     let poly = !radius.is_empty();
     for i in 0..n {
         let r = if poly { radius[i] } else { r0 };
@@ -205,59 +237,127 @@ impl Gear {
         }
     }
 
-    /// Taylor predictor (Pascal triangle) for every particle; clears the accelerations for
-    /// the pair kernel and returns the largest squared displacement since the list build.
-    pub fn predict<const PERIODIC: bool>(
-        &mut self,
-        p: &mut Particles,
-        list: &NeighbourList,
-        h: f64,
-        width: f64,
-    ) -> f64 {
-        let inv_h = 1.0 / h;
-        let n = p.len();
-        let Particles {
-            x,
-            y,
-            vx,
-            vy,
-            ax,
-            ay,
-            wraps,
-            ..
-        } = p;
-        let g = self;
-        let (xb, yb) = (&list.x_build[..n], &list.y_build[..n]);
-        let mut worst = 0.0f64;
-        for i in 0..n {
-            let (r2, r3, r4, r5) = (g.r2x[i], g.r3x[i], g.r4x[i], g.r5x[i]);
-            x[i] += h * vx[i] + r2 + r3 + r4 + r5;
-            vx[i] += (2.0 * r2 + 3.0 * r3 + 4.0 * r4 + 5.0 * r5) * inv_h;
-            g.r2x[i] = r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5;
-            g.r3x[i] = r3 + 4.0 * r4 + 10.0 * r5;
-            g.r4x[i] = r4 + 5.0 * r5;
-            let (r2, r3, r4, r5) = (g.r2y[i], g.r3y[i], g.r4y[i], g.r5y[i]);
-            y[i] += h * vy[i] + r2 + r3 + r4 + r5;
-            vy[i] += (2.0 * r2 + 3.0 * r3 + 4.0 * r4 + 5.0 * r5) * inv_h;
-            g.r2y[i] = r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5;
-            g.r3y[i] = r3 + 4.0 * r4 + 10.0 * r5;
-            g.r4y[i] = r4 + 5.0 * r5;
-            ax[i] = 0.0;
-            ay[i] = 0.0;
-            if PERIODIC {
-                wrap(&mut x[i], &mut wraps[i], width);
-            }
-            worst = worst.max(moved2::<PERIODIC>(x[i], y[i], xb[i], yb[i], width));
+    pub fn raw(&mut self) -> GearRaw {
+        GearRaw {
+            r2x: Raw::new(&mut self.r2x),
+            r3x: Raw::new(&mut self.r3x),
+            r4x: Raw::new(&mut self.r4x),
+            r5x: Raw::new(&mut self.r5x),
+            r2y: Raw::new(&mut self.r2y),
+            r3y: Raw::new(&mut self.r3y),
+            r4y: Raw::new(&mut self.r4y),
+            r5y: Raw::new(&mut self.r5y),
         }
-        worst
     }
 }
 
-/// Signature of the fused Gear corrector pass.
-pub type GearCorrect = fn(&mut Gear, &mut Particles, &BoundaryLaw, &PlateNow, f64);
+/// [`Gear`]'s arrays as raw views for the step's threads.
+#[derive(Debug, Clone, Copy)]
+pub struct GearRaw {
+    pub r2x: Raw<f64>,
+    pub r3x: Raw<f64>,
+    pub r4x: Raw<f64>,
+    pub r5x: Raw<f64>,
+    pub r2y: Raw<f64>,
+    pub r3y: Raw<f64>,
+    pub r4y: Raw<f64>,
+    pub r5y: Raw<f64>,
+}
 
-/// Adds boundary and gravity accelerations and corrects every scaled derivative.
-pub fn gear_correct<
+/// One coordinate's scaled derivatives of particles `lo..hi`, as slices of one length.
+struct Derivs<'a> {
+    r2: &'a mut [f64],
+    r3: &'a mut [f64],
+    r4: &'a mut [f64],
+    r5: &'a mut [f64],
+}
+
+impl GearRaw {
+    /// # Safety
+    /// No other thread touches particles `lo..hi` meanwhile.
+    unsafe fn parts(&self, lo: usize, hi: usize) -> (Derivs<'_>, Derivs<'_>) {
+        let n = hi - lo;
+        unsafe {
+            (
+                Derivs {
+                    r2: &mut self.r2x.part(lo, hi)[..n],
+                    r3: &mut self.r3x.part(lo, hi)[..n],
+                    r4: &mut self.r4x.part(lo, hi)[..n],
+                    r5: &mut self.r5x.part(lo, hi)[..n],
+                },
+                Derivs {
+                    r2: &mut self.r2y.part(lo, hi)[..n],
+                    r3: &mut self.r3y.part(lo, hi)[..n],
+                    r4: &mut self.r4y.part(lo, hi)[..n],
+                    r5: &mut self.r5y.part(lo, hi)[..n],
+                },
+            )
+        }
+    }
+}
+
+/// Taylor predictor (Pascal triangle) for particles `lo..hi`; clears the accelerations for
+/// the pair kernel and returns the largest squared displacement there since the list build.
+///
+/// # Safety
+/// No other thread touches particles `lo..hi` meanwhile.
+pub unsafe fn gear_predict<const PERIODIC: bool>(
+    g: &GearRaw,
+    p: &ParticlesRaw,
+    list: &NeighbourList,
+    h: f64,
+    width: f64,
+    lo: usize,
+    hi: usize,
+) -> f64 {
+    let inv_h = 1.0 / h;
+    let n = hi - lo;
+    let (x, y, vx, vy, ax, ay) = unsafe {
+        (
+            &mut p.x.part(lo, hi)[..n],
+            &mut p.y.part(lo, hi)[..n],
+            &mut p.vx.part(lo, hi)[..n],
+            &mut p.vy.part(lo, hi)[..n],
+            &mut p.ax.part(lo, hi)[..n],
+            &mut p.ay.part(lo, hi)[..n],
+        )
+    };
+    let wraps = unsafe { p.wraps.part(lo, hi) };
+    let (gx, gy) = unsafe { g.parts(lo, hi) };
+    let (xb, yb) = (&list.x_build[lo..hi], &list.y_build[lo..hi]);
+    let mut worst = Worst::default();
+    for i in 0..n {
+        let (r2, r3, r4, r5) = (gx.r2[i], gx.r3[i], gx.r4[i], gx.r5[i]);
+        x[i] += h * vx[i] + r2 + r3 + r4 + r5;
+        vx[i] += (2.0 * r2 + 3.0 * r3 + 4.0 * r4 + 5.0 * r5) * inv_h;
+        gx.r2[i] = r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5;
+        gx.r3[i] = r3 + 4.0 * r4 + 10.0 * r5;
+        gx.r4[i] = r4 + 5.0 * r5;
+        let (r2, r3, r4, r5) = (gy.r2[i], gy.r3[i], gy.r4[i], gy.r5[i]);
+        y[i] += h * vy[i] + r2 + r3 + r4 + r5;
+        vy[i] += (2.0 * r2 + 3.0 * r3 + 4.0 * r4 + 5.0 * r5) * inv_h;
+        gy.r2[i] = r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5;
+        gy.r3[i] = r3 + 4.0 * r4 + 10.0 * r5;
+        gy.r4[i] = r4 + 5.0 * r5;
+        ax[i] = 0.0;
+        ay[i] = 0.0;
+        if PERIODIC {
+            wrap(&mut x[i], &mut wraps[i], width);
+        }
+        worst.take(i, moved2::<PERIODIC>(x[i], y[i], xb[i], yb[i], width));
+    }
+    worst.get()
+}
+
+/// Signature of the fused Gear corrector pass over particles `lo..hi`.
+pub type GearCorrect = unsafe fn(&GearRaw, &ParticlesRaw, &BoundaryLaw, &PlateNow, f64, usize, usize);
+
+/// Adds boundary and gravity accelerations and corrects every scaled derivative, for
+/// particles `lo..hi`.
+///
+/// # Safety
+/// No other thread touches particles `lo..hi` meanwhile.
+pub unsafe fn gear_correct<
     const W: bool,
     const WS: bool,
     const PS: bool,
@@ -265,40 +365,58 @@ pub fn gear_correct<
     const D: bool,
     const L: bool,
 >(
-    g: &mut Gear,
-    p: &mut Particles,
+    g: &GearRaw,
+    p: &ParticlesRaw,
     law: &BoundaryLaw,
     plate: &PlateNow,
     h: f64,
+    lo: usize,
+    hi: usize,
 ) {
     let s = 0.5 * h * h;
     let inv_h = 1.0 / h;
     let [c0, c1, _, c3, c4, c5] = GEAR_C;
-    for i in 0..p.len() {
-        let r = p.radius_of(i);
+    let n = hi - lo;
+    let r0 = p.radius0;
+    let (x, y, vx, vy, ax, ay) = unsafe {
+        (
+            &mut p.x.part(lo, hi)[..n],
+            &mut p.y.part(lo, hi)[..n],
+            &mut p.vx.part(lo, hi)[..n],
+            &mut p.vy.part(lo, hi)[..n],
+            &mut p.ax.part(lo, hi)[..n],
+            &mut p.ay.part(lo, hi)[..n],
+        )
+    };
+    let radius = unsafe { p.radius.part(lo, hi) };
+    let wraps = unsafe { p.wraps.part(lo, hi) };
+    let poly = !radius.is_empty();
+    let (gx, gy) = unsafe { g.parts(lo, hi) };
+    for i in 0..n {
+        let r = if poly { radius[i] } else { r0 };
         let (bx, by) = boundary_acceleration::<Fx<W, WS, PS, G, D, L>>(
-            law, plate, p.x[i], p.y[i], p.vx[i], p.vy[i], r,
+            law, plate, x[i], y[i], vx[i], vy[i], r,
         );
-        let ax = p.ax[i] + bx;
-        let ay = p.ay[i] + by;
-        p.ax[i] = ax;
-        p.ay[i] = ay;
-        let dx = s * ax - g.r2x[i];
-        p.x[i] += c0 * dx;
-        p.vx[i] += c1 * dx * inv_h;
-        g.r2x[i] += dx;
-        g.r3x[i] += c3 * dx;
-        g.r4x[i] += c4 * dx;
-        g.r5x[i] += c5 * dx;
-        let dy = s * ay - g.r2y[i];
-        p.y[i] += c0 * dy;
-        p.vy[i] += c1 * dy * inv_h;
-        g.r2y[i] += dy;
-        g.r3y[i] += c3 * dy;
-        g.r4y[i] += c4 * dy;
-        g.r5y[i] += c5 * dy;
+        let axi = ax[i] + bx;
+        let ayi = ay[i] + by;
+        ax[i] = axi;
+        ay[i] = ayi;
+        let dx = s * axi - gx.r2[i];
+        x[i] += c0 * dx;
+        vx[i] += c1 * dx * inv_h;
+        gx.r2[i] += dx;
+        gx.r3[i] += c3 * dx;
+        gx.r4[i] += c4 * dx;
+        gx.r5[i] += c5 * dx;
+        let dy = s * ayi - gy.r2[i];
+        y[i] += c0 * dy;
+        vy[i] += c1 * dy * inv_h;
+        gy.r2[i] += dy;
+        gy.r3[i] += c3 * dy;
+        gy.r4[i] += c4 * dy;
+        gy.r5[i] += c5 * dy;
         if !W {
-            wrap(&mut p.x[i], &mut p.wraps[i], law.width);
+            wrap(&mut x[i], &mut wraps[i], law.width);
         }
     }
 }
@@ -309,6 +427,18 @@ pub fn gear_correct<
 /// sums, which the compiler vectorises: a running sum inside the update loops would be one
 /// long chain of dependent adds and cost more than the update itself.
 pub fn all_finite(p: &Particles) -> bool {
+    finite_parts(&p.x, &p.y, &p.vx, &p.vy)
+}
+
+/// [`all_finite`] for particles `lo..hi`.
+///
+/// # Safety
+/// No thread writes particles `lo..hi` meanwhile.
+pub unsafe fn all_finite_range(p: &ParticlesRaw, lo: usize, hi: usize) -> bool {
+    unsafe { finite_parts(p.x.part(lo, hi), p.y.part(lo, hi), p.vx.part(lo, hi), p.vy.part(lo, hi)) }
+}
+
+fn finite_parts(x: &[f64], y: &[f64], vx: &[f64], vy: &[f64]) -> bool {
     fn zeros(v: &[f64]) -> f64 {
         let mut lanes = [0.0f64; 8];
         let chunks = v.chunks_exact(8);
@@ -320,5 +450,5 @@ pub fn all_finite(p: &Particles) -> bool {
         }
         lanes.iter().sum::<f64>() + tail
     }
-    zeros(&p.x) + zeros(&p.y) + zeros(&p.vx) + zeros(&p.vy) == 0.0
+    zeros(x) + zeros(y) + zeros(vx) + zeros(vy) == 0.0
 }

@@ -11,22 +11,30 @@ pub mod error;
 pub mod grid;
 pub mod integrate;
 pub mod neighbours;
+pub mod par;
 pub mod params;
 pub mod particles;
 pub mod plate;
 pub mod stability;
+#[cfg(test)]
+mod threads_tests;
 
 use std::mem::MaybeUninit;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use boundary::BoundaryLaw;
 use contact::{pick_kernel, select_pair_kernel, PairKernel, PairLaw};
 use energy::{EnergyLedger, EnergyState};
 pub use error::{DriveError, EngineError};
 use grid::CellGrid;
-use integrate::{all_finite, gear_correct, verlet_kick, Gear, GearCorrect, Verlet, VerletKick};
+use integrate::{
+    all_finite, all_finite_range, gear_correct, gear_predict, verlet_drift, verlet_kick, Gear,
+    GearCorrect, Verlet, VerletKick,
+};
 use msgs::scene::{IntegratorKind, Scene};
 use msgs::{ParticleState, StepHeader};
 use neighbours::NeighbourList;
+use par::Pool;
 pub use params::{Effects, Physics};
 use particles::Particles;
 use plate::Plate;
@@ -43,6 +51,11 @@ pub struct SimOptions {
     pub checkpoint_every: u64,
     /// Keep the energy ledger (plate work, dissipation): one extra pass over the pairs per step.
     pub energy_ledger: bool,
+    /// Threads that share the step (vertical strips of the bed; a persistent pool). 1 runs
+    /// on the caller's thread alone. Results are deterministic for a given count; with more
+    /// than one, pair forces are summed in another order than with one (same physics,
+    /// different last bits). A box fewer than 2·threads cell columns wide runs on one.
+    pub threads: usize,
 }
 
 impl Default for SimOptions {
@@ -52,6 +65,7 @@ impl Default for SimOptions {
             skin_d0: 0.1,
             checkpoint_every: 1024,
             energy_ledger: false,
+            threads: 1,
         }
     }
 }
@@ -96,6 +110,15 @@ pub struct Simulation {
     warnings: Vec<String>,
     scratch: Vec<f64>,
     perm: Vec<u32>,
+    pool: Pool,
+    /// Strips of the step: chunk k is particles `bounds[k]..bounds[k + 1]`, whole cell
+    /// columns; thread t owns chunks 2t and 2t + 1. One chunk when running on one thread.
+    bounds: Vec<usize>,
+    /// Cell columns of each thread's strip, for the parallel neighbour-list build.
+    col_bounds: Vec<usize>,
+    /// Per-thread largest squared displacement (f64 bits) and finiteness.
+    worst: Vec<AtomicU64>,
+    finite: Vec<AtomicBool>,
 }
 
 impl std::fmt::Debug for Simulation {
@@ -266,6 +289,11 @@ impl Simulation {
             warnings,
             scratch: Vec::new(),
             perm: Vec::new(),
+            pool: Pool::new(options.threads),
+            bounds: vec![0, n],
+            col_bounds: Vec::new(),
+            worst: (0..options.threads.max(1)).map(|_| AtomicU64::new(0)).collect(),
+            finite: (0..options.threads.max(1)).map(|_| AtomicBool::new(true)).collect(),
         };
         sim.rebuild_neighbours();
         // a(0): the Verlet pass with h = 0 adds boundaries to the pair accelerations and
@@ -273,19 +301,15 @@ impl Simulation {
         let d = &mut sim.now;
         d.particles.ax.fill(0.0);
         d.particles.ay.fill(0.0);
-        (sim.pair_kernel)(&d.pair_law, &d.neighbours, &mut d.particles);
+        let raw = d.particles.raw();
+        (sim.pair_kernel)(&d.pair_law, &d.neighbours, &raw, 0, n);
         let mut at_rest = Verlet {
             vhx: d.particles.vx.clone(),
             vhy: d.particles.vy.clone(),
         };
         let plate_now = d.plate.now(sim.physics.width);
-        kick(
-            &mut at_rest,
-            &mut d.particles,
-            &d.boundary_law,
-            &plate_now,
-            0.0,
-        );
+        // SAFETY: one thread; `raw` views `d.particles`, which is not otherwise touched.
+        unsafe { kick(&at_rest.raw(), &raw, &d.boundary_law, &plate_now, 0.0, 0, n) };
         if sim.physics.integrator == IntegratorKind::Gear5 {
             let correct: GearCorrect = pick_kernel!(gear_correct [] [flags[0], flags[1], flags[2], flags[3], flags[4], flags[5]]);
             d.stepper = Stepper::Gear(Gear::start(&d.particles, sim.physics.dt), correct);
@@ -342,8 +366,7 @@ impl Simulation {
                 None => self.checkpoint = Some(self.now.clone()),
             }
         }
-        self.advance();
-        if all_finite(&self.now.particles) {
+        if self.advance() {
             Ok(())
         } else {
             Err(self.roll_back())
@@ -358,38 +381,184 @@ impl Simulation {
         Ok(())
     }
 
-    /// The step itself.
-    fn advance(&mut self) {
+    /// The step itself; says whether every position and velocity is finite after it.
+    fn advance(&mut self) -> bool {
+        let finite = if self.bounds.len() > 2 {
+            self.advance_threads()
+        } else {
+            self.advance_one()
+        };
+        self.now.step += 1;
+        if let Some(mut ledger) = self.now.ledger.take() {
+            ledger.step(h_of(&self.physics), &self.energy_view());
+            self.now.ledger = Some(ledger);
+        }
+        finite
+    }
+
+    /// Drift or predict, pair forces, then the fused final pass, on the caller's thread.
+    fn advance_one(&mut self) -> bool {
         let h = self.physics.dt;
         let width = self.physics.width;
         let periodic = self.effects.periodic;
         let d = &mut self.now;
-        let (p, list) = (&mut d.particles, &d.neighbours);
-        let moved = match (&mut d.stepper, periodic) {
-            (Stepper::Verlet(v, _), true) => v.drift::<true>(p, list, h, width),
-            (Stepper::Verlet(v, _), false) => v.drift::<false>(p, list, h, width),
-            (Stepper::Gear(g, _), true) => g.predict::<true>(p, list, h, width),
-            (Stepper::Gear(g, _), false) => g.predict::<false>(p, list, h, width),
+        let n = d.particles.len();
+        let p = d.particles.raw();
+        let list = &d.neighbours;
+        // SAFETY (all calls below): one thread; the raw views are of `d.particles` and the
+        // stepper's arrays, which are not otherwise touched while they are used, and are
+        // made again after a rebuild.
+        let moved = unsafe {
+            match (&mut d.stepper, periodic) {
+                (Stepper::Verlet(v, _), true) => verlet_drift::<true>(&v.raw(), &p, list, h, width, 0, n),
+                (Stepper::Verlet(v, _), false) => verlet_drift::<false>(&v.raw(), &p, list, h, width, 0, n),
+                (Stepper::Gear(g, _), true) => gear_predict::<true>(&g.raw(), &p, list, h, width, 0, n),
+                (Stepper::Gear(g, _), false) => gear_predict::<false>(&g.raw(), &p, list, h, width, 0, n),
+            }
         };
         // Forces are evaluated at t + h, with the plate phase of t + h.
         d.plate.advance(h);
         if moved > d.neighbours.trigger() {
             self.rebuild_neighbours();
-        }
-        let d = &mut self.now;
-        (self.pair_kernel)(&d.pair_law, &d.neighbours, &mut d.particles);
-        let plate_now = d.plate.now(width);
-        match &mut d.stepper {
-            Stepper::Verlet(v, kick) => kick(v, &mut d.particles, &d.boundary_law, &plate_now, h),
-            Stepper::Gear(g, correct) => {
-                correct(g, &mut d.particles, &d.boundary_law, &plate_now, h)
+            if self.bounds.len() > 2 {
+                // The strips now allow threads: finish this step with them.
+                return self.forces_threads(false);
             }
         }
-        d.step += 1;
-        if let Some(mut ledger) = self.now.ledger.take() {
-            ledger.step(h, &self.energy_view());
-            self.now.ledger = Some(ledger);
+        let d = &mut self.now;
+        let p = d.particles.raw();
+        (self.pair_kernel)(&d.pair_law, &d.neighbours, &p, 0, n);
+        let plate_now = d.plate.now(width);
+        unsafe {
+            match &mut d.stepper {
+                Stepper::Verlet(v, kick) => kick(&v.raw(), &p, &d.boundary_law, &plate_now, h, 0, n),
+                Stepper::Gear(g, correct) => correct(&g.raw(), &p, &d.boundary_law, &plate_now, h, 0, n),
+            }
         }
+        all_finite(&d.particles)
+    }
+
+    /// The step on the pool. Thread t owns the strip of chunks 2t and 2t + 1. A pair (i, j)
+    /// is listed under the lower index's cell, and its partner is in the same cell column or
+    /// the next, so the pairs listed under chunk k write to chunks k and k + 1 only (the last
+    /// chunk also to chunk 0 across a periodic seam). Phase A runs the even chunks, phase B
+    /// the odd ones: no two threads ever write the same particle. Phase A is fused with the
+    /// drift (its pairs read only the thread's own strip); it is recomputed after the
+    /// barrier if the displacements call for a new list.
+    fn advance_threads(&mut self) -> bool {
+        let h = self.physics.dt;
+        let width = self.physics.width;
+        let periodic = self.effects.periodic;
+        let d = &mut self.now;
+        let p = d.particles.raw();
+        let (list, law, kernel) = (&d.neighbours, &d.pair_law, self.pair_kernel);
+        let (b, worst) = (&self.bounds[..], &self.worst[..]);
+        let chunks = b.len() - 1;
+        enum Pass {
+            Verlet(integrate::VerletRaw),
+            Gear(integrate::GearRaw),
+        }
+        let pass = match &mut d.stepper {
+            Stepper::Verlet(v, _) => Pass::Verlet(v.raw()),
+            Stepper::Gear(g, _) => Pass::Gear(g.raw()),
+        };
+        self.pool.run(&|t| {
+            if 2 * t + 1 < chunks {
+                let (lo, mid, hi) = (b[2 * t], b[2 * t + 1], b[2 * t + 2]);
+                // SAFETY: thread t alone touches its strip lo..hi; the pairs under lo..mid
+                // read and write within that strip.
+                let moved = unsafe {
+                    match (&pass, periodic) {
+                        (Pass::Verlet(v), true) => verlet_drift::<true>(v, &p, list, h, width, lo, hi),
+                        (Pass::Verlet(v), false) => verlet_drift::<false>(v, &p, list, h, width, lo, hi),
+                        (Pass::Gear(g), true) => gear_predict::<true>(g, &p, list, h, width, lo, hi),
+                        (Pass::Gear(g), false) => gear_predict::<false>(g, &p, list, h, width, lo, hi),
+                    }
+                };
+                worst[t].store(moved.to_bits(), Ordering::Relaxed);
+                kernel(law, list, &p, lo, mid);
+            }
+        });
+        let tn = chunks / 2;
+        let moved = self.worst[..tn]
+            .iter()
+            .map(|w| f64::from_bits(w.load(Ordering::Relaxed)))
+            .fold(0.0, f64::max);
+        let d = &mut self.now;
+        d.plate.advance(h);
+        let rebuild = moved > d.neighbours.trigger();
+        if rebuild {
+            self.rebuild_neighbours();
+        }
+        self.forces_threads(rebuild || self.bounds.len() <= 2)
+    }
+
+    /// Pair forces (phase A too if `phase_a`, after a rebuild: the accelerations are
+    /// cleared first), then the final pass, on the pool or, if the strips no longer allow
+    /// threads, on the caller's thread.
+    fn forces_threads(&mut self, phase_a: bool) -> bool {
+        let h = self.physics.dt;
+        let width = self.physics.width;
+        let d = &mut self.now;
+        let n = d.particles.len();
+        if phase_a {
+            d.particles.ax.fill(0.0);
+            d.particles.ay.fill(0.0);
+        }
+        let p = d.particles.raw();
+        let (list, law, kernel) = (&d.neighbours, &d.pair_law, self.pair_kernel);
+        let plate_now = d.plate.now(width);
+        if self.bounds.len() <= 2 {
+            kernel(law, list, &p, 0, n);
+            unsafe {
+                match &mut d.stepper {
+                    Stepper::Verlet(v, kick) => kick(&v.raw(), &p, &d.boundary_law, &plate_now, h, 0, n),
+                    Stepper::Gear(g, correct) => correct(&g.raw(), &p, &d.boundary_law, &plate_now, h, 0, n),
+                }
+            }
+            return all_finite(&d.particles);
+        }
+        let (b, finite) = (&self.bounds[..], &self.finite[..]);
+        let chunks = b.len() - 1;
+        let tn = chunks / 2;
+        if phase_a {
+            self.pool.run(&|t| {
+                if t < tn {
+                    kernel(law, list, &p, b[2 * t], b[2 * t + 1]);
+                }
+            });
+        }
+        // Phase B: chunk 2t + 1 writes to itself and chunk 2t + 2 (thread t + 1's, idle
+        // in this phase) or, for the last, chunk 0 across the seam.
+        self.pool.run(&|t| {
+            if t < tn {
+                kernel(law, list, &p, b[2 * t + 1], b[2 * t + 2]);
+            }
+        });
+        let bl = &d.boundary_law;
+        enum Pass {
+            Verlet(integrate::VerletRaw, VerletKick),
+            Gear(integrate::GearRaw, GearCorrect),
+        }
+        let pass = match &mut d.stepper {
+            Stepper::Verlet(v, kick) => Pass::Verlet(v.raw(), *kick),
+            Stepper::Gear(g, correct) => Pass::Gear(g.raw(), *correct),
+        };
+        self.pool.run(&|t| {
+            if t < tn {
+                let (lo, hi) = (b[2 * t], b[2 * t + 2]);
+                // SAFETY: thread t alone touches its strip.
+                let ok = unsafe {
+                    match &pass {
+                        Pass::Verlet(v, kick) => kick(v, &p, bl, &plate_now, h, lo, hi),
+                        Pass::Gear(g, correct) => correct(g, &p, bl, &plate_now, h, lo, hi),
+                    }
+                    all_finite_range(&p, lo, hi)
+                };
+                finite[t].store(ok, Ordering::Relaxed);
+            }
+        });
+        self.finite[..tn].iter().all(|f| f.load(Ordering::Relaxed))
     }
 
     fn energy_view(&self) -> energy::View<'_> {
@@ -445,18 +614,52 @@ impl Simulation {
                 apply(&mut v.vhy);
             }
         }
-        let (width, list, grid, p) = (
+        self.split_strips();
+        let d = &mut self.now;
+        let (width, list, grid, p, pool, cols) = (
             self.physics.width,
             &mut d.neighbours,
             &self.grid,
             &d.particles,
+            &self.pool,
+            &self.col_bounds[..],
         );
         match (self.effects.polydisperse, self.effects.periodic) {
-            (true, true) => list.build::<true, true>(grid, p, width),
-            (true, false) => list.build::<true, false>(grid, p, width),
-            (false, true) => list.build::<false, true>(grid, p, width),
-            (false, false) => list.build::<false, false>(grid, p, width),
+            (true, true) => list.build_with::<true, true>(grid, p, width, pool, cols),
+            (true, false) => list.build_with::<true, false>(grid, p, width, pool, cols),
+            (false, true) => list.build_with::<false, true>(grid, p, width, pool, cols),
+            (false, false) => list.build_with::<false, false>(grid, p, width, pool, cols),
         }
+    }
+
+    /// Cuts the bed into 2·threads chunks of whole cell columns with about equal numbers of
+    /// particles (one chunk if the box has too few columns).
+    fn split_strips(&mut self) {
+        let n = self.now.particles.len();
+        let threads = self.pool.threads();
+        let grid = &self.grid;
+        let chunks = 2 * threads;
+        self.bounds.clear();
+        self.col_bounds.clear();
+        if threads == 1 || grid.cols < chunks || n < chunks {
+            self.bounds.extend([0, n]);
+            self.col_bounds.extend([0, grid.cols]);
+            return;
+        }
+        let mut cols = vec![0usize];
+        for k in 1..chunks {
+            let target = k * n / chunks;
+            let prev = *cols.last().expect("starts with 0");
+            // First column starting at or after the target, leaving a column per chunk.
+            let mut c = prev + 1;
+            while c < grid.cols - (chunks - k) && grid.column_start(c) < target {
+                c += 1;
+            }
+            cols.push(c);
+        }
+        cols.push(grid.cols);
+        self.bounds.extend(cols.iter().map(|&c| grid.column_start(c)));
+        self.col_bounds.extend(cols.iter().step_by(2));
     }
 
     /// Bytes of per-particle state held for the step (particles and integrator): what the
@@ -682,6 +885,10 @@ impl Simulation {
             effective_step: self.now.step + plate.steps_to_next_zero(self.physics.dt),
         }
     }
+}
+
+fn h_of(physics: &Physics) -> f64 {
+    physics.dt
 }
 
 fn unstable(bound: &StepBound, scene: &Scene, dt: f64, f: f64) -> EngineError {

@@ -6,10 +6,13 @@
 //! than skin/2, so the list stays exact between builds. Each build also reorders the particle
 //! arrays by cell, which keeps listed partners close in memory (and makes N = 10⁶ scale).
 
+use std::sync::Mutex;
+
 use super::grid::CellGrid;
+use super::par::Pool;
 use super::particles::Particles;
 
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Default)]
 pub struct NeighbourList {
     /// Extra distance beyond contact, m.
     pub skin: f64,
@@ -21,6 +24,38 @@ pub struct NeighbourList {
     pub y_build: Vec<f64>,
     /// Builds so far (a diagnostic of how well the skin is chosen).
     pub builds: u64,
+    /// Per-thread pieces of a parallel build (scratch): local offsets and partners.
+    pieces: Vec<Mutex<(Vec<u32>, Vec<u32>)>>,
+}
+
+impl Clone for NeighbourList {
+    fn clone(&self) -> Self {
+        NeighbourList {
+            skin: self.skin,
+            start: self.start.clone(),
+            partners: self.partners.clone(),
+            x_build: self.x_build.clone(),
+            y_build: self.y_build.clone(),
+            builds: self.builds,
+            pieces: Vec::new(),
+        }
+    }
+
+    fn clone_from(&mut self, source: &Self) {
+        self.skin = source.skin;
+        self.start.clone_from(&source.start);
+        self.partners.clone_from(&source.partners);
+        self.x_build.clone_from(&source.x_build);
+        self.y_build.clone_from(&source.y_build);
+        self.builds = source.builds;
+    }
+}
+
+impl PartialEq for NeighbourList {
+    fn eq(&self, other: &Self) -> bool {
+        (self.skin, &self.start, &self.partners, &self.x_build, &self.y_build, self.builds)
+            == (other.skin, &other.start, &other.partners, &other.x_build, &other.y_build, other.builds)
+    }
 }
 
 impl NeighbourList {
@@ -45,63 +80,137 @@ impl NeighbourList {
         p: &Particles,
         width: f64,
     ) {
+        self.build_with::<POLY, PERIODIC>(grid, p, width, &Pool::new(1), &[0, grid.cols]);
+    }
+
+    /// [`NeighbourList::build`] on the pool: thread t lists the pairs of the particles in
+    /// columns `cols[t]..cols[t + 1]` (`cols` has threads + 1 entries), then the pieces are
+    /// joined in order, so the list is the same whatever the number of threads.
+    pub fn build_with<const POLY: bool, const PERIODIC: bool>(
+        &mut self,
+        grid: &CellGrid,
+        p: &Particles,
+        width: f64,
+        pool: &Pool,
+        cols: &[usize],
+    ) {
         let n = p.len();
-        let (x, y, radius, r0) = (&p.x[..], &p.y[..], &p.radius[..], p.radius0);
-        let half_width = 0.5 * width;
-        let skin = self.skin;
+        let threads = cols.len() - 1;
+        debug_assert!(threads <= pool.threads());
         self.start.clear();
         self.start.reserve(n + 1);
         self.partners.clear();
-        let near = |i: usize, j: usize| {
-            let mut dx = x[j] - x[i];
-            if PERIODIC {
-                if dx > half_width {
-                    dx -= width;
-                } else if dx < -half_width {
-                    dx += width;
+        if threads == 1 {
+            let (start, partners) = (&mut self.start, &mut self.partners);
+            list_columns::<POLY, PERIODIC>(grid, p, width, self.skin, cols[0], cols[1], start, partners);
+        } else {
+            while self.pieces.len() < threads {
+                self.pieces.push(Mutex::default());
+            }
+            let (pieces, skin) = (&self.pieces, self.skin);
+            pool.run(&|t| {
+                if t < threads {
+                    let mut piece = pieces[t].lock().expect("no panic while listing");
+                    let (start, partners) = &mut *piece;
+                    start.clear();
+                    partners.clear();
+                    list_columns::<POLY, PERIODIC>(grid, p, width, skin, cols[t], cols[t + 1], start, partners);
+                }
+            });
+            for piece in &self.pieces[..threads] {
+                let piece = piece.lock().expect("no panic while listing");
+                let offset = self.partners.len() as u32;
+                self.start.extend(piece.0.iter().map(|s| s + offset));
+                self.partners.extend_from_slice(&piece.1);
+            }
+        }
+        self.start.push(self.partners.len() as u32);
+        debug_assert_eq!(self.start.len(), n + 1);
+        self.x_build.clear();
+        self.x_build.extend_from_slice(&p.x);
+        self.y_build.clear();
+        self.y_build.extend_from_slice(&p.y);
+        self.builds += 1;
+    }
+}
+
+/// Appends, for every particle in columns `col_lo..col_hi` in index order, the offset of its
+/// partners in `partners` to `start` and its partners to `partners`.
+#[allow(clippy::too_many_arguments)]
+fn list_columns<const POLY: bool, const PERIODIC: bool>(
+    grid: &CellGrid,
+    p: &Particles,
+    width: f64,
+    skin: f64,
+    col_lo: usize,
+    col_hi: usize,
+    start: &mut Vec<u32>,
+    partners: &mut Vec<u32>,
+) {
+    let (x, y, radius, r0) = (&p.x[..], &p.y[..], &p.radius[..], p.radius0);
+    let half_width = 0.5 * width;
+    let near = |i: usize, j: usize| {
+        let mut dx = x[j] - x[i];
+        if PERIODIC {
+            if dx > half_width {
+                dx -= width;
+            } else if dx < -half_width {
+                dx += width;
+            }
+        }
+        let dy = y[j] - y[i];
+        let reach = if POLY {
+            radius[i] + radius[j]
+        } else {
+            2.0 * r0
+        } + skin;
+        dx * dx + dy * dy < reach * reach
+    };
+    let mut cell = usize::MAX;
+    let mut stencil = [0usize; 4];
+    let mut fill = 0;
+    let mut flush = |c: usize, stencil: &[usize]| {
+        let (lo, hi) = (grid.start[c] as usize, grid.start[c + 1] as usize);
+        for i in lo..hi {
+            start.push(partners.len() as u32);
+            for j in i + 1..hi {
+                if near(i, j) {
+                    partners.push(j as u32);
                 }
             }
-            let dy = y[j] - y[i];
-            let reach = if POLY {
-                radius[i] + radius[j]
-            } else {
-                2.0 * r0
-            } + skin;
-            dx * dx + dy * dy < reach * reach
-        };
-        // Forward neighbour cells of every cell, collected once per build.
-        let cells = grid.cols * grid.rows;
-        let mut stencil: Vec<[u32; 4]> = vec![[u32::MAX; 4]; cells];
-        let mut fill: Vec<u8> = vec![0; cells];
-        grid.for_each_neighbour_cell(|c, nc| {
-            stencil[c][fill[c] as usize] = nc as u32;
-            fill[c] += 1;
-        });
-        for c in 0..cells {
-            let (lo, hi) = (grid.start[c] as usize, grid.start[c + 1] as usize);
-            for i in lo..hi {
-                self.start.push(self.partners.len() as u32);
-                for j in i + 1..hi {
+            for &nc in stencil {
+                for j in grid.start[nc] as usize..grid.start[nc + 1] as usize {
                     if near(i, j) {
-                        self.partners.push(j as u32);
-                    }
-                }
-                for &nc in &stencil[c][..fill[c] as usize] {
-                    let nc = nc as usize;
-                    for j in grid.start[nc] as usize..grid.start[nc + 1] as usize {
-                        if near(i, j) {
-                            self.partners.push(j as u32);
-                        }
+                        partners.push(j as u32);
                     }
                 }
             }
         }
-        self.start.push(self.partners.len() as u32);
-        self.x_build.clear();
-        self.x_build.extend_from_slice(x);
-        self.y_build.clear();
-        self.y_build.extend_from_slice(y);
-        self.builds += 1;
+    };
+    // The stencil arrives cell by cell in increasing order; a cell with no neighbour
+    // (a single cell) still lists its own pairs.
+    let (first, last) = (col_lo * grid.rows, col_hi * grid.rows);
+    let mut next = first;
+    grid.for_each_neighbour_cell_in(col_lo, col_hi, |c, nc| {
+        if c != cell {
+            if cell != usize::MAX {
+                flush(cell, &stencil[..fill]);
+            }
+            for lone in next..c {
+                flush(lone, &[]);
+            }
+            cell = c;
+            next = c + 1;
+            fill = 0;
+        }
+        stencil[fill] = nc;
+        fill += 1;
+    });
+    if cell != usize::MAX {
+        flush(cell, &stencil[..fill]);
+    }
+    for lone in next..last {
+        flush(lone, &[]);
     }
 }
 

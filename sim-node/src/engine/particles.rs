@@ -4,6 +4,8 @@ use msgs::scene::{Placement, Scene, Velocities};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
+use super::par::Raw;
+
 /// Per-particle state, structure of arrays. Arrays an effect does not need stay empty:
 /// `radius` only for polydisperse scenes, `wraps` only for periodic ones.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -44,6 +46,22 @@ impl Particles {
         }
     }
 
+    /// The arrays as raw views that the step's threads share (each touching its own range).
+    pub fn raw(&mut self) -> ParticlesRaw {
+        ParticlesRaw {
+            x: Raw::new(&mut self.x),
+            y: Raw::new(&mut self.y),
+            vx: Raw::new(&mut self.vx),
+            vy: Raw::new(&mut self.vy),
+            ax: Raw::new(&mut self.ax),
+            ay: Raw::new(&mut self.ay),
+            radius: Raw::new(&mut self.radius),
+            wraps: Raw::new(&mut self.wraps),
+            radius0: self.radius0,
+            n: self.x.len(),
+        }
+    }
+
     /// Reorders every per-particle array by `perm` (new index k holds old index perm[k]).
     pub fn permute(&mut self, perm: &[u32], scratch: &mut Vec<f64>) {
         fn apply<T: Copy>(v: &mut [T], perm: &[u32], tmp: &mut Vec<T>) {
@@ -70,6 +88,24 @@ impl Particles {
         let mut tu = Vec::with_capacity(perm.len());
         apply(&mut self.id, perm, &mut tu);
     }
+}
+
+/// [`Particles`] as raw views for the step's threads; valid while the `Particles` it was
+/// made from is neither moved nor resized.
+#[derive(Debug, Clone, Copy)]
+pub struct ParticlesRaw {
+    pub x: Raw<f64>,
+    pub y: Raw<f64>,
+    pub vx: Raw<f64>,
+    pub vy: Raw<f64>,
+    pub ax: Raw<f64>,
+    pub ay: Raw<f64>,
+    /// Empty when monodisperse.
+    pub radius: Raw<f64>,
+    /// Empty unless periodic.
+    pub wraps: Raw<i32>,
+    pub radius0: f64,
+    pub n: usize,
 }
 
 /// Builds diameters, positions and velocities from the scene's seed: same seed, same bits.

@@ -1,0 +1,212 @@
+//! A persistent pool of worker threads for the step, and raw views of the particle arrays
+//! that threads share.
+//!
+//! Spawning threads costs tens of microseconds, more than a whole step at N = 10⁴, so the
+//! workers live as long as the [`Simulation`](super::Simulation) and wait for work on a
+//! generation counter: spinning briefly, then yielding, then sleeping in short timeouts
+//! when the caller stays away (so an idle simulation does not hold a core). One call of
+//! [`Pool::run`] is a fork-join: every thread t in 0..T runs `job(t)` (the caller is
+//! thread 0) and the call returns when all have finished.
+
+use std::cell::UnsafeCell;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+type Job = *const (dyn Fn(usize) + Sync);
+
+struct Shared {
+    /// Bumped once per job; workers run the job when they see a new value.
+    generation: AtomicU64,
+    /// Workers that finished the current job.
+    done: AtomicUsize,
+    stop: AtomicBool,
+    panicked: AtomicBool,
+    job: UnsafeCell<Option<Job>>,
+}
+
+// The job pointer is written by the caller before the generation is released and read by
+// workers after they acquire it; it is only dereferenced while `run` waits for them.
+unsafe impl Sync for Shared {}
+unsafe impl Send for Shared {}
+
+/// Waits until `ready()` holds: spins, then yields, then sleeps in 50 µs naps.
+#[inline]
+fn wait_until(ready: impl Fn() -> bool) {
+    for _ in 0..4000 {
+        if ready() {
+            return;
+        }
+        std::hint::spin_loop();
+    }
+    let since = Instant::now();
+    while !ready() {
+        if since.elapsed() < Duration::from_millis(2) {
+            std::thread::yield_now();
+        } else {
+            std::thread::sleep(Duration::from_micros(50));
+        }
+    }
+}
+
+/// `threads - 1` workers plus the calling thread.
+pub struct Pool {
+    threads: usize,
+    shared: Arc<Shared>,
+    workers: Vec<JoinHandle<()>>,
+}
+
+impl std::fmt::Debug for Pool {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Pool").field("threads", &self.threads).finish()
+    }
+}
+
+impl Pool {
+    pub fn new(threads: usize) -> Pool {
+        let threads = threads.max(1);
+        let shared = Arc::new(Shared {
+            generation: AtomicU64::new(0),
+            done: AtomicUsize::new(0),
+            stop: AtomicBool::new(false),
+            panicked: AtomicBool::new(false),
+            job: UnsafeCell::new(None),
+        });
+        let workers = (1..threads)
+            .map(|t| {
+                let shared = Arc::clone(&shared);
+                std::thread::Builder::new()
+                    .name(format!("sim-step-{t}"))
+                    .spawn(move || worker(t, &shared))
+                    .expect("spawn a step worker")
+            })
+            .collect();
+        Pool {
+            threads,
+            shared,
+            workers,
+        }
+    }
+
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// Runs `job(t)` for every t in 0..threads, t = 0 on the calling thread, and returns
+    /// when all are done.
+    pub fn run(&self, job: &(dyn Fn(usize) + Sync)) {
+        if self.threads == 1 {
+            job(0);
+            return;
+        }
+        let s = &*self.shared;
+        // SAFETY: the lifetime is erased only for the duration of this call: workers
+        // dereference the pointer after seeing the new generation and report `done`
+        // before this function returns.
+        let ptr: Job = unsafe { std::mem::transmute::<&(dyn Fn(usize) + Sync), Job>(job) };
+        unsafe { *s.job.get() = Some(ptr) };
+        s.done.store(0, Ordering::Relaxed);
+        s.generation.fetch_add(1, Ordering::Release);
+        let mine = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| job(0)));
+        let others = self.threads - 1;
+        wait_until(|| s.done.load(Ordering::Acquire) == others);
+        if let Err(e) = mine {
+            std::panic::resume_unwind(e);
+        }
+        if s.panicked.swap(false, Ordering::Relaxed) {
+            panic!("a step worker panicked");
+        }
+    }
+}
+
+fn worker(t: usize, s: &Shared) {
+    let mut seen = 0u64;
+    loop {
+        wait_until(|| s.generation.load(Ordering::Acquire) != seen || s.stop.load(Ordering::Relaxed));
+        if s.stop.load(Ordering::Relaxed) {
+            return;
+        }
+        seen = s.generation.load(Ordering::Acquire);
+        // SAFETY: see `Pool::run`; the caller waits for `done` before the job goes away.
+        let job = unsafe { (*s.job.get()).expect("a job is set before the generation moves") };
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| unsafe { (*job)(t) }));
+        if r.is_err() {
+            s.panicked.store(true, Ordering::Relaxed);
+        }
+        s.done.fetch_add(1, Ordering::Release);
+    }
+}
+
+impl Drop for Pool {
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::Relaxed);
+        self.shared.generation.fetch_add(1, Ordering::Release);
+        for w in self.workers.drain(..) {
+            let _ = w.join();
+        }
+    }
+}
+
+/// A slice shared between the pool's threads, each of which touches its own elements.
+#[derive(Debug)]
+pub struct Raw<T> {
+    ptr: *mut T,
+    len: usize,
+}
+
+impl<T> Clone for Raw<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<T> Copy for Raw<T> {}
+unsafe impl<T: Send> Send for Raw<T> {}
+unsafe impl<T: Send> Sync for Raw<T> {}
+
+impl<T: Copy> Raw<T> {
+    pub fn new(v: &mut [T]) -> Raw<T> {
+        Raw {
+            ptr: v.as_mut_ptr(),
+            len: v.len(),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Elements `lo..hi` (empty if the array is empty, as optional arrays are).
+    ///
+    /// # Safety
+    /// No other thread may touch these elements while the slice lives.
+    #[inline(always)]
+    #[allow(clippy::mut_from_ref)]
+    pub unsafe fn part(&self, lo: usize, hi: usize) -> &mut [T] {
+        if self.len == 0 {
+            return &mut [];
+        }
+        debug_assert!(lo <= hi && hi <= self.len);
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(lo), hi - lo) }
+    }
+
+    /// # Safety
+    /// `i < len`, and no thread writes element i meanwhile.
+    #[inline(always)]
+    pub unsafe fn get(&self, i: usize) -> T {
+        debug_assert!(i < self.len);
+        unsafe { *self.ptr.add(i) }
+    }
+
+    /// # Safety
+    /// `i < len`, and no other thread touches element i meanwhile.
+    #[inline(always)]
+    pub unsafe fn set(&self, i: usize, v: T) {
+        debug_assert!(i < self.len);
+        unsafe { *self.ptr.add(i) = v }
+    }
+}
