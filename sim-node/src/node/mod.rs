@@ -364,11 +364,17 @@ impl SimNode {
                 < args.wait_for_subscribers
             {
                 state = self.serve(sim, state, &mut served)?;
-                if state == RunState::Stopping
-                    || self.bus.node().wait(Duration::from_millis(1)).is_err()
-                {
-                    return Ok(self.report(sim, args, Duration::ZERO, 0, served, "stop-request"));
-                }
+                let ended_by = if state == RunState::Stopping {
+                    "stop-request"
+                } else if self.bus.node().wait(Duration::from_millis(1)).is_err() {
+                    "signal"
+                } else {
+                    continue;
+                };
+                let _ = self
+                    .notifier
+                    .notify_with_custom_event_id(events::END_OF_RUN);
+                return Ok(self.report(sim, args, Duration::ZERO, 0, served, ended_by));
             }
         }
         if sim.steps().checked_rem(args.stride) == Some(0) {
