@@ -645,6 +645,20 @@ pub fn replay(args: ReplayArgs) -> Result<i32, CliError> {
     }
     let _ = notifier.notify();
     let _ = notifier.notify_with_custom_event_id(events::END_OF_RUN);
+    // A subscriber learns of a publisher's connection on its own next receive; one that has
+    // not looked since the first sample would lose the queue if the publisher vanished now.
+    // Stay a moment (subscribers that leave end it early).
+    {
+        use iceoryx2::prelude::PortFactory;
+        let lingering = Instant::now();
+        while lingering.elapsed() < Duration::from_millis(300)
+            && states.dynamic_config().number_of_subscribers() > 0
+        {
+            if bus.node().wait(Duration::from_millis(10)).is_err() {
+                break;
+            }
+        }
+    }
     eprintln!(
         "replay: sent {sent} samples in {:.2} s{}",
         started.elapsed().as_secs_f64(),

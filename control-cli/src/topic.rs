@@ -555,7 +555,8 @@ fn hz(
                 return Ok(0);
             };
             let mut more = true;
-            follow_states(&bus, &a, |h, _| {
+            last_report = Instant::now();
+            let end = follow_states(&bus, &a, |h, _| {
                 let now = Instant::now();
                 stats.arrival(now);
                 if let Some(e) = expected {
@@ -571,12 +572,15 @@ fn hz(
                         }
                     }
                 }
-                if last_report.elapsed() >= every {
+                if last_report.elapsed() >= every && stats.rate().is_some() {
                     last_report = Instant::now();
                     more = print(&stats, sim_speed, lost);
                 }
                 Ok(more)
             })?;
+            if end == End::Publisher {
+                eprintln!("hz: the publisher on prefix `{prefix}` is gone");
+            }
             if more && stats.rate().is_some() {
                 print(&stats, sim_speed, lost);
             }
