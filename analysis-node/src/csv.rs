@@ -110,9 +110,13 @@ pub fn write_file(
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)?;
     }
-    let mut out = BufWriter::new(File::create(path)?);
+    // Temp file + rename: a reader, or a kill mid-write, sees the old file or the new one.
+    let tmp = crate::outputs::temp_path(path);
+    let mut out = BufWriter::new(File::create(&tmp)?);
     write(&mut out)?;
-    out.flush()
+    out.flush()?;
+    drop(out);
+    std::fs::rename(&tmp, path)
 }
 
 #[cfg(test)]

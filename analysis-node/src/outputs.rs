@@ -5,10 +5,13 @@
 //! |---|---|
 //! | `summary.json` | [`Summary`](crate::Summary) |
 //! | `blocks.csv` | per-cycle blocks ([`crate::csv::write_cycle_blocks`]) |
-//! | `velocity_field.csv` | the averaged field ([`crate::csv::write_velocity_field`]) |
+//! | `field.csv` | the averaged velocity field ([`crate::csv::write_velocity_field`]) |
 //! | `displacements.csv` | per-particle displacements, once complete |
 //! | `displacements.png/.svg` | Fig. 1a / 3a style, once the displacements are complete |
-//! | `snapshot_field.png/.svg` | Fig. 1b / 3b style, once a cycle has closed |
+//! | `snapshot.png/.svg` | Fig. 1b / 3b style, once a cycle has closed |
+//!
+//! Every file is written under a temporary name and renamed, so a kill at any moment leaves
+//! the previous complete file or the new one, never a torn one.
 //!
 //! Files whose data does not exist yet (a run stopped during relaxation) are skipped, not
 //! written empty, and the returned [`EpochFiles`] says which were written.
@@ -25,6 +28,8 @@ pub struct OutputOptions {
     /// Draw the figures (about 0.2 s for N = 200; a sweep of many points may skip them).
     pub figures: bool,
     pub field_style: FieldStyle,
+    /// Write summary.json (a caller with a summary of its own, as the headless run, says no).
+    pub summary: bool,
 }
 
 impl Default for OutputOptions {
@@ -32,6 +37,7 @@ impl Default for OutputOptions {
         OutputOptions {
             figures: true,
             field_style: FieldStyle::default(),
+            summary: true,
         }
     }
 }
@@ -65,6 +71,30 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
     }
 }
 
+/// `dir/.name.tmp.ext` next to `path = dir/name.ext`: same directory (so the rename is
+/// atomic), same extension (plotters picks the image encoder by it).
+pub fn temp_path(path: &Path) -> PathBuf {
+    let name = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = path
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
+    path.with_file_name(format!(".{name}.tmp{ext}"))
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)?;
+    }
+    let tmp = temp_path(path);
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(&tmp, path)
+}
+
 /// Writes the epoch's files into `dir` (created if missing).
 pub fn write_epoch_outputs(
     scene: &Scene,
@@ -78,11 +108,13 @@ pub fn write_epoch_outputs(
     let mut files = EpochFiles {
         summary_json: dir.join("summary.json"),
         blocks_csv: dir.join("blocks.csv"),
-        velocity_field_csv: dir.join("velocity_field.csv"),
+        velocity_field_csv: dir.join("field.csv"),
         ..Default::default()
     };
-    std::fs::write(&files.summary_json, summary.to_json() + "\n")
-        .map_err(io(&files.summary_json))?;
+    if options.summary {
+        write_atomic(&files.summary_json, (summary.to_json() + "\n").as_bytes())
+            .map_err(io(&files.summary_json))?;
+    }
     csv::write_file(&files.blocks_csv, |w| {
         csv::write_cycle_blocks(w, analysis.blocks())
     })
@@ -123,7 +155,7 @@ pub fn write_epoch_outputs(
             &geometry,
             &options.field_style,
             &title,
-            &dir.join("snapshot_field"),
+            &dir.join("snapshot"),
         )?);
     }
     Ok(files)

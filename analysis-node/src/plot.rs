@@ -144,19 +144,31 @@ fn render(figure: &impl Figure, stem: &Path) -> Result<FigureFiles, PlotError> {
         let file = file.display().to_string();
         move |message: String| PlotError::Draw { file, message }
     };
+    // Drawn under temporary names (same extension, which picks the encoder) and renamed, so
+    // a figure on disk is always complete.
+    let (png_tmp, svg_tmp) = (
+        crate::outputs::temp_path(&png),
+        crate::outputs::temp_path(&svg),
+    );
     {
-        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        let root = BitMapBackend::new(&png_tmp, size).into_drawing_area();
         figure
             .draw(&root)
             .and_then(|()| root.present().map_err(drawing))
             .map_err(failed(&png))?;
     }
     {
-        let root = SVGBackend::new(&svg, size).into_drawing_area();
+        let root = SVGBackend::new(&svg_tmp, size).into_drawing_area();
         figure
             .draw(&root)
             .and_then(|()| root.present().map_err(drawing))
             .map_err(failed(&svg))?;
+    }
+    for (tmp, file) in [(&png_tmp, &png), (&svg_tmp, &svg)] {
+        std::fs::rename(tmp, file).map_err(|source| PlotError::Io {
+            file: file.display().to_string(),
+            source,
+        })?;
     }
     Ok(FigureFiles { png, svg })
 }

@@ -7,7 +7,8 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use analysis_node::{csv, plot, CycleAnalysis, Summary};
+use analysis_node::outputs::write_atomic;
+use analysis_node::{write_epoch_outputs, CycleAnalysis, OutputOptions, Summary};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -236,66 +237,23 @@ fn progress_bar(len: u64) -> ProgressBar {
     bar
 }
 
+/// The same files as an epoch of the bus analysis node (tables, figures), then the run's
+/// summary.json; every file written atomically.
 fn write_outputs(
     args: &RunArgs,
     scene: &Scene,
     analysis: &CycleAnalysis,
     summary: &RunSummary,
 ) -> Result<()> {
-    let out = &args.out;
-    let d0 = scene.d0();
-    csv::write_file(&out.join("blocks.csv"), |w| {
-        csv::write_cycle_blocks(w, analysis.blocks())
-    })?;
-    csv::write_file(&out.join("field.csv"), |w| {
-        csv::write_velocity_field(w, analysis.velocity_field(), d0)
-    })?;
-    if let Some(set) = analysis.displacements() {
-        csv::write_file(&out.join("displacements.csv"), |w| {
-            csv::write_displacements(w, set, d0)
-        })?;
-    }
-    if !args.no_figures {
-        write_figures(scene, analysis, out)?;
-    }
-    write_atomic(
-        &out.join("summary.json"),
-        serde_json::to_string_pretty(summary)?.as_bytes(),
-    )?;
-    Ok(())
-}
-
-/// Fig. 1a/3a (displacements) and Fig. 1b/3b (snapshot with the averaged velocity field).
-fn write_figures(scene: &Scene, analysis: &CycleAnalysis, out: &Path) -> Result<()> {
-    let geometry = plot::BoxGeometry::for_scene(scene);
-    let name = &scene.scene.name;
-    if let Some(set) = analysis.displacements() {
-        plot::plot_displacements(
-            set,
-            &geometry,
-            &format!("{name}: displacements"),
-            &out.join("displacements"),
-        )?;
-    }
-    if let Some(snapshot) = analysis.snapshot() {
-        plot::plot_snapshot_with_field(
-            snapshot,
-            Some(analysis.velocity_field()),
-            &geometry,
-            &plot::FieldStyle::default(),
-            &format!("{name}: snapshot and averaged velocity"),
-            &out.join("snapshot"),
-        )?;
-    }
-    Ok(())
-}
-
-/// Temp file + rename: a reader (or a kill) never sees half a summary.
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
+    let options = OutputOptions {
+        figures: !args.no_figures,
+        summary: false,
+        ..OutputOptions::default()
+    };
+    write_epoch_outputs(scene, analysis, &args.out, &options)?;
+    let path = args.out.join("summary.json");
+    write_atomic(&path, serde_json::to_string_pretty(summary)?.as_bytes())
+        .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }
 
