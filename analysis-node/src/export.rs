@@ -100,12 +100,12 @@ impl Exports {
     /// Writes the sample to every export whose interval it falls on.
     pub fn push(&mut self, header: &StepHeader, states: &[ParticleState]) -> Result<()> {
         if let Some((k, v)) = self.vtk.as_mut() {
-            if header.step % *k == 0 {
+            if header.step.checked_rem(*k) == Some(0) {
                 v.frame(header, states)?;
             }
         }
         if let Some((k, g)) = self.gif.as_mut() {
-            if header.step % *k == 0 {
+            if header.step.checked_rem(*k) == Some(0) {
                 g.frame(header, states)?;
             }
         }
