@@ -246,6 +246,23 @@ impl Harness {
         }
     }
 
+    /// Waits until `count` subscribers are attached to the states of an N-particle run.
+    pub fn wait_for_state_subscribers(
+        &self,
+        particle_count: usize,
+        count: usize,
+        patience: Duration,
+    ) {
+        use msgs::bus::iceoryx2::prelude::PortFactory;
+        let bus = msgs::bus::Bus::new("test-watcher", &self.prefix).expect("watcher node");
+        let states = bus.states(particle_count).expect("states service");
+        self.wait_until(
+            &format!("{count} subscriber(s) on the states"),
+            patience,
+            || states.dynamic_config().number_of_subscribers() >= count,
+        );
+    }
+
     /// The simulation's step from `control-cli status --json`, if one answers.
     pub fn sim_step(&self) -> Option<u64> {
         let out = self.cli(&["status", "--json"]);

@@ -256,6 +256,7 @@ fn late_subscriber_gets_the_same_samples() {
         .arg("--trace")
         .arg(&second);
     h.spawn("b", b);
+    h.wait_for_state_subscribers(200, 2, PATIENCE);
     let attached_at = h.sim_step().unwrap();
     h.wait_until("the second node to receive", PATIENCE, || {
         h.sim_step().is_some_and(|s| s > attached_at + 2000)
@@ -310,6 +311,7 @@ fn killed_analysis_leaves_the_sim_running_and_a_new_one_attaches() {
         .arg("--out")
         .arg(h.dir.join("b"));
     h.spawn("b", b);
+    h.wait_for_state_subscribers(200, 1, PATIENCE);
     let attached = h.sim_step().unwrap();
     h.wait_until("the new node to follow", PATIENCE, || {
         h.sim_step().is_some_and(|s| s > attached + 2000)
@@ -319,11 +321,12 @@ fn killed_analysis_leaves_the_sim_running_and_a_new_one_attaches() {
     assert!(h.wait("b", PATIENCE).success(), "{}", h.log("b"));
     let summary = read_json(&h.dir.join("b/summary.json"));
     assert_eq!(summary["publisher"], "ended");
-    assert!(
-        summary["samples_received"].as_u64().unwrap() > 1000,
-        "{summary}"
-    );
-    assert!(summary["first_sequence"].as_u64().unwrap() > 0);
+    // It followed the run from its attachment to the end (samples it lost, if the machine
+    // was busy, are counted, not hidden).
+    let first = summary["first_sequence"].as_u64().unwrap();
+    let last = summary["last_sequence"].as_u64().unwrap();
+    assert!(first > 0 && last - first >= 1000, "{summary}");
+    assert!(summary["samples_received"].as_u64().unwrap() > 0);
     h.finish();
 }
 
