@@ -212,7 +212,7 @@ pub fn follow_states(
             if !take(sample.user_header(), sample.payload())? {
                 return Ok(End::Done);
             }
-            if got % 256 == 0 && last_signal.elapsed() > Duration::from_millis(5) {
+            if got.checked_rem(256) == Some(0) && last_signal.elapsed() > Duration::from_millis(5) {
                 break;
             }
         }
@@ -668,12 +668,12 @@ fn info(topic: &str, options: &BusOptions) -> Result<i32, CliError> {
                 let f = bus.scene()?;
                 let d = f.dynamic_config();
                 let counts = (d.number_of_publishers(), d.number_of_subscribers());
-                (f.static_config().clone(), counts.0, counts.1)
+                (*f.static_config(), counts.0, counts.1)
             } else {
                 let f = bus.results()?;
                 let d = f.dynamic_config();
                 let counts = (d.number_of_publishers(), d.number_of_subscribers());
-                (f.static_config().clone(), counts.0, counts.1)
+                (*f.static_config(), counts.0, counts.1)
             };
             v["publishers"] = publishers.into();
             v["subscribers"] = subscribers.into();
