@@ -36,9 +36,45 @@ pub struct BusOptions {
     /// Seconds to wait for the simulation's answer.
     #[arg(long, global = true, default_value_t = 5.0)]
     pub timeout: f64,
-    /// Print JSON instead of text.
+    /// Print JSON instead of text (the same as --format json).
     #[arg(long, global = true)]
     pub json: bool,
+    /// Output format: a table for people, JSON (one value per line) for scripts.
+    #[arg(long, global = true, value_enum, value_name = "FORMAT")]
+    pub format: Option<Format>,
+}
+
+/// `--format table|json`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Format {
+    Table,
+    Json,
+}
+
+impl BusOptions {
+    /// Folds `--format json` into `json`, which every command reads.
+    pub fn normalize(&mut self) {
+        if self.format == Some(Format::Json) {
+            self.json = true;
+        }
+    }
+}
+
+impl BusCommand {
+    fn options_mut(&mut self) -> Option<&mut BusOptions> {
+        match self {
+            BusCommand::Launch(_) => None,
+            BusCommand::Param { bus, .. }
+            | BusCommand::Node { bus, .. }
+            | BusCommand::Topic { bus, .. }
+            | BusCommand::Results { bus, .. }
+            | BusCommand::Status { bus }
+            | BusCommand::Pause { bus }
+            | BusCommand::Resume { bus }
+            | BusCommand::Stop { bus }
+            | BusCommand::Clean { bus } => Some(bus),
+        }
+    }
 }
 
 #[derive(Debug, Subcommand)]
@@ -149,7 +185,10 @@ impl From<bus::BusError> for CliError {
 }
 
 /// Runs a bus subcommand; on failure prints the message and exits with its code.
-pub fn run(command: BusCommand) -> anyhow::Result<()> {
+pub fn run(mut command: BusCommand) -> anyhow::Result<()> {
+    if let Some(options) = command.options_mut() {
+        options.normalize();
+    }
     match dispatch(command) {
         Ok(0) => Ok(()),
         Ok(code) => std::process::exit(code),

@@ -374,7 +374,8 @@ pub fn exit_with(result: Result<i32, CliError>) -> anyhow::Result<()> {
     }
 }
 
-pub fn record(args: RecordArgs) -> Result<i32, CliError> {
+pub fn record(mut args: RecordArgs) -> Result<i32, CliError> {
+    args.bus.normalize();
     if args.output.exists() && !args.force {
         return Err(CliError::new(
             EXIT_ERROR,
@@ -474,7 +475,8 @@ pub struct ReplayArgs {
     pub bus: BusOptions,
 }
 
-pub fn replay(args: ReplayArgs) -> Result<i32, CliError> {
+pub fn replay(mut args: ReplayArgs) -> Result<i32, CliError> {
+    args.bus.normalize();
     let io = |e: std::io::Error| CliError::new(EXIT_ERROR, e.to_string());
     let mut reader = RecordReader::open(&args.file).map_err(io)?;
     let first = args.start.map_or(0, |s| reader.position_of_step(s));

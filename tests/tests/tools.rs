@@ -270,6 +270,22 @@ fn topic_echo_hz_info_on_a_live_run() {
     let table = h.cli(&["topic", "info", "wake"]);
     assert!(text(&table.stdout).contains("notifiers"));
 
+    // `--format json` on the listings, as `--json`.
+    for (what, name) in [("topic", "granular/states"), ("node", "sim-node")] {
+        let a = h.cli(&[what, "list", "--format", "json"]);
+        let b = h.cli(&[what, "list", "--json"]);
+        assert!(a.status.success(), "{}", text(&a.stderr));
+        let a: serde_json::Value = serde_json::from_slice(&a.stdout).unwrap();
+        let b: serde_json::Value = serde_json::from_slice(&b.stdout).unwrap();
+        assert!(
+            a.as_array().unwrap().iter().any(|x| x["name"] == name),
+            "{a}"
+        );
+        assert_eq!(a.as_array().unwrap().len(), b.as_array().unwrap().len());
+    }
+    let table = h.cli(&["topic", "list", "--format", "table"]);
+    assert!(text(&table.stdout).contains("publish_subscribe"));
+
     // Refusals: an unknown topic (1), a stream command on request-response (1).
     let unknown = h.cli(&["topic", "echo", "nope"]);
     assert_eq!(unknown.status.code(), Some(1));
