@@ -114,9 +114,9 @@ const LIVENESS_EVERY: Duration = Duration::from_millis(100);
 
 /// Runs until the simulation ends (`--once`) or a signal; returns the last run's summary.
 pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
-    if args.out.join("summary.json").exists() && !args.force {
+    if let Some(found) = existing_results(&args.out).filter(|_| !args.force) {
         anyhow::bail!(
-            "{} already holds results (summary.json); choose another --out or pass --force to replace them",
+            "{} already holds results ({found}); choose another --out or pass --force to replace them",
             args.out.display()
         );
     }
@@ -220,6 +220,19 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
         }
         run_index += 1;
     }
+}
+
+/// What in `out` shows an earlier run wrote there: summary.json, or an epoch or run folder
+/// (a run killed before its first summary leaves only those).
+fn existing_results(out: &Path) -> Option<String> {
+    if out.join("summary.json").exists() {
+        return Some("summary.json".into());
+    }
+    let entries = std::fs::read_dir(out).ok()?;
+    entries
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .find(|n| n.starts_with("epoch-") || n.starts_with("run-"))
 }
 
 impl RunSummary {

@@ -339,3 +339,252 @@ pub fn read_json(path: &Path) -> serde_json::Value {
         std::fs::read_to_string(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("parse {}: {e}", path.display()))
 }
+
+// ---- Helpers of the reliability tests (issue 6) -------------------------------------------
+
+impl Harness {
+    /// The pid of a child spawned with [`Harness::spawn`].
+    pub fn pid(&mut self, name: &str) -> u32 {
+        self.child_mut(name).id()
+    }
+
+    /// Whether a child with this name was spawned (and is still tracked).
+    pub fn has_child(&self, name: &str) -> bool {
+        self.children.iter().any(|(n, _)| n == name)
+    }
+
+    /// `kill -9` a child if it still runs, reap it; returns whether it was still running.
+    pub fn kill_if_running(&mut self, name: &str) -> bool {
+        let running = self.running(name);
+        if running {
+            self.kill(name);
+        }
+        running
+    }
+
+    /// Spawns `cmd` without logging to files (stdout/stderr discarded), tracked by the
+    /// watchdog and reaped on teardown; for short-lived clients a test kills at random.
+    pub fn spawn_quiet(&mut self, name: &str, mut cmd: Command) -> u32 {
+        let child = cmd
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .stdin(Stdio::null())
+            .spawn()
+            .expect("spawn a node binary");
+        let pid = child.id();
+        self.pids.lock().unwrap().push(pid);
+        self.children.push((name.to_string(), child));
+        pid
+    }
+
+    /// The file a child's stdout goes to.
+    pub fn stdout_path(&self, name: &str) -> PathBuf {
+        self.dir.join(format!("{name}.out"))
+    }
+}
+
+/// A field of /proc/<pid>/status in kB (`VmHWM`: peak RSS, `VmRSS`: RSS now), if the
+/// process exists.
+pub fn proc_status_kb(pid: u32, field: &str) -> Option<u64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = text.lines().find(|l| l.starts_with(&format!("{field}:")))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// Bytes of the files of `prefix` in /dev/shm: (apparent size, allocated blocks × 512).
+/// Shared memory on tmpfs is allocated when touched, so the second number is what the
+/// segments really use.
+pub fn shm_bytes(prefix: &str) -> (u64, u64) {
+    use std::os::unix::fs::MetadataExt;
+    let mut apparent = 0;
+    let mut allocated = 0;
+    if let Ok(entries) = std::fs::read_dir("/dev/shm") {
+        for e in entries.flatten() {
+            if e.file_name().to_string_lossy().starts_with(prefix) {
+                if let Ok(m) = e.metadata() {
+                    apparent += m.len();
+                    allocated += m.blocks() * 512;
+                }
+            }
+        }
+    }
+    (apparent, allocated)
+}
+
+/// A small seeded generator (SplitMix64) for random kill moments: the seed is printed by
+/// the test, so a failing schedule can be replayed with `GRANULAR_TEST_SEED`.
+#[derive(Debug, Clone)]
+pub struct Rng(u64);
+
+impl Rng {
+    /// Seed from `GRANULAR_TEST_SEED` if set, else from the clock; prints it.
+    pub fn from_env(tag: &str) -> Rng {
+        let seed = std::env::var("GRANULAR_TEST_SEED")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or_else(|| {
+                std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_nanos() as u64)
+                    .unwrap_or(1)
+            });
+        eprintln!("{tag}: GRANULAR_TEST_SEED={seed}");
+        Rng(seed)
+    }
+
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e3779b97f4a7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58476d1ce4e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d049bb133111eb);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [lo, hi).
+    pub fn range(&mut self, lo: u64, hi: u64) -> u64 {
+        lo + self.next_u64() % (hi - lo).max(1)
+    }
+
+    /// A duration uniform in [lo_ms, hi_ms) milliseconds.
+    pub fn millis(&mut self, lo_ms: u64, hi_ms: u64) -> Duration {
+        Duration::from_millis(self.range(lo_ms, hi_ms))
+    }
+}
+
+/// Checks that a results file is complete: JSON parses; CSV has a header, every row has
+/// as many fields as the header and the file ends with a newline; a PNG starts with its
+/// signature and ends with its IEND chunk; an SVG ends with `</svg>`. Returns what is wrong.
+pub fn check_results_file(path: &Path) -> Result<(), String> {
+    let ext = path.extension().and_then(|e| e.to_str());
+    let text = if ext == Some("png") {
+        String::new()
+    } else {
+        std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?
+    };
+    match ext {
+        Some("json") => serde_json::from_str::<serde_json::Value>(&text)
+            .map(|_| ())
+            .map_err(|e| format!("{}: torn JSON ({e}): {text:?}", path.display())),
+        Some("csv") => {
+            if !text.ends_with('\n') {
+                return Err(format!("{}: no final newline (torn)", path.display()));
+            }
+            let mut lines = text.lines();
+            let header = lines
+                .next()
+                .ok_or_else(|| format!("{}: empty CSV", path.display()))?;
+            let columns = header.split(',').count();
+            for (i, l) in lines.enumerate() {
+                if l.split(',').count() != columns {
+                    return Err(format!(
+                        "{}: row {} has {} fields, the header {columns}",
+                        path.display(),
+                        i + 1,
+                        l.split(',').count()
+                    ));
+                }
+            }
+            Ok(())
+        }
+        Some("png") => {
+            let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+            let ok = bytes.starts_with(b"\x89PNG\r\n\x1a\n")
+                && bytes.len() >= 12
+                && &bytes[bytes.len() - 8..bytes.len() - 4] == b"IEND";
+            ok.then_some(())
+                .ok_or_else(|| format!("{}: torn PNG ({} bytes)", path.display(), bytes.len()))
+        }
+        Some("svg") => text
+            .trim_end()
+            .ends_with("</svg>")
+            .then_some(())
+            .ok_or_else(|| format!("{}: torn SVG", path.display())),
+        _ => Ok(()),
+    }
+}
+
+/// Every *.json, *.csv, *.png and *.svg under `dir` (recursively), checked with
+/// [`check_results_file`]; returns how many files were checked.
+pub fn check_results_tree(dir: &Path) -> Result<usize, String> {
+    let mut checked = 0;
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&d) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if matches!(
+                p.extension().and_then(|x| x.to_str()),
+                Some("json") | Some("csv") | Some("png") | Some("svg")
+            ) {
+                check_results_file(&p)?;
+                checked += 1;
+            }
+        }
+    }
+    Ok(checked)
+}
+
+/// A raw control client in the test process: sends any request (also ones control-cli
+/// would refuse before sending) and returns the reply, or `None` after `patience`.
+pub struct RawControl {
+    client: msgs::bus::iceoryx2::port::client::Client<
+        msgs::bus::Ipc,
+        msgs::control::ControlRequest,
+        (),
+        msgs::control::ControlReply,
+        (),
+    >,
+    _service: msgs::bus::ControlService,
+    _bus: msgs::bus::Bus,
+}
+
+impl RawControl {
+    /// Connects to the simulation on `prefix`; `None` if none serves.
+    pub fn connect(name: &str, prefix: &str) -> Option<RawControl> {
+        use msgs::bus::iceoryx2::prelude::PortFactory;
+        let bus = msgs::bus::Bus::new(name, prefix).ok()?;
+        bus.cleanup_dead_nodes();
+        let service = bus.control_if_running().ok()??;
+        if service.dynamic_config().number_of_servers() == 0 {
+            return None;
+        }
+        let client = service.client_builder().create().ok()?;
+        Some(RawControl {
+            client,
+            _service: service,
+            _bus: bus,
+        })
+    }
+
+    pub fn request(
+        &self,
+        request: msgs::control::ControlRequest,
+        patience: Duration,
+    ) -> Option<msgs::control::ControlReply> {
+        let pending = self.client.send_copy(request).ok()?;
+        let started = Instant::now();
+        while started.elapsed() < patience {
+            if let Ok(Some(reply)) = pending.receive() {
+                return Some(*reply.payload());
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        None
+    }
+
+    /// A request with a raw command code and value.
+    pub fn raw(&self, command: u32, value: f64) -> Option<msgs::control::ControlReply> {
+        self.request(
+            msgs::control::ControlRequest {
+                command,
+                reserved: 0,
+                value,
+            },
+            Duration::from_secs(30),
+        )
+    }
+}
