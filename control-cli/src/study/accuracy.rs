@@ -13,8 +13,8 @@ use msgs::ParticleState;
 use sim_node::engine::{Physics, SimOptions, Simulation, StepBound};
 
 use super::measure::{
-    collision_from_samples, ladder, median, pair_blocks, per_step_cost, pool, Collision,
-    CollisionSample,
+    collision_from_samples, ladder, median, pair_blocks, per_step_cost, pool, weighted_mean,
+    Collision, CollisionSample,
 };
 use super::scenes::{fig1, state, Case, D0, INTEGRATORS, READING_A, READING_C};
 
@@ -129,6 +129,8 @@ pub struct Results {
     /// The same for the short-horizon ⟨E⟩ (relative).
     pub short_energy_floor: f64,
     pub reference_steps: u64,
+    /// The points whose observables make the reference.
+    pub observables_reference: Vec<(IntegratorKind, u64)>,
     /// The ladders, per integrator.
     pub ladders: Vec<(IntegratorKind, u64, Vec<u64>)>,
 }
@@ -582,9 +584,12 @@ fn observe(
 
 const OBSERVABLES: [&str; 4] = ["v1", "v2", "v1_minus_v2", "E"];
 
+/// Observables at this many steps per cycle or more form the reference.
+pub const REFERENCE_STEPS: u64 = 4000;
+
 fn observables(plan: &Plan, out: &mut Results) -> Result<()> {
     // (integrator, steps, pooled observables)
-    let mut pooled: Vec<(IntegratorKind, u64, [(f64, Option<f64>); 4])> = Vec::new();
+    let mut pooled: Vec<(IntegratorKind, u64, Observed)> = Vec::new();
     for (integrator, _, steps) in out.ladders.clone() {
         for &s in &steps {
             let mut per_seed: Vec<Observed> = Vec::new();
@@ -618,14 +623,21 @@ fn observables(plan: &Plan, out: &mut Results) -> Result<()> {
             pooled.push((integrator, s, p));
         }
     }
-    // The reference: the mean of each integrator's finest point.
-    let finest: Vec<&(IntegratorKind, u64, [(f64, Option<f64>); 4])> = INTEGRATORS
-        .iter()
-        .filter_map(|&i| pooled.iter().filter(|p| p.0 == i).max_by_key(|p| p.1))
-        .collect();
+    // The reference: the inverse-variance weighted mean of every point at or above
+    // REFERENCE_STEPS steps per cycle, both integrators (where the deterministic bias of
+    // ⟨E⟩ is far below the statistical error); one or two finest points alone would make a
+    // reference as noisy as the points it judges.
+    let converged: Vec<&(IntegratorKind, u64, Observed)> =
+        pooled.iter().filter(|p| p.1 >= REFERENCE_STEPS).collect();
+    if converged.is_empty() {
+        bail!("no observables point at {REFERENCE_STEPS} steps per cycle or more");
+    }
+    out.observables_reference = converged.iter().map(|p| (p.0, p.1)).collect::<Vec<_>>();
     for k in 0..4 {
-        let column: Vec<_> = finest.iter().map(|p| p.2[k]).collect();
-        let (reference, reference_error) = pool(&column).context("no finest point")?;
+        let column: Vec<_> = converged.iter().map(|p| p.2[k]).collect();
+        let (reference, reference_error) = weighted_mean(&column)
+            .or_else(|| pool(&column))
+            .context("no converged point")?;
         let relative = OBSERVABLES[k] == "E";
         let scale = if relative { reference.abs() } else { 1.0 };
         for &(integrator, s, p) in &pooled {

@@ -276,10 +276,11 @@ fn draw_stability<DB: DrawingBackend>(
         .bold_line_style(BLACK.mix(0.12))
         .x_labels(columns.len() * 2 + 1)
         .x_label_formatter(&label_of)
-        .x_label_style(font(11).transform(FontTransform::Rotate90))
         .y_label_formatter(&|v| format!("{v:.2}"))
         .y_desc("largest stable dt / a-priori bound")
         .label_style(font(11))
+        // After `label_style`, which would otherwise reset it.
+        .x_label_style(font(11).transform(FontTransform::Rotate90))
         .axis_desc_style(font(12))
         .draw()
         .map_err(err)?;

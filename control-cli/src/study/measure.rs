@@ -201,6 +201,22 @@ pub fn pair_blocks(values: &[Option<f64>]) -> Vec<Option<f64>> {
         .collect()
 }
 
+/// Inverse-variance weighted mean and its error; `None` if any value lacks a positive error.
+pub fn weighted_mean(values: &[(f64, Option<f64>)]) -> Option<(f64, Option<f64>)> {
+    if values.is_empty() {
+        return None;
+    }
+    let mut sw = 0.0;
+    let mut swx = 0.0;
+    for &(x, e) in values {
+        let e = e.filter(|e| *e > 0.0 && e.is_finite())?;
+        let w = 1.0 / (e * e);
+        sw += w;
+        swx += w * x;
+    }
+    Some((swx / sw, Some(1.0 / sw.sqrt())))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -340,6 +356,14 @@ mod tests {
     fn two_cycle_blocks() {
         let v = [Some(1.0), Some(3.0), None, Some(4.0), None, None, Some(5.0)];
         assert_eq!(pair_blocks(&v), vec![Some(2.0), Some(4.0), None, Some(5.0)]);
+    }
+
+    #[test]
+    fn weighted_mean_favours_the_sharper_value() {
+        let (m, e) = weighted_mean(&[(1.0, Some(1.0)), (2.0, Some(0.5))]).unwrap();
+        assert!((m - 1.8).abs() < 1e-12);
+        assert!((e.unwrap() - (0.8f64).sqrt() / 2.0).abs() < 1e-12);
+        assert_eq!(weighted_mean(&[(1.0, None)]), None);
     }
 
     #[test]

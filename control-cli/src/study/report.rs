@@ -171,12 +171,18 @@ fn rows_of<'a>(
         .filter(move |x| x.metric == key && x.reading == reading && x.integrator == integrator)
 }
 
+/// The points a level is judged on. A statistical deviation counts as the level it cannot be
+/// told from at 2σ (|Δ| − 2σ, at least 0): otherwise one unlucky seed at a fine step would
+/// push the "fastest setting" of a level all the way to the finest point.
 fn work_points(r: &Results, m: &Metric, integrator: IntegratorKind) -> Vec<WorkPoint> {
     rows_of(r, m, integrator)
         .map(|x| WorkPoint {
             steps_per_cycle: x.steps_per_cycle,
             cost: x.cost,
-            error: x.error,
+            error: match x.error_sigma {
+                Some(s) => (x.error - 2.0 * s).max(0.0),
+                None => x.error,
+            },
         })
         .collect()
 }
@@ -553,9 +559,12 @@ pub fn markdown(r: &Results, edges: &[Edge], facts: &Facts, figs: &Path) -> Stri
             own O(dt²) error is part of the residual.\n\
          4. **Observables**: v1, v2, v1 − v2 (Eulerian, MODEL.md §5) and ⟨E⟩ from `CycleAnalysis`, \
             {relax} relaxation + {meas} measured cycles, seeds {seeds:?} from the scene's own initial \
-            condition, pooled over the seeds (error bars: per-cycle blocks, combined). The reference is \
-            the mean of both integrators' finest points; error bars on the deviations combine the point's \
-            and the reference's.\n",
+            condition, pooled over the seeds. Error bars from 2-cycle blocks (the bed's flights alternate \
+            from cycle to cycle, so single cycles are anticorrelated), combined over the seeds. The \
+            reference is the inverse-variance weighted mean of every point at {refsteps} steps per cycle \
+            or more ({refpoints}); error bars on the deviations combine the point's and the reference's \
+            (the reference points are judged against a mean they are part of, which shrinks their \
+            deviations a little).\n",
         warm = p.warmup_cycles,
         phases = p.phases,
         traj = p.trajectory_cycles,
@@ -568,6 +577,13 @@ pub fn markdown(r: &Results, edges: &[Edge], facts: &Facts, figs: &Path) -> Stri
         relax = p.relax_cycles,
         meas = p.measure_cycles,
         seeds = p.seeds,
+        refsteps = super::accuracy::REFERENCE_STEPS,
+        refpoints = r
+            .observables_reference
+            .iter()
+            .map(|(i, s)| format!("{} {s}", name(*i)))
+            .collect::<Vec<_>>()
+            .join(", "),
     );
     let _ = writeln!(w, "## Work-precision\n");
     let _ = writeln!(
@@ -577,13 +593,16 @@ pub fn markdown(r: &Results, edges: &[Edge], facts: &Facts, figs: &Path) -> Stri
         fig("work_precision.png"),
         fig("accuracy.csv")
     );
+    findings(w, r);
     let _ = writeln!(w, "### Fastest setting that reaches each accuracy level\n");
     let _ = writeln!(
         w,
         "Steps per cycle (wall seconds per simulated cycle). A setting counts only if every finer point \
          of the same integrator also reaches the level, so a lucky zero crossing does not. For the \
-         observables the deviation is a statistical estimate: its ±1σ is given, and a level below \
-         about 2σ is not resolved by this study.\n"
+         long-run observables (⟨E⟩ after relaxation, v1 − v2) the deviation is a statistical estimate, \
+         given with its ±1σ: a point counts when its deviation is within the level at 2σ \
+         (|Δ| − 2σ ≤ level), i.e. when this study cannot exclude that it meets the level; levels below \
+         about 2σ are not resolved.\n"
     );
     let _ = writeln!(
         w,
@@ -734,6 +753,10 @@ fn metric(key: &str, reading: &str) -> &'static Metric {
 /// "Verlet at N (t s) is X× cheaper than Gear at M (t s)", or who misses the level.
 fn sentence(r: &Results, m: &Metric, level: f64) -> String {
     match compare(r, m, level) {
+        Some((g, v)) if (g.cost / v.cost - 1.0).abs() < 0.1 => format!(
+            "Verlet at {} steps per cycle and Gear at {} cost the same ({:.4} and {:.4} s per cycle)",
+            v.steps_per_cycle, g.steps_per_cycle, v.cost, g.cost
+        ),
         Some((g, v)) if v.cost <= g.cost => format!(
             "Verlet at {} steps per cycle ({:.4} s per cycle) is {:.1}× cheaper than Gear at {} ({:.4} s)",
             v.steps_per_cycle,
@@ -788,13 +811,15 @@ fn recommendation(w: &mut String, r: &Results) {
         w,
         "- ⟨E⟩ after the relaxation (long runs) is known to ±{} at best in this budget (one σ of the \
          deviation from the reference; the bed's flights change from cycle to cycle, so per-cycle ⟨E⟩ \
-         scatters by tens of %). Points that deviate by more than 2σ: {}. Within 10 %: {}.",
+         scatters by tens of %). Points that deviate by more than 2σ: {} (of {} points, about one in 20 would by chance). \
+         Within 10 % (not excluded at 2σ): {}.",
         pct(sigma),
         if significant.is_empty() {
             "none".to_string()
         } else {
             significant.join(", ")
         },
+        r.rows.iter().filter(|x| x.metric == "E").count(),
         sentence(r, long, 0.1)
     );
     for (key, reading, level) in [
@@ -812,6 +837,69 @@ fn recommendation(w: &mut String, r: &Results) {
             sentence(r, m, level)
         );
     }
+}
+
+/// The row of `key` (reading C) at `steps` of `integrator`.
+fn at<'a>(r: &'a Results, key: &str, i: IntegratorKind, steps: u64) -> Option<&'a Row> {
+    r.rows.iter().find(|x| {
+        x.metric == key && x.reading == "C" && x.integrator == i && x.ladder_steps == steps
+    })
+}
+
+fn findings(w: &mut String, r: &Results) {
+    use IntegratorKind::{Gear5, Verlet};
+    let e = |key: &str, i| {
+        at(r, key, i, 2000)
+            .map(|x| format!("{:.1e}", x.error))
+            .unwrap_or_else(|| "?".into())
+    };
+    let per_step = |i| {
+        let t: Vec<f64> = r
+            .timings
+            .iter()
+            .filter(|t| t.integrator == i)
+            .map(|t| t.model / t.steps_per_cycle as f64)
+            .collect();
+        t.first().copied().unwrap_or(f64::NAN)
+    };
+    let gamma_dt = super::scenes::READING_C.1 / (50.0 * 2000.0);
+    let _ = writeln!(
+        w,
+        "Reading the panels (numbers at the paper's 2000 steps per cycle, 100.6 steps per pair contact):\n\n\
+         - **Restitution** errs by {} (Gear) and {} (Verlet), about {:.1} γ·dt: first order in dt for \
+           both integrators. The dashpot switches on at first touch and off at the last with a finite \
+           force (MODEL.md §4), a kink in the force that no integrator's order survives; the two kinks' \
+           errors have opposite signs and cancel where t_c/dt is close to a whole number (Gear at 1033 \
+           steps per cycle: 52.0 steps per contact), hence the dips. Gear's order shows only where there is \
+           no kink: the contact time errs by {} (Gear) and {} (Verlet).\n\
+         - **Positions** after one cycle differ from the reference by {} (Gear) and {} (Verlet) d0, both \
+           first order in dt, for the same reason: every contact's onset is a kink.\n\
+         - **Energy balance**: the ledger's residual is {} of the plate work with Gear and {} with \
+           Verlet: where the force is smooth (inside contacts), Gear's order pays.\n\
+         - **Cost**: a Gear step costs {:.2}× a Verlet step here (its predictor and corrector touch six \
+           arrays per coordinate), so at equal accuracy in e, t_c-free quantities and positions Verlet is \
+           cheaper; at its stability bound Verlet also takes {:.1}× longer steps.\n",
+        e("pair_e", Gear5),
+        e("pair_e", Verlet),
+        at(r, "pair_e", Verlet, 2000).map(|x| x.error / gamma_dt).unwrap_or(f64::NAN),
+        e("pair_tc", Gear5),
+        e("pair_tc", Verlet),
+        e("trajectory", Gear5),
+        e("trajectory", Verlet),
+        e("energy", Gear5),
+        e("energy", Verlet),
+        per_step(Gear5) / per_step(Verlet),
+        {
+            let min = |i| {
+                r.ladders
+                    .iter()
+                    .find(|l| l.0 == i)
+                    .map(|l| l.1 as f64)
+                    .unwrap_or(f64::NAN)
+            };
+            min(Gear5) / min(Verlet)
+        }
+    );
 }
 
 fn paper_resolution(w: &mut String, r: &Results) {
@@ -943,17 +1031,56 @@ fn stability_section(w: &mut String, edges: &[Edge], facts: &Facts, fig: &dyn Fn
     let _ = writeln!(
         w,
         "\nWhy the bound is loose where it is (the engine is unchanged; these are reasons, not fixes):\n\n\
-         - The bound counts z = 6 contacts for any scene of 7 or more disks and takes \
-           c_max = 2z·max(γ, γ_s) and ω_max = √(2zY) as if every contact's stiffness and damping added up \
-           in one mode. In a pile or a patch the fastest mode's damping is smaller (for the squeezed patch \
-           between 4.35 and 5 γ_s, not 12 γ_s: hard case 5), so where damping sets the bound (gx10, gs2e4, A) \
-           the measured edge lies 2-3× above it.\n\
-         - A collision lasts about t_c/dt steps; near the edge an unstable mode grows by a small factor \
-           per step, so a short contact (pair, drive) does not have time to blow up. The pair's ratio is a \
-           property of single collisions, not a margin one can use in a bed with lasting contacts.\n\
-         - The resting disk is the test equation the constants were fitted to, and there the ratio is close \
-           to the safety factor of the constants (Gear 0.15 for an edge near 0.156-0.31, Verlet 0.8 for 0.83-2).\n"
+         - **The safe products are sized for the worst case c = ω** of the test equation (Gear 0.15 for \
+           its edge 0.158 at c = ω; Verlet 0.8 for 0.83) and applied to max(ω_max, c_max). Where one rate \
+           dominates the edge is much further out: iterating this Gear on x'' = −ω²x − cx' gives \
+           ωh = 0.59 undamped and 0.48 at reading C's c = 0.22ω (the resting disk: 3.2×), and Verlet's \
+           undamped edge is 2. Only where γ ≫ √Y does the resting disk sit at the bound (gx10: c = 2.2ω, \
+           1.07× and 1.19×). A bound that used both rates, e.g. the edge of the test equation at the \
+           scene's c/ω, would be tight here.\n\
+         - **γ_s is counted where nothing slides**: c_max takes max(γ, γ_s), but shear acts only on \
+           tangential relative motion. A resting disk or a head-on pair has none, so in the gs2e4 and A \
+           rate sets (γ_s = 2e4 and 4e4 s⁻¹) their ratios are {shear}. In a bed, contacts do slide, and \
+           the patch, pile and drive rows are the relevant ones.\n\
+         - **z = 6 contacts summed into one mode**: for N ≥ 7 the bound takes ω_max = √(12Y) and \
+           c_max = 12·max(γ, γ_s). The squeezed patch's and the pile's fastest modes are slower (for the \
+           patch's damping, 4.35-5 γ_s rather than 12 γ_s: hard case 5), which leaves 2.1-2.7× where damping \
+           sets the bound ({damped}) and {stiff} where stiffness does (Yx10: ω dominates, and Gear's undamped edge is 0.59).\n\
+         - **Short contacts cannot blow up**: a collision lasts t_c/dt steps, and near the edge an unstable \
+           mode grows by a small factor per step, so single collisions (pair) and a bed mostly in flight \
+           (drive) tolerate {brief} the bound. That is a property of brief contacts, not a margin for beds \
+           with lasting ones.\n\n\
+         So the check is safe everywhere measured, and more than 2× conservative in most cases; the \
+         largest practical loss is in dense beds at reading C, where Gear could run {pile_g} and \
+         Verlet {pile_v} coarser (pile C) than the check admits.\n",
+        shear = span(edges, &["resting", "pair"], &["gs2e4", "A"], None),
+        damped = span(edges, &["patch", "pile"], &["gx10", "gs2e4", "A"], None),
+        stiff = span(edges, &["patch", "pile"], &["C", "Yx10"], None),
+        brief = span(edges, &["pair", "drive"], &["C", "Yx10", "gx10"], None),
+        pile_g = span(edges, &["pile"], &["C"], Some(IntegratorKind::Gear5)),
+        pile_v = span(edges, &["pile"], &["C"], Some(IntegratorKind::Verlet)),
     );
+}
+
+/// "a-b×" (or "a×") over the ratios of the named cases and rate sets.
+fn span(edges: &[Edge], cases: &[&str], variants: &[&str], only: Option<IntegratorKind>) -> String {
+    let r: Vec<f64> = edges
+        .iter()
+        .filter(|e| cases.contains(&e.case) && variants.contains(&e.variant.0))
+        .filter(|e| only.is_none_or(|i| e.integrator == i))
+        .filter_map(|e| e.ratio())
+        .collect();
+    if r.is_empty() {
+        return "(not measured)".into();
+    }
+    let (lo, hi) = r
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
+    if hi / lo < 1.05 {
+        format!("{lo:.1}×")
+    } else {
+        format!("{lo:.1}-{hi:.1}×")
+    }
 }
 
 fn limits(w: &mut String, facts: &Facts) {
@@ -962,6 +1089,9 @@ fn limits(w: &mut String, facts: &Facts) {
         w,
         "- f64 only, two integrators: the engine has no f32 path and no third integrator; an f32 \
            variant would need a generic particle store in the engine (not done here).\n\
+         - The restitution's first-order error comes from the contact law's kink, not from the \
+           integrators; an engine that located first and last touch within a step (a sub-step event) \
+           would make e converge at the integrator's order. Not in the engine; not attempted.\n\
          - The cost axis is the engine alone at N = 200 on a shared 2-core machine; `control-cli run` \
            adds the analysis per step (the \"with analysis\" column), which narrows the ratio between the \
            integrators. Reading A costs are scaled, not measured.\n\

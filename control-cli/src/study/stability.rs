@@ -19,6 +19,8 @@
 //! The edge is bracketed from the bound by factors of 2 and bisected in log dt to 3 %. The
 //! bound itself and half of it must be stable: otherwise the check accepts a blow-up.
 
+use std::ops::Not;
+
 use anyhow::Result;
 use msgs::scene::{IntegratorKind, Scene};
 use msgs::ParticleState;
@@ -260,7 +262,8 @@ pub fn is_stable(
             return Ok(false);
         }
         let e = sim.energy().total();
-        if !(e - e0.total() <= 0.5 * scale) {
+        // A NaN energy counts as unstable too.
+        if (e - e0.total() <= 0.5 * scale).not() {
             return Ok(false);
         }
     }
