@@ -6,6 +6,8 @@
 //! - `effects/{shear_off,shear_off_mono}/*`: a γ_s = 0 scene (polydisperse, and monodisperse)
 //!   through its specialised kernel against the same scene forced through the general kernel
 //!   (same trajectory, see tests/specialisation.rs).
+//! - `threads/walls/{10000,100000}/{verlet,gear5}/{1,2}`: the wall scene on 1 and 2 threads
+//!   (`SimOptions::threads`), interleaved so that both see the same load.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use msgs::Scene;
@@ -88,5 +90,31 @@ fn specialisation(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, step, specialisation);
+fn threads(c: &mut Criterion) {
+    let mut group = c.benchmark_group("threads");
+    group
+        .sample_size(20)
+        .measurement_time(Duration::from_secs(4))
+        .warm_up_time(Duration::from_secs(1));
+    for n in [10_000u64, 100_000] {
+        for integrator in ["verlet", "gear5"] {
+            let s = walls(n, integrator);
+            group.throughput(Throughput::Elements(n));
+            for threads in [1usize, 2] {
+                let options = SimOptions {
+                    threads,
+                    ..SimOptions::default()
+                };
+                let mut sim = settled(&s, options);
+                group.bench_function(
+                    BenchmarkId::new(format!("walls/{n}/{integrator}"), threads),
+                    |b| b.iter(|| sim.step().expect("finite")),
+                );
+            }
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, step, specialisation, threads);
 criterion_main!(benches);

@@ -20,6 +20,28 @@ fn wrap(x: &mut f64, wraps: &mut i32, width: f64) {
     }
 }
 
+/// [`moved2`] with the periodicity as an argument (a constant once monomorphised).
+#[inline(always)]
+fn moved2_if(periodic: bool, x: f64, y: f64, xb: f64, yb: f64, width: f64) -> f64 {
+    if periodic {
+        moved2::<true>(x, y, xb, yb, width)
+    } else {
+        moved2::<false>(x, y, xb, yb, width)
+    }
+}
+
+/// `x` kept in [0, L) as [`wrap`] keeps it.
+#[inline(always)]
+fn wrapped(x: f64, width: f64) -> f64 {
+    if x >= width {
+        x - width
+    } else if x < 0.0 {
+        x + width
+    } else {
+        x
+    }
+}
+
 /// Squared displacement of (x, y) from its position at the last neighbour-list build
 /// (minimum image across the seam): folded into the position update so that the
 /// rebuild test costs no pass of its own.
@@ -90,13 +112,37 @@ impl Worst {
     }
 }
 
+/// What the final pass reports: finiteness (v·0 summed over four lanes is 0 exactly when
+/// every v is finite, see [`all_finite`]) and the largest squared displacement the next
+/// step's drift or predictor will give (the same arithmetic, so the rebuild decision is the
+/// one a check after that drift would make).
+#[derive(Debug, Clone, Copy, Default)]
+struct Report {
+    zeros: [f64; 4],
+    next: Worst,
+}
+
+impl Report {
+    #[inline(always)]
+    fn take(&mut self, k: usize, x: f64, y: f64, vx: f64, vy: f64, moved2: f64) {
+        let z = &mut self.zeros[k & 3];
+        *z += (x * 0.0 + y * 0.0) + (vx * 0.0 + vy * 0.0);
+        self.next.take(k, moved2);
+    }
+
+    fn get(self) -> (bool, f64) {
+        let [a, b, c, d] = self.zeros;
+        ((a + b) + (c + d) == 0.0, self.next.get())
+    }
+}
+
 /// Kick half a step, drift a full one, predict v(t+h) for the force evaluation, and clear
 /// the accelerations for the pair kernel, for particles `lo..hi`. Returns the largest
-/// squared displacement there since the neighbour list was built.
+/// squared displacement there since the neighbour list was built if `CHECK` (else 0).
 ///
 /// # Safety
 /// No other thread touches particles `lo..hi` meanwhile.
-pub unsafe fn verlet_drift<const PERIODIC: bool>(
+pub unsafe fn verlet_drift<const PERIODIC: bool, const CHECK: bool>(
     v: &VerletRaw,
     p: &ParticlesRaw,
     list: &NeighbourList,
@@ -119,7 +165,11 @@ pub unsafe fn verlet_drift<const PERIODIC: bool>(
     };
     let wraps = unsafe { p.wraps.part(lo, hi) };
     let (vhx_all, vhy_all) = unsafe { (&mut v.vhx.part(lo, hi)[..n], &mut v.vhy.part(lo, hi)[..n]) };
-    let (xb, yb) = (&list.x_build[lo..hi], &list.y_build[lo..hi]);
+    let (xb, yb) = if CHECK {
+        (&list.x_build[lo..hi], &list.y_build[lo..hi])
+    } else {
+        (&[][..], &[][..])
+    };
     let mut worst = Worst::default();
     for i in 0..n {
         let vhx = vx[i] + half * ax[i];
@@ -135,16 +185,28 @@ pub unsafe fn verlet_drift<const PERIODIC: bool>(
         if PERIODIC {
             wrap(&mut x[i], &mut wraps[i], width);
         }
-        worst.take(i, moved2::<PERIODIC>(x[i], y[i], xb[i], yb[i], width));
+        if CHECK {
+            worst.take(i, moved2::<PERIODIC>(x[i], y[i], xb[i], yb[i], width));
+        }
     }
     worst.get()
 }
 
 /// Signature of the fused final Verlet pass over particles `lo..hi`.
-pub type VerletKick = unsafe fn(&VerletRaw, &ParticlesRaw, &BoundaryLaw, &PlateNow, f64, usize, usize);
+pub type VerletKick = unsafe fn(
+    &VerletRaw,
+    &ParticlesRaw,
+    &BoundaryLaw,
+    &PlateNow,
+    f64,
+    &NeighbourList,
+    usize,
+    usize,
+) -> (bool, f64);
 
 /// Adds boundary and gravity accelerations to the pair ones and completes v(t+h), for
-/// particles `lo..hi`.
+/// particles `lo..hi`. Returns whether all are finite and the largest squared displacement
+/// from the list build that the next drift will give.
 ///
 /// # Safety
 /// No other thread touches particles `lo..hi` meanwhile.
@@ -161,10 +223,12 @@ pub unsafe fn verlet_kick<
     law: &BoundaryLaw,
     plate: &PlateNow,
     h: f64,
+    list: &NeighbourList,
     lo: usize,
     hi: usize,
-) {
+) -> (bool, f64) {
     let half = 0.5 * h;
+    let width = law.width;
     let n = hi - lo;
     let r0 = p.radius0;
     // Slices of one length let the compiler drop the bounds checks in the loop.
@@ -180,7 +244,9 @@ pub unsafe fn verlet_kick<
     };
     let radius = unsafe { p.radius.part(lo, hi) };
     let (vhx, vhy) = unsafe { (&v.vhx.part(lo, hi)[..n], &v.vhy.part(lo, hi)[..n]) };
+    let (xb, yb) = (&list.x_build[lo..hi][..n], &list.y_build[lo..hi][..n]);
     let poly = !radius.is_empty();
+    let mut report = Report::default();
     for i in 0..n {
         let r = if poly { radius[i] } else { r0 };
         let (bx, by) = boundary_acceleration::<Fx<W, WS, PS, G, D, L>>(
@@ -190,9 +256,18 @@ pub unsafe fn verlet_kick<
         let ayi = ay[i] + by;
         ax[i] = axi;
         ay[i] = ayi;
-        vx[i] = vhx[i] + half * axi;
-        vy[i] = vhy[i] + half * ayi;
+        let (vxi, vyi) = (vhx[i] + half * axi, vhy[i] + half * ayi);
+        vx[i] = vxi;
+        vy[i] = vyi;
+        // Where the next drift puts the particle (its arithmetic, wrap included).
+        let mut xn = x[i] + h * (vxi + half * axi);
+        let yn = y[i] + h * (vyi + half * ayi);
+        if !W {
+            xn = wrapped(xn, width);
+        }
+        report.take(i, x[i], y[i], vxi, vyi, moved2_if(!W, xn, yn, xb[i], yb[i], width));
     }
+    report.get()
 }
 
 /// Gear corrector coefficients for second-order equations with velocity-dependent forces
@@ -301,7 +376,7 @@ impl GearRaw {
 ///
 /// # Safety
 /// No other thread touches particles `lo..hi` meanwhile.
-pub unsafe fn gear_predict<const PERIODIC: bool>(
+pub unsafe fn gear_predict<const PERIODIC: bool, const CHECK: bool>(
     g: &GearRaw,
     p: &ParticlesRaw,
     list: &NeighbourList,
@@ -324,7 +399,11 @@ pub unsafe fn gear_predict<const PERIODIC: bool>(
     };
     let wraps = unsafe { p.wraps.part(lo, hi) };
     let (gx, gy) = unsafe { g.parts(lo, hi) };
-    let (xb, yb) = (&list.x_build[lo..hi], &list.y_build[lo..hi]);
+    let (xb, yb) = if CHECK {
+        (&list.x_build[lo..hi], &list.y_build[lo..hi])
+    } else {
+        (&[][..], &[][..])
+    };
     let mut worst = Worst::default();
     for i in 0..n {
         let (r2, r3, r4, r5) = (gx.r2[i], gx.r3[i], gx.r4[i], gx.r5[i]);
@@ -344,16 +423,28 @@ pub unsafe fn gear_predict<const PERIODIC: bool>(
         if PERIODIC {
             wrap(&mut x[i], &mut wraps[i], width);
         }
-        worst.take(i, moved2::<PERIODIC>(x[i], y[i], xb[i], yb[i], width));
+        if CHECK {
+            worst.take(i, moved2::<PERIODIC>(x[i], y[i], xb[i], yb[i], width));
+        }
     }
     worst.get()
 }
 
 /// Signature of the fused Gear corrector pass over particles `lo..hi`.
-pub type GearCorrect = unsafe fn(&GearRaw, &ParticlesRaw, &BoundaryLaw, &PlateNow, f64, usize, usize);
+pub type GearCorrect = unsafe fn(
+    &GearRaw,
+    &ParticlesRaw,
+    &BoundaryLaw,
+    &PlateNow,
+    f64,
+    &NeighbourList,
+    usize,
+    usize,
+) -> (bool, f64);
 
 /// Adds boundary and gravity accelerations and corrects every scaled derivative, for
-/// particles `lo..hi`.
+/// particles `lo..hi`. Returns whether all are finite and the largest squared displacement
+/// from the list build that the next predictor will give.
 ///
 /// # Safety
 /// No other thread touches particles `lo..hi` meanwhile.
@@ -370,10 +461,12 @@ pub unsafe fn gear_correct<
     law: &BoundaryLaw,
     plate: &PlateNow,
     h: f64,
+    list: &NeighbourList,
     lo: usize,
     hi: usize,
-) {
+) -> (bool, f64) {
     let s = 0.5 * h * h;
+    let width = law.width;
     let inv_h = 1.0 / h;
     let [c0, c1, _, c3, c4, c5] = GEAR_C;
     let n = hi - lo;
@@ -392,6 +485,8 @@ pub unsafe fn gear_correct<
     let wraps = unsafe { p.wraps.part(lo, hi) };
     let poly = !radius.is_empty();
     let (gx, gy) = unsafe { g.parts(lo, hi) };
+    let (xb, yb) = (&list.x_build[lo..hi][..n], &list.y_build[lo..hi][..n]);
+    let mut report = Report::default();
     for i in 0..n {
         let r = if poly { radius[i] } else { r0 };
         let (bx, by) = boundary_acceleration::<Fx<W, WS, PS, G, D, L>>(
@@ -418,7 +513,15 @@ pub unsafe fn gear_correct<
         if !W {
             wrap(&mut x[i], &mut wraps[i], law.width);
         }
+        // Where the next predictor puts the particle (its arithmetic, wrap included).
+        let mut xn = x[i] + (h * vx[i] + gx.r2[i] + gx.r3[i] + gx.r4[i] + gx.r5[i]);
+        let yn = y[i] + (h * vy[i] + gy.r2[i] + gy.r3[i] + gy.r4[i] + gy.r5[i]);
+        if !W {
+            xn = wrapped(xn, width);
+        }
+        report.take(i, x[i], y[i], vx[i], vy[i], moved2_if(!W, xn, yn, xb[i], yb[i], width));
     }
+    report.get()
 }
 
 /// Whether every position and velocity is finite. v·0 is 0 for a finite v and NaN for an

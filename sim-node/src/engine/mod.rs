@@ -28,7 +28,7 @@ use energy::{EnergyLedger, EnergyState};
 pub use error::{DriveError, EngineError};
 use grid::CellGrid;
 use integrate::{
-    all_finite, all_finite_range, gear_correct, gear_predict, verlet_drift, verlet_kick, Gear,
+    gear_correct, gear_predict, verlet_drift, verlet_kick, Gear,
     GearCorrect, Verlet, VerletKick,
 };
 use msgs::scene::{IntegratorKind, Scene};
@@ -94,6 +94,26 @@ struct Dynamic {
     boundary_law: BoundaryLaw,
     neighbours: NeighbourList,
     ledger: Option<EnergyLedger>,
+    /// How the list's particles are cut into strips for threads (made with the list).
+    strips: Strips,
+    /// Largest squared displacement from the list build that the next step's drift or
+    /// predictor will give (computed by the final pass); infinite before the first step.
+    next_moved: f64,
+}
+
+/// The step's cut of the particles (in list order) into chunks.
+#[derive(Clone, Debug, Default)]
+struct Strips {
+    /// Chunk k is particles `bounds[k]..bounds[k + 1]`, whole cell columns; thread t owns
+    /// chunks 2t and 2t + 1. One chunk when running on one thread.
+    bounds: Vec<usize>,
+    /// `bounds[k]..heads[k]`: the particles of chunk k that pairs listed under an earlier
+    /// chunk (or, for chunk 0, across the periodic seam) write to. An even chunk's head is
+    /// finished only after phase B.
+    heads: Vec<usize>,
+    /// Largest j − i over the listed pairs (seam pairs aside): the pairs of particle i read
+    /// and write particles up to i + lead.
+    lead: usize,
 }
 
 /// One run of the paper's model.
@@ -111,12 +131,9 @@ pub struct Simulation {
     scratch: Vec<f64>,
     perm: Vec<u32>,
     pool: Pool,
-    /// Strips of the step: chunk k is particles `bounds[k]..bounds[k + 1]`, whole cell
-    /// columns; thread t owns chunks 2t and 2t + 1. One chunk when running on one thread.
-    bounds: Vec<usize>,
     /// Cell columns of each thread's strip, for the parallel neighbour-list build.
     col_bounds: Vec<usize>,
-    /// Per-thread largest squared displacement (f64 bits) and finiteness.
+    /// Per-thread results of a step: largest predicted displacement (f64 bits), finiteness.
     worst: Vec<AtomicU64>,
     finite: Vec<AtomicBool>,
 }
@@ -284,13 +301,14 @@ impl Simulation {
                 boundary_law,
                 neighbours: NeighbourList::new(skin),
                 ledger: None,
+                strips: Strips::default(),
+                next_moved: f64::INFINITY,
             },
             checkpoint: None,
             warnings,
             scratch: Vec::new(),
             perm: Vec::new(),
             pool: Pool::new(options.threads),
-            bounds: vec![0, n],
             col_bounds: Vec::new(),
             worst: (0..options.threads.max(1)).map(|_| AtomicU64::new(0)).collect(),
             finite: (0..options.threads.max(1)).map(|_| AtomicBool::new(true)).collect(),
@@ -309,7 +327,9 @@ impl Simulation {
         };
         let plate_now = d.plate.now(sim.physics.width);
         // SAFETY: one thread; `raw` views `d.particles`, which is not otherwise touched.
-        unsafe { kick(&at_rest.raw(), &raw, &d.boundary_law, &plate_now, 0.0, 0, n) };
+        unsafe {
+            kick(&at_rest.raw(), &raw, &d.boundary_law, &plate_now, 0.0, &d.neighbours, 0, n)
+        };
         if sim.physics.integrator == IntegratorKind::Gear5 {
             let correct: GearCorrect = pick_kernel!(gear_correct [] [flags[0], flags[1], flags[2], flags[3], flags[4], flags[5]]);
             d.stepper = Stepper::Gear(Gear::start(&d.particles, sim.physics.dt), correct);
@@ -382,183 +402,133 @@ impl Simulation {
     }
 
     /// The step itself; says whether every position and velocity is finite after it.
+    ///
+    /// The final pass of each step predicts where the next drift (or predictor) puts every
+    /// particle, so the step knows beforehand whether the neighbour list will need a
+    /// rebuild. If not (all but one step in tens), the step is a single sweep: drift a block
+    /// ahead, pair forces of a block, the final pass on it, the data still in L1. If so, it
+    /// drifts, rebuilds at the drifted positions (as a check after the drift would) and then
+    /// sweeps. On several threads each owns a strip of two chunks (see [`Strips`]).
     fn advance(&mut self) -> bool {
-        let finite = if self.bounds.len() > 2 {
-            self.advance_threads()
+        let h = self.physics.dt;
+        let rebuild = self.now.next_moved > self.now.neighbours.trigger();
+        self.now.plate.advance(h);
+        if rebuild {
+            let (p, pass) = self.raws();
+            let sweep = self.sweep_with(p, pass);
+            let b = &self.now.strips.bounds;
+            let tn = b.len() / 2;
+            if tn <= 1 {
+                // SAFETY (every call on a `Sweep`): one thread, or thread t alone in its
+                // strip, as the strips guarantee; see `Sweep`.
+                unsafe { sweep.drift(0, b[b.len() - 1]) };
+            } else {
+                self.pool.run(&|t| {
+                    if t < tn {
+                        unsafe { sweep.drift(b[2 * t], b[2 * t + 2]) };
+                    }
+                });
+            }
+            self.rebuild_neighbours();
+        }
+        let (p, pass) = self.raws();
+        let sweep = self.sweep_with(p, pass);
+        let strips = &self.now.strips;
+        let (b, heads) = (&strips.bounds[..], &strips.heads[..]);
+        let tn = b.len() / 2;
+        let (finite, moved) = if tn <= 1 {
+            let n = b[b.len() - 1];
+            let mut drifted = if rebuild { n } else { 0 };
+            unsafe {
+                let main = sweep.sweep(0, n, heads[0], &mut drifted, n);
+                let head = sweep.finish(0, heads[0]);
+                (main.0 && head.0, main.1.max(head.1))
+            }
         } else {
-            self.advance_one()
+            let (worst, fin) = (&self.worst[..], &self.finite[..]);
+            let record = |t: usize, r: (bool, f64), first: bool| {
+                let (f0, w0) = if first {
+                    (true, 0.0)
+                } else {
+                    (
+                        fin[t].load(Ordering::Relaxed),
+                        f64::from_bits(worst[t].load(Ordering::Relaxed)),
+                    )
+                };
+                fin[t].store(f0 && r.0, Ordering::Relaxed);
+                worst[t].store(w0.max(r.1).to_bits(), Ordering::Relaxed);
+            };
+            // Phase A: even chunks (drifting the whole strip unless done).
+            self.pool.run(&|t| {
+                if t < tn {
+                    let (lo, mid, hi) = (b[2 * t], b[2 * t + 1], b[2 * t + 2]);
+                    let mut drifted = if rebuild { hi } else { lo };
+                    let r = unsafe { sweep.sweep(lo, mid, heads[2 * t], &mut drifted, hi) };
+                    if drifted < hi {
+                        unsafe { sweep.drift(drifted, hi) };
+                    }
+                    record(t, r, true);
+                }
+            });
+            // Phase B: odd chunks; they write to themselves and to the next even chunk's head.
+            self.pool.run(&|t| {
+                if t < tn {
+                    let (mid, hi) = (b[2 * t + 1], b[2 * t + 2]);
+                    let mut drifted = hi;
+                    let r = unsafe { sweep.sweep(mid, hi, mid, &mut drifted, hi) };
+                    record(t, r, false);
+                }
+            });
+            // The even chunks' heads, complete now.
+            self.pool.run(&|t| {
+                if t < tn {
+                    let r = unsafe { sweep.finish(b[2 * t], heads[2 * t]) };
+                    record(t, r, false);
+                }
+            });
+            (
+                fin[..tn].iter().all(|f| f.load(Ordering::Relaxed)),
+                worst[..tn]
+                    .iter()
+                    .map(|w| f64::from_bits(w.load(Ordering::Relaxed)))
+                    .fold(0.0, f64::max),
+            )
         };
+        self.now.next_moved = moved;
         self.now.step += 1;
         if let Some(mut ledger) = self.now.ledger.take() {
-            ledger.step(h_of(&self.physics), &self.energy_view());
+            ledger.step(h, &self.energy_view());
             self.now.ledger = Some(ledger);
         }
         finite
     }
 
-    /// Drift or predict, pair forces, then the fused final pass, on the caller's thread.
-    fn advance_one(&mut self) -> bool {
-        let h = self.physics.dt;
-        let width = self.physics.width;
-        let periodic = self.effects.periodic;
+    /// Raw views of the state for the passes of a step.
+    fn raws(&mut self) -> (particles::ParticlesRaw, Pass) {
         let d = &mut self.now;
-        let n = d.particles.len();
-        let p = d.particles.raw();
-        let list = &d.neighbours;
-        // SAFETY (all calls below): one thread; the raw views are of `d.particles` and the
-        // stepper's arrays, which are not otherwise touched while they are used, and are
-        // made again after a rebuild.
-        let moved = unsafe {
-            match (&mut d.stepper, periodic) {
-                (Stepper::Verlet(v, _), true) => verlet_drift::<true>(&v.raw(), &p, list, h, width, 0, n),
-                (Stepper::Verlet(v, _), false) => verlet_drift::<false>(&v.raw(), &p, list, h, width, 0, n),
-                (Stepper::Gear(g, _), true) => gear_predict::<true>(&g.raw(), &p, list, h, width, 0, n),
-                (Stepper::Gear(g, _), false) => gear_predict::<false>(&g.raw(), &p, list, h, width, 0, n),
-            }
-        };
-        // Forces are evaluated at t + h, with the plate phase of t + h.
-        d.plate.advance(h);
-        if moved > d.neighbours.trigger() {
-            self.rebuild_neighbours();
-            if self.bounds.len() > 2 {
-                // The strips now allow threads: finish this step with them.
-                return self.forces_threads(false);
-            }
-        }
-        let d = &mut self.now;
-        let p = d.particles.raw();
-        (self.pair_kernel)(&d.pair_law, &d.neighbours, &p, 0, n);
-        let plate_now = d.plate.now(width);
-        unsafe {
-            match &mut d.stepper {
-                Stepper::Verlet(v, kick) => kick(&v.raw(), &p, &d.boundary_law, &plate_now, h, 0, n),
-                Stepper::Gear(g, correct) => correct(&g.raw(), &p, &d.boundary_law, &plate_now, h, 0, n),
-            }
-        }
-        all_finite(&d.particles)
-    }
-
-    /// The step on the pool. Thread t owns the strip of chunks 2t and 2t + 1. A pair (i, j)
-    /// is listed under the lower index's cell, and its partner is in the same cell column or
-    /// the next, so the pairs listed under chunk k write to chunks k and k + 1 only (the last
-    /// chunk also to chunk 0 across a periodic seam). Phase A runs the even chunks, phase B
-    /// the odd ones: no two threads ever write the same particle. Phase A is fused with the
-    /// drift (its pairs read only the thread's own strip); it is recomputed after the
-    /// barrier if the displacements call for a new list.
-    fn advance_threads(&mut self) -> bool {
-        let h = self.physics.dt;
-        let width = self.physics.width;
-        let periodic = self.effects.periodic;
-        let d = &mut self.now;
-        let p = d.particles.raw();
-        let (list, law, kernel) = (&d.neighbours, &d.pair_law, self.pair_kernel);
-        let (b, worst) = (&self.bounds[..], &self.worst[..]);
-        let chunks = b.len() - 1;
-        enum Pass {
-            Verlet(integrate::VerletRaw),
-            Gear(integrate::GearRaw),
-        }
-        let pass = match &mut d.stepper {
-            Stepper::Verlet(v, _) => Pass::Verlet(v.raw()),
-            Stepper::Gear(g, _) => Pass::Gear(g.raw()),
-        };
-        self.pool.run(&|t| {
-            if 2 * t + 1 < chunks {
-                let (lo, mid, hi) = (b[2 * t], b[2 * t + 1], b[2 * t + 2]);
-                // SAFETY: thread t alone touches its strip lo..hi; the pairs under lo..mid
-                // read and write within that strip.
-                let moved = unsafe {
-                    match (&pass, periodic) {
-                        (Pass::Verlet(v), true) => verlet_drift::<true>(v, &p, list, h, width, lo, hi),
-                        (Pass::Verlet(v), false) => verlet_drift::<false>(v, &p, list, h, width, lo, hi),
-                        (Pass::Gear(g), true) => gear_predict::<true>(g, &p, list, h, width, lo, hi),
-                        (Pass::Gear(g), false) => gear_predict::<false>(g, &p, list, h, width, lo, hi),
-                    }
-                };
-                worst[t].store(moved.to_bits(), Ordering::Relaxed);
-                kernel(law, list, &p, lo, mid);
-            }
-        });
-        let tn = chunks / 2;
-        let moved = self.worst[..tn]
-            .iter()
-            .map(|w| f64::from_bits(w.load(Ordering::Relaxed)))
-            .fold(0.0, f64::max);
-        let d = &mut self.now;
-        d.plate.advance(h);
-        let rebuild = moved > d.neighbours.trigger();
-        if rebuild {
-            self.rebuild_neighbours();
-        }
-        self.forces_threads(rebuild || self.bounds.len() <= 2)
-    }
-
-    /// Pair forces (phase A too if `phase_a`, after a rebuild: the accelerations are
-    /// cleared first), then the final pass, on the pool or, if the strips no longer allow
-    /// threads, on the caller's thread.
-    fn forces_threads(&mut self, phase_a: bool) -> bool {
-        let h = self.physics.dt;
-        let width = self.physics.width;
-        let d = &mut self.now;
-        let n = d.particles.len();
-        if phase_a {
-            d.particles.ax.fill(0.0);
-            d.particles.ay.fill(0.0);
-        }
-        let p = d.particles.raw();
-        let (list, law, kernel) = (&d.neighbours, &d.pair_law, self.pair_kernel);
-        let plate_now = d.plate.now(width);
-        if self.bounds.len() <= 2 {
-            kernel(law, list, &p, 0, n);
-            unsafe {
-                match &mut d.stepper {
-                    Stepper::Verlet(v, kick) => kick(&v.raw(), &p, &d.boundary_law, &plate_now, h, 0, n),
-                    Stepper::Gear(g, correct) => correct(&g.raw(), &p, &d.boundary_law, &plate_now, h, 0, n),
-                }
-            }
-            return all_finite(&d.particles);
-        }
-        let (b, finite) = (&self.bounds[..], &self.finite[..]);
-        let chunks = b.len() - 1;
-        let tn = chunks / 2;
-        if phase_a {
-            self.pool.run(&|t| {
-                if t < tn {
-                    kernel(law, list, &p, b[2 * t], b[2 * t + 1]);
-                }
-            });
-        }
-        // Phase B: chunk 2t + 1 writes to itself and chunk 2t + 2 (thread t + 1's, idle
-        // in this phase) or, for the last, chunk 0 across the seam.
-        self.pool.run(&|t| {
-            if t < tn {
-                kernel(law, list, &p, b[2 * t + 1], b[2 * t + 2]);
-            }
-        });
-        let bl = &d.boundary_law;
-        enum Pass {
-            Verlet(integrate::VerletRaw, VerletKick),
-            Gear(integrate::GearRaw, GearCorrect),
-        }
         let pass = match &mut d.stepper {
             Stepper::Verlet(v, kick) => Pass::Verlet(v.raw(), *kick),
             Stepper::Gear(g, correct) => Pass::Gear(g.raw(), *correct),
         };
-        self.pool.run(&|t| {
-            if t < tn {
-                let (lo, hi) = (b[2 * t], b[2 * t + 2]);
-                // SAFETY: thread t alone touches its strip.
-                let ok = unsafe {
-                    match &pass {
-                        Pass::Verlet(v, kick) => kick(v, &p, bl, &plate_now, h, lo, hi),
-                        Pass::Gear(g, correct) => correct(g, &p, bl, &plate_now, h, lo, hi),
-                    }
-                    all_finite_range(&p, lo, hi)
-                };
-                finite[t].store(ok, Ordering::Relaxed);
-            }
-        });
-        self.finite[..tn].iter().all(|f| f.load(Ordering::Relaxed))
+        (d.particles.raw(), pass)
+    }
+
+    /// What the passes of this step need, with the plate at t + h.
+    fn sweep_with(&self, p: particles::ParticlesRaw, pass: Pass) -> Sweep<'_> {
+        let d = &self.now;
+        Sweep {
+            p,
+            pass,
+            list: &d.neighbours,
+            law: &d.pair_law,
+            boundary: &d.boundary_law,
+            plate: d.plate.now(self.physics.width),
+            kernel: self.pair_kernel,
+            h: self.physics.dt,
+            width: self.physics.width,
+            periodic: self.effects.periodic,
+            lead: d.strips.lead,
+        }
     }
 
     fn energy_view(&self) -> energy::View<'_> {
@@ -630,6 +600,7 @@ impl Simulation {
             (false, true) => list.build_with::<false, true>(grid, p, width, pool, cols),
             (false, false) => list.build_with::<false, false>(grid, p, width, pool, cols),
         }
+        d.strips.mark_heads(&d.neighbours);
     }
 
     /// Cuts the bed into 2·threads chunks of whole cell columns with about equal numbers of
@@ -639,10 +610,11 @@ impl Simulation {
         let threads = self.pool.threads();
         let grid = &self.grid;
         let chunks = 2 * threads;
-        self.bounds.clear();
+        let bounds = &mut self.now.strips.bounds;
+        bounds.clear();
         self.col_bounds.clear();
         if threads == 1 || grid.cols < chunks || n < chunks {
-            self.bounds.extend([0, n]);
+            bounds.extend([0, n]);
             self.col_bounds.extend([0, grid.cols]);
             return;
         }
@@ -658,7 +630,7 @@ impl Simulation {
             cols.push(c);
         }
         cols.push(grid.cols);
-        self.bounds.extend(cols.iter().map(|&c| grid.column_start(c)));
+        bounds.extend(cols.iter().map(|&c| grid.column_start(c)));
         self.col_bounds.extend(cols.iter().step_by(2));
     }
 
@@ -887,8 +859,125 @@ impl Simulation {
     }
 }
 
-fn h_of(physics: &Physics) -> f64 {
-    physics.dt
+impl Strips {
+    /// Heads and lead of the list just built (one scan over the pairs).
+    fn mark_heads(&mut self, list: &NeighbourList) {
+        let b = &self.bounds;
+        let chunks = b.len() - 1;
+        self.heads.clear();
+        self.heads.extend_from_slice(&b[..chunks]);
+        let mut lead = 0;
+        for k in 0..chunks {
+            for i in b[k]..b[k + 1] {
+                let (lo, hi) = (list.start[i] as usize, list.start[i + 1] as usize);
+                for &j in &list.partners[lo..hi] {
+                    let j = j as usize;
+                    if j < i {
+                        // Across the periodic seam: into column 0, i.e. chunk 0.
+                        debug_assert!(j < b[1]);
+                        self.heads[0] = self.heads[0].max(j + 1);
+                    } else {
+                        lead = lead.max(j - i);
+                        if j >= b[k + 1] {
+                            debug_assert!(k + 2 <= chunks && j < b[k + 2]);
+                            self.heads[k + 1] = self.heads[k + 1].max(j + 1);
+                        }
+                    }
+                }
+            }
+        }
+        self.lead = lead;
+    }
+}
+
+/// The final pass of the integrator, with its arrays.
+#[derive(Clone, Copy)]
+enum Pass {
+    Verlet(integrate::VerletRaw, VerletKick),
+    Gear(integrate::GearRaw, GearCorrect),
+}
+
+/// Particles of a block: the pair kernel's and the final pass's unit of work (a few KB per
+/// array, so a block's data stays in L1 between its passes).
+const BLOCK: usize = 256;
+
+/// The passes of one step over raw views of the state.
+///
+/// Safety of its methods: the caller guarantees that no two threads touch the same
+/// particle at once: the ranges given to concurrent calls are the strips of [`Strips`]
+/// (pairs of chunk k reach chunk k + 1 only, phases A and B alternate).
+struct Sweep<'a> {
+    p: particles::ParticlesRaw,
+    pass: Pass,
+    list: &'a NeighbourList,
+    law: &'a PairLaw,
+    boundary: &'a BoundaryLaw,
+    plate: plate::PlateNow,
+    kernel: PairKernel,
+    h: f64,
+    width: f64,
+    periodic: bool,
+    lead: usize,
+}
+
+impl Sweep<'_> {
+    /// Drift or predict particles `lo..hi`.
+    unsafe fn drift(&self, lo: usize, hi: usize) {
+        let (p, list, h, w) = (&self.p, self.list, self.h, self.width);
+        unsafe {
+            match (&self.pass, self.periodic) {
+                (Pass::Verlet(v, _), true) => verlet_drift::<true, false>(v, p, list, h, w, lo, hi),
+                (Pass::Verlet(v, _), false) => verlet_drift::<false, false>(v, p, list, h, w, lo, hi),
+                (Pass::Gear(g, _), true) => gear_predict::<true, false>(g, p, list, h, w, lo, hi),
+                (Pass::Gear(g, _), false) => gear_predict::<false, false>(g, p, list, h, w, lo, hi),
+            };
+        }
+    }
+
+    /// The final pass (boundaries, gravity, update) on particles `lo..hi`.
+    unsafe fn finish(&self, lo: usize, hi: usize) -> (bool, f64) {
+        if lo >= hi {
+            return (true, 0.0);
+        }
+        let (p, b, plate, h, list) = (&self.p, self.boundary, &self.plate, self.h, self.list);
+        unsafe {
+            match &self.pass {
+                Pass::Verlet(v, kick) => kick(v, p, b, plate, h, list, lo, hi),
+                Pass::Gear(g, correct) => correct(g, p, b, plate, h, list, lo, hi),
+            }
+        }
+    }
+
+    /// Pair forces of the pairs listed under `lo..hi` and the final pass on
+    /// `max(lo, head)..hi`, block by block, drifting ahead of them from `*drifted` up to
+    /// `drift_end` (pairs under i touch particles up to i + lead, which must have been
+    /// drifted, and had their accelerations cleared, first).
+    unsafe fn sweep(
+        &self,
+        lo: usize,
+        hi: usize,
+        head: usize,
+        drifted: &mut usize,
+        drift_end: usize,
+    ) -> (bool, f64) {
+        let (mut finite, mut moved) = (true, 0.0f64);
+        let mut s = lo;
+        while s < hi {
+            let e = (s + BLOCK).min(hi);
+            let need = (e + self.lead + 1).min(drift_end);
+            if *drifted < need {
+                let to = need.max((*drifted + BLOCK).min(drift_end));
+                unsafe { self.drift(*drifted, to) };
+                *drifted = to;
+            }
+            (self.kernel)(self.law, self.list, &self.p, s, e);
+            let r = unsafe { self.finish(s.max(head), e) };
+            finite &= r.0;
+            moved = moved.max(r.1);
+            s = e;
+        }
+        (finite, moved)
+    }
 }
 
 fn unstable(bound: &StepBound, scene: &Scene, dt: f64, f: f64) -> EngineError {
