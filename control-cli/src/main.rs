@@ -12,6 +12,7 @@ mod record;
 mod study;
 mod sweep;
 mod topic;
+mod view;
 
 use clap::{Parser, Subcommand};
 
@@ -44,6 +45,8 @@ enum Command {
     Replay(record::ReplayArgs),
     /// Print a shell completion script (bash, zsh, fish, elvish, powershell).
     Completions(completions::CompletionsArgs),
+    /// Live terminal view of a running simulation; keys change f and A0 and pause.
+    View(view::ViewArgs),
 }
 
 fn main() {
@@ -56,6 +59,7 @@ fn main() {
         Command::Bus(command) => commands::run(command),
         Command::Record(args) => record::exit_with(record::record(args)),
         Command::Replay(args) => record::exit_with(record::replay(args)),
+        Command::View(args) => record::exit_with(view::run(args)),
         Command::Completions(args) => {
             completions::run(args, <Cli as clap::CommandFactory>::command())
         }
