@@ -314,7 +314,11 @@ impl Bus {
 
     fn open_err(&self, service: &str, e: impl Debug) -> BusError {
         let text = format!("{e:?}");
-        let hint = if text.contains("IncompatibleTypes") {
+        // Publish-subscribe says `IncompatibleTypes`, request-response
+        // `IncompatibleRequestOrResponseType`.
+        let hint = if text.contains("IncompatibleTypes")
+            || text.contains("IncompatibleRequestOrResponseType")
+        {
             " — a process built with other message types (another version?) holds this service; \
              run it under another prefix or rebuild it"
         } else if text.contains("DoesNotSupport") || text.contains("IncompatibleOverflowBehavior") {
