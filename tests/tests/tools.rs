@@ -365,3 +365,106 @@ fn completion_scripts() {
     assert_eq!(bad.status.code(), Some(2));
     h.finish();
 }
+
+/// `tmux -L SOCKET ARGS...` (a server of the test's own).
+fn tmux(socket: &str, args: &[&str]) -> std::process::Output {
+    std::process::Command::new("tmux")
+        .arg("-L")
+        .arg(socket)
+        .args(args)
+        .output()
+        .expect("run tmux")
+}
+
+/// Ends the test's tmux server, also when the test fails.
+struct TmuxServer(String);
+impl Drop for TmuxServer {
+    fn drop(&mut self) {
+        let _ = tmux(&self.0, &["kill-server"]);
+    }
+}
+
+/// `control-cli view` in a real terminal (tmux): it draws the bed in braille and the status
+/// line, and its keys change f and A0, pause and resume the run, and quit.
+#[test]
+fn view_under_tmux_draws_and_steers() {
+    if std::process::Command::new("tmux")
+        .arg("-V")
+        .output()
+        .is_err()
+    {
+        eprintln!("tmux is not installed; skipping the view test");
+        return;
+    }
+    let mut h = Harness::new("view", DEADLINE);
+    let mut sim = h.command("sim-node");
+    sim.arg(fig1b()).arg("--forever");
+    h.spawn("sim", sim);
+    h.wait_until("the simulation to answer", PATIENCE, || {
+        h.sim_step().is_some()
+    });
+    let socket = h.prefix.trim_end_matches('_').to_string();
+    let _server = TmuxServer(socket.clone());
+    let view = format!(
+        "{} view --fps 10",
+        tests::bin_dir().join("control-cli").display()
+    );
+    let env_prefix = format!("{}={}", tests::PREFIX_ENV, h.prefix);
+    let started = tmux(
+        &socket,
+        &[
+            "new-session",
+            "-d",
+            "-x",
+            "120",
+            "-y",
+            "40",
+            "-e",
+            &env_prefix,
+            "-e",
+            "IOX2_LOG_LEVEL=Error",
+            &view,
+        ],
+    );
+    assert!(started.status.success(), "{}", text(&started.stderr));
+    let screen = || text(&tmux(&socket, &["capture-pane", "-p"]).stdout);
+    h.wait_until("the view to draw the bed", PATIENCE, || {
+        let s = screen();
+        let braille = s
+            .chars()
+            .filter(|c| ('\u{2801}'..='\u{28ff}').contains(c))
+            .count();
+        s.contains("f = 50 Hz") && s.contains("v1, v2 per cycle") && braille > 100
+    });
+    let param = |name: &str| -> f64 {
+        let out = h.cli(&["param", "get", name]);
+        text(&out.stdout).trim().parse().unwrap_or(f64::NAN)
+    };
+    assert!(tmux(&socket, &["send-keys", "F"]).status.success());
+    h.wait_until("F to raise f to 51 Hz", PATIENCE, || param("f") == 51.0);
+    h.wait_until("the view to show f = 51 Hz", PATIENCE, || {
+        screen().contains("f = 51 Hz")
+    });
+    tmux(&socket, &["send-keys", "a"]);
+    // A0 changes at the next zero of sin φ.
+    h.wait_until("a to lower A0 to 0.45 d0", PATIENCE, || {
+        (param("A0") - 0.45).abs() < 1e-9
+    });
+    let state = || {
+        let out = h.cli(&["status", "--json"]);
+        serde_json::from_slice::<serde_json::Value>(&out.stdout)
+            .map(|v| v["state"].as_str().unwrap_or("").to_string())
+            .unwrap_or_default()
+    };
+    tmux(&socket, &["send-keys", "p"]);
+    h.wait_until("p to pause", PATIENCE, || state() == "paused");
+    tmux(&socket, &["send-keys", "p"]);
+    h.wait_until("p to resume", PATIENCE, || state() == "running");
+    tmux(&socket, &["send-keys", "q"]);
+    h.wait_until("q to quit the view", PATIENCE, || {
+        !tmux(&socket, &["has-session"]).status.success()
+    });
+    assert!(h.cli(&["stop"]).status.success());
+    assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
+    h.finish();
+}
