@@ -136,7 +136,7 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
     let results_publisher = results
         .publisher_builder()
         .create()
-        .map_err(|e| bus.port_err(bus::names::RESULTS, e))?;
+        .map_err(|e| too_many(&bus, bus::names::RESULTS, e))?;
     let mut trace = match &args.trace {
         Some(p) => Some(std::io::BufWriter::new(
             std::fs::File::create(p)
@@ -183,7 +183,10 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
             args.out.join(format!("run-{run_index}"))
         };
         let states = bus.states(scene.particles.count as usize)?;
-        let subscriber = bus.states_subscriber(&states)?;
+        let subscriber = states
+            .subscriber_builder()
+            .create()
+            .map_err(|e| too_many(&bus, bus::names::STATES, e))?;
         if !args.quiet {
             eprintln!(
                 "analysis-node: attached to `{}` ({} particles, prefix `{prefix}`), writing to {}",
@@ -233,6 +236,22 @@ fn existing_results(out: &Path) -> Option<String> {
         .flatten()
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .find(|n| n.starts_with("epoch-") || n.starts_with("run-"))
+}
+
+/// A port refused because the service's limit is reached says which limit and what to do.
+fn too_many(bus: &Bus, service: &str, e: impl std::fmt::Debug) -> anyhow::Error {
+    let text = format!("{e:?}");
+    if text.contains("ExceedsMaxSupported") {
+        anyhow::anyhow!(
+            "{}: {} nodes already follow the prefix `{}` (the limit of `{service}`); stop one \
+             or give this run its own prefix",
+            bus.port_err(service, &text),
+            bus::MAX_STATE_SUBSCRIBERS,
+            bus.prefix()
+        )
+    } else {
+        bus.port_err(service, text).into()
+    }
 }
 
 impl RunSummary {
