@@ -171,16 +171,15 @@ fn rows_of<'a>(
         .filter(move |x| x.metric == key && x.reading == reading && x.integrator == integrator)
 }
 
-/// The points a level is judged on. A statistical deviation counts as the level it cannot be
-/// told from at 2σ (|Δ| − 2σ, at least 0): otherwise one unlucky seed at a fine step would
-/// push the "fastest setting" of a level all the way to the finest point.
+/// The points a level is judged on. A statistical deviation counts as its upper bound at 2σ
+/// (|Δ| + 2σ): a long-run observable reaches a level only if this study can vouch for it.
 fn work_points(r: &Results, m: &Metric, integrator: IntegratorKind) -> Vec<WorkPoint> {
     rows_of(r, m, integrator)
         .map(|x| WorkPoint {
             steps_per_cycle: x.steps_per_cycle,
             cost: x.cost,
             error: match x.error_sigma {
-                Some(s) => (x.error - 2.0 * s).max(0.0),
+                Some(s) => x.error + 2.0 * s,
                 None => x.error,
             },
         })
@@ -465,12 +464,6 @@ fn compare(r: &Results, m: &Metric, level: f64) -> Option<(WorkPoint, WorkPoint)
     Some((g, v))
 }
 
-fn sigma_at(r: &Results, m: &Metric, i: IntegratorKind, steps: u64) -> Option<f64> {
-    rows_of(r, m, i)
-        .find(|x| x.steps_per_cycle == steps)
-        .and_then(|x| x.error_sigma)
-}
-
 fn pct(v: f64) -> String {
     format!("{:.2} %", v * 100.0)
 }
@@ -497,10 +490,10 @@ pub fn markdown(r: &Results, edges: &[Edge], facts: &Facts, figs: &Path) -> Stri
     );
     let _ = writeln!(
         w,
-        "This run took {:.0} s of wall time and {:.0} s of CPU ({:.0} s for the accuracy part), on a \
-         machine whose 2 cores were shared with other work, so the absolute times scatter by some 10 %; \
-         the ratios between the integrators are steadier. `--quick` runs a reduced version in under a minute.\n",
-        facts.wall_seconds, facts.cpu_seconds, facts.accuracy_seconds
+        "This run took {:.0} s of wall time ({:.0} s for the accuracy part, the rest for the stability \
+         map) and {:.0} s of CPU, on a machine whose 2 cores were shared with other work, so single \
+         timings scatter by tens of %; the ratios between the integrators are steadier. `--quick` runs a reduced version in under a minute.\n",
+        facts.wall_seconds, facts.accuracy_seconds, facts.cpu_seconds
     );
     let _ = writeln!(w, "## What was measured\n");
     let _ = writeln!(
@@ -600,9 +593,9 @@ pub fn markdown(r: &Results, edges: &[Edge], facts: &Facts, figs: &Path) -> Stri
         "Steps per cycle (wall seconds per simulated cycle). A setting counts only if every finer point \
          of the same integrator also reaches the level, so a lucky zero crossing does not. For the \
          long-run observables (⟨E⟩ after relaxation, v1 − v2) the deviation is a statistical estimate, \
-         given with its ±1σ: a point counts when its deviation is within the level at 2σ \
-         (|Δ| − 2σ ≤ level), i.e. when this study cannot exclude that it meets the level; levels below \
-         about 2σ are not resolved.\n"
+         given with its ±1σ: a point counts only when |Δ| + 2σ ≤ level, i.e. when this study can vouch \
+         for it; levels below about 2σ are not resolved by this budget (\"not reached\" there means \
+         \"not shown\", not \"missed\").\n"
     );
     let _ = writeln!(
         w,
@@ -615,10 +608,12 @@ pub fn markdown(r: &Results, edges: &[Edge], facts: &Facts, figs: &Path) -> Stri
             let v = fastest_reaching(&work_points(r, m, IntegratorKind::Verlet), level);
             let cell = |p: &Option<WorkPoint>, i: IntegratorKind| match p {
                 Some(p) => {
-                    let sigma = sigma_at(r, m, i, p.steps_per_cycle)
-                        .map(|s| match m.unit {
-                            Unit::Relative => format!(", dev. {} ± {}", pct(p.error), pct(s)),
-                            _ => format!(", dev. {:.2} ± {:.2}", p.error, s),
+                    let row = rows_of(r, m, i).find(|x| x.steps_per_cycle == p.steps_per_cycle);
+                    let sigma = row
+                        .and_then(|x| x.error_sigma.map(|s| (x.error, s)))
+                        .map(|(d, s)| match m.unit {
+                            Unit::Relative => format!(", dev. {} ± {}", pct(d), pct(s)),
+                            _ => format!(", dev. {:.2} ± {:.2}", d, s),
                         })
                         .unwrap_or_default();
                     format!("{}{sigma}", fmt_cost(p))
@@ -812,7 +807,7 @@ fn recommendation(w: &mut String, r: &Results) {
         "- ⟨E⟩ after the relaxation (long runs) is known to ±{} at best in this budget (one σ of the \
          deviation from the reference; the bed's flights change from cycle to cycle, so per-cycle ⟨E⟩ \
          scatters by tens of %). Points that deviate by more than 2σ: {} (of {} points, about one in 20 would by chance). \
-         Within 10 % (not excluded at 2σ): {}.",
+         Within 10 % (|Δ| + 2σ ≤ 10 %): {}.",
         pct(sigma),
         if significant.is_empty() {
             "none".to_string()
@@ -868,9 +863,11 @@ fn findings(w: &mut String, r: &Results) {
         "Reading the panels (numbers at the paper's 2000 steps per cycle, 100.6 steps per pair contact):\n\n\
          - **Restitution** errs by {} (Gear) and {} (Verlet), about {:.1} γ·dt: first order in dt for \
            both integrators. The dashpot switches on at first touch and off at the last with a finite \
-           force (MODEL.md §4), a kink in the force that no integrator's order survives; the two kinks' \
-           errors have opposite signs and cancel where t_c/dt is close to a whole number (Gear at 1033 \
-           steps per cycle: 52.0 steps per contact), hence the dips. Gear's order shows only where there is \
+           force (MODEL.md §4), a kink in the force that no integrator's order survives; the error \
+           depends on where within a step first and last touch fall. Where t_c/dt is close to a whole \
+           number (52.0 steps per contact at Gear's 1033 steps per cycle, 39.0 at Verlet's 776) both fall \
+           at the same point of a step and their errors partly cancel in reading C (e = 0.60), hence the \
+           dips of the reading C curves; not in reading A, whose exit speed is small (e = 0.16). Gear's order shows only where there is \
            no kink: the contact time errs by {} (Gear) and {} (Verlet).\n\
          - **Positions** after one cycle differ from the reference by {} (Gear) and {} (Verlet) d0, both \
            first order in dt, for the same reason: every contact's onset is a kink.\n\
@@ -1044,8 +1041,8 @@ fn stability_section(w: &mut String, edges: &[Edge], facts: &Facts, fig: &dyn Fn
            the patch, pile and drive rows are the relevant ones.\n\
          - **z = 6 contacts summed into one mode**: for N ≥ 7 the bound takes ω_max = √(12Y) and \
            c_max = 12·max(γ, γ_s). The squeezed patch's and the pile's fastest modes are slower (for the \
-           patch's damping, 4.35-5 γ_s rather than 12 γ_s: hard case 5), which leaves 2.1-2.7× where damping \
-           sets the bound ({damped}) and {stiff} where stiffness does (Yx10: ω dominates, and Gear's undamped edge is 0.59).\n\
+           patch's damping, 4.35-5 γ_s rather than 12 γ_s: hard case 5), which leaves {damped} where damping \
+           sets the bound and {stiff} where stiffness does (Yx10: ω dominates, and Gear's undamped edge is 0.59).\n\
          - **Short contacts cannot blow up**: a collision lasts t_c/dt steps, and near the edge an unstable \
            mode grows by a small factor per step, so single collisions (pair) and a bed mostly in flight \
            (drive) tolerate {brief} the bound. That is a property of brief contacts, not a margin for beds \
