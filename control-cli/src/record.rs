@@ -30,6 +30,7 @@ use std::time::{Duration, Instant};
 
 use clap::Args;
 use msgs::bus::{self, events, iceoryx2, Bus};
+use msgs::control::{Command, ControlReply, ControlRequest, ReplyStatus, RunState};
 use msgs::{ParticleState, Scene, StepHeader};
 use serde::{Deserialize, Serialize};
 
@@ -442,6 +443,96 @@ pub fn record(mut args: RecordArgs) -> Result<i32, CliError> {
     Ok(0)
 }
 
+/// The control service of a replay: status, pause, resume and stop work as on a simulation;
+/// drive changes are refused (the samples are recorded).
+struct ReplayControl {
+    // Declared first: the port goes before its service.
+    server: iceoryx2::port::server::Server<bus::Ipc, ControlRequest, (), ControlReply, ()>,
+    _service: bus::ControlService,
+    d0: f64,
+    scene_id: u64,
+    paused: bool,
+    stop: bool,
+}
+
+impl ReplayControl {
+    fn open(bus: &Bus, scene: &Scene) -> Result<ReplayControl, CliError> {
+        let service = bus.control()?;
+        let server = service.server_builder().create().map_err(|e| {
+            CliError::new(
+                EXIT_ERROR,
+                format!(
+                    "a simulation or another replay already serves on the prefix `{}`: {e:?}",
+                    bus.prefix()
+                ),
+            )
+        })?;
+        Ok(ReplayControl {
+            server,
+            _service: service,
+            d0: scene.d0(),
+            scene_id: scene.id(),
+            paused: false,
+            stop: false,
+        })
+    }
+
+    /// Answers every waiting request about the replay at `current`.
+    fn serve(&mut self, current: &StepHeader, sent: u64) {
+        while let Ok(Some(request)) = self.server.receive() {
+            let asked = *request.payload();
+            let mut reason = None;
+            match Command::from_code(asked.command) {
+                Some(Command::Status) => {}
+                Some(Command::Pause) => self.paused = true,
+                Some(Command::Resume) => self.paused = false,
+                Some(Command::Stop) => self.stop = true,
+                Some(c) => {
+                    reason = Some(format!(
+                        "`{}`: a replay publishes recorded samples and cannot change the drive",
+                        c.name()
+                    ))
+                }
+                None => reason = Some(format!("unknown command code {}", asked.command)),
+            }
+            let state = if self.stop {
+                RunState::Stopping
+            } else if self.paused {
+                RunState::Paused
+            } else {
+                RunState::Running
+            };
+            let mut reply = ControlReply {
+                command: asked.command,
+                effective_step: current.step,
+                step: current.step,
+                state: state as u32,
+                frequency: current.frequency,
+                amplitude: current.amplitude,
+                modulation: current.modulation,
+                drive_revision: current.drive_revision,
+                particle_count: current.particle_count,
+                time: current.time,
+                phase: current.phase,
+                d0: self.d0,
+                time_step: current.time_step,
+                scene_id: self.scene_id,
+                samples_sent: sent,
+                ..ControlReply::default()
+            };
+            if let Some(r) = reason {
+                reply.status = if Command::from_code(asked.command).is_some() {
+                    ReplyStatus::Refused as u32
+                } else {
+                    ReplyStatus::UnknownCommand as u32
+                };
+                reply.set_reason(&r);
+            }
+            let _ = request.send_copy(reply);
+        }
+    }
+}
+
 #[derive(Debug, Clone, Args)]
 pub struct ReplayArgs {
     /// A recording written by `control-cli record`.
@@ -537,6 +628,7 @@ pub fn replay(mut args: ReplayArgs) -> Result<i32, CliError> {
     let n = reader.scene.particles.count as usize;
     let bus = Bus::new("control-cli-replay", &prefix)?;
     bus.cleanup_dead_nodes();
+    let mut control = ReplayControl::open(&bus, &reader.scene)?;
     let states = bus.states(n)?;
     let publisher = bus.states_publisher(&states, n, !args.lossy).map_err(|e| {
         CliError::new(
@@ -579,18 +671,27 @@ pub fn replay(mut args: ReplayArgs) -> Result<i32, CliError> {
         use iceoryx2::port::update_connections::UpdateConnections;
         let _ = scene_publisher.update_connections();
     };
+    let mut current = if first < last {
+        reader.frame(first).map_err(io)?.header()
+    } else {
+        StepHeader::default()
+    };
+    let mut sent = 0u64;
     {
         use iceoryx2::prelude::PortFactory;
         while states.dynamic_config().number_of_subscribers() < args.wait_for_subscribers {
             update();
+            control.serve(&current, sent);
+            if control.stop {
+                return Ok(0);
+            }
             if bus.node().wait(Duration::from_millis(1)).is_err() {
                 return Ok(EXIT_INTERRUPTED);
             }
         }
     }
-    let started = Instant::now();
+    let mut started = Instant::now();
     let mut t0 = None;
-    let mut sent = 0u64;
     let mut last_housekeeping = Instant::now();
     let mut interrupted = false;
     if first < last {
@@ -611,10 +712,31 @@ pub fn replay(mut args: ReplayArgs) -> Result<i32, CliError> {
                         break;
                     }
                     update();
+                    control.serve(&current, sent);
+                    if control.paused || control.stop {
+                        break;
+                    }
                 }
             }
-            if interrupted {
+            if interrupted || control.stop {
                 break;
+            }
+            if control.paused {
+                // Paused: serve until resumed, then send this frame; the clock of --rate
+                // stops meanwhile.
+                let paused_at = Instant::now();
+                while control.paused && !control.stop {
+                    control.serve(&current, sent);
+                    update();
+                    if bus.node().wait(Duration::from_millis(1)).is_err() {
+                        interrupted = true;
+                        break;
+                    }
+                }
+                started += paused_at.elapsed();
+                if interrupted || control.stop {
+                    break;
+                }
             }
             let count = frame.particles.len();
             let mut sample = publisher.loan_slice_uninit(count).map_err(|e| {
@@ -633,10 +755,12 @@ pub fn replay(mut args: ReplayArgs) -> Result<i32, CliError> {
                 ));
             }
             sent += 1;
+            current = header;
             if last_housekeeping.elapsed() >= Duration::from_millis(1) {
                 last_housekeeping = Instant::now();
                 let _ = notifier.notify();
                 update();
+                control.serve(&current, sent);
                 bus.cleanup_if_a_receiver_died();
                 if bus.termination_requested() {
                     interrupted = true;
@@ -645,6 +769,8 @@ pub fn replay(mut args: ReplayArgs) -> Result<i32, CliError> {
             }
         }
     }
+    control.stop = true;
+    control.serve(&current, sent);
     let _ = notifier.notify();
     let _ = notifier.notify_with_custom_event_id(events::END_OF_RUN);
     // A subscriber learns of a publisher's connection on its own next receive; one that has
