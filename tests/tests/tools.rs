@@ -241,8 +241,11 @@ fn analysis_of_a_replay_equals_the_live_analysis() {
 #[test]
 fn topic_echo_hz_info_on_a_live_run() {
     let mut h = Harness::new("topic", DEADLINE);
+    let out = h.dir.join("out");
+    h.spawn("analysis", analysis(&h, &out));
     let mut sim = h.command("sim-node");
-    sim.arg(fig1b()).arg("--forever");
+    sim.arg(fig1b())
+        .args(["--forever", "--set", "run.relax_cycles=0"]);
     h.spawn("sim", sim);
     h.wait_until("the simulation to answer", PATIENCE, || {
         h.sim_step().is_some()
@@ -275,6 +278,14 @@ fn topic_echo_hz_info_on_a_live_run() {
     assert_eq!(text(&once.stdout).lines().count(), 1);
     assert!(text(&once.stdout).contains("N 200"));
 
+    // The analysis node's per-cycle reports (the first closes cycle 0).
+    let results = h.cli(&["topic", "echo", "results", "-n", "1", "--json"]);
+    assert!(results.status.success(), "{}", text(&results.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&results.stdout).unwrap();
+    assert_eq!(report["epoch"], 0);
+    assert_eq!(report["frequency_hz"], 50.0);
+    assert!(report["kinetic_energy"].as_f64().unwrap() > 0.0, "{report}");
+
     let scene = h.cli(&["topic", "echo", "scene"]);
     assert!(text(&scene.stdout).contains("name = \"fig1b\""));
 
@@ -305,7 +316,7 @@ fn topic_echo_hz_info_on_a_live_run() {
     assert!(info.status.success(), "{}", text(&info.stderr));
     let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
     assert_eq!(info["publishers"], 1);
-    assert_eq!(info["subscribers"], 0, "our own subscriber is not counted");
+    assert_eq!(info["subscribers"], 1, "the analysis node; our own is not counted");
     assert_eq!(info["max_subscribers"], 8);
     assert_eq!(info["subscriber_max_buffer_size"], 1024);
     assert_eq!(info["safe_overflow"], false);
@@ -346,6 +357,11 @@ fn topic_echo_hz_info_on_a_live_run() {
 
     assert!(h.cli(&["stop"]).status.success());
     assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
+    assert!(
+        h.wait("analysis", PATIENCE).success(),
+        "{}",
+        h.log("analysis")
+    );
     // Nothing runs now: info finds no service (3), echo no scene in time (3).
     let absent = h.cli(&["topic", "info", "states"]);
     assert_eq!(absent.status.code(), Some(3), "{}", text(&absent.stderr));
