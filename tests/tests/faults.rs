@@ -164,6 +164,12 @@ fn killed_analysis_never_leaves_a_torn_file() {
         h.kill(&name);
         let files = check_results_tree(&out).unwrap_or_else(|e| panic!("round {round}: {e}"));
         assert!(files > 0, "round {round}: no results files");
+        // Temporary files left by the kill show it landed mid-write (they are never read).
+        let pending = walk_names(&out)
+            .into_iter()
+            .filter(|n| n.contains(".tmp"))
+            .count();
+        eprintln!("tornfiles: round {round}: {files} complete files, {pending} temporary left by the kill");
         // The same folder again, without --force: refused, with the way out named.
         let mut again = h.command("analysis-node");
         again.args(["--once", "--out"]).arg(&out);
@@ -186,6 +192,22 @@ fn killed_analysis_never_leaves_a_torn_file() {
     assert!(h.cli(&["stop"]).status.success());
     assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
     h.finish();
+}
+
+/// Names of every file under `dir`.
+fn walk_names(dir: &std::path::Path) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            if e.path().is_dir() {
+                stack.push(e.path());
+            } else {
+                out.push(e.file_name().to_string_lossy().into_owned());
+            }
+        }
+    }
+    out
 }
 
 /// control-cli is killed at random moments of its requests, 16 times (twice the control
