@@ -781,11 +781,24 @@ fn sentence(r: &Results, m: &Metric, level: f64) -> String {
 
 fn recommendation(w: &mut String, r: &Results) {
     let short = metric("E_short", "C");
+    let caveat = compare(r, short, 1e-2)
+        .and_then(|(g, v)| {
+            let e = |i, p: WorkPoint| {
+                at(r, "pair_e", i, p.steps_per_cycle).map(|x| format!("{:.1e}", x.error))
+            };
+            Some(format!(
+                " At those steps the pair restitution is off by {} (Verlet) and {} (Gear): \
+                 ⟨E⟩ is insensitive to it, a study of the collision law itself is not (see below).",
+                e(IntegratorKind::Verlet, v)?,
+                e(IntegratorKind::Gear5, g)?
+            ))
+        })
+        .unwrap_or_default();
     let _ = writeln!(
         w,
         "- **For ⟨E⟩ within 1 %: {}.** This is the deterministic part of ⟨E⟩'s error (the bias a step \
          size puts into the mean kinetic energy, measured over the short horizon from a common start, \
-         before chaos separates the runs). Within 3e-3: {}.",
+         before chaos separates the runs). Within 3e-3: {}.{caveat}",
         sentence(r, short, 1e-2),
         sentence(r, short, 3e-3)
     );
@@ -872,7 +885,10 @@ fn findings(w: &mut String, r: &Results) {
          - **Positions** after one cycle differ from the reference by {} (Gear) and {} (Verlet) d0, both \
            first order in dt, for the same reason: every contact's onset is a kink.\n\
          - **Energy balance**: the ledger's residual is {} of the plate work with Gear and {} with \
-           Verlet: where the force is smooth (inside contacts), Gear's order pays.\n\
+           Verlet: where the force is smooth (inside contacts), Gear's order pays. Verlet's residual \
+           falls as dt²; Gear's levels off at 1e-6-1e-5 from there on (not investigated: the ledger's \
+           trapezoidal quadrature of powers that jump at every touch, and each run's different \
+           chaotic path, are the candidates).\n\
          - **Cost**: a Gear step costs {:.2}× a Verlet step here (its predictor and corrector touch six \
            arrays per coordinate), so at equal accuracy in e, t_c-free quantities and positions Verlet is \
            cheaper; at its stability bound Verlet also takes {:.1}× longer steps.\n",
