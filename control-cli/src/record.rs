@@ -179,13 +179,25 @@ impl RecordWriter {
             self.index.lost += header.sequence.saturating_sub(e);
         }
         self.expected = Some(header.sequence + 1);
+        // The bincode encoding of `Frame::from_sample(header, states)`, without building it:
+        // the header, the length as bincode writes a sequence's, then every f64's bits in
+        // little-endian order (what bincode writes for `[f64; 6]`). The reader decodes it
+        // as a `Frame` (a unit test holds the two equal).
         self.buffer.clear();
         bincode::serde::encode_into_std_write(
-            Frame::from_sample(header, states),
+            HeaderRecord::from(header),
             &mut self.buffer,
             config(),
         )
         .map_err(std::io::Error::other)?;
+        bincode::serde::encode_into_std_write(states.len() as u64, &mut self.buffer, config())
+            .map_err(std::io::Error::other)?;
+        self.buffer.reserve(states.len() * 48);
+        for p in states {
+            for v in [p.x, p.y, p.vx, p.vy, p.x_unwrapped, p.diameter] {
+                self.buffer.extend_from_slice(&v.to_le_bytes());
+            }
+        }
         self.out
             .write_all(&(self.buffer.len() as u32).to_le_bytes())?;
         self.out.write_all(&self.buffer)?;
@@ -858,6 +870,20 @@ mod tests {
         assert_eq!(f.states(), s);
         assert_eq!(r.next_frame().unwrap().header().step, 10);
         assert_eq!(r.frame(0).unwrap().header().step, 0);
+        let _ = std::fs::remove_file(&p);
+    }
+
+    #[test]
+    fn frames_are_written_as_bincode_writes_a_frame() {
+        let scene = scene();
+        let p = path("bincode");
+        let mut w = RecordWriter::create(&p, &scene.to_bytes()).unwrap();
+        let (h, s) = sample(3, 3);
+        w.push(&h, &s).unwrap();
+        let written = w.buffer.clone();
+        w.finish().unwrap();
+        let expected = bincode::serde::encode_to_vec(Frame::from_sample(&h, &s), config()).unwrap();
+        assert_eq!(written, expected);
         let _ = std::fs::remove_file(&p);
     }
 
