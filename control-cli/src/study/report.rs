@@ -890,8 +890,8 @@ fn findings(w: &mut String, r: &Results) {
            trapezoidal quadrature of powers that jump at every touch, and each run's different \
            chaotic path, are the candidates).\n\
          - **Cost**: a Gear step costs {:.2}× a Verlet step here (its predictor and corrector touch six \
-           arrays per coordinate), so at equal accuracy in e, t_c-free quantities and positions Verlet is \
-           cheaper; at its stability bound Verlet also takes {:.1}× longer steps.\n",
+           arrays per coordinate), so where both are first order (e, positions) Verlet reaches \
+           the same accuracy for about half the cost; at its stability bound Verlet also takes {:.1}× longer steps.\n",
         e("pair_e", Gear5),
         e("pair_e", Verlet),
         at(r, "pair_e", Verlet, 2000).map(|x| x.error / gamma_dt).unwrap_or(f64::NAN),
