@@ -108,6 +108,8 @@ pub struct Frame {
 }
 
 impl Frame {
+    /// The frame of a sample; what `RecordWriter::push` writes the encoding of.
+    #[cfg_attr(not(test), allow(dead_code))]
     pub fn from_sample(header: &StepHeader, states: &[ParticleState]) -> Frame {
         Frame {
             header: header.into(),
