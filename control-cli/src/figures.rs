@@ -947,13 +947,32 @@ fn fig3(ctx: &Context_) -> Result<Value> {
                 .set("contact.wall_shear=false"),
         ),
     ];
+    // Claims 7 and 8 over 100 measured cycles (the scenes' 10 and 15 leave the wall flow of
+    // Fig. 3d and the surface of Fig. 3c within their error bars): numbers only, no figures.
+    let long = |name: &'static str, scene: &'static str, seeds: u64| {
+        Job::new(name, scene)
+            .seeds(seeds)
+            .set("run.measure_cycles=100")
+    };
+    let mut jobs = jobs.to_vec();
+    if !q {
+        jobs.push(long("fig3c_long", "scenes/fig3c.toml", 3));
+        jobs.push(long("fig3d_long", "scenes/fig3d.toml", 6));
+        jobs.push(
+            long("fig3d_wall_shear_off_long", "scenes/fig3d.toml", 6)
+                .set("contact.shear_damping_per_s=20")
+                .set("contact.wall_shear=false"),
+        );
+    }
     let mut result = json!({});
     let mut files = vec![];
     let mut costs = vec![];
     for job in jobs {
         let name = job.name;
+        let figures = job.figures;
         let d = ctx.run("fig3", job)?;
         match name {
+            _ if !figures => {}
             "fig3b" => {
                 files.extend(ctx.copy_point_figure(&d, "snapshot", "field.csv", name)?);
             }
@@ -975,7 +994,7 @@ fn fig3(ctx: &Context_) -> Result<Value> {
         let mut n = numbers(&d.averaged[0]);
         n["per_seed_v2_mm_s"] = per_seed(&d, |r| r.v2);
         n["per_seed_v1_mm_s"] = per_seed(&d, |r| r.v1);
-        if name == "fig3c" || name == "fig3a" {
+        if name.starts_with("fig3c") || name == "fig3a" {
             n["surface"] = surface_profiles(&d)?;
         }
         result[name] = n;
