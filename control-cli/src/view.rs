@@ -645,6 +645,16 @@ mod tests {
     }
 
     #[test]
+    fn tiny_and_empty_terminals_do_not_panic() {
+        let scene = scene();
+        let view = ViewState::new(&scene, 10);
+        for (w, h) in [(1, 1), (20, 6), (40, 12), (300, 90)] {
+            let mut terminal = Terminal::new(TestBackend::new(w, h)).unwrap();
+            terminal.draw(|f| view.draw(f)).unwrap();
+        }
+    }
+
+    #[test]
     fn lost_samples_are_counted() {
         let scene = scene();
         let mut view = ViewState::new(&scene, 10);
