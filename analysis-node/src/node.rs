@@ -22,7 +22,8 @@ use msgs::bus::{self, events, Bus, CycleReport, StatesService, StatesSubscriber}
 use msgs::{ParticleState, Scene, StepHeader};
 use serde::Serialize;
 
-use crate::{csv, plot, CycleAnalysis, Progress, Summary};
+use crate::outputs::{write_atomic, write_epoch_outputs, OutputOptions};
+use crate::{CycleAnalysis, Progress, Summary};
 
 /// `analysis-node --out DIR [--once]`
 #[derive(Debug, Clone, Parser)]
@@ -528,26 +529,11 @@ impl Session {
     /// the figures.
     fn write_epoch(&self) -> anyhow::Result<()> {
         let dir = self.epoch_dir(self.analysis.epoch());
-        std::fs::create_dir_all(&dir)
-            .with_context(|| format!("cannot create {}", dir.display()))?;
-        let summary = self.analysis.summary();
-        write_atomic(&dir.join("summary.json"), summary.to_json().as_bytes())?;
-        let d0 = self.scene.d0();
-        let a = &self.analysis;
-        csv::write_file(&dir.join("blocks.csv"), |w| {
-            csv::write_cycle_blocks(w, a.blocks())
-        })?;
-        csv::write_file(&dir.join("field.csv"), |w| {
-            csv::write_velocity_field(w, a.velocity_field(), d0)
-        })?;
-        if let Some(set) = a.displacements() {
-            csv::write_file(&dir.join("displacements.csv"), |w| {
-                csv::write_displacements(w, set, d0)
-            })?;
-        }
-        if !self.no_figures {
-            write_figures(&self.scene, a, &dir)?;
-        }
+        let options = OutputOptions {
+            figures: !self.no_figures,
+            ..OutputOptions::default()
+        };
+        write_epoch_outputs(&self.scene, &self.analysis, &dir, &options)?;
         Ok(())
     }
 
@@ -623,51 +609,4 @@ pub fn checksum(particles: &[ParticleState]) -> u64 {
         }
     }
     h
-}
-
-/// Writes to a temporary file next to `path`, then renames: a reader (or a kill) never sees
-/// half a file.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension()
-            .map(|e| e.to_string_lossy().into_owned())
-            .unwrap_or_default()
-    ));
-    {
-        let mut f = std::fs::File::create(&tmp)
-            .with_context(|| format!("cannot create {}", tmp.display()))?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-    }
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
-    Ok(())
-}
-
-/// Figures of an epoch (Fig. 1a displacements, Fig. 1b snapshot with the velocity field),
-/// drawn by [`crate::plot`].
-fn write_figures(scene: &Scene, analysis: &CycleAnalysis, dir: &Path) -> anyhow::Result<()> {
-    let geometry = plot::BoxGeometry::for_scene(scene);
-    let name = &scene.scene.name;
-    let epoch = analysis.epoch();
-    if let Some(set) = analysis.displacements() {
-        plot::plot_displacements(
-            set,
-            &geometry,
-            &format!("{name}, epoch {epoch}: displacements"),
-            &dir.join("displacements"),
-        )?;
-    }
-    if let Some(snapshot) = analysis.snapshot() {
-        plot::plot_snapshot_with_field(
-            snapshot,
-            Some(analysis.velocity_field()),
-            &geometry,
-            &plot::FieldStyle::default(),
-            &format!("{name}, epoch {epoch}: snapshot and averaged velocity"),
-            &dir.join("snapshot"),
-        )?;
-    }
-    Ok(())
 }
