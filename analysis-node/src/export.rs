@@ -33,6 +33,9 @@ pub struct ExportArgs {
     /// Write DIR/vtk/frame-STEP.vtp every K steps and DIR/vtk/run.pvd (ParaView time series).
     #[arg(long, value_name = "K")]
     pub vtk_every: Option<u64>,
+    /// VTK: per-particle arrays in the inline binary format (smaller at large N) instead of text.
+    #[arg(long)]
+    pub vtk_binary: bool,
     /// Write an animated GIF of the run to DIR/run.gif.
     #[arg(long)]
     pub gif: bool,
@@ -74,7 +77,10 @@ impl Exports {
     pub fn new(args: &ExportArgs, out: &Path, scene: &Scene) -> Result<Exports> {
         let vtk = match args.vtk_every {
             Some(0) => bail!("--vtk-every must be at least 1"),
-            Some(k) => Some((k, VtkSeries::create(&out.join("vtk"), "frame")?)),
+            Some(k) => Some((
+                k,
+                VtkSeries::create(&out.join("vtk"), "frame")?.binary(args.vtk_binary),
+            )),
             None => None,
         };
         let gif = if args.gif {
@@ -132,6 +138,7 @@ const MM: f64 = 1e3;
 pub struct VtkSeries {
     dir: PathBuf,
     stem: String,
+    binary: bool,
     /// (time in s, file name relative to `dir`).
     entries: Vec<(f64, String)>,
 }
@@ -143,8 +150,15 @@ impl VtkSeries {
         Ok(VtkSeries {
             dir: dir.to_path_buf(),
             stem: stem.to_string(),
+            binary: false,
             entries: Vec::new(),
         })
+    }
+
+    /// Writes the per-particle arrays in VTK's inline binary format ([`write_vtp_binary`]).
+    pub fn binary(mut self, binary: bool) -> VtkSeries {
+        self.binary = binary;
+        self
     }
 
     pub fn frames(&self) -> usize {
@@ -158,7 +172,12 @@ impl VtkSeries {
         let file =
             File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
         let mut w = BufWriter::new(file);
-        write_vtp(&mut w, header, states)
+        let written = if self.binary {
+            write_vtp_binary(&mut w, header, states)
+        } else {
+            write_vtp(&mut w, header, states)
+        };
+        written
             .and_then(|_| w.flush())
             .with_context(|| format!("cannot write {}", path.display()))?;
         self.entries.push((header.time, name));
@@ -288,6 +307,102 @@ fn write_range(
         writeln!(w, "{indent}{}", line.join(" "))?;
     }
     Ok(())
+}
+
+/// Standard base64 with padding (RFC 4648), as VTK's inline `binary` format wants it.
+pub fn base64(bytes: &[u8]) -> String {
+    const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
+    for chunk in bytes.chunks(3) {
+        let b = [
+            chunk[0],
+            chunk.get(1).copied().unwrap_or(0),
+            chunk.get(2).copied().unwrap_or(0),
+        ];
+        let n = (b[0] as u32) << 16 | (b[1] as u32) << 8 | b[2] as u32;
+        for i in 0..4 {
+            if i <= chunk.len() {
+                out.push(ALPHABET[(n >> (18 - 6 * i) & 63) as usize] as char);
+            } else {
+                out.push('=');
+            }
+        }
+    }
+    out
+}
+
+/// One `format="binary"` data array: base64 of the UInt32 byte count, then base64 of the
+/// little-endian values (encoded separately, as VTK reads the header on its own).
+fn binary_array(
+    w: &mut impl Write,
+    kind: &str,
+    name: &str,
+    components: usize,
+    bytes: &[u8],
+) -> std::io::Result<()> {
+    let components = if components > 1 {
+        format!(" NumberOfComponents=\"{components}\"")
+    } else {
+        String::new()
+    };
+    writeln!(
+        w,
+        "        <DataArray type=\"{kind}\" Name=\"{name}\"{components} format=\"binary\">"
+    )?;
+    writeln!(
+        w,
+        "          {}{}",
+        base64(&(bytes.len() as u32).to_le_bytes()),
+        base64(bytes)
+    )?;
+    writeln!(w, "        </DataArray>")
+}
+
+/// The same frame as [`write_vtp`] with the per-particle arrays in VTK's inline binary
+/// format: about half the size at large N, and read without parsing text.
+pub fn write_vtp_binary(
+    w: &mut impl Write,
+    header: &StepHeader,
+    states: &[ParticleState],
+) -> std::io::Result<()> {
+    let n = states.len();
+    let f64s = |values: &mut dyn Iterator<Item = f64>| -> Vec<u8> {
+        values.flat_map(|v| v.to_le_bytes()).collect()
+    };
+    let i64s = |range: std::ops::Range<usize>| -> Vec<u8> {
+        range.flat_map(|v| (v as i64).to_le_bytes()).collect()
+    };
+    // The ASCII writer's head (the field data) up to the point data.
+    let mut head = Vec::new();
+    write_vtp(&mut head, header, &[])?;
+    let head = String::from_utf8(head).expect("ASCII");
+    let field_end = head.find("    <Piece").expect("a piece");
+    w.write_all(head[..field_end].as_bytes())?;
+    writeln!(
+        w,
+        "    <Piece NumberOfPoints=\"{n}\" NumberOfVerts=\"{n}\" NumberOfLines=\"0\" NumberOfStrips=\"0\" NumberOfPolys=\"0\">"
+    )?;
+    writeln!(
+        w,
+        "      <PointData Vectors=\"velocity\" Scalars=\"radius\">"
+    )?;
+    let velocity = f64s(&mut states.iter().flat_map(|p| [p.vx * MM, p.vy * MM, 0.0]));
+    binary_array(w, "Float64", "velocity", 3, &velocity)?;
+    let radius = f64s(&mut states.iter().map(|p| p.diameter * MM / 2.0));
+    binary_array(w, "Float64", "radius", 1, &radius)?;
+    binary_array(w, "Int64", "id", 1, &i64s(0..n))?;
+    writeln!(w, "      </PointData>")?;
+    writeln!(w, "      <Points>")?;
+    let position = f64s(&mut states.iter().flat_map(|p| [p.x * MM, p.y * MM, 0.0]));
+    binary_array(w, "Float64", "position", 3, &position)?;
+    writeln!(w, "      </Points>")?;
+    writeln!(w, "      <Verts>")?;
+    binary_array(w, "Int64", "connectivity", 1, &i64s(0..n))?;
+    binary_array(w, "Int64", "offsets", 1, &i64s(1..n + 1))?;
+    writeln!(w, "      </Verts>")?;
+    writeln!(w, "    </Piece>")?;
+    writeln!(w, "  </PolyData>")?;
+    writeln!(w, "</VTKFile>")
 }
 
 /// Size and speed of the GIF.
@@ -601,6 +716,84 @@ mod tests {
         }
         assert_eq!(array(&text, "offsets").last(), Some(&"20"));
         assert_eq!(array(&text, "connectivity").len(), 20);
+        assert_eq!(array(&text, "TIME"), vec![header.time.to_string()]);
+    }
+
+    fn unbase64(text: &str) -> Vec<u8> {
+        let value = |c: u8| match c {
+            b'A'..=b'Z' => c - b'A',
+            b'a'..=b'z' => c - b'a' + 26,
+            b'0'..=b'9' => c - b'0' + 52,
+            b'+' => 62,
+            b'/' => 63,
+            _ => panic!("not base64: {c}"),
+        };
+        let mut out = Vec::new();
+        for chunk in text.as_bytes().chunks(4) {
+            let pad = chunk.iter().filter(|c| **c == b'=').count();
+            let n = chunk
+                .iter()
+                .map(|c| if *c == b'=' { 0 } else { value(*c) as u32 })
+                .fold(0u32, |n, v| n << 6 | v);
+            out.extend_from_slice(&n.to_be_bytes()[1..4 - pad]);
+        }
+        out
+    }
+
+    #[test]
+    fn base64_matches_rfc_4648() {
+        for (plain, coded) in [
+            ("", ""),
+            ("f", "Zg=="),
+            ("fo", "Zm8="),
+            ("foo", "Zm9v"),
+            ("foobar", "Zm9vYmFy"),
+        ] {
+            assert_eq!(base64(plain.as_bytes()), coded);
+            assert_eq!(unbase64(coded), plain.as_bytes());
+        }
+    }
+
+    #[test]
+    fn binary_vtp_is_well_formed_and_decodes_bit_for_bit() {
+        let scene = scene();
+        let (header, states) = sample(&scene, 32);
+        let mut bytes = Vec::new();
+        write_vtp_binary(&mut bytes, &header, &states).unwrap();
+        let text = String::from_utf8(bytes).unwrap();
+        check_xml(&text);
+        assert!(text.contains("NumberOfPoints=\"20\""));
+        let decode = |name: &str| -> Vec<u8> {
+            let coded = array(&text, name).concat();
+            // The 4-byte header is its own base64 group of 8 characters.
+            let header = unbase64(&coded[..8]);
+            let data = unbase64(&coded[8..]);
+            assert_eq!(
+                u32::from_le_bytes(header.try_into().unwrap()) as usize,
+                data.len()
+            );
+            data
+        };
+        let f64s = |b: Vec<u8>| -> Vec<f64> {
+            b.chunks(8)
+                .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+                .collect()
+        };
+        let position = f64s(decode("position"));
+        let velocity = f64s(decode("velocity"));
+        let radius = f64s(decode("radius"));
+        assert_eq!(position.len(), 60);
+        for (i, p) in states.iter().enumerate() {
+            assert_eq!(position[3 * i], p.x * MM);
+            assert_eq!(position[3 * i + 1], p.y * MM);
+            assert_eq!(velocity[3 * i + 1], p.vy * MM);
+            assert_eq!(radius[i], p.diameter * MM / 2.0);
+        }
+        let offsets = decode("offsets");
+        assert_eq!(
+            i64::from_le_bytes(offsets[152..160].try_into().unwrap()),
+            20
+        );
         assert_eq!(array(&text, "TIME"), vec![header.time.to_string()]);
     }
 
