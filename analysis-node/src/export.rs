@@ -377,7 +377,7 @@ pub fn write_vtp_binary(
     write_vtp(&mut head, header, &[])?;
     let head = String::from_utf8(head).expect("ASCII");
     let field_end = head.find("    <Piece").expect("a piece");
-    w.write_all(head[..field_end].as_bytes())?;
+    w.write_all(&head.as_bytes()[..field_end])?;
     writeln!(
         w,
         "    <Piece NumberOfPoints=\"{n}\" NumberOfVerts=\"{n}\" NumberOfLines=\"0\" NumberOfStrips=\"0\" NumberOfPolys=\"0\">"
