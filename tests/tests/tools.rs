@@ -47,8 +47,23 @@ fn analysis_of_a_replay_equals_the_live_analysis() {
     let mut sim = live.command("sim-node");
     sim.arg(fig1b())
         .args(SHORT)
-        .args(["--lossless", "--wait-for-subscribers", "2"]);
+        .args(["--forever", "--lossless", "--wait-for-subscribers", "2"]);
     live.spawn("sim", sim);
+    // A drive change mid-run: the recording carries it, the replay's analysis opens the
+    // same second epoch.
+    live.wait_until("the simulation to pass step 4100", PATIENCE, || {
+        live.sim_step().is_some_and(|s| s > 4100)
+    });
+    let set = live.cli(&["param", "set", "f", "55", "--json"]);
+    assert!(set.status.success(), "{}", text(&set.stderr));
+    let k: u64 = serde_json::from_slice::<serde_json::Value>(&set.stdout).unwrap()
+        ["effective_step"]
+        .as_u64()
+        .unwrap();
+    live.wait_until("the simulation to run 3 cycles on", PATIENCE, || {
+        live.sim_step().is_some_and(|s| s > k + 6000)
+    });
+    assert!(live.cli(&["stop"]).status.success());
     assert!(live.wait("sim", PATIENCE).success(), "{}", live.log("sim"));
     assert!(
         live.wait("analysis", PATIENCE).success(),
@@ -121,20 +136,28 @@ fn analysis_of_a_replay_equals_the_live_analysis() {
         assert_eq!(replay_summary[key], live_summary[key], "{key}");
     }
     assert!(live_summary["epochs"][0]["v1_mm_s"].is_number());
+    assert!(live_summary["epochs"][1]["v1_mm_s"].is_number());
+    assert_eq!(
+        live_summary["epochs"].as_array().unwrap().len(),
+        2,
+        "one epoch per drive setting"
+    );
     // Equal text is equal bits (serde_json prints the shortest round-trip form).
-    for file in [
-        "summary.json",
-        "blocks.csv",
-        "field.csv",
-        "displacements.csv",
-    ] {
-        let a = std::fs::read_to_string(live_out.join("epoch-00").join(file)).ok();
-        let b = std::fs::read_to_string(replay_out.join("epoch-00").join(file)).ok();
-        assert!(
-            a.is_some() || file == "displacements.csv",
-            "live epoch-00/{file}"
-        );
-        assert_eq!(a, b, "epoch-00/{file}");
+    for epoch in ["epoch-00", "epoch-01"] {
+        for file in [
+            "summary.json",
+            "blocks.csv",
+            "field.csv",
+            "displacements.csv",
+        ] {
+            let a = std::fs::read_to_string(live_out.join(epoch).join(file)).ok();
+            let b = std::fs::read_to_string(replay_out.join(epoch).join(file)).ok();
+            assert!(
+                a.is_some() || file == "displacements.csv",
+                "live {epoch}/{file}"
+            );
+            assert_eq!(a, b, "{epoch}/{file}");
+        }
     }
 
     // Seek: steps 1000..=1002 only, seen by `topic echo` attached to the replay.
@@ -316,7 +339,10 @@ fn topic_echo_hz_info_on_a_live_run() {
     assert!(info.status.success(), "{}", text(&info.stderr));
     let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
     assert_eq!(info["publishers"], 1);
-    assert_eq!(info["subscribers"], 1, "the analysis node; our own is not counted");
+    assert_eq!(
+        info["subscribers"], 1,
+        "the analysis node; our own is not counted"
+    );
     assert_eq!(info["max_subscribers"], 8);
     assert_eq!(info["subscriber_max_buffer_size"], 1024);
     assert_eq!(info["safe_overflow"], false);
