@@ -411,3 +411,43 @@ fn lossless_recorder_with_a_lagging_reader_loses_nothing() {
     assert_eq!(sent, 12001, "the initial state and 12000 steps");
     h.finish();
 }
+
+/// A subscriber stalled until the run is over must still count what it missed: it reads the
+/// samples queued when it stalled and then the run ends, so no sequence gap reveals the
+/// samples dropped for it after that. KNOWN BUG (notes/issue-6.md): the analysis node reports
+/// 0 lost. It needs the publisher's last sequence number at the end of the run (e.g. a
+/// history-1 "run end" service); ignored until then.
+#[test]
+#[ignore = "known bug: losses at the tail of a run are not counted (notes/issue-6.md)"]
+fn subscriber_stalled_to_the_end_counts_its_losses() {
+    let mut h = Harness::new("stalltail", DEADLINE);
+    let out = h.dir.join("a");
+    let mut a = h.command("analysis-node");
+    a.args(["--once", "--no-figures", "--out"]).arg(&out);
+    h.spawn("a", a);
+    let report = h.dir.join("report.json");
+    let mut sim = h.command("sim-node");
+    sim.arg(fig1b())
+        .args(["--steps", "20000", "--wait-for-subscribers", "1"])
+        .arg("--report")
+        .arg(&report);
+    h.spawn("sim", sim);
+    h.wait_until("the simulation to pass step 200", PATIENCE, || {
+        h.sim_step().is_some_and(|s| s > 200)
+    });
+    h.signal("a", libc::SIGSTOP);
+    assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
+    h.signal("a", libc::SIGCONT);
+    assert!(h.wait("a", PATIENCE).success(), "{}", h.log("a"));
+    let sent = read_json(&report)["samples_sent"].as_u64().unwrap();
+    let s = read_json(&out.join("summary.json"));
+    let received = s["samples_received"].as_u64().unwrap();
+    let lost = s["samples_lost"].as_u64().unwrap();
+    assert!(received < sent, "the stall dropped samples: {s}");
+    assert_eq!(
+        received + lost,
+        sent,
+        "every sample received or counted lost: {s}"
+    );
+    h.finish();
+}
