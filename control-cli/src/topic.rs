@@ -39,6 +39,10 @@ pub enum TopicAction {
         particles: usize,
     },
     /// Message rate: average, min, max and standard deviation of the intervals over a window.
+    ///
+    /// Intervals are between arrivals as this process takes them (a backlog drained at once
+    /// shows as ~1 µs intervals); for states the simulated time per wall second and the lost
+    /// samples are printed too.
     Hz {
         /// states or results (or the full name).
         topic: String,
