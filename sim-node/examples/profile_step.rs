@@ -48,11 +48,25 @@ fn main() {
     };
     let mut sim = Simulation::with_options(&scene, options).expect("stable");
     sim.run(1500).expect("warm-up");
+    let cpu0 = cpu_ns();
     let t = std::time::Instant::now();
     sim.run(steps).expect("finite");
     let ns = t.elapsed().as_secs_f64() * 1e9 / (steps * n) as f64;
+    let cpu = (cpu_ns() - cpu0) as f64 / (steps * n) as f64;
     println!(
-        "{n} particles, {steps} steps, {integrator}, {threads} thread(s): {ns:.2} ns per particle-step, {} list builds",
+        "{n} particles, {steps} steps, {integrator}, {threads} thread(s): {ns:.2} ns per particle-step, {} list builds, {cpu:.2} CPU-ns per particle-step (all threads)",
         sim.neighbour_builds()
     );
+}
+
+/// Time this process's threads have spent on a CPU, ns (Linux `schedstat`; 0 elsewhere):
+/// on a shared machine it excludes the time other jobs held the cores.
+fn cpu_ns() -> u64 {
+    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else {
+        return 0;
+    };
+    tasks
+        .filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("schedstat")).ok())
+        .filter_map(|s| s.split_whitespace().next()?.parse::<u64>().ok())
+        .sum()
 }
