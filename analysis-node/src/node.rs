@@ -128,6 +128,11 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
         .subscriber_builder()
         .create()
         .map_err(|e| bus.port_err(bus::names::SCENE, e))?;
+    let run_end_service = bus.run_end()?;
+    let run_end = run_end_service
+        .subscriber_builder()
+        .create()
+        .map_err(|e| bus.port_err(bus::names::RUN_END, e))?;
     let wake = bus.wake()?;
     let listener = wake
         .listener_builder()
@@ -196,6 +201,8 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
                 out.display()
             );
         }
+        // A count left by an earlier run (history) is not this run's.
+        while let Ok(Some(_)) = run_end.receive() {}
         let mut session = Session::new(
             &scene,
             &prefix,
@@ -212,6 +219,19 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
             trace.as_mut(),
         )?;
         session.summary.publisher = end;
+        // Samples dropped for us after the last one we received leave no sequence gap; the
+        // simulation's count at its end reveals them.
+        if end == PublisherEnd::Ended {
+            let mut sent = None;
+            while let Ok(Some(r)) = run_end.receive() {
+                if r.scene_id == session.summary.scene_id {
+                    sent = Some(r.samples_sent);
+                }
+            }
+            if let (Some(sent), Some(last)) = (sent, session.summary.last_sequence) {
+                session.summary.samples_lost += sent.saturating_sub(last + 1);
+            }
+        }
         session.write_all()?;
         if !args.quiet {
             session.print();

@@ -47,6 +47,10 @@ pub mod names {
     /// Event: new samples on `STATES`, and publisher created / dropped / dead.
     pub const WAKE: &str = "granular/states/wake";
 
+    /// `RunEnd` (history 1): how many samples the run sent, published once at its end, so
+    /// that a subscriber that lagged until the end can count the samples it never saw.
+    pub const RUN_END: &str = "granular/states/end";
+
     pub const ALL: [&str; 5] = [STATES, SCENE, CONTROL, RESULTS, WAKE];
 }
 
@@ -112,6 +116,18 @@ pub struct CycleReport {
     pub energy: f64,
 }
 
+/// The end of a run: published once on [`names::RUN_END`] before the end-of-run event.
+/// Sequence gaps reveal samples lost *between* received ones; those dropped after a
+/// subscriber's last received sample are revealed only by this count.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("granular.RunEnd.v1")]
+pub struct RunEnd {
+    pub scene_id: u64,
+    /// Samples published (sequence numbers 0 .. samples_sent).
+    pub samples_sent: u64,
+}
+
 pub type Ipc = ipc::Service;
 pub type StatesService = publish_subscribe::PortFactory<Ipc, [ParticleState], StepHeader>;
 pub type StatesPublisher = Publisher<Ipc, [ParticleState], StepHeader>;
@@ -120,6 +136,7 @@ pub type SceneService = publish_subscribe::PortFactory<Ipc, [u8], ()>;
 pub type ResultsService = publish_subscribe::PortFactory<Ipc, CycleReport, ()>;
 pub type ControlService = request_response::PortFactory<Ipc, ControlRequest, (), ControlReply, ()>;
 pub type WakeService = event::PortFactory<Ipc>;
+pub type RunEndService = publish_subscribe::PortFactory<Ipc, RunEnd, ()>;
 
 /// Something on the bus failed; the message says what and how to get on.
 #[derive(Debug, thiserror::Error)]
@@ -312,6 +329,12 @@ impl Bus {
         self.terminate.swap(false, Ordering::Relaxed) || self.node.wait(Duration::ZERO).is_err()
     }
 
+    /// Whether the lossless backpressure handler gave up a sample because SIGINT/SIGTERM
+    /// arrived (without consuming the request, unlike [`Bus::termination_requested`]).
+    pub fn termination_pending(&self) -> bool {
+        self.terminate.load(Ordering::Relaxed)
+    }
+
     fn open_err(&self, service: &str, e: impl Debug) -> BusError {
         let text = format!("{e:?}");
         // Publish-subscribe says `IncompatibleTypes`, request-response
@@ -446,6 +469,24 @@ impl Bus {
                 .open_or_create()
         })
         .map_err(|e| self.open_err(names::RESULTS, e))
+    }
+
+    /// See [`RunEnd`]: newest only, never blocks the simulation.
+    pub fn run_end(&self) -> Result<RunEndService, BusError> {
+        let name = Self::name(names::RUN_END);
+        retry_transient(|| {
+            self.node
+                .service_builder(&name)
+                .publish_subscribe::<RunEnd>()
+                .enable_safe_overflow(true)
+                .history_size(1)
+                .subscriber_max_buffer_size(1)
+                .max_publishers(2)
+                .max_subscribers(16)
+                .max_nodes(MAX_NODES)
+                .open_or_create()
+        })
+        .map_err(|e| self.open_err(names::RUN_END, e))
     }
 
     /// The control service; one server (the simulation) at most, so a second simulation on

@@ -414,11 +414,9 @@ fn lossless_recorder_with_a_lagging_reader_loses_nothing() {
 
 /// A subscriber stalled until the run is over must still count what it missed: it reads the
 /// samples queued when it stalled and then the run ends, so no sequence gap reveals the
-/// samples dropped for it after that. KNOWN BUG (notes/issue-6.md): the analysis node reports
-/// 0 lost. It needs the publisher's last sequence number at the end of the run (e.g. a
-/// history-1 "run end" service); ignored until then.
+/// samples dropped for it after that; the simulation's `RunEnd` count does (it reported 0
+/// lost of 20,001 before `granular/states/end` existed).
 #[test]
-#[ignore = "known bug: losses at the tail of a run are not counted (notes/issue-6.md)"]
 fn subscriber_stalled_to_the_end_counts_its_losses() {
     let mut h = Harness::new("stalltail", DEADLINE);
     let out = h.dir.join("a");

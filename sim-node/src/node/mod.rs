@@ -150,11 +150,14 @@ struct SimNode {
     // A late subscriber gets the scene from this publisher's history, delivered when the
     // publisher updates its connections (it sends only once, so `serve` does it).
     scene_publisher: iceoryx2::port::publisher::Publisher<bus::Ipc, [u8], ()>,
+    /// Publishes the run's sample count at its end (lagging subscribers count tail losses).
+    run_end: iceoryx2::port::publisher::Publisher<bus::Ipc, bus::RunEnd, ()>,
     _services: (
         bus::StatesService,
         bus::ControlService,
         bus::WakeService,
         bus::SceneService,
+        bus::RunEndService,
     ),
     d0: f64,
     scene_id: u64,
@@ -212,12 +215,18 @@ impl SimNode {
             .default_event_id(events::SAMPLES)
             .create()
             .map_err(|e| bus.port_err(msgs::bus::names::WAKE, e))?;
+        let run_end_service = bus.run_end()?;
+        let run_end = run_end_service
+            .publisher_builder()
+            .create()
+            .map_err(|e| bus.port_err(msgs::bus::names::RUN_END, e))?;
         Ok(SimNode {
+            run_end,
             publisher,
             server,
             notifier,
             scene_publisher,
-            _services: (states, control, wake, scene_service),
+            _services: (states, control, wake, scene_service, run_end_service),
             d0: scene.d0(),
             scene_id: scene.id(),
             sequence: 0,
@@ -247,6 +256,13 @@ impl SimNode {
                 return Ok(());
             }
             bail!(self.bus.port_err(bus::names::STATES, e));
+        }
+        // The lossless handler gave this sample up for a stalled subscriber because a signal
+        // arrived: the run ends here and the sample is not counted as sent, so the count in
+        // `RunEnd` stays exact for that subscriber (it received every sample before).
+        if self.bus.termination_pending() {
+            self.signalled = true;
+            return Ok(());
         }
         self.sequence += 1;
         Ok(())
@@ -444,8 +460,13 @@ impl SimNode {
                 break;
             }
         }
-        // Answer whoever asked in the last millisecond, then say the run is over.
+        // Answer whoever asked in the last millisecond, then say the run is over (the sample
+        // count first, so that it is there when a subscriber sees the event).
         let _ = self.serve(sim, RunState::Stopping, &mut served);
+        let _ = self.run_end.send_copy(bus::RunEnd {
+            scene_id: self.scene_id,
+            samples_sent: self.sequence,
+        });
         let _ = self
             .notifier
             .notify_with_custom_event_id(events::END_OF_RUN);
