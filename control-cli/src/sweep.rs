@@ -921,6 +921,12 @@ pub fn plan_text(
                 "# Submit with `sbatch THIS`; afterwards: control-cli sweep collect {}",
                 shell_quote(&spec.out.display().to_string())
             );
+            let _ = writeln!(
+                text,
+                "# Create {} first (Slurm opens --output before the script runs); \
+                 control-cli must be on PATH.",
+                shell_quote(&spec.out.display().to_string())
+            );
             let _ = writeln!(text, "#SBATCH --job-name=sweep-{name}");
             let _ = writeln!(text, "#SBATCH --array=0-{}", n - 1);
             let _ = writeln!(text, "#SBATCH --ntasks=1");
@@ -1290,10 +1296,16 @@ pub fn averaged_csv(rows: &[AveragedRow]) -> String {
 pub fn write_collected(dir: &Path, rows: &[Row]) -> Result<(PathBuf, PathBuf)> {
     let points = dir.join("points.csv");
     let averaged = dir.join("averaged.csv");
-    std::fs::write(&points, points_csv(rows))
-        .with_context(|| format!("cannot write {}", points.display()))?;
-    std::fs::write(&averaged, averaged_csv(&average_over_seeds(rows)))
-        .with_context(|| format!("cannot write {}", averaged.display()))?;
+    // Shards of one sweep (Slurm array tasks) finish at the same time and each writes these:
+    // a private temp file and a rename, so a reader never sees two writers' bytes mixed.
+    for (path, text) in [
+        (&points, points_csv(rows)),
+        (&averaged, averaged_csv(&average_over_seeds(rows))),
+    ] {
+        let tmp = path.with_extension(format!("csv.{}.tmp", std::process::id()));
+        std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
+        std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
+    }
     Ok((points, averaged))
 }
 
