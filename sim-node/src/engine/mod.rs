@@ -54,7 +54,8 @@ pub struct SimOptions {
     /// Threads that share the step (vertical strips of the bed; a persistent pool). 1 runs
     /// on the caller's thread alone. Results are deterministic for a given count; with more
     /// than one, pair forces are summed in another order than with one (same physics,
-    /// different last bits). A box fewer than 2·threads cell columns wide runs on one.
+    /// different last bits). A box fewer than 2·threads cell columns wide, or with fewer
+    /// than 1024 particles per thread, runs on one.
     pub threads: usize,
 }
 
@@ -613,7 +614,9 @@ impl Simulation {
         let bounds = &mut self.now.strips.bounds;
         bounds.clear();
         self.col_bounds.clear();
-        if threads == 1 || grid.cols < chunks || n < chunks {
+        // A fork-join costs microseconds (a whole time slice if a worker is descheduled):
+        // below a few hundred particles per chunk one thread is faster.
+        if threads == 1 || grid.cols < chunks || n < MIN_PER_CHUNK * chunks {
             bounds.extend([0, n]);
             self.col_bounds.extend([0, grid.cols]);
             return;
@@ -896,6 +899,9 @@ enum Pass {
     Verlet(integrate::VerletRaw, VerletKick),
     Gear(integrate::GearRaw, GearCorrect),
 }
+
+/// Fewest particles per chunk for which the step uses more than one thread.
+const MIN_PER_CHUNK: usize = 512;
 
 /// Particles of a block: the pair kernel's and the final pass's unit of work (a few KB per
 /// array, so a block's data stays in L1 between its passes).

@@ -57,7 +57,7 @@ fn threads_agree_with_one_thread_and_repeat_exactly() {
         ("fig1b.toml", "verlet"),
         ("fig1b.toml", "gear5"),
     ] {
-        let s = wide(file, 3000, integrator);
+        let s = wide(file, 4000, integrator);
         let mut one = with_threads(&s, 1);
         let mut two = with_threads(&s, 2);
         let mut again = with_threads(&s, 2);
