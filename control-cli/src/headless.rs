@@ -97,12 +97,30 @@ pub struct ContactEcho {
     pub wall: CollisionForm,
 }
 
+/// Files a run writes into --out; any of them means the folder holds an earlier run.
+const RESULT_FILES: &[&str] = &[
+    "summary.json",
+    "blocks.csv",
+    "field.csv",
+    "displacements.csv",
+    "snapshot.png",
+    "displacements.png",
+    "dump.lammpstrj",
+];
+
 pub fn run(args: RunArgs) -> Result<()> {
     let scene = Scene::load(&args.scene, &args.overrides)?;
-    if args.out.join("summary.json").exists() && !args.force {
+    // A run killed before its summary still leaves a dump or tables: refuse on any of them.
+    let earlier: Vec<&str> = RESULT_FILES
+        .iter()
+        .copied()
+        .filter(|f| args.out.join(f).exists())
+        .collect();
+    if !earlier.is_empty() && !args.force {
         bail!(
-            "{} already holds results (summary.json); choose another --out or pass --force to replace them",
-            args.out.display()
+            "{} already holds results ({}); choose another --out or pass --force to replace them",
+            args.out.display(),
+            earlier.join(", ")
         );
     }
     std::fs::create_dir_all(&args.out)

@@ -781,6 +781,9 @@ pub fn child_args(rec: &PointRecord, out: &Path, figures: bool) -> Vec<String> {
     }
     args.push("--out".into());
     args.push(out.join(&rec.point.name).display().to_string());
+    // The sweep already skips finished points (summary.json); what is left of a killed
+    // attempt is replaced, which `run` only does when told.
+    args.push("--force".into());
     if !figures {
         args.push("--no-figures".into());
     }
@@ -1678,6 +1681,7 @@ measure_cycles = 2
         assert!(args.ends_with(&[
             "--out".into(),
             s.out.join("f=20_seed=1").display().to_string(),
+            "--force".into(),
             "--no-figures".into()
         ]));
         std::fs::remove_dir_all(&dir).unwrap();
