@@ -7,6 +7,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use analysis_node::export::{ExportArgs, Exports};
 use analysis_node::outputs::write_atomic;
 use analysis_node::{write_epoch_outputs, CycleAnalysis, OutputOptions, Summary};
 use anyhow::{bail, Context, Result};
@@ -34,6 +35,9 @@ pub struct RunArgs {
     /// Replace results already in --out.
     #[arg(long)]
     pub force: bool,
+    /// VTK time series (ParaView) and animated GIF of the run.
+    #[command(flatten)]
+    pub exports: ExportArgs,
     /// No figures (tables and summary only).
     #[arg(long)]
     pub no_figures: bool,
@@ -106,6 +110,8 @@ const RESULT_FILES: &[&str] = &[
     "snapshot.png",
     "displacements.png",
     "dump.lammpstrj",
+    "run.gif",
+    "vtk/run.pvd",
 ];
 
 pub fn run(args: RunArgs) -> Result<()> {
@@ -171,6 +177,10 @@ pub fn run(args: RunArgs) -> Result<()> {
         )),
         None => None,
     };
+    let mut exports = match args.exports.any() {
+        true => Some(Exports::new(&args.exports, &args.out, &scene)?),
+        false => None,
+    };
     let mut states: Vec<ParticleState> = Vec::with_capacity(sim.particle_count());
     let started = Instant::now();
     let mut stopped_early = None;
@@ -184,6 +194,9 @@ pub fn run(args: RunArgs) -> Result<()> {
         sim.copy_states(&mut states);
         let header = sim.header();
         analysis.push(&header, &states)?;
+        if let Some(x) = exports.as_mut() {
+            x.push(&header, &states)?;
+        }
         if let Some((k, d)) = dump.as_mut() {
             if header.step % *k == 0 {
                 d.frame(header.step, &states, &scene)?;
@@ -197,6 +210,11 @@ pub fn run(args: RunArgs) -> Result<()> {
     let wall_seconds = started.elapsed().as_secs_f64();
     if let Some((_, d)) = dump {
         d.finish()?;
+    }
+    if let Some(x) = exports {
+        for file in x.finish()? {
+            eprintln!("wrote {}", file.display());
+        }
     }
 
     let a = analysis.summary();
