@@ -35,6 +35,10 @@ pub struct RunArgs {
     /// Replace results already in --out.
     #[arg(long)]
     pub force: bool,
+    /// Threads over spatial strips (worth it from about 10⁴ particles; results for a given
+    /// thread count are reproducible, but differ in the last bits from one thread).
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub threads: usize,
     /// VTK time series (ParaView) and animated GIF of the run.
     #[command(flatten)]
     pub exports: ExportArgs,
@@ -131,8 +135,12 @@ pub fn run(args: RunArgs) -> Result<()> {
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
+    if args.threads == 0 {
+        bail!("--threads must be at least 1");
+    }
     let options = SimOptions {
         energy_ledger: !args.no_energy_ledger,
+        threads: args.threads,
         ..SimOptions::default()
     };
     let mut sim = Simulation::with_options(&scene, options)?;
