@@ -18,23 +18,38 @@ fn max_difference(a: &Simulation, b: &Simulation) -> f64 {
         .iter()
         .zip(b.states())
         .map(|(p, q)| {
-            [(p.x - q.x) / 1e-3, (p.y - q.y) / 1e-3, p.vx - q.vx, p.vy - q.vy]
-                .iter()
-                .fold(0.0f64, |m, v| m.max(v.abs()))
+            [
+                (p.x - q.x) / 1e-3,
+                (p.y - q.y) / 1e-3,
+                p.vx - q.vx,
+                p.vy - q.vy,
+            ]
+            .iter()
+            .fold(0.0f64, |m, v| m.max(v.abs()))
         })
         .fold(0.0, f64::max)
 }
 
 fn same_trajectory(s: &Scene) {
     let mut special = Simulation::new(s).unwrap();
-    let general_options = SimOptions { general_kernels: true, ..SimOptions::default() };
+    let general_options = SimOptions {
+        general_kernels: true,
+        ..SimOptions::default()
+    };
     let mut general = Simulation::with_options(s, general_options).unwrap();
-    assert_ne!(special.effects(), general.effects(), "the scene must switch something off");
+    assert_ne!(
+        special.effects(),
+        general.effects(),
+        "the scene must switch something off"
+    );
     for _ in 0..4 {
         special.run(500).unwrap();
         general.run(500).unwrap();
         let d = max_difference(&special, &general);
-        assert!(d <= 1e-12, "specialised and general steps differ by {d:e} (positions in mm, velocities in m/s)");
+        assert!(
+            d <= 1e-12,
+            "specialised and general steps differ by {d:e} (positions in mm, velocities in m/s)"
+        );
     }
 }
 
@@ -42,7 +57,10 @@ fn same_trajectory(s: &Scene) {
 fn shear_off_walls_scene_matches_general_kernel() {
     // Fig. 3d: γ_s = 0, walls, polydisperse.
     for integrator in ["verlet", "gear5"] {
-        same_trajectory(&scene("fig3d.toml", &[&format!("run.integrator={integrator}")]));
+        same_trajectory(&scene(
+            "fig3d.toml",
+            &[&format!("run.integrator={integrator}")],
+        ));
     }
 }
 
@@ -51,7 +69,10 @@ fn monodisperse_periodic_scene_matches_general_kernel() {
     for integrator in ["verlet", "gear5"] {
         same_trajectory(&scene(
             "fig1b.toml",
-            &["particles.polydispersity=0", &format!("run.integrator={integrator}")],
+            &[
+                "particles.polydispersity=0",
+                &format!("run.integrator={integrator}"),
+            ],
         ));
     }
 }
@@ -59,7 +80,11 @@ fn monodisperse_periodic_scene_matches_general_kernel() {
 #[test]
 fn disabled_effects_hold_no_memory() {
     let full = Simulation::new(&scene("fig1b.toml", &["run.integrator=verlet"])).unwrap();
-    let lean = Simulation::new(&scene("fig3d.toml", &["particles.polydispersity=0", "run.integrator=verlet"])).unwrap();
+    let lean = Simulation::new(&scene(
+        "fig3d.toml",
+        &["particles.polydispersity=0", "run.integrator=verlet"],
+    ))
+    .unwrap();
     let n = 200;
     // Periodic + polydisperse: radius (8 B) and seam counter (4 B) per particle on top.
     assert_eq!(full.state_bytes() - lean.state_bytes(), n * (8 + 4));

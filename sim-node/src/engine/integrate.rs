@@ -164,7 +164,8 @@ pub unsafe fn verlet_drift<const PERIODIC: bool, const CHECK: bool>(
         )
     };
     let wraps = unsafe { p.wraps.part(lo, hi) };
-    let (vhx_all, vhy_all) = unsafe { (&mut v.vhx.part(lo, hi)[..n], &mut v.vhy.part(lo, hi)[..n]) };
+    let (vhx_all, vhy_all) =
+        unsafe { (&mut v.vhx.part(lo, hi)[..n], &mut v.vhy.part(lo, hi)[..n]) };
     let (xb, yb) = if CHECK {
         (&list.x_build[lo..hi], &list.y_build[lo..hi])
     } else {
@@ -265,7 +266,14 @@ pub unsafe fn verlet_kick<
         if !W {
             xn = wrapped(xn, width);
         }
-        report.take(i, x[i], y[i], vxi, vyi, moved2_if(!W, xn, yn, xb[i], yb[i], width));
+        report.take(
+            i,
+            x[i],
+            y[i],
+            vxi,
+            vyi,
+            moved2_if(!W, xn, yn, xb[i], yb[i], width),
+        );
     }
     report.get()
 }
@@ -519,7 +527,14 @@ pub unsafe fn gear_correct<
         if !W {
             xn = wrapped(xn, width);
         }
-        report.take(i, x[i], y[i], vx[i], vy[i], moved2_if(!W, xn, yn, xb[i], yb[i], width));
+        report.take(
+            i,
+            x[i],
+            y[i],
+            vx[i],
+            vy[i],
+            moved2_if(!W, xn, yn, xb[i], yb[i], width),
+        );
     }
     report.get()
 }
@@ -538,7 +553,14 @@ pub fn all_finite(p: &Particles) -> bool {
 /// # Safety
 /// No thread writes particles `lo..hi` meanwhile.
 pub unsafe fn all_finite_range(p: &ParticlesRaw, lo: usize, hi: usize) -> bool {
-    unsafe { finite_parts(p.x.part(lo, hi), p.y.part(lo, hi), p.vx.part(lo, hi), p.vy.part(lo, hi)) }
+    unsafe {
+        finite_parts(
+            p.x.part(lo, hi),
+            p.y.part(lo, hi),
+            p.vx.part(lo, hi),
+            p.vy.part(lo, hi),
+        )
+    }
 }
 
 fn finite_parts(x: &[f64], y: &[f64], vx: &[f64], vy: &[f64]) -> bool {

@@ -28,8 +28,7 @@ use energy::{EnergyLedger, EnergyState};
 pub use error::{DriveError, EngineError};
 use grid::CellGrid;
 use integrate::{
-    gear_correct, gear_predict, verlet_drift, verlet_kick, Gear,
-    GearCorrect, Verlet, VerletKick,
+    gear_correct, gear_predict, verlet_drift, verlet_kick, Gear, GearCorrect, Verlet, VerletKick,
 };
 use msgs::scene::{IntegratorKind, Scene};
 use msgs::{ParticleState, StepHeader};
@@ -311,8 +310,12 @@ impl Simulation {
             perm: Vec::new(),
             pool: Pool::new(options.threads),
             col_bounds: Vec::new(),
-            worst: (0..options.threads.max(1)).map(|_| AtomicU64::new(0)).collect(),
-            finite: (0..options.threads.max(1)).map(|_| AtomicBool::new(true)).collect(),
+            worst: (0..options.threads.max(1))
+                .map(|_| AtomicU64::new(0))
+                .collect(),
+            finite: (0..options.threads.max(1))
+                .map(|_| AtomicBool::new(true))
+                .collect(),
         };
         sim.rebuild_neighbours();
         // a(0): the Verlet pass with h = 0 adds boundaries to the pair accelerations and
@@ -329,7 +332,16 @@ impl Simulation {
         let plate_now = d.plate.now(sim.physics.width);
         // SAFETY: one thread; `raw` views `d.particles`, which is not otherwise touched.
         unsafe {
-            kick(&at_rest.raw(), &raw, &d.boundary_law, &plate_now, 0.0, &d.neighbours, 0, n)
+            kick(
+                &at_rest.raw(),
+                &raw,
+                &d.boundary_law,
+                &plate_now,
+                0.0,
+                &d.neighbours,
+                0,
+                n,
+            )
         };
         if sim.physics.integrator == IntegratorKind::Gear5 {
             let correct: GearCorrect = pick_kernel!(gear_correct [] [flags[0], flags[1], flags[2], flags[3], flags[4], flags[5]]);
@@ -933,7 +945,9 @@ impl Sweep<'_> {
         unsafe {
             match (&self.pass, self.periodic) {
                 (Pass::Verlet(v, _), true) => verlet_drift::<true, false>(v, p, list, h, w, lo, hi),
-                (Pass::Verlet(v, _), false) => verlet_drift::<false, false>(v, p, list, h, w, lo, hi),
+                (Pass::Verlet(v, _), false) => {
+                    verlet_drift::<false, false>(v, p, list, h, w, lo, hi)
+                }
                 (Pass::Gear(g, _), true) => gear_predict::<true, false>(g, p, list, h, w, lo, hi),
                 (Pass::Gear(g, _), false) => gear_predict::<false, false>(g, p, list, h, w, lo, hi),
             };

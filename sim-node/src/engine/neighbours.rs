@@ -53,8 +53,21 @@ impl Clone for NeighbourList {
 
 impl PartialEq for NeighbourList {
     fn eq(&self, other: &Self) -> bool {
-        (self.skin, &self.start, &self.partners, &self.x_build, &self.y_build, self.builds)
-            == (other.skin, &other.start, &other.partners, &other.x_build, &other.y_build, other.builds)
+        (
+            self.skin,
+            &self.start,
+            &self.partners,
+            &self.x_build,
+            &self.y_build,
+            self.builds,
+        ) == (
+            other.skin,
+            &other.start,
+            &other.partners,
+            &other.x_build,
+            &other.y_build,
+            other.builds,
+        )
     }
 }
 
@@ -102,7 +115,9 @@ impl NeighbourList {
         self.partners.clear();
         if threads == 1 {
             let (start, partners) = (&mut self.start, &mut self.partners);
-            list_columns::<POLY, PERIODIC>(grid, p, width, self.skin, cols[0], cols[1], start, partners);
+            list_columns::<POLY, PERIODIC>(
+                grid, p, width, self.skin, cols[0], cols[1], start, partners,
+            );
         } else {
             while self.pieces.len() < threads {
                 self.pieces.push(Mutex::default());
@@ -114,7 +129,16 @@ impl NeighbourList {
                     let (start, partners) = &mut *piece;
                     start.clear();
                     partners.clear();
-                    list_columns::<POLY, PERIODIC>(grid, p, width, skin, cols[t], cols[t + 1], start, partners);
+                    list_columns::<POLY, PERIODIC>(
+                        grid,
+                        p,
+                        width,
+                        skin,
+                        cols[t],
+                        cols[t + 1],
+                        start,
+                        partners,
+                    );
                 }
             });
             for piece in &self.pieces[..threads] {

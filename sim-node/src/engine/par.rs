@@ -59,7 +59,9 @@ pub struct Pool {
 
 impl std::fmt::Debug for Pool {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Pool").field("threads", &self.threads).finish()
+        f.debug_struct("Pool")
+            .field("threads", &self.threads)
+            .finish()
     }
 }
 
@@ -123,7 +125,9 @@ impl Pool {
 fn worker(t: usize, s: &Shared) {
     let mut seen = 0u64;
     loop {
-        wait_until(|| s.generation.load(Ordering::Acquire) != seen || s.stop.load(Ordering::Relaxed));
+        wait_until(|| {
+            s.generation.load(Ordering::Acquire) != seen || s.stop.load(Ordering::Relaxed)
+        });
         if s.stop.load(Ordering::Relaxed) {
             return;
         }

@@ -68,9 +68,15 @@ fn threads_agree_with_one_thread_and_repeat_exactly() {
             again.run(150).unwrap();
             three.run(150).unwrap();
             let d = max_difference(&one, &two);
-            assert!(d < 1e-9, "{file} {integrator}: 1 vs 2 threads differ by {d:e}");
+            assert!(
+                d < 1e-9,
+                "{file} {integrator}: 1 vs 2 threads differ by {d:e}"
+            );
             let d = max_difference(&one, &three);
-            assert!(d < 1e-9, "{file} {integrator}: 1 vs 3 threads differ by {d:e}");
+            assert!(
+                d < 1e-9,
+                "{file} {integrator}: 1 vs 3 threads differ by {d:e}"
+            );
             assert_eq!(
                 max_difference(&two, &again),
                 0.0,
