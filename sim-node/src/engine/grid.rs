@@ -140,9 +140,4 @@ impl CellGrid {
     pub fn column_start(&self, cx: usize) -> usize {
         self.start[cx * self.rows] as usize
     }
-
-    #[inline(always)]
-    pub fn cell(&self, c: usize) -> &[u32] {
-        &self.order[self.start[c] as usize..self.start[c + 1] as usize]
-    }
 }
