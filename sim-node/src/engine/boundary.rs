@@ -148,8 +148,9 @@ pub fn for_each_boundary_contact<E: BoundaryEffects>(
     }
 }
 
-/// Acceleration of one particle from gravity and every boundary it touches: the pair laws
-/// of `contact.rs` with the boundary's velocity in place of the partner's.
+/// Acceleration of one particle from every boundary it touches (gravity apart: the
+/// integrators add it to every particle in their branch-free loops): the pair laws of
+/// `contact.rs` with the boundary's velocity in place of the partner's.
 #[inline(always)]
 pub fn boundary_acceleration<E: BoundaryEffects>(
     law: &BoundaryLaw,
@@ -160,8 +161,7 @@ pub fn boundary_acceleration<E: BoundaryEffects>(
     vy: f64,
     radius: f64,
 ) -> (f64, f64) {
-    let mut ax = 0.0;
-    let mut ay = if E::GRAVITY { -law.gravity } else { 0.0 };
+    let (mut ax, mut ay) = (0.0, 0.0);
     for_each_boundary_contact::<E>(law, plate, x, y, radius, |c| {
         let (dvx, dvy) = (vx - c.vx, vy - c.vy);
         let mut normal = law.stiffness * c.overlap;
@@ -181,4 +181,57 @@ pub fn boundary_acceleration<E: BoundaryEffects>(
         }
     });
     (ax, ay)
+}
+
+/// The particles that can touch the plate, a side wall or the lid before the neighbour list
+/// is next rebuilt, in index order.
+///
+/// The list is rebuilt before any particle is more than half the skin from where it was at
+/// the build, so a particle farther than that plus its reach from every boundary (the plate
+/// taken at the highest it can be, A0 (1 + |B|)) cannot touch one until then. The final
+/// passes visit only these for the plate and walls (about one particle in ten in a bed of
+/// ten layers) and treat the rest in loops without branches, which vectorise.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct BoundaryCandidates {
+    pub near: Vec<u32>,
+    /// The plate's highest point assumed, m: a drive change that raises it forces a rebuild.
+    pub plate_top: f64,
+}
+
+impl BoundaryCandidates {
+    /// The candidates at positions `x, y` (the list build's), for a plate whose highest point
+    /// is `plate_top`, with side walls if `walls`; `margin` is the displacement allowed
+    /// before a rebuild, `radius(i)` the radius of particle i.
+    pub fn rebuild(
+        &mut self,
+        law: &BoundaryLaw,
+        plate_top: f64,
+        walls: bool,
+        margin: f64,
+        x: &[f64],
+        y: &[f64],
+        radius: impl Fn(usize) -> f64,
+    ) {
+        // Rounding of the displacement test and of the sums here: a hair more is harmless.
+        let margin = margin * (1.0 + 1e-9) + 1e-12;
+        self.plate_top = plate_top;
+        self.near.clear();
+        for (i, (&xi, &yi)) in x.iter().zip(y).enumerate() {
+            let reach = radius(i) + law.virtual_radius + margin;
+            let near_plate = yi - plate_top < reach;
+            let near_wall = walls && (xi < reach || law.width - xi < reach);
+            let near_lid = law.lid - yi < reach;
+            if near_plate || near_wall || near_lid {
+                self.near.push(i as u32);
+            }
+        }
+    }
+
+    /// The candidates among particles `lo..hi`.
+    #[inline]
+    pub fn within(&self, lo: usize, hi: usize) -> &[u32] {
+        let a = self.near.partition_point(|&i| (i as usize) < lo);
+        let b = a + self.near[a..].partition_point(|&i| (i as usize) < hi);
+        &self.near[a..b]
+    }
 }

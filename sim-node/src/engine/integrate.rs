@@ -2,61 +2,92 @@
 //! a pass before the pair forces (drift or predict) and one fused pass after them
 //! (boundaries + gravity + update).
 
-use super::boundary::{boundary_acceleration, BoundaryLaw, Fx};
+use super::boundary::{boundary_acceleration, BoundaryEffects, BoundaryLaw, Fx};
 use super::neighbours::NeighbourList;
 use super::par::Raw;
 use super::particles::{Particles, ParticlesRaw};
 use super::plate::PlateNow;
 
-/// Keeps x in [0, L) and counts seam crossings for the unwrapped position.
-#[inline(always)]
-fn wrap(x: &mut f64, wraps: &mut i32, width: f64) {
-    if *x >= width {
-        *x -= width;
-        *wraps += 1;
-    } else if *x < 0.0 {
-        *x += width;
-        *wraps -= 1;
-    }
-}
-
-/// [`moved2`] with the periodicity as an argument (a constant once monomorphised).
-#[inline(always)]
-fn moved2_if(periodic: bool, x: f64, y: f64, xb: f64, yb: f64, width: f64) -> f64 {
-    if periodic {
-        moved2::<true>(x, y, xb, yb, width)
-    } else {
-        moved2::<false>(x, y, xb, yb, width)
-    }
-}
-
-/// `x` kept in [0, L) as [`wrap`] keeps it.
+/// `x` kept in [0, L) as the seam requires, as selects (no branch, so the loops that call
+/// it vectorise).
 #[inline(always)]
 fn wrapped(x: f64, width: f64) -> f64 {
-    if x >= width {
-        x - width
-    } else if x < 0.0 {
+    let x = if x >= width { x - width } else { x };
+    if x < 0.0 {
         x + width
     } else {
         x
     }
 }
 
+/// Keeps x in [0, L) and counts seam crossings for the unwrapped position (+1 rightwards).
+#[inline(always)]
+fn wrap(x: &mut f64, wraps: &mut i32, width: f64) {
+    let (over, under) = (*x >= width, *x < 0.0);
+    *x = wrapped(*x, width);
+    *wraps += over as i32 - under as i32;
+}
+
 /// Squared displacement of (x, y) from its position at the last neighbour-list build
-/// (minimum image across the seam): folded into the position update so that the
-/// rebuild test costs no pass of its own.
+/// (minimum image across the seam): folded into the final pass so that the rebuild test
+/// costs no pass of its own.
 #[inline(always)]
 fn moved2<const PERIODIC: bool>(x: f64, y: f64, xb: f64, yb: f64, width: f64) -> f64 {
     let mut dx = x - xb;
     if PERIODIC {
-        if dx > 0.5 * width {
-            dx -= width;
-        } else if dx < -0.5 * width {
-            dx += width;
-        }
+        let half = 0.5 * width;
+        dx = if dx > half { dx - width } else { dx };
+        dx = if dx < -half { dx + width } else { dx };
     }
     let dy = y - yb;
     dx * dx + dy * dy
+}
+
+/// Whether x, y, vx, vy are all finite: v·0 is 0 for a finite v and NaN otherwise, and a
+/// comparison, unlike a running sum, leaves the lanes of a vectorised loop independent.
+#[inline(always)]
+fn not_finite(x: f64, y: f64, vx: f64, vy: f64) -> bool {
+    (x * 0.0 + y * 0.0) + (vx * 0.0 + vy * 0.0) != 0.0
+}
+
+/// What a final pass reports about the particles it updated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PassReport {
+    /// Every position and velocity is finite.
+    pub finite: bool,
+    /// Some particle's next drift (or predictor) takes it more than half the skin from
+    /// where the neighbour list was built: the next step must rebuild first. Computed with
+    /// the arithmetic of that drift, so the decision is the one a check after it would make.
+    pub far: bool,
+}
+
+impl PassReport {
+    pub const CLEAN: PassReport = PassReport {
+        finite: true,
+        far: false,
+    };
+
+    /// Both reports' particles together.
+    #[inline]
+    pub fn and(self, other: PassReport) -> PassReport {
+        PassReport {
+            finite: self.finite && other.finite,
+            far: self.far || other.far,
+        }
+    }
+}
+
+/// Constants of a final pass.
+#[derive(Debug, Clone, Copy)]
+pub struct StepConsts {
+    /// h, s.
+    pub h: f64,
+    /// g, m/s² (0 without gravity).
+    pub gravity: f64,
+    /// L, m.
+    pub width: f64,
+    /// Squared displacement from the list build that forces a rebuild.
+    pub trigger: f64,
 }
 
 /// Velocity Verlet. Velocity-dependent forces are evaluated at the predicted velocity
@@ -92,105 +123,110 @@ pub struct VerletRaw {
     pub vhy: Raw<f64>,
 }
 
-/// Largest of the squared displacements, with four independent running maxima (one chain
-/// of dependent maxima would cost more than the update it sits in).
-#[derive(Debug, Clone, Copy, Default)]
-struct Worst([f64; 4]);
-
-impl Worst {
-    #[inline(always)]
-    fn take(&mut self, k: usize, d: f64) {
-        // Not f64::max: NaN is ignored all the same (the comparison is false), and this is
-        // one maxsd instead of a NaN-aware sequence.
-        let w = &mut self.0[k & 3];
-        *w = if d > *w { d } else { *w };
-    }
-
-    fn get(self) -> f64 {
-        let [a, b, c, d] = self.0;
-        a.max(b).max(c.max(d))
-    }
-}
-
-/// What the final pass reports: finiteness (v·0 summed over four lanes is 0 exactly when
-/// every v is finite, see [`all_finite`]) and the largest squared displacement the next
-/// step's drift or predictor will give (the same arithmetic, so the rebuild decision is the
-/// one a check after that drift would make).
-#[derive(Debug, Clone, Copy, Default)]
-struct Report {
-    zeros: [f64; 4],
-    next: Worst,
-}
-
-impl Report {
-    #[inline(always)]
-    fn take(&mut self, k: usize, x: f64, y: f64, vx: f64, vy: f64, moved2: f64) {
-        let z = &mut self.zeros[k & 3];
-        *z += (x * 0.0 + y * 0.0) + (vx * 0.0 + vy * 0.0);
-        self.next.take(k, moved2);
-    }
-
-    fn get(self) -> (bool, f64) {
-        let [a, b, c, d] = self.zeros;
-        ((a + b) + (c + d) == 0.0, self.next.get())
-    }
-}
-
 /// Kick half a step, drift a full one, predict v(t+h) for the force evaluation, and clear
-/// the accelerations for the pair kernel, for particles `lo..hi`. Returns the largest
-/// squared displacement there since the neighbour list was built if `CHECK` (else 0).
+/// the accelerations for the pair kernel, for particles `lo..hi`.
 ///
 /// # Safety
 /// No other thread touches particles `lo..hi` meanwhile.
-pub unsafe fn verlet_drift<const PERIODIC: bool, const CHECK: bool>(
+pub unsafe fn verlet_drift<const PERIODIC: bool>(
     v: &VerletRaw,
     p: &ParticlesRaw,
-    list: &NeighbourList,
     h: f64,
     width: f64,
     lo: usize,
     hi: usize,
-) -> f64 {
+) {
+    unsafe {
+        let (x, y) = (p.x.part(lo, hi), p.y.part(lo, hi));
+        let (vx, vy) = (p.vx.part(lo, hi), p.vy.part(lo, hi));
+        let (ax, ay) = (p.ax.part(lo, hi), p.ay.part(lo, hi));
+        let (vhx, vhy) = (v.vhx.part(lo, hi), v.vhy.part(lo, hi));
+        if PERIODIC {
+            let wraps = p.wraps.part(lo, hi);
+            verlet_drift_slices::<true>(x, y, vx, vy, ax, ay, vhx, vhy, wraps, h, width);
+        } else {
+            verlet_drift_slices::<false>(x, y, vx, vy, ax, ay, vhx, vhy, &mut [], h, width);
+        }
+    }
+}
+
+/// [`verlet_drift`] on slices: as arguments they are known not to alias, which lets the
+/// loop vectorise (through raw pointers it would need a run-time check per pair of arrays).
+#[inline(always)]
+fn verlet_drift_slices<const PERIODIC: bool>(
+    x: &mut [f64],
+    y: &mut [f64],
+    vx: &mut [f64],
+    vy: &mut [f64],
+    ax: &mut [f64],
+    ay: &mut [f64],
+    vhx_all: &mut [f64],
+    vhy_all: &mut [f64],
+    wraps: &mut [i32],
+    h: f64,
+    width: f64,
+) {
     let half = 0.5 * h;
-    let n = hi - lo;
-    let (x, y, vx, vy, ax, ay) = unsafe {
-        (
-            p.x.part(lo, hi),
-            p.y.part(lo, hi),
-            p.vx.part(lo, hi),
-            p.vy.part(lo, hi),
-            p.ax.part(lo, hi),
-            p.ay.part(lo, hi),
-        )
-    };
-    let wraps = unsafe { p.wraps.part(lo, hi) };
-    let (vhx_all, vhy_all) =
-        unsafe { (&mut v.vhx.part(lo, hi)[..n], &mut v.vhy.part(lo, hi)[..n]) };
-    let (xb, yb) = if CHECK {
-        (&list.x_build[lo..hi], &list.y_build[lo..hi])
-    } else {
-        (&[][..], &[][..])
-    };
-    let mut worst = Worst::default();
+    let n = x.len();
+    let (y, vx, vy, ax, ay) = (
+        &mut y[..n],
+        &mut vx[..n],
+        &mut vy[..n],
+        &mut ax[..n],
+        &mut ay[..n],
+    );
+    let (vhx_all, vhy_all) = (&mut vhx_all[..n], &mut vhy_all[..n]);
+    let wraps = if PERIODIC { &mut wraps[..n] } else { wraps };
     for i in 0..n {
         let vhx = vx[i] + half * ax[i];
         let vhy = vy[i] + half * ay[i];
         vhx_all[i] = vhx;
         vhy_all[i] = vhy;
-        x[i] += h * vhx;
+        let mut xi = x[i] + h * vhx;
         y[i] += h * vhy;
         vx[i] = vhx + half * ax[i];
         vy[i] = vhy + half * ay[i];
         ax[i] = 0.0;
         ay[i] = 0.0;
         if PERIODIC {
-            wrap(&mut x[i], &mut wraps[i], width);
+            wrap(&mut xi, &mut wraps[i], width);
         }
-        if CHECK {
-            worst.take(i, moved2::<PERIODIC>(x[i], y[i], xb[i], yb[i], width));
+        x[i] = xi;
+    }
+}
+
+/// Adds the boundary accelerations (plate, walls, lid; not gravity) of the particles in
+/// `near`, the candidates of [`BoundaryCandidates`] in the range being finished, at the
+/// positions and velocities of the force evaluation.
+///
+/// # Safety
+/// No other thread touches the particles in `near` meanwhile.
+#[inline(always)]
+unsafe fn boundary_pass<E: BoundaryEffects>(
+    p: &ParticlesRaw,
+    law: &BoundaryLaw,
+    plate: &PlateNow,
+    near: &[u32],
+) {
+    let poly = !p.radius.is_empty();
+    for &i in near {
+        let i = i as usize;
+        // SAFETY: candidates are particle indices (< n) in the caller's range.
+        unsafe {
+            let r = if poly { p.radius.get(i) } else { p.radius0 };
+            let (bx, by) = boundary_acceleration::<E>(
+                law,
+                plate,
+                p.x.get(i),
+                p.y.get(i),
+                p.vx.get(i),
+                p.vy.get(i),
+                r,
+            );
+            p.ax.set(i, p.ax.get(i) + bx);
+            p.ay.set(i, p.ay.get(i) + by);
         }
     }
-    worst.get()
 }
 
 /// Signature of the fused final Verlet pass over particles `lo..hi`.
@@ -199,15 +235,16 @@ pub type VerletKick = unsafe fn(
     &ParticlesRaw,
     &BoundaryLaw,
     &PlateNow,
-    f64,
+    &StepConsts,
     &NeighbourList,
+    &[u32],
     usize,
     usize,
-) -> (bool, f64);
+) -> PassReport;
 
 /// Adds boundary and gravity accelerations to the pair ones and completes v(t+h), for
-/// particles `lo..hi`. Returns whether all are finite and the largest squared displacement
-/// from the list build that the next drift will give.
+/// particles `lo..hi`; `near` are the boundary candidates among them. Reports whether all
+/// are finite and whether the next drift takes one too far from the list build.
 ///
 /// # Safety
 /// No other thread touches particles `lo..hi` meanwhile.
@@ -223,39 +260,56 @@ pub unsafe fn verlet_kick<
     p: &ParticlesRaw,
     law: &BoundaryLaw,
     plate: &PlateNow,
-    h: f64,
+    k: &StepConsts,
     list: &NeighbourList,
+    near: &[u32],
     lo: usize,
     hi: usize,
-) -> (bool, f64) {
+) -> PassReport {
+    unsafe {
+        boundary_pass::<Fx<W, WS, PS, G, D, L>>(p, law, plate, near);
+        let k = StepConsts {
+            gravity: if G { k.gravity } else { 0.0 },
+            ..*k
+        };
+        let (x, y) = (p.x.part(lo, hi), p.y.part(lo, hi));
+        let (vx, vy) = (p.vx.part(lo, hi), p.vy.part(lo, hi));
+        let (ax, ay) = (p.ax.part(lo, hi), p.ay.part(lo, hi));
+        let (vhx, vhy) = (v.vhx.part(lo, hi), v.vhy.part(lo, hi));
+        let (xb, yb) = (&list.x_build[lo..hi], &list.y_build[lo..hi]);
+        if W {
+            verlet_kick_slices::<false>(x, y, vx, vy, ax, ay, vhx, vhy, xb, yb, &k)
+        } else {
+            verlet_kick_slices::<true>(x, y, vx, vy, ax, ay, vhx, vhy, xb, yb, &k)
+        }
+    }
+}
+
+/// The branch-free part of [`verlet_kick`] (gravity, v(t+h), the reports) on slices, which
+/// the compiler vectorises.
+#[inline(always)]
+fn verlet_kick_slices<const PERIODIC: bool>(
+    x: &[f64],
+    y: &[f64],
+    vx: &mut [f64],
+    vy: &mut [f64],
+    ax: &[f64],
+    ay: &mut [f64],
+    vhx: &[f64],
+    vhy: &[f64],
+    xb: &[f64],
+    yb: &[f64],
+    k: &StepConsts,
+) -> PassReport {
+    let (h, g, width, trigger) = (k.h, k.gravity, k.width, k.trigger);
     let half = 0.5 * h;
-    let width = law.width;
-    let n = hi - lo;
-    let r0 = p.radius0;
-    // Slices of one length let the compiler drop the bounds checks in the loop.
-    let (x, y, vx, vy, ax, ay) = unsafe {
-        (
-            &p.x.part(lo, hi)[..n],
-            &p.y.part(lo, hi)[..n],
-            &mut p.vx.part(lo, hi)[..n],
-            &mut p.vy.part(lo, hi)[..n],
-            &mut p.ax.part(lo, hi)[..n],
-            &mut p.ay.part(lo, hi)[..n],
-        )
-    };
-    let radius = unsafe { p.radius.part(lo, hi) };
-    let (vhx, vhy) = unsafe { (&v.vhx.part(lo, hi)[..n], &v.vhy.part(lo, hi)[..n]) };
-    let (xb, yb) = (&list.x_build[lo..hi][..n], &list.y_build[lo..hi][..n]);
-    let poly = !radius.is_empty();
-    let mut report = Report::default();
+    let n = x.len();
+    let (y, vx, vy, ax, ay) = (&y[..n], &mut vx[..n], &mut vy[..n], &ax[..n], &mut ay[..n]);
+    let (vhx, vhy, xb, yb) = (&vhx[..n], &vhy[..n], &xb[..n], &yb[..n]);
+    let (mut bad, mut far) = (false, false);
     for i in 0..n {
-        let r = if poly { radius[i] } else { r0 };
-        let (bx, by) = boundary_acceleration::<Fx<W, WS, PS, G, D, L>>(
-            law, plate, x[i], y[i], vx[i], vy[i], r,
-        );
-        let axi = ax[i] + bx;
-        let ayi = ay[i] + by;
-        ax[i] = axi;
+        let axi = ax[i];
+        let ayi = ay[i] - g;
         ay[i] = ayi;
         let (vxi, vyi) = (vhx[i] + half * axi, vhy[i] + half * ayi);
         vx[i] = vxi;
@@ -263,19 +317,13 @@ pub unsafe fn verlet_kick<
         // Where the next drift puts the particle (its arithmetic, wrap included).
         let mut xn = x[i] + h * (vxi + half * axi);
         let yn = y[i] + h * (vyi + half * ayi);
-        if !W {
+        if PERIODIC {
             xn = wrapped(xn, width);
         }
-        report.take(
-            i,
-            x[i],
-            y[i],
-            vxi,
-            vyi,
-            moved2_if(!W, xn, yn, xb[i], yb[i], width),
-        );
+        far |= moved2::<PERIODIC>(xn, yn, xb[i], yb[i], width) > trigger;
+        bad |= not_finite(x[i], y[i], vxi, vyi);
     }
-    report.get()
+    PassReport { finite: !bad, far }
 }
 
 /// Gear corrector coefficients for second-order equations with velocity-dependent forces
@@ -380,62 +428,54 @@ impl GearRaw {
 }
 
 /// Taylor predictor (Pascal triangle) for particles `lo..hi`; clears the accelerations for
-/// the pair kernel and returns the largest squared displacement there since the list build.
+/// the pair kernel.
 ///
 /// # Safety
 /// No other thread touches particles `lo..hi` meanwhile.
-pub unsafe fn gear_predict<const PERIODIC: bool, const CHECK: bool>(
+pub unsafe fn gear_predict<const PERIODIC: bool>(
     g: &GearRaw,
     p: &ParticlesRaw,
-    list: &NeighbourList,
     h: f64,
     width: f64,
     lo: usize,
     hi: usize,
-) -> f64 {
-    let inv_h = 1.0 / h;
-    let n = hi - lo;
-    let (x, y, vx, vy, ax, ay) = unsafe {
-        (
-            &mut p.x.part(lo, hi)[..n],
-            &mut p.y.part(lo, hi)[..n],
-            &mut p.vx.part(lo, hi)[..n],
-            &mut p.vy.part(lo, hi)[..n],
-            &mut p.ax.part(lo, hi)[..n],
-            &mut p.ay.part(lo, hi)[..n],
-        )
-    };
-    let wraps = unsafe { p.wraps.part(lo, hi) };
-    let (gx, gy) = unsafe { g.parts(lo, hi) };
-    let (xb, yb) = if CHECK {
-        (&list.x_build[lo..hi], &list.y_build[lo..hi])
-    } else {
-        (&[][..], &[][..])
-    };
-    let mut worst = Worst::default();
-    for i in 0..n {
-        let (r2, r3, r4, r5) = (gx.r2[i], gx.r3[i], gx.r4[i], gx.r5[i]);
-        x[i] += h * vx[i] + r2 + r3 + r4 + r5;
-        vx[i] += (2.0 * r2 + 3.0 * r3 + 4.0 * r4 + 5.0 * r5) * inv_h;
-        gx.r2[i] = r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5;
-        gx.r3[i] = r3 + 4.0 * r4 + 10.0 * r5;
-        gx.r4[i] = r4 + 5.0 * r5;
-        let (r2, r3, r4, r5) = (gy.r2[i], gy.r3[i], gy.r4[i], gy.r5[i]);
-        y[i] += h * vy[i] + r2 + r3 + r4 + r5;
-        vy[i] += (2.0 * r2 + 3.0 * r3 + 4.0 * r4 + 5.0 * r5) * inv_h;
-        gy.r2[i] = r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5;
-        gy.r3[i] = r3 + 4.0 * r4 + 10.0 * r5;
-        gy.r4[i] = r4 + 5.0 * r5;
-        ax[i] = 0.0;
-        ay[i] = 0.0;
+) {
+    unsafe {
+        let (gx, gy) = g.parts(lo, hi);
+        let (x, y) = (p.x.part(lo, hi), p.y.part(lo, hi));
+        let (vx, vy) = (p.vx.part(lo, hi), p.vy.part(lo, hi));
+        predict_coordinate(x, vx, gx, h);
+        predict_coordinate(y, vy, gy, h);
+        p.ax.part(lo, hi).fill(0.0);
+        p.ay.part(lo, hi).fill(0.0);
         if PERIODIC {
-            wrap(&mut x[i], &mut wraps[i], width);
-        }
-        if CHECK {
-            worst.take(i, moved2::<PERIODIC>(x[i], y[i], xb[i], yb[i], width));
+            for (x, w) in x.iter_mut().zip(p.wraps.part(lo, hi).iter_mut()) {
+                wrap(x, w, width);
+            }
         }
     }
-    worst.get()
+}
+
+/// The predictor of one coordinate, on slices that cannot alias (so it vectorises).
+#[inline(always)]
+fn predict_coordinate(x: &mut [f64], v: &mut [f64], d: Derivs<'_>, h: f64) {
+    let inv_h = 1.0 / h;
+    let n = x.len();
+    let (v, r2s, r3s, r4s, r5s) = (
+        &mut v[..n],
+        &mut d.r2[..n],
+        &mut d.r3[..n],
+        &mut d.r4[..n],
+        &d.r5[..n],
+    );
+    for i in 0..n {
+        let (r2, r3, r4, r5) = (r2s[i], r3s[i], r4s[i], r5s[i]);
+        x[i] += h * v[i] + r2 + r3 + r4 + r5;
+        v[i] += (2.0 * r2 + 3.0 * r3 + 4.0 * r4 + 5.0 * r5) * inv_h;
+        r2s[i] = r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5;
+        r3s[i] = r3 + 4.0 * r4 + 10.0 * r5;
+        r4s[i] = r4 + 5.0 * r5;
+    }
 }
 
 /// Signature of the fused Gear corrector pass over particles `lo..hi`.
@@ -444,15 +484,16 @@ pub type GearCorrect = unsafe fn(
     &ParticlesRaw,
     &BoundaryLaw,
     &PlateNow,
-    f64,
+    &StepConsts,
     &NeighbourList,
+    &[u32],
     usize,
     usize,
-) -> (bool, f64);
+) -> PassReport;
 
 /// Adds boundary and gravity accelerations and corrects every scaled derivative, for
-/// particles `lo..hi`. Returns whether all are finite and the largest squared displacement
-/// from the list build that the next predictor will give.
+/// particles `lo..hi`; `near` are the boundary candidates among them. Reports whether all
+/// are finite and whether the next predictor takes one too far from the list build.
 ///
 /// # Safety
 /// No other thread touches particles `lo..hi` meanwhile.
@@ -468,75 +509,107 @@ pub unsafe fn gear_correct<
     p: &ParticlesRaw,
     law: &BoundaryLaw,
     plate: &PlateNow,
-    h: f64,
+    k: &StepConsts,
     list: &NeighbourList,
+    near: &[u32],
     lo: usize,
     hi: usize,
-) -> (bool, f64) {
+) -> PassReport {
+    unsafe {
+        boundary_pass::<Fx<W, WS, PS, G, D, L>>(p, law, plate, near);
+        let (gx, gy) = g.parts(lo, hi);
+        let (x, y) = (p.x.part(lo, hi), p.y.part(lo, hi));
+        let (vx, vy) = (p.vx.part(lo, hi), p.vy.part(lo, hi));
+        let (ax, ay) = (p.ax.part(lo, hi), p.ay.part(lo, hi));
+        let (xb, yb) = (&list.x_build[lo..hi], &list.y_build[lo..hi]);
+        // Gravity first, as its own loop: y alone carries it.
+        if G {
+            for a in ay.iter_mut() {
+                *a -= k.gravity;
+            }
+        }
+        let (h, width, trigger) = (k.h, k.width, k.trigger);
+        let bad_x = correct_coordinate(x, vx, ax, gx, h);
+        let bad_y = correct_coordinate(y, vy, ay, gy, h);
+        if !W {
+            for (x, w) in x.iter_mut().zip(p.wraps.part(lo, hi).iter_mut()) {
+                wrap(x, w, width);
+            }
+        }
+        let (gx, gy) = g.parts(lo, hi);
+        let far = if W {
+            gear_far::<false>(x, y, vx, vy, &gx, &gy, xb, yb, h, width, trigger)
+        } else {
+            gear_far::<true>(x, y, vx, vy, &gx, &gy, xb, yb, h, width, trigger)
+        };
+        PassReport {
+            finite: !(bad_x || bad_y),
+            far,
+        }
+    }
+}
+
+/// The corrector of one coordinate, on slices that cannot alias (so it vectorises);
+/// says whether a position or velocity came out infinite or NaN.
+#[inline(always)]
+fn correct_coordinate(x: &mut [f64], v: &mut [f64], a: &[f64], d: Derivs<'_>, h: f64) -> bool {
     let s = 0.5 * h * h;
-    let width = law.width;
     let inv_h = 1.0 / h;
     let [c0, c1, _, c3, c4, c5] = GEAR_C;
-    let n = hi - lo;
-    let r0 = p.radius0;
-    let (x, y, vx, vy, ax, ay) = unsafe {
-        (
-            &mut p.x.part(lo, hi)[..n],
-            &mut p.y.part(lo, hi)[..n],
-            &mut p.vx.part(lo, hi)[..n],
-            &mut p.vy.part(lo, hi)[..n],
-            &mut p.ax.part(lo, hi)[..n],
-            &mut p.ay.part(lo, hi)[..n],
-        )
-    };
-    let radius = unsafe { p.radius.part(lo, hi) };
-    let wraps = unsafe { p.wraps.part(lo, hi) };
-    let poly = !radius.is_empty();
-    let (gx, gy) = unsafe { g.parts(lo, hi) };
-    let (xb, yb) = (&list.x_build[lo..hi][..n], &list.y_build[lo..hi][..n]);
-    let mut report = Report::default();
+    let n = x.len();
+    let (v, a) = (&mut v[..n], &a[..n]);
+    let (r2, r3, r4, r5) = (
+        &mut d.r2[..n],
+        &mut d.r3[..n],
+        &mut d.r4[..n],
+        &mut d.r5[..n],
+    );
+    let mut bad = false;
     for i in 0..n {
-        let r = if poly { radius[i] } else { r0 };
-        let (bx, by) = boundary_acceleration::<Fx<W, WS, PS, G, D, L>>(
-            law, plate, x[i], y[i], vx[i], vy[i], r,
-        );
-        let axi = ax[i] + bx;
-        let ayi = ay[i] + by;
-        ax[i] = axi;
-        ay[i] = ayi;
-        let dx = s * axi - gx.r2[i];
-        x[i] += c0 * dx;
-        vx[i] += c1 * dx * inv_h;
-        gx.r2[i] += dx;
-        gx.r3[i] += c3 * dx;
-        gx.r4[i] += c4 * dx;
-        gx.r5[i] += c5 * dx;
-        let dy = s * ayi - gy.r2[i];
-        y[i] += c0 * dy;
-        vy[i] += c1 * dy * inv_h;
-        gy.r2[i] += dy;
-        gy.r3[i] += c3 * dy;
-        gy.r4[i] += c4 * dy;
-        gy.r5[i] += c5 * dy;
-        if !W {
-            wrap(&mut x[i], &mut wraps[i], law.width);
-        }
-        // Where the next predictor puts the particle (its arithmetic, wrap included).
-        let mut xn = x[i] + (h * vx[i] + gx.r2[i] + gx.r3[i] + gx.r4[i] + gx.r5[i]);
-        let yn = y[i] + (h * vy[i] + gy.r2[i] + gy.r3[i] + gy.r4[i] + gy.r5[i]);
-        if !W {
+        let dx = s * a[i] - r2[i];
+        let xi = x[i] + c0 * dx;
+        let vi = v[i] + c1 * dx * inv_h;
+        x[i] = xi;
+        v[i] = vi;
+        r2[i] += dx;
+        r3[i] += c3 * dx;
+        r4[i] += c4 * dx;
+        r5[i] += c5 * dx;
+        bad |= xi * 0.0 + vi * 0.0 != 0.0;
+    }
+    bad
+}
+
+/// Whether the next predictor takes a particle more than the trigger from the list build
+/// (its arithmetic, wrap included).
+#[inline(always)]
+fn gear_far<const PERIODIC: bool>(
+    x: &[f64],
+    y: &[f64],
+    vx: &[f64],
+    vy: &[f64],
+    gx: &Derivs<'_>,
+    gy: &Derivs<'_>,
+    xb: &[f64],
+    yb: &[f64],
+    h: f64,
+    width: f64,
+    trigger: f64,
+) -> bool {
+    let n = x.len();
+    let (y, vx, vy, xb, yb) = (&y[..n], &vx[..n], &vy[..n], &xb[..n], &yb[..n]);
+    let (r2x, r3x, r4x, r5x) = (&gx.r2[..n], &gx.r3[..n], &gx.r4[..n], &gx.r5[..n]);
+    let (r2y, r3y, r4y, r5y) = (&gy.r2[..n], &gy.r3[..n], &gy.r4[..n], &gy.r5[..n]);
+    let mut far = false;
+    for i in 0..n {
+        let mut xn = x[i] + (h * vx[i] + r2x[i] + r3x[i] + r4x[i] + r5x[i]);
+        let yn = y[i] + (h * vy[i] + r2y[i] + r3y[i] + r4y[i] + r5y[i]);
+        if PERIODIC {
             xn = wrapped(xn, width);
         }
-        report.take(
-            i,
-            x[i],
-            y[i],
-            vx[i],
-            vy[i],
-            moved2_if(!W, xn, yn, xb[i], yb[i], width),
-        );
+        far |= moved2::<PERIODIC>(xn, yn, xb[i], yb[i], width) > trigger;
     }
-    report.get()
+    far
 }
 
 /// Whether every position and velocity is finite. v·0 is 0 for a finite v and NaN for an

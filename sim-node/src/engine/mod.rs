@@ -5,6 +5,8 @@
 //! step then runs with no branch or memory for effects the scene does not call for.
 
 pub mod boundary;
+#[cfg(test)]
+mod candidates_tests;
 pub mod contact;
 pub mod energy;
 pub mod error;
@@ -20,15 +22,16 @@ pub mod stability;
 mod threads_tests;
 
 use std::mem::MaybeUninit;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 
-use boundary::BoundaryLaw;
+use boundary::{BoundaryCandidates, BoundaryLaw};
 use contact::{pick_kernel, select_pair_kernel, PairKernel, PairLaw};
 use energy::{EnergyLedger, EnergyState};
 pub use error::{DriveError, EngineError};
 use grid::CellGrid;
 use integrate::{
-    gear_correct, gear_predict, verlet_drift, verlet_kick, Gear, GearCorrect, Verlet, VerletKick,
+    gear_correct, gear_predict, verlet_drift, verlet_kick, Gear, GearCorrect, PassReport,
+    StepConsts, Verlet, VerletKick,
 };
 use msgs::scene::{IntegratorKind, Scene};
 use msgs::{ParticleState, StepHeader};
@@ -96,9 +99,11 @@ struct Dynamic {
     ledger: Option<EnergyLedger>,
     /// How the list's particles are cut into strips for threads (made with the list).
     strips: Strips,
-    /// Largest squared displacement from the list build that the next step's drift or
-    /// predictor will give (computed by the final pass); infinite before the first step.
-    next_moved: f64,
+    /// Whether the next step's drift or predictor takes a particle more than half the skin
+    /// from the list build (found by the final pass), so that the step must rebuild first.
+    rebuild_due: bool,
+    /// The particles that can touch a boundary before the next rebuild (made with the list).
+    near: BoundaryCandidates,
 }
 
 /// The step's cut of the particles (in list order) into chunks.
@@ -133,8 +138,9 @@ pub struct Simulation {
     pool: Pool,
     /// Cell columns of each thread's strip, for the parallel neighbour-list build.
     col_bounds: Vec<usize>,
-    /// Per-thread results of a step: largest predicted displacement (f64 bits), finiteness.
-    worst: Vec<AtomicU64>,
+    /// Per-thread results of a step: a particle will be too far from the list build,
+    /// finiteness.
+    far: Vec<AtomicBool>,
     finite: Vec<AtomicBool>,
 }
 
@@ -302,7 +308,8 @@ impl Simulation {
                 neighbours: NeighbourList::new(skin),
                 ledger: None,
                 strips: Strips::default(),
-                next_moved: f64::INFINITY,
+                rebuild_due: true,
+                near: BoundaryCandidates::default(),
             },
             checkpoint: None,
             warnings,
@@ -310,14 +317,15 @@ impl Simulation {
             perm: Vec::new(),
             pool: Pool::new(options.threads),
             col_bounds: Vec::new(),
-            worst: (0..options.threads.max(1))
-                .map(|_| AtomicU64::new(0))
+            far: (0..options.threads.max(1))
+                .map(|_| AtomicBool::new(false))
                 .collect(),
             finite: (0..options.threads.max(1))
                 .map(|_| AtomicBool::new(true))
                 .collect(),
         };
         sim.rebuild_neighbours();
+        sim.mark_boundary_candidates();
         // a(0): the Verlet pass with h = 0 adds boundaries to the pair accelerations and
         // leaves velocities as they are.
         let d = &mut sim.now;
@@ -330,6 +338,11 @@ impl Simulation {
             vhy: d.particles.vy.clone(),
         };
         let plate_now = d.plate.now(sim.physics.width);
+        let consts = StepConsts {
+            h: 0.0,
+            ..sim.step_consts()
+        };
+        let d = &mut sim.now;
         // SAFETY: one thread; `raw` views `d.particles`, which is not otherwise touched.
         unsafe {
             kick(
@@ -337,8 +350,9 @@ impl Simulation {
                 &raw,
                 &d.boundary_law,
                 &plate_now,
-                0.0,
+                &consts,
                 &d.neighbours,
+                &d.near.near,
                 0,
                 n,
             )
@@ -424,8 +438,9 @@ impl Simulation {
     /// sweeps. On several threads each owns a strip of two chunks (see [`Strips`]).
     fn advance(&mut self) -> bool {
         let h = self.physics.dt;
-        let rebuild = self.now.next_moved > self.now.neighbours.trigger();
         self.now.plate.advance(h);
+        // A drive change that raised the plate's top makes the boundary candidates stale.
+        let rebuild = self.now.rebuild_due || self.now.plate.top() > self.now.near.plate_top;
         if rebuild {
             let (p, pass) = self.raws();
             let sweep = self.sweep_with(p, pass);
@@ -443,33 +458,34 @@ impl Simulation {
                 });
             }
             self.rebuild_neighbours();
+            self.mark_boundary_candidates();
         }
         let (p, pass) = self.raws();
         let sweep = self.sweep_with(p, pass);
         let strips = &self.now.strips;
         let (b, heads) = (&strips.bounds[..], &strips.heads[..]);
         let tn = b.len() / 2;
-        let (finite, moved) = if tn <= 1 {
+        let report = if tn <= 1 {
             let n = b[b.len() - 1];
             let mut drifted = if rebuild { n } else { 0 };
             unsafe {
                 let main = sweep.sweep(0, n, heads[0], &mut drifted, n);
-                let head = sweep.finish(0, heads[0]);
-                (main.0 && head.0, main.1.max(head.1))
+                main.and(sweep.finish(0, heads[0]))
             }
         } else {
-            let (worst, fin) = (&self.worst[..], &self.finite[..]);
-            let record = |t: usize, r: (bool, f64), first: bool| {
-                let (f0, w0) = if first {
-                    (true, 0.0)
+            let (far, fin) = (&self.far[..], &self.finite[..]);
+            let record = |t: usize, r: PassReport, first: bool| {
+                let before = if first {
+                    PassReport::CLEAN
                 } else {
-                    (
-                        fin[t].load(Ordering::Relaxed),
-                        f64::from_bits(worst[t].load(Ordering::Relaxed)),
-                    )
+                    PassReport {
+                        finite: fin[t].load(Ordering::Relaxed),
+                        far: far[t].load(Ordering::Relaxed),
+                    }
                 };
-                fin[t].store(f0 && r.0, Ordering::Relaxed);
-                worst[t].store(w0.max(r.1).to_bits(), Ordering::Relaxed);
+                let now = before.and(r);
+                fin[t].store(now.finite, Ordering::Relaxed);
+                far[t].store(now.far, Ordering::Relaxed);
             };
             // Phase A: even chunks (drifting the whole strip unless done).
             self.pool.run(&|t| {
@@ -499,21 +515,18 @@ impl Simulation {
                     record(t, r, false);
                 }
             });
-            (
-                fin[..tn].iter().all(|f| f.load(Ordering::Relaxed)),
-                worst[..tn]
-                    .iter()
-                    .map(|w| f64::from_bits(w.load(Ordering::Relaxed)))
-                    .fold(0.0, f64::max),
-            )
+            PassReport {
+                finite: fin[..tn].iter().all(|f| f.load(Ordering::Relaxed)),
+                far: far[..tn].iter().any(|f| f.load(Ordering::Relaxed)),
+            }
         };
-        self.now.next_moved = moved;
+        self.now.rebuild_due = report.far;
         self.now.step += 1;
         if let Some(mut ledger) = self.now.ledger.take() {
             ledger.step(h, &self.energy_view());
             self.now.ledger = Some(ledger);
         }
-        finite
+        report.finite
     }
 
     /// Raw views of the state for the passes of a step.
@@ -537,11 +550,38 @@ impl Simulation {
             boundary: &d.boundary_law,
             plate: d.plate.now(self.physics.width),
             kernel: self.pair_kernel,
-            h: self.physics.dt,
-            width: self.physics.width,
+            consts: self.step_consts(),
+            near: &d.near,
             periodic: self.effects.periodic,
             lead: d.strips.lead,
         }
+    }
+
+    /// The constants of this run's final passes.
+    fn step_consts(&self) -> StepConsts {
+        StepConsts {
+            h: self.physics.dt,
+            gravity: self.now.boundary_law.gravity,
+            width: self.physics.width,
+            trigger: self.now.neighbours.trigger(),
+        }
+    }
+
+    /// Lists the particles that can touch a boundary before the next rebuild, at the
+    /// positions of the list build.
+    fn mark_boundary_candidates(&mut self) {
+        let d = &mut self.now;
+        let p = &d.particles;
+        let margin = d.neighbours.trigger().sqrt();
+        d.near.rebuild(
+            &d.boundary_law,
+            d.plate.top(),
+            !self.effects.periodic,
+            margin,
+            &d.neighbours.x_build,
+            &d.neighbours.y_build,
+            |i| p.radius_of(i),
+        );
     }
 
     fn energy_view(&self) -> energy::View<'_> {
@@ -932,8 +972,8 @@ struct Sweep<'a> {
     boundary: &'a BoundaryLaw,
     plate: plate::PlateNow,
     kernel: PairKernel,
-    h: f64,
-    width: f64,
+    consts: StepConsts,
+    near: &'a BoundaryCandidates,
     periodic: bool,
     lead: usize,
 }
@@ -941,29 +981,28 @@ struct Sweep<'a> {
 impl Sweep<'_> {
     /// Drift or predict particles `lo..hi`.
     unsafe fn drift(&self, lo: usize, hi: usize) {
-        let (p, list, h, w) = (&self.p, self.list, self.h, self.width);
+        let (p, h, w) = (&self.p, self.consts.h, self.consts.width);
         unsafe {
             match (&self.pass, self.periodic) {
-                (Pass::Verlet(v, _), true) => verlet_drift::<true, false>(v, p, list, h, w, lo, hi),
-                (Pass::Verlet(v, _), false) => {
-                    verlet_drift::<false, false>(v, p, list, h, w, lo, hi)
-                }
-                (Pass::Gear(g, _), true) => gear_predict::<true, false>(g, p, list, h, w, lo, hi),
-                (Pass::Gear(g, _), false) => gear_predict::<false, false>(g, p, list, h, w, lo, hi),
+                (Pass::Verlet(v, _), true) => verlet_drift::<true>(v, p, h, w, lo, hi),
+                (Pass::Verlet(v, _), false) => verlet_drift::<false>(v, p, h, w, lo, hi),
+                (Pass::Gear(g, _), true) => gear_predict::<true>(g, p, h, w, lo, hi),
+                (Pass::Gear(g, _), false) => gear_predict::<false>(g, p, h, w, lo, hi),
             };
         }
     }
 
     /// The final pass (boundaries, gravity, update) on particles `lo..hi`.
-    unsafe fn finish(&self, lo: usize, hi: usize) -> (bool, f64) {
+    unsafe fn finish(&self, lo: usize, hi: usize) -> PassReport {
         if lo >= hi {
-            return (true, 0.0);
+            return PassReport::CLEAN;
         }
-        let (p, b, plate, h, list) = (&self.p, self.boundary, &self.plate, self.h, self.list);
+        let (p, b, plate, k, list) = (&self.p, self.boundary, &self.plate, &self.consts, self.list);
+        let near = self.near.within(lo, hi);
         unsafe {
             match &self.pass {
-                Pass::Verlet(v, kick) => kick(v, p, b, plate, h, list, lo, hi),
-                Pass::Gear(g, correct) => correct(g, p, b, plate, h, list, lo, hi),
+                Pass::Verlet(v, kick) => kick(v, p, b, plate, k, list, near, lo, hi),
+                Pass::Gear(g, correct) => correct(g, p, b, plate, k, list, near, lo, hi),
             }
         }
     }
@@ -979,8 +1018,8 @@ impl Sweep<'_> {
         head: usize,
         drifted: &mut usize,
         drift_end: usize,
-    ) -> (bool, f64) {
-        let (mut finite, mut moved) = (true, 0.0f64);
+    ) -> PassReport {
+        let mut report = PassReport::CLEAN;
         let mut s = lo;
         while s < hi {
             let e = (s + BLOCK).min(hi);
@@ -991,12 +1030,10 @@ impl Sweep<'_> {
                 *drifted = to;
             }
             (self.kernel)(self.law, self.list, &self.p, s, e);
-            let r = unsafe { self.finish(s.max(head), e) };
-            finite &= r.0;
-            moved = moved.max(r.1);
+            report = report.and(unsafe { self.finish(s.max(head), e) });
             s = e;
         }
-        (finite, moved)
+        report
     }
 }
 

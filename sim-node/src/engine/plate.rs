@@ -80,6 +80,17 @@ impl Plate {
         }
     }
 
+    /// The highest the plate can reach with the current drive or the pending one, m:
+    /// A(x) ≤ A0 (1 + |B|) and sin φ ≤ 1.
+    pub fn top(&self) -> f64 {
+        let top = |a: f64, b: f64| a.abs() * (1.0 + b.abs());
+        let now = top(self.amplitude, self.modulation);
+        match self.pending {
+            Some((a, b)) => now.max(top(a, b)),
+            None => now,
+        }
+    }
+
     pub fn now(&self, width: f64) -> PlateNow {
         let (s, c) = self.phase.sin_cos();
         PlateNow {
