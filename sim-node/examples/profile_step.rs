@@ -2,7 +2,7 @@
 //! (`perf record`, `valgrind --tool=callgrind`) that want a plain binary:
 //! `cargo run --release -p sim-node --example profile_step -- [N] [STEPS] [verlet|gear5] [special|general] [KEY=VALUE]...`
 //! (the trailing arguments override scene keys, e.g. `particles.polydispersity=0`; `threads=T`
-//! sets `SimOptions::threads`, `skin=S` the skin in d0, `scene=FILE` another scene from
+//! sets `SimOptions::threads`, `simd=false` the baseline passes instead of AVX2, `skin=S` the skin in d0, `scene=FILE` another scene from
 //! `scenes/` with its own N and width, e.g. `scene=fig1b.toml`).
 
 use msgs::Scene;
@@ -24,11 +24,14 @@ fn main() {
         format!("run.integrator={integrator}"),
     ];
     let mut threads = 1;
+    let mut simd = true;
     let mut skin = SimOptions::default().skin_d0;
     let mut path = path;
     for a in args.iter().skip(5) {
         if let Some(t) = a.strip_prefix("threads=") {
             threads = t.parse().expect("threads=T");
+        } else if let Some(s) = a.strip_prefix("simd=") {
+            simd = s.parse().expect("simd=true|false");
         } else if let Some(s) = a.strip_prefix("skin=") {
             skin = s.parse().expect("skin=S");
         } else if let Some(f) = a.strip_prefix("scene=") {
@@ -43,6 +46,7 @@ fn main() {
     let options = SimOptions {
         general_kernels: general,
         threads,
+        simd,
         skin_d0: skin,
         ..SimOptions::default()
     };

@@ -128,7 +128,8 @@ pub struct VerletRaw {
 ///
 /// # Safety
 /// No other thread touches particles `lo..hi` meanwhile.
-pub unsafe fn verlet_drift<const PERIODIC: bool>(
+#[inline(always)]
+unsafe fn verlet_drift_body<const PERIODIC: bool>(
     v: &VerletRaw,
     p: &ParticlesRaw,
     h: f64,
@@ -248,7 +249,8 @@ pub type VerletKick = unsafe fn(
 ///
 /// # Safety
 /// No other thread touches particles `lo..hi` meanwhile.
-pub unsafe fn verlet_kick<
+#[inline(always)]
+unsafe fn verlet_kick_body<
     const W: bool,
     const WS: bool,
     const PS: bool,
@@ -432,7 +434,8 @@ impl GearRaw {
 ///
 /// # Safety
 /// No other thread touches particles `lo..hi` meanwhile.
-pub unsafe fn gear_predict<const PERIODIC: bool>(
+#[inline(always)]
+unsafe fn gear_predict_body<const PERIODIC: bool>(
     g: &GearRaw,
     p: &ParticlesRaw,
     h: f64,
@@ -497,7 +500,8 @@ pub type GearCorrect = unsafe fn(
 ///
 /// # Safety
 /// No other thread touches particles `lo..hi` meanwhile.
-pub unsafe fn gear_correct<
+#[inline(always)]
+unsafe fn gear_correct_body<
     const W: bool,
     const WS: bool,
     const PS: bool,
@@ -612,6 +616,84 @@ fn gear_far<const PERIODIC: bool>(
     far
 }
 
+/// Defines a pass twice over one body: for the baseline target, and (on x86-64) compiled
+/// for AVX2, picked at start-up where the CPU has it. Both run the same IEEE operations
+/// on each particle (no FMA: the compiler never contracts a product and a sum unasked), so
+/// they give the same bits; AVX2 only does four particles per instruction instead of two.
+macro_rules! pass_variants {
+    ($(#[$doc:meta])* $name:ident, $avx2:ident = $body:ident
+     <$(const $c:ident: bool),*> ($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)?) => {
+        $(#[$doc])*
+        ///
+        /// # Safety
+        /// No other thread touches particles `lo..hi` meanwhile.
+        pub unsafe fn $name<$(const $c: bool),*>($($arg: $ty),*) $(-> $ret)? {
+            unsafe { $body::<$($c),*>($($arg),*) }
+        }
+
+        $(#[$doc])*
+        ///
+        /// # Safety
+        /// As the baseline version; and the CPU must have AVX2.
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        pub unsafe fn $avx2<$(const $c: bool),*>($($arg: $ty),*) $(-> $ret)? {
+            unsafe { $body::<$($c),*>($($arg),*) }
+        }
+    };
+}
+
+pass_variants!(
+    /// Velocity Verlet's first pass (see `verlet_drift_body`).
+    verlet_drift, verlet_drift_avx2 = verlet_drift_body
+    <const PERIODIC: bool>
+    (v: &VerletRaw, p: &ParticlesRaw, h: f64, width: f64, lo: usize, hi: usize)
+);
+
+pass_variants!(
+    /// Velocity Verlet's final pass (see `verlet_kick_body`).
+    verlet_kick, verlet_kick_avx2 = verlet_kick_body
+    <const W: bool, const WS: bool, const PS: bool, const G: bool, const D: bool, const L: bool>
+    (
+        v: &VerletRaw,
+        p: &ParticlesRaw,
+        law: &BoundaryLaw,
+        plate: &PlateNow,
+        k: &StepConsts,
+        list: &NeighbourList,
+        near: &[u32],
+        lo: usize,
+        hi: usize,
+    ) -> PassReport
+);
+
+pass_variants!(
+    /// Gear's predictor (see `gear_predict_body`).
+    gear_predict, gear_predict_avx2 = gear_predict_body
+    <const PERIODIC: bool>
+    (g: &GearRaw, p: &ParticlesRaw, h: f64, width: f64, lo: usize, hi: usize)
+);
+
+pass_variants!(
+    /// Gear's corrector, the final pass (see `gear_correct_body`).
+    gear_correct, gear_correct_avx2 = gear_correct_body
+    <const W: bool, const WS: bool, const PS: bool, const G: bool, const D: bool, const L: bool>
+    (
+        g: &GearRaw,
+        p: &ParticlesRaw,
+        law: &BoundaryLaw,
+        plate: &PlateNow,
+        k: &StepConsts,
+        list: &NeighbourList,
+        near: &[u32],
+        lo: usize,
+        hi: usize,
+    ) -> PassReport
+);
+
+/// Signature of a drift (Verlet) or predictor (Gear) over particles `lo..hi`.
+pub type Drift<R> = unsafe fn(&R, &ParticlesRaw, f64, f64, usize, usize);
+
 /// Whether every position and velocity is finite. v·0 is 0 for a finite v and NaN for an
 /// infinite or NaN one, so the sum of v·0 is 0 exactly when all are finite, and cannot
 /// overflow as a plain sum of large values would. A separate pass with eight independent
@@ -649,4 +731,56 @@ fn finite_parts(x: &[f64], y: &[f64], vx: &[f64], vy: &[f64]) -> bool {
         lanes.iter().sum::<f64>() + tail
     }
     zeros(x) + zeros(y) + zeros(vx) + zeros(vy) == 0.0
+}
+
+/// The passes a run uses, specialised for its effects.
+#[derive(Clone, Copy)]
+pub struct Passes {
+    pub verlet_drift: Drift<VerletRaw>,
+    pub verlet_kick: VerletKick,
+    pub gear_predict: Drift<GearRaw>,
+    pub gear_correct: GearCorrect,
+    /// Whether these are the AVX2 versions.
+    pub avx2: bool,
+}
+
+/// The passes for the effects `[walls, wall shear, plate shear, gravity, normal damping,
+/// lid]`; the AVX2 versions if `simd` and the CPU has AVX2.
+pub fn select_passes(flags: [bool; 6], simd: bool) -> Passes {
+    use super::contact::pick_kernel;
+    let [w, ws, ps, g, d, l] = flags;
+    #[cfg(target_arch = "x86_64")]
+    if simd && std::arch::is_x86_feature_detected!("avx2") {
+        return Passes {
+            verlet_drift: if w {
+                verlet_drift_avx2::<false>
+            } else {
+                verlet_drift_avx2::<true>
+            },
+            verlet_kick: pick_kernel!(verlet_kick_avx2 [] [w, ws, ps, g, d, l]),
+            gear_predict: if w {
+                gear_predict_avx2::<false>
+            } else {
+                gear_predict_avx2::<true>
+            },
+            gear_correct: pick_kernel!(gear_correct_avx2 [] [w, ws, ps, g, d, l]),
+            avx2: true,
+        };
+    }
+    let _ = simd;
+    Passes {
+        verlet_drift: if w {
+            verlet_drift::<false>
+        } else {
+            verlet_drift::<true>
+        },
+        verlet_kick: pick_kernel!(verlet_kick [] [w, ws, ps, g, d, l]),
+        gear_predict: if w {
+            gear_predict::<false>
+        } else {
+            gear_predict::<true>
+        },
+        gear_correct: pick_kernel!(gear_correct [] [w, ws, ps, g, d, l]),
+        avx2: false,
+    }
 }

@@ -25,13 +25,13 @@ use std::mem::MaybeUninit;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use boundary::{BoundaryCandidates, BoundaryLaw};
-use contact::{pick_kernel, select_pair_kernel, PairKernel, PairLaw};
+use contact::{select_pair_kernel, PairKernel, PairLaw};
 use energy::{EnergyLedger, EnergyState};
 pub use error::{DriveError, EngineError};
 use grid::CellGrid;
 use integrate::{
-    gear_correct, gear_predict, verlet_drift, verlet_kick, Gear, GearCorrect, PassReport,
-    StepConsts, Verlet, VerletKick,
+    select_passes, Drift, Gear, GearCorrect, GearRaw, PassReport, StepConsts, Verlet, VerletKick,
+    VerletRaw,
 };
 use msgs::scene::{IntegratorKind, Scene};
 use msgs::{ParticleState, StepHeader};
@@ -59,6 +59,9 @@ pub struct SimOptions {
     /// different last bits). A box fewer than 2·threads cell columns wide, or with fewer
     /// than 1024 particles per thread, runs on one.
     pub threads: usize,
+    /// Use the AVX2 versions of the per-particle passes where the CPU has them: the same
+    /// bits, four particles per instruction instead of two. Off to measure what they gain.
+    pub simd: bool,
 }
 
 impl Default for SimOptions {
@@ -69,6 +72,7 @@ impl Default for SimOptions {
             checkpoint_every: 1024,
             energy_ledger: false,
             threads: 1,
+            simd: true,
         }
     }
 }
@@ -82,8 +86,8 @@ pub struct DriveChange {
 /// The per-integrator state and its selected final pass.
 #[derive(Clone)]
 enum Stepper {
-    Verlet(Verlet, VerletKick),
-    Gear(Gear, GearCorrect),
+    Verlet(Verlet, Drift<VerletRaw>, VerletKick),
+    Gear(Gear, Drift<GearRaw>, GearCorrect),
 }
 
 /// Everything that changes from step to step: what a checkpoint holds.
@@ -287,7 +291,8 @@ impl Simulation {
             e.normal_damping,
             e.lid,
         ];
-        let kick: VerletKick = pick_kernel!(verlet_kick [] [flags[0], flags[1], flags[2], flags[3], flags[4], flags[5]]);
+        let passes = select_passes(flags, options.simd);
+        let kick = passes.verlet_kick;
         let skin = options.skin_d0 * physics.d0;
         let grid = CellGrid::new(physics.width, physics.d_max + skin, effects.periodic);
         let mut sim = Simulation {
@@ -300,7 +305,7 @@ impl Simulation {
             grid,
             now: Dynamic {
                 particles,
-                stepper: Stepper::Verlet(Verlet::new(n), kick),
+                stepper: Stepper::Verlet(Verlet::new(n), passes.verlet_drift, kick),
                 plate,
                 step: 0,
                 pair_law,
@@ -358,8 +363,8 @@ impl Simulation {
             )
         };
         if sim.physics.integrator == IntegratorKind::Gear5 {
-            let correct: GearCorrect = pick_kernel!(gear_correct [] [flags[0], flags[1], flags[2], flags[3], flags[4], flags[5]]);
-            d.stepper = Stepper::Gear(Gear::start(&d.particles, sim.physics.dt), correct);
+            let gear = Gear::start(&d.particles, sim.physics.dt);
+            d.stepper = Stepper::Gear(gear, passes.gear_predict, passes.gear_correct);
         }
         if options.energy_ledger {
             let view = sim.energy_view();
@@ -533,8 +538,8 @@ impl Simulation {
     fn raws(&mut self) -> (particles::ParticlesRaw, Pass) {
         let d = &mut self.now;
         let pass = match &mut d.stepper {
-            Stepper::Verlet(v, kick) => Pass::Verlet(v.raw(), *kick),
-            Stepper::Gear(g, correct) => Pass::Gear(g.raw(), *correct),
+            Stepper::Verlet(v, drift, kick) => Pass::Verlet(v.raw(), *drift, *kick),
+            Stepper::Gear(g, predict, correct) => Pass::Gear(g.raw(), *predict, *correct),
         };
         (d.particles.raw(), pass)
     }
@@ -552,7 +557,6 @@ impl Simulation {
             kernel: self.pair_kernel,
             consts: self.step_consts(),
             near: &d.near,
-            periodic: self.effects.periodic,
             lead: d.strips.lead,
         }
     }
@@ -623,7 +627,7 @@ impl Simulation {
             v.copy_from_slice(scratch);
         };
         match &mut d.stepper {
-            Stepper::Gear(g, _) => {
+            Stepper::Gear(g, ..) => {
                 for v in [
                     &mut g.r2x, &mut g.r3x, &mut g.r4x, &mut g.r5x, &mut g.r2y, &mut g.r3y,
                     &mut g.r4y, &mut g.r5y,
@@ -632,7 +636,7 @@ impl Simulation {
                 }
             }
             // Half-step velocities are live between the drift and the kick.
-            Stepper::Verlet(v, _) => {
+            Stepper::Verlet(v, ..) => {
                 apply(&mut v.vhx);
                 apply(&mut v.vhy);
             }
@@ -705,8 +709,8 @@ impl Simulation {
         bytes +=
             std::mem::size_of::<i32>() * p.wraps.len() + std::mem::size_of::<u32>() * p.id.len();
         bytes += match &self.now.stepper {
-            Stepper::Verlet(v, _) => f * (v.vhx.len() + v.vhy.len()),
-            Stepper::Gear(g, _) => f * 8 * g.r2x.len(),
+            Stepper::Verlet(v, ..) => f * (v.vhx.len() + v.vhy.len()),
+            Stepper::Gear(g, ..) => f * 8 * g.r2x.len(),
         };
         bytes
     }
@@ -948,8 +952,8 @@ impl Strips {
 /// The final pass of the integrator, with its arrays.
 #[derive(Clone, Copy)]
 enum Pass {
-    Verlet(integrate::VerletRaw, VerletKick),
-    Gear(integrate::GearRaw, GearCorrect),
+    Verlet(VerletRaw, Drift<VerletRaw>, VerletKick),
+    Gear(GearRaw, Drift<GearRaw>, GearCorrect),
 }
 
 /// Fewest particles per chunk for which the step uses more than one thread.
@@ -974,7 +978,6 @@ struct Sweep<'a> {
     kernel: PairKernel,
     consts: StepConsts,
     near: &'a BoundaryCandidates,
-    periodic: bool,
     lead: usize,
 }
 
@@ -983,11 +986,9 @@ impl Sweep<'_> {
     unsafe fn drift(&self, lo: usize, hi: usize) {
         let (p, h, w) = (&self.p, self.consts.h, self.consts.width);
         unsafe {
-            match (&self.pass, self.periodic) {
-                (Pass::Verlet(v, _), true) => verlet_drift::<true>(v, p, h, w, lo, hi),
-                (Pass::Verlet(v, _), false) => verlet_drift::<false>(v, p, h, w, lo, hi),
-                (Pass::Gear(g, _), true) => gear_predict::<true>(g, p, h, w, lo, hi),
-                (Pass::Gear(g, _), false) => gear_predict::<false>(g, p, h, w, lo, hi),
+            match &self.pass {
+                Pass::Verlet(v, drift, _) => drift(v, p, h, w, lo, hi),
+                Pass::Gear(g, predict, _) => predict(g, p, h, w, lo, hi),
             };
         }
     }
@@ -1001,8 +1002,8 @@ impl Sweep<'_> {
         let near = self.near.within(lo, hi);
         unsafe {
             match &self.pass {
-                Pass::Verlet(v, kick) => kick(v, p, b, plate, k, list, near, lo, hi),
-                Pass::Gear(g, correct) => correct(g, p, b, plate, k, list, near, lo, hi),
+                Pass::Verlet(v, _, kick) => kick(v, p, b, plate, k, list, near, lo, hi),
+                Pass::Gear(g, _, correct) => correct(g, p, b, plate, k, list, near, lo, hi),
             }
         }
     }

@@ -1,0 +1,46 @@
+//! The AVX2 versions of the per-particle passes (picked at start-up where the CPU has them)
+//! give the same bits as the baseline ones: they run the same IEEE operations on each
+//! particle, four at a time instead of two, and reduce only booleans. On a CPU without AVX2
+//! both runs take the baseline passes and the test holds trivially.
+
+use msgs::Scene;
+use sim_node::engine::{SimOptions, Simulation};
+
+fn scene(file: &str, integrator: &str) -> Scene {
+    let path = format!("{}/../scenes/{file}", env!("CARGO_MANIFEST_DIR"));
+    Scene::load(path.as_ref(), &[format!("run.integrator={integrator}")]).unwrap()
+}
+
+fn bits(sim: &Simulation) -> Vec<[u64; 5]> {
+    sim.states()
+        .iter()
+        .map(|s| [s.x, s.y, s.vx, s.vy, s.x_unwrapped].map(f64::to_bits))
+        .collect()
+}
+
+#[test]
+fn avx2_and_baseline_passes_give_the_same_bits() {
+    for file in ["fig3d.toml", "fig1b.toml"] {
+        for integrator in ["verlet", "gear5"] {
+            let s = scene(file, integrator);
+            let run = |simd| {
+                let options = SimOptions {
+                    simd,
+                    ..SimOptions::default()
+                };
+                let mut sim = Simulation::with_options(&s, options).unwrap();
+                sim.run(3000).unwrap();
+                (bits(&sim), sim.neighbour_builds())
+            };
+            let (simd, baseline) = (run(true), run(false));
+            assert!(
+                simd.1 > 10,
+                "{file} {integrator}: the run must rebuild the list"
+            );
+            assert!(
+                simd == baseline,
+                "{file} {integrator}: AVX2 and baseline passes differ"
+            );
+        }
+    }
+}
