@@ -6,10 +6,25 @@
 use msgs::Scene;
 use sim_node::engine::{SimOptions, Simulation};
 
-fn scene(file: &str, integrator: &str) -> Scene {
+fn scene(file: &str, integrator: &str, extra: &[&str]) -> Scene {
     let path = format!("{}/../scenes/{file}", env!("CARGO_MANIFEST_DIR"));
-    Scene::load(path.as_ref(), &[format!("run.integrator={integrator}")]).unwrap()
+    let mut overrides = vec![format!("run.integrator={integrator}")];
+    overrides.extend(extra.iter().map(|s| s.to_string()));
+    Scene::load(path.as_ref(), &overrides).unwrap()
 }
+
+/// The scenes: walls, periodic sides, and the two boundary branches the plain scenes leave
+/// out, a lid and the clipped (never attractive) contact law.
+const CASES: [(&str, &[&str]); 5] = [
+    ("fig3d.toml", &[]),
+    ("fig1b.toml", &[]),
+    ("fig1b.toml", &["container.lid_height_d0=12"]),
+    ("fig3d.toml", &["contact.clip_attraction=true"]),
+    (
+        "fig1b.toml",
+        &["container.lid_height_d0=12", "contact.clip_attraction=true"],
+    ),
+];
 
 fn bits(sim: &Simulation) -> Vec<[u64; 5]> {
     sim.states()
@@ -20,9 +35,9 @@ fn bits(sim: &Simulation) -> Vec<[u64; 5]> {
 
 #[test]
 fn avx2_and_baseline_passes_give_the_same_bits() {
-    for file in ["fig3d.toml", "fig1b.toml"] {
+    for (file, extra) in CASES {
         for integrator in ["verlet", "gear5"] {
-            let s = scene(file, integrator);
+            let s = scene(file, integrator, extra);
             let run = |simd| {
                 let options = SimOptions {
                     simd,
@@ -35,11 +50,11 @@ fn avx2_and_baseline_passes_give_the_same_bits() {
             let (simd, baseline) = (run(true), run(false));
             assert!(
                 simd.1 > 10,
-                "{file} {integrator}: the run must rebuild the list"
+                "{file} {extra:?} {integrator}: the run must rebuild the list"
             );
             assert!(
                 simd == baseline,
-                "{file} {integrator}: AVX2 and baseline passes differ"
+                "{file} {extra:?} {integrator}: AVX2 and baseline passes differ"
             );
         }
     }

@@ -12,25 +12,32 @@ fn scene(file: &str, overrides: &[&str]) -> Scene {
     Scene::load(path.as_ref(), &overrides).unwrap()
 }
 
-/// Particles touching a boundary now that are not candidates, and the number touching one.
+/// Particles touching a boundary now that are not candidates, the number touching one, and
+/// the number touching the lid (normal pointing up).
 /// With velocity Verlet the positions at the end of a step are those of its force
 /// evaluation (the kick changes only velocities).
-fn missed(sim: &Simulation) -> (Vec<usize>, usize) {
+fn missed(sim: &Simulation) -> (Vec<usize>, usize, usize) {
     let d = &sim.now;
     let plate = d.plate.now(sim.physics.width);
     let p = &d.particles;
-    let (mut missed, mut touching) = (Vec::new(), 0);
+    let (mut missed, mut touching, mut lid) = (Vec::new(), 0, 0);
     for i in 0..p.len() {
         let mut touches = false;
+        let mut on_lid = false;
+        let mut touch = |c: super::boundary::BoundaryContact| {
+            touches = true;
+            on_lid |= c.ny > 0.0;
+        };
         let (law, x, y, r) = (&d.boundary_law, p.x[i], p.y[i], p.radius_of(i));
         // Plate and lid (infinitely high without one) always; walls where the scene has them.
         if sim.effects.periodic {
             type Periodic = Fx<false, false, false, true, true, true>;
-            for_each_boundary_contact::<Periodic>(law, &plate, x, y, r, |_| touches = true);
+            for_each_boundary_contact::<Periodic>(law, &plate, x, y, r, &mut touch);
         } else {
             type Walls = Fx<true, false, false, true, true, true>;
-            for_each_boundary_contact::<Walls>(law, &plate, x, y, r, |_| touches = true);
+            for_each_boundary_contact::<Walls>(law, &plate, x, y, r, &mut touch);
         }
+        lid += usize::from(on_lid);
         if touches {
             touching += 1;
             if d.near.near.binary_search(&(i as u32)).is_err() {
@@ -38,19 +45,21 @@ fn missed(sim: &Simulation) -> (Vec<usize>, usize) {
             }
         }
     }
-    (missed, touching)
+    (missed, touching, lid)
 }
 
-fn check(s: &Scene, steps: u64, raise_at: Option<u64>) {
+/// Runs `steps` steps checking the candidates after each; returns the lid contacts seen.
+fn check(s: &Scene, steps: u64, raise_at: Option<u64>) -> usize {
     let mut sim = Simulation::with_options(s, SimOptions::default()).unwrap();
-    let (mut touching, mut builds) = (0, sim.neighbour_builds());
+    let (mut touching, mut lid, mut builds) = (0, 0, sim.neighbour_builds());
     for k in 0..steps {
         if Some(k) == raise_at {
             let a0 = sim.plate().amplitude;
             sim.set_amplitude(2.0 * a0).unwrap();
         }
         sim.step().unwrap();
-        let (missed, now) = missed(&sim);
+        let (missed, now, on_lid) = missed(&sim);
+        lid += on_lid;
         assert!(
             missed.is_empty(),
             "step {k}: touching but not candidates: {missed:?}"
@@ -65,6 +74,7 @@ fn check(s: &Scene, steps: u64, raise_at: Option<u64>) {
     assert!(builds > 2, "and rebuilds: {builds}");
     let n = sim.particle_count();
     assert!(sim.now.near.near.len() < n / 2, "candidates are a minority");
+    lid
 }
 
 #[test]
@@ -99,5 +109,18 @@ fn the_lid_is_found() {
         "fig1b.toml",
         &["container.lid_height_d0=12", "run.integrator=verlet"],
     );
-    check(&s, 3000, None);
+    assert!(check(&s, 3000, None) > 0, "the lid must be touched");
+}
+
+#[test]
+fn the_clipped_law_changes_no_candidate() {
+    let s = scene(
+        "fig1b.toml",
+        &[
+            "container.lid_height_d0=12",
+            "contact.clip_attraction=true",
+            "run.integrator=verlet",
+        ],
+    );
+    assert!(check(&s, 3000, None) > 0, "the lid must be touched");
 }
