@@ -17,6 +17,7 @@ pub mod par;
 pub mod params;
 pub mod particles;
 pub mod plate;
+pub mod reorder;
 pub mod stability;
 #[cfg(test)]
 mod threads_tests;
@@ -40,6 +41,7 @@ use par::Pool;
 pub use params::{Effects, Physics};
 use particles::Particles;
 use plate::Plate;
+use reorder::Reorder;
 pub use stability::StepBound;
 
 /// Knobs that do not change the physics.
@@ -137,7 +139,8 @@ pub struct Simulation {
     now: Dynamic,
     checkpoint: Option<Dynamic>,
     warnings: Vec<String>,
-    scratch: Vec<f64>,
+    /// Spare buffers of the spatial sort at each list build.
+    reorder: Reorder,
     perm: Vec<u32>,
     pool: Pool,
     /// Cell columns of each thread's strip, for the parallel neighbour-list build.
@@ -318,7 +321,7 @@ impl Simulation {
             },
             checkpoint: None,
             warnings,
-            scratch: Vec::new(),
+            reorder: Reorder::default(),
             perm: Vec::new(),
             pool: Pool::new(options.threads),
             col_bounds: Vec::new(),
@@ -619,13 +622,9 @@ impl Simulation {
         self.perm.clear();
         self.perm.extend_from_slice(&self.grid.order);
         let perm = &self.perm;
-        d.particles.permute(perm, &mut self.scratch);
-        let scratch = &mut self.scratch;
-        let mut apply = |v: &mut Vec<f64>| {
-            scratch.clear();
-            scratch.extend(perm.iter().map(|&p| v[p as usize]));
-            v.copy_from_slice(scratch);
-        };
+        let (reorder, pool) = (&mut self.reorder, &self.pool);
+        d.particles.permute(perm, reorder, pool);
+        let mut apply = |v: &mut Vec<f64>| reorder.apply(v, perm, pool);
         match &mut d.stepper {
             Stepper::Gear(g, ..) => {
                 for v in [

@@ -8,8 +8,10 @@
 
 use std::sync::Mutex;
 
+use crossbeam::utils::CachePadded;
+
 use super::grid::CellGrid;
-use super::par::Pool;
+use super::par::{Pool, Raw};
 use super::particles::Particles;
 
 #[derive(Debug, Default)]
@@ -24,8 +26,11 @@ pub struct NeighbourList {
     pub y_build: Vec<f64>,
     /// Builds so far (a diagnostic of how well the skin is chosen).
     pub builds: u64,
-    /// Per-thread pieces of a parallel build (scratch): local offsets and partners.
-    pieces: Vec<Mutex<(Vec<u32>, Vec<u32>)>>,
+    /// Per-thread pieces of a parallel build (scratch) for threads 1.., local offsets and
+    /// partners; thread 0 writes straight into `start` and `partners`. Each piece sits in
+    /// its own cache lines: the threads push to them at once, and two `Vec` headers
+    /// sharing a line made the parallel build 2.4× slower per pair than the serial one.
+    pieces: Vec<CachePadded<Mutex<(Vec<u32>, Vec<u32>)>>>,
 }
 
 impl Clone for NeighbourList {
@@ -113,35 +118,50 @@ impl NeighbourList {
         self.start.clear();
         self.start.reserve(n + 1);
         self.partners.clear();
+        self.x_build.resize(n, 0.0);
+        self.y_build.resize(n, 0.0);
         if threads == 1 {
             let (start, partners) = (&mut self.start, &mut self.partners);
             list_columns::<POLY, PERIODIC>(
                 grid, p, width, self.skin, cols[0], cols[1], start, partners,
             );
+            self.x_build.copy_from_slice(&p.x);
+            self.y_build.copy_from_slice(&p.y);
         } else {
             while self.pieces.len() < threads {
-                self.pieces.push(Mutex::default());
+                self.pieces.push(CachePadded::new(Mutex::default()));
             }
             let (pieces, skin) = (&self.pieces, self.skin);
+            let first = Mutex::new((&mut self.start, &mut self.partners));
+            let (xb, yb) = (Raw::new(&mut self.x_build), Raw::new(&mut self.y_build));
             pool.run(&|t| {
                 if t < threads {
-                    let mut piece = pieces[t].lock().expect("no panic while listing");
-                    let (start, partners) = &mut *piece;
-                    start.clear();
-                    partners.clear();
-                    list_columns::<POLY, PERIODIC>(
-                        grid,
-                        p,
-                        width,
-                        skin,
-                        cols[t],
-                        cols[t + 1],
-                        start,
-                        partners,
-                    );
+                    let (lo, hi) = (grid.column_start(cols[t]), grid.column_start(cols[t + 1]));
+                    // SAFETY: thread t alone copies the particles of its own columns.
+                    unsafe {
+                        xb.part(lo, hi).copy_from_slice(&p.x[lo..hi]);
+                        yb.part(lo, hi).copy_from_slice(&p.y[lo..hi]);
+                    }
+                    let (c0, c1) = (cols[t], cols[t + 1]);
+                    if t == 0 {
+                        let mut main = first.lock().expect("no panic while listing");
+                        let (start, partners) = &mut *main;
+                        list_columns::<POLY, PERIODIC>(
+                            grid, p, width, skin, c0, c1, start, partners,
+                        );
+                    } else {
+                        let mut piece = pieces[t].lock().expect("no panic while listing");
+                        let (start, partners) = &mut *piece;
+                        start.clear();
+                        partners.clear();
+                        list_columns::<POLY, PERIODIC>(
+                            grid, p, width, skin, c0, c1, start, partners,
+                        );
+                    }
                 }
             });
-            for piece in &self.pieces[..threads] {
+            drop(first);
+            for piece in &self.pieces[1..threads] {
                 let piece = piece.lock().expect("no panic while listing");
                 let offset = self.partners.len() as u32;
                 self.start.extend(piece.0.iter().map(|s| s + offset));
@@ -150,10 +170,6 @@ impl NeighbourList {
         }
         self.start.push(self.partners.len() as u32);
         debug_assert_eq!(self.start.len(), n + 1);
-        self.x_build.clear();
-        self.x_build.extend_from_slice(&p.x);
-        self.y_build.clear();
-        self.y_build.extend_from_slice(&p.y);
         self.builds += 1;
     }
 }
@@ -283,7 +299,7 @@ mod tests {
             let mut grid = CellGrid::new(width, 1.25 + skin, periodic);
             grid.rebuild(&p.x, &p.y);
             let perm = grid.order.clone();
-            p.permute(&perm, &mut Vec::new());
+            p.permute(&perm, &mut Default::default(), &Pool::new(1));
             let mut list = NeighbourList::new(skin);
             if periodic {
                 list.build::<true, true>(&grid, &p, width);

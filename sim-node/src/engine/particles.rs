@@ -4,7 +4,8 @@ use msgs::scene::{Placement, Scene, Velocities};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
-use super::par::Raw;
+use super::par::{Pool, Raw};
+use super::reorder::Reorder;
 
 /// Per-particle state, structure of arrays. Arrays an effect does not need stay empty:
 /// `radius` only for polydisperse scenes, `wraps` only for periodic ones.
@@ -63,15 +64,7 @@ impl Particles {
     }
 
     /// Reorders every per-particle array by `perm` (new index k holds old index perm[k]).
-    pub fn permute(&mut self, perm: &[u32], scratch: &mut Vec<f64>) {
-        fn apply<T: Copy>(v: &mut [T], perm: &[u32], tmp: &mut Vec<T>) {
-            if v.is_empty() {
-                return;
-            }
-            tmp.clear();
-            tmp.extend(perm.iter().map(|&p| v[p as usize]));
-            v.copy_from_slice(tmp);
-        }
+    pub fn permute(&mut self, perm: &[u32], reorder: &mut Reorder, pool: &Pool) {
         for v in [
             &mut self.x,
             &mut self.y,
@@ -81,12 +74,10 @@ impl Particles {
             &mut self.ay,
             &mut self.radius,
         ] {
-            apply(v, perm, scratch);
+            reorder.apply(v, perm, pool);
         }
-        let mut ti = Vec::with_capacity(perm.len());
-        apply(&mut self.wraps, perm, &mut ti);
-        let mut tu = Vec::with_capacity(perm.len());
-        apply(&mut self.id, perm, &mut tu);
+        reorder.apply(&mut self.wraps, perm, pool);
+        reorder.apply(&mut self.id, perm, pool);
     }
 }
 
