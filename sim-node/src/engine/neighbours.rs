@@ -14,6 +14,9 @@ use super::grid::CellGrid;
 use super::par::{Pool, Raw};
 use super::particles::Particles;
 
+/// One thread's part of a parallel build: offsets (local) and partners.
+type Piece = (Vec<u32>, Vec<u32>);
+
 #[derive(Debug, Default)]
 pub struct NeighbourList {
     /// Extra distance beyond contact, m.
@@ -30,7 +33,7 @@ pub struct NeighbourList {
     /// partners; thread 0 writes straight into `start` and `partners`. Each piece sits in
     /// its own cache lines: the threads push to them at once, and two `Vec` headers
     /// sharing a line made the parallel build 2.4× slower per pair than the serial one.
-    pieces: Vec<CachePadded<Mutex<(Vec<u32>, Vec<u32>)>>>,
+    pieces: Vec<CachePadded<Mutex<Piece>>>,
 }
 
 impl Clone for NeighbourList {
@@ -160,7 +163,6 @@ impl NeighbourList {
                     }
                 }
             });
-            drop(first);
             for piece in &self.pieces[1..threads] {
                 let piece = piece.lock().expect("no panic while listing");
                 let offset = self.partners.len() as u32;
