@@ -122,20 +122,36 @@ impl View<'_> {
     }
 
     /// Calls `visit(i, j, δ, n)` for every touching pair, with n the unit vector from i to j.
+    ///
+    /// Most listed pairs do not touch (the list holds every pair within the skin): a test
+    /// on the squared distance, slightly looser than `r < reach`, skips them before the
+    /// square root, and the minimum image is two compares, not a call to `round` (both
+    /// were half the cost of a headless run at N = 200; the touching pairs get the same bits).
     fn for_each_pair(&self, mut visit: impl FnMut(usize, usize, f64, (f64, f64))) {
         let p = self.particles;
         let width = self.pair_law.width;
+        let half_width = 0.5 * width;
+        let list = &self.neighbours;
         for i in 0..p.len() {
-            let list = &self.neighbours;
+            let (xi, yi, ri) = (p.x[i], p.y[i], p.radius_of(i));
             for &j in &list.partners[list.start[i] as usize..list.start[i + 1] as usize] {
                 let j = j as usize;
-                let mut dx = p.x[j] - p.x[i];
+                let mut dx = p.x[j] - xi;
                 if self.periodic {
-                    dx -= width * (dx / width).round();
+                    // |dx| < L for listed pairs, so this is dx − L·round(dx/L).
+                    if dx > half_width {
+                        dx -= width;
+                    } else if dx < -half_width {
+                        dx += width;
+                    }
                 }
-                let dy = p.y[j] - p.y[i];
-                let reach = p.radius_of(i) + p.radius_of(j);
-                let r = (dx * dx + dy * dy).sqrt();
+                let dy = p.y[j] - yi;
+                let reach = ri + p.radius_of(j);
+                let d2 = dx * dx + dy * dy;
+                if d2 >= reach * reach * (1.0 + 1e-9) {
+                    continue;
+                }
+                let r = d2.sqrt();
                 if r < reach {
                     let n = if r > 0.0 {
                         (dx / r, dy / r)
