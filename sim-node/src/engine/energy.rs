@@ -121,23 +121,47 @@ impl View<'_> {
         (2.0 * r / self.d0).powi(2)
     }
 
-    /// Calls `visit(i, j, δ, n)` for every touching pair, with n the unit vector from i to j.
+    /// Calls `visit(i, j, δ, n, m_i, m_j)` for every touching pair, with n the unit vector
+    /// from i to j.
+    fn for_each_pair(&self, visit: impl FnMut(usize, usize, f64, (f64, f64), f64, f64)) {
+        match (!self.particles.radius.is_empty(), self.periodic) {
+            (true, true) => self.pairs::<true, true>(visit),
+            (true, false) => self.pairs::<true, false>(visit),
+            (false, true) => self.pairs::<false, true>(visit),
+            (false, false) => self.pairs::<false, false>(visit),
+        }
+    }
+
+    /// [`View::for_each_pair`] for one set of effects.
     ///
     /// Most listed pairs do not touch (the list holds every pair within the skin): a test
     /// on the squared distance, slightly looser than `r < reach`, skips them before the
-    /// square root, and the minimum image is two compares, not a call to `round` (both
-    /// were half the cost of a headless run at N = 200; the touching pairs get the same bits).
-    fn for_each_pair(&self, mut visit: impl FnMut(usize, usize, f64, (f64, f64))) {
+    /// square root; the minimum image is two compares, not a call to `round`; the effects
+    /// are constants and m_i is computed once per particle. (The ledger was half of a
+    /// headless Fig. 1 run; the touching pairs get the same bits as before.)
+    #[inline(always)]
+    fn pairs<const POLY: bool, const PERIODIC: bool>(
+        &self,
+        mut visit: impl FnMut(usize, usize, f64, (f64, f64), f64, f64),
+    ) {
         let p = self.particles;
+        let n = p.len();
+        let list = &self.neighbours;
+        let (start, partners) = (&list.start[..n + 1], &list.partners[..]);
+        let (x, y) = (&p.x[..n], &p.y[..n]);
+        let radius = if POLY { &p.radius[..n] } else { &[][..] };
+        let radius_of = |i: usize| if POLY { radius[i] } else { p.radius0 };
+        let mass_of = |r: f64| (2.0 * r / self.d0).powi(2);
         let width = self.pair_law.width;
         let half_width = 0.5 * width;
-        let list = &self.neighbours;
-        for i in 0..p.len() {
-            let (xi, yi, ri) = (p.x[i], p.y[i], p.radius_of(i));
-            for &j in &list.partners[list.start[i] as usize..list.start[i + 1] as usize] {
+        let m0 = mass_of(p.radius0);
+        for i in 0..n {
+            let (xi, yi, ri) = (x[i], y[i], radius_of(i));
+            let mi = if POLY { mass_of(ri) } else { m0 };
+            for &j in &partners[start[i] as usize..start[i + 1] as usize] {
                 let j = j as usize;
-                let mut dx = p.x[j] - xi;
-                if self.periodic {
+                let mut dx = x[j] - xi;
+                if PERIODIC {
                     // |dx| < L for listed pairs, so this is dx − L·round(dx/L).
                     if dx > half_width {
                         dx -= width;
@@ -145,8 +169,9 @@ impl View<'_> {
                         dx += width;
                     }
                 }
-                let dy = p.y[j] - yi;
-                let reach = ri + p.radius_of(j);
+                let dy = y[j] - yi;
+                let rj = radius_of(j);
+                let reach = ri + rj;
                 let d2 = dx * dx + dy * dy;
                 if d2 >= reach * reach * (1.0 + 1e-9) {
                     continue;
@@ -158,7 +183,8 @@ impl View<'_> {
                     } else {
                         (0.0, 1.0)
                     };
-                    visit(i, j, r - reach, n);
+                    let mj = if POLY { mass_of(rj) } else { m0 };
+                    visit(i, j, r - reach, n, mi, mj);
                 }
             }
         }
@@ -187,8 +213,8 @@ impl View<'_> {
                 e.elastic += 0.5 * m * y_stiff * c.overlap * c.overlap
             });
         }
-        self.for_each_pair(|i, j, overlap, _| {
-            let mean_mass = 0.5 * (self.mass(i) + self.mass(j));
+        self.for_each_pair(|_, _, overlap, _, mi, mj| {
+            let mean_mass = 0.5 * (mi + mj);
             e.elastic += 0.5 * mean_mass * y_stiff * overlap * overlap;
         });
         e
@@ -199,8 +225,7 @@ impl View<'_> {
         let p = self.particles;
         let (law, blaw) = (self.pair_law, self.boundary_law);
         let mut w = Powers::default();
-        self.for_each_pair(|i, j, overlap, (nx, ny)| {
-            let (mi, mj) = (self.mass(i), self.mass(j));
+        self.for_each_pair(|i, j, overlap, (nx, ny), mi, mj| {
             let (dvx, dvy) = (p.vx[i] - p.vx[j], p.vy[i] - p.vy[j]);
             let vn = dvx * nx + dvy * ny;
             let (tx, ty) = (-ny, nx);
