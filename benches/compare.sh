@@ -1,0 +1,67 @@
+#!/bin/bash
+# The interleaved comparison of BENCHMARKS.md ("Engine: performance"): our engine
+# (`profile_step`, one or more builds) and LAMMPS (`lmp`, Debian's package `lammps`) on the
+# Fig. 3d wall scene, rounds of every configuration one after the other so that the
+# machine's drift hits all of them alike; then N = 10^6 with peak RSS, and the Fig. 1 scene
+# headless. Medians: python3 benches/compare_table.py OUT.
+#
+#   cargo build --release -p sim-node --example profile_step -p control-cli
+#   benches/compare.sh [OUT] [ROUNDS]        (default /tmp/compare.txt, 3 rounds; ~15 min)
+#
+# OURS="name=path ..." compares several builds (default: now=target/release/examples/profile_step);
+# CLI="name=path ..." the same for control-cli (default: now=target/release/control-cli).
+set -u
+cd "$(dirname "$0")/.."
+out=${1:-/tmp/compare.txt}
+rounds=${2:-3}
+OURS=${OURS:-now=target/release/examples/profile_step}
+CLI=${CLI:-now=target/release/control-cli}
+: > "$out"
+have_lmp=$(command -v lmp >/dev/null && echo 1 || echo 0)
+for rep in $(seq "$rounds"); do
+  for spec in "200 20000" "10000 4000" "100000 400"; do
+    set -- $spec; n=$1; steps=$2
+    for integ in verlet gear5; do
+      for t in 1 2; do
+        # Below 1024 particles per thread the engine runs one thread anyway.
+        if [ "$n" = 200 ] && [ "$t" = 2 ]; then continue; fi
+        for o in $OURS; do
+          r=$(${o#*=} "$n" "$steps" "$integ" special threads=$t)
+          echo "rep=$rep N=$n ${o%%=*} $integ t=$t :: $r" >> "$out"
+        done
+      done
+    done
+    if [ "$have_lmp" = 1 ]; then
+      for np in 1 2; do
+        if [ $np = 1 ]; then cmd="lmp"; else cmd="mpirun --allow-run-as-root --oversubscribe -np 2 lmp"; fi
+        r=$(cd benches/lammps && $cmd -var N "$n" -in in.fig3d -log /tmp/lmp.log 2>&1 | grep -E "Loop time|CPU use" | tr '\n' ' ')
+        echo "rep=$rep N=$n lammps np=$np :: $r" >> "$out"
+      done
+    fi
+  done
+done
+# N = 10^6 (last build of OURS), each right after N = 10^4 of the same configuration.
+last=${OURS##* }; name=${last%%=*}; bin=${last#*=}
+for integ in verlet gear5; do
+  for t in 1 2; do
+    r=$($bin 10000 4000 $integ special threads=$t)
+    echo "rep=big N=10000 ${name}@big $integ t=$t :: $r" >> "$out"
+    r=$( { /usr/bin/time -f "RSS %M KB" $bin 1000000 200 $integ special threads=$t; } 2>&1 | tr '\n' ' ')
+    echo "rep=big N=1000000 $name $integ t=$t :: $r" >> "$out"
+  done
+done
+# The Fig. 1 scene headless (0.7 s simulated), with and without the energy ledger, and the
+# engine alone.
+for rep in $(seq "$rounds"); do
+  for c in $CLI; do
+    for ledger in "" --no-energy-ledger; do
+      r=$( { /usr/bin/time -f "TIME %e wall %U user" ${c#*=} run scenes/fig1b.toml --out /tmp/compare-fig1 --no-figures --force $ledger; } 2>&1 | grep -E "^TIME" | tr '\n' ' ')
+      echo "rep=$rep fig1${ledger:+-noledger} ${c%%=*} :: $r" >> "$out"
+    done
+  done
+  for integ in gear5 verlet; do
+    r=$($bin 0 70000 $integ special scene=fig1b.toml)
+    echo "rep=$rep fig1-engine $integ :: $r" >> "$out"
+  done
+done
+echo DONE >> "$out"
