@@ -194,6 +194,15 @@ impl SimNode {
         })?;
         let states = bus.states(n)?;
         let publisher = bus.states_publisher(&states, n, lossless)?;
+        // The end-of-run count's publisher exists before the scene is published: a
+        // subscriber that has seen the scene connects to it on its next receive, and only a
+        // connection made while this process lives still delivers the count after it exits
+        // (created after the scene, a subscriber stalled through the whole run missed it).
+        let run_end_service = bus.run_end()?;
+        let run_end = run_end_service
+            .publisher_builder()
+            .create()
+            .map_err(|e| bus.port_err(msgs::bus::names::RUN_END, e))?;
         let scene_service = bus.scene()?;
         let bytes = scene.to_bytes();
         let scene_publisher = scene_service
@@ -215,11 +224,6 @@ impl SimNode {
             .default_event_id(events::SAMPLES)
             .create()
             .map_err(|e| bus.port_err(msgs::bus::names::WAKE, e))?;
-        let run_end_service = bus.run_end()?;
-        let run_end = run_end_service
-            .publisher_builder()
-            .create()
-            .map_err(|e| bus.port_err(msgs::bus::names::RUN_END, e))?;
         Ok(SimNode {
             run_end,
             publisher,
