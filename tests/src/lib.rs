@@ -504,7 +504,9 @@ pub fn check_results_file(path: &Path) -> Result<(), String> {
 }
 
 /// Every *.json, *.csv, *.png and *.svg under `dir` (recursively), checked with
-/// [`check_results_file`]; returns how many files were checked.
+/// [`check_results_file`]; returns how many files were checked. Hidden files are skipped:
+/// they are `write_atomic`'s temporaries (`.name.tmp.ext`), which a kill may leave half
+/// written and which nothing reads.
 pub fn check_results_tree(dir: &Path) -> Result<usize, String> {
     let mut checked = 0;
     let mut stack = vec![dir.to_path_buf()];
@@ -514,12 +516,15 @@ pub fn check_results_tree(dir: &Path) -> Result<usize, String> {
         };
         for e in entries.flatten() {
             let p = e.path();
+            let hidden = e.file_name().to_string_lossy().starts_with('.');
             if p.is_dir() {
                 stack.push(p);
-            } else if matches!(
-                p.extension().and_then(|x| x.to_str()),
-                Some("json") | Some("csv") | Some("png") | Some("svg")
-            ) {
+            } else if !hidden
+                && matches!(
+                    p.extension().and_then(|x| x.to_str()),
+                    Some("json") | Some("csv") | Some("png") | Some("svg")
+                )
+            {
                 check_results_file(&p)?;
                 checked += 1;
             }
