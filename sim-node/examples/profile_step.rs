@@ -3,7 +3,8 @@
 //! `cargo run --release -p sim-node --example profile_step -- [N] [STEPS] [verlet|gear5] [special|general] [KEY=VALUE]...`
 //! (the trailing arguments override scene keys, e.g. `particles.polydispersity=0`; `threads=T`
 //! sets `SimOptions::threads`, `simd=false` the baseline passes instead of AVX2, `skin=S` the skin in d0, `scene=FILE` another scene from
-//! `scenes/` with its own N and width, e.g. `scene=fig1b.toml`).
+//! `scenes/` with its own N and width, e.g. `scene=fig1b.toml`). The last field is a checksum of the
+//! final state, to check that an optimisation kept the trajectory bit for bit.
 
 use msgs::Scene;
 use sim_node::engine::{SimOptions, Simulation};
@@ -58,9 +59,22 @@ fn main() {
     let ns = t.elapsed().as_secs_f64() * 1e9 / (steps * n) as f64;
     let cpu = (cpu_ns() - cpu0) as f64 / (steps * n) as f64;
     println!(
-        "{n} particles, {steps} steps, {integrator}, {threads} thread(s): {ns:.2} ns per particle-step, {} list builds, {cpu:.2} CPU-ns per particle-step (all threads)",
-        sim.neighbour_builds()
+        "{n} particles, {steps} steps, {integrator}, {threads} thread(s): {ns:.2} ns per particle-step, {} list builds, {cpu:.2} CPU-ns per particle-step (all threads), state {:016x}",
+        sim.neighbour_builds(),
+        checksum(&sim)
     );
+}
+
+/// FNV-1a over the bits of every particle's state in id order: two builds that print the
+/// same value computed the same trajectory, bit for bit.
+fn checksum(sim: &Simulation) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325_u64;
+    for s in sim.states() {
+        for v in [s.x, s.y, s.vx, s.vy, s.x_unwrapped] {
+            h = (h ^ v.to_bits()).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h
 }
 
 /// Time this process's threads have spent on a CPU, ns (Linux `schedstat`; 0 elsewhere):

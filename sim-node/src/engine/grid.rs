@@ -3,7 +3,8 @@
 //!
 //! Cells are at least one largest diameter (plus the skin) wide, so every near pair lies in the same or
 //! an adjacent cell; each pair is visited once through a half stencil (same cell, the cell
-//! above, and the three cells of the next column).
+//! above, and the three cells of the next column: two contiguous index ranges, see
+//! [`CellGrid::half_stencil`]).
 //! Cells are numbered column by column (c = cx · rows + cy): the bed is much wider than it is
 //! high, so partners sit a column (a few tens of particles) apart in memory whatever N is,
 //! and a range of whole columns is a vertical strip that one thread can own. Periodic sides wrap the stencil's columns; a box narrower
@@ -90,49 +91,44 @@ impl CellGrid {
         }
     }
 
-    /// Calls `visit(cell, neighbour)` for the half stencil of every cell: each unordered
-    /// pair of adjacent cells once (the cell with itself is the caller's job). Every
-    /// neighbour comes later in the numbering than its cell, except across the periodic
-    /// seam (the last column's neighbours are in column 0).
+    /// The column to the right of column `cx` in the half stencil: `cx + 1`, column 0 across
+    /// the periodic seam, none at a wall or in a single-column box.
     #[inline]
-    pub fn for_each_neighbour_cell(&self, visit: impl FnMut(usize, usize)) {
-        self.for_each_neighbour_cell_in(0, self.cols, visit)
+    pub fn right_of(&self, cx: usize) -> Option<usize> {
+        if cx + 1 < self.cols {
+            Some(cx + 1)
+        } else if self.periodic && self.cols > 1 {
+            Some(0)
+        } else {
+            None
+        }
     }
 
-    /// [`CellGrid::for_each_neighbour_cell`] for the cells of columns `col_lo..col_hi`.
+    /// The half stencil of cell (cx, cy) as two ranges of particle indices: the cell itself
+    /// and the one above it, which follow each other in the numbering (`start[c]..up_end`),
+    /// and the three cells of the right column at rows cy − 1..=cy + 1, which do too
+    /// (`right`, empty without a right column). Each unordered pair of adjacent cells is in
+    /// exactly one cell's stencil, and the order is the cell-by-cell order of the stencil.
     #[inline]
-    pub fn for_each_neighbour_cell_in(
+    pub fn half_stencil(
         &self,
-        col_lo: usize,
-        col_hi: usize,
-        mut visit: impl FnMut(usize, usize),
-    ) {
-        let (cols, rows) = (self.cols, self.rows);
-        for cx in col_lo..col_hi {
-            let right = if cx + 1 < cols {
-                Some(cx + 1)
-            } else if self.periodic && cols > 1 {
-                Some(0)
-            } else {
-                None
-            };
-            for cy in 0..rows {
-                let c = cx * rows + cy;
-                if cy + 1 < rows {
-                    visit(c, c + 1);
-                }
-                if let Some(r) = right {
-                    let next = r * rows;
-                    if cy > 0 {
-                        visit(c, next + cy - 1);
-                    }
-                    visit(c, next + cy);
-                    if cy + 1 < rows {
-                        visit(c, next + cy + 1);
-                    }
-                }
+        cx: usize,
+        cy: usize,
+        right: Option<usize>,
+    ) -> (usize, (usize, usize)) {
+        let rows = self.rows;
+        let c = cx * rows + cy;
+        let up_end = self.start[if cy + 1 < rows { c + 2 } else { c + 1 }] as usize;
+        let right = match right {
+            Some(r) => {
+                let base = r * rows;
+                let lo = base + cy.saturating_sub(1);
+                let hi = base + (cy + 1).min(rows - 1) + 1;
+                (self.start[lo] as usize, self.start[hi] as usize)
             }
-        }
+            None => (0, 0),
+        };
+        (up_end, right)
     }
 
     /// First particle index of column `cx` (`cx == cols` gives N).

@@ -189,70 +189,43 @@ fn list_columns<const POLY: bool, const PERIODIC: bool>(
     start: &mut Vec<u32>,
     partners: &mut Vec<u32>,
 ) {
-    let (x, y, radius, r0) = (&p.x[..], &p.y[..], &p.radius[..], p.radius0);
+    let n = p.len();
+    let (x, y, r0) = (&p.x[..n], &p.y[..n], p.radius0);
+    let radius = if POLY { &p.radius[..n] } else { &[][..] };
     let half_width = 0.5 * width;
-    let near = |i: usize, j: usize| {
-        let mut dx = x[j] - x[i];
-        if PERIODIC {
-            if dx > half_width {
-                dx -= width;
-            } else if dx < -half_width {
-                dx += width;
-            }
-        }
-        let dy = y[j] - y[i];
-        let reach = if POLY {
-            radius[i] + radius[j]
-        } else {
-            2.0 * r0
-        } + skin;
-        dx * dx + dy * dy < reach * reach
-    };
-    let mut cell = usize::MAX;
-    let mut stencil = [0usize; 4];
-    let mut fill = 0;
-    let mut flush = |c: usize, stencil: &[usize]| {
-        let (lo, hi) = (grid.start[c] as usize, grid.start[c + 1] as usize);
-        for i in lo..hi {
-            start.push(partners.len() as u32);
-            for j in i + 1..hi {
-                if near(i, j) {
-                    partners.push(j as u32);
+    // Two contiguous ranges per particle (its cell and the one above; the right column's
+    // three cells): tight loops with no per-cell bookkeeping.
+    let scan = |i: usize, from: usize, to: usize, partners: &mut Vec<u32>| {
+        let (xi, yi) = (x[i], y[i]);
+        let ri = if POLY { radius[i] } else { r0 };
+        for j in from..to {
+            let mut dx = x[j] - xi;
+            if PERIODIC {
+                if dx > half_width {
+                    dx -= width;
+                } else if dx < -half_width {
+                    dx += width;
                 }
             }
-            for &nc in stencil {
-                for j in grid.start[nc] as usize..grid.start[nc + 1] as usize {
-                    if near(i, j) {
-                        partners.push(j as u32);
-                    }
-                }
+            let dy = y[j] - yi;
+            let reach = if POLY { ri + radius[j] } else { 2.0 * r0 } + skin;
+            if dx * dx + dy * dy < reach * reach {
+                partners.push(j as u32);
             }
         }
     };
-    // The stencil arrives cell by cell in increasing order; a cell with no neighbour
-    // (a single cell) still lists its own pairs.
-    let (first, last) = (col_lo * grid.rows, col_hi * grid.rows);
-    let mut next = first;
-    grid.for_each_neighbour_cell_in(col_lo, col_hi, |c, nc| {
-        if c != cell {
-            if cell != usize::MAX {
-                flush(cell, &stencil[..fill]);
+    for cx in col_lo..col_hi {
+        let right = grid.right_of(cx);
+        for cy in 0..grid.rows {
+            let c = cx * grid.rows + cy;
+            let (lo, hi) = (grid.start[c] as usize, grid.start[c + 1] as usize);
+            let (up_end, (r_lo, r_hi)) = grid.half_stencil(cx, cy, right);
+            for i in lo..hi {
+                start.push(partners.len() as u32);
+                scan(i, i + 1, up_end, partners);
+                scan(i, r_lo, r_hi, partners);
             }
-            for lone in next..c {
-                flush(lone, &[]);
-            }
-            cell = c;
-            next = c + 1;
-            fill = 0;
         }
-        stencil[fill] = nc;
-        fill += 1;
-    });
-    if cell != usize::MAX {
-        flush(cell, &stencil[..fill]);
-    }
-    for lone in next..last {
-        flush(lone, &[]);
     }
 }
 
