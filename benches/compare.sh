@@ -19,7 +19,9 @@ CLI=${CLI:-now=target/release/control-cli}
 : > "$out"
 have_lmp=$(command -v lmp >/dev/null && echo 1 || echo 0)
 for rep in $(seq "$rounds"); do
-  for spec in "200 20000" "10000 4000" "100000 400"; do
+  # Every N measures the same window as LAMMPS (2000 steps after 1500): the bed fluidises
+  # over the first ~10^4 steps and a step costs more as it does.
+  for spec in "200 2000" "10000 2000" "100000 2000"; do
     set -- $spec; n=$1; steps=$2
     for integ in verlet gear5; do
       for t in 1 2; do
@@ -44,9 +46,9 @@ done
 last=${OURS##* }; name=${last%%=*}; bin=${last#*=}
 for integ in verlet gear5; do
   for t in 1 2; do
-    r=$($bin 10000 4000 $integ special threads=$t)
+    r=$($bin 10000 2000 $integ special threads=$t)
     echo "rep=big N=10000 ${name}@big $integ t=$t :: $r" >> "$out"
-    r=$( { /usr/bin/time -f "RSS %M KB" $bin 1000000 200 $integ special threads=$t; } 2>&1 | tr '\n' ' ')
+    r=$( { /usr/bin/time -f "RSS %M KB" $bin 1000000 2000 $integ special threads=$t; } 2>&1 | tr '\n' ' ')
     echo "rep=big N=1000000 $name $integ t=$t :: $r" >> "$out"
   done
 done

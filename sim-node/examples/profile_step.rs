@@ -2,7 +2,7 @@
 //! (`perf record`, `valgrind --tool=callgrind`) that want a plain binary:
 //! `cargo run --release -p sim-node --example profile_step -- [N] [STEPS] [verlet|gear5] [special|general] [KEY=VALUE]...`
 //! (the trailing arguments override scene keys, e.g. `particles.polydispersity=0`; `threads=T`
-//! sets `SimOptions::threads`, `simd=false` the baseline passes instead of AVX2, `skin=S` the skin in d0, `scene=FILE` another scene from
+//! sets `SimOptions::threads`, `window=K` prints the cost of every K steps, `simd=false` the baseline passes instead of AVX2, `skin=S` the skin in d0, `scene=FILE` another scene from
 //! `scenes/` with its own N and width, e.g. `scene=fig1b.toml`). The last field is a checksum of the
 //! final state, to check that an optimisation kept the trajectory bit for bit.
 
@@ -25,12 +25,15 @@ fn main() {
         format!("run.integrator={integrator}"),
     ];
     let mut threads = 1;
+    let mut window = 0u64;
     let mut simd = true;
     let mut skin = SimOptions::default().skin_d0;
     let mut path = path;
     for a in args.iter().skip(5) {
         if let Some(t) = a.strip_prefix("threads=") {
             threads = t.parse().expect("threads=T");
+        } else if let Some(w) = a.strip_prefix("window=") {
+            window = w.parse().expect("window=K");
         } else if let Some(s) = a.strip_prefix("simd=") {
             simd = s.parse().expect("simd=true|false");
         } else if let Some(s) = a.strip_prefix("skin=") {
@@ -55,7 +58,21 @@ fn main() {
     sim.run(1500).expect("warm-up");
     let cpu0 = cpu_ns();
     let t = std::time::Instant::now();
-    sim.run(steps).expect("finite");
+    if window > 0 {
+        // The cost as the run goes on: ns per particle-step and list builds of each window.
+        let mut done = 0;
+        while done < steps {
+            let k = window.min(steps - done);
+            let (t0, b0) = (std::time::Instant::now(), sim.neighbour_builds());
+            sim.run(k).expect("finite");
+            let ns = t0.elapsed().as_secs_f64() * 1e9 / (k * n) as f64;
+            done += k;
+            let builds = sim.neighbour_builds() - b0;
+            println!("steps {:>7}: {ns:.2} ns per particle-step, {builds} list builds", 1500 + done);
+        }
+    } else {
+        sim.run(steps).expect("finite");
+    }
     let ns = t.elapsed().as_secs_f64() * 1e9 / (steps * n) as f64;
     let cpu = (cpu_ns() - cpu0) as f64 / (steps * n) as f64;
     println!(
