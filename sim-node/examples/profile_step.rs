@@ -68,7 +68,10 @@ fn main() {
             let ns = t0.elapsed().as_secs_f64() * 1e9 / (k * n) as f64;
             done += k;
             let builds = sim.neighbour_builds() - b0;
-            println!("steps {:>7}: {ns:.2} ns per particle-step, {builds} list builds", 1500 + done);
+            println!(
+                "steps {:>7}: {ns:.2} ns per particle-step, {builds} list builds",
+                1500 + done
+            );
         }
     } else {
         sim.run(steps).expect("finite");

@@ -41,7 +41,10 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let integrator = args.get(1).cloned().unwrap_or_else(|| "verlet".into());
-    let arg = |k: usize, default: u64| args.get(k).map_or(default, |s| s.parse().expect("a number"));
+    let arg = |k: usize, default: u64| {
+        args.get(k)
+            .map_or(default, |s| s.parse().expect("a number"))
+    };
     let (small, large, rounds) = (arg(2, 10_000), arg(3, 1_000_000), arg(4, 9));
     let threads = args
         .iter()
