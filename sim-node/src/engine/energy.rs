@@ -26,7 +26,7 @@
 
 use super::boundary::{for_each_boundary_contact, BoundaryLaw, Fx};
 use super::contact::PairLaw;
-use super::neighbours::NeighbourList;
+use super::neighbours::{min_image, NeighbourList};
 use super::particles::Particles;
 use super::plate::PlateNow;
 use serde::Serialize;
@@ -162,12 +162,7 @@ impl View<'_> {
                 let j = j as usize;
                 let mut dx = x[j] - xi;
                 if PERIODIC {
-                    // |dx| < L for listed pairs, so this is dx − L·round(dx/L).
-                    if dx > half_width {
-                        dx -= width;
-                    } else if dx < -half_width {
-                        dx += width;
-                    }
+                    dx = min_image(dx, width, half_width);
                 }
                 let dy = y[j] - yi;
                 let rj = radius_of(j);

@@ -176,6 +176,19 @@ impl NeighbourList {
     }
 }
 
+/// The periodic minimum image of a separation `dx` with |dx| < L (listed pairs, or pairs
+/// of adjacent cells): the same value as dx − L·round(dx/L), with two compares.
+#[inline(always)]
+pub(crate) fn min_image(dx: f64, width: f64, half_width: f64) -> f64 {
+    if dx > half_width {
+        dx - width
+    } else if dx < -half_width {
+        dx + width
+    } else {
+        dx
+    }
+}
+
 /// Appends, for every particle in columns `col_lo..col_hi` in index order, the offset of its
 /// partners in `partners` to `start` and its partners to `partners`.
 #[allow(clippy::too_many_arguments)]
@@ -201,11 +214,7 @@ fn list_columns<const POLY: bool, const PERIODIC: bool>(
         for j in from..to {
             let mut dx = x[j] - xi;
             if PERIODIC {
-                if dx > half_width {
-                    dx -= width;
-                } else if dx < -half_width {
-                    dx += width;
-                }
+                dx = min_image(dx, width, half_width);
             }
             let dy = y[j] - yi;
             let reach = if POLY { ri + radius[j] } else { 2.0 * r0 } + skin;
