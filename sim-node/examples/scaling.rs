@@ -55,11 +55,11 @@ fn main() {
     // Each round runs the same number of steps on both sides: the bed fluidises over the
     // first ~10⁴ steps after the regular rows (the list is then rebuilt twice as often), so
     // the two must stay at the same simulated time; 100 steps hold ~5 rebuilds.
-    let (steps_a, steps_b) = (100, 100);
+    let steps = 100;
     let (mut ns_a, mut ns_b, mut ratio) = (vec![], vec![], vec![]);
     for _ in 0..rounds {
-        let x = measure(&mut a, steps_a);
-        let y = measure(&mut b, steps_b);
+        let x = measure(&mut a, steps);
+        let y = measure(&mut b, steps);
         ns_a.push(x);
         ns_b.push(y);
         ratio.push(y / x);

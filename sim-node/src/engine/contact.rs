@@ -4,7 +4,7 @@
 //! each pair is computed once and applied as ±a: exactly antisymmetric. The kernel is
 //! generic over the effects a scene enables; a disabled effect is compiled out.
 
-use super::neighbours::NeighbourList;
+use super::neighbours::{min_image, NeighbourList};
 use super::particles::ParticlesRaw;
 
 /// Pair coefficients, SI.
@@ -69,13 +69,7 @@ pub fn pair_accelerations<
                 let j = j as usize;
                 let mut dx = p.x.get(j) - xi;
                 if PERIODIC {
-                    dx -= if dx > half_width {
-                        width
-                    } else if dx < -half_width {
-                        -width
-                    } else {
-                        0.0
-                    };
+                    dx = min_image(dx, width, half_width);
                 }
                 let dy = p.y.get(j) - yi;
                 let reach = if POLY { ri + p.radius.get(j) } else { 2.0 * r0 };

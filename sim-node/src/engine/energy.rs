@@ -117,7 +117,12 @@ type AllBoundaries<const WALLS: bool> = Fx<WALLS, true, true, true, true, true>;
 
 impl View<'_> {
     fn mass(&self, i: usize) -> f64 {
-        let r = self.particles.radius_of(i);
+        self.mass_of_radius(self.particles.radius_of(i))
+    }
+
+    /// m = (d/d0)², in units of the mass of a d0 disk.
+    #[inline(always)]
+    fn mass_of_radius(&self, r: f64) -> f64 {
         (2.0 * r / self.d0).powi(2)
     }
 
@@ -151,7 +156,7 @@ impl View<'_> {
         let (x, y) = (&p.x[..n], &p.y[..n]);
         let radius = if POLY { &p.radius[..n] } else { &[][..] };
         let radius_of = |i: usize| if POLY { radius[i] } else { p.radius0 };
-        let mass_of = |r: f64| (2.0 * r / self.d0).powi(2);
+        let mass_of = |r: f64| self.mass_of_radius(r);
         let width = self.pair_law.width;
         let half_width = 0.5 * width;
         let m0 = mass_of(p.radius0);

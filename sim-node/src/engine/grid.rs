@@ -94,7 +94,7 @@ impl CellGrid {
     /// The column to the right of column `cx` in the half stencil: `cx + 1`, column 0 across
     /// the periodic seam, none at a wall or in a single-column box.
     #[inline]
-    pub fn right_of(&self, cx: usize) -> Option<usize> {
+    fn right_of(&self, cx: usize) -> Option<usize> {
         if cx + 1 < self.cols {
             Some(cx + 1)
         } else if self.periodic && self.cols > 1 {
@@ -110,16 +110,11 @@ impl CellGrid {
     /// (`right`, empty without a right column). Each unordered pair of adjacent cells is in
     /// exactly one cell's stencil, and the order is the cell-by-cell order of the stencil.
     #[inline]
-    pub fn half_stencil(
-        &self,
-        cx: usize,
-        cy: usize,
-        right: Option<usize>,
-    ) -> (usize, (usize, usize)) {
+    pub fn half_stencil(&self, cx: usize, cy: usize) -> (usize, (usize, usize)) {
         let rows = self.rows;
         let c = cx * rows + cy;
         let up_end = self.start[if cy + 1 < rows { c + 2 } else { c + 1 }] as usize;
-        let right = match right {
+        let right = match self.right_of(cx) {
             Some(r) => {
                 let base = r * rows;
                 let lo = base + cy.saturating_sub(1);

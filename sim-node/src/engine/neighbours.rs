@@ -31,8 +31,8 @@ pub struct NeighbourList {
     pub builds: u64,
     /// Per-thread pieces of a parallel build (scratch) for threads 1.., local offsets and
     /// partners; thread 0 writes straight into `start` and `partners`. Each piece sits in
-    /// its own cache lines: the threads push to them at once, and two `Vec` headers
-    /// sharing a line made the parallel build 2.4× slower per pair than the serial one.
+    /// its own cache lines, since the threads push to them at once (two `Vec` headers in
+    /// one line would bounce between the cores on every push).
     pieces: Vec<CachePadded<Mutex<Piece>>>,
 }
 
@@ -224,11 +224,10 @@ fn list_columns<const POLY: bool, const PERIODIC: bool>(
         }
     };
     for cx in col_lo..col_hi {
-        let right = grid.right_of(cx);
         for cy in 0..grid.rows {
             let c = cx * grid.rows + cy;
             let (lo, hi) = (grid.start[c] as usize, grid.start[c + 1] as usize);
-            let (up_end, (r_lo, r_hi)) = grid.half_stencil(cx, cy, right);
+            let (up_end, (r_lo, r_hi)) = grid.half_stencil(cx, cy);
             for i in lo..hi {
                 start.push(partners.len() as u32);
                 scan(i, i + 1, up_end, partners);
