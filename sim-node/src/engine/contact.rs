@@ -48,69 +48,65 @@ pub fn pair_accelerations<
     let n = p.n;
     assert!(list.start.len() == n + 1 && hi <= n && lo <= hi);
     assert!(list.partners.len() == list.start[n] as usize);
+    assert!(list.owners.len() == list.partners.len());
     assert!(!POLY || p.radius.len() == n);
     let r0 = p.radius0;
     let (width, half_width) = (law.width, 0.5 * law.width);
-    let (start, partners) = (&list.start[..], &list.partners[..]);
+    let (a, b) = (list.start[lo] as usize, list.start[hi] as usize);
+    let (owners, partners) = (&list.owners[a..b], &list.partners[a..b]);
     let (stiffness, damping, shear) = (law.stiffness, law.normal_damping, law.shear_damping);
     let clip = law.clip_attraction;
     // SAFETY: indices are < n by the asserts above and the list's construction; this range's
     // writes touch particles no other thread writes meanwhile (the caller's strips).
     unsafe {
-        for i in lo..hi {
-            let (xi, yi, vxi, vyi) = (p.x.get(i), p.y.get(i), p.vx.get(i), p.vy.get(i));
-            let ri = if POLY { p.radius.get(i) } else { r0 };
-            let (mut axi, mut ayi) = (0.0, 0.0);
-            let (a, b) = (
-                *start.get_unchecked(i) as usize,
-                *start.get_unchecked(i + 1) as usize,
-            );
-            for &j in partners.get_unchecked(a..b) {
-                let j = j as usize;
-                let mut dx = p.x.get(j) - xi;
-                if PERIODIC {
-                    dx = min_image(dx, width, half_width);
-                }
-                let dy = p.y.get(j) - yi;
-                let reach = if POLY { ri + p.radius.get(j) } else { 2.0 * r0 };
-                let r2 = dx * dx + dy * dy;
-                if r2 >= reach * reach {
-                    continue;
-                }
-                let r = r2.sqrt();
-                // Coincident centres: a defined direction instead of 0/0.
-                let (nx, ny) = if r > 0.0 {
-                    let inv = 1.0 / r;
-                    (dx * inv, dy * inv)
-                } else {
-                    (0.0, 1.0)
-                };
-                let dvx = vxi - p.vx.get(j);
-                let dvy = vyi - p.vy.get(j);
-                // Coefficient of n in a_i: elastic Y δ (δ < 0) minus the dashpot γ (v_ij·n).
-                let mut normal = stiffness * (r - reach);
-                if DAMP {
-                    normal -= damping * (dvx * nx + dvy * ny);
-                }
-                if clip && normal > 0.0 {
-                    normal = 0.0;
-                }
-                let mut pair_x = normal * nx;
-                let mut pair_y = normal * ny;
-                if SHEAR {
-                    // t = n rotated by +90°.
-                    let (tx, ty) = (-ny, nx);
-                    let tangential = shear * (dvx * tx + dvy * ty);
-                    pair_x -= tangential * tx;
-                    pair_y -= tangential * ty;
-                }
-                axi += pair_x;
-                ayi += pair_y;
-                p.ax.set(j, p.ax.get(j) - pair_x);
-                p.ay.set(j, p.ay.get(j) - pair_y);
+        for (&i, &j) in owners.iter().zip(partners) {
+            let (i, j) = (i as usize, j as usize);
+            let (xi, yi) = (p.x.get(i), p.y.get(i));
+            let mut dx = p.x.get(j) - xi;
+            if PERIODIC {
+                dx = min_image(dx, width, half_width);
             }
-            p.ax.set(i, p.ax.get(i) + axi);
-            p.ay.set(i, p.ay.get(i) + ayi);
+            let dy = p.y.get(j) - yi;
+            let reach = if POLY {
+                p.radius.get(i) + p.radius.get(j)
+            } else {
+                2.0 * r0
+            };
+            let r2 = dx * dx + dy * dy;
+            if r2 >= reach * reach {
+                continue;
+            }
+            let r = r2.sqrt();
+            // Coincident centres: a defined direction instead of 0/0.
+            let (nx, ny) = if r > 0.0 {
+                let inv = 1.0 / r;
+                (dx * inv, dy * inv)
+            } else {
+                (0.0, 1.0)
+            };
+            let dvx = p.vx.get(i) - p.vx.get(j);
+            let dvy = p.vy.get(i) - p.vy.get(j);
+            // Coefficient of n in a_i: elastic Y δ (δ < 0) minus the dashpot γ (v_ij·n).
+            let mut normal = stiffness * (r - reach);
+            if DAMP {
+                normal -= damping * (dvx * nx + dvy * ny);
+            }
+            if clip && normal > 0.0 {
+                normal = 0.0;
+            }
+            let mut pair_x = normal * nx;
+            let mut pair_y = normal * ny;
+            if SHEAR {
+                // t = n rotated by +90°.
+                let (tx, ty) = (-ny, nx);
+                let tangential = shear * (dvx * tx + dvy * ty);
+                pair_x -= tangential * tx;
+                pair_y -= tangential * ty;
+            }
+            p.ax.set(i, p.ax.get(i) + pair_x);
+            p.ay.set(i, p.ay.get(i) + pair_y);
+            p.ax.set(j, p.ax.get(j) - pair_x);
+            p.ay.set(j, p.ay.get(j) - pair_y);
         }
     }
 }

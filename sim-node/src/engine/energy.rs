@@ -142,7 +142,7 @@ impl View<'_> {
     /// Most listed pairs do not touch (the list holds every pair within the skin): a test
     /// on the squared distance, slightly looser than `r < reach`, skips them before the
     /// square root; the minimum image is two compares, not a call to `round`; the effects
-    /// are constants and m_i is computed once per particle. (The ledger was half of a
+    /// are constants and masses are computed for touching pairs only. (The ledger was half of a
     /// headless Fig. 1 run; the touching pairs get the same bits as before.)
     #[inline(always)]
     fn pairs<const POLY: bool, const PERIODIC: bool>(
@@ -152,7 +152,7 @@ impl View<'_> {
         let p = self.particles;
         let n = p.len();
         let list = &self.neighbours;
-        let (start, partners) = (&list.start[..n + 1], &list.partners[..]);
+        let (owners, partners) = (&list.owners[..], &list.partners[..list.owners.len()]);
         let (x, y) = (&p.x[..n], &p.y[..n]);
         let radius = if POLY { &p.radius[..n] } else { &[][..] };
         let radius_of = |i: usize| if POLY { radius[i] } else { p.radius0 };
@@ -160,32 +160,33 @@ impl View<'_> {
         let width = self.pair_law.width;
         let half_width = 0.5 * width;
         let m0 = mass_of(p.radius0);
-        for i in 0..n {
-            let (xi, yi, ri) = (x[i], y[i], radius_of(i));
-            let mi = if POLY { mass_of(ri) } else { m0 };
-            for &j in &partners[start[i] as usize..start[i + 1] as usize] {
-                let j = j as usize;
-                let mut dx = x[j] - xi;
-                if PERIODIC {
-                    dx = min_image(dx, width, half_width);
-                }
-                let dy = y[j] - yi;
-                let rj = radius_of(j);
-                let reach = ri + rj;
-                let d2 = dx * dx + dy * dy;
-                if d2 >= reach * reach * (1.0 + 1e-9) {
-                    continue;
-                }
-                let r = d2.sqrt();
-                if r < reach {
-                    let n = if r > 0.0 {
-                        (dx / r, dy / r)
-                    } else {
-                        (0.0, 1.0)
-                    };
-                    let mj = if POLY { mass_of(rj) } else { m0 };
-                    visit(i, j, r - reach, n, mi, mj);
-                }
+        // One flat loop over the pairs (see `NeighbourList::owners`), in the list's order.
+        for (&i, &j) in owners.iter().zip(partners) {
+            let (i, j) = (i as usize, j as usize);
+            let (ri, rj) = (radius_of(i), radius_of(j));
+            let mut dx = x[j] - x[i];
+            if PERIODIC {
+                dx = min_image(dx, width, half_width);
+            }
+            let dy = y[j] - y[i];
+            let reach = ri + rj;
+            let d2 = dx * dx + dy * dy;
+            if d2 >= reach * reach * (1.0 + 1e-9) {
+                continue;
+            }
+            let r = d2.sqrt();
+            if r < reach {
+                let n = if r > 0.0 {
+                    (dx / r, dy / r)
+                } else {
+                    (0.0, 1.0)
+                };
+                let (mi, mj) = if POLY {
+                    (mass_of(ri), mass_of(rj))
+                } else {
+                    (m0, m0)
+                };
+                visit(i, j, r - reach, n, mi, mj);
             }
         }
     }

@@ -15,7 +15,7 @@ use super::par::{Pool, Raw};
 use super::particles::Particles;
 
 /// One thread's part of a parallel build: offsets (local) and partners.
-type Piece = (Vec<u32>, Vec<u32>);
+type Piece = (Vec<u32>, Vec<u32>, Vec<u32>);
 
 #[derive(Debug, Default)]
 pub struct NeighbourList {
@@ -24,6 +24,11 @@ pub struct NeighbourList {
     /// Partners of particle i: `partners[start[i]..start[i + 1]]`.
     pub start: Vec<u32>,
     pub partners: Vec<u32>,
+    /// The i of every listed pair (`owners[k] = i` for k in `start[i]..start[i + 1]`): with
+    /// it the pair kernel runs one flat loop over a block's pairs, whose trip count is known
+    /// before it starts, instead of a loop per particle whose zero, one or two partners make
+    /// its exit branch unpredictable.
+    pub owners: Vec<u32>,
     /// Positions at the last build, for the displacement test.
     pub x_build: Vec<f64>,
     pub y_build: Vec<f64>,
@@ -42,6 +47,7 @@ impl Clone for NeighbourList {
             skin: self.skin,
             start: self.start.clone(),
             partners: self.partners.clone(),
+            owners: self.owners.clone(),
             x_build: self.x_build.clone(),
             y_build: self.y_build.clone(),
             builds: self.builds,
@@ -53,6 +59,7 @@ impl Clone for NeighbourList {
         self.skin = source.skin;
         self.start.clone_from(&source.start);
         self.partners.clone_from(&source.partners);
+        self.owners.clone_from(&source.owners);
         self.x_build.clone_from(&source.x_build);
         self.y_build.clone_from(&source.y_build);
         self.builds = source.builds;
@@ -65,6 +72,7 @@ impl PartialEq for NeighbourList {
             self.skin,
             &self.start,
             &self.partners,
+            &self.owners,
             &self.x_build,
             &self.y_build,
             self.builds,
@@ -72,6 +80,7 @@ impl PartialEq for NeighbourList {
             other.skin,
             &other.start,
             &other.partners,
+            &other.owners,
             &other.x_build,
             &other.y_build,
             other.builds,
@@ -121,12 +130,14 @@ impl NeighbourList {
         self.start.clear();
         self.start.reserve(n + 1);
         self.partners.clear();
+        self.owners.clear();
         self.x_build.resize(n, 0.0);
         self.y_build.resize(n, 0.0);
         if threads == 1 {
             let (start, partners) = (&mut self.start, &mut self.partners);
+            let owners = &mut self.owners;
             list_columns::<POLY, PERIODIC>(
-                grid, p, width, self.skin, cols[0], cols[1], start, partners,
+                grid, p, width, self.skin, cols[0], cols[1], start, partners, owners,
             );
             self.x_build.copy_from_slice(&p.x);
             self.y_build.copy_from_slice(&p.y);
@@ -135,7 +146,7 @@ impl NeighbourList {
                 self.pieces.push(CachePadded::new(Mutex::default()));
             }
             let (pieces, skin) = (&self.pieces, self.skin);
-            let first = Mutex::new((&mut self.start, &mut self.partners));
+            let first = Mutex::new((&mut self.start, &mut self.partners, &mut self.owners));
             let (xb, yb) = (Raw::new(&mut self.x_build), Raw::new(&mut self.y_build));
             pool.run(&|t| {
                 if t < threads {
@@ -148,17 +159,18 @@ impl NeighbourList {
                     let (c0, c1) = (cols[t], cols[t + 1]);
                     if t == 0 {
                         let mut main = first.lock().expect("no panic while listing");
-                        let (start, partners) = &mut *main;
+                        let (start, partners, owners) = &mut *main;
                         list_columns::<POLY, PERIODIC>(
-                            grid, p, width, skin, c0, c1, start, partners,
+                            grid, p, width, skin, c0, c1, start, partners, owners,
                         );
                     } else {
                         let mut piece = pieces[t].lock().expect("no panic while listing");
-                        let (start, partners) = &mut *piece;
+                        let (start, partners, owners) = &mut *piece;
                         start.clear();
                         partners.clear();
+                        owners.clear();
                         list_columns::<POLY, PERIODIC>(
-                            grid, p, width, skin, c0, c1, start, partners,
+                            grid, p, width, skin, c0, c1, start, partners, owners,
                         );
                     }
                 }
@@ -168,6 +180,7 @@ impl NeighbourList {
                 let offset = self.partners.len() as u32;
                 self.start.extend(piece.0.iter().map(|s| s + offset));
                 self.partners.extend_from_slice(&piece.1);
+                self.owners.extend_from_slice(&piece.2);
             }
         }
         self.start.push(self.partners.len() as u32);
@@ -190,7 +203,8 @@ pub(crate) fn min_image(dx: f64, width: f64, half_width: f64) -> f64 {
 }
 
 /// Appends, for every particle in columns `col_lo..col_hi` in index order, the offset of its
-/// partners in `partners` to `start` and its partners to `partners`.
+/// partners in `partners` to `start`, its partners to `partners` and itself once per partner
+/// to `owners`.
 #[allow(clippy::too_many_arguments)]
 fn list_columns<const POLY: bool, const PERIODIC: bool>(
     grid: &CellGrid,
@@ -201,6 +215,7 @@ fn list_columns<const POLY: bool, const PERIODIC: bool>(
     col_hi: usize,
     start: &mut Vec<u32>,
     partners: &mut Vec<u32>,
+    owners: &mut Vec<u32>,
 ) {
     let n = p.len();
     let (x, y, r0) = (&p.x[..n], &p.y[..n], p.radius0);
@@ -232,6 +247,7 @@ fn list_columns<const POLY: bool, const PERIODIC: bool>(
                 start.push(partners.len() as u32);
                 scan(i, i + 1, up_end, partners);
                 scan(i, r_lo, r_hi, partners);
+                owners.resize(partners.len(), i as u32);
             }
         }
     }
@@ -299,6 +315,11 @@ mod tests {
                 })
                 .collect();
             listed.sort_unstable();
+            assert_eq!(list.owners.len(), list.partners.len());
+            for i in 0..p.len() {
+                let (a, b) = (list.start[i] as usize, list.start[i + 1] as usize);
+                assert!(list.owners[a..b].iter().all(|&o| o as usize == i));
+            }
             let expected = brute_force(&p, width, skin, periodic);
             assert!(!expected.is_empty());
             assert_eq!(listed, expected, "periodic = {periodic}, L = {width}");
