@@ -110,6 +110,9 @@ pub(crate) struct View<'a> {
     pub plate: PlateNow,
     pub d0: f64,
     pub periodic: bool,
+    /// The boundary candidates of the step (ascending; a superset of the particles that
+    /// touch a boundary, see `BoundaryCandidates`): the rates visit only these.
+    pub near: &'a [u32],
 }
 
 /// Every boundary effect on: the coefficients themselves are 0 where the scene has none.
@@ -247,7 +250,9 @@ impl View<'_> {
             let (sx, sy) = (p.vx[i] + p.vx[j], p.vy[i] + p.vy[j]);
             w.asymmetry += 0.5 * (mi - mj) * (ax * sx + ay * sy);
         });
-        for i in 0..p.len() {
+        // In index order as a loop over all particles would be, so the same sums.
+        for &i in self.near {
+            let i = i as usize;
             let m = self.mass(i);
             let (vx, vy) = (p.vx[i], p.vy[i]);
             self.for_each_boundary(i, |c| {

@@ -601,6 +601,7 @@ impl Simulation {
             plate: d.plate.now(self.physics.width),
             d0: self.physics.d0,
             periodic: self.effects.periodic,
+            near: &d.near.near,
         }
     }
 
@@ -640,7 +641,7 @@ impl Simulation {
                 apply(&mut v.vhy);
             }
         }
-        self.split_strips();
+        self.split_strips(None);
         let d = &mut self.now;
         let (width, list, grid, p, pool, cols) = (
             self.physics.width,
@@ -656,40 +657,60 @@ impl Simulation {
             (false, true) => list.build_with::<false, true>(grid, p, width, pool, cols),
             (false, false) => list.build_with::<false, false>(grid, p, width, pool, cols),
         }
+        // The sweep's chunks again, now by the work the list says they hold.
+        if self.now.strips.bounds.len() > 2 {
+            let start = std::mem::take(&mut self.now.neighbours.start);
+            self.split_strips(Some(&start));
+            self.now.neighbours.start = start;
+        }
+        let d = &mut self.now;
         d.strips.mark_heads(&d.neighbours);
     }
 
-    /// Cuts the bed into 2·threads chunks of whole cell columns with about equal numbers of
-    /// particles (one chunk if the box has too few columns).
-    fn split_strips(&mut self) {
+    /// Cuts the bed into 2·threads chunks of whole cell columns (one chunk if the box has
+    /// too few columns) with about equal work: equal numbers of particles for the list
+    /// build (`pair_start` None; it sets the list build's columns too), or, given the new
+    /// list's `start`, equal particles + 1.5 × pairs for the step's sweep (a pair costs
+    /// the pair kernel about 1.5 times what a particle costs the drift and the kick; with
+    /// equal particle counts alone one thread waited for the other ~7 % of the time).
+    fn split_strips(&mut self, pair_start: Option<&[u32]>) {
         let n = self.now.particles.len();
         let threads = self.pool.threads();
         let grid = &self.grid;
         let chunks = 2 * threads;
         let bounds = &mut self.now.strips.bounds;
         bounds.clear();
-        self.col_bounds.clear();
         // A fork-join costs microseconds (a whole time slice if a worker is descheduled):
         // below a few hundred particles per chunk one thread is faster.
         if threads == 1 || grid.cols < chunks || n < MIN_PER_CHUNK * chunks {
             bounds.extend([0, n]);
+            self.col_bounds.clear();
             self.col_bounds.extend([0, grid.cols]);
             return;
         }
+        // Work before particle index i (a column's first particle), in half-particles.
+        let work = |i: usize| match pair_start {
+            Some(start) => 2 * i + 3 * start[i] as usize,
+            None => i,
+        };
+        let total = work(n);
         let mut cols = vec![0usize];
         for k in 1..chunks {
-            let target = k * n / chunks;
+            let target = k * total / chunks;
             let prev = *cols.last().expect("starts with 0");
             // First column starting at or after the target, leaving a column per chunk.
             let mut c = prev + 1;
-            while c < grid.cols - (chunks - k) && grid.column_start(c) < target {
+            while c < grid.cols - (chunks - k) && work(grid.column_start(c)) < target {
                 c += 1;
             }
             cols.push(c);
         }
         cols.push(grid.cols);
         bounds.extend(cols.iter().map(|&c| grid.column_start(c)));
-        self.col_bounds.extend(cols.iter().step_by(2));
+        if pair_start.is_none() {
+            self.col_bounds.clear();
+            self.col_bounds.extend(cols.iter().step_by(2));
+        }
     }
 
     /// Bytes of per-particle state held for the step (particles and integrator): what the

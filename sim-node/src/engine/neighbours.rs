@@ -223,20 +223,30 @@ fn list_columns<const POLY: bool, const PERIODIC: bool>(
     let half_width = 0.5 * width;
     // Two contiguous ranges per particle (its cell and the one above; the right column's
     // three cells): tight loops with no per-cell bookkeeping.
+    // Every candidate is written and the length advanced by whether it is near: a branch
+    // on it would mispredict often (in a dense bed about half the candidates are near).
     let scan = |i: usize, from: usize, to: usize, partners: &mut Vec<u32>| {
         let (xi, yi) = (x[i], y[i]);
         let ri = if POLY { radius[i] } else { r0 };
-        for j in from..to {
-            let mut dx = x[j] - xi;
+        let (x, y) = (&x[from..to], &y[from..to]);
+        let radius = if POLY { &radius[from..to] } else { &[][..] };
+        partners.reserve(x.len());
+        let base = partners.len();
+        let spare = &mut partners.spare_capacity_mut()[..x.len()];
+        let mut k = 0;
+        for (m, (&xj, &yj)) in x.iter().zip(y).enumerate() {
+            let mut dx = xj - xi;
             if PERIODIC {
                 dx = min_image(dx, width, half_width);
             }
-            let dy = y[j] - yi;
-            let reach = if POLY { ri + radius[j] } else { 2.0 * r0 } + skin;
-            if dx * dx + dy * dy < reach * reach {
-                partners.push(j as u32);
-            }
+            let dy = yj - yi;
+            let reach = if POLY { ri + radius[m] } else { 2.0 * r0 } + skin;
+            spare[k].write((from + m) as u32);
+            k += (dx * dx + dy * dy < reach * reach) as usize;
         }
+        // SAFETY: the first k <= x.len() elements of the spare capacity were written
+        // (element k before k could pass it).
+        unsafe { partners.set_len(base + k) };
     };
     for cx in col_lo..col_hi {
         for cy in 0..grid.rows {
