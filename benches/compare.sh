@@ -57,8 +57,12 @@ done
 for rep in $(seq "$rounds"); do
   for c in $CLI; do
     for ledger in "" --no-energy-ledger; do
-      r=$( { /usr/bin/time -f "TIME %e wall %U user" ${c#*=} run scenes/fig1b.toml --out /tmp/compare-fig1 --no-figures --force $ledger; } 2>&1 | grep -E "^TIME" | tr '\n' ' ')
-      echo "rep=$rep fig1${ledger:+-noledger} ${c%%=*} :: $r" >> "$out"
+      # The scene's Gear, and velocity Verlet (the integrator of the targets).
+      for integ in gear5 verlet; do
+        r=$( { /usr/bin/time -f "TIME %e wall %U user" ${c#*=} run scenes/fig1b.toml --out /tmp/compare-fig1 --no-figures --force --set run.integrator=$integ $ledger; } 2>&1 | grep -E "^TIME" | tr '\n' ' ')
+        suffix=""; [ "$integ" = verlet ] && suffix="-verlet"
+        echo "rep=$rep fig1${ledger:+-noledger}$suffix ${c%%=*} :: $r" >> "$out"
+      done
     done
   done
   for integ in gear5 verlet; do
