@@ -670,15 +670,14 @@ fn stalled_subscriber_does_not_stall_the_sim() {
 /// In lossless mode a killed subscriber stalls the simulation only until it is found dead:
 /// the publisher drops its stuck queue, cleans the node up and runs to its end by itself.
 /// (No other node is created after the kill: a new node would clean up the dead one.)
+///
+/// Deterministic: the run waits for two subscribers; the first is stopped (SIGSTOP) before the
+/// second attaches, so the run fills its queue and stalls at about step 1024 whatever the
+/// machine's speed (with a running subscriber a fast run could end before the test killed
+/// it: a clean-clone CI run failed so), and only then is the first killed.
 #[test]
 fn lossless_run_survives_a_killed_subscriber() {
     let mut h = Harness::new("lossdead", DEADLINE);
-    let mut a = h.command("analysis-node");
-    a.arg("--once")
-        .arg("--no-figures")
-        .arg("--out")
-        .arg(h.dir.join("a"));
-    h.spawn("a", a);
     let report = h.dir.join("report.json");
     let mut sim = h.command("sim-node");
     sim.arg(fig1b()).args([
@@ -686,16 +685,42 @@ fn lossless_run_survives_a_killed_subscriber() {
         "6000",
         "--lossless",
         "--wait-for-subscribers",
-        "1",
+        "2",
     ]);
     sim.arg("--report").arg(&report);
     h.spawn("sim", sim);
-    h.wait_until("the simulation to pass step 500", PATIENCE, || {
-        h.sim_step().is_some_and(|s| s > 500)
-    });
+    let analysis = |h: &Harness, name: &str| {
+        let mut a = h.command("analysis-node");
+        a.arg("--once")
+            .arg("--no-figures")
+            .arg("--out")
+            .arg(h.dir.join(name));
+        a
+    };
+    let a = analysis(&h, "a");
+    h.spawn("a", a);
+    h.wait_for_state_subscribers(200, 1, PATIENCE);
+    h.signal("a", libc::SIGSTOP);
+    let b = analysis(&h, "b");
+    h.spawn("b", b);
+    h.wait_for_state_subscribers(200, 2, PATIENCE);
+    // The run is stepping now and stalls once the stopped subscriber's queue is full (its
+    // control service is not served meanwhile, so the test looks at the process): 6000 steps
+    // take a few tenths of a second when nothing holds them back.
+    std::thread::sleep(Duration::from_millis(700));
+    assert!(
+        h.running("sim"),
+        "the run should wait for the stopped subscriber"
+    );
     h.kill("a");
     assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
     assert_eq!(read_json(&report)["steps"], 6000);
+    assert!(h.wait("b", PATIENCE).success(), "{}", h.log("b"));
+    let summary = read_json(&h.dir.join("b/summary.json"));
+    assert_eq!(
+        summary["samples_lost"], 0,
+        "lossless for the live one: {summary}"
+    );
     h.finish();
 }
 

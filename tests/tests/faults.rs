@@ -379,10 +379,12 @@ fn lossless_recorder_with_a_lagging_reader_loses_nothing() {
     h.spawn("a", a);
     let report = h.dir.join("report.json");
     let mut sim = h.command("sim-node");
+    // Long enough that the stalls below fall inside the run on a fast machine (the status
+    // query is not answered while the run waits in `send`, hence the check of the process).
     sim.arg(fig1b())
         .args([
             "--steps",
-            "12000",
+            "120000",
             "--lossless",
             "--wait-for-subscribers",
             "1",
@@ -390,9 +392,14 @@ fn lossless_recorder_with_a_lagging_reader_loses_nothing() {
         .arg("--report")
         .arg(&report);
     h.spawn("sim", sim);
-    h.wait_until("the simulation to pass step 200", PATIENCE, || {
-        h.sim_step().is_some_and(|s| s > 200)
-    });
+    let started = std::time::Instant::now();
+    while h.running("sim") && !h.sim_step().is_some_and(|s| s > 200) {
+        assert!(
+            started.elapsed() < PATIENCE,
+            "gave up waiting for the simulation to pass step 200"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
     for _ in 0..5 {
         if !h.running("sim") {
             break;
@@ -408,7 +415,7 @@ fn lossless_recorder_with_a_lagging_reader_loses_nothing() {
     let s = read_json(&out.join("summary.json"));
     assert_eq!(s["samples_lost"], 0, "{s}");
     assert_eq!(s["samples_received"].as_u64().unwrap(), sent, "{s}");
-    assert_eq!(sent, 12001, "the initial state and 12000 steps");
+    assert_eq!(sent, 120001, "the initial state and 120000 steps");
     h.finish();
 }
 
@@ -416,6 +423,13 @@ fn lossless_recorder_with_a_lagging_reader_loses_nothing() {
 /// samples queued when it stalled and then the run ends, so no sequence gap reveals the
 /// samples dropped for it after that; the simulation's `RunEnd` count does (it reported 0
 /// lost of 20,001 before `granular/states/end` existed).
+///
+/// The run is long (200,000 steps, about a second) so that it cannot end before the test has
+/// seen it pass step 200 and stopped the subscriber (with 20,000 steps a fast run could end
+/// first and the status query, with no simulation left to answer, never saw step 200). The
+/// subscriber must have received something before it stalls: one stopped before its first
+/// sample reports nothing received and nothing lost, as it cannot tell which samples were
+/// meant for it.
 #[test]
 fn subscriber_stalled_to_the_end_counts_its_losses() {
     let mut h = Harness::new("stalltail", DEADLINE);
@@ -426,13 +440,18 @@ fn subscriber_stalled_to_the_end_counts_its_losses() {
     let report = h.dir.join("report.json");
     let mut sim = h.command("sim-node");
     sim.arg(fig1b())
-        .args(["--steps", "20000", "--wait-for-subscribers", "1"])
+        .args(["--steps", "200000", "--wait-for-subscribers", "1"])
         .arg("--report")
         .arg(&report);
     h.spawn("sim", sim);
-    h.wait_until("the simulation to pass step 200", PATIENCE, || {
-        h.sim_step().is_some_and(|s| s > 200)
-    });
+    let started = std::time::Instant::now();
+    while h.running("sim") && !h.sim_step().is_some_and(|s| s > 200) {
+        assert!(
+            started.elapsed() < PATIENCE,
+            "gave up waiting for the simulation to pass step 200"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
     h.signal("a", libc::SIGSTOP);
     assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
     h.signal("a", libc::SIGCONT);
