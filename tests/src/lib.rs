@@ -246,6 +246,20 @@ impl Harness {
         }
     }
 
+    /// Waits until the child "sim" has passed `step` or has ended: a fast run can end before
+    /// a status query sees it (the query then finds no simulation), and a lossless run that
+    /// waits in `send` does not answer one.
+    pub fn wait_for_step_or_end(&mut self, step: u64, patience: Duration) {
+        let started = Instant::now();
+        while self.running("sim") && self.sim_step().is_none_or(|s| s <= step) {
+            assert!(
+                started.elapsed() < patience,
+                "gave up after {patience:?} waiting for the simulation to pass step {step}"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
     /// Waits until `count` subscribers are attached to the states of an N-particle run.
     pub fn wait_for_state_subscribers(
         &self,

@@ -392,14 +392,7 @@ fn lossless_recorder_with_a_lagging_reader_loses_nothing() {
         .arg("--report")
         .arg(&report);
     h.spawn("sim", sim);
-    let started = std::time::Instant::now();
-    while h.running("sim") && !h.sim_step().is_some_and(|s| s > 200) {
-        assert!(
-            started.elapsed() < PATIENCE,
-            "gave up waiting for the simulation to pass step 200"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    h.wait_for_step_or_end(200, PATIENCE);
     for _ in 0..5 {
         if !h.running("sim") {
             break;
@@ -444,14 +437,7 @@ fn subscriber_stalled_to_the_end_counts_its_losses() {
         .arg("--report")
         .arg(&report);
     h.spawn("sim", sim);
-    let started = std::time::Instant::now();
-    while h.running("sim") && !h.sim_step().is_some_and(|s| s > 200) {
-        assert!(
-            started.elapsed() < PATIENCE,
-            "gave up waiting for the simulation to pass step 200"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    h.wait_for_step_or_end(200, PATIENCE);
     h.signal("a", libc::SIGSTOP);
     assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
     h.signal("a", libc::SIGCONT);
