@@ -619,8 +619,7 @@ impl Simulation {
     /// close in memory) and lists the pairs within contact + skin.
     fn rebuild_neighbours(&mut self) {
         let d = &mut self.now;
-        self.grid
-            .rebuild_on(&d.particles.x, &d.particles.y, &self.pool);
+        self.grid.rebuild(&d.particles.x, &d.particles.y);
         // The grid's order is scratch until the next rebuild: trade it for last time's perm.
         std::mem::swap(&mut self.perm, &mut self.grid.order);
         let perm = &self.perm;
@@ -673,7 +672,8 @@ impl Simulation {
     /// build (`pair_start` None; it sets the list build's columns too), or, given the new
     /// list's `start`, equal particles + 1.5 × pairs for the step's sweep (a pair costs
     /// the pair kernel about 1.5 times what a particle costs the drift and the kick; with
-    /// equal particle counts alone one thread waited for the other ~7 % of the time).
+    /// equal particle counts alone, `perf` found the calling thread spinning in the fork-join for
+    /// 6.9 % of a two-thread run's samples, later in a run).
     fn split_strips(&mut self, pair_start: Option<&[u32]>) {
         let n = self.now.particles.len();
         let threads = self.pool.threads();

@@ -14,7 +14,7 @@ use super::grid::CellGrid;
 use super::par::{Pool, Raw};
 use super::particles::Particles;
 
-/// One thread's part of a parallel build: offsets (local) and partners.
+/// One thread's part of a parallel build: offsets (local), partners and owners.
 type Piece = (Vec<u32>, Vec<u32>, Vec<u32>);
 
 #[derive(Debug, Default)]
