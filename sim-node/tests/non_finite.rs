@@ -11,7 +11,19 @@ use msgs::{ParticleState, Scene};
 use sim_node::engine::{EngineError, SimOptions, Simulation};
 
 #[test]
-fn an_overflow_is_reported_and_rolled_back() {
+fn an_overflow_is_reported_and_rolled_back_verlet() {
+    overflow_is_reported_and_rolled_back("verlet");
+}
+
+/// Gear's corrector has no finiteness test of its own: the test of the next prediction
+/// against the list build stands for it (a NaN fails `d² <= trigger`), so this checks that
+/// the step it reports is still the first non-finite one.
+#[test]
+fn an_overflow_is_reported_and_rolled_back_gear() {
+    overflow_is_reported_and_rolled_back("gear5");
+}
+
+fn overflow_is_reported_and_rolled_back(integrator: &str) {
     let text = r#"
         [particles]
         count = 2
@@ -25,10 +37,10 @@ fn an_overflow_is_reported_and_rolled_back() {
         stiffness_per_s2 = 5e6
         normal_damping_per_s = 500
         [run]
-        integrator = "verlet"
         steps_per_cycle = 2000
     "#;
-    let scene = Scene::parse(text, "overflow", &[]).unwrap();
+    let set = format!("run.integrator={integrator}");
+    let scene = Scene::parse(text, "overflow", &[set]).unwrap();
     let d0 = scene.d0();
     let at = |x: f64, y: f64, vy: f64| ParticleState {
         x,

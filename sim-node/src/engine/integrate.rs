@@ -341,6 +341,14 @@ const GEAR_C: [f64; 6] = [
 
 /// Gear 5th-order predictor-corrector in second-order form. Position and velocity live in
 /// [`Particles`] (r0 = x, r1 = h v); the higher scaled derivatives r2..r5 live here.
+///
+/// The corrector of each step also predicts the next step while the corrected derivatives
+/// are in registers (and the block in L1): the predicted r2..r4 replace the corrected ones
+/// in place, the predicted positions and velocities go to `xp, yp, vxp, vyp`, and the next
+/// step begins by swapping those with the particles' arrays. So between steps the
+/// particles hold the corrected state (what is published), r2..r5 the predicted derivatives,
+/// and a step passes over the Gear arrays once instead of three times (predictor, corrector,
+/// the rebuild test's look-ahead); the arithmetic, and so every bit, is the predictor's.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Gear {
     pub r2x: Vec<f64>,
@@ -351,14 +359,19 @@ pub struct Gear {
     pub r3y: Vec<f64>,
     pub r4y: Vec<f64>,
     pub r5y: Vec<f64>,
+    /// The next step's predicted x (not yet wrapped into [0, L)), y, vx, vy.
+    pub xp: Vec<f64>,
+    pub yp: Vec<f64>,
+    pub vxp: Vec<f64>,
+    pub vyp: Vec<f64>,
 }
 
 impl Gear {
-    /// r2 = h²/2 a(0), r3 = r4 = r5 = 0.
+    /// r2 = h²/2 a(0), r3 = r4 = r5 = 0, and the first step's prediction from them.
     pub fn start(p: &Particles, h: f64) -> Gear {
         let n = p.len();
         let s = 0.5 * h * h;
-        Gear {
+        let mut g = Gear {
             r2x: p.ax.iter().map(|a| s * a).collect(),
             r2y: p.ay.iter().map(|a| s * a).collect(),
             r3x: vec![0.0; n],
@@ -367,7 +380,34 @@ impl Gear {
             r3y: vec![0.0; n],
             r4y: vec![0.0; n],
             r5y: vec![0.0; n],
-        }
+            xp: vec![0.0; n],
+            yp: vec![0.0; n],
+            vxp: vec![0.0; n],
+            vyp: vec![0.0; n],
+        };
+        let dx = Derivs {
+            r2: &mut g.r2x,
+            r3: &mut g.r3x,
+            r4: &mut g.r4x,
+            r5: &mut g.r5x,
+        };
+        predict_coordinate(&p.x, &p.vx, dx, &mut g.xp, &mut g.vxp, h);
+        let dy = Derivs {
+            r2: &mut g.r2y,
+            r3: &mut g.r3y,
+            r4: &mut g.r4y,
+            r5: &mut g.r5y,
+        };
+        predict_coordinate(&p.y, &p.vy, dy, &mut g.yp, &mut g.vyp, h);
+        g
+    }
+
+    /// Makes the prediction the particles' state: the first thing a Gear step does.
+    pub fn take_prediction(&mut self, p: &mut Particles) {
+        std::mem::swap(&mut self.xp, &mut p.x);
+        std::mem::swap(&mut self.yp, &mut p.y);
+        std::mem::swap(&mut self.vxp, &mut p.vx);
+        std::mem::swap(&mut self.vyp, &mut p.vy);
     }
 
     pub fn raw(&mut self) -> GearRaw {
@@ -380,6 +420,10 @@ impl Gear {
             r3y: Raw::new(&mut self.r3y),
             r4y: Raw::new(&mut self.r4y),
             r5y: Raw::new(&mut self.r5y),
+            xp: Raw::new(&mut self.xp),
+            yp: Raw::new(&mut self.yp),
+            vxp: Raw::new(&mut self.vxp),
+            vyp: Raw::new(&mut self.vyp),
         }
     }
 }
@@ -395,6 +439,10 @@ pub struct GearRaw {
     pub r3y: Raw<f64>,
     pub r4y: Raw<f64>,
     pub r5y: Raw<f64>,
+    pub xp: Raw<f64>,
+    pub yp: Raw<f64>,
+    pub vxp: Raw<f64>,
+    pub vyp: Raw<f64>,
 }
 
 /// One coordinate's scaled derivatives of particles `lo..hi`, as slices of one length.
@@ -429,29 +477,26 @@ impl GearRaw {
     }
 }
 
-/// Taylor predictor (Pascal triangle) for particles `lo..hi`; clears the accelerations for
-/// the pair kernel.
+/// The predictor's pass for particles `lo..hi`: the prediction itself was made by the last
+/// corrector (see [`Gear`]); this wraps the predicted x into [0, L) (periodic sides) and
+/// clears the accelerations for the pair kernel.
 ///
 /// # Safety
 /// No other thread touches particles `lo..hi` meanwhile.
 #[inline(always)]
 unsafe fn gear_predict_body<const PERIODIC: bool>(
-    g: &GearRaw,
+    _g: &GearRaw,
     p: &ParticlesRaw,
-    h: f64,
+    _h: f64,
     width: f64,
     lo: usize,
     hi: usize,
 ) {
     unsafe {
-        let (gx, gy) = g.parts(lo, hi);
-        let (x, y) = (p.x.part(lo, hi), p.y.part(lo, hi));
-        let (vx, vy) = (p.vx.part(lo, hi), p.vy.part(lo, hi));
-        predict_coordinate(x, vx, gx, h);
-        predict_coordinate(y, vy, gy, h);
         p.ax.part(lo, hi).fill(0.0);
         p.ay.part(lo, hi).fill(0.0);
         if PERIODIC {
+            let x = p.x.part(lo, hi);
             for (x, w) in x.iter_mut().zip(p.wraps.part(lo, hi).iter_mut()) {
                 wrap(x, w, width);
             }
@@ -459,26 +504,40 @@ unsafe fn gear_predict_body<const PERIODIC: bool>(
     }
 }
 
-/// The predictor of one coordinate, on slices that cannot alias (so it vectorises).
+/// Taylor predictor (Pascal triangle) of one coordinate, from the corrected `x, v` and
+/// derivatives: the predicted derivatives replace the corrected ones, the predicted
+/// position and velocity go to `xp, vp`. On slices that cannot alias (so it vectorises).
 #[inline(always)]
-fn predict_coordinate(x: &mut [f64], v: &mut [f64], d: Derivs<'_>, h: f64) {
+fn predict_coordinate(x: &[f64], v: &[f64], d: Derivs<'_>, xp: &mut [f64], vp: &mut [f64], h: f64) {
     let inv_h = 1.0 / h;
     let n = x.len();
-    let (v, r2s, r3s, r4s, r5s) = (
-        &mut v[..n],
+    let (v, xp, vp, r2s, r3s, r4s, r5s) = (
+        &v[..n],
+        &mut xp[..n],
+        &mut vp[..n],
         &mut d.r2[..n],
         &mut d.r3[..n],
         &mut d.r4[..n],
         &d.r5[..n],
     );
     for i in 0..n {
-        let (r2, r3, r4, r5) = (r2s[i], r3s[i], r4s[i], r5s[i]);
-        x[i] += h * v[i] + r2 + r3 + r4 + r5;
-        v[i] += (2.0 * r2 + 3.0 * r3 + 4.0 * r4 + 5.0 * r5) * inv_h;
-        r2s[i] = r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5;
-        r3s[i] = r3 + 4.0 * r4 + 10.0 * r5;
-        r4s[i] = r4 + 5.0 * r5;
+        let r = [x[i], v[i], r2s[i], r3s[i], r4s[i], r5s[i]];
+        [xp[i], vp[i], r2s[i], r3s[i], r4s[i], _] = taylor(r, h, inv_h);
     }
+}
+
+/// The Taylor predictor (Pascal triangle) of one particle's coordinate: position,
+/// velocity and scaled derivatives r2..r5 one step ahead.
+#[inline(always)]
+fn taylor([x, v, r2, r3, r4, r5]: [f64; 6], h: f64, inv_h: f64) -> [f64; 6] {
+    [
+        x + (h * v + r2 + r3 + r4 + r5),
+        v + (2.0 * r2 + 3.0 * r3 + 4.0 * r4 + 5.0 * r5) * inv_h,
+        r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5,
+        r3 + 4.0 * r4 + 10.0 * r5,
+        r4 + 5.0 * r5,
+        r5,
+    ]
 }
 
 /// Signature of the fused Gear corrector pass over particles `lo..hi`.
@@ -526,92 +585,138 @@ unsafe fn gear_correct_body<
         let (vx, vy) = (p.vx.part(lo, hi), p.vy.part(lo, hi));
         let (ax, ay) = (p.ax.part(lo, hi), p.ay.part(lo, hi));
         let (xb, yb) = (&list.x_build[lo..hi], &list.y_build[lo..hi]);
-        // Gravity first, as its own loop: y alone carries it.
-        if G {
-            for a in ay.iter_mut() {
-                *a -= k.gravity;
-            }
-        }
         let (h, width, trigger) = (k.h, k.width, k.trigger);
-        let bad_x = correct_coordinate(x, vx, ax, gx, h);
-        let bad_y = correct_coordinate(y, vy, ay, gy, h);
-        if !W {
-            for (x, w) in x.iter_mut().zip(p.wraps.part(lo, hi).iter_mut()) {
-                wrap(x, w, width);
-            }
-        }
-        let (gx, gy) = g.parts(lo, hi);
-        let far = if W {
-            gear_far::<false>(x, y, vx, vy, &gx, &gy, xb, yb, h, width, trigger)
+        // Corrector and the next step's prediction in one loop per coordinate, the
+        // derivatives in registers (see `Gear`); y alone carries gravity.
+        let (xp, yp) = (g.xp.part(lo, hi), g.yp.part(lo, hi));
+        let (vxp, vyp) = (g.vxp.part(lo, hi), g.vyp.part(lo, hi));
+        if W {
+            correct_predict::<false>(x, vx, ax, 0.0, gx, xp, vxp, &mut [], h, width);
         } else {
-            gear_far::<true>(x, y, vx, vy, &gx, &gy, xb, yb, h, width, trigger)
+            let wraps = p.wraps.part(lo, hi);
+            correct_predict::<true>(x, vx, ax, 0.0, gx, xp, vxp, wraps, h, width);
+        }
+        let g_y = if G { k.gravity } else { 0.0 };
+        correct_predict::<false>(y, vy, ay, g_y, gy, yp, vyp, &mut [], h, width);
+        let (xp, yp) = (&xp[..], &yp[..]);
+        let flagged = if W {
+            !all_near::<false>(xp, yp, xb, yb, width, trigger)
+        } else {
+            !all_near::<true>(xp, yp, xb, yb, width, trigger)
         };
+        if !flagged {
+            // Every prediction finite, so every term it sums (x, h v, r2..r5) too.
+            return PassReport::CLEAN;
+        }
+        // A particle is far, or something is not finite: which (a step in tens).
         PassReport {
-            finite: !(bad_x || bad_y),
-            far,
+            finite: finite_parts(x, y, vx, vy),
+            far: if W {
+                any_far::<false>(xp, yp, xb, yb, width, trigger)
+            } else {
+                any_far::<true>(xp, yp, xb, yb, width, trigger)
+            },
         }
     }
 }
 
-/// The corrector of one coordinate, on slices that cannot alias (so it vectorises);
-/// says whether a position or velocity came out infinite or NaN.
+/// The corrector of one coordinate, the corrected position wrapped into [0, L) if `WRAP`,
+/// then the predictor from the corrected values, as [`predict_coordinate`] does it: on
+/// slices that cannot alias (so it vectorises), one load and one store per array. `g` is
+/// subtracted from the accelerations (gravity, for y; 0 for x).
 #[inline(always)]
-fn correct_coordinate(x: &mut [f64], v: &mut [f64], a: &[f64], d: Derivs<'_>, h: f64) -> bool {
+fn correct_predict<const WRAP: bool>(
+    x: &mut [f64],
+    v: &mut [f64],
+    a: &[f64],
+    g: f64,
+    d: Derivs<'_>,
+    xp: &mut [f64],
+    vp: &mut [f64],
+    wraps: &mut [i32],
+    h: f64,
+    width: f64,
+) {
     let s = 0.5 * h * h;
     let inv_h = 1.0 / h;
     let [c0, c1, _, c3, c4, c5] = GEAR_C;
     let n = x.len();
-    let (v, a) = (&mut v[..n], &a[..n]);
-    let (r2, r3, r4, r5) = (
+    let (v, a, xp, vp) = (&mut v[..n], &a[..n], &mut xp[..n], &mut vp[..n]);
+    let (r2s, r3s, r4s, r5s) = (
         &mut d.r2[..n],
         &mut d.r3[..n],
         &mut d.r4[..n],
         &mut d.r5[..n],
     );
-    let mut bad = false;
+    let wraps = if WRAP { &mut wraps[..n] } else { wraps };
     for i in 0..n {
-        let dx = s * a[i] - r2[i];
-        let xi = x[i] + c0 * dx;
+        let dx = s * (a[i] - g) - r2s[i];
+        let mut xi = x[i] + c0 * dx;
         let vi = v[i] + c1 * dx * inv_h;
+        let r2 = r2s[i] + dx;
+        let r3 = r3s[i] + c3 * dx;
+        let r4 = r4s[i] + c4 * dx;
+        let r5 = r5s[i] + c5 * dx;
+        if WRAP {
+            wrap(&mut xi, &mut wraps[i], width);
+        }
         x[i] = xi;
         v[i] = vi;
-        r2[i] += dx;
-        r3[i] += c3 * dx;
-        r4[i] += c4 * dx;
-        r5[i] += c5 * dx;
-        bad |= xi * 0.0 + vi * 0.0 != 0.0;
+        [xp[i], vp[i], r2s[i], r3s[i], r4s[i], _] = taylor([xi, vi, r2, r3, r4, r5], h, inv_h);
+        r5s[i] = r5;
     }
-    bad
 }
 
-/// Whether the next predictor takes a particle more than the trigger from the list build
-/// (its arithmetic, wrap included).
+/// Whether every predicted position (x not yet wrapped) is finite and within the trigger
+/// of the list build: one comparison per particle (`d² <= trigger` is false for a NaN)
+/// tests both, so the corrector needs no finiteness test of its own.
 #[inline(always)]
-fn gear_far<const PERIODIC: bool>(
-    x: &[f64],
-    y: &[f64],
-    vx: &[f64],
-    vy: &[f64],
-    gx: &Derivs<'_>,
-    gy: &Derivs<'_>,
+fn all_near<const PERIODIC: bool>(
+    xp: &[f64],
+    yp: &[f64],
     xb: &[f64],
     yb: &[f64],
-    h: f64,
     width: f64,
     trigger: f64,
 ) -> bool {
-    let n = x.len();
-    let (y, vx, vy, xb, yb) = (&y[..n], &vx[..n], &vy[..n], &xb[..n], &yb[..n]);
-    let (r2x, r3x, r4x, r5x) = (&gx.r2[..n], &gx.r3[..n], &gx.r4[..n], &gx.r5[..n]);
-    let (r2y, r3y, r4y, r5y) = (&gy.r2[..n], &gy.r3[..n], &gy.r4[..n], &gy.r5[..n]);
+    let n = xp.len();
+    let (yp, xb, yb) = (&yp[..n], &xb[..n], &yb[..n]);
+    let mut out = false;
+    for i in 0..n {
+        let xn = if PERIODIC {
+            wrapped(xp[i], width)
+        } else {
+            xp[i]
+        };
+        // Not `>`: a NaN must set the flag.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
+        let flag = !(moved2::<PERIODIC>(xn, yp[i], xb[i], yb[i], width) <= trigger);
+        out |= flag;
+    }
+    !out
+}
+
+/// Whether a predicted position (x not yet wrapped) lies more than the trigger from the
+/// list build.
+#[inline(always)]
+fn any_far<const PERIODIC: bool>(
+    xp: &[f64],
+    yp: &[f64],
+    xb: &[f64],
+    yb: &[f64],
+    width: f64,
+    trigger: f64,
+) -> bool {
+    let n = xp.len();
+    let (yp, xb, yb) = (&yp[..n], &xb[..n], &yb[..n]);
     let mut far = false;
     for i in 0..n {
-        let mut xn = x[i] + (h * vx[i] + r2x[i] + r3x[i] + r4x[i] + r5x[i]);
-        let yn = y[i] + (h * vy[i] + r2y[i] + r3y[i] + r4y[i] + r5y[i]);
-        if PERIODIC {
-            xn = wrapped(xn, width);
-        }
-        far |= moved2::<PERIODIC>(xn, yn, xb[i], yb[i], width) > trigger;
+        let xn = if PERIODIC {
+            wrapped(xp[i], width)
+        } else {
+            xp[i]
+        };
+        far |= moved2::<PERIODIC>(xn, yp[i], xb[i], yb[i], width) > trigger;
     }
     far
 }

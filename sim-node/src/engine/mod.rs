@@ -85,8 +85,10 @@ pub struct DriveChange {
     pub effective_step: u64,
 }
 
-/// The per-integrator state and its selected final pass.
+/// The per-integrator state and its selected final pass. (One per simulation and never
+/// moved in the step, so the size of the Gear variant does not matter.)
 #[derive(Clone)]
+#[allow(clippy::large_enum_variant)]
 enum Stepper {
     Verlet(Verlet, Drift<VerletRaw>, VerletKick),
     Gear(Gear, Drift<GearRaw>, GearCorrect),
@@ -446,6 +448,9 @@ impl Simulation {
     /// sweeps. On several threads each owns a strip of two chunks (see [`Strips`]).
     fn advance(&mut self) -> bool {
         let h = self.physics.dt;
+        if let Stepper::Gear(g, ..) = &mut self.now.stepper {
+            g.take_prediction(&mut self.now.particles);
+        }
         self.now.plate.advance(h);
         // A drive change that raised the plate's top makes the boundary candidates stale.
         let rebuild = self.now.rebuild_due || self.now.plate.top() > self.now.near.plate_top;
@@ -731,7 +736,7 @@ impl Simulation {
             std::mem::size_of::<i32>() * p.wraps.len() + std::mem::size_of::<u32>() * p.id.len();
         bytes += match &self.now.stepper {
             Stepper::Verlet(v, ..) => f * (v.vhx.len() + v.vhy.len()),
-            Stepper::Gear(g, ..) => f * 8 * g.r2x.len(),
+            Stepper::Gear(g, ..) => f * 12 * g.r2x.len(),
         };
         bytes
     }
