@@ -69,11 +69,23 @@ impl CellGrid {
         self.start.clear();
         self.start.resize(cells + 1, 0);
         self.cell_of.resize(n, 0);
-        let (cmax, rmax) = (self.cols - 1, self.rows - 1);
+        let (cmax, rmax) = ((self.cols - 1) as f64, (self.rows - 1) as f64);
+        let (x, y) = (&x[..n], &y[..n]);
         for i in 0..n {
-            // Float-to-int casts saturate (NaN -> 0), so a bad value cannot index out of range.
-            let cx = ((x[i] * self.col_width_inv) as usize).min(cmax);
-            let cy = (((y[i] - self.y_origin) * self.row_height_inv) as usize).min(rmax);
+            // Clamped as floats (`max` drops a NaN, giving 0), so a bad value cannot index
+            // out of range; then a plain truncation, not Rust's saturating cast, whose
+            // checks cost more than the rest of the binning.
+            let fx = (x[i] * self.col_width_inv).max(0.0).min(cmax);
+            let fy = ((y[i] - self.y_origin) * self.row_height_inv)
+                .max(0.0)
+                .min(rmax);
+            // SAFETY: fx, fy are finite, in [0, cols - 1] and [0, rows - 1].
+            let (cx, cy) = unsafe {
+                (
+                    fx.to_int_unchecked::<u32>() as usize,
+                    fy.to_int_unchecked::<u32>() as usize,
+                )
+            };
             let c = cx * self.rows + cy;
             self.cell_of[i] = c as u32;
             self.start[c + 1] += 1;

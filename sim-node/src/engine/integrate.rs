@@ -43,13 +43,6 @@ fn moved2<const PERIODIC: bool>(x: f64, y: f64, xb: f64, yb: f64, width: f64) ->
     dx * dx + dy * dy
 }
 
-/// Whether x, y, vx, vy are all finite: v·0 is 0 for a finite v and NaN otherwise, and a
-/// comparison, unlike a running sum, leaves the lanes of a vectorised loop independent.
-#[inline(always)]
-fn not_finite(x: f64, y: f64, vx: f64, vy: f64) -> bool {
-    (x * 0.0 + y * 0.0) + (vx * 0.0 + vy * 0.0) != 0.0
-}
-
 /// What a final pass reports about the particles it updated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PassReport {
@@ -303,12 +296,12 @@ fn verlet_kick_slices<const PERIODIC: bool>(
     yb: &[f64],
     k: &StepConsts,
 ) -> PassReport {
-    let (h, g, width, trigger) = (k.h, k.gravity, k.width, k.trigger);
-    let half = 0.5 * h;
+    let (g, trigger) = (k.gravity, k.trigger);
+    let half = 0.5 * k.h;
     let n = x.len();
     let (y, vx, vy, ax, ay) = (&y[..n], &mut vx[..n], &mut vy[..n], &ax[..n], &mut ay[..n]);
     let (vhx, vhy, xb, yb) = (&vhx[..n], &vhy[..n], &xb[..n], &yb[..n]);
-    let (mut bad, mut far) = (false, false);
+    let mut flag = false;
     for i in 0..n {
         let axi = ax[i];
         let ayi = ay[i] - g;
@@ -316,16 +309,57 @@ fn verlet_kick_slices<const PERIODIC: bool>(
         let (vxi, vyi) = (vhx[i] + half * axi, vhy[i] + half * ayi);
         vx[i] = vxi;
         vy[i] = vyi;
-        // Where the next drift puts the particle (its arithmetic, wrap included).
-        let mut xn = x[i] + h * (vxi + half * axi);
-        let yn = y[i] + h * (vyi + half * ayi);
-        if PERIODIC {
-            xn = wrapped(xn, width);
-        }
-        far |= moved2::<PERIODIC>(xn, yn, xb[i], yb[i], width) > trigger;
-        bad |= not_finite(x[i], y[i], vxi, vyi);
+        let d2 = verlet_moved2::<PERIODIC>(x[i], y[i], vxi, vyi, axi, ayi, xb[i], yb[i], k);
+        flag |= beyond(d2, trigger);
     }
-    PassReport { finite: !bad, far }
+    if !flag {
+        // Every next position finite, so every term it sums (x, v, a) too.
+        return PassReport::CLEAN;
+    }
+    // A particle is far, or something is not finite: which (a step in tens).
+    let far = (0..n).any(|i| {
+        verlet_moved2::<PERIODIC>(x[i], y[i], vx[i], vy[i], ax[i], ay[i], xb[i], yb[i], k) > trigger
+    });
+    PassReport {
+        finite: finite_parts(x, y, vx, vy),
+        far,
+    }
+}
+
+/// Squared distance from the list build of where the next drift puts a particle (its
+/// arithmetic, wrap included).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn verlet_moved2<const PERIODIC: bool>(
+    x: f64,
+    y: f64,
+    vx: f64,
+    vy: f64,
+    ax: f64,
+    ay: f64,
+    xb: f64,
+    yb: f64,
+    k: &StepConsts,
+) -> f64 {
+    let half = 0.5 * k.h;
+    let mut xn = x + k.h * (vx + half * ax);
+    let yn = y + k.h * (vy + half * ay);
+    if PERIODIC {
+        xn = wrapped(xn, k.width);
+    }
+    moved2::<PERIODIC>(xn, yn, xb, yb, k.width)
+}
+
+/// Whether a squared displacement is beyond the trigger or not a number: a next position
+/// is finite only if every term of its sum is, so this one comparison per particle stands
+/// for the finiteness test of the final passes too (the exact report is worked out only
+/// when some particle sets it).
+#[inline(always)]
+fn beyond(d2: f64, trigger: f64) -> bool {
+    // Not `>`: a NaN must count.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
+    let out = !(d2 <= trigger);
+    out
 }
 
 /// Gear corrector coefficients for second-order equations with velocity-dependent forces
@@ -688,10 +722,7 @@ fn all_near<const PERIODIC: bool>(
         } else {
             xp[i]
         };
-        // Not `>`: a NaN must set the flag.
-        #[allow(clippy::neg_cmp_op_on_partial_ord)]
-        let flag = !(moved2::<PERIODIC>(xn, yp[i], xb[i], yb[i], width) <= trigger);
-        out |= flag;
+        out |= beyond(moved2::<PERIODIC>(xn, yp[i], xb[i], yb[i], width), trigger);
     }
     !out
 }

@@ -221,43 +221,65 @@ fn list_columns<const POLY: bool, const PERIODIC: bool>(
     let (x, y, r0) = (&p.x[..n], &p.y[..n], p.radius0);
     let radius = if POLY { &p.radius[..n] } else { &[][..] };
     let half_width = 0.5 * width;
-    // Two contiguous ranges per particle (its cell and the one above; the right column's
-    // three cells): tight loops with no per-cell bookkeeping.
-    // Every candidate is written and the length advanced by whether it is near: a branch
-    // on it would mispredict often (in a dense bed about half the candidates are near).
-    let scan = |i: usize, from: usize, to: usize, partners: &mut Vec<u32>| {
-        let (xi, yi) = (x[i], y[i]);
-        let ri = if POLY { radius[i] } else { r0 };
-        let (x, y) = (&x[from..to], &y[from..to]);
-        let radius = if POLY { &radius[from..to] } else { &[][..] };
-        partners.reserve(x.len());
-        let base = partners.len();
-        let spare = &mut partners.spare_capacity_mut()[..x.len()];
-        let mut k = 0;
-        for (m, (&xj, &yj)) in x.iter().zip(y).enumerate() {
-            let mut dx = xj - xi;
-            if PERIODIC {
-                dx = min_image(dx, width, half_width);
-            }
-            let dy = yj - yi;
-            let reach = if POLY { ri + radius[m] } else { 2.0 * r0 } + skin;
-            spare[k].write((from + m) as u32);
-            k += (dx * dx + dy * dy < reach * reach) as usize;
-        }
-        // SAFETY: the first k <= x.len() elements of the spare capacity were written
-        // (element k before k could pass it).
-        unsafe { partners.set_len(base + k) };
-    };
     for cx in col_lo..col_hi {
         for cy in 0..grid.rows {
             let c = cx * grid.rows + cy;
             let (lo, hi) = (grid.start[c] as usize, grid.start[c + 1] as usize);
+            if lo == hi {
+                // Most cells of a bed that has expanded upwards are empty.
+                continue;
+            }
+            // Two contiguous ranges per particle (its cell and the one above; the right
+            // column's three cells). Room for every candidate of the cell is reserved once,
+            // so the loops below write through raw pointers without a capacity check; with
+            // a few candidates per range, per-call bookkeeping (reserve, slicing, a
+            // vectorised loop's prologue) had cost more than the candidates themselves.
             let (up_end, (r_lo, r_hi)) = grid.half_stencil(cx, cy);
+            let most = (hi - lo) * ((up_end - lo) + (r_hi - r_lo));
+            partners.reserve(most);
+            owners.reserve(most);
+            start.reserve(hi - lo);
+            let (pp, op) = (partners.as_mut_ptr(), owners.as_mut_ptr());
+            let mut len = partners.len();
+            debug_assert_eq!(len, owners.len());
             for i in lo..hi {
-                start.push(partners.len() as u32);
-                scan(i, i + 1, up_end, partners);
-                scan(i, r_lo, r_hi, partners);
-                owners.resize(partners.len(), i as u32);
+                start.push(len as u32);
+                let (xi, yi) = (x[i], y[i]);
+                let ri = if POLY { radius[i] } else { r0 };
+                // Every candidate is written and the length advanced by whether it is
+                // near: a branch on it would mispredict often (in a dense bed about half
+                // the candidates are near).
+                let mut candidate = |j: usize| {
+                    // SAFETY: the grid's ranges hold particle indices (< n), and at most
+                    // `most` candidates are visited for this cell, for which room was
+                    // reserved past the length at its start.
+                    unsafe {
+                        let mut dx = *x.get_unchecked(j) - xi;
+                        if PERIODIC {
+                            dx = min_image(dx, width, half_width);
+                        }
+                        let dy = *y.get_unchecked(j) - yi;
+                        let reach = if POLY {
+                            ri + *radius.get_unchecked(j)
+                        } else {
+                            2.0 * r0
+                        } + skin;
+                        pp.add(len).write(j as u32);
+                        op.add(len).write(i as u32);
+                        len += (dx * dx + dy * dy < reach * reach) as usize;
+                    }
+                };
+                for j in i + 1..up_end {
+                    candidate(j);
+                }
+                for j in r_lo..r_hi {
+                    candidate(j);
+                }
+            }
+            // SAFETY: elements below `len` were written (each before `len` could pass it).
+            unsafe {
+                partners.set_len(len);
+                owners.set_len(len);
             }
         }
     }
