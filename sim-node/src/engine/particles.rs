@@ -63,15 +63,16 @@ impl Particles {
         }
     }
 
-    /// Reorders every per-particle array by `perm` (new index k holds old index perm[k]).
+    /// Reorders every per-particle array by `perm` (new index k holds old index perm[k]),
+    /// except the accelerations, which must be zero: the list is rebuilt right after the
+    /// drift (or predictor), which clears them for the pair kernel (debug-checked).
     pub fn permute(&mut self, perm: &[u32], reorder: &mut Reorder, pool: &Pool) {
+        debug_assert!(self.ax.iter().chain(&self.ay).all(|&a| a == 0.0));
         for v in [
             &mut self.x,
             &mut self.y,
             &mut self.vx,
             &mut self.vy,
-            &mut self.ax,
-            &mut self.ay,
             &mut self.radius,
         ] {
             reorder.apply(v, perm, pool);
