@@ -1,7 +1,8 @@
-//! The AVX2 versions of the per-particle passes (picked at start-up where the CPU has them)
-//! give the same bits as the baseline ones: they run the same IEEE operations on each
-//! particle, four at a time instead of two, and reduce only booleans. On a CPU without AVX2
-//! both runs take the baseline passes and the test holds trivially.
+//! The AVX2 versions of the per-particle passes and of the pair kernel (picked at start-up
+//! where the CPU has them) give the same bits as the baseline ones: they run the same IEEE
+//! operations on each particle or pair, four at a time, reduce only booleans, and the pair
+//! kernel adds its pairs into the accelerations in list order. On a CPU without AVX2 both
+//! runs take the baseline passes and the test holds trivially.
 
 use msgs::Scene;
 use sim_node::engine::{SimOptions, Simulation};
@@ -14,9 +15,11 @@ fn scene(file: &str, integrator: &str, extra: &[&str]) -> Scene {
 }
 
 /// The scenes: walls, periodic sides, and the two boundary branches the plain scenes leave
-/// out, a lid and the clipped (never attractive) contact law.
-const CASES: [(&str, &[&str]); 5] = [
+/// out, a lid and the clipped (never attractive) contact law; and equal disks (the pair
+/// kernel without radii).
+const CASES: [(&str, &[&str]); 6] = [
     ("fig3d.toml", &[]),
+    ("fig3d.toml", &["particles.polydispersity=0"]),
     ("fig1b.toml", &[]),
     ("fig1b.toml", &["container.lid_height_d0=12"]),
     ("fig3d.toml", &["contact.clip_attraction=true"]),

@@ -45,14 +45,33 @@ pub fn pair_accelerations<
     lo: usize,
     hi: usize,
 ) {
+    check_list::<POLY>(list, p, lo, hi);
+    let (a, b) = (list.start[lo] as usize, list.start[hi] as usize);
+    pair_range::<DAMP, SHEAR, POLY, PERIODIC>(law, list, p, a, b);
+}
+
+/// The list's invariants the kernels rely on instead of bounds checks (`start.len() ==
+/// n + 1`, one owner per partner, radii if polydisperse; every index `< n` by construction).
+#[inline(always)]
+fn check_list<const POLY: bool>(list: &NeighbourList, p: &ParticlesRaw, lo: usize, hi: usize) {
     let n = p.n;
     assert!(list.start.len() == n + 1 && hi <= n && lo <= hi);
     assert!(list.partners.len() == list.start[n] as usize);
     assert!(list.owners.len() == list.partners.len());
     assert!(!POLY || p.radius.len() == n);
+}
+
+/// The kernel on the listed pairs `a..b` (after [`check_list`]).
+#[inline(always)]
+fn pair_range<const DAMP: bool, const SHEAR: bool, const POLY: bool, const PERIODIC: bool>(
+    law: &PairLaw,
+    list: &NeighbourList,
+    p: &ParticlesRaw,
+    a: usize,
+    b: usize,
+) {
     let r0 = p.radius0;
     let (width, half_width) = (law.width, 0.5 * law.width);
-    let (a, b) = (list.start[lo] as usize, list.start[hi] as usize);
     let (owners, partners) = (&list.owners[a..b], &list.partners[a..b]);
     let (stiffness, damping, shear) = (law.stiffness, law.normal_damping, law.shear_damping);
     let clip = law.clip_attraction;
@@ -120,7 +139,179 @@ macro_rules! pick_kernel {
 }
 pub(crate) use pick_kernel;
 
-/// The specialisation for this set of effects.
-pub fn select_pair_kernel(damp: bool, shear: bool, poly: bool, periodic: bool) -> PairKernel {
+/// The specialisation for this set of effects; the AVX2 one (same bits, see
+/// [`avx2::pair_accelerations`]) if `simd` and the CPU has AVX2.
+pub fn select_pair_kernel(
+    damp: bool,
+    shear: bool,
+    poly: bool,
+    periodic: bool,
+    simd: bool,
+) -> PairKernel {
+    #[cfg(target_arch = "x86_64")]
+    if simd && std::arch::is_x86_feature_detected!("avx2") {
+        return pick_kernel!(pair_accelerations_avx2 [] [damp, shear, poly, periodic]);
+    }
+    let _ = simd;
     pick_kernel!(pair_accelerations [] [damp, shear, poly, periodic])
+}
+
+/// [`avx2::pair_accelerations`] behind the safe [`PairKernel`] signature: only
+/// [`select_pair_kernel`] hands it out, after checking that the CPU has AVX2.
+#[cfg(target_arch = "x86_64")]
+fn pair_accelerations_avx2<
+    const DAMP: bool,
+    const SHEAR: bool,
+    const POLY: bool,
+    const PERIODIC: bool,
+>(
+    law: &PairLaw,
+    list: &NeighbourList,
+    p: &ParticlesRaw,
+    lo: usize,
+    hi: usize,
+) {
+    // SAFETY: selected only where the CPU has AVX2 (see above).
+    unsafe { avx2::pair_accelerations::<DAMP, SHEAR, POLY, PERIODIC>(law, list, p, lo, hi) }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::{check_list, pair_range, NeighbourList, PairLaw, ParticlesRaw};
+
+    /// Four values of one array at four particle indices.
+    #[inline(always)]
+    unsafe fn gather(base: *const f64, k: [usize; 4]) -> __m256d {
+        unsafe {
+            _mm256_set_pd(
+                *base.add(k[3]),
+                *base.add(k[2]),
+                *base.add(k[1]),
+                *base.add(k[0]),
+            )
+        }
+    }
+
+    /// `if a { b } else { c }` lane by lane.
+    #[inline(always)]
+    unsafe fn select(a: __m256d, b: __m256d, c: __m256d) -> __m256d {
+        unsafe { _mm256_blendv_pd(c, b, a) }
+    }
+
+    /// The scalar kernel's arithmetic on four listed pairs at once (the same IEEE
+    /// operations in the same order on each pair, no FMA, so the same bits), then its
+    /// accumulation into the accelerations pair by pair, in list order, for the pairs in
+    /// contact: the sums come out bit for bit as the scalar kernel's. A group of four with
+    /// no contact (most of them in a dilute bed) costs the distance test alone; in a dense
+    /// bed the square roots and divisions of four pairs take about the time of one, and the
+    /// contact branch that mispredicts about once per particle is gone.
+    ///
+    /// # Safety
+    /// The CPU has AVX2; otherwise as [`super::pair_accelerations`].
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn pair_accelerations<
+        const DAMP: bool,
+        const SHEAR: bool,
+        const POLY: bool,
+        const PERIODIC: bool,
+    >(
+        law: &PairLaw,
+        list: &NeighbourList,
+        p: &ParticlesRaw,
+        lo: usize,
+        hi: usize,
+    ) {
+        check_list::<POLY>(list, p, lo, hi);
+        let (a, b) = (list.start[lo] as usize, list.start[hi] as usize);
+        let whole = a + (b - a) / 4 * 4;
+        let (x, y) = (p.x.as_ptr(), p.y.as_ptr());
+        let (vx, vy) = (p.vx.as_ptr(), p.vy.as_ptr());
+        let radius = p.radius.as_ptr();
+        let (owners, partners) = (&list.owners[..], &list.partners[..]);
+        // SAFETY: indices are < n by the asserts above and the list's construction; the
+        // writes touch particles no other thread writes meanwhile (the caller's strips).
+        unsafe {
+            let width = _mm256_set1_pd(law.width);
+            let half_width = _mm256_set1_pd(0.5 * law.width);
+            let neg_half_width = _mm256_set1_pd(-(0.5 * law.width));
+            let diameter = _mm256_set1_pd(2.0 * p.radius0);
+            let stiffness = _mm256_set1_pd(law.stiffness);
+            let damping = _mm256_set1_pd(law.normal_damping);
+            let shear = _mm256_set1_pd(law.shear_damping);
+            let (zero, one) = (_mm256_setzero_pd(), _mm256_set1_pd(1.0));
+            let sign = _mm256_set1_pd(-0.0);
+            let mut k = a;
+            while k < whole {
+                let i = [0, 1, 2, 3].map(|l| *owners.get_unchecked(k + l) as usize);
+                let j = [0, 1, 2, 3].map(|l| *partners.get_unchecked(k + l) as usize);
+                let (xi, yi) = (gather(x, i), gather(y, i));
+                let mut dx = _mm256_sub_pd(gather(x, j), xi);
+                if PERIODIC {
+                    // `min_image`: both tests on the difference before either correction.
+                    let over = _mm256_cmp_pd::<_CMP_GT_OQ>(dx, half_width);
+                    let under = _mm256_cmp_pd::<_CMP_LT_OQ>(dx, neg_half_width);
+                    let wrapped = select(under, _mm256_add_pd(dx, width), dx);
+                    dx = select(over, _mm256_sub_pd(dx, width), wrapped);
+                }
+                let dy = _mm256_sub_pd(gather(y, j), yi);
+                let reach = if POLY {
+                    _mm256_add_pd(gather(radius, i), gather(radius, j))
+                } else {
+                    diameter
+                };
+                let r2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
+                // Not `<`: the scalar kernel skips a pair only if r2 >= reach², so a NaN
+                // goes on (and shows up in the accelerations).
+                let touch = _mm256_cmp_pd::<_CMP_NGE_UQ>(r2, _mm256_mul_pd(reach, reach));
+                let mut mask = _mm256_movemask_pd(touch);
+                if mask == 0 {
+                    k += 4;
+                    continue;
+                }
+                let r = _mm256_sqrt_pd(r2);
+                let inv = _mm256_div_pd(one, r);
+                let apart = _mm256_cmp_pd::<_CMP_GT_OQ>(r, zero);
+                let nx = select(apart, _mm256_mul_pd(dx, inv), zero);
+                let ny = select(apart, _mm256_mul_pd(dy, inv), one);
+                let dvx = _mm256_sub_pd(gather(vx, i), gather(vx, j));
+                let dvy = _mm256_sub_pd(gather(vy, i), gather(vy, j));
+                let mut normal = _mm256_mul_pd(stiffness, _mm256_sub_pd(r, reach));
+                if DAMP {
+                    let vn = _mm256_add_pd(_mm256_mul_pd(dvx, nx), _mm256_mul_pd(dvy, ny));
+                    normal = _mm256_sub_pd(normal, _mm256_mul_pd(damping, vn));
+                }
+                if law.clip_attraction {
+                    let pull = _mm256_cmp_pd::<_CMP_GT_OQ>(normal, zero);
+                    normal = select(pull, zero, normal);
+                }
+                let mut pair_x = _mm256_mul_pd(normal, nx);
+                let mut pair_y = _mm256_mul_pd(normal, ny);
+                if SHEAR {
+                    // t = n rotated by +90°.
+                    let (tx, ty) = (_mm256_xor_pd(ny, sign), nx);
+                    let vt = _mm256_add_pd(_mm256_mul_pd(dvx, tx), _mm256_mul_pd(dvy, ty));
+                    let tangential = _mm256_mul_pd(shear, vt);
+                    pair_x = _mm256_sub_pd(pair_x, _mm256_mul_pd(tangential, tx));
+                    pair_y = _mm256_sub_pd(pair_y, _mm256_mul_pd(tangential, ty));
+                }
+                let (mut px, mut py) = ([0.0f64; 4], [0.0f64; 4]);
+                _mm256_storeu_pd(px.as_mut_ptr(), pair_x);
+                _mm256_storeu_pd(py.as_mut_ptr(), pair_y);
+                while mask != 0 {
+                    let l = mask.trailing_zeros() as usize;
+                    mask &= mask - 1;
+                    let (i, j) = (i[l], j[l]);
+                    p.ax.set(i, p.ax.get(i) + px[l]);
+                    p.ay.set(i, p.ay.get(i) + py[l]);
+                    p.ax.set(j, p.ax.get(j) - px[l]);
+                    p.ay.set(j, p.ay.get(j) - py[l]);
+                }
+                k += 4;
+            }
+        }
+        // The last pairs of the block, fewer than four, one by one.
+        pair_range::<DAMP, SHEAR, POLY, PERIODIC>(law, list, p, whole, b);
+    }
 }

@@ -286,8 +286,13 @@ impl Simulation {
             clip_attraction: physics.clip_attraction,
         };
         let e = effects;
-        let pair_kernel =
-            select_pair_kernel(e.normal_damping, e.pair_shear, e.polydisperse, e.periodic);
+        let pair_kernel = select_pair_kernel(
+            e.normal_damping,
+            e.pair_shear,
+            e.polydisperse,
+            e.periodic,
+            options.simd,
+        );
         let flags = [
             !e.periodic,
             e.wall_shear,

@@ -180,6 +180,11 @@ impl<T: Copy> Raw<T> {
         self.len
     }
 
+    /// The first element (dangling if empty), for loads the caller keeps below `len`.
+    pub fn as_ptr(&self) -> *const T {
+        self.ptr
+    }
+
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }
