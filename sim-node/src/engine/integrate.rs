@@ -398,10 +398,14 @@ pub struct Gear {
     pub yp: Vec<f64>,
     pub vxp: Vec<f64>,
     pub vyp: Vec<f64>,
+    /// Scratch of the corrector: the x part of each predicted squared displacement from
+    /// the list build, from the x loop to the y loop.
+    pub moved_x2: Vec<f64>,
 }
 
 impl Gear {
-    /// r2 = h²/2 a(0), r3 = r4 = r5 = 0, and the first step's prediction from them.
+    /// r2 = h²/2 a(0), r3 = r4 = r5 = 0, and the first step's prediction from them. (The
+    /// caller then clears the accelerations, as every corrector leaves them.)
     pub fn start(p: &Particles, h: f64) -> Gear {
         let n = p.len();
         let s = 0.5 * h * h;
@@ -418,6 +422,7 @@ impl Gear {
             yp: vec![0.0; n],
             vxp: vec![0.0; n],
             vyp: vec![0.0; n],
+            moved_x2: vec![0.0; n],
         };
         let dx = Derivs {
             r2: &mut g.r2x,
@@ -458,6 +463,7 @@ impl Gear {
             yp: Raw::new(&mut self.yp),
             vxp: Raw::new(&mut self.vxp),
             vyp: Raw::new(&mut self.vyp),
+            moved_x2: Raw::new(&mut self.moved_x2),
         }
     }
 }
@@ -477,6 +483,7 @@ pub struct GearRaw {
     pub yp: Raw<f64>,
     pub vxp: Raw<f64>,
     pub vyp: Raw<f64>,
+    pub moved_x2: Raw<f64>,
 }
 
 /// One coordinate's scaled derivatives of particles `lo..hi`, as slices of one length.
@@ -512,8 +519,8 @@ impl GearRaw {
 }
 
 /// The predictor's pass for particles `lo..hi`: the prediction itself was made by the last
-/// corrector (see [`Gear`]); this wraps the predicted x into [0, L) (periodic sides) and
-/// clears the accelerations for the pair kernel.
+/// corrector (see [`Gear`]), which also cleared the accelerations for the pair kernel; this
+/// wraps the predicted x into [0, L) (periodic sides).
 ///
 /// # Safety
 /// No other thread touches particles `lo..hi` meanwhile.
@@ -527,8 +534,6 @@ unsafe fn gear_predict_body<const PERIODIC: bool>(
     hi: usize,
 ) {
     unsafe {
-        p.ax.part(lo, hi).fill(0.0);
-        p.ay.part(lo, hi).fill(0.0);
         if PERIODIC {
             let x = p.x.part(lo, hi);
             for (x, w) in x.iter_mut().zip(p.wraps.part(lo, hi).iter_mut()) {
@@ -619,25 +624,24 @@ unsafe fn gear_correct_body<
         let (vx, vy) = (p.vx.part(lo, hi), p.vy.part(lo, hi));
         let (ax, ay) = (p.ax.part(lo, hi), p.ay.part(lo, hi));
         let (xb, yb) = (&list.x_build[lo..hi], &list.y_build[lo..hi]);
-        let (h, width, trigger) = (k.h, k.width, k.trigger);
+        let (width, trigger) = (k.width, k.trigger);
         // Corrector and the next step's prediction in one loop per coordinate, the
         // derivatives in registers (see `Gear`); y alone carries gravity.
+        // The rebuild test rides along: the x loop leaves each particle's x part of the
+        // squared displacement in `moved_x2`, the y loop completes it.
         let (xp, yp) = (g.xp.part(lo, hi), g.yp.part(lo, hi));
         let (vxp, vyp) = (g.vxp.part(lo, hi), g.vyp.part(lo, hi));
+        let e2 = g.moved_x2.part(lo, hi);
+        let g_y = if G { k.gravity } else { 0.0 };
         if W {
-            correct_predict::<false>(x, vx, ax, 0.0, gx, xp, vxp, &mut [], h, width);
+            correct_predict::<false, false>(x, vx, ax, 0.0, gx, xp, vxp, &mut [], xb, e2, k);
         } else {
             let wraps = p.wraps.part(lo, hi);
-            correct_predict::<true>(x, vx, ax, 0.0, gx, xp, vxp, wraps, h, width);
+            correct_predict::<true, false>(x, vx, ax, 0.0, gx, xp, vxp, wraps, xb, e2, k);
         }
-        let g_y = if G { k.gravity } else { 0.0 };
-        correct_predict::<false>(y, vy, ay, g_y, gy, yp, vyp, &mut [], h, width);
+        let flagged =
+            correct_predict::<false, true>(y, vy, ay, g_y, gy, yp, vyp, &mut [], yb, e2, k);
         let (xp, yp) = (&xp[..], &yp[..]);
-        let flagged = if W {
-            !all_near::<false>(xp, yp, xb, yb, width, trigger)
-        } else {
-            !all_near::<true>(xp, yp, xb, yb, width, trigger)
-        };
         if !flagged {
             // Every prediction finite, so every term it sums (x, h v, r2..r5) too.
             return PassReport::CLEAN;
@@ -654,77 +658,74 @@ unsafe fn gear_correct_body<
     }
 }
 
-/// The corrector of one coordinate, the corrected position wrapped into [0, L) if `WRAP`,
-/// then the predictor from the corrected values, as [`predict_coordinate`] does it: on
-/// slices that cannot alias (so it vectorises), one load and one store per array. `g` is
-/// subtracted from the accelerations (gravity, for y; 0 for x).
+/// The corrector of one coordinate, the corrected position wrapped into [0, L) if
+/// `PERIODIC` (x only), then the predictor from the corrected values, as
+/// [`predict_coordinate`] does it: on slices that cannot alias (so it vectorises), one load
+/// and one store per array. `g` is subtracted from the accelerations (gravity, for y; 0 for
+/// x), which are then cleared for the next pair kernel. The rebuild test: for x (`!Y`),
+/// `e2` receives the squared x displacement of the prediction from the list build `b`
+/// (minimum image if periodic); for y, the y part is added, and the return value says
+/// whether some particle is beyond the trigger or not finite (see [`beyond`]).
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn correct_predict<const WRAP: bool>(
+fn correct_predict<const PERIODIC: bool, const Y: bool>(
     x: &mut [f64],
     v: &mut [f64],
-    a: &[f64],
+    a: &mut [f64],
     g: f64,
     d: Derivs<'_>,
     xp: &mut [f64],
     vp: &mut [f64],
     wraps: &mut [i32],
-    h: f64,
-    width: f64,
-) {
+    b: &[f64],
+    e2: &mut [f64],
+    k: &StepConsts,
+) -> bool {
+    let (h, width) = (k.h, k.width);
+    let half_width = 0.5 * width;
     let s = 0.5 * h * h;
     let inv_h = 1.0 / h;
     let [c0, c1, _, c3, c4, c5] = GEAR_C;
     let n = x.len();
-    let (v, a, xp, vp) = (&mut v[..n], &a[..n], &mut xp[..n], &mut vp[..n]);
+    let (v, a, xp, vp) = (&mut v[..n], &mut a[..n], &mut xp[..n], &mut vp[..n]);
+    let (b, e2) = (&b[..n], &mut e2[..n]);
     let (r2s, r3s, r4s, r5s) = (
         &mut d.r2[..n],
         &mut d.r3[..n],
         &mut d.r4[..n],
         &mut d.r5[..n],
     );
-    let wraps = if WRAP { &mut wraps[..n] } else { wraps };
+    let wraps = if PERIODIC { &mut wraps[..n] } else { wraps };
+    let mut flag = false;
     for i in 0..n {
         let dx = s * (a[i] - g) - r2s[i];
+        a[i] = 0.0;
         let mut xi = x[i] + c0 * dx;
         let vi = v[i] + c1 * dx * inv_h;
         let r2 = r2s[i] + dx;
         let r3 = r3s[i] + c3 * dx;
         let r4 = r4s[i] + c4 * dx;
         let r5 = r5s[i] + c5 * dx;
-        if WRAP {
+        if PERIODIC {
             wrap(&mut xi, &mut wraps[i], width);
         }
         x[i] = xi;
         v[i] = vi;
-        [xp[i], vp[i], r2s[i], r3s[i], r4s[i], _] = taylor([xi, vi, r2, r3, r4, r5], h, inv_h);
-        r5s[i] = r5;
-    }
-}
-
-/// Whether every predicted position (x not yet wrapped) is finite and within the trigger
-/// of the list build: one comparison per particle (`d² <= trigger` is false for a NaN)
-/// tests both, so the corrector needs no finiteness test of its own.
-#[inline(always)]
-fn all_near<const PERIODIC: bool>(
-    xp: &[f64],
-    yp: &[f64],
-    xb: &[f64],
-    yb: &[f64],
-    width: f64,
-    trigger: f64,
-) -> bool {
-    let n = xp.len();
-    let (yp, xb, yb) = (&yp[..n], &xb[..n], &yb[..n]);
-    let mut out = false;
-    for i in 0..n {
-        let xn = if PERIODIC {
-            wrapped(xp[i], width)
+        let [xn, vn, r2n, r3n, r4n, _] = taylor([xi, vi, r2, r3, r4, r5], h, inv_h);
+        [xp[i], vp[i], r2s[i], r3s[i], r4s[i], r5s[i]] = [xn, vn, r2n, r3n, r4n, r5];
+        // `moved2`'s arithmetic, split between the two loops.
+        let mut e = if PERIODIC { wrapped(xn, width) } else { xn } - b[i];
+        if PERIODIC {
+            e = if e > half_width { e - width } else { e };
+            e = if e < -half_width { e + width } else { e };
+        }
+        if Y {
+            flag |= beyond(e2[i] + e * e, k.trigger);
         } else {
-            xp[i]
-        };
-        out |= beyond(moved2::<PERIODIC>(xn, yp[i], xb[i], yb[i], width), trigger);
+            e2[i] = e * e;
+        }
     }
-    !out
+    flag
 }
 
 /// Whether a predicted position (x not yet wrapped) lies more than the trigger from the

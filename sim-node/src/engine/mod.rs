@@ -374,6 +374,9 @@ impl Simulation {
         };
         if sim.physics.integrator == IntegratorKind::Gear5 {
             let gear = Gear::start(&d.particles, sim.physics.dt);
+            // Cleared for the first pair kernel, as every corrector leaves them.
+            d.particles.ax.fill(0.0);
+            d.particles.ay.fill(0.0);
             d.stepper = Stepper::Gear(gear, passes.gear_predict, passes.gear_correct);
         }
         if options.energy_ledger {
@@ -741,7 +744,7 @@ impl Simulation {
             std::mem::size_of::<i32>() * p.wraps.len() + std::mem::size_of::<u32>() * p.id.len();
         bytes += match &self.now.stepper {
             Stepper::Verlet(v, ..) => f * (v.vhx.len() + v.vhy.len()),
-            Stepper::Gear(g, ..) => f * 12 * g.r2x.len(),
+            Stepper::Gear(g, ..) => f * 13 * g.r2x.len(),
         };
         bytes
     }
