@@ -44,11 +44,13 @@ fn avx2_and_baseline_passes_give_the_same_bits() {
             let run = |simd| {
                 let options = SimOptions {
                     simd,
+                    energy_ledger: true,
                     ..SimOptions::default()
                 };
                 let mut sim = Simulation::with_options(&s, options).unwrap();
                 sim.run(3000).unwrap();
-                (bits(&sim), sim.neighbour_builds())
+                let ledger = sim.energy_ledger().expect("the ledger is on").clone();
+                (bits(&sim), sim.neighbour_builds(), ledger)
             };
             let (simd, baseline) = (run(true), run(false));
             assert!(
@@ -56,8 +58,19 @@ fn avx2_and_baseline_passes_give_the_same_bits() {
                 "{file} {extra:?} {integrator}: the run must rebuild the list"
             );
             assert!(
-                simd == baseline,
+                simd.0 == baseline.0,
                 "{file} {extra:?} {integrator}: AVX2 and baseline passes differ"
+            );
+            // The ledger's AVX2 pair loop: the same sums, bit for bit.
+            assert!(
+                simd.2.dissipated_normal > 0.0 && simd.2.plate_work != 0.0,
+                "{file} {extra:?} {integrator}: the ledger must book something"
+            );
+            assert!(
+                simd.2 == baseline.2,
+                "{file} {extra:?} {integrator}: AVX2 and baseline ledgers differ: {:?} against {:?}",
+                simd.2,
+                baseline.2
             );
         }
     }

@@ -113,6 +113,8 @@ pub(crate) struct View<'a> {
     /// The boundary candidates of the step (ascending; a superset of the particles that
     /// touch a boundary, see `BoundaryCandidates`): the rates visit only these.
     pub near: &'a [u32],
+    /// Use the AVX2 pair loop of the rates where the CPU has it (same bits).
+    pub simd: bool,
 }
 
 /// Every boundary effect on: the coefficients themselves are 0 where the scene has none.
@@ -132,11 +134,16 @@ impl View<'_> {
     /// Calls `visit(i, j, δ, n, m_i, m_j)` for every touching pair, with n the unit vector
     /// from i to j.
     fn for_each_pair(&self, visit: impl FnMut(usize, usize, f64, (f64, f64), f64, f64)) {
+        self.pairs_from(0, visit)
+    }
+
+    /// [`View::for_each_pair`] from the list's pair `first` on.
+    fn pairs_from(&self, first: usize, visit: impl FnMut(usize, usize, f64, (f64, f64), f64, f64)) {
         match (!self.particles.radius.is_empty(), self.periodic) {
-            (true, true) => self.pairs::<true, true>(visit),
-            (true, false) => self.pairs::<true, false>(visit),
-            (false, true) => self.pairs::<false, true>(visit),
-            (false, false) => self.pairs::<false, false>(visit),
+            (true, true) => self.pairs::<true, true>(first, visit),
+            (true, false) => self.pairs::<true, false>(first, visit),
+            (false, true) => self.pairs::<false, true>(first, visit),
+            (false, false) => self.pairs::<false, false>(first, visit),
         }
     }
 
@@ -150,12 +157,14 @@ impl View<'_> {
     #[inline(always)]
     fn pairs<const POLY: bool, const PERIODIC: bool>(
         &self,
+        first: usize,
         mut visit: impl FnMut(usize, usize, f64, (f64, f64), f64, f64),
     ) {
         let p = self.particles;
         let n = p.len();
         let list = &self.neighbours;
-        let (owners, partners) = (&list.owners[..], &list.partners[..list.owners.len()]);
+        let m = list.owners.len();
+        let (owners, partners) = (&list.owners[first..], &list.partners[first..m]);
         let (x, y) = (&p.x[..n], &p.y[..n]);
         let radius = if POLY { &p.radius[..n] } else { &[][..] };
         let radius_of = |i: usize| if POLY { radius[i] } else { p.radius0 };
@@ -229,26 +238,18 @@ impl View<'_> {
         let p = self.particles;
         let (law, blaw) = (self.pair_law, self.boundary_law);
         let mut w = Powers::default();
-        self.for_each_pair(|i, j, overlap, (nx, ny), mi, mj| {
-            let (dvx, dvy) = (p.vx[i] - p.vx[j], p.vy[i] - p.vy[j]);
-            let vn = dvx * nx + dvy * ny;
-            let (tx, ty) = (-ny, nx);
-            let vt = dvx * tx + dvy * ty;
-            let mut normal = law.stiffness * overlap - law.normal_damping * vn;
-            if law.clip_attraction && normal > 0.0 {
-                normal = 0.0;
-            }
-            let damping_part = normal - law.stiffness * overlap;
-            let mean_mass = 0.5 * (mi + mj);
-            w.dissipated_normal -= mean_mass * damping_part * vn;
-            w.dissipated_shear += mean_mass * law.shear_damping * vt * vt;
-            // a_i = normal n − γ_s v_t t; asymmetry power (m_i − m_j)/2 · a_i·(v_i + v_j).
-            let (ax, ay) = (
-                normal * nx - law.shear_damping * vt * tx,
-                normal * ny - law.shear_damping * vt * ty,
-            );
-            let (sx, sy) = (p.vx[i] + p.vx[j], p.vy[i] + p.vy[j]);
-            w.asymmetry += 0.5 * (mi - mj) * (ax * sx + ay * sy);
+        #[cfg(target_arch = "x86_64")]
+        if self.simd && std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2.
+            unsafe { avx2::pair_powers(self, &mut w) };
+        } else {
+            self.for_each_pair(|i, j, overlap, n, mi, mj| {
+                pair_power(&mut w, p, law, i, j, overlap, n, mi, mj)
+            });
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        self.for_each_pair(|i, j, overlap, n, mi, mj| {
+            pair_power(&mut w, p, law, i, j, overlap, n, mi, mj)
         });
         // In index order as a loop over all particles would be, so the same sums.
         for &i in self.near {
@@ -276,6 +277,280 @@ impl View<'_> {
             });
         }
         w
+    }
+}
+
+/// Adds one touching pair's rates (overlap δ < 0, unit vector n from i to j, masses) to `w`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn pair_power(
+    w: &mut Powers,
+    p: &Particles,
+    law: &PairLaw,
+    i: usize,
+    j: usize,
+    overlap: f64,
+    (nx, ny): (f64, f64),
+    mi: f64,
+    mj: f64,
+) {
+    let (dvx, dvy) = (p.vx[i] - p.vx[j], p.vy[i] - p.vy[j]);
+    let (sx, sy) = (p.vx[i] + p.vx[j], p.vy[i] + p.vy[j]);
+    let [dn, ds, asym] = pair_rates(law, overlap, nx, ny, dvx, dvy, sx, sy, mi, mj);
+    w.dissipated_normal -= dn;
+    w.dissipated_shear += ds;
+    w.asymmetry += asym;
+}
+
+/// One touching pair's normal dissipation, shear dissipation and asymmetry power, from its
+/// overlap, normal, relative velocity v_i − v_j, velocity sum v_i + v_j and masses: the
+/// arithmetic of the scalar and the AVX2 loops, written once for `f64` and for four lanes.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn pair_rates<T: Lanes>(
+    law: &PairLaw,
+    overlap: T,
+    nx: T,
+    ny: T,
+    dvx: T,
+    dvy: T,
+    sx: T,
+    sy: T,
+    mi: T,
+    mj: T,
+) -> [T; 3] {
+    let (stiffness, damping, shear) = (
+        T::splat(law.stiffness),
+        T::splat(law.normal_damping),
+        T::splat(law.shear_damping),
+    );
+    let vn = dvx * nx + dvy * ny;
+    let (tx, ty) = (-ny, nx);
+    let vt = dvx * tx + dvy * ty;
+    let mut normal = stiffness * overlap - damping * vn;
+    if law.clip_attraction {
+        normal = normal.zero_where_positive();
+    }
+    let damping_part = normal - stiffness * overlap;
+    let mean_mass = T::splat(0.5) * (mi + mj);
+    // a_i = normal n − γ_s v_t t; asymmetry power (m_i − m_j)/2 · a_i·(v_i + v_j).
+    let (ax, ay) = (normal * nx - shear * vt * tx, normal * ny - shear * vt * ty);
+    [
+        mean_mass * damping_part * vn,
+        mean_mass * shear * vt * vt,
+        T::splat(0.5) * (mi - mj) * (ax * sx + ay * sy),
+    ]
+}
+
+/// What [`pair_rates`] needs of a number: f64, or four of them in an AVX2 register.
+trait Lanes:
+    Copy
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::Neg<Output = Self>
+{
+    fn splat(v: f64) -> Self;
+    /// 0 where positive, itself elsewhere (NaN included).
+    fn zero_where_positive(self) -> Self;
+}
+
+impl Lanes for f64 {
+    #[inline(always)]
+    fn splat(v: f64) -> f64 {
+        v
+    }
+    #[inline(always)]
+    fn zero_where_positive(self) -> f64 {
+        if self > 0.0 {
+            0.0
+        } else {
+            self
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::{pair_rates, Lanes, Powers, View};
+
+    /// Four f64 lanes; the operators are the IEEE ones, lane by lane (no FMA).
+    #[derive(Clone, Copy)]
+    pub(super) struct F4(__m256d);
+
+    macro_rules! op {
+        ($tr:ident, $f:ident, $intr:ident) => {
+            impl std::ops::$tr for F4 {
+                type Output = F4;
+                #[inline(always)]
+                fn $f(self, o: F4) -> F4 {
+                    // SAFETY: F4 only exists inside AVX2 code (see `pair_powers`).
+                    F4(unsafe { $intr(self.0, o.0) })
+                }
+            }
+        };
+    }
+    op!(Add, add, _mm256_add_pd);
+    op!(Sub, sub, _mm256_sub_pd);
+    op!(Mul, mul, _mm256_mul_pd);
+
+    impl std::ops::Neg for F4 {
+        type Output = F4;
+        #[inline(always)]
+        fn neg(self) -> F4 {
+            // SAFETY: as above. A sign flip, as scalar negation.
+            F4(unsafe { _mm256_xor_pd(self.0, _mm256_set1_pd(-0.0)) })
+        }
+    }
+
+    impl Lanes for F4 {
+        #[inline(always)]
+        fn splat(v: f64) -> F4 {
+            // SAFETY: as above.
+            F4(unsafe { _mm256_set1_pd(v) })
+        }
+        #[inline(always)]
+        fn zero_where_positive(self) -> F4 {
+            // SAFETY: as above.
+            unsafe {
+                let pos = _mm256_cmp_pd::<_CMP_GT_OQ>(self.0, _mm256_setzero_pd());
+                F4(_mm256_blendv_pd(self.0, _mm256_setzero_pd(), pos))
+            }
+        }
+    }
+
+    /// `View::mass_of_radius` on four lanes: (2 r / d0)².
+    #[inline(always)]
+    unsafe fn mass(r: __m256d, two: __m256d, d0: __m256d) -> __m256d {
+        unsafe {
+            let t = _mm256_div_pd(_mm256_mul_pd(two, r), d0);
+            _mm256_mul_pd(t, t)
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn gather(v: &[f64], k: [usize; 4]) -> __m256d {
+        // SAFETY: the caller's indices are < v.len().
+        unsafe {
+            _mm256_set_pd(
+                *v.get_unchecked(k[3]),
+                *v.get_unchecked(k[2]),
+                *v.get_unchecked(k[1]),
+                *v.get_unchecked(k[0]),
+            )
+        }
+    }
+
+    /// The pair part of [`View::powers`], four listed pairs at a time: each touching
+    /// pair's rates with the scalar loop's operations ([`pair_rates`] on four lanes, the
+    /// same distance tests and divisions), added into `w` pair by pair in list order, so
+    /// the ledger's sums come out bit for bit the same.
+    ///
+    /// # Safety
+    /// The CPU has AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn pair_powers(view: &View<'_>, w: &mut Powers) {
+        let p = view.particles;
+        let n = p.len();
+        let list = view.neighbours;
+        let (owners, partners) = (&list.owners[..], &list.partners[..list.owners.len()]);
+        assert!(owners.iter().chain(partners).all(|&k| (k as usize) < n));
+        let poly = !p.radius.is_empty();
+        assert!(!poly || p.radius.len() == n);
+        let (x, y, vx, vy) = (&p.x[..n], &p.y[..n], &p.vx[..n], &p.vy[..n]);
+        let law = view.pair_law;
+        let width = law.width;
+        let half_width = 0.5 * width;
+        let d0 = view.d0;
+        let m0 = view.mass_of_radius(p.radius0);
+        let whole = owners.len() / 4 * 4;
+        // SAFETY: every index is < n (asserted above).
+        unsafe {
+            let (w4, hw4) = (_mm256_set1_pd(width), _mm256_set1_pd(half_width));
+            let nhw4 = _mm256_set1_pd(-half_width);
+            let loose = _mm256_set1_pd(1.0 + 1e-9);
+            let (zero, one, two) = (
+                _mm256_setzero_pd(),
+                _mm256_set1_pd(1.0),
+                _mm256_set1_pd(2.0),
+            );
+            let d04 = _mm256_set1_pd(d0);
+            let mut k = 0;
+            while k < whole {
+                let i = [0, 1, 2, 3].map(|l| *owners.get_unchecked(k + l) as usize);
+                let j = [0, 1, 2, 3].map(|l| *partners.get_unchecked(k + l) as usize);
+                k += 4;
+                let (ri, rj) = if poly {
+                    (gather(&p.radius, i), gather(&p.radius, j))
+                } else {
+                    let r = _mm256_set1_pd(p.radius0);
+                    (r, r)
+                };
+                let mut dx = _mm256_sub_pd(gather(x, j), gather(x, i));
+                if view.periodic {
+                    // `min_image`: both tests on the difference before either correction.
+                    let over = _mm256_cmp_pd::<_CMP_GT_OQ>(dx, hw4);
+                    let under = _mm256_cmp_pd::<_CMP_LT_OQ>(dx, nhw4);
+                    let wrapped = _mm256_blendv_pd(dx, _mm256_add_pd(dx, w4), under);
+                    dx = _mm256_blendv_pd(wrapped, _mm256_sub_pd(dx, w4), over);
+                }
+                let dy = _mm256_sub_pd(gather(y, j), gather(y, i));
+                let reach = _mm256_add_pd(ri, rj);
+                let d2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
+                let bound = _mm256_mul_pd(_mm256_mul_pd(reach, reach), loose);
+                // The scalar loop goes on unless d2 >= bound (a NaN goes on).
+                let near = _mm256_cmp_pd::<_CMP_NGE_UQ>(d2, bound);
+                if _mm256_movemask_pd(near) == 0 {
+                    continue;
+                }
+                let r = _mm256_sqrt_pd(d2);
+                // ... and visits the pair if r < reach (a NaN does not).
+                let touch = _mm256_and_pd(near, _mm256_cmp_pd::<_CMP_LT_OQ>(r, reach));
+                let mut mask = _mm256_movemask_pd(touch);
+                if mask == 0 {
+                    continue;
+                }
+                let apart = _mm256_cmp_pd::<_CMP_GT_OQ>(r, zero);
+                let nx = _mm256_blendv_pd(zero, _mm256_div_pd(dx, r), apart);
+                let ny = _mm256_blendv_pd(one, _mm256_div_pd(dy, r), apart);
+                let (mi, mj) = if poly {
+                    (mass(ri, two, d04), mass(rj, two, d04))
+                } else {
+                    (_mm256_set1_pd(m0), _mm256_set1_pd(m0))
+                };
+                let (vxi, vxj) = (gather(vx, i), gather(vx, j));
+                let (vyi, vyj) = (gather(vy, i), gather(vy, j));
+                let rates = pair_rates(
+                    law,
+                    F4(_mm256_sub_pd(r, reach)),
+                    F4(nx),
+                    F4(ny),
+                    F4(_mm256_sub_pd(vxi, vxj)),
+                    F4(_mm256_sub_pd(vyi, vyj)),
+                    F4(_mm256_add_pd(vxi, vxj)),
+                    F4(_mm256_add_pd(vyi, vyj)),
+                    F4(mi),
+                    F4(mj),
+                );
+                let mut lanes = [[0.0f64; 4]; 3];
+                for (out, v) in lanes.iter_mut().zip(rates) {
+                    _mm256_storeu_pd(out.as_mut_ptr(), v.0);
+                }
+                while mask != 0 {
+                    let l = mask.trailing_zeros() as usize;
+                    mask &= mask - 1;
+                    w.dissipated_normal -= lanes[0][l];
+                    w.dissipated_shear += lanes[1][l];
+                    w.asymmetry += lanes[2][l];
+                }
+            }
+        }
+        // The last pairs, fewer than four, as the scalar loop does them.
+        view.pairs_from(whole, |i, j, overlap, nrm, mi, mj| {
+            super::pair_power(w, p, law, i, j, overlap, nrm, mi, mj)
+        });
     }
 }
 

@@ -615,6 +615,7 @@ impl Simulation {
             d0: self.physics.d0,
             periodic: self.effects.periodic,
             near: &d.near.near,
+            simd: self.options.simd,
         }
     }
 
