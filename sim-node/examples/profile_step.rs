@@ -2,7 +2,7 @@
 //! (`perf record`, `valgrind --tool=callgrind`) that want a plain binary:
 //! `cargo run --release -p sim-node --example profile_step -- [N] [STEPS] [verlet|gear5] [special|general] [KEY=VALUE]...`
 //! (the trailing arguments override scene keys, e.g. `particles.polydispersity=0`; `threads=T`
-//! sets `SimOptions::threads`, `window=K` prints the cost of every K steps, `simd=false` the baseline passes instead of AVX2, `skin=S` the skin in d0, `scene=FILE` another scene from
+//! sets `SimOptions::threads`, `window=K` prints the cost of every K steps, `simd=false` the baseline passes instead of AVX2, `ledger=true` the energy ledger on, `skin=S` the skin in d0, `scene=FILE` another scene from
 //! `scenes/` with its own N and width, e.g. `scene=fig1b.toml`). The last field is a checksum of the
 //! final state, to check that an optimisation kept the trajectory bit for bit.
 
@@ -28,6 +28,7 @@ fn main() {
     let mut window = 0u64;
     let mut simd = true;
     let mut skin = SimOptions::default().skin_d0;
+    let mut ledger = false;
     let mut path = path;
     for a in args.iter().skip(5) {
         if let Some(t) = a.strip_prefix("threads=") {
@@ -36,6 +37,8 @@ fn main() {
             window = w.parse().expect("window=K");
         } else if let Some(s) = a.strip_prefix("simd=") {
             simd = s.parse().expect("simd=true|false");
+        } else if let Some(l) = a.strip_prefix("ledger=") {
+            ledger = l.parse().expect("ledger=true|false");
         } else if let Some(s) = a.strip_prefix("skin=") {
             skin = s.parse().expect("skin=S");
         } else if let Some(f) = a.strip_prefix("scene=") {
@@ -52,6 +55,7 @@ fn main() {
         threads,
         simd,
         skin_d0: skin,
+        energy_ledger: ledger,
         ..SimOptions::default()
     };
     let mut sim = Simulation::with_options(&scene, options).expect("stable");

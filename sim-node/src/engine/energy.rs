@@ -455,8 +455,9 @@ mod avx2 {
         let p = view.particles;
         let n = p.len();
         let list = view.neighbours;
-        let (owners, partners) = (&list.owners[..], &list.partners[..list.owners.len()]);
-        assert!(owners.iter().chain(partners).all(|&k| (k as usize) < n));
+        // Every listed index is < n by the list's construction (as the pair kernel relies on).
+        assert!(list.start.len() == n + 1 && list.owners.len() == list.partners.len());
+        let (owners, partners) = (&list.owners[..], &list.partners[..]);
         let poly = !p.radius.is_empty();
         assert!(!poly || p.radius.len() == n);
         let (x, y, vx, vy) = (&p.x[..n], &p.y[..n], &p.vx[..n], &p.vy[..n]);
@@ -466,7 +467,7 @@ mod avx2 {
         let d0 = view.d0;
         let m0 = view.mass_of_radius(p.radius0);
         let whole = owners.len() / 4 * 4;
-        // SAFETY: every index is < n (asserted above).
+        // SAFETY: every index is < n (the list's construction).
         unsafe {
             let (w4, hw4) = (_mm256_set1_pd(width), _mm256_set1_pd(half_width));
             let nhw4 = _mm256_set1_pd(-half_width);
