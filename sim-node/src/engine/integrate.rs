@@ -1,6 +1,7 @@
 //! The two integrators of MODEL.md §4, each as passes over the particle arrays:
-//! a pass before the pair forces (drift or predict) and one fused pass after them
-//! (boundaries + gravity + update).
+//! a pass before the pair forces (drift, or Gear's wrap of the prediction the last
+//! corrector made) and one fused pass after them (boundaries + gravity + update, and for
+//! Gear the next prediction).
 
 use super::boundary::{boundary_acceleration, BoundaryEffects, BoundaryLaw, Fx};
 use super::neighbours::NeighbourList;
@@ -592,9 +593,10 @@ pub type GearCorrect = unsafe fn(
     usize,
 ) -> PassReport;
 
-/// Adds boundary and gravity accelerations and corrects every scaled derivative, for
-/// particles `lo..hi`; `near` are the boundary candidates among them. Reports whether all
-/// are finite and whether the next predictor takes one too far from the list build.
+/// Adds boundary and gravity accelerations, corrects every scaled derivative and predicts
+/// the next step (see [`Gear`]), for particles `lo..hi`; `near` are the boundary candidates
+/// among them. Reports whether all are finite and whether the prediction takes one too far
+/// from the list build.
 ///
 /// # Safety
 /// No other thread touches particles `lo..hi` meanwhile.
