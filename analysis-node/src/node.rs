@@ -188,7 +188,13 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
         } else {
             args.out.join(format!("run-{run_index}"))
         };
-        let states = bus.states(scene.particles.count as usize)?;
+        let states = match bus.states(scene.particles.count as usize) {
+            Ok(states) => states,
+            // SIGINT/SIGTERM while the service was still being created or removed: stop as
+            // if it had come while waiting for the scene.
+            Err(e) if e.is_interrupted() => return Ok(RunSummary::empty(&prefix)),
+            Err(e) => return Err(e.into()),
+        };
         let subscriber = states
             .subscriber_builder()
             .create()

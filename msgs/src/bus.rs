@@ -159,6 +159,22 @@ pub enum BusError {
     },
 }
 
+impl BusError {
+    /// Whether iceoryx2 gave up because SIGINT or SIGTERM arrived while it waited (opening a
+    /// service another process is still creating or removing): a request to stop, not a
+    /// failure of the bus.
+    pub fn is_interrupted(&self) -> bool {
+        match self {
+            BusError::Open { detail, .. } | BusError::Port { detail, .. } => {
+                detail.starts_with("Interrupt")
+                    || detail.contains("(Interrupt)")
+                    || detail.contains("::Interrupt")
+            }
+            _ => false,
+        }
+    }
+}
+
 /// Iceoryx2 logs at `Error` unless `IOX2_LOG_LEVEL` says otherwise: the default level warns
 /// in every process that no config file exists, which is noise for us.
 pub fn quiet_logging() {
@@ -750,6 +766,22 @@ pub fn list_services(prefix: &str) -> Result<Vec<ServiceInfo>, BusError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The analysis node stops cleanly when iceoryx2 reports an interrupted open (a clean-clone
+    /// CI run once failed the signals test on exactly this detail).
+    #[test]
+    fn an_interrupted_open_is_a_stop_request() {
+        let open = |detail: &str| BusError::Open {
+            service: "granular/states".into(),
+            prefix: "p_".into(),
+            detail: detail.into(),
+        };
+        assert!(open("PublishSubscribeOpenError(Interrupt)").is_interrupted());
+        assert!(open("PublishSubscribeOpenError::Interrupt").is_interrupted());
+        assert!(!open("PublishSubscribeOpenError(DoesNotExist)").is_interrupted());
+        assert!(!open("PublishSubscribeOpenError(IncompatibleTypes) — a process built with other message types").is_interrupted());
+        assert!(!BusError::BadPrefix("a b".into()).is_interrupted());
+    }
 
     fn prefix(tag: &str) -> String {
         format!("granular_unit_{}_{tag}_", std::process::id())
