@@ -541,7 +541,12 @@ fn topic_list(options: &BusOptions) -> Result<(), CliError> {
 fn results(count: Option<usize>, options: &BusOptions) -> Result<(), CliError> {
     let prefix = bus::resolve_prefix(options.prefix.as_deref());
     let bus = Bus::new("control-cli", &prefix)?;
-    let service = bus.results()?;
+    let service = match bus.results() {
+        Ok(service) => service,
+        // SIGINT/SIGTERM while iceoryx2 waited in the open: a stop, as in the loop below.
+        Err(e) if e.is_interrupted() => return Ok(()),
+        Err(e) => return Err(e.into()),
+    };
     let subscriber = service
         .subscriber_builder()
         .create()
