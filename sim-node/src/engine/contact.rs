@@ -179,26 +179,8 @@ fn pair_accelerations_avx2<
 mod avx2 {
     use std::arch::x86_64::*;
 
+    use super::super::lanes::{gather, min_image, select};
     use super::{check_list, pair_range, NeighbourList, PairLaw, ParticlesRaw};
-
-    /// Four values of one array at four particle indices.
-    #[inline(always)]
-    unsafe fn gather(base: *const f64, k: [usize; 4]) -> __m256d {
-        unsafe {
-            _mm256_set_pd(
-                *base.add(k[3]),
-                *base.add(k[2]),
-                *base.add(k[1]),
-                *base.add(k[0]),
-            )
-        }
-    }
-
-    /// `if a { b } else { c }` lane by lane.
-    #[inline(always)]
-    unsafe fn select(a: __m256d, b: __m256d, c: __m256d) -> __m256d {
-        unsafe { _mm256_blendv_pd(c, b, a) }
-    }
 
     /// The scalar kernel's arithmetic on four listed pairs at once (the same IEEE
     /// operations in the same order on each pair, no FMA, so the same bits), then its
@@ -233,9 +215,6 @@ mod avx2 {
         // SAFETY: indices are < n by the asserts above and the list's construction; the
         // writes touch particles no other thread writes meanwhile (the caller's strips).
         unsafe {
-            let width = _mm256_set1_pd(law.width);
-            let half_width = _mm256_set1_pd(0.5 * law.width);
-            let neg_half_width = _mm256_set1_pd(-(0.5 * law.width));
             let diameter = _mm256_set1_pd(2.0 * p.radius0);
             let stiffness = _mm256_set1_pd(law.stiffness);
             let damping = _mm256_set1_pd(law.normal_damping);
@@ -249,11 +228,7 @@ mod avx2 {
                 let (xi, yi) = (gather(x, i), gather(y, i));
                 let mut dx = _mm256_sub_pd(gather(x, j), xi);
                 if PERIODIC {
-                    // `min_image`: both tests on the difference before either correction.
-                    let over = _mm256_cmp_pd::<_CMP_GT_OQ>(dx, half_width);
-                    let under = _mm256_cmp_pd::<_CMP_LT_OQ>(dx, neg_half_width);
-                    let wrapped = select(under, _mm256_add_pd(dx, width), dx);
-                    dx = select(over, _mm256_sub_pd(dx, width), wrapped);
+                    dx = min_image(dx, law.width);
                 }
                 let dy = _mm256_sub_pd(gather(y, j), yi);
                 let reach = if POLY {

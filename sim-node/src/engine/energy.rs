@@ -374,6 +374,7 @@ impl Lanes for f64 {
 mod avx2 {
     use std::arch::x86_64::*;
 
+    use super::super::lanes::{gather, min_image, select};
     use super::{pair_rates, Lanes, Powers, View};
 
     /// Four f64 lanes; the operators are the IEEE ones, lane by lane (no FMA).
@@ -416,7 +417,7 @@ mod avx2 {
             // SAFETY: as above.
             unsafe {
                 let pos = _mm256_cmp_pd::<_CMP_GT_OQ>(self.0, _mm256_setzero_pd());
-                F4(_mm256_blendv_pd(self.0, _mm256_setzero_pd(), pos))
+                F4(select(pos, _mm256_setzero_pd(), self.0))
             }
         }
     }
@@ -427,19 +428,6 @@ mod avx2 {
         unsafe {
             let t = _mm256_div_pd(_mm256_mul_pd(two, r), d0);
             _mm256_mul_pd(t, t)
-        }
-    }
-
-    #[inline(always)]
-    unsafe fn gather(v: &[f64], k: [usize; 4]) -> __m256d {
-        // SAFETY: the caller's indices are < v.len().
-        unsafe {
-            _mm256_set_pd(
-                *v.get_unchecked(k[3]),
-                *v.get_unchecked(k[2]),
-                *v.get_unchecked(k[1]),
-                *v.get_unchecked(k[0]),
-            )
         }
     }
 
@@ -460,17 +448,13 @@ mod avx2 {
         let (owners, partners) = (&list.owners[..], &list.partners[..]);
         let poly = !p.radius.is_empty();
         assert!(!poly || p.radius.len() == n);
-        let (x, y, vx, vy) = (&p.x[..n], &p.y[..n], &p.vx[..n], &p.vy[..n]);
+        let (x, y, vx, vy) = (p.x.as_ptr(), p.y.as_ptr(), p.vx.as_ptr(), p.vy.as_ptr());
         let law = view.pair_law;
-        let width = law.width;
-        let half_width = 0.5 * width;
         let d0 = view.d0;
         let m0 = view.mass_of_radius(p.radius0);
         let whole = owners.len() / 4 * 4;
         // SAFETY: every index is < n (the list's construction).
         unsafe {
-            let (w4, hw4) = (_mm256_set1_pd(width), _mm256_set1_pd(half_width));
-            let nhw4 = _mm256_set1_pd(-half_width);
             let loose = _mm256_set1_pd(1.0 + 1e-9);
             let (zero, one, two) = (
                 _mm256_setzero_pd(),
@@ -484,18 +468,14 @@ mod avx2 {
                 let j = [0, 1, 2, 3].map(|l| *partners.get_unchecked(k + l) as usize);
                 k += 4;
                 let (ri, rj) = if poly {
-                    (gather(&p.radius, i), gather(&p.radius, j))
+                    (gather(p.radius.as_ptr(), i), gather(p.radius.as_ptr(), j))
                 } else {
                     let r = _mm256_set1_pd(p.radius0);
                     (r, r)
                 };
                 let mut dx = _mm256_sub_pd(gather(x, j), gather(x, i));
                 if view.periodic {
-                    // `min_image`: both tests on the difference before either correction.
-                    let over = _mm256_cmp_pd::<_CMP_GT_OQ>(dx, hw4);
-                    let under = _mm256_cmp_pd::<_CMP_LT_OQ>(dx, nhw4);
-                    let wrapped = _mm256_blendv_pd(dx, _mm256_add_pd(dx, w4), under);
-                    dx = _mm256_blendv_pd(wrapped, _mm256_sub_pd(dx, w4), over);
+                    dx = min_image(dx, law.width);
                 }
                 let dy = _mm256_sub_pd(gather(y, j), gather(y, i));
                 let reach = _mm256_add_pd(ri, rj);
@@ -514,8 +494,8 @@ mod avx2 {
                     continue;
                 }
                 let apart = _mm256_cmp_pd::<_CMP_GT_OQ>(r, zero);
-                let nx = _mm256_blendv_pd(zero, _mm256_div_pd(dx, r), apart);
-                let ny = _mm256_blendv_pd(one, _mm256_div_pd(dy, r), apart);
+                let nx = select(apart, _mm256_div_pd(dx, r), zero);
+                let ny = select(apart, _mm256_div_pd(dy, r), one);
                 let (mi, mj) = if poly {
                     (mass(ri, two, d04), mass(rj, two, d04))
                 } else {

@@ -34,14 +34,22 @@ fn wrap(x: &mut f64, wraps: &mut i32, width: f64) {
 /// costs no pass of its own.
 #[inline(always)]
 fn moved2<const PERIODIC: bool>(x: f64, y: f64, xb: f64, yb: f64, width: f64) -> f64 {
+    let dx = x_moved::<PERIODIC>(x, xb, width);
+    let dy = y - yb;
+    dx * dx + dy * dy
+}
+
+/// The x part of [`moved2`]'s displacement (minimum image as two selects, so loops that
+/// call it vectorise).
+#[inline(always)]
+fn x_moved<const PERIODIC: bool>(x: f64, xb: f64, width: f64) -> f64 {
     let mut dx = x - xb;
     if PERIODIC {
         let half = 0.5 * width;
         dx = if dx > half { dx - width } else { dx };
         dx = if dx < -half { dx + width } else { dx };
     }
-    let dy = y - yb;
-    dx * dx + dy * dy
+    dx
 }
 
 /// What a final pass reports about the particles it updated.
@@ -684,7 +692,6 @@ fn correct_predict<const PERIODIC: bool, const Y: bool>(
     k: &StepConsts,
 ) -> bool {
     let (h, width) = (k.h, k.width);
-    let half_width = 0.5 * width;
     let s = 0.5 * h * h;
     let inv_h = 1.0 / h;
     let [c0, c1, _, c3, c4, c5] = GEAR_C;
@@ -716,11 +723,11 @@ fn correct_predict<const PERIODIC: bool, const Y: bool>(
         let [xn, vn, r2n, r3n, r4n, _] = taylor([xi, vi, r2, r3, r4, r5], h, inv_h);
         [xp[i], vp[i], r2s[i], r3s[i], r4s[i], r5s[i]] = [xn, vn, r2n, r3n, r4n, r5];
         // `moved2`'s arithmetic, split between the two loops.
-        let mut e = if PERIODIC { wrapped(xn, width) } else { xn } - b[i];
-        if PERIODIC {
-            e = if e > half_width { e - width } else { e };
-            e = if e < -half_width { e + width } else { e };
-        }
+        let e = if PERIODIC {
+            x_moved::<true>(wrapped(xn, width), b[i], width)
+        } else {
+            xn - b[i]
+        };
         if Y {
             flag |= beyond(e2[i] + e * e, k.trigger);
         } else {

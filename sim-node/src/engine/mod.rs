@@ -12,6 +12,8 @@ pub mod energy;
 pub mod error;
 pub mod grid;
 pub mod integrate;
+#[cfg(target_arch = "x86_64")]
+mod lanes;
 pub mod neighbours;
 pub mod par;
 pub mod params;
