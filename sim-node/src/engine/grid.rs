@@ -12,6 +12,43 @@
 //! Rows span the current height of the packing; a particle flung far above the others is
 //! clamped into the top row, which keeps the grid O(N) and stays correct (just slower).
 
+/// `v` clamped into [0, top] (`top` ≥ 0); a NaN gives 0, as `v.max(0.0).min(top)` would.
+#[inline(always)]
+fn clamp_cell(v: f64, top: f64) -> f64 {
+    let v = if v > 0.0 { v } else { 0.0 };
+    if v < top {
+        v
+    } else {
+        top
+    }
+}
+
+/// The least and greatest of `y`, NaNs skipped (as `f64::min`/`max` would), in four lanes
+/// of compare-and-select, which vectorise (a fold of `f64::min` does not).
+fn y_range(y: &[f64]) -> (f64, f64) {
+    let mut lo = [f64::INFINITY; 4];
+    let mut hi = [f64::NEG_INFINITY; 4];
+    let chunks = y.chunks_exact(4);
+    let tail = chunks.remainder();
+    for c in chunks {
+        for k in 0..4 {
+            lo[k] = if c[k] < lo[k] { c[k] } else { lo[k] };
+            hi[k] = if c[k] > hi[k] { c[k] } else { hi[k] };
+        }
+    }
+    for &v in tail {
+        lo[0] = if v < lo[0] { v } else { lo[0] };
+        hi[0] = if v > hi[0] { v } else { hi[0] };
+    }
+    let lo = lo
+        .iter()
+        .fold(f64::INFINITY, |a, &b| if b < a { b } else { a });
+    let hi = hi
+        .iter()
+        .fold(f64::NEG_INFINITY, |a, &b| if b > a { b } else { a });
+    (lo, hi)
+}
+
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct CellGrid {
     pub cols: usize,
@@ -51,11 +88,7 @@ impl CellGrid {
     /// Bins `x, y` into cells (counting sort); O(N), no allocation after the first call.
     pub fn rebuild(&mut self, x: &[f64], y: &[f64]) {
         let n = x.len();
-        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        for &yi in y {
-            lo = lo.min(yi);
-            hi = hi.max(yi);
-        }
+        let (mut lo, mut hi) = y_range(y);
         if !(lo.is_finite() && hi.is_finite()) {
             lo = 0.0;
             hi = 0.0;
@@ -70,25 +103,27 @@ impl CellGrid {
         self.start.resize(cells + 1, 0);
         self.cell_of.resize(n, 0);
         let (cmax, rmax) = ((self.cols - 1) as f64, (self.rows - 1) as f64);
-        let (x, y) = (&x[..n], &y[..n]);
+        let (x, y, cell_of) = (&x[..n], &y[..n], &mut self.cell_of[..n]);
+        let (cw, rh, y0, rows) = (
+            self.col_width_inv,
+            self.row_height_inv,
+            self.y_origin,
+            self.rows,
+        );
+        // The cells first, in a loop of its own that vectorises; then the counts.
         for i in 0..n {
-            // Clamped as floats (`max` drops a NaN, giving 0), so a bad value cannot index
-            // out of range; then a plain truncation, not Rust's saturating cast, whose
+            // Clamped as floats by compare-and-select (a NaN fails `>` and becomes 0, so a
+            // bad value cannot index out of range; and unlike `f64::max`, this maps to one
+            // instruction), then a plain truncation, not Rust's saturating cast, whose
             // checks cost more than the rest of the binning.
-            let fx = (x[i] * self.col_width_inv).max(0.0).min(cmax);
-            let fy = ((y[i] - self.y_origin) * self.row_height_inv)
-                .max(0.0)
-                .min(rmax);
+            let fx = clamp_cell(x[i] * cw, cmax);
+            let fy = clamp_cell((y[i] - y0) * rh, rmax);
             // SAFETY: fx, fy are finite, in [0, cols - 1] and [0, rows - 1].
-            let (cx, cy) = unsafe {
-                (
-                    fx.to_int_unchecked::<u32>() as usize,
-                    fy.to_int_unchecked::<u32>() as usize,
-                )
-            };
-            let c = cx * self.rows + cy;
-            self.cell_of[i] = c as u32;
-            self.start[c + 1] += 1;
+            let (cx, cy) = unsafe { (fx.to_int_unchecked::<u32>(), fy.to_int_unchecked::<u32>()) };
+            cell_of[i] = cx * rows as u32 + cy;
+        }
+        for &c in &self.cell_of[..n] {
+            self.start[c as usize + 1] += 1;
         }
         for c in 0..cells {
             self.start[c + 1] += self.start[c];

@@ -956,29 +956,34 @@ impl Simulation {
 }
 
 impl Strips {
-    /// Heads and lead of the list just built (one scan over the pairs).
+    /// Heads and lead of the list just built. One branch-free pass over the pairs finds the
+    /// lead (the longest forward reach j − i) and the furthest partner across the periodic
+    /// seam (j < i: into column 0, i.e. chunk 0); then only the last `lead` particles of
+    /// each chunk can reach the next one, and only their pairs are looked at for its head.
+    /// (A loop over particles with a branch per pair had mispredicted on nearly every
+    /// particle: a few partners each, their number irregular.)
     fn mark_heads(&mut self, list: &NeighbourList) {
         let b = &self.bounds;
         let chunks = b.len() - 1;
         self.heads.clear();
         self.heads.extend_from_slice(&b[..chunks]);
-        let mut lead = 0;
-        for k in 0..chunks {
-            for i in b[k]..b[k + 1] {
-                let (lo, hi) = (list.start[i] as usize, list.start[i + 1] as usize);
-                for &j in &list.partners[lo..hi] {
-                    let j = j as usize;
-                    if j < i {
-                        // Across the periodic seam: into column 0, i.e. chunk 0.
-                        debug_assert!(j < b[1]);
-                        self.heads[0] = self.heads[0].max(j + 1);
-                    } else {
-                        lead = lead.max(j - i);
-                        if j >= b[k + 1] {
-                            debug_assert!(k + 2 <= chunks && j < b[k + 2]);
-                            self.heads[k + 1] = self.heads[k + 1].max(j + 1);
-                        }
-                    }
+        let (mut lead, mut seam) = (0u32, 0u32);
+        for (&i, &j) in list.owners.iter().zip(&list.partners) {
+            lead = lead.max(j.saturating_sub(i));
+            seam = seam.max(if j < i { j + 1 } else { 0 });
+        }
+        let lead = lead as usize;
+        debug_assert!(seam as usize <= b[1]);
+        self.heads[0] = self.heads[0].max(seam as usize);
+        for k in 0..chunks - 1 {
+            let end = b[k + 1];
+            let from = b[k].max(end.saturating_sub(lead));
+            let (lo, hi) = (list.start[from] as usize, list.start[end] as usize);
+            for (&i, &j) in list.owners[lo..hi].iter().zip(&list.partners[lo..hi]) {
+                let j = j as usize;
+                if j >= end {
+                    debug_assert!(j > i as usize && k + 2 <= chunks && j < b[k + 2]);
+                    self.heads[k + 1] = self.heads[k + 1].max(j + 1);
                 }
             }
         }
