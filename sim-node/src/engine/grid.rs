@@ -12,6 +12,12 @@
 //! Rows span the current height of the packing; a particle flung far above the others is
 //! clamped into the top row, which keeps the grid O(N) and stays correct (just slower).
 
+use std::sync::Mutex;
+
+use crossbeam::utils::CachePadded;
+
+use super::par::{Pool, Raw};
+
 /// `v` clamped into [0, top] (`top` ≥ 0); a NaN gives 0, as `v.max(0.0).min(top)` would.
 #[inline(always)]
 fn clamp_cell(v: f64, top: f64) -> f64 {
@@ -49,7 +55,71 @@ fn y_range(y: &[f64]) -> (f64, f64) {
     (lo, hi)
 }
 
-#[derive(Debug, Clone, Default, PartialEq)]
+/// Fewest particles per thread for which the binning runs on the pool.
+const MIN_PER_THREAD: usize = 2048;
+
+/// One thread's part of a parallel binning: its particles' cells lie in `lo..=hi`; `hist`
+/// counts them per cell from `lo`, `cursor` is where the next of them goes in `order`.
+#[derive(Debug, Default)]
+struct Piece {
+    lo: u32,
+    hi: u32,
+    hist: Vec<u32>,
+    cursor: Vec<u32>,
+}
+
+impl Piece {
+    /// How many of this piece's particles are in cell `c`.
+    #[inline]
+    fn count(&self, c: u32) -> u32 {
+        if c >= self.lo && c <= self.hi {
+            self.hist[(c - self.lo) as usize]
+        } else {
+            0
+        }
+    }
+}
+
+/// The cell numbering of one rebuild: c = cx · rows + cy, clamped into the grid.
+#[derive(Debug, Clone, Copy)]
+struct Numbering {
+    col_width_inv: f64,
+    row_height_inv: f64,
+    y_origin: f64,
+    rows: u32,
+    cmax: f64,
+    rmax: f64,
+}
+
+impl Numbering {
+    /// The cells of particles `x, y` into `out`, in a loop that vectorises.
+    #[inline(always)]
+    fn bin(&self, x: &[f64], y: &[f64], out: &mut [u32]) {
+        let n = out.len();
+        let (x, y) = (&x[..n], &y[..n]);
+        let Numbering {
+            col_width_inv: cw,
+            row_height_inv: rh,
+            y_origin: y0,
+            rows,
+            cmax,
+            rmax,
+        } = *self;
+        for i in 0..n {
+            // Clamped as floats by compare-and-select (a NaN fails `>` and becomes 0, so a
+            // bad value cannot index out of range; and unlike `f64::max`, this maps to one
+            // instruction), then a plain truncation, not Rust's saturating cast, whose
+            // checks cost more than the rest of the binning.
+            let fx = clamp_cell(x[i] * cw, cmax);
+            let fy = clamp_cell((y[i] - y0) * rh, rmax);
+            // SAFETY: fx, fy are finite, in [0, cols - 1] and [0, rows - 1].
+            let (cx, cy) = unsafe { (fx.to_int_unchecked::<u32>(), fy.to_int_unchecked::<u32>()) };
+            out[i] = cx * rows + cy;
+        }
+    }
+}
+
+#[derive(Debug, Default)]
 pub struct CellGrid {
     pub cols: usize,
     pub rows: usize,
@@ -65,6 +135,10 @@ pub struct CellGrid {
     pub order: Vec<u32>,
     /// Running write position per cell during the scatter (scratch).
     cursor: Vec<u32>,
+    /// Per-thread parts of a parallel binning (scratch), each in its own cache lines.
+    pieces: Vec<CachePadded<Mutex<Piece>>>,
+    /// Whether the last [`CellGrid::rebuild_with`] sorted on the pool (a diagnostic).
+    pub sorted_in_parallel: bool,
 }
 
 impl CellGrid {
@@ -87,7 +161,176 @@ impl CellGrid {
 
     /// Bins `x, y` into cells (counting sort); O(N), no allocation after the first call.
     pub fn rebuild(&mut self, x: &[f64], y: &[f64]) {
+        let numbering = self.number(y);
         let n = x.len();
+        self.cell_of.resize(n, 0);
+        numbering.bin(x, y, &mut self.cell_of[..n]);
+        self.sort_by_cell();
+    }
+
+    /// [`CellGrid::rebuild`] on the pool, with the same result. The particles are still in
+    /// the order of the last rebuild, so each thread's equal share of them lies in a range
+    /// of cells that overlaps only its neighbours' (a particle moves less than a cell
+    /// between rebuilds). Each thread bins its share and counts it over its own range of
+    /// cells; then each sums the counts over its cells into `start` and places its
+    /// particles, those of the thread before coming first in a shared cell (as in the
+    /// serial counting sort, which orders every cell by index). If the ranges overlap
+    /// otherwise (the first rebuild, or after a particle jumped), the cells binned in
+    /// parallel are sorted on one thread.
+    pub fn rebuild_with(&mut self, x: &[f64], y: &[f64], pool: &Pool) {
+        let n = x.len();
+        let threads = (n / MIN_PER_THREAD).clamp(1, pool.threads());
+        self.sorted_in_parallel = false;
+        if threads == 1 {
+            self.rebuild(x, y);
+            return;
+        }
+        let numbering = self.number(y);
+        let cells = self.cols * self.rows;
+        while self.pieces.len() < threads {
+            self.pieces.push(CachePadded::new(Mutex::default()));
+        }
+        self.cell_of.resize(n, 0);
+        self.order.resize(n, 0);
+        // Every entry of `start` is written below.
+        self.start.resize(cells + 1, 0);
+        let share = |t: usize| (t * n / threads, (t + 1) * n / threads);
+        let pieces = &self.pieces[..threads];
+        let cell_of = Raw::new(&mut self.cell_of);
+        pool.run(&|t| {
+            if t < threads {
+                let (a, b) = share(t);
+                // SAFETY: thread t alone writes the cells of its share.
+                let out = unsafe { cell_of.part(a, b) };
+                numbering.bin(&x[a..b], &y[a..b], out);
+                let (lo, hi) = out
+                    .iter()
+                    .fold((u32::MAX, 0), |(lo, hi), &c| (lo.min(c), hi.max(c)));
+                let mut piece = pieces[t].lock().expect("no panic while binning");
+                let piece = &mut *piece;
+                piece.lo = lo;
+                piece.hi = hi;
+                piece.hist.clear();
+                piece.hist.resize((hi - lo) as usize + 1, 0);
+                for &c in out.iter() {
+                    piece.hist[(c - lo) as usize] += 1;
+                }
+            }
+        });
+        let guards: Vec<_> = pieces
+            .iter()
+            .map(|p| p.lock().expect("no panic while binning"))
+            .collect();
+        let view: Vec<&Piece> = guards.iter().map(|g| &**g).collect();
+        // Only neighbours' ranges overlap, in order: then a cell holds particles of at
+        // most two threads, t and t + 1.
+        let ordered = (0..threads - 1).all(|t| {
+            let (p, q) = (view[t], view[t + 1]);
+            p.lo <= q.lo && p.hi <= q.hi && (t + 2 >= threads || p.hi < view[t + 2].lo)
+        });
+        if !ordered {
+            drop(guards);
+            self.sort_by_cell();
+            return;
+        }
+        // Thread t sums the counts of cells `from[t]..from[t + 1]`, starting from the number
+        // of particles in cells below `from[t]`: all of the threads before t − 1, and those
+        // of t − 1 below its overlap with t.
+        let from: Vec<u32> = (0..=threads)
+            .map(|t| match t {
+                0 => 0,
+                t if t == threads => cells as u32,
+                t => view[t].lo,
+            })
+            .collect();
+        let offset: Vec<u32> = (0..threads)
+            .map(|t| {
+                if t == 0 {
+                    return 0;
+                }
+                let (a, _) = share(t - 1);
+                let before = view[t - 1];
+                let above: u32 = (view[t].lo..=before.hi).map(|c| before.count(c)).sum();
+                (share(t - 1).1 - a) as u32 + a as u32 - above
+            })
+            .collect();
+        drop(view);
+        let mut guards = guards;
+        // Cursors go to separate arrays: the counts are read by the neighbours meanwhile.
+        let cursors: Vec<Raw<u32>> = guards
+            .iter_mut()
+            .map(|g| {
+                let g = &mut **g;
+                g.cursor.clear();
+                g.cursor.resize(g.hist.len(), 0);
+                Raw::new(&mut g.cursor)
+            })
+            .collect();
+        let view: Vec<&Piece> = guards.iter().map(|g| &**g).collect();
+        let (start, order) = (Raw::new(&mut self.start), Raw::new(&mut self.order));
+        let cell_of = &self.cell_of;
+        pool.run(&|t| {
+            if t < threads {
+                let me = view[t];
+                let prev = if t > 0 { Some(view[t - 1]) } else { None };
+                let next = view.get(t + 1).copied();
+                // SAFETY: thread t alone writes `start` over its cells, its own cursors
+                // and the slots of `order` that its cursors pass through.
+                let (starts, cursor) = unsafe {
+                    (
+                        start.part(from[t] as usize, from[t + 1] as usize),
+                        cursors[t].part(0, me.hist.len()),
+                    )
+                };
+                let (f0, f1) = (from[t], from[t + 1]);
+                let mut running = offset[t];
+                // Cells f0..f1 get their start, cells me.lo..=me.hi this thread's cursor.
+                // In order: cells below its range (thread 0 only; empty), its range while
+                // the previous thread's overlaps it, its range alone (the long stretch, a
+                // tight loop), its range where the next thread's overlaps it (cursors
+                // only), and cells above its range (the last thread only; empty).
+                let lo = me.lo.max(f0);
+                for c in f0..lo.min(f1) {
+                    starts[(c - f0) as usize] = running;
+                }
+                let shared_end = prev.map_or(lo, |p| (p.hi + 1).clamp(lo, f1));
+                for c in lo..shared_end {
+                    starts[(c - f0) as usize] = running;
+                    let before = prev.map_or(0, |p| p.count(c));
+                    // Thread t − 1's particles of this cell come first.
+                    cursor[(c - me.lo) as usize] = running + before;
+                    running += before + me.count(c);
+                }
+                let alone_end = (me.hi + 1).min(f1).max(shared_end);
+                for c in shared_end..alone_end {
+                    let k = (c - me.lo) as usize;
+                    starts[(c - f0) as usize] = running;
+                    cursor[k] = running;
+                    running += me.hist[k];
+                }
+                for c in alone_end.max(f1)..me.hi + 1 {
+                    cursor[(c - me.lo) as usize] = running;
+                    running += me.count(c) + next.map_or(0, |q| q.count(c));
+                }
+                for c in alone_end.max(lo)..f1 {
+                    starts[(c - f0) as usize] = running;
+                }
+                let (a, b) = share(t);
+                for (i, &c) in (a..b).zip(&cell_of[a..b]) {
+                    let k = &mut cursor[(c - me.lo) as usize];
+                    // SAFETY: the cursors of all threads pass through disjoint slots.
+                    unsafe { order.set(*k as usize, i as u32) };
+                    *k += 1;
+                }
+            }
+        });
+        self.start[cells] = n as u32;
+        self.sorted_in_parallel = true;
+    }
+
+    /// The numbering of a rebuild: rows span the packing's height `y` (within limits).
+    fn number(&mut self, y: &[f64]) -> Numbering {
+        let n = y.len();
         let (mut lo, mut hi) = y_range(y);
         if !(lo.is_finite() && hi.is_finite()) {
             lo = 0.0;
@@ -98,30 +341,22 @@ impl CellGrid {
         // Saturating: a span that overflows (a particle at 1e300 m) clamps to the top row.
         let span = ((hi - lo) * self.row_height_inv) as usize;
         self.rows = span.saturating_add(1).clamp(1, max_rows);
+        Numbering {
+            col_width_inv: self.col_width_inv,
+            row_height_inv: self.row_height_inv,
+            y_origin: self.y_origin,
+            rows: self.rows as u32,
+            cmax: (self.cols - 1) as f64,
+            rmax: (self.rows - 1) as f64,
+        }
+    }
+
+    /// The counting sort of `cell_of` into `start` and `order`, on one thread.
+    fn sort_by_cell(&mut self) {
+        let n = self.cell_of.len();
         let cells = self.cols * self.rows;
         self.start.clear();
         self.start.resize(cells + 1, 0);
-        self.cell_of.resize(n, 0);
-        let (cmax, rmax) = ((self.cols - 1) as f64, (self.rows - 1) as f64);
-        let (x, y, cell_of) = (&x[..n], &y[..n], &mut self.cell_of[..n]);
-        let (cw, rh, y0, rows) = (
-            self.col_width_inv,
-            self.row_height_inv,
-            self.y_origin,
-            self.rows,
-        );
-        // The cells first, in a loop of its own that vectorises; then the counts.
-        for i in 0..n {
-            // Clamped as floats by compare-and-select (a NaN fails `>` and becomes 0, so a
-            // bad value cannot index out of range; and unlike `f64::max`, this maps to one
-            // instruction), then a plain truncation, not Rust's saturating cast, whose
-            // checks cost more than the rest of the binning.
-            let fx = clamp_cell(x[i] * cw, cmax);
-            let fy = clamp_cell((y[i] - y0) * rh, rmax);
-            // SAFETY: fx, fy are finite, in [0, cols - 1] and [0, rows - 1].
-            let (cx, cy) = unsafe { (fx.to_int_unchecked::<u32>(), fy.to_int_unchecked::<u32>()) };
-            cell_of[i] = cx * rows as u32 + cy;
-        }
         for &c in &self.cell_of[..n] {
             self.start[c as usize + 1] += 1;
         }
@@ -177,5 +412,56 @@ impl CellGrid {
     #[inline]
     pub fn column_start(&self, cx: usize) -> usize {
         self.start[cx * self.rows] as usize
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The binning on the pool gives the serial binning's order and cell starts, on 2-4
+    /// threads: for particles in random order (which it hands to the serial sort from 3
+    /// threads on) and for
+    /// particles in the order of a previous binning that have since moved by up to half a
+    /// cell (which it sorts in parallel), with walls and periodic sides.
+    #[test]
+    fn the_parallel_binning_equals_the_serial_one() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let (width, cell, n) = (600.0, 1.2, 13_001);
+        for periodic in [false, true] {
+            let x: Vec<f64> = (0..n).map(|_| rng.gen::<f64>() * width).collect();
+            let y: Vec<f64> = (0..n).map(|_| rng.gen::<f64>() * 25.0).collect();
+            let mut first = CellGrid::new(width, cell, periodic);
+            first.rebuild(&x, &y);
+            let jitter = |v: f64, rng: &mut rand::rngs::StdRng| v + (rng.gen::<f64>() - 0.5) * cell;
+            let xs: Vec<f64> = first
+                .order
+                .iter()
+                .map(|&i| jitter(x[i as usize], &mut rng).clamp(0.0, width * (1.0 - 1e-12)))
+                .collect();
+            let ys: Vec<f64> = first
+                .order
+                .iter()
+                .map(|&i| jitter(y[i as usize], &mut rng))
+                .collect();
+            for (xx, yy, parallel) in [(&x, &y, false), (&xs, &ys, true)] {
+                let mut serial = CellGrid::new(width, cell, periodic);
+                serial.rebuild(xx, yy);
+                for threads in 2..=4 {
+                    let pool = Pool::new(threads);
+                    let mut grid = CellGrid::new(width, cell, periodic);
+                    grid.rebuild_with(xx, yy, &pool);
+                    // (In random order, two threads' ranges may still qualify.)
+                    assert!(grid.sorted_in_parallel || !parallel, "{threads} threads");
+                    assert_eq!(grid.rows, serial.rows);
+                    assert_eq!(grid.start, serial.start, "{threads} threads, starts");
+                    assert_eq!(grid.order, serial.order, "{threads} threads, order");
+                    // Again on the same grid (scratch reused).
+                    grid.rebuild_with(xx, yy, &pool);
+                    assert_eq!(grid.order, serial.order, "{threads} threads, again");
+                }
+            }
+        }
     }
 }

@@ -635,7 +635,8 @@ impl Simulation {
     /// close in memory) and lists the pairs within contact + skin.
     fn rebuild_neighbours(&mut self) {
         let d = &mut self.now;
-        self.grid.rebuild(&d.particles.x, &d.particles.y);
+        self.grid
+            .rebuild_with(&d.particles.x, &d.particles.y, &self.pool);
         // The grid's order is scratch until the next rebuild: trade it for last time's perm.
         std::mem::swap(&mut self.perm, &mut self.grid.order);
         let perm = &self.perm;
