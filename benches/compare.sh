@@ -5,7 +5,7 @@
 # machine's drift hits all of them alike; then N = 10^6 with peak RSS, and the Fig. 1 scene
 # headless. Medians: python3 benches/compare_table.py OUT.
 #
-#   cargo build --release -p sim-node --example profile_step -p control-cli
+#   cargo build --release -p sim-node --example profile_step && cargo build --release -p control-cli
 #   benches/compare.sh [OUT] [ROUNDS]        (default /tmp/compare.txt, 3 rounds; ~15 min)
 #
 # OURS="name=path ..." compares several builds (default: now=target/release/examples/profile_step);
