@@ -21,7 +21,7 @@ pub struct LaunchArgs {
     /// Override a scene key, e.g. --set plate.frequency_hz=60 (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// Results folder (default: out/<scene file stem>).
+    /// Results folder (default: `out/<scene file stem>`).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Publish every K-th step only.

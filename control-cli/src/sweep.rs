@@ -70,7 +70,7 @@ pub struct SweepDefArgs {
     /// Override a scene key for every point: --set run.measure_cycles=100 (repeatable).
     #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
     pub overrides: Vec<String>,
-    /// Sweep folder (default out/sweep/<scene name>).
+    /// Sweep folder (default `out/sweep/<scene name>`).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Raise run.steps_per_cycle of points past the stability bound to the bound's minimum

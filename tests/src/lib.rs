@@ -397,7 +397,7 @@ impl Harness {
     }
 }
 
-/// A field of /proc/<pid>/status in kB (`VmHWM`: peak RSS, `VmRSS`: RSS now), if the
+/// A field of `/proc/<pid>/status` in kB (`VmHWM`: peak RSS, `VmRSS`: RSS now), if the
 /// process exists.
 pub fn proc_status_kb(pid: u32, field: &str) -> Option<u64> {
     let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;

@@ -140,7 +140,7 @@ macro_rules! pick_kernel {
 pub(crate) use pick_kernel;
 
 /// The specialisation for this set of effects; the AVX2 one (same bits, see
-/// [`avx2::pair_accelerations`]) if `simd` and the CPU has AVX2.
+/// `avx2::pair_accelerations`) if `simd` and the CPU has AVX2.
 pub fn select_pair_kernel(
     damp: bool,
     shear: bool,

@@ -63,7 +63,7 @@ impl Particles {
         }
     }
 
-    /// Reorders every per-particle array by `perm` (new index k holds old index perm[k]),
+    /// Reorders every per-particle array by `perm` (new index k holds old index `perm[k]`),
     /// except the accelerations, which must be zero: the list is rebuilt right after the
     /// drift (or predictor), which clears them for the pair kernel (debug-checked).
     pub fn permute(&mut self, perm: &[u32], reorder: &mut Reorder, pool: &Pool) {

@@ -41,7 +41,7 @@ impl Spare<u32> for Reorder {
 }
 
 impl Reorder {
-    /// Reorders `v` by `perm` (new index k holds old index perm[k]); an empty `v` (an
+    /// Reorders `v` by `perm` (new index k holds old index `perm[k]`); an empty `v` (an
     /// array the scene does not need) stays empty.
     pub fn apply<T>(&mut self, v: &mut Vec<T>, perm: &[u32], pool: &Pool)
     where
