@@ -39,7 +39,7 @@ use integrate::{
 use msgs::scene::{IntegratorKind, Scene};
 use msgs::{ParticleState, StepHeader};
 use neighbours::NeighbourList;
-use par::Pool;
+use par::{PhaseMarks, Pool};
 pub use params::{Effects, Physics};
 use particles::Particles;
 use plate::Plate;
@@ -153,6 +153,11 @@ pub struct Simulation {
     /// finiteness.
     far: Vec<AtomicBool>,
     finite: Vec<AtomicBool>,
+    /// Each thread's phases A and B of the current multi-threaded sweep, done.
+    phase_a: PhaseMarks,
+    phase_b: PhaseMarks,
+    /// Multi-threaded sweeps so far: the epoch their phase marks carry.
+    sweeps: u64,
 }
 
 impl std::fmt::Debug for Simulation {
@@ -340,6 +345,9 @@ impl Simulation {
             finite: (0..options.threads.max(1))
                 .map(|_| AtomicBool::new(true))
                 .collect(),
+            phase_a: PhaseMarks::new(options.threads),
+            phase_b: PhaseMarks::new(options.threads),
+            sweeps: 0,
         };
         sim.rebuild_neighbours();
         sim.mark_boundary_candidates();
@@ -455,7 +463,10 @@ impl Simulation {
     /// rebuild. If not (all but one step in tens), the step is a single sweep: drift a block
     /// ahead, pair forces of a block, the final pass on it, the data still in L1. If so, it
     /// drifts, rebuilds at the drifted positions (as a check after the drift would) and then
-    /// sweeps. On several threads each owns a strip of two chunks (see [`Strips`]).
+    /// sweeps. On several threads each owns a strip of two chunks (see [`Strips`]) and the
+    /// sweep is one fork-join: phase A sweeps the even chunk, phase B the odd one once the
+    /// next strip's phase A is done, then the even chunk's head once the previous strip's
+    /// phase B is (waits between neighbours, not barriers of all threads).
     fn advance(&mut self) -> bool {
         let h = self.physics.dt;
         if let Stepper::Gear(g, ..) = &mut self.now.stepper {
@@ -483,6 +494,8 @@ impl Simulation {
             self.rebuild_neighbours();
             self.mark_boundary_candidates();
         }
+        self.sweeps += 1;
+        let epoch = self.sweeps;
         let (p, pass) = self.raws();
         let sweep = self.sweep_with(p, pass);
         let strips = &self.now.strips;
@@ -510,10 +523,22 @@ impl Simulation {
                 fin[t].store(now.finite, Ordering::Relaxed);
                 far[t].store(now.far, Ordering::Relaxed);
             };
-            // Phase A: even chunks (drifting the whole strip unless done).
+            // Thread t's odd chunk writes into the next strip's even head (across the
+            // periodic seam, the last strip's into strip 0's), so its phase B waits for that
+            // strip's phase A, and that strip's head waits for t's phase B: every particle
+            // sees the same operations in the same order as with a fork-join per phase.
+            let periodic = self.effects.periodic;
+            let next = |t: usize| (t + 1 < tn || periodic).then_some((t + 1) % tn);
+            let prev = |t: usize| (t > 0 || periodic).then_some((t + tn - 1) % tn);
+            let (marks_a, marks_b) = (&self.phase_a, &self.phase_b);
             self.pool.run(&|t| {
-                if t < tn {
-                    let (lo, mid, hi) = (b[2 * t], b[2 * t + 1], b[2 * t + 2]);
+                if t >= tn {
+                    return;
+                }
+                let (lo, mid, hi) = (b[2 * t], b[2 * t + 1], b[2 * t + 2]);
+                // Phase A: the even chunk (drifting the whole strip unless done).
+                {
+                    let _done = marks_a.mark_when_dropped(t, epoch);
                     let mut drifted = if rebuild { hi } else { lo };
                     let r = unsafe { sweep.sweep(lo, mid, heads[2 * t], &mut drifted, hi) };
                     if drifted < hi {
@@ -521,22 +546,22 @@ impl Simulation {
                     }
                     record(t, r, true);
                 }
-            });
-            // Phase B: odd chunks; they write to themselves and to the next even chunk's head.
-            self.pool.run(&|t| {
-                if t < tn {
-                    let (mid, hi) = (b[2 * t + 1], b[2 * t + 2]);
+                // Phase B: the odd chunk, once the next strip's head is swept.
+                if let Some(u) = next(t) {
+                    marks_a.wait_for(u, epoch);
+                }
+                {
+                    let _done = marks_b.mark_when_dropped(t, epoch);
                     let mut drifted = hi;
                     let r = unsafe { sweep.sweep(mid, hi, mid, &mut drifted, hi) };
                     record(t, r, false);
                 }
-            });
-            // The even chunks' heads, complete now.
-            self.pool.run(&|t| {
-                if t < tn {
-                    let r = unsafe { sweep.finish(b[2 * t], heads[2 * t]) };
-                    record(t, r, false);
+                // The even chunk's head, complete once the previous strip's phase B is.
+                if let Some(u) = prev(t) {
+                    marks_b.wait_for(u, epoch);
                 }
+                let r = unsafe { sweep.finish(lo, heads[2 * t]) };
+                record(t, r, false);
             });
             PassReport {
                 finite: fin[..tn].iter().all(|f| f.load(Ordering::Relaxed)),

@@ -14,6 +14,8 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use crossbeam::utils::CachePadded;
+
 type Job = *const (dyn Fn(usize) + Sync);
 
 struct Shared {
@@ -152,6 +154,53 @@ impl Drop for Pool {
     }
 }
 
+/// Per-thread marks of a phase done, for waits between neighbouring threads inside one
+/// [`Pool::run`]: a thread marks its phase of sweep `epoch` done and the one thread that
+/// depends on it waits for that mark alone. A fork-join per phase instead makes every
+/// thread wait for the slowest and costs ~0.6 µs each (`examples/fork_join.rs`).
+#[derive(Debug)]
+pub struct PhaseMarks {
+    done: Vec<CachePadded<AtomicU64>>,
+}
+
+/// Marks a thread's phase done when dropped: also when its job unwinds, so that a
+/// neighbour never waits forever for a thread that panicked (the pool re-raises the panic).
+pub struct MarkOnDrop<'a> {
+    flag: &'a AtomicU64,
+    epoch: u64,
+}
+
+impl Drop for MarkOnDrop<'_> {
+    fn drop(&mut self) {
+        self.flag.store(self.epoch, Ordering::Release);
+    }
+}
+
+impl PhaseMarks {
+    pub fn new(threads: usize) -> PhaseMarks {
+        PhaseMarks {
+            done: (0..threads.max(1))
+                .map(|_| CachePadded::new(AtomicU64::new(0)))
+                .collect(),
+        }
+    }
+
+    /// Thread t's phase of `epoch` (each sweep's epoch larger than the last) counts as
+    /// done when the returned guard drops; what t wrote before is visible to the waiter.
+    pub fn mark_when_dropped(&self, t: usize, epoch: u64) -> MarkOnDrop<'_> {
+        MarkOnDrop {
+            flag: &self.done[t],
+            epoch,
+        }
+    }
+
+    /// Waits until thread t has marked its phase of `epoch` done.
+    pub fn wait_for(&self, t: usize, epoch: u64) {
+        let flag = &self.done[t];
+        wait_until(|| flag.load(Ordering::Acquire) >= epoch);
+    }
+}
+
 /// A slice shared between the pool's threads, each of which touches its own elements.
 #[derive(Debug)]
 pub struct Raw<T> {
@@ -217,5 +266,71 @@ impl<T: Copy> Raw<T> {
     pub unsafe fn set(&self, i: usize, v: T) {
         debug_assert!(i < self.len);
         unsafe { *self.ptr.add(i) = v }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::mpsc;
+
+    /// What a thread wrote before marking its phase done is what its neighbour reads after
+    /// waiting for the mark, epoch after epoch (without the wait the reader would see the
+    /// previous epoch's values now and then).
+    #[test]
+    fn a_phase_mark_orders_the_neighbours_read() {
+        let pool = Pool::new(2);
+        let marks = PhaseMarks::new(2);
+        let mut data = vec![0u64; 4096];
+        let shared = Raw::new(&mut data);
+        let seen = AtomicUsize::new(0);
+        for epoch in 1..=500u64 {
+            pool.run(&|t| {
+                if t == 1 {
+                    let _done = marks.mark_when_dropped(1, epoch);
+                    // SAFETY: thread 0 reads only after the mark, thread 1 alone writes.
+                    let out = unsafe { shared.part(0, shared.len()) };
+                    for (k, v) in out.iter_mut().enumerate() {
+                        *v = epoch * 10_000 + k as u64;
+                    }
+                } else {
+                    marks.wait_for(1, epoch);
+                    let v = unsafe { shared.part(0, shared.len()) };
+                    let good = v
+                        .iter()
+                        .enumerate()
+                        .all(|(k, &x)| x == epoch * 10_000 + k as u64);
+                    if good {
+                        seen.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            });
+        }
+        assert_eq!(seen.load(Ordering::Relaxed), 500);
+    }
+
+    /// A thread that panics in its phase still marks it done, so its neighbour goes on and
+    /// the pool reports the panic instead of both waiting forever.
+    #[test]
+    fn a_panicking_phase_releases_its_neighbour() {
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            let pool = Pool::new(2);
+            let marks = PhaseMarks::new(2);
+            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                pool.run(&|t| {
+                    if t == 1 {
+                        let _done = marks.mark_when_dropped(1, 1);
+                        panic!("a phase fails");
+                    }
+                    marks.wait_for(1, 1);
+                })
+            }));
+            let _ = tx.send(r.is_err());
+        });
+        let reported = rx
+            .recv_timeout(Duration::from_secs(20))
+            .expect("the waiting thread was released");
+        assert!(reported, "the worker's panic reaches the caller");
     }
 }
