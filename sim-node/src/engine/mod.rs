@@ -1035,7 +1035,9 @@ const BLOCK: usize = 256;
 ///
 /// Safety of its methods: the caller guarantees that no two threads touch the same
 /// particle at once: the ranges given to concurrent calls are the strips of [`Strips`]
-/// (pairs of chunk k reach chunk k + 1 only, phases A and B alternate).
+/// (pairs of chunk k reach chunk k + 1 only), and a phase that reaches into a neighbour's
+/// strip waits for the neighbour's phase that touches the same particles (see
+/// [`Simulation::advance`]).
 struct Sweep<'a> {
     p: particles::ParticlesRaw,
     pass: Pass,
