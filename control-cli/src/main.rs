@@ -3,6 +3,7 @@
 //! `run` simulates a scene headless (engine and analysis in one process); the other
 //! subcommands talk to running nodes over the bus.
 
+mod bench;
 mod commands;
 mod completions;
 mod figures;
@@ -37,6 +38,8 @@ enum Command {
     Figure(figures::FigureArgs),
     /// Studies of the numerics: `study accuracy` (work-precision and stability map).
     Study(study::StudyArgs),
+    /// Time a scene on this machine per integrator and thread count (no bus, no analysis).
+    Bench(bench::BenchArgs),
     #[command(flatten)]
     Bus(commands::BusCommand),
     /// Record the states of a run to FILE (bincode frames with an index).
@@ -56,6 +59,7 @@ fn main() {
         Command::Sweep(args) => sweep::run(args),
         Command::Figure(args) => figures::run(args),
         Command::Study(args) => study::run(args),
+        Command::Bench(args) => bench::run(args),
         Command::Bus(command) => commands::run(command),
         Command::Record(args) => record::exit_with(record::record(args)),
         Command::Replay(args) => record::exit_with(record::replay(args)),

@@ -85,20 +85,8 @@ fn main() {
     println!(
         "{n} particles, {steps} steps, {integrator}, {threads} thread(s): {ns:.2} ns per particle-step, {} list builds, {cpu:.2} CPU-ns per particle-step (all threads), state {:016x}",
         sim.neighbour_builds(),
-        checksum(&sim)
+        sim.state_checksum()
     );
-}
-
-/// FNV-1a over the bits of every particle's state in id order: two builds that print the
-/// same value computed the same trajectory, bit for bit.
-fn checksum(sim: &Simulation) -> u64 {
-    let mut h = 0xcbf2_9ce4_8422_2325_u64;
-    for s in sim.states() {
-        for v in [s.x, s.y, s.vx, s.vy, s.x_unwrapped] {
-            h = (h ^ v.to_bits()).wrapping_mul(0x0100_0000_01b3);
-        }
-    }
-    h
 }
 
 /// Time this process's threads have spent on a CPU, ns (Linux `schedstat`; 0 elsewhere):

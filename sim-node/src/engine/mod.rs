@@ -844,6 +844,19 @@ impl Simulation {
         }
     }
 
+    /// FNV-1a over the bits of every particle's position, velocity and unwrapped x in id
+    /// order: two runs that give the same value computed the same trajectory, bit for bit
+    /// (what benchmarks print to show an optimisation kept the physics).
+    pub fn state_checksum(&self) -> u64 {
+        let mut h = 0xcbf2_9ce4_8422_2325_u64;
+        for s in self.states() {
+            for v in [s.x, s.y, s.vx, s.vy, s.x_unwrapped] {
+                h = (h ^ v.to_bits()).wrapping_mul(0x0100_0000_01b3);
+            }
+        }
+        h
+    }
+
     /// Every particle's state in id order.
     pub fn states(&self) -> Vec<ParticleState> {
         let mut out = Vec::new();
