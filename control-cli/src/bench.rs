@@ -54,6 +54,9 @@ pub struct BenchResult {
     pub particles: usize,
     pub integrator: String,
     pub threads: usize,
+    /// Threads the engine ran on: fewer than asked when the box is too narrow or holds
+    /// fewer than 1024 particles per thread.
+    pub threads_used: usize,
     pub energy_ledger: bool,
     pub warmup_steps: u64,
     pub steps: u64,
@@ -85,6 +88,7 @@ struct Config {
     builds: u64,
     bytes_per_particle: f64,
     time_step: f64,
+    threads_used: usize,
     checksum: Option<u64>,
 }
 
@@ -128,6 +132,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 builds: 0,
                 bytes_per_particle: 0.0,
                 time_step: 0.0,
+                threads_used: 0,
                 checksum: None,
             });
         }
@@ -167,21 +172,23 @@ fn time_one(c: &mut Config, args: &BenchArgs) -> Result<()> {
     sim.run(args.steps)
         .with_context(|| format!("{what}: during the timed steps"))?;
     let wall = t.elapsed().as_secs_f64();
-    let n = sim.particle_count().max(1);
-    c.ns.push(wall * 1e9 / (args.steps as f64 * n as f64));
-    c.builds = sim.neighbour_builds() - builds;
-    c.bytes_per_particle = sim.state_bytes() as f64 / n as f64;
-    c.time_step = sim.time_step();
+    // A round that ended elsewhere than round 1 is not a timing of the same work.
     let sum = sim.state_checksum();
     match c.checksum {
         None => c.checksum = Some(sum),
         Some(earlier) if earlier != sum => bail!(
             "{what}: round {} ended in another state than round 1 ({sum:016x} against \
              {earlier:016x}); the engine should be deterministic for a given thread count",
-            c.ns.len()
+            c.ns.len() + 1
         ),
         Some(_) => {}
     }
+    let n = sim.particle_count().max(1);
+    c.ns.push(wall * 1e9 / (args.steps as f64 * n as f64));
+    c.builds = sim.neighbour_builds() - builds;
+    c.bytes_per_particle = sim.state_bytes() as f64 / n as f64;
+    c.time_step = sim.time_step();
+    c.threads_used = sim.threads_in_use();
     Ok(())
 }
 
@@ -207,6 +214,7 @@ fn configs_done(configs: &[Config], args: &BenchArgs) -> Vec<BenchResult> {
                 particles: c.scene.particles.count as usize,
                 integrator: c.integrator.clone(),
                 threads: c.threads,
+                threads_used: c.threads_used,
                 energy_ledger: args.energy_ledger,
                 warmup_steps: args.warmup,
                 steps: args.steps,
@@ -244,7 +252,7 @@ fn print_results(results: &[BenchResult], format: Format) {
                 r0.particles,
                 r0.warmup_steps,
                 r0.steps,
-                r0.rounds_ns.len(),
+                results.iter().map(|r| r.rounds_ns.len()).max().unwrap_or(0),
                 if r0.energy_ledger {
                     ", energy ledger on"
                 } else {
@@ -265,10 +273,15 @@ fn print_results(results: &[BenchResult], format: Format) {
             );
             for r in results {
                 let rounds: Vec<String> = r.rounds_ns.iter().map(|v| format!("{v:.2}")).collect();
+                let threads = if r.threads_used == r.threads {
+                    r.threads.to_string()
+                } else {
+                    format!("{} ({})", r.threads, r.threads_used)
+                };
                 println!(
                     "{:<10} {:>7} {:>12.2} {:>8.2}× {:>9.2}× {:>12.3e} {:>11.2} {:>7} {:>11.0}  {}",
                     r.integrator,
-                    r.threads,
+                    threads,
                     r.ns_per_particle_step,
                     r.speedup_vs_first,
                     r.speedup_vs_first_threads,
@@ -277,6 +290,12 @@ fn print_results(results: &[BenchResult], format: Format) {
                     r.list_builds,
                     r.state_bytes_per_particle,
                     rounds.join(" ")
+                );
+            }
+            if results.iter().any(|r| r.threads_used != r.threads) {
+                println!(
+                    "threads \"a (b)\": a asked for, b used (fewer when the box is too narrow or \
+                     holds fewer than 1024 particles per thread)"
                 );
             }
         }

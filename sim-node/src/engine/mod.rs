@@ -536,9 +536,12 @@ impl Simulation {
                     return;
                 }
                 let (lo, mid, hi) = (b[2 * t], b[2 * t + 1], b[2 * t + 2]);
+                // Both marks are armed first: a panic in phase A must release the neighbour
+                // waiting for phase B as well.
+                let done_a = marks_a.mark_when_dropped(t, epoch);
+                let done_b = marks_b.mark_when_dropped(t, epoch);
                 // Phase A: the even chunk (drifting the whole strip unless done).
                 {
-                    let _done = marks_a.mark_when_dropped(t, epoch);
                     let mut drifted = if rebuild { hi } else { lo };
                     let r = unsafe { sweep.sweep(lo, mid, heads[2 * t], &mut drifted, hi) };
                     if drifted < hi {
@@ -546,16 +549,17 @@ impl Simulation {
                     }
                     record(t, r, true);
                 }
+                drop(done_a);
                 // Phase B: the odd chunk, once the next strip's head is swept.
                 if let Some(u) = next(t) {
                     marks_a.wait_for(u, epoch);
                 }
                 {
-                    let _done = marks_b.mark_when_dropped(t, epoch);
                     let mut drifted = hi;
                     let r = unsafe { sweep.sweep(mid, hi, mid, &mut drifted, hi) };
                     record(t, r, false);
                 }
+                drop(done_b);
                 // The even chunk's head, complete once the previous strip's phase B is.
                 if let Some(u) = prev(t) {
                     marks_b.wait_for(u, epoch);
@@ -776,6 +780,12 @@ impl Simulation {
             Stepper::Gear(g, ..) => f * 13 * g.r2x.len(),
         };
         bytes
+    }
+
+    /// Threads the step runs on now: [`SimOptions::threads`], or fewer when the box is too
+    /// narrow or holds too few particles per thread (see there).
+    pub fn threads_in_use(&self) -> usize {
+        (self.now.strips.bounds.len() / 2).max(1)
     }
 
     /// Neighbour-list builds so far (each also reorders the arrays).

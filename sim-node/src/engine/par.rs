@@ -309,6 +309,32 @@ mod tests {
         assert_eq!(seen.load(Ordering::Relaxed), 500);
     }
 
+    /// A thread that panics in its first phase also releases a neighbour waiting for its
+    /// second (both marks armed before the first phase, as the sweep does).
+    #[test]
+    fn a_panic_in_the_first_phase_releases_a_wait_for_the_second() {
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            let pool = Pool::new(2);
+            let (first, second) = (PhaseMarks::new(2), PhaseMarks::new(2));
+            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                pool.run(&|t| {
+                    if t == 0 {
+                        let _done_a = first.mark_when_dropped(0, 1);
+                        let _done_b = second.mark_when_dropped(0, 1);
+                        panic!("phase A fails");
+                    }
+                    second.wait_for(0, 1);
+                })
+            }));
+            let _ = tx.send(r.is_err());
+        });
+        let reported = rx
+            .recv_timeout(Duration::from_secs(20))
+            .expect("the thread waiting for the second phase was released");
+        assert!(reported, "the caller's panic is re-raised");
+    }
+
     /// A thread that panics in its phase still marks it done, so its neighbour goes on and
     /// the pool reports the panic instead of both waiting forever.
     #[test]
