@@ -77,6 +77,9 @@ pub struct BenchResult {
     pub state_bytes_per_particle: f64,
     /// FNV-1a of the final state's bits, the same every round.
     pub state_checksum: String,
+    /// Peak resident memory of the bench process so far (Linux `VmHWM`), MB: that of the
+    /// largest configuration timed, as every configuration runs in this one process.
+    pub process_peak_rss_mb: Option<f64>,
 }
 
 /// A configuration to time, and what its rounds measured.
@@ -195,6 +198,7 @@ fn time_one(c: &mut Config, args: &BenchArgs) -> Result<()> {
 /// The results of every configuration with at least one finished round.
 fn configs_done(configs: &[Config], args: &BenchArgs) -> Vec<BenchResult> {
     let first = &configs[0].ns;
+    let peak = peak_rss_mb();
     configs
         .iter()
         .filter(|c| !c.ns.is_empty())
@@ -227,6 +231,7 @@ fn configs_done(configs: &[Config], args: &BenchArgs) -> Vec<BenchResult> {
                 list_builds: c.builds,
                 state_bytes_per_particle: c.bytes_per_particle,
                 state_checksum: format!("{:016x}", c.checksum.unwrap_or(0)),
+                process_peak_rss_mb: peak,
             }
         })
         .collect()
@@ -292,6 +297,9 @@ fn print_results(results: &[BenchResult], format: Format) {
                     rounds.join(" ")
                 );
             }
+            if let Some(mb) = r0.process_peak_rss_mb {
+                println!("peak RSS of this process (the largest configuration): {mb:.0} MB");
+            }
             if results.iter().any(|r| r.threads_used != r.threads) {
                 println!(
                     "threads \"a (b)\": a asked for, b used (fewer when the box is too narrow or \
@@ -300,6 +308,14 @@ fn print_results(results: &[BenchResult], format: Format) {
             }
         }
     }
+}
+
+/// `VmHWM` of /proc/self/status in MB (10⁶ bytes); None where there is no such file.
+fn peak_rss_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024.0 / 1e6)
 }
 
 fn median(v: &[f64]) -> f64 {

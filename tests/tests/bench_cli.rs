@@ -105,6 +105,9 @@ fn bench_times_every_configuration_and_ends_where_the_engine_does() {
         assert!((real * ns * 1e-9 * 4000.0 / dt - 1.0).abs() < 1e-9, "{r}");
         assert!(r["list_builds"].as_u64().unwrap() > 0, "{r}");
         assert_eq!(r["particles"].as_u64(), Some(4000));
+        // Linux: a process holding 4000 disks' state and the binary's pages.
+        let rss = r["process_peak_rss_mb"].as_f64().unwrap();
+        assert!(rss > 1.0 && rss < 2000.0, "{r}");
     }
     // Speed-ups: medians of the per-round ratios, against the first row and against the
     // same integrator's first thread count.
@@ -176,6 +179,7 @@ fn bench_says_when_it_ran_on_fewer_threads_than_asked() {
     let table = String::from_utf8_lossy(&out.stdout);
     assert!(table.contains("2 (1)"), "{table}");
     assert!(table.contains("a asked for, b used"), "{table}");
+    assert!(table.contains("peak RSS of this process"), "{table}");
 }
 
 #[test]
