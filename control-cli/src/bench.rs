@@ -16,6 +16,7 @@ use serde::Serialize;
 use sim_node::engine::{SimOptions, Simulation};
 
 use crate::commands::Format;
+use crate::study::measure::median;
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {
@@ -316,14 +317,4 @@ fn peak_rss_mb() -> Option<f64> {
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb * 1024.0 / 1e6)
-}
-
-fn median(v: &[f64]) -> f64 {
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    match s.len() {
-        0 => f64::NAN,
-        k if k % 2 == 1 => s[k / 2],
-        k => 0.5 * (s[k / 2 - 1] + s[k / 2]),
-    }
 }

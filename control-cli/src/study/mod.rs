@@ -11,7 +11,7 @@
 
 mod accuracy;
 mod figures;
-mod measure;
+pub(crate) mod measure;
 mod report;
 mod scenes;
 mod stability;

@@ -125,7 +125,6 @@ pub struct CellGrid {
     pub rows: usize,
     col_width_inv: f64,
     row_height_inv: f64,
-    y_origin: f64,
     periodic: bool,
     /// Cell of each particle (scratch).
     cell_of: Vec<u32>,
@@ -337,14 +336,13 @@ impl CellGrid {
             hi = 0.0;
         }
         let max_rows = 2 * n / self.cols + 8;
-        self.y_origin = lo;
         // Saturating: a span that overflows (a particle at 1e300 m) clamps to the top row.
         let span = ((hi - lo) * self.row_height_inv) as usize;
         self.rows = span.saturating_add(1).clamp(1, max_rows);
         Numbering {
             col_width_inv: self.col_width_inv,
             row_height_inv: self.row_height_inv,
-            y_origin: self.y_origin,
+            y_origin: lo,
             rows: self.rows as u32,
             cmax: (self.cols - 1) as f64,
             rmax: (self.rows - 1) as f64,

@@ -309,29 +309,36 @@ mod tests {
         assert_eq!(seen.load(Ordering::Relaxed), 500);
     }
 
-    /// A thread that panics in its first phase also releases a neighbour waiting for its
-    /// second (both marks armed before the first phase, as the sweep does).
-    #[test]
-    fn a_panic_in_the_first_phase_releases_a_wait_for_the_second() {
+    /// Runs `job` on a pool of two in a thread of its own; whether the pool reported the
+    /// job's panic within 20 s (a waiter left waiting forever never gets there).
+    fn panic_reported(
+        job: impl Fn(usize, &PhaseMarks, &PhaseMarks) + Send + Sync + 'static,
+    ) -> bool {
         let (tx, rx) = mpsc::channel();
         std::thread::spawn(move || {
             let pool = Pool::new(2);
             let (first, second) = (PhaseMarks::new(2), PhaseMarks::new(2));
             let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                pool.run(&|t| {
-                    if t == 0 {
-                        let _done_a = first.mark_when_dropped(0, 1);
-                        let _done_b = second.mark_when_dropped(0, 1);
-                        panic!("phase A fails");
-                    }
-                    second.wait_for(0, 1);
-                })
+                pool.run(&|t| job(t, &first, &second))
             }));
             let _ = tx.send(r.is_err());
         });
-        let reported = rx
-            .recv_timeout(Duration::from_secs(20))
-            .expect("the thread waiting for the second phase was released");
+        rx.recv_timeout(Duration::from_secs(20))
+            .expect("the waiting thread was released")
+    }
+
+    /// A thread that panics in its first phase also releases a neighbour waiting for its
+    /// second (both marks armed before the first phase, as the sweep does).
+    #[test]
+    fn a_panic_in_the_first_phase_releases_a_wait_for_the_second() {
+        let reported = panic_reported(|t, first, second| {
+            if t == 0 {
+                let _done_a = first.mark_when_dropped(0, 1);
+                let _done_b = second.mark_when_dropped(0, 1);
+                panic!("phase A fails");
+            }
+            second.wait_for(0, 1);
+        });
         assert!(reported, "the caller's panic is re-raised");
     }
 
@@ -339,24 +346,13 @@ mod tests {
     /// the pool reports the panic instead of both waiting forever.
     #[test]
     fn a_panicking_phase_releases_its_neighbour() {
-        let (tx, rx) = mpsc::channel();
-        std::thread::spawn(move || {
-            let pool = Pool::new(2);
-            let marks = PhaseMarks::new(2);
-            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                pool.run(&|t| {
-                    if t == 1 {
-                        let _done = marks.mark_when_dropped(1, 1);
-                        panic!("a phase fails");
-                    }
-                    marks.wait_for(1, 1);
-                })
-            }));
-            let _ = tx.send(r.is_err());
+        let reported = panic_reported(|t, marks, _| {
+            if t == 1 {
+                let _done = marks.mark_when_dropped(1, 1);
+                panic!("a phase fails");
+            }
+            marks.wait_for(1, 1);
         });
-        let reported = rx
-            .recv_timeout(Duration::from_secs(20))
-            .expect("the waiting thread was released");
         assert!(reported, "the worker's panic reaches the caller");
     }
 }
