@@ -132,6 +132,10 @@ pub struct CellGrid {
     pub start: Vec<u32>,
     /// Particle indices sorted by cell.
     pub order: Vec<u32>,
+    /// The cell of the particle at each sorted position (`cell_sorted[k]` is the cell of
+    /// `order[k]`): the list build walks particles rather than cells, which skips the
+    /// empty cells of an expanded bed without a branch per cell.
+    pub cell_sorted: Vec<u32>,
     /// Running write position per cell during the scatter (scratch).
     cursor: Vec<u32>,
     /// Per-thread parts of a parallel binning (scratch), each in its own cache lines.
@@ -191,6 +195,7 @@ impl CellGrid {
         }
         self.cell_of.resize(n, 0);
         self.order.resize(n, 0);
+        self.cell_sorted.resize(n, 0);
         // Every entry of `start` is written below.
         self.start.resize(cells + 1, 0);
         let share = |t: usize| (t * n / threads, (t + 1) * n / threads);
@@ -267,6 +272,7 @@ impl CellGrid {
             .collect();
         let view: Vec<&Piece> = guards.iter().map(|g| &**g).collect();
         let (start, order) = (Raw::new(&mut self.start), Raw::new(&mut self.order));
+        let sorted = Raw::new(&mut self.cell_sorted);
         let cell_of = &self.cell_of;
         pool.run(&|t| {
             if t < threads {
@@ -318,7 +324,10 @@ impl CellGrid {
                 for (i, &c) in (a..b).zip(&cell_of[a..b]) {
                     let k = &mut cursor[(c - me.lo) as usize];
                     // SAFETY: the cursors of all threads pass through disjoint slots.
-                    unsafe { order.set(*k as usize, i as u32) };
+                    unsafe {
+                        order.set(*k as usize, i as u32);
+                        sorted.set(*k as usize, c);
+                    }
                     *k += 1;
                 }
             }
@@ -362,11 +371,14 @@ impl CellGrid {
             self.start[c + 1] += self.start[c];
         }
         self.order.resize(n, 0);
+        self.cell_sorted.resize(n, 0);
         self.cursor.clear();
         self.cursor.extend_from_slice(&self.start[..cells]);
         for i in 0..n {
             let c = self.cell_of[i] as usize;
-            self.order[self.cursor[c] as usize] = i as u32;
+            let k = self.cursor[c] as usize;
+            self.order[k] = i as u32;
+            self.cell_sorted[k] = c as u32;
             self.cursor[c] += 1;
         }
     }
@@ -374,7 +386,7 @@ impl CellGrid {
     /// The column to the right of column `cx` in the half stencil: `cx + 1`, column 0 across
     /// the periodic seam, none at a wall or in a single-column box.
     #[inline]
-    fn right_of(&self, cx: usize) -> Option<usize> {
+    pub fn right_of(&self, cx: usize) -> Option<usize> {
         if cx + 1 < self.cols {
             Some(cx + 1)
         } else if self.periodic && self.cols > 1 {
@@ -446,6 +458,10 @@ mod tests {
             for (xx, yy, parallel) in [(&x, &y, false), (&xs, &ys, true)] {
                 let mut serial = CellGrid::new(width, cell, periodic);
                 serial.rebuild(xx, yy);
+                for c in 0..serial.cols * serial.rows {
+                    let (a, b) = (serial.start[c] as usize, serial.start[c + 1] as usize);
+                    assert!(serial.cell_sorted[a..b].iter().all(|&s| s as usize == c));
+                }
                 for threads in 2..=4 {
                     let pool = Pool::new(threads);
                     let mut grid = CellGrid::new(width, cell, periodic);
@@ -455,9 +471,11 @@ mod tests {
                     assert_eq!(grid.rows, serial.rows);
                     assert_eq!(grid.start, serial.start, "{threads} threads, starts");
                     assert_eq!(grid.order, serial.order, "{threads} threads, order");
+                    assert_eq!(grid.cell_sorted, serial.cell_sorted, "{threads} threads");
                     // Again on the same grid (scratch reused).
                     grid.rebuild_with(xx, yy, &pool);
                     assert_eq!(grid.order, serial.order, "{threads} threads, again");
+                    assert_eq!(grid.cell_sorted, serial.cell_sorted, "{threads} threads");
                 }
             }
         }

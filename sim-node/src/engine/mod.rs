@@ -327,7 +327,7 @@ impl Simulation {
                 step: 0,
                 pair_law,
                 boundary_law,
-                neighbours: NeighbourList::new(skin),
+                neighbours: NeighbourList::new(skin, options.simd),
                 ledger: None,
                 strips: Strips::default(),
                 rebuild_due: true,

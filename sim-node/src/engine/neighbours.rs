@@ -34,6 +34,9 @@ pub struct NeighbourList {
     pub y_build: Vec<f64>,
     /// Builds so far (a diagnostic of how well the skin is chosen).
     pub builds: u64,
+    /// Whether builds may use the AVX2 candidate test where the CPU has it (the same list
+    /// as the scalar one, pair for pair; `SimOptions::simd`).
+    pub simd: bool,
     /// Per-thread pieces of a parallel build (scratch) for threads 1.., local offsets and
     /// partners; thread 0 writes straight into `start` and `partners`. Each piece sits in
     /// its own cache lines, since the threads push to them at once (two `Vec` headers in
@@ -51,6 +54,7 @@ impl Clone for NeighbourList {
             x_build: self.x_build.clone(),
             y_build: self.y_build.clone(),
             builds: self.builds,
+            simd: self.simd,
             pieces: Vec::new(),
         }
     }
@@ -63,6 +67,7 @@ impl Clone for NeighbourList {
         self.x_build.clone_from(&source.x_build);
         self.y_build.clone_from(&source.y_build);
         self.builds = source.builds;
+        self.simd = source.simd;
     }
 }
 
@@ -89,9 +94,10 @@ impl PartialEq for NeighbourList {
 }
 
 impl NeighbourList {
-    pub fn new(skin: f64) -> NeighbourList {
+    pub fn new(skin: f64, simd: bool) -> NeighbourList {
         NeighbourList {
             skin,
+            simd,
             ..Default::default()
         }
     }
@@ -137,7 +143,7 @@ impl NeighbourList {
             let (start, partners) = (&mut self.start, &mut self.partners);
             let owners = &mut self.owners;
             list_columns::<POLY, PERIODIC>(
-                grid, p, width, self.skin, cols[0], cols[1], start, partners, owners,
+                grid, p, width, self.skin, cols[0], cols[1], start, partners, owners, self.simd,
             );
             self.x_build.copy_from_slice(&p.x);
             self.y_build.copy_from_slice(&p.y);
@@ -145,7 +151,7 @@ impl NeighbourList {
             while self.pieces.len() < threads {
                 self.pieces.push(CachePadded::new(Mutex::default()));
             }
-            let (pieces, skin) = (&self.pieces, self.skin);
+            let (pieces, skin, simd) = (&self.pieces, self.skin, self.simd);
             let first = Mutex::new((&mut self.start, &mut self.partners, &mut self.owners));
             let (xb, yb) = (Raw::new(&mut self.x_build), Raw::new(&mut self.y_build));
             pool.run(&|t| {
@@ -161,7 +167,7 @@ impl NeighbourList {
                         let mut main = first.lock().expect("no panic while listing");
                         let (start, partners, owners) = &mut *main;
                         list_columns::<POLY, PERIODIC>(
-                            grid, p, width, skin, c0, c1, start, partners, owners,
+                            grid, p, width, skin, c0, c1, start, partners, owners, simd,
                         );
                     } else {
                         let mut piece = pieces[t].lock().expect("no panic while listing");
@@ -170,7 +176,7 @@ impl NeighbourList {
                         partners.clear();
                         owners.clear();
                         list_columns::<POLY, PERIODIC>(
-                            grid, p, width, skin, c0, c1, start, partners, owners,
+                            grid, p, width, skin, c0, c1, start, partners, owners, simd,
                         );
                     }
                 }
@@ -204,9 +210,40 @@ pub(crate) fn min_image(dx: f64, width: f64, half_width: f64) -> f64 {
 
 /// Appends, for every particle in columns `col_lo..col_hi` in index order, the offset of its
 /// partners in `partners` to `start`, its partners to `partners` and itself once per partner
-/// to `owners`.
+/// to `owners`; with `simd`, by [`avx2::list_columns`] where the CPU has AVX2 (the same
+/// list).
 #[allow(clippy::too_many_arguments)]
 fn list_columns<const POLY: bool, const PERIODIC: bool>(
+    grid: &CellGrid,
+    p: &Particles,
+    width: f64,
+    skin: f64,
+    col_lo: usize,
+    col_hi: usize,
+    start: &mut Vec<u32>,
+    partners: &mut Vec<u32>,
+    owners: &mut Vec<u32>,
+    simd: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if simd && std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2.
+        unsafe {
+            avx2::list_columns::<POLY, PERIODIC>(
+                grid, p, width, skin, col_lo, col_hi, start, partners, owners,
+            )
+        };
+        return;
+    }
+    let _ = simd;
+    list_columns_scalar::<POLY, PERIODIC>(
+        grid, p, width, skin, col_lo, col_hi, start, partners, owners,
+    );
+}
+
+/// [`list_columns`] cell by cell, a candidate at a time: the baseline.
+#[allow(clippy::too_many_arguments)]
+fn list_columns_scalar<const POLY: bool, const PERIODIC: bool>(
     grid: &CellGrid,
     p: &Particles,
     width: f64,
@@ -285,6 +322,232 @@ fn list_columns<const POLY: bool, const PERIODIC: bool>(
     }
 }
 
+/// The list build with AVX2: particle by particle (each particle's cell from
+/// [`CellGrid::cell_sorted`], so empty cells cost nothing), four candidates per
+/// comparison: the first four of the up range `k + 1..up_end`, then the right range in
+/// fours, each group loaded contiguously with masked loads (the ranges are runs of
+/// indices), tested with the scalar code's operations and packed to the front of the
+/// output in lane order by one byte shuffle. The list is the scalar one, pair for pair;
+/// what goes away are its two short loops per particle, whose 0-5 trips made their exit
+/// branches mispredict about once per particle, and the walk over empty cells.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::super::lanes::min_image;
+    use super::{CellGrid, Particles};
+
+    /// For each 4-bit mask, the `pshufb` control that moves the u32 lanes whose bit is set
+    /// to the front, in lane order (the rest zeroed).
+    const PACK: [[u8; 16]; 16] = {
+        let mut table = [[0x80u8; 16]; 16];
+        let mut m = 0;
+        while m < 16 {
+            let mut out = 0;
+            let mut lane = 0;
+            while lane < 4 {
+                if m & (1 << lane) != 0 {
+                    let mut b = 0;
+                    while b < 4 {
+                        table[m][4 * out + b] = (4 * lane + b) as u8;
+                        b += 1;
+                    }
+                    out += 1;
+                }
+                lane += 1;
+            }
+            m += 1;
+        }
+        table
+    };
+
+    /// Set bits of each 4-bit mask (no `popcnt` needed beyond AVX2).
+    const ONES: [u8; 16] = [0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4];
+
+    /// One particle's fixed inputs to [`group`] and the arrays it reads.
+    struct Probe {
+        x: *const f64,
+        y: *const f64,
+        /// Null when monodisperse.
+        radius: *const f64,
+        xi: __m256d,
+        yi: __m256d,
+        /// r_i broadcast (POLY), or the whole reach 2 r0 + skin.
+        reach: __m256d,
+        skin: __m256d,
+        owner: __m128i,
+        width: f64,
+    }
+
+    /// Tests candidates `j0..j0 + count` (`count` ≤ 4) of one particle and appends the near
+    /// ones at `*len`; writes four entries of `pp` and `op` from `*len` whatever the count.
+    ///
+    /// # Safety
+    /// AVX2; `j0..j0 + count` are particle indices; `pp`, `op` have room for four entries
+    /// from `*len`.
+    #[inline(always)]
+    unsafe fn group<const POLY: bool, const PERIODIC: bool>(
+        probe: &Probe,
+        j0: usize,
+        count: usize,
+        pp: *mut u32,
+        op: *mut u32,
+        len: &mut usize,
+    ) {
+        unsafe {
+            let valid = _mm256_cmpgt_epi64(
+                _mm256_set1_epi64x(count as i64),
+                _mm256_set_epi64x(3, 2, 1, 0),
+            );
+            // Masked lanes are not read (no fault past the end) and load 0.
+            let xj = _mm256_maskload_pd(probe.x.wrapping_add(j0), valid);
+            let yj = _mm256_maskload_pd(probe.y.wrapping_add(j0), valid);
+            let mut dx = _mm256_sub_pd(xj, probe.xi);
+            if PERIODIC {
+                dx = min_image(dx, probe.width);
+            }
+            let dy = _mm256_sub_pd(yj, probe.yi);
+            let reach = if POLY {
+                let rj = _mm256_maskload_pd(probe.radius.wrapping_add(j0), valid);
+                _mm256_add_pd(_mm256_add_pd(probe.reach, rj), probe.skin)
+            } else {
+                probe.reach
+            };
+            let d2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
+            let near = _mm256_cmp_pd::<_CMP_LT_OQ>(d2, _mm256_mul_pd(reach, reach));
+            let m = _mm256_movemask_pd(_mm256_and_pd(near, _mm256_castsi256_pd(valid))) as usize;
+            let j = _mm_add_epi32(_mm_set1_epi32(j0 as i32), _mm_set_epi32(3, 2, 1, 0));
+            let control = _mm_loadu_si128(PACK.as_ptr().add(m).cast());
+            _mm_storeu_si128(pp.add(*len).cast(), _mm_shuffle_epi8(j, control));
+            _mm_storeu_si128(op.add(*len).cast(), probe.owner);
+            *len += *ONES.as_ptr().add(m) as usize;
+        }
+    }
+
+    /// Most entries reserved for one column at once (beyond this, a crowded column goes
+    /// to the scalar build, which reserves cell by cell).
+    const MOST_PER_COLUMN: usize = 1 << 16;
+
+    /// [`super::list_columns`] with AVX2.
+    ///
+    /// # Safety
+    /// AVX2; `grid` was rebuilt from `p` and `p` reordered by it.
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn list_columns<const POLY: bool, const PERIODIC: bool>(
+        grid: &CellGrid,
+        p: &Particles,
+        width: f64,
+        skin: f64,
+        col_lo: usize,
+        col_hi: usize,
+        start: &mut Vec<u32>,
+        partners: &mut Vec<u32>,
+        owners: &mut Vec<u32>,
+    ) {
+        let n = p.len();
+        let rows = grid.rows;
+        assert!(n < i32::MAX as usize && grid.cell_sorted.len() == n);
+        assert!(grid.start.len() == grid.cols * rows + 1 && p.y.len() == n);
+        assert!(!POLY || p.radius.len() == n);
+        let (gs, cs) = (grid.start.as_ptr(), grid.cell_sorted.as_ptr());
+        let mut probe = Probe {
+            x: p.x.as_ptr(),
+            y: p.y.as_ptr(),
+            radius: if POLY {
+                p.radius.as_ptr()
+            } else {
+                std::ptr::null()
+            },
+            xi: _mm256_setzero_pd(),
+            yi: _mm256_setzero_pd(),
+            reach: _mm256_set1_pd(2.0 * p.radius0 + skin),
+            skin: _mm256_set1_pd(skin),
+            owner: _mm_setzero_si128(),
+            width,
+        };
+        for cx in col_lo..col_hi {
+            let base = cx * rows;
+            // SAFETY: `start` has an entry per cell and one past the last.
+            let at = |c: usize| unsafe { *gs.add(c) as usize };
+            let (k0, k1) = (at(base), at(base + rows));
+            let right = grid.right_of(cx).map(|r| r * rows);
+            let (q0, q1) = right.map_or((0, 0), |rb| (at(rb), at(rb + rows)));
+            // Each particle has fewer than k1 - k0 up and q1 - q0 right candidates, and a
+            // group writes four entries past the last: room for the whole column at once.
+            let room = (k1 - k0) * (k1 - k0 + q1 - q0 + 4);
+            if room > MOST_PER_COLUMN {
+                super::list_columns_scalar::<POLY, PERIODIC>(
+                    grid,
+                    p,
+                    width,
+                    skin,
+                    cx,
+                    cx + 1,
+                    start,
+                    partners,
+                    owners,
+                );
+                continue;
+            }
+            partners.reserve(room);
+            owners.reserve(room);
+            start.reserve(k1 - k0);
+            let mut len = partners.len();
+            debug_assert_eq!(len, owners.len());
+            let (pp, op) = (partners.as_mut_ptr(), owners.as_mut_ptr());
+            let sp = start.as_mut_ptr().wrapping_add(start.len());
+            for k in k0..k1 {
+                // SAFETY: k < n; the grid's cells and starts are in range, its ranges hold
+                // particle indices; room was made above for the column's candidates plus
+                // four, and for its starts.
+                unsafe {
+                    let c = *cs.add(k) as usize;
+                    let cy = c - base;
+                    let up_end = at(c + 1 + (cy + 1 < rows) as usize);
+                    let (r_lo, r_hi) = match right {
+                        Some(rb) => (
+                            at(rb + cy.saturating_sub(1)),
+                            at(rb + (cy + 1).min(rows - 1) + 1),
+                        ),
+                        None => (0, 0),
+                    };
+                    *sp.add(k - k0) = len as u32;
+                    probe.xi = _mm256_set1_pd(*probe.x.add(k));
+                    probe.yi = _mm256_set1_pd(*probe.y.add(k));
+                    if POLY {
+                        probe.reach = _mm256_set1_pd(*probe.radius.add(k));
+                    }
+                    probe.owner = _mm_set1_epi32(k as i32);
+                    let (n_up, n_right) = (up_end - k - 1, r_hi - r_lo);
+                    let g = |j0: usize, count: usize, len: &mut usize| {
+                        group::<POLY, PERIODIC>(&probe, j0, count, pp, op, len)
+                    };
+                    g(k + 1, n_up.min(4), &mut len);
+                    let mut j = k + 5;
+                    while j < up_end {
+                        g(j, (up_end - j).min(4), &mut len);
+                        j += 4;
+                    }
+                    g(r_lo, n_right.min(4), &mut len);
+                    g(r_lo + 4, n_right.saturating_sub(4).min(4), &mut len);
+                    let mut j = r_lo + 8;
+                    while j < r_hi {
+                        g(j, (r_hi - j).min(4), &mut len);
+                        j += 4;
+                    }
+                }
+            }
+            // SAFETY: entries below `len` and the column's starts were written.
+            unsafe {
+                partners.set_len(len);
+                owners.set_len(len);
+                start.set_len(start.len() + (k1 - k0));
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -331,7 +594,7 @@ mod tests {
             grid.rebuild(&p.x, &p.y);
             let perm = grid.order.clone();
             p.permute(&perm, &mut Default::default(), &Pool::new(1));
-            let mut list = NeighbourList::new(skin);
+            let mut list = NeighbourList::new(skin, false);
             if periodic {
                 list.build::<true, true>(&grid, &p, width);
             } else {
@@ -355,6 +618,86 @@ mod tests {
             let expected = brute_force(&p, width, skin, periodic);
             assert!(!expected.is_empty());
             assert_eq!(listed, expected, "periodic = {periodic}, L = {width}");
+        }
+    }
+
+    /// The AVX2 build lists the scalar build's pairs in the scalar build's order (so the
+    /// trajectory does not depend on it), across the periodic seam, with walls, in a
+    /// single-column box, on two threads, and in a column so crowded that it goes to the
+    /// scalar build.
+    #[test]
+    fn the_avx2_build_gives_the_scalar_list_pair_for_pair() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("no AVX2 on this CPU: nothing to compare");
+            return;
+        }
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
+        let cases = [
+            (true, 7.3, 400, 4000.0),
+            (false, 7.3, 400, 4000.0),
+            (true, 2.6, 300, 100.0),
+            (true, 40.0, 3000, 30.0),
+            (false, 40.0, 3000, 30.0),
+            // Most of the bed clamped into the top row of one column: a crowded column.
+            (false, 3.0, 900, 1.0e4),
+        ];
+        for (periodic, width, n, height) in cases {
+            let radius: Vec<f64> = (0..n)
+                .map(|_| 0.5 * (0.75 + 0.5 * rng.gen::<f64>()))
+                .collect();
+            let mut p = Particles {
+                x: (0..n).map(|_| rng.gen::<f64>() * width).collect(),
+                y: (0..n).map(|_| rng.gen::<f64>() * height / width).collect(),
+                radius,
+                id: (0..n as u32).collect(),
+                radius0: 0.5,
+                ..Default::default()
+            };
+            let skin = 0.1;
+            let mut grid = CellGrid::new(width, 1.25 + skin, periodic);
+            grid.rebuild(&p.x, &p.y);
+            let perm = grid.order.clone();
+            p.permute(&perm, &mut Default::default(), &Pool::new(1));
+            let mono = Particles {
+                radius: Vec::new(),
+                ..p.clone()
+            };
+            for threads in [1, 2] {
+                let pool = Pool::new(threads);
+                let cols = if threads == 1 || grid.cols < 2 {
+                    vec![0, grid.cols]
+                } else {
+                    vec![0, grid.cols / 2, grid.cols]
+                };
+                let build = |simd: bool, poly: bool| {
+                    let mut list = NeighbourList::new(skin, simd);
+                    let q = if poly { &p } else { &mono };
+                    match (poly, periodic) {
+                        (true, true) => {
+                            list.build_with::<true, true>(&grid, q, width, &pool, &cols)
+                        }
+                        (true, false) => {
+                            list.build_with::<true, false>(&grid, q, width, &pool, &cols)
+                        }
+                        (false, true) => {
+                            list.build_with::<false, true>(&grid, q, width, &pool, &cols)
+                        }
+                        (false, false) => {
+                            list.build_with::<false, false>(&grid, q, width, &pool, &cols)
+                        }
+                    }
+                    list
+                };
+                for poly in [true, false] {
+                    let (fast, base) = (build(true, poly), build(false, poly));
+                    let case =
+                        format!("periodic {periodic}, L {width}, {threads} threads, poly {poly}");
+                    assert!(!base.partners.is_empty(), "{case}");
+                    assert_eq!(fast.start, base.start, "{case}");
+                    assert_eq!(fast.partners, base.partners, "{case}");
+                    assert_eq!(fast.owners, base.owners, "{case}");
+                }
+            }
         }
     }
 }
