@@ -128,14 +128,16 @@ pub struct CellGrid {
     periodic: bool,
     /// Cell of each particle (scratch).
     cell_of: Vec<u32>,
-    /// `start[c]..start[c + 1]` indexes `order` for cell c.
-    pub start: Vec<u32>,
+    /// `start[c]..start[c + 1]` indexes `order` for cell c. Crate-visible only, as are
+    /// `order` and `cell_sorted`: the list build trusts them to be one binning's output
+    /// (its unchecked and SIMD loads rely on that), so no code outside may edit them.
+    pub(crate) start: Vec<u32>,
     /// Particle indices sorted by cell.
-    pub order: Vec<u32>,
+    pub(crate) order: Vec<u32>,
     /// The cell of the particle at each sorted position (`cell_sorted[k]` is the cell of
     /// `order[k]`): the list build walks particles rather than cells, which skips the
     /// empty cells of an expanded bed without a branch per cell.
-    pub cell_sorted: Vec<u32>,
+    pub(crate) cell_sorted: Vec<u32>,
     /// Running write position per cell during the scatter (scratch).
     cursor: Vec<u32>,
     /// Per-thread parts of a parallel binning (scratch), each in its own cache lines.

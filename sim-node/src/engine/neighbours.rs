@@ -133,6 +133,14 @@ impl NeighbourList {
         let n = p.len();
         let threads = cols.len() - 1;
         debug_assert!(threads <= pool.threads());
+        // The builds read particles at the grid's indices unchecked: the grid must have
+        // binned exactly these particles (a safe caller cannot get this wrong silently).
+        assert_eq!(
+            grid.start.last().map_or(0, |&s| s as usize),
+            n,
+            "the grid was binned from another number of particles"
+        );
+        assert_eq!(grid.start.len(), grid.cols * grid.rows + 1);
         self.start.clear();
         self.start.reserve(n + 1);
         self.partners.clear();
@@ -227,7 +235,8 @@ fn list_columns<const POLY: bool, const PERIODIC: bool>(
 ) {
     #[cfg(target_arch = "x86_64")]
     if simd && std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2.
+        // SAFETY: the CPU has AVX2; `build_with` checked that the grid binned `p.len()`
+        // particles, and a grid's starts and cells come only from its own binning.
         unsafe {
             avx2::list_columns::<POLY, PERIODIC>(
                 grid, p, width, skin, col_lo, col_hi, start, partners, owners,
@@ -240,6 +249,9 @@ fn list_columns<const POLY: bool, const PERIODIC: bool>(
         grid, p, width, skin, col_lo, col_hi, start, partners, owners,
     );
 }
+
+/// Most candidates one cell reserves room for at once in the scalar build.
+const MOST_PER_CELL: usize = 1 << 16;
 
 /// [`list_columns`] cell by cell, a candidate at a time: the baseline.
 #[allow(clippy::too_many_arguments)]
@@ -272,14 +284,31 @@ fn list_columns_scalar<const POLY: bool, const PERIODIC: bool>(
             // a few candidates per range, per-call bookkeeping (reserve, slicing, a
             // vectorised loop's prologue) had cost more than the candidates themselves.
             let (up_end, (r_lo, r_hi)) = grid.half_stencil(cx, cy);
-            let most = (hi - lo) * ((up_end - lo) + (r_hi - r_lo));
-            partners.reserve(most);
-            owners.reserve(most);
+            // Room for every candidate of the cell at once where that is modest (one
+            // reserve per cell); in a crowded cell (a bed clamped into the top row) per
+            // particle, as the cell's product could ask for more memory than exists.
+            let most = (hi - lo).saturating_mul((up_end - lo) + (r_hi - r_lo));
+            let per_cell = most <= MOST_PER_CELL;
+            if per_cell {
+                partners.reserve(most);
+                owners.reserve(most);
+            }
             start.reserve(hi - lo);
-            let (pp, op) = (partners.as_mut_ptr(), owners.as_mut_ptr());
+            let (mut pp, mut op) = (partners.as_mut_ptr(), owners.as_mut_ptr());
             let mut len = partners.len();
             debug_assert_eq!(len, owners.len());
             for i in lo..hi {
+                if !per_cell {
+                    let room = (up_end - i - 1) + (r_hi - r_lo);
+                    // SAFETY: elements below `len` were written.
+                    unsafe {
+                        partners.set_len(len);
+                        owners.set_len(len);
+                    }
+                    partners.reserve(room);
+                    owners.reserve(room);
+                    (pp, op) = (partners.as_mut_ptr(), owners.as_mut_ptr());
+                }
                 start.push(len as u32);
                 let (xi, yi) = (x[i], y[i]);
                 let ri = if POLY { radius[i] } else { r0 };
@@ -287,9 +316,9 @@ fn list_columns_scalar<const POLY: bool, const PERIODIC: bool>(
                 // near: a branch on it would mispredict often (in a dense bed about half
                 // the candidates are near).
                 let mut candidate = |j: usize| {
-                    // SAFETY: the grid's ranges hold particle indices (< n), and at most
-                    // `most` candidates are visited for this cell, for which room was
-                    // reserved past the length at its start.
+                    // SAFETY: the grid's ranges hold particle indices (< n), and room
+                    // was reserved for every candidate visited: for the cell's `most`
+                    // past the length at its start, or for this particle's past `len`.
                     unsafe {
                         let mut dx = *x.get_unchecked(j) - xi;
                         if PERIODIC {
@@ -327,9 +356,11 @@ fn list_columns_scalar<const POLY: bool, const PERIODIC: bool>(
 /// comparison: the first four of the up range `k + 1..up_end`, then the right range in
 /// fours, each group loaded contiguously with masked loads (the ranges are runs of
 /// indices), tested with the scalar code's operations and packed to the front of the
-/// output in lane order by one byte shuffle. The list is the scalar one, pair for pair;
-/// what goes away are its two short loops per particle, whose 0-5 trips made their exit
-/// branches mispredict about once per particle, and the walk over empty cells.
+/// output in lane order by one byte shuffle. The list is the scalar one, pair for pair,
+/// for about a quarter fewer instructions: the walk over empty cells and the per-cell
+/// bookkeeping go, and each particle's candidates take three fixed groups instead of two
+/// loops of 0-5 trips. Room is checked per particle (one rarely taken branch), so a
+/// crowded column costs no more than its candidates.
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use std::arch::x86_64::*;
@@ -339,7 +370,7 @@ mod avx2 {
 
     /// For each 4-bit mask, the `pshufb` control that moves the u32 lanes whose bit is set
     /// to the front, in lane order (the rest zeroed).
-    const PACK: [[u8; 16]; 16] = {
+    static PACK: [[u8; 16]; 16] = {
         let mut table = [[0x80u8; 16]; 16];
         let mut m = 0;
         while m < 16 {
@@ -362,7 +393,7 @@ mod avx2 {
     };
 
     /// Set bits of each 4-bit mask (no `popcnt` needed beyond AVX2).
-    const ONES: [u8; 16] = [0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4];
+    static ONES: [u8; 16] = [0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4];
 
     /// One particle's fixed inputs to [`group`] and the arrays it reads.
     struct Probe {
@@ -424,14 +455,11 @@ mod avx2 {
         }
     }
 
-    /// Most entries reserved for one column at once (beyond this, a crowded column goes
-    /// to the scalar build, which reserves cell by cell).
-    const MOST_PER_COLUMN: usize = 1 << 16;
-
     /// [`super::list_columns`] with AVX2.
     ///
     /// # Safety
-    /// AVX2; `grid` was rebuilt from `p` and `p` reordered by it.
+    /// AVX2; `grid` is one binning's output for `p.len()` particles (whether `p` was then
+    /// reordered by it matters for the list's use, not for memory safety).
     #[target_feature(enable = "avx2")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn list_columns<const POLY: bool, const PERIODIC: bool>(
@@ -447,7 +475,8 @@ mod avx2 {
     ) {
         let n = p.len();
         let rows = grid.rows;
-        assert!(n < i32::MAX as usize && grid.cell_sorted.len() == n);
+        // Indices travel as u32 lanes (as in the list itself).
+        assert!(n <= u32::MAX as usize && grid.cell_sorted.len() == n);
         assert!(grid.start.len() == grid.cols * rows + 1 && p.y.len() == n);
         assert!(!POLY || p.radius.len() == n);
         let (gs, cs) = (grid.start.as_ptr(), grid.cell_sorted.as_ptr());
@@ -474,76 +503,136 @@ mod avx2 {
             let right = grid.right_of(cx).map(|r| r * rows);
             let (q0, q1) = right.map_or((0, 0), |rb| (at(rb), at(rb + rows)));
             // Each particle has fewer than k1 - k0 up and q1 - q0 right candidates, and a
-            // group writes four entries past the last: room for the whole column at once.
-            let room = (k1 - k0) * (k1 - k0 + q1 - q0 + 4);
-            if room > MOST_PER_COLUMN {
-                super::list_columns_scalar::<POLY, PERIODIC>(
-                    grid,
-                    p,
-                    width,
-                    skin,
-                    cx,
-                    cx + 1,
-                    start,
-                    partners,
-                    owners,
-                );
-                continue;
-            }
-            partners.reserve(room);
-            owners.reserve(room);
+            // group writes four entries past the last: room for the whole column at once
+            // unless that is a lot (a crowded column checks room per particle instead).
+            let room = (k1 - k0).saturating_mul(k1 - k0 + q1 - q0 + 4);
             start.reserve(k1 - k0);
-            let mut len = partners.len();
-            debug_assert_eq!(len, owners.len());
-            let (pp, op) = (partners.as_mut_ptr(), owners.as_mut_ptr());
-            let sp = start.as_mut_ptr().wrapping_add(start.len());
-            for k in k0..k1 {
-                // SAFETY: k < n; the grid's cells and starts are in range, its ranges hold
-                // particle indices; room was made above for the column's candidates plus
-                // four, and for its starts.
-                unsafe {
-                    let c = *cs.add(k) as usize;
-                    let cy = c - base;
-                    let up_end = at(c + 1 + (cy + 1 < rows) as usize);
-                    let (r_lo, r_hi) = match right {
-                        Some(rb) => (
-                            at(rb + cy.saturating_sub(1)),
-                            at(rb + (cy + 1).min(rows - 1) + 1),
-                        ),
-                        None => (0, 0),
-                    };
-                    *sp.add(k - k0) = len as u32;
-                    probe.xi = _mm256_set1_pd(*probe.x.add(k));
-                    probe.yi = _mm256_set1_pd(*probe.y.add(k));
-                    if POLY {
-                        probe.reach = _mm256_set1_pd(*probe.radius.add(k));
-                    }
-                    probe.owner = _mm_set1_epi32(k as i32);
-                    let (n_up, n_right) = (up_end - k - 1, r_hi - r_lo);
-                    let g = |j0: usize, count: usize, len: &mut usize| {
-                        group::<POLY, PERIODIC>(&probe, j0, count, pp, op, len)
-                    };
-                    g(k + 1, n_up.min(4), &mut len);
-                    let mut j = k + 5;
-                    while j < up_end {
-                        g(j, (up_end - j).min(4), &mut len);
-                        j += 4;
-                    }
-                    g(r_lo, n_right.min(4), &mut len);
-                    g(r_lo + 4, n_right.saturating_sub(4).min(4), &mut len);
-                    let mut j = r_lo + 8;
-                    while j < r_hi {
-                        g(j, (r_hi - j).min(4), &mut len);
-                        j += 4;
-                    }
+            let col = Column {
+                gs,
+                cs,
+                rows,
+                base,
+                right,
+                k0,
+                k1,
+            };
+            // SAFETY: AVX2; the grid is one binning's output for n particles.
+            unsafe {
+                if room <= MOST_PER_COLUMN {
+                    partners.reserve(room);
+                    owners.reserve(room);
+                    column::<POLY, PERIODIC, false>(&col, &mut probe, start, partners, owners);
+                } else {
+                    column::<POLY, PERIODIC, true>(&col, &mut probe, start, partners, owners);
                 }
             }
-            // SAFETY: entries below `len` and the column's starts were written.
+        }
+    }
+
+    /// Most entries reserved for one column at once.
+    const MOST_PER_COLUMN: usize = 1 << 16;
+
+    /// One column of the grid for [`column`]: its particles `k0..k1`, the first cell of
+    /// the column to its right (none at a wall).
+    struct Column {
+        gs: *const u32,
+        cs: *const u32,
+        rows: usize,
+        base: usize,
+        right: Option<usize>,
+        k0: usize,
+        k1: usize,
+    }
+
+    /// Lists the pairs of one column's particles. `CHECKED`: room is checked per particle;
+    /// otherwise the caller reserved room for the column's candidates plus four.
+    ///
+    /// # Safety
+    /// AVX2; `col` is a column of one binning's output for the particles `probe` reads;
+    /// `start` has room for the column's starts.
+    #[inline(always)]
+    unsafe fn column<const POLY: bool, const PERIODIC: bool, const CHECKED: bool>(
+        col: &Column,
+        probe: &mut Probe,
+        start: &mut Vec<u32>,
+        partners: &mut Vec<u32>,
+        owners: &mut Vec<u32>,
+    ) {
+        let &Column {
+            gs,
+            cs,
+            rows,
+            base,
+            right,
+            k0,
+            k1,
+        } = col;
+        // SAFETY: `start` has an entry per cell and one past the last.
+        let at = |c: usize| unsafe { *gs.add(c) as usize };
+        let mut len = partners.len();
+        debug_assert_eq!(len, owners.len());
+        let (mut pp, mut op) = (partners.as_mut_ptr(), owners.as_mut_ptr());
+        let mut cap = partners.capacity().min(owners.capacity());
+        let sp = start.as_mut_ptr().wrapping_add(start.len());
+        for k in k0..k1 {
+            // SAFETY: k < n; the grid's cells and starts are in range, its ranges hold
+            // particle indices; room was made for this particle's candidates plus four
+            // (below, or by the caller for the whole column), and for the column's starts.
             unsafe {
-                partners.set_len(len);
-                owners.set_len(len);
-                start.set_len(start.len() + (k1 - k0));
+                let c = *cs.add(k) as usize;
+                let cy = c - base;
+                debug_assert!(cy < rows);
+                let up_end = at(c + 1 + (cy + 1 < rows) as usize);
+                let (r_lo, r_hi) = match right {
+                    Some(rb) => (
+                        at(rb + cy.saturating_sub(1)),
+                        at(rb + (cy + 1).min(rows - 1) + 1),
+                    ),
+                    None => (0, 0),
+                };
+                let (n_up, n_right) = (up_end - k - 1, r_hi - r_lo);
+                if CHECKED {
+                    let room = n_up + n_right + 4;
+                    if cap - len < room {
+                        partners.set_len(len);
+                        owners.set_len(len);
+                        partners.reserve(room);
+                        owners.reserve(room);
+                        (pp, op) = (partners.as_mut_ptr(), owners.as_mut_ptr());
+                        cap = partners.capacity().min(owners.capacity());
+                    }
+                }
+                *sp.add(k - k0) = len as u32;
+                probe.xi = _mm256_set1_pd(*probe.x.add(k));
+                probe.yi = _mm256_set1_pd(*probe.y.add(k));
+                if POLY {
+                    probe.reach = _mm256_set1_pd(*probe.radius.add(k));
+                }
+                probe.owner = _mm_set1_epi32(k as i32);
+                let (pp, op, probe) = (pp, op, &*probe);
+                let g = |j0: usize, count: usize, len: &mut usize| {
+                    group::<POLY, PERIODIC>(probe, j0, count, pp, op, len)
+                };
+                g(k + 1, n_up.min(4), &mut len);
+                let mut j = k + 5;
+                while j < up_end {
+                    g(j, (up_end - j).min(4), &mut len);
+                    j += 4;
+                }
+                g(r_lo, n_right.min(4), &mut len);
+                g(r_lo + 4, n_right.saturating_sub(4).min(4), &mut len);
+                let mut j = r_lo + 8;
+                while j < r_hi {
+                    g(j, (r_hi - j).min(4), &mut len);
+                    j += 4;
+                }
             }
+        }
+        // SAFETY: entries below `len` and the column's starts were written.
+        unsafe {
+            partners.set_len(len);
+            owners.set_len(len);
+            start.set_len(start.len() + (k1 - k0));
         }
     }
 }
@@ -623,8 +712,9 @@ mod tests {
 
     /// The AVX2 build lists the scalar build's pairs in the scalar build's order (so the
     /// trajectory does not depend on it), across the periodic seam, with walls, in a
-    /// single-column box, on two threads, and in a column so crowded that it goes to the
-    /// scalar build.
+    /// single-column box, on two threads, and in a crowded column (cells of hundreds,
+    /// where the scalar build reserves per particle).
+    #[cfg(target_arch = "x86_64")]
     #[test]
     fn the_avx2_build_gives_the_scalar_list_pair_for_pair() {
         if !std::arch::is_x86_feature_detected!("avx2") {
@@ -699,5 +789,173 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The AVX2 build against the scalar one on adversarial inputs: N = 0..=9 in tiny and
+    /// small boxes (one column, two columns with walls, rows == 1), particles on cell
+    /// borders and outside the box, NaN/±inf/huge coordinates and radii, splits with an
+    /// empty first part, a list reused across builds, and the engine's sequence (grid on
+    /// the pool, its order traded for the permutation, particles permuted, list built).
+    /// (From a review of the AVX2 build; it caught the mutants tried there.)
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_avx2_build_matches_the_scalar_one_on_edge_cases() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("no AVX2 on this CPU: nothing to compare");
+            return;
+        }
+        let (skin, cell) = (0.1, 1.35);
+        let pools = [Pool::new(1), Pool::new(2)];
+        let mut reused = NeighbourList::new(skin, true);
+        let check = |p: &Particles,
+                     grid: &CellGrid,
+                     width: f64,
+                     periodic: bool,
+                     reused: &mut NeighbourList| {
+            let n = p.len();
+            for c in 0..grid.cols * grid.rows {
+                let (a, b) = (grid.start[c] as usize, grid.start[c + 1] as usize);
+                assert!(grid.cell_sorted[a..b].iter().all(|&s| s as usize == c));
+            }
+            assert_eq!(grid.cell_sorted.len(), n);
+            let mono = Particles {
+                radius: Vec::new(),
+                ..p.clone()
+            };
+            let cols = grid.cols;
+            for split in [vec![0, cols], vec![0, cols / 2, cols], vec![0, 0, cols]] {
+                let pool = &pools[split.len() - 2];
+                for poly in [true, false] {
+                    let q = if poly { p } else { &mono };
+                    let build = |list: &mut NeighbourList| match (poly, periodic) {
+                        (true, true) => list.build_with::<true, true>(grid, q, width, pool, &split),
+                        (true, false) => {
+                            list.build_with::<true, false>(grid, q, width, pool, &split)
+                        }
+                        (false, true) => {
+                            list.build_with::<false, true>(grid, q, width, pool, &split)
+                        }
+                        (false, false) => {
+                            list.build_with::<false, false>(grid, q, width, pool, &split)
+                        }
+                    };
+                    let mut fast = NeighbourList::new(skin, true);
+                    let mut base = NeighbourList::new(skin, false);
+                    build(&mut fast);
+                    build(&mut base);
+                    build(reused);
+                    let case =
+                        format!("n {n}, L {width}, periodic {periodic}, {split:?}, poly {poly}");
+                    assert_eq!(base.start.len(), n + 1, "{case}");
+                    for list in [&fast, &*reused] {
+                        assert_eq!(list.start, base.start, "{case}");
+                        assert_eq!(list.partners, base.partners, "{case}");
+                        assert_eq!(list.owners, base.owners, "{case}");
+                    }
+                }
+            }
+        };
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(17);
+        let bad = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e300, -0.0];
+        for width in [0.5, 1.4, 2.7, 4.05, 7.3] {
+            for periodic in [false, true] {
+                for n in 0..=9 {
+                    for height in [0.0, 1.0, 30.0] {
+                        let mut p = Particles {
+                            x: (0..n).map(|_| rng.gen::<f64>() * width).collect(),
+                            y: (0..n).map(|_| rng.gen::<f64>() * height).collect(),
+                            radius: (0..n)
+                                .map(|_| 0.5 * (0.75 + 0.5 * rng.gen::<f64>()))
+                                .collect(),
+                            id: (0..n as u32).collect(),
+                            radius0: 0.5,
+                            ..Default::default()
+                        };
+                        let mut grid = CellGrid::new(width, cell, periodic);
+                        let cw = width / grid.cols as f64;
+                        for i in 0..n {
+                            match rng.gen_range(0..8) {
+                                // On a cell border, or just outside the box.
+                                0 => p.x[i] = cw * rng.gen_range(0..=grid.cols) as f64,
+                                1 => p.y[i] = cell * rng.gen_range(0..4) as f64,
+                                2 => p.x[i] = if rng.gen() { -0.2 } else { width + 0.2 },
+                                3 if height > 0.0 => {
+                                    let v = bad[rng.gen_range(0..bad.len())];
+                                    match rng.gen_range(0..3) {
+                                        0 => p.x[i] = v,
+                                        1 => p.y[i] = v,
+                                        _ => p.radius[i] = v,
+                                    }
+                                }
+                                _ => {}
+                            }
+                        }
+                        grid.rebuild(&p.x, &p.y);
+                        let perm = grid.order.clone();
+                        p.permute(&perm, &mut Default::default(), &pools[0]);
+                        check(&p, &grid, width, periodic, &mut reused);
+                    }
+                }
+            }
+        }
+        // The engine's sequence on two threads: a parallel sort (the particles in a previous
+        // grid's order, moved a little) and its serial fallback (out of order).
+        let (width, n) = (300.0, 9000);
+        for periodic in [false, true] {
+            let mut p = Particles {
+                x: (0..n).map(|_| rng.gen::<f64>() * width).collect(),
+                y: (0..n).map(|_| rng.gen::<f64>() * 60.0).collect(),
+                radius: (0..n)
+                    .map(|_| 0.5 * (0.75 + 0.5 * rng.gen::<f64>()))
+                    .collect(),
+                id: (0..n as u32).collect(),
+                radius0: 0.5,
+                ..Default::default()
+            };
+            let mut grid = CellGrid::new(width, cell, periodic);
+            let (mut perm, mut reorder) = (Vec::new(), Default::default());
+            let mut parallel = false;
+            for round in 0..3 {
+                grid.rebuild_with(&p.x, &p.y, &pools[1]);
+                parallel |= grid.sorted_in_parallel;
+                std::mem::swap(&mut perm, &mut grid.order);
+                p.permute(&perm, &mut reorder, &pools[1]);
+                check(&p, &grid, width, periodic, &mut reused);
+                for i in 0..n {
+                    p.x[i] =
+                        (p.x[i] + (rng.gen::<f64>() - 0.5) * 0.3).clamp(0.0, width * (1.0 - 1e-12));
+                    p.y[i] += (rng.gen::<f64>() - 0.5) * 0.3;
+                }
+                if round == 1 {
+                    let reversed: Vec<u32> = (0..n as u32).rev().collect();
+                    p.permute(&reversed, &mut reorder, &pools[1]);
+                }
+            }
+            assert!(parallel, "the grid never sorted on the pool");
+        }
+    }
+
+    /// A grid binned from other particles than the list is built from is refused (the
+    /// builds read particles at the grid's indices unchecked).
+    #[test]
+    #[should_panic(expected = "another number of particles")]
+    fn a_grid_of_other_particles_is_refused() {
+        let n = 600;
+        let p = Particles {
+            x: (0..n).map(|i| (i % 20) as f64).collect(),
+            y: (0..n).map(|i| (i / 20) as f64).collect(),
+            id: (0..n as u32).collect(),
+            radius0: 0.5,
+            ..Default::default()
+        };
+        let mut grid = CellGrid::new(20.0, 1.1, false);
+        grid.rebuild(&p.x, &p.y);
+        let fewer = Particles {
+            x: p.x[..300].to_vec(),
+            y: p.y[..300].to_vec(),
+            id: p.id[..300].to_vec(),
+            ..p.clone()
+        };
+        NeighbourList::new(0.1, false).build::<false, false>(&grid, &fewer, 20.0);
     }
 }
