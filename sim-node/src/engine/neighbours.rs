@@ -150,9 +150,14 @@ impl NeighbourList {
         if threads == 1 {
             let (start, partners) = (&mut self.start, &mut self.partners);
             let owners = &mut self.owners;
-            list_columns::<POLY, PERIODIC>(
-                grid, p, width, self.skin, cols[0], cols[1], start, partners, owners, self.simd,
-            );
+            let job = Job {
+                grid,
+                p,
+                width,
+                skin: self.skin,
+                cols: (cols[0], cols[1]),
+            };
+            list_columns::<POLY, PERIODIC>(job, start, partners, owners, self.simd);
             self.x_build.copy_from_slice(&p.x);
             self.y_build.copy_from_slice(&p.y);
         } else {
@@ -170,22 +175,24 @@ impl NeighbourList {
                         xb.part(lo, hi).copy_from_slice(&p.x[lo..hi]);
                         yb.part(lo, hi).copy_from_slice(&p.y[lo..hi]);
                     }
-                    let (c0, c1) = (cols[t], cols[t + 1]);
+                    let job = Job {
+                        grid,
+                        p,
+                        width,
+                        skin,
+                        cols: (cols[t], cols[t + 1]),
+                    };
                     if t == 0 {
                         let mut main = first.lock().expect("no panic while listing");
                         let (start, partners, owners) = &mut *main;
-                        list_columns::<POLY, PERIODIC>(
-                            grid, p, width, skin, c0, c1, start, partners, owners, simd,
-                        );
+                        list_columns::<POLY, PERIODIC>(job, start, partners, owners, simd);
                     } else {
                         let mut piece = pieces[t].lock().expect("no panic while listing");
                         let (start, partners, owners) = &mut *piece;
                         start.clear();
                         partners.clear();
                         owners.clear();
-                        list_columns::<POLY, PERIODIC>(
-                            grid, p, width, skin, c0, c1, start, partners, owners, simd,
-                        );
+                        list_columns::<POLY, PERIODIC>(job, start, partners, owners, simd);
                     }
                 }
             });
@@ -216,18 +223,24 @@ pub(crate) fn min_image(dx: f64, width: f64, half_width: f64) -> f64 {
     }
 }
 
-/// Appends, for every particle in columns `col_lo..col_hi` in index order, the offset of its
+/// What one list build reads: the particles `p` as binned in `grid` (with `width` for
+/// the minimum image and the `skin`), and which columns of the grid it lists.
+#[derive(Debug, Clone, Copy)]
+struct Job<'a> {
+    grid: &'a CellGrid,
+    p: &'a Particles,
+    width: f64,
+    skin: f64,
+    /// Columns `cols.0..cols.1`.
+    cols: (usize, usize),
+}
+
+/// Appends, for every particle in the job's columns in index order, the offset of its
 /// partners in `partners` to `start`, its partners to `partners` and itself once per partner
 /// to `owners`; with `simd`, by [`avx2::list_columns`] where the CPU has AVX2 (the same
 /// list).
-#[allow(clippy::too_many_arguments)]
 fn list_columns<const POLY: bool, const PERIODIC: bool>(
-    grid: &CellGrid,
-    p: &Particles,
-    width: f64,
-    skin: f64,
-    col_lo: usize,
-    col_hi: usize,
+    job: Job<'_>,
     start: &mut Vec<u32>,
     partners: &mut Vec<u32>,
     owners: &mut Vec<u32>,
@@ -237,35 +250,30 @@ fn list_columns<const POLY: bool, const PERIODIC: bool>(
     if simd && std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2; `build_with` checked that the grid binned `p.len()`
         // particles, and a grid's starts and cells come only from its own binning.
-        unsafe {
-            avx2::list_columns::<POLY, PERIODIC>(
-                grid, p, width, skin, col_lo, col_hi, start, partners, owners,
-            )
-        };
+        unsafe { avx2::list_columns::<POLY, PERIODIC>(job, start, partners, owners) };
         return;
     }
     let _ = simd;
-    list_columns_scalar::<POLY, PERIODIC>(
-        grid, p, width, skin, col_lo, col_hi, start, partners, owners,
-    );
+    list_columns_scalar::<POLY, PERIODIC>(job, start, partners, owners);
 }
 
 /// Most candidates one cell reserves room for at once in the scalar build.
 const MOST_PER_CELL: usize = 1 << 16;
 
 /// [`list_columns`] cell by cell, a candidate at a time: the baseline.
-#[allow(clippy::too_many_arguments)]
 fn list_columns_scalar<const POLY: bool, const PERIODIC: bool>(
-    grid: &CellGrid,
-    p: &Particles,
-    width: f64,
-    skin: f64,
-    col_lo: usize,
-    col_hi: usize,
+    job: Job<'_>,
     start: &mut Vec<u32>,
     partners: &mut Vec<u32>,
     owners: &mut Vec<u32>,
 ) {
+    let Job {
+        grid,
+        p,
+        width,
+        skin,
+        cols: (col_lo, col_hi),
+    } = job;
     let n = p.len();
     let (x, y, r0) = (&p.x[..n], &p.y[..n], p.radius0);
     let radius = if POLY { &p.radius[..n] } else { &[][..] };
@@ -366,7 +374,7 @@ mod avx2 {
     use std::arch::x86_64::*;
 
     use super::super::lanes::min_image;
-    use super::{CellGrid, Particles};
+    use super::Job;
 
     /// For each 4-bit mask, the `pshufb` control that moves the u32 lanes whose bit is set
     /// to the front, in lane order (the rest zeroed).
@@ -461,18 +469,19 @@ mod avx2 {
     /// AVX2; `grid` is one binning's output for `p.len()` particles (whether `p` was then
     /// reordered by it matters for the list's use, not for memory safety).
     #[target_feature(enable = "avx2")]
-    #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn list_columns<const POLY: bool, const PERIODIC: bool>(
-        grid: &CellGrid,
-        p: &Particles,
-        width: f64,
-        skin: f64,
-        col_lo: usize,
-        col_hi: usize,
+        job: Job<'_>,
         start: &mut Vec<u32>,
         partners: &mut Vec<u32>,
         owners: &mut Vec<u32>,
     ) {
+        let Job {
+            grid,
+            p,
+            width,
+            skin,
+            cols: (col_lo, col_hi),
+        } = job;
         let n = p.len();
         let rows = grid.rows;
         // Indices travel as u32 lanes (as in the list itself).
@@ -662,33 +671,63 @@ mod tests {
         pairs
     }
 
+    /// A random polydisperse bed of `n` disks over `width` × `height`, binned on a grid of
+    /// `cell` and reordered by it, as the engine leaves it before a list build.
+    fn sorted_bed(
+        rng: &mut impl Rng,
+        n: usize,
+        width: f64,
+        height: f64,
+        periodic: bool,
+        cell: f64,
+    ) -> (Particles, CellGrid) {
+        let radius: Vec<f64> = (0..n)
+            .map(|_| 0.5 * (0.75 + 0.5 * rng.gen::<f64>()))
+            .collect();
+        let mut p = Particles {
+            x: (0..n).map(|_| rng.gen::<f64>() * width).collect(),
+            y: (0..n).map(|_| rng.gen::<f64>() * height).collect(),
+            radius,
+            id: (0..n as u32).collect(),
+            radius0: 0.5,
+            ..Default::default()
+        };
+        let mut grid = CellGrid::new(width, cell, periodic);
+        grid.rebuild(&p.x, &p.y);
+        let perm = grid.order.clone();
+        p.permute(&perm, &mut Default::default(), &Pool::new(1));
+        (p, grid)
+    }
+
+    /// [`NeighbourList::build_with`] with the effects as values.
+    #[allow(clippy::too_many_arguments)]
+    fn build_any(
+        list: &mut NeighbourList,
+        grid: &CellGrid,
+        p: &Particles,
+        width: f64,
+        pool: &Pool,
+        cols: &[usize],
+        poly: bool,
+        periodic: bool,
+    ) {
+        match (poly, periodic) {
+            (true, true) => list.build_with::<true, true>(grid, p, width, pool, cols),
+            (true, false) => list.build_with::<true, false>(grid, p, width, pool, cols),
+            (false, true) => list.build_with::<false, true>(grid, p, width, pool, cols),
+            (false, false) => list.build_with::<false, false>(grid, p, width, pool, cols),
+        }
+    }
+
     #[test]
     fn the_list_holds_exactly_the_near_pairs_also_across_the_seam() {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
         for (periodic, width) in [(true, 7.3), (false, 7.3), (true, 2.6), (true, 40.0)] {
-            let n = 400;
-            let radius: Vec<f64> = (0..n)
-                .map(|_| 0.5 * (0.75 + 0.5 * rng.gen::<f64>()))
-                .collect();
-            let mut p = Particles {
-                x: (0..n).map(|_| rng.gen::<f64>() * width).collect(),
-                y: (0..n).map(|_| rng.gen::<f64>() * 4000.0 / width).collect(),
-                radius,
-                id: (0..n as u32).collect(),
-                radius0: 0.5,
-                ..Default::default()
-            };
             let skin = 0.1;
-            let mut grid = CellGrid::new(width, 1.25 + skin, periodic);
-            grid.rebuild(&p.x, &p.y);
-            let perm = grid.order.clone();
-            p.permute(&perm, &mut Default::default(), &Pool::new(1));
+            let (p, grid) = sorted_bed(&mut rng, 400, width, 4000.0 / width, periodic, 1.25 + skin);
             let mut list = NeighbourList::new(skin, false);
-            if periodic {
-                list.build::<true, true>(&grid, &p, width);
-            } else {
-                list.build::<true, false>(&grid, &p, width);
-            }
+            let (pool, cols) = (Pool::new(1), [0, grid.cols]);
+            build_any(&mut list, &grid, &p, width, &pool, &cols, true, periodic);
             let mut listed: Vec<(u32, u32)> = (0..p.len())
                 .flat_map(|i| {
                     let (a, b) = (list.start[i] as usize, list.start[i + 1] as usize);
@@ -732,22 +771,8 @@ mod tests {
             (false, 3.0, 900, 1.0e4),
         ];
         for (periodic, width, n, height) in cases {
-            let radius: Vec<f64> = (0..n)
-                .map(|_| 0.5 * (0.75 + 0.5 * rng.gen::<f64>()))
-                .collect();
-            let mut p = Particles {
-                x: (0..n).map(|_| rng.gen::<f64>() * width).collect(),
-                y: (0..n).map(|_| rng.gen::<f64>() * height / width).collect(),
-                radius,
-                id: (0..n as u32).collect(),
-                radius0: 0.5,
-                ..Default::default()
-            };
             let skin = 0.1;
-            let mut grid = CellGrid::new(width, 1.25 + skin, periodic);
-            grid.rebuild(&p.x, &p.y);
-            let perm = grid.order.clone();
-            p.permute(&perm, &mut Default::default(), &Pool::new(1));
+            let (p, grid) = sorted_bed(&mut rng, n, width, height / width, periodic, 1.25 + skin);
             let mono = Particles {
                 radius: Vec::new(),
                 ..p.clone()
@@ -762,20 +787,7 @@ mod tests {
                 let build = |simd: bool, poly: bool| {
                     let mut list = NeighbourList::new(skin, simd);
                     let q = if poly { &p } else { &mono };
-                    match (poly, periodic) {
-                        (true, true) => {
-                            list.build_with::<true, true>(&grid, q, width, &pool, &cols)
-                        }
-                        (true, false) => {
-                            list.build_with::<true, false>(&grid, q, width, &pool, &cols)
-                        }
-                        (false, true) => {
-                            list.build_with::<false, true>(&grid, q, width, &pool, &cols)
-                        }
-                        (false, false) => {
-                            list.build_with::<false, false>(&grid, q, width, &pool, &cols)
-                        }
-                    }
+                    build_any(&mut list, &grid, q, width, &pool, &cols, poly, periodic);
                     list
                 };
                 for poly in [true, false] {
@@ -827,17 +839,8 @@ mod tests {
                 let pool = &pools[split.len() - 2];
                 for poly in [true, false] {
                     let q = if poly { p } else { &mono };
-                    let build = |list: &mut NeighbourList| match (poly, periodic) {
-                        (true, true) => list.build_with::<true, true>(grid, q, width, pool, &split),
-                        (true, false) => {
-                            list.build_with::<true, false>(grid, q, width, pool, &split)
-                        }
-                        (false, true) => {
-                            list.build_with::<false, true>(grid, q, width, pool, &split)
-                        }
-                        (false, false) => {
-                            list.build_with::<false, false>(grid, q, width, pool, &split)
-                        }
+                    let build = |list: &mut NeighbourList| {
+                        build_any(list, grid, q, width, pool, &split, poly, periodic)
                     };
                     let mut fast = NeighbourList::new(skin, true);
                     let mut base = NeighbourList::new(skin, false);
