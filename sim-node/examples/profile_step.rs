@@ -4,7 +4,9 @@
 //! (the trailing arguments override scene keys, e.g. `particles.polydispersity=0`; `threads=T`
 //! sets `SimOptions::threads`, `window=K` prints the cost of every K steps, `simd=false` the baseline passes instead of AVX2, `ledger=true` the energy ledger on, `skin=S` the skin in d0, `scene=FILE` another scene from
 //! `scenes/` with its own N and width, e.g. `scene=fig1b.toml`). The last field is a checksum of the
-//! final state, to check that an optimisation kept the trajectory bit for bit.
+//! final state, to check that an optimisation kept the trajectory bit for bit. Built with
+//! `--features phase-timers` it also prints the mean time of each phase of a rebuild and of
+//! the sweeps (to stderr; the warm-up's steps count too).
 
 use msgs::Scene;
 use sim_node::engine::{SimOptions, Simulation};
@@ -87,6 +89,9 @@ fn main() {
         sim.neighbour_builds(),
         sim.state_checksum()
     );
+    if cfg!(feature = "phase-timers") {
+        eprintln!("{}", sim_node::engine::phase_timers::report());
+    }
 }
 
 /// Time this process's threads have spent on a CPU, ns (Linux `schedstat`; 0 elsewhere):

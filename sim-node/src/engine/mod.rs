@@ -18,6 +18,7 @@ pub mod neighbours;
 pub mod par;
 pub mod params;
 pub mod particles;
+pub mod phase_timers;
 pub mod plate;
 pub mod reorder;
 pub mod stability;
@@ -42,6 +43,7 @@ use neighbours::NeighbourList;
 use par::{PhaseMarks, Pool};
 pub use params::{Effects, Physics};
 use particles::Particles;
+use phase_timers::Phase;
 use plate::Plate;
 use reorder::Reorder;
 pub use stability::StepBound;
@@ -491,9 +493,14 @@ impl Simulation {
                     }
                 });
             }
+            let clock = phase_timers::start();
             self.rebuild_neighbours();
+            let candidates = phase_timers::start();
             self.mark_boundary_candidates();
+            phase_timers::stop(candidates, Phase::Candidates);
+            phase_timers::stop(clock, Phase::Rebuild);
         }
+        let clock = phase_timers::start();
         self.sweeps += 1;
         let epoch = self.sweeps;
         let (p, pass) = self.raws();
@@ -572,6 +579,12 @@ impl Simulation {
                 far: far[..tn].iter().any(|f| f.load(Ordering::Relaxed)),
             }
         };
+        let swept = if rebuild {
+            Phase::SweepAfterRebuild
+        } else {
+            Phase::Sweep
+        };
+        phase_timers::stop(clock, swept);
         self.now.rebuild_due = report.far;
         self.now.step += 1;
         if let Some(mut ledger) = self.now.ledger.take() {
@@ -663,9 +676,12 @@ impl Simulation {
     /// Bins the particles, reorders every per-particle array by cell (so that neighbours sit
     /// close in memory) and lists the pairs within contact + skin.
     fn rebuild_neighbours(&mut self) {
+        let clock = phase_timers::start();
         let d = &mut self.now;
         self.grid
             .rebuild_with(&d.particles.x, &d.particles.y, &self.pool);
+        phase_timers::stop(clock, Phase::Grid);
+        let clock = phase_timers::start();
         // The grid's order is scratch until the next rebuild: trade it for last time's perm.
         std::mem::swap(&mut self.perm, &mut self.grid.order);
         let perm = &self.perm;
@@ -687,6 +703,8 @@ impl Simulation {
                 apply(&mut v.vhy);
             }
         }
+        phase_timers::stop(clock, Phase::Permute);
+        let clock = phase_timers::start();
         self.split_strips(None);
         let d = &mut self.now;
         let (width, list, grid, p, pool, cols) = (
@@ -703,6 +721,8 @@ impl Simulation {
             (false, true) => list.build_with::<false, true>(grid, p, width, pool, cols),
             (false, false) => list.build_with::<false, false>(grid, p, width, pool, cols),
         }
+        phase_timers::stop(clock, Phase::List);
+        let clock = phase_timers::start();
         // The sweep's chunks again, now by the work the list says they hold.
         if self.now.strips.bounds.len() > 2 {
             let start = std::mem::take(&mut self.now.neighbours.start);
@@ -711,6 +731,7 @@ impl Simulation {
         }
         let d = &mut self.now;
         d.strips.mark_heads(&d.neighbours);
+        phase_timers::stop(clock, Phase::Strips);
     }
 
     /// Cuts the bed into 2·threads chunks of whole cell columns (one chunk if the box has
