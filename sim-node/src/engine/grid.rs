@@ -369,8 +369,12 @@ impl CellGrid {
         for &c in &self.cell_of[..n] {
             self.start[c as usize + 1] += 1;
         }
-        for c in 0..cells {
-            self.start[c + 1] += self.start[c];
+        // The running sum in a register: `start[c + 1] += start[c]` would chain every cell
+        // through a store and a load of the one before.
+        let mut running = 0;
+        for s in &mut self.start[1..=cells] {
+            running += *s;
+            *s = running;
         }
         self.order.resize(n, 0);
         self.cell_sorted.resize(n, 0);
