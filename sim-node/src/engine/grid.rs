@@ -119,6 +119,29 @@ impl Numbering {
     }
 }
 
+/// The half stencil of cell c = (cx, cy) in a grid of `rows` rows whose column to the
+/// right of cx starts at cell `right_base`, reading cell starts through `at` (see
+/// [`CellGrid::half_stencil`]).
+#[inline(always)]
+fn stencil(
+    rows: usize,
+    c: usize,
+    cy: usize,
+    right_base: Option<usize>,
+    at: impl Fn(usize) -> usize,
+) -> (usize, (usize, usize)) {
+    let up_end = at(if cy + 1 < rows { c + 2 } else { c + 1 });
+    let right = match right_base {
+        Some(base) => {
+            let lo = base + cy.saturating_sub(1);
+            let hi = base + (cy + 1).min(rows - 1) + 1;
+            (at(lo), at(hi))
+        }
+        None => (0, 0),
+    };
+    (up_end, right)
+}
+
 #[derive(Debug, Default)]
 pub struct CellGrid {
     pub cols: usize,
@@ -392,7 +415,7 @@ impl CellGrid {
     /// The column to the right of column `cx` in the half stencil: `cx + 1`, column 0 across
     /// the periodic seam, none at a wall or in a single-column box.
     #[inline]
-    pub fn right_of(&self, cx: usize) -> Option<usize> {
+    pub(crate) fn right_of(&self, cx: usize) -> Option<usize> {
         if cx + 1 < self.cols {
             Some(cx + 1)
         } else if self.periodic && self.cols > 1 {
@@ -410,18 +433,31 @@ impl CellGrid {
     #[inline]
     pub fn half_stencil(&self, cx: usize, cy: usize) -> (usize, (usize, usize)) {
         let rows = self.rows;
-        let c = cx * rows + cy;
-        let up_end = self.start[if cy + 1 < rows { c + 2 } else { c + 1 }] as usize;
-        let right = match self.right_of(cx) {
-            Some(r) => {
-                let base = r * rows;
-                let lo = base + cy.saturating_sub(1);
-                let hi = base + (cy + 1).min(rows - 1) + 1;
-                (self.start[lo] as usize, self.start[hi] as usize)
-            }
-            None => (0, 0),
-        };
-        (up_end, right)
+        let right_base = self.right_of(cx).map(|r| r * rows);
+        stencil(rows, cx * rows + cy, cy, right_base, |c| {
+            self.start[c] as usize
+        })
+    }
+
+    /// [`CellGrid::half_stencil`] of cell `c` (row `cy`) without bounds checks, given the
+    /// first cell of the column to the right (`right_of(cx)` times `rows`), which the
+    /// caller finds once per column: for the list build's loop over a column's particles.
+    ///
+    /// # Safety
+    /// `c` is cell (cx, cy) of this grid, `right_base` as said, and the grid has been
+    /// rebuilt (so `start` has an entry per cell and one past the last).
+    #[inline(always)]
+    pub(crate) unsafe fn half_stencil_unchecked(
+        &self,
+        c: usize,
+        cy: usize,
+        right_base: Option<usize>,
+    ) -> (usize, (usize, usize)) {
+        debug_assert!(cy < self.rows && c % self.rows == cy && c < self.cols * self.rows);
+        // SAFETY: every index the stencil reads is a cell of the grid or one past the last.
+        stencil(self.rows, c, cy, right_base, |k| unsafe {
+            *self.start.get_unchecked(k) as usize
+        })
     }
 
     /// First particle index of column `cx` (`cx == cols` gives N).

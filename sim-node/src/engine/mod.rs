@@ -158,7 +158,7 @@ pub struct Simulation {
     /// Each thread's phases A and B of the current multi-threaded sweep, done.
     phase_a: PhaseMarks,
     phase_b: PhaseMarks,
-    /// Multi-threaded sweeps so far: the epoch their phase marks carry.
+    /// Sweeps so far: the epoch a multi-threaded sweep's phase marks carry.
     sweeps: u64,
 }
 

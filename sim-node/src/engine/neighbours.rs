@@ -367,14 +367,15 @@ fn list_columns_scalar<const POLY: bool, const PERIODIC: bool>(
 /// output in lane order by one byte shuffle. The list is the scalar one, pair for pair,
 /// for about a quarter fewer instructions: the walk over empty cells and the per-cell
 /// bookkeeping go, and each particle's candidates take three fixed groups instead of two
-/// loops of 0-5 trips. Room is checked per particle (one rarely taken branch), so a
-/// crowded column costs no more than its candidates.
+/// loops of 0-5 trips. Room is reserved once per column, or checked per particle in a
+/// column so crowded that the per-column bound would be large. The stencil is the grid's
+/// own ([`CellGrid::half_stencil_unchecked`]), so both builds visit the same ranges.
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use std::arch::x86_64::*;
 
     use super::super::lanes::min_image;
-    use super::Job;
+    use super::{CellGrid, Job};
 
     /// For each 4-bit mask, the `pshufb` control that moves the u32 lanes whose bit is set
     /// to the front, in lane order (the rest zeroed).
@@ -488,7 +489,6 @@ mod avx2 {
         assert!(n <= u32::MAX as usize && grid.cell_sorted.len() == n);
         assert!(grid.start.len() == grid.cols * rows + 1 && p.y.len() == n);
         assert!(!POLY || p.radius.len() == n);
-        let (gs, cs) = (grid.start.as_ptr(), grid.cell_sorted.as_ptr());
         let mut probe = Probe {
             x: p.x.as_ptr(),
             y: p.y.as_ptr(),
@@ -506,22 +506,20 @@ mod avx2 {
         };
         for cx in col_lo..col_hi {
             let base = cx * rows;
-            // SAFETY: `start` has an entry per cell and one past the last.
-            let at = |c: usize| unsafe { *gs.add(c) as usize };
-            let (k0, k1) = (at(base), at(base + rows));
-            let right = grid.right_of(cx).map(|r| r * rows);
-            let (q0, q1) = right.map_or((0, 0), |rb| (at(rb), at(rb + rows)));
+            let (k0, k1) = (grid.start[base] as usize, grid.start[base + rows] as usize);
+            let (q0, q1) = grid.right_of(cx).map_or((0, 0), |r| {
+                let rb = r * rows;
+                (grid.start[rb] as usize, grid.start[rb + rows] as usize)
+            });
             // Each particle has fewer than k1 - k0 up and q1 - q0 right candidates, and a
             // group writes four entries past the last: room for the whole column at once
             // unless that is a lot (a crowded column checks room per particle instead).
             let room = (k1 - k0).saturating_mul(k1 - k0 + q1 - q0 + 4);
             start.reserve(k1 - k0);
             let col = Column {
-                gs,
-                cs,
-                rows,
-                base,
-                right,
+                grid,
+                cx,
+                right_base: grid.right_of(cx).map(|r| r * rows),
                 k0,
                 k1,
             };
@@ -541,14 +539,12 @@ mod avx2 {
     /// Most entries reserved for one column at once.
     const MOST_PER_COLUMN: usize = 1 << 16;
 
-    /// One column of the grid for [`column`]: its particles `k0..k1`, the first cell of
-    /// the column to its right (none at a wall).
-    struct Column {
-        gs: *const u32,
-        cs: *const u32,
-        rows: usize,
-        base: usize,
-        right: Option<usize>,
+    /// One column `cx` of the grid for [`column`]: the first cell of the column to its
+    /// right (`CellGrid::right_of`; none at a wall), its particles `k0..k1`.
+    struct Column<'a> {
+        grid: &'a CellGrid,
+        cx: usize,
+        right_base: Option<usize>,
         k0: usize,
         k1: usize,
     }
@@ -568,16 +564,13 @@ mod avx2 {
         owners: &mut Vec<u32>,
     ) {
         let &Column {
-            gs,
-            cs,
-            rows,
-            base,
-            right,
+            grid,
+            cx,
+            right_base,
             k0,
             k1,
         } = col;
-        // SAFETY: `start` has an entry per cell and one past the last.
-        let at = |c: usize| unsafe { *gs.add(c) as usize };
+        let base = cx * grid.rows;
         let mut len = partners.len();
         debug_assert_eq!(len, owners.len());
         let (mut pp, mut op) = (partners.as_mut_ptr(), owners.as_mut_ptr());
@@ -588,17 +581,8 @@ mod avx2 {
             // particle indices; room was made for this particle's candidates plus four
             // (below, or by the caller for the whole column), and for the column's starts.
             unsafe {
-                let c = *cs.add(k) as usize;
-                let cy = c - base;
-                debug_assert!(cy < rows);
-                let up_end = at(c + 1 + (cy + 1 < rows) as usize);
-                let (r_lo, r_hi) = match right {
-                    Some(rb) => (
-                        at(rb + cy.saturating_sub(1)),
-                        at(rb + (cy + 1).min(rows - 1) + 1),
-                    ),
-                    None => (0, 0),
-                };
+                let c = *grid.cell_sorted.get_unchecked(k) as usize;
+                let (up_end, (r_lo, r_hi)) = grid.half_stencil_unchecked(c, c - base, right_base);
                 let (n_up, n_right) = (up_end - k - 1, r_hi - r_lo);
                 if CHECKED {
                     let room = n_up + n_right + 4;

@@ -122,7 +122,10 @@ mod tests {
         let after = super::means();
         if cfg!(feature = "phase-timers") {
             let count = |m: &[(&str, f64, u64)]| {
-                m.iter().find(|e| e.0 == "cuts and heads").expect("listed").2
+                m.iter()
+                    .find(|e| e.0 == "cuts and heads")
+                    .expect("listed")
+                    .2
             };
             assert_eq!(count(&after), count(&before) + 1);
         } else {
