@@ -271,6 +271,19 @@ impl CycleAnalysis {
         self.displacement.reset();
     }
 
+    /// Whether [`CycleAnalysis::push`] of the sample with `header` will read its particles:
+    /// not while relaxing before the first measured cycle, nor once done. A caller that
+    /// converts states for the analysis alone (the headless run) may skip the conversion
+    /// then and pass the last states it has; the samples still count, and the result is
+    /// the same bit for bit.
+    pub fn needs_particles(&self, header: &StepHeader) -> bool {
+        match self.stage {
+            Stage::Relaxing => header.cycle >= self.measure_from,
+            Stage::Done => false,
+            Stage::AwaitingFirstSample | Stage::Measuring => true,
+        }
+    }
+
     /// Takes one sample (`particles` in id order, the same order every sample).
     pub fn push(
         &mut self,
@@ -659,6 +672,47 @@ mod tests {
         let before = a.summary();
         assert_eq!(a.push(&header(&s, 701), &ps), Ok(Progress::Done));
         assert_eq!(a.summary(), before);
+    }
+
+    #[test]
+    fn samples_whose_particles_are_not_needed_may_carry_any_particles() {
+        // Real particles every sample against NaN ones wherever `needs_particles` says
+        // they are not read: the summaries and blocks must agree bit for bit, and the
+        // analysis must have declined the particles of every relaxation sample.
+        let s = scene(4, "periodic", 2, 3);
+        let (mut ps, mut motion) = convection(&s);
+        let mut full = CycleAnalysis::from_scene(&s);
+        let mut lean = CycleAnalysis::from_scene(&s);
+        let garbage = vec![particle(f64::NAN, f64::NAN, f64::NAN, f64::NAN, f64::NAN); ps.len()];
+        let mut skipped = 0;
+        for step in 0..=6 * STEPS_PER_CYCLE {
+            let h = header(&s, step);
+            motion(step, h.time, &mut ps);
+            full.push(&h, &ps).expect("valid sample");
+            let given = if lean.needs_particles(&h) {
+                &ps
+            } else {
+                skipped += 1;
+                &garbage
+            };
+            lean.push(&h, given).expect("valid sample");
+        }
+        assert!(full.is_done() && lean.is_done());
+        // Relaxation is cycles 0 and 1; the first sample is read (to place the cycle), and
+        // everything after the last measured cycle closes is not.
+        assert!(
+            skipped >= 2 * STEPS_PER_CYCLE - 1,
+            "{skipped} samples skipped"
+        );
+        assert!(!lean.needs_particles(&header(&s, 6 * STEPS_PER_CYCLE + 1)));
+        assert_eq!(
+            serde_json::to_string(&full.summary()).unwrap(),
+            serde_json::to_string(&lean.summary()).unwrap()
+        );
+        assert_eq!(full.blocks(), lean.blocks());
+        assert_eq!(full.velocity_field(), lean.velocity_field());
+        assert_eq!(full.snapshot(), lean.snapshot());
+        assert_eq!(full.displacements(), lean.displacements());
     }
 
     #[test]

@@ -104,6 +104,13 @@ impl Exports {
     }
 
     /// Writes the sample to every export whose interval it falls on.
+    /// Whether [`Exports::push`] writes a frame of step `step` (and so reads its states).
+    pub fn needs_particles(&self, step: u64) -> bool {
+        let frame = |k: u64| step.checked_rem(k) == Some(0);
+        self.vtk.as_ref().is_some_and(|(k, _)| frame(*k))
+            || self.gif.as_ref().is_some_and(|(k, _)| frame(*k))
+    }
+
     pub fn push(&mut self, header: &StepHeader, states: &[ParticleState]) -> Result<()> {
         if let Some((k, v)) = self.vtk.as_mut() {
             if header.step.checked_rem(*k) == Some(0) {

@@ -199,8 +199,17 @@ pub fn run(args: RunArgs) -> Result<()> {
             stopped_early = Some(e.to_string());
             break;
         }
-        sim.copy_states(&mut states);
         let header = sim.header();
+        // The id-ordered states cost as much as a fifth of a small run: convert them only
+        // for a step that something reads (the analysis skips the relaxation's).
+        let read = analysis.needs_particles(&header)
+            || exports
+                .as_ref()
+                .is_some_and(|x| x.needs_particles(header.step))
+            || dump.as_ref().is_some_and(|(k, _)| header.step % *k == 0);
+        if read {
+            sim.copy_states(&mut states);
+        }
         analysis.push(&header, &states)?;
         if let Some(x) = exports.as_mut() {
             x.push(&header, &states)?;
