@@ -153,16 +153,22 @@ impl VelocityField {
         let nx_f = nx as f64;
         let ny_f = self.grid.ny as f64;
         let y_origin = self.grid.y_origin;
+        let (inverse_width, inverse_height) = (self.inverse_bin_width, self.inverse_bin_height);
+        let sums = &mut self.sums[..];
         let mut outside = 0u64;
         for p in particles {
-            let fx = p.x * self.inverse_bin_width;
-            let fy = (p.y - y_origin) * self.inverse_bin_height;
+            let fx = p.x * inverse_width;
+            let fy = (p.y - y_origin) * inverse_height;
             // Explicit range checks instead of floor(): truncation of a value in [0, n) is
-            // the floor, and anything else (including NaN) is outside.
-            if fx >= 0.0 && fx < nx_f && fy >= 0.0 && fy < ny_f {
-                // u32 casts: in range already, and far cheaper than f64 -> usize on x86-64.
-                let k = fy as u32 as usize * nx + fx as u32 as usize;
-                let bin = &mut self.sums[k];
+            // the floor, and anything else (including NaN) is outside. All four comparisons
+            // in one test: one branch per particle instead of four.
+            if (fx >= 0.0) & (fx < nx_f) & (fy >= 0.0) & (fy < ny_f) {
+                // SAFETY: 0 ≤ fx < nx and 0 ≤ fy < ny, both at most u32::MAX (`new`), so the
+                // truncations are in range; unlike Rust's saturating `as` casts, whose
+                // checks cost more than the rest of the binning, they are one instruction.
+                let (ix, iy) =
+                    unsafe { (fx.to_int_unchecked::<u32>(), fy.to_int_unchecked::<u32>()) };
+                let bin = &mut sums[iy as usize * nx + ix as usize];
                 bin.vx += p.vx;
                 bin.vy += p.vy;
                 bin.count += 1;

@@ -22,6 +22,7 @@ pub mod phase_timers;
 pub mod plate;
 pub mod reorder;
 pub mod stability;
+pub mod states;
 #[cfg(test)]
 mod threads_tests;
 
@@ -859,20 +860,12 @@ impl Simulation {
 
     /// Writes every particle's state in id order (`out.len()` must be N).
     pub fn write_states(&self, out: &mut [MaybeUninit<ParticleState>]) {
-        assert_eq!(
-            out.len(),
-            self.particle_count(),
-            "write_states needs one slot per particle"
+        states::write(
+            &self.now.particles,
+            self.physics.width,
+            self.options.simd,
+            out,
         );
-        let p = &self.now.particles;
-        let width = self.physics.width;
-        let r0 = p.radius0;
-        match (p.radius.is_empty(), p.wraps.is_empty()) {
-            (true, true) => fill(p, out, |_| r0, |_| 0.0, width),
-            (true, false) => fill(p, out, |_| r0, |i| p.wraps[i] as f64, width),
-            (false, true) => fill(p, out, |i| p.radius[i], |_| 0.0, width),
-            (false, false) => fill(p, out, |i| p.radius[i], |i| p.wraps[i] as f64, width),
-        }
     }
 
     /// FNV-1a over the bits of every particle's position, velocity and unwrapped x in id
@@ -1162,29 +1155,5 @@ fn unstable(bound: &StepBound, scene: &Scene, dt: f64, f: f64) -> EngineError {
         c_max: bound.c_max,
         steps_per_cycle: scene.run.steps_per_cycle,
         min_steps_per_cycle: bound.min_steps_per_cycle(f),
-    }
-}
-
-/// One pass in storage order; the optional arrays are chosen by the caller, so the loop has
-/// no branch, and the slices are cut to N so that only the scatter index is bounds-checked.
-#[inline(always)]
-fn fill(
-    p: &Particles,
-    out: &mut [MaybeUninit<ParticleState>],
-    radius: impl Fn(usize) -> f64,
-    wraps: impl Fn(usize) -> f64,
-    width: f64,
-) {
-    let n = p.x.len();
-    let (x, y, vx, vy, id) = (&p.x[..n], &p.y[..n], &p.vx[..n], &p.vy[..n], &p.id[..n]);
-    for i in 0..n {
-        out[id[i] as usize].write(ParticleState {
-            x: x[i],
-            y: y[i],
-            vx: vx[i],
-            vy: vy[i],
-            x_unwrapped: x[i] + wraps(i) * width,
-            diameter: 2.0 * radius(i),
-        });
     }
 }
