@@ -29,6 +29,8 @@ mod threads_tests;
 use std::mem::MaybeUninit;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+use crossbeam::utils::CachePadded;
+
 use boundary::{BoundaryCandidates, BoundaryLaw};
 use contact::{select_pair_kernel, PairKernel, PairLaw};
 use energy::{EnergyLedger, EnergyState};
@@ -152,10 +154,10 @@ pub struct Simulation {
     pool: Pool,
     /// Cell columns of each thread's strip, for the parallel neighbour-list build.
     col_bounds: Vec<usize>,
-    /// Per-thread results of a step: a particle will be too far from the list build,
-    /// finiteness.
-    far: Vec<AtomicBool>,
-    finite: Vec<AtomicBool>,
+    /// Per-thread results of a step (a particle will be too far from the list build;
+    /// finiteness), each in its own cache lines: side by side, the two threads' stores
+    /// would move one line between the cores every sweep.
+    reports: Vec<CachePadded<ThreadReport>>,
     /// Each thread's phases A and B of the current multi-threaded sweep, done.
     phase_a: PhaseMarks,
     phase_b: PhaseMarks,
@@ -342,11 +344,8 @@ impl Simulation {
             perm: Vec::new(),
             pool: Pool::new(options.threads),
             col_bounds: Vec::new(),
-            far: (0..options.threads.max(1))
-                .map(|_| AtomicBool::new(false))
-                .collect(),
-            finite: (0..options.threads.max(1))
-                .map(|_| AtomicBool::new(true))
+            reports: (0..options.threads.max(1))
+                .map(|_| CachePadded::new(ThreadReport::default()))
                 .collect(),
             phase_a: PhaseMarks::new(options.threads),
             phase_b: PhaseMarks::new(options.threads),
@@ -517,20 +516,7 @@ impl Simulation {
                 main.and(sweep.finish(0, heads[0]))
             }
         } else {
-            let (far, fin) = (&self.far[..], &self.finite[..]);
-            let record = |t: usize, r: PassReport, first: bool| {
-                let before = if first {
-                    PassReport::CLEAN
-                } else {
-                    PassReport {
-                        finite: fin[t].load(Ordering::Relaxed),
-                        far: far[t].load(Ordering::Relaxed),
-                    }
-                };
-                let now = before.and(r);
-                fin[t].store(now.finite, Ordering::Relaxed);
-                far[t].store(now.far, Ordering::Relaxed);
-            };
+            let reports = &self.reports[..];
             // Thread t's odd chunk writes into the next strip's even head (across the
             // periodic seam, the last strip's into strip 0's), so its phase B waits for that
             // strip's phase A, and that strip's head waits for t's phase B: every particle
@@ -548,37 +534,51 @@ impl Simulation {
                 // waiting for phase B as well.
                 let done_a = marks_a.mark_when_dropped(t, epoch);
                 let done_b = marks_b.mark_when_dropped(t, epoch);
+                let (work, wait) = if t == 0 {
+                    (Phase::Thread0Work, Phase::Thread0Wait)
+                } else {
+                    (Phase::Thread1Work, Phase::Thread1Wait)
+                };
+                let clock = phase_timers::start();
+                let mut report;
                 // Phase A: the even chunk (drifting the whole strip unless done).
                 {
                     let mut drifted = if rebuild { hi } else { lo };
-                    let r = unsafe { sweep.sweep(lo, mid, heads[2 * t], &mut drifted, hi) };
+                    report = unsafe { sweep.sweep(lo, mid, heads[2 * t], &mut drifted, hi) };
                     if drifted < hi {
                         unsafe { sweep.drift(drifted, hi) };
                     }
-                    record(t, r, true);
                 }
                 drop(done_a);
+                phase_timers::stop(clock, work);
+                let clock = phase_timers::start();
                 // Phase B: the odd chunk, once the next strip's head is swept.
                 if let Some(u) = next(t) {
                     marks_a.wait_for(u, epoch);
                 }
+                phase_timers::stop(clock, wait);
+                let clock = phase_timers::start();
                 {
                     let mut drifted = hi;
                     let r = unsafe { sweep.sweep(mid, hi, mid, &mut drifted, hi) };
-                    record(t, r, false);
+                    report = report.and(r);
                 }
                 drop(done_b);
+                phase_timers::stop(clock, work);
+                let clock = phase_timers::start();
                 // The even chunk's head, complete once the previous strip's phase B is.
                 if let Some(u) = prev(t) {
                     marks_b.wait_for(u, epoch);
                 }
+                phase_timers::stop(clock, wait);
+                let clock = phase_timers::start();
                 let r = unsafe { sweep.finish(lo, heads[2 * t]) };
-                record(t, r, false);
+                reports[t].set(report.and(r));
+                phase_timers::stop(clock, work);
             });
-            PassReport {
-                finite: fin[..tn].iter().all(|f| f.load(Ordering::Relaxed)),
-                far: far[..tn].iter().any(|f| f.load(Ordering::Relaxed)),
-            }
+            reports[..tn]
+                .iter()
+                .fold(PassReport::CLEAN, |all, r| all.and(r.get()))
         };
         let swept = if rebuild {
             Phase::SweepAfterRebuild
@@ -1142,6 +1142,37 @@ impl Sweep<'_> {
             s = e;
         }
         report
+    }
+}
+
+/// One thread's [`PassReport`] of a multi-threaded sweep, for the caller. Relaxed
+/// accesses suffice: the pool's join orders the worker's store before the caller's load.
+#[derive(Debug)]
+struct ThreadReport {
+    finite: AtomicBool,
+    far: AtomicBool,
+}
+
+impl Default for ThreadReport {
+    fn default() -> Self {
+        ThreadReport {
+            finite: AtomicBool::new(true),
+            far: AtomicBool::new(false),
+        }
+    }
+}
+
+impl ThreadReport {
+    fn set(&self, r: PassReport) {
+        self.finite.store(r.finite, Ordering::Relaxed);
+        self.far.store(r.far, Ordering::Relaxed);
+    }
+
+    fn get(&self) -> PassReport {
+        PassReport {
+            finite: self.finite.load(Ordering::Relaxed),
+            far: self.far.load(Ordering::Relaxed),
+        }
     }
 }
 

@@ -24,10 +24,18 @@ pub enum Phase {
     SweepAfterRebuild,
     /// A step's sweep without one.
     Sweep,
+    /// Of a sweep on two threads, thread 0's (the caller's) time in its three pieces of
+    /// work (even chunk, odd chunk, head) ...
+    Thread0Work,
+    /// ... and in its two waits for the other thread.
+    Thread0Wait,
+    /// The same for thread 1 (and every further thread).
+    Thread1Work,
+    Thread1Wait,
 }
 
 #[cfg(feature = "phase-timers")]
-const PHASES: [(Phase, &str); 8] = [
+const PHASES: [(Phase, &str); 12] = [
     (Phase::Grid, "grid"),
     (Phase::Permute, "permutation"),
     (Phase::List, "list"),
@@ -36,6 +44,10 @@ const PHASES: [(Phase, &str); 8] = [
     (Phase::Rebuild, "rebuild in all"),
     (Phase::SweepAfterRebuild, "sweep after a rebuild"),
     (Phase::Sweep, "sweep, no rebuild"),
+    (Phase::Thread0Work, "thread 0 working"),
+    (Phase::Thread0Wait, "thread 0 waiting"),
+    (Phase::Thread1Work, "thread 1+ working"),
+    (Phase::Thread1Wait, "thread 1+ waiting"),
 ];
 
 #[cfg(feature = "phase-timers")]
@@ -43,8 +55,8 @@ mod on {
     use std::sync::atomic::{AtomicU64, Ordering};
     use std::time::Instant;
 
-    static NANOS: [AtomicU64; 8] = [const { AtomicU64::new(0) }; 8];
-    static COUNT: [AtomicU64; 8] = [const { AtomicU64::new(0) }; 8];
+    static NANOS: [AtomicU64; 12] = [const { AtomicU64::new(0) }; 12];
+    static COUNT: [AtomicU64; 12] = [const { AtomicU64::new(0) }; 12];
 
     /// A running clock.
     #[derive(Debug)]
