@@ -236,7 +236,11 @@ fn killed_control_cli_leaves_the_sim_serving() {
         let mut cli = h.command("control-cli");
         cli.args(requests[rng.range(0, requests.len() as u64) as usize]);
         h.spawn_quiet(&name, cli);
-        std::thread::sleep(rng.millis(0, 60));
+        // Uniform over a request's life (tens of ms), but every fourth kill within its
+        // first milliseconds: with delays from 0-60 ms alone, a seed that draws 16 late ones
+        // after 16 quick requests killed none mid-request (seed 1797521349146716883).
+        let latest = if i % 4 == 0 { 4 } else { 60 };
+        std::thread::sleep(rng.millis(0, latest));
         if h.kill_if_running(&name) {
             killed_running += 1;
         }
