@@ -106,19 +106,18 @@ impl Exports {
     /// Writes the sample to every export whose interval it falls on.
     /// Whether [`Exports::push`] writes a frame of step `step` (and so reads its states).
     pub fn needs_particles(&self, step: u64) -> bool {
-        let frame = |k: u64| step.checked_rem(k) == Some(0);
-        self.vtk.as_ref().is_some_and(|(k, _)| frame(*k))
-            || self.gif.as_ref().is_some_and(|(k, _)| frame(*k))
+        self.vtk.as_ref().is_some_and(|(k, _)| is_frame(*k, step))
+            || self.gif.as_ref().is_some_and(|(k, _)| is_frame(*k, step))
     }
 
     pub fn push(&mut self, header: &StepHeader, states: &[ParticleState]) -> Result<()> {
         if let Some((k, v)) = self.vtk.as_mut() {
-            if header.step.checked_rem(*k) == Some(0) {
+            if is_frame(*k, header.step) {
                 v.frame(header, states)?;
             }
         }
         if let Some((k, g)) = self.gif.as_mut() {
-            if header.step.checked_rem(*k) == Some(0) {
+            if is_frame(*k, header.step) {
                 g.frame(header, states)?;
             }
         }
@@ -136,6 +135,11 @@ impl Exports {
         }
         Ok(files)
     }
+}
+
+/// Whether an export written every `every` steps takes a frame of step `step`.
+fn is_frame(every: u64, step: u64) -> bool {
+    step.checked_rem(every) == Some(0)
 }
 
 const MM: f64 = 1e3;

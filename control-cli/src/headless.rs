@@ -202,11 +202,12 @@ pub fn run(args: RunArgs) -> Result<()> {
         let header = sim.header();
         // The id-ordered states cost as much as a fifth of a small run: convert them only
         // for a step that something reads (the analysis skips the relaxation's).
-        let read = analysis.needs_particles(&header)
+        let dump_frame = dump.as_mut().filter(|(k, _)| header.step % *k == 0);
+        let read = dump_frame.is_some()
+            || analysis.needs_particles(&header)
             || exports
                 .as_ref()
-                .is_some_and(|x| x.needs_particles(header.step))
-            || dump.as_ref().is_some_and(|(k, _)| header.step % *k == 0);
+                .is_some_and(|x| x.needs_particles(header.step));
         if read {
             sim.copy_states(&mut states);
         }
@@ -214,10 +215,8 @@ pub fn run(args: RunArgs) -> Result<()> {
         if let Some(x) = exports.as_mut() {
             x.push(&header, &states)?;
         }
-        if let Some((k, d)) = dump.as_mut() {
-            if header.step % *k == 0 {
-                d.frame(header.step, &states, &scene)?;
-            }
+        if let Some((_, d)) = dump_frame {
+            d.frame(header.step, &states, &scene)?;
         }
         if header.step % 1024 == 0 {
             bar.set_position(header.step.min(planned));

@@ -539,42 +539,32 @@ impl Simulation {
                 } else {
                     (Phase::Thread1Work, Phase::Thread1Wait)
                 };
-                let clock = phase_timers::start();
-                let mut report;
+                let mut clock = phase_timers::start();
                 // Phase A: the even chunk (drifting the whole strip unless done).
-                {
-                    let mut drifted = if rebuild { hi } else { lo };
-                    report = unsafe { sweep.sweep(lo, mid, heads[2 * t], &mut drifted, hi) };
-                    if drifted < hi {
-                        unsafe { sweep.drift(drifted, hi) };
-                    }
+                let mut drifted = if rebuild { hi } else { lo };
+                let mut report = unsafe { sweep.sweep(lo, mid, heads[2 * t], &mut drifted, hi) };
+                if drifted < hi {
+                    unsafe { sweep.drift(drifted, hi) };
                 }
                 drop(done_a);
-                phase_timers::stop(clock, work);
-                let clock = phase_timers::start();
+                clock.lap(work);
                 // Phase B: the odd chunk, once the next strip's head is swept.
                 if let Some(u) = next(t) {
                     marks_a.wait_for(u, epoch);
                 }
-                phase_timers::stop(clock, wait);
-                let clock = phase_timers::start();
-                {
-                    let mut drifted = hi;
-                    let r = unsafe { sweep.sweep(mid, hi, mid, &mut drifted, hi) };
-                    report = report.and(r);
-                }
+                clock.lap(wait);
+                let mut drifted = hi;
+                report = report.and(unsafe { sweep.sweep(mid, hi, mid, &mut drifted, hi) });
                 drop(done_b);
-                phase_timers::stop(clock, work);
-                let clock = phase_timers::start();
+                clock.lap(work);
                 // The even chunk's head, complete once the previous strip's phase B is.
                 if let Some(u) = prev(t) {
                     marks_b.wait_for(u, epoch);
                 }
-                phase_timers::stop(clock, wait);
-                let clock = phase_timers::start();
+                clock.lap(wait);
                 let r = unsafe { sweep.finish(lo, heads[2 * t]) };
                 reports[t].set(report.and(r));
-                phase_timers::stop(clock, work);
+                clock.lap(work);
             });
             reports[..tn]
                 .iter()
@@ -677,12 +667,11 @@ impl Simulation {
     /// Bins the particles, reorders every per-particle array by cell (so that neighbours sit
     /// close in memory) and lists the pairs within contact + skin.
     fn rebuild_neighbours(&mut self) {
-        let clock = phase_timers::start();
+        let mut clock = phase_timers::start();
         let d = &mut self.now;
         self.grid
             .rebuild_with(&d.particles.x, &d.particles.y, &self.pool);
-        phase_timers::stop(clock, Phase::Grid);
-        let clock = phase_timers::start();
+        clock.lap(Phase::Grid);
         // The grid's order is scratch until the next rebuild: trade it for last time's perm.
         std::mem::swap(&mut self.perm, &mut self.grid.order);
         let perm = &self.perm;
@@ -704,8 +693,7 @@ impl Simulation {
                 apply(&mut v.vhy);
             }
         }
-        phase_timers::stop(clock, Phase::Permute);
-        let clock = phase_timers::start();
+        clock.lap(Phase::Permute);
         self.split_strips(None);
         let d = &mut self.now;
         let (width, list, grid, p, pool, cols) = (
@@ -722,8 +710,7 @@ impl Simulation {
             (false, true) => list.build_with::<false, true>(grid, p, width, pool, cols),
             (false, false) => list.build_with::<false, false>(grid, p, width, pool, cols),
         }
-        phase_timers::stop(clock, Phase::List);
-        let clock = phase_timers::start();
+        clock.lap(Phase::List);
         // The sweep's chunks again, now by the work the list says they hold.
         if self.now.strips.bounds.len() > 2 {
             let start = std::mem::take(&mut self.now.neighbours.start);
@@ -732,7 +719,7 @@ impl Simulation {
         }
         let d = &mut self.now;
         d.strips.mark_heads(&d.neighbours);
-        phase_timers::stop(clock, Phase::Strips);
+        clock.lap(Phase::Strips);
     }
 
     /// Cuts the bed into 2·threads chunks of whole cell columns (one chunk if the box has

@@ -35,7 +35,7 @@ pub enum Phase {
 }
 
 #[cfg(feature = "phase-timers")]
-const PHASES: [(Phase, &str); 12] = [
+const PHASES: &[(Phase, &str)] = &[
     (Phase::Grid, "grid"),
     (Phase::Permute, "permutation"),
     (Phase::List, "list"),
@@ -55,8 +55,9 @@ mod on {
     use std::sync::atomic::{AtomicU64, Ordering};
     use std::time::Instant;
 
-    static NANOS: [AtomicU64; 12] = [const { AtomicU64::new(0) }; 12];
-    static COUNT: [AtomicU64; 12] = [const { AtomicU64::new(0) }; 12];
+    const PHASES: usize = super::PHASES.len();
+    static NANOS: [AtomicU64; PHASES] = [const { AtomicU64::new(0) }; PHASES];
+    static COUNT: [AtomicU64; PHASES] = [const { AtomicU64::new(0) }; PHASES];
 
     /// A running clock.
     #[derive(Debug)]
@@ -70,6 +71,15 @@ mod on {
         let k = phase as usize;
         NANOS[k].fetch_add(clock.0.elapsed().as_nanos() as u64, Ordering::Relaxed);
         COUNT[k].fetch_add(1, Ordering::Relaxed);
+    }
+
+    impl Clock {
+        /// Books the time since the clock started (or last lapped) to `phase` and runs on.
+        pub fn lap(&mut self, phase: super::Phase) {
+            let now = Instant::now();
+            stop(Clock(self.0), phase);
+            self.0 = now;
+        }
     }
 
     pub fn means() -> Vec<(&'static str, f64, u64)> {
@@ -98,6 +108,11 @@ mod on {
 
     #[inline(always)]
     pub fn stop(_: Clock, _: super::Phase) {}
+
+    impl Clock {
+        #[inline(always)]
+        pub fn lap(&mut self, _: super::Phase) {}
+    }
 
     pub fn means() -> Vec<(&'static str, f64, u64)> {
         Vec::new()
