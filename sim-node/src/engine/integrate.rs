@@ -558,6 +558,7 @@ unsafe fn gear_predict_body<const PERIODIC: bool>(
 #[inline(always)]
 fn predict_coordinate(x: &[f64], v: &[f64], d: Derivs<'_>, xp: &mut [f64], vp: &mut [f64], h: f64) {
     let inv_h = 1.0 / h;
+    let coefficients = Coefficients::opaque();
     let n = x.len();
     let (v, xp, vp, r2s, r3s, r4s, r5s) = (
         &v[..n],
@@ -570,20 +571,64 @@ fn predict_coordinate(x: &[f64], v: &[f64], d: Derivs<'_>, xp: &mut [f64], vp: &
     );
     for i in 0..n {
         let r = [x[i], v[i], r2s[i], r3s[i], r4s[i], r5s[i]];
-        [xp[i], vp[i], r2s[i], r3s[i], r4s[i], _] = taylor(r, h, inv_h);
+        [xp[i], vp[i], r2s[i], r3s[i], r4s[i], _] = taylor(r, h, inv_h, &coefficients);
+    }
+}
+
+/// The coefficients of Gear's corrector (`c`, [`GEAR_C`]) and of the Pascal triangle
+/// (`p3..p10`, the factors 3, 4, 5, 6, 10 of [`taylor`]) as values the optimiser cannot see
+/// through ([`std::hint::black_box`], once per pass). Why: the corrector's loops need about
+/// fifteen constants and AVX2 has sixteen vector registers, so the compiler must reload
+/// some every iteration; a literal constant it rematerialises with a separate broadcast
+/// from the constant pool (AVX2 has no broadcast operand), a runtime value it spills once
+/// and reloads as a memory operand of the multiplication itself. Same values, same
+/// operations in the same order, so the same bits: only ten broadcasts per loop fewer
+/// (about five instructions per particle-step).
+#[derive(Debug, Clone, Copy)]
+struct Coefficients {
+    c: [f64; 6],
+    p3: f64,
+    p4: f64,
+    p5: f64,
+    p6: f64,
+    p10: f64,
+}
+
+impl Coefficients {
+    #[inline(always)]
+    fn opaque() -> Coefficients {
+        let k = std::hint::black_box(Coefficients {
+            c: GEAR_C,
+            p3: 3.0,
+            p4: 4.0,
+            p5: 5.0,
+            p6: 6.0,
+            p10: 10.0,
+        });
+        // `+ 0.0` (exact, and not removable: it would turn a -0 into +0) makes each a
+        // computed value rather than a load the compiler could repeat as a broadcast.
+        Coefficients {
+            c: k.c.map(|c| c + 0.0),
+            p3: k.p3 + 0.0,
+            p4: k.p4 + 0.0,
+            p5: k.p5 + 0.0,
+            p6: k.p6 + 0.0,
+            p10: k.p10 + 0.0,
+        }
     }
 }
 
 /// The Taylor predictor (Pascal triangle) of one particle's coordinate: position,
 /// velocity and scaled derivatives r2..r5 one step ahead.
 #[inline(always)]
-fn taylor([x, v, r2, r3, r4, r5]: [f64; 6], h: f64, inv_h: f64) -> [f64; 6] {
+fn taylor([x, v, r2, r3, r4, r5]: [f64; 6], h: f64, inv_h: f64, k: &Coefficients) -> [f64; 6] {
+    let (p3, p4, p5, p6, p10) = (k.p3, k.p4, k.p5, k.p6, k.p10);
     [
         x + (h * v + r2 + r3 + r4 + r5),
-        v + (2.0 * r2 + 3.0 * r3 + 4.0 * r4 + 5.0 * r5) * inv_h,
-        r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5,
-        r3 + 4.0 * r4 + 10.0 * r5,
-        r4 + 5.0 * r5,
+        v + (2.0 * r2 + p3 * r3 + p4 * r4 + p5 * r5) * inv_h,
+        r2 + p3 * r3 + p6 * r4 + p10 * r5,
+        r3 + p4 * r4 + p10 * r5,
+        r4 + p5 * r5,
         r5,
     ]
 }
@@ -694,7 +739,8 @@ fn correct_predict<const PERIODIC: bool, const Y: bool>(
     let (h, width) = (k.h, k.width);
     let s = 0.5 * h * h;
     let inv_h = 1.0 / h;
-    let [c0, c1, _, c3, c4, c5] = GEAR_C;
+    let coefficients = Coefficients::opaque();
+    let [c0, c1, _, c3, c4, c5] = coefficients.c;
     let n = x.len();
     let (v, a, xp, vp) = (&mut v[..n], &mut a[..n], &mut xp[..n], &mut vp[..n]);
     let (b, e2) = (&b[..n], &mut e2[..n]);
@@ -720,7 +766,7 @@ fn correct_predict<const PERIODIC: bool, const Y: bool>(
         }
         x[i] = xi;
         v[i] = vi;
-        let [xn, vn, r2n, r3n, r4n, _] = taylor([xi, vi, r2, r3, r4, r5], h, inv_h);
+        let [xn, vn, r2n, r3n, r4n, _] = taylor([xi, vi, r2, r3, r4, r5], h, inv_h, &coefficients);
         [xp[i], vp[i], r2s[i], r3s[i], r4s[i], r5s[i]] = [xn, vn, r2n, r3n, r4n, r5];
         // `moved2`'s arithmetic, split between the two loops.
         let e = if PERIODIC {
