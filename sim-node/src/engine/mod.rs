@@ -675,9 +675,9 @@ impl Simulation {
         // The grid's order is scratch until the next rebuild: trade it for last time's perm.
         std::mem::swap(&mut self.perm, &mut self.grid.order);
         let perm = &self.perm;
-        let (reorder, pool) = (&mut self.reorder, &self.pool);
-        d.particles.permute(perm, reorder, pool);
-        let mut apply = |v: &mut Vec<f64>| reorder.apply(v, perm, pool);
+        let mut plan = self.reorder.plan(perm, &self.pool);
+        d.particles.permute(&mut plan);
+        let mut apply = |v: &mut Vec<f64>| plan.apply(v);
         match &mut d.stepper {
             Stepper::Gear(g, ..) => {
                 for v in [

@@ -633,6 +633,7 @@ mod avx2 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::engine::reorder::Reorder;
     use rand::{Rng, SeedableRng};
 
     /// Every pair within contact + skin, by brute force with the minimum image.
@@ -679,7 +680,7 @@ mod tests {
         let mut grid = CellGrid::new(width, cell, periodic);
         grid.rebuild(&p.x, &p.y);
         let perm = grid.order.clone();
-        p.permute(&perm, &mut Default::default(), &Pool::new(1));
+        p.permute(&mut Reorder::default().plan(&perm, &Pool::new(1)));
         (p, grid)
     }
 
@@ -879,7 +880,7 @@ mod tests {
                         }
                         grid.rebuild(&p.x, &p.y);
                         let perm = grid.order.clone();
-                        p.permute(&perm, &mut Default::default(), &pools[0]);
+                        p.permute(&mut Reorder::default().plan(&perm, &pools[0]));
                         check(&p, &grid, width, periodic, &mut reused);
                     }
                 }
@@ -900,13 +901,13 @@ mod tests {
                 ..Default::default()
             };
             let mut grid = CellGrid::new(width, cell, periodic);
-            let (mut perm, mut reorder) = (Vec::new(), Default::default());
+            let (mut perm, mut reorder) = (Vec::new(), Reorder::default());
             let mut parallel = false;
             for round in 0..3 {
                 grid.rebuild_with(&p.x, &p.y, &pools[1]);
                 parallel |= grid.sorted_in_parallel;
                 std::mem::swap(&mut perm, &mut grid.order);
-                p.permute(&perm, &mut reorder, &pools[1]);
+                p.permute(&mut reorder.plan(&perm, &pools[1]));
                 check(&p, &grid, width, periodic, &mut reused);
                 for i in 0..n {
                     p.x[i] =
@@ -915,7 +916,7 @@ mod tests {
                 }
                 if round == 1 {
                     let reversed: Vec<u32> = (0..n as u32).rev().collect();
-                    p.permute(&reversed, &mut reorder, &pools[1]);
+                    p.permute(&mut reorder.plan(&reversed, &pools[1]));
                 }
             }
             assert!(parallel, "the grid never sorted on the pool");

@@ -4,8 +4,8 @@ use msgs::scene::{Placement, Scene, Velocities};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
-use super::par::{Pool, Raw};
-use super::reorder::Reorder;
+use super::par::Raw;
+use super::reorder::Plan;
 
 /// Per-particle state, structure of arrays. Arrays an effect does not need stay empty:
 /// `radius` only for polydisperse scenes, `wraps` only for periodic ones.
@@ -63,10 +63,10 @@ impl Particles {
         }
     }
 
-    /// Reorders every per-particle array by `perm` (new index k holds old index `perm[k]`),
+    /// Reorders every per-particle array by the plan's permutation,
     /// except the accelerations, which must be zero: the list is rebuilt right after the
     /// drift (or predictor), which clears them for the pair kernel (debug-checked).
-    pub fn permute(&mut self, perm: &[u32], reorder: &mut Reorder, pool: &Pool) {
+    pub fn permute(&mut self, plan: &mut Plan<'_>) {
         debug_assert!(self.ax.iter().chain(&self.ay).all(|&a| a == 0.0));
         for v in [
             &mut self.x,
@@ -75,10 +75,10 @@ impl Particles {
             &mut self.vy,
             &mut self.radius,
         ] {
-            reorder.apply(v, perm, pool);
+            plan.apply(v);
         }
-        reorder.apply(&mut self.wraps, perm, pool);
-        reorder.apply(&mut self.id, perm, pool);
+        plan.apply(&mut self.wraps);
+        plan.apply(&mut self.id);
     }
 }
 
