@@ -29,8 +29,50 @@ fn clamp_cell(v: f64, top: f64) -> f64 {
     }
 }
 
+/// [`y_range`] compiled for AVX2 where the machine has it (the same comparisons, so the
+/// same result), four lanes per instruction.
+fn y_range_on(y: &[f64], avx2: bool) -> (f64, f64) {
+    /// The four lanes of [`y_range`] as one register each for the least and the greatest:
+    /// `vminpd(a, b)` is `a < b ? a : b` and `vmaxpd(a, b)` is `a > b ? a : b`, the scalar
+    /// code's selects lane for lane (a NaN in `a` keeps `b`). (Left to the compiler, this
+    /// loop came out as pairs of shuffles and blends.)
+    ///
+    /// # Safety
+    /// The machine has AVX2.
+    #[target_feature(enable = "avx2")]
+    unsafe fn y_range_avx2(y: &[f64]) -> (f64, f64) {
+        use std::arch::x86_64::*;
+        let chunks = y.chunks_exact(4);
+        let tail = chunks.remainder();
+        let (mut lo, mut hi) = (
+            _mm256_set1_pd(f64::INFINITY),
+            _mm256_set1_pd(f64::NEG_INFINITY),
+        );
+        for c in chunks {
+            // SAFETY: a chunk holds four f64.
+            let v = unsafe { _mm256_loadu_pd(c.as_ptr()) };
+            lo = _mm256_min_pd(v, lo);
+            hi = _mm256_max_pd(v, hi);
+        }
+        let (mut l, mut h) = ([0.0; 4], [0.0; 4]);
+        // SAFETY: four f64 each.
+        unsafe {
+            _mm256_storeu_pd(l.as_mut_ptr(), lo);
+            _mm256_storeu_pd(h.as_mut_ptr(), hi);
+        }
+        fold_lanes(l, h, tail)
+    }
+    if avx2 {
+        // SAFETY: `avx2` only if the machine has it (`CellGrid::new`).
+        unsafe { y_range_avx2(y) }
+    } else {
+        y_range(y)
+    }
+}
+
 /// The least and greatest of `y`, NaNs skipped (as `f64::min`/`max` would), in four lanes
 /// of compare-and-select, which vectorise (a fold of `f64::min` does not).
+#[inline(always)]
 fn y_range(y: &[f64]) -> (f64, f64) {
     let mut lo = [f64::INFINITY; 4];
     let mut hi = [f64::NEG_INFINITY; 4];
@@ -42,6 +84,12 @@ fn y_range(y: &[f64]) -> (f64, f64) {
             hi[k] = if c[k] > hi[k] { c[k] } else { hi[k] };
         }
     }
+    fold_lanes(lo, hi, tail)
+}
+
+/// The end of [`y_range`]: the tail into lane 0, then the lanes folded.
+#[inline(always)]
+fn fold_lanes(mut lo: [f64; 4], mut hi: [f64; 4], tail: &[f64]) -> (f64, f64) {
     for &v in tail {
         lo[0] = if v < lo[0] { v } else { lo[0] };
         hi[0] = if v > hi[0] { v } else { hi[0] };
@@ -55,8 +103,12 @@ fn y_range(y: &[f64]) -> (f64, f64) {
     (lo, hi)
 }
 
-/// Fewest particles per thread for which the binning runs on the pool.
-const MIN_PER_THREAD: usize = 2048;
+/// Fewest particles per thread for which the binning runs on the pool. The serial sort
+/// (AVX2 binning, unchecked counting sort) takes about 3 ns per particle, so below this
+/// the two fork-joins and the merging of the pieces cost more than a second thread saves
+/// (10⁴ particles: 27-35 µs serial against 33-42 on two threads; 10⁵: 375-409 against
+/// 309-404; `cargo run --release -p sim-node --example grid_sort -- N`).
+const MIN_PER_THREAD: usize = 16_384;
 
 /// One thread's part of a parallel binning: its particles' cells lie in `lo..=hi`; `hist`
 /// counts them per cell from `lo`, `cursor` is where the next of them goes in `order`.
@@ -92,9 +144,33 @@ struct Numbering {
 }
 
 impl Numbering {
-    /// The cells of particles `x, y` into `out`, in a loop that vectorises.
+    /// The cells of particles `x, y` into `out`, and the least and greatest of them (the
+    /// parallel sort's ranges; `(u32::MAX, 0)` for none), with AVX2 if `avx2` (same cells:
+    /// integer results, and the float steps are the same operations).
+    #[inline]
+    fn bin(&self, x: &[f64], y: &[f64], out: &mut [u32], avx2: bool) -> (u32, u32) {
+        if avx2 {
+            // SAFETY: `avx2` only if the machine has it (`CellGrid::new`).
+            unsafe { self.bin_avx2(x, y, out) }
+        } else {
+            self.bin_body(x, y, out)
+        }
+    }
+
+    /// [`Numbering::bin`] compiled for AVX2: four particles per instruction instead of
+    /// the baseline's two, and unsigned minimum and maximum in one instruction each (SSE2
+    /// emulates them in four).
+    ///
+    /// # Safety
+    /// The machine has AVX2.
+    #[target_feature(enable = "avx2")]
+    unsafe fn bin_avx2(&self, x: &[f64], y: &[f64], out: &mut [u32]) -> (u32, u32) {
+        self.bin_body(x, y, out)
+    }
+
+    /// The loop of [`Numbering::bin`], which vectorises.
     #[inline(always)]
-    fn bin(&self, x: &[f64], y: &[f64], out: &mut [u32]) {
+    fn bin_body(&self, x: &[f64], y: &[f64], out: &mut [u32]) -> (u32, u32) {
         let n = out.len();
         let (x, y) = (&x[..n], &y[..n]);
         let Numbering {
@@ -105,6 +181,7 @@ impl Numbering {
             cmax,
             rmax,
         } = *self;
+        let (mut lo, mut hi) = (u32::MAX, 0);
         for i in 0..n {
             // Clamped as floats by compare-and-select (a NaN fails `>` and becomes 0, so a
             // bad value cannot index out of range; and unlike `f64::max`, this maps to one
@@ -112,10 +189,18 @@ impl Numbering {
             // checks cost more than the rest of the binning.
             let fx = clamp_cell(x[i] * cw, cmax);
             let fy = clamp_cell((y[i] - y0) * rh, rmax);
-            // SAFETY: fx, fy are finite, in [0, cols - 1] and [0, rows - 1].
-            let (cx, cy) = unsafe { (fx.to_int_unchecked::<u32>(), fy.to_int_unchecked::<u32>()) };
-            out[i] = cx * rows + cy;
+            // SAFETY: fx, fy are finite, in [0, cols - 1] and [0, rows - 1], and a grid
+            // has fewer than 2³¹ columns and rows (clamped in `CellGrid::new` and
+            // `number`). Truncated to i32, not u32: x86 converts f64 to i32 in one
+            // instruction, four at a time with AVX2, but has no such conversion to u32,
+            // so only this way does the loop vectorise.
+            let (cx, cy) = unsafe { (fx.to_int_unchecked::<i32>(), fy.to_int_unchecked::<i32>()) };
+            let c = cx as u32 * rows + cy as u32;
+            out[i] = c;
+            lo = lo.min(c);
+            hi = hi.max(c);
         }
+        (lo, hi)
     }
 }
 
@@ -167,13 +252,18 @@ pub struct CellGrid {
     pieces: Vec<CachePadded<Mutex<Piece>>>,
     /// Whether the last [`CellGrid::rebuild_with`] sorted on the pool (a diagnostic).
     pub sorted_in_parallel: bool,
+    /// Whether the binning uses AVX2 (where the machine has it; see [`CellGrid::set_simd`]).
+    avx2: bool,
+    /// [`MIN_PER_THREAD`], lowered by tests to sort small sets on the pool.
+    min_per_thread: usize,
 }
 
 impl CellGrid {
     /// A grid for pairs closer than `cell`: the cells are at least that wide and high.
     pub fn new(width: f64, cell: f64, periodic: bool) -> CellGrid {
         let d_max = cell;
-        let mut cols = ((width / d_max).floor() as usize).max(1);
+        // Below 2³¹ (the binning truncates to i32); scenes allow 10⁷ d0, far less.
+        let mut cols = ((width / d_max).floor() as usize).clamp(1, i32::MAX as usize);
         if periodic && cols < 3 {
             cols = 1;
         }
@@ -183,8 +273,22 @@ impl CellGrid {
             col_width_inv: cols as f64 / width,
             row_height_inv: 1.0 / d_max,
             periodic,
+            avx2: std::arch::is_x86_feature_detected!("avx2"),
+            min_per_thread: MIN_PER_THREAD,
             ..Default::default()
         }
+    }
+
+    /// With `false`, bins with the baseline instructions even on an AVX2 machine (as
+    /// [`super::SimOptions::simd`] asks of every pass); the cells are the same either way.
+    pub fn set_simd(&mut self, simd: bool) {
+        self.avx2 = simd && std::arch::is_x86_feature_detected!("avx2");
+    }
+
+    /// Sorts on the pool from `per_thread` particles per thread (tests: small sets).
+    #[cfg(test)]
+    pub(crate) fn sort_on_pool_from(&mut self, per_thread: usize) {
+        self.min_per_thread = per_thread.max(1);
     }
 
     /// Bins `x, y` into cells (counting sort); O(N), no allocation after the first call.
@@ -192,7 +296,7 @@ impl CellGrid {
         let numbering = self.number(y);
         let n = x.len();
         self.cell_of.resize(n, 0);
-        numbering.bin(x, y, &mut self.cell_of[..n]);
+        numbering.bin(x, y, &mut self.cell_of[..n], self.avx2);
         self.sort_by_cell();
     }
 
@@ -207,7 +311,7 @@ impl CellGrid {
     /// parallel are sorted on one thread.
     pub fn rebuild_with(&mut self, x: &[f64], y: &[f64], pool: &Pool) {
         let n = x.len();
-        let threads = (n / MIN_PER_THREAD).clamp(1, pool.threads());
+        let threads = (n / self.min_per_thread).clamp(1, pool.threads());
         self.sorted_in_parallel = false;
         if threads == 1 {
             self.rebuild(x, y);
@@ -226,23 +330,23 @@ impl CellGrid {
         let share = |t: usize| (t * n / threads, (t + 1) * n / threads);
         let pieces = &self.pieces[..threads];
         let cell_of = Raw::new(&mut self.cell_of);
+        let avx2 = self.avx2;
         pool.run(&|t| {
             if t < threads {
                 let (a, b) = share(t);
                 // SAFETY: thread t alone writes the cells of its share.
                 let out = unsafe { cell_of.part(a, b) };
-                numbering.bin(&x[a..b], &y[a..b], out);
-                let (lo, hi) = out
-                    .iter()
-                    .fold((u32::MAX, 0), |(lo, hi), &c| (lo.min(c), hi.max(c)));
+                let (lo, hi) = numbering.bin(&x[a..b], &y[a..b], out, avx2);
                 let mut piece = pieces[t].lock().expect("no panic while binning");
                 let piece = &mut *piece;
                 piece.lo = lo;
                 piece.hi = hi;
                 piece.hist.clear();
                 piece.hist.resize((hi - lo) as usize + 1, 0);
+                let hist = &mut piece.hist[..];
                 for &c in out.iter() {
-                    piece.hist[(c - lo) as usize] += 1;
+                    // SAFETY: lo ≤ c ≤ hi, and `hist` has hi − lo + 1 entries.
+                    unsafe { *hist.get_unchecked_mut((c - lo) as usize) += 1 };
                 }
             }
         });
@@ -347,13 +451,15 @@ impl CellGrid {
                 }
                 let (a, b) = share(t);
                 for (i, &c) in (a..b).zip(&cell_of[a..b]) {
-                    let k = &mut cursor[(c - me.lo) as usize];
-                    // SAFETY: the cursors of all threads pass through disjoint slots.
+                    // SAFETY: me.lo ≤ c ≤ me.hi (its share's range), and `cursor` has an
+                    // entry per cell of that range; the cursors of all threads pass through
+                    // disjoint slots of `order`, all below n.
                     unsafe {
+                        let k = cursor.get_unchecked_mut((c - me.lo) as usize);
                         order.set(*k as usize, i as u32);
                         sorted.set(*k as usize, c);
+                        *k += 1;
                     }
-                    *k += 1;
                 }
             }
         });
@@ -364,12 +470,12 @@ impl CellGrid {
     /// The numbering of a rebuild: rows span the packing's height `y` (within limits).
     fn number(&mut self, y: &[f64]) -> Numbering {
         let n = y.len();
-        let (mut lo, mut hi) = y_range(y);
+        let (mut lo, mut hi) = y_range_on(y, self.avx2);
         if !(lo.is_finite() && hi.is_finite()) {
             lo = 0.0;
             hi = 0.0;
         }
-        let max_rows = 2 * n / self.cols + 8;
+        let max_rows = (2 * n / self.cols + 8).min(i32::MAX as usize);
         // Saturating: a span that overflows (a particle at 1e300 m) clamps to the top row.
         let span = ((hi - lo) * self.row_height_inv) as usize;
         self.rows = span.saturating_add(1).clamp(1, max_rows);
@@ -389,26 +495,41 @@ impl CellGrid {
         let cells = self.cols * self.rows;
         self.start.clear();
         self.start.resize(cells + 1, 0);
-        for &c in &self.cell_of[..n] {
-            self.start[c as usize + 1] += 1;
+        let cell_of = &self.cell_of[..n];
+        // Every cell is below `cells` (`Numbering::bin` clamps both coordinates into the
+        // grid): checked once here, so that the loops below index without bounds checks.
+        debug_assert!(cell_of.iter().all(|&c| (c as usize) < cells));
+        let start = &mut self.start[..cells + 1];
+        for &c in cell_of {
+            // SAFETY: c < cells, so c + 1 ≤ cells indexes `start`.
+            unsafe { *start.get_unchecked_mut(c as usize + 1) += 1 };
         }
         // The running sum in a register: `start[c + 1] += start[c]` would chain every cell
         // through a store and a load of the one before.
         let mut running = 0;
-        for s in &mut self.start[1..=cells] {
+        for s in &mut start[1..] {
             running += *s;
             *s = running;
         }
         self.order.resize(n, 0);
         self.cell_sorted.resize(n, 0);
         self.cursor.clear();
-        self.cursor.extend_from_slice(&self.start[..cells]);
-        for i in 0..n {
-            let c = self.cell_of[i] as usize;
-            let k = self.cursor[c] as usize;
-            self.order[k] = i as u32;
-            self.cell_sorted[k] = c as u32;
-            self.cursor[c] += 1;
+        self.cursor.extend_from_slice(&start[..cells]);
+        let (order, sorted, cursor) = (
+            &mut self.order[..n],
+            &mut self.cell_sorted[..n],
+            &mut self.cursor[..cells],
+        );
+        for (i, &c) in cell_of.iter().enumerate() {
+            // SAFETY: c < cells; cursor[c] starts at the number of particles in cells below
+            // c and passes through exactly the count of cell c, so k < start[c + 1] ≤ n.
+            unsafe {
+                let slot = cursor.get_unchecked_mut(c as usize);
+                let k = *slot as usize;
+                *order.get_unchecked_mut(k) = i as u32;
+                *sorted.get_unchecked_mut(k) = c;
+                *slot += 1;
+            }
         }
     }
 
@@ -507,6 +628,7 @@ mod tests {
                 for threads in 2..=4 {
                     let pool = Pool::new(threads);
                     let mut grid = CellGrid::new(width, cell, periodic);
+                    grid.sort_on_pool_from(2048);
                     grid.rebuild_with(xx, yy, &pool);
                     // (In random order, two threads' ranges may still qualify.)
                     assert!(grid.sorted_in_parallel || !parallel, "{threads} threads");

@@ -316,7 +316,8 @@ impl Simulation {
         let passes = select_passes(flags, options.simd);
         let kick = passes.verlet_kick;
         let skin = options.skin_d0 * physics.d0;
-        let grid = CellGrid::new(physics.width, physics.d_max + skin, effects.periodic);
+        let mut grid = CellGrid::new(physics.width, physics.d_max + skin, effects.periodic);
+        grid.set_simd(options.simd);
         let mut sim = Simulation {
             scene_id: scene.id(),
             scene: scene.clone(),

@@ -901,6 +901,7 @@ mod tests {
                 ..Default::default()
             };
             let mut grid = CellGrid::new(width, cell, periodic);
+            grid.sort_on_pool_from(2048);
             let (mut perm, mut reorder) = (Vec::new(), Reorder::default());
             let mut parallel = false;
             for round in 0..3 {
