@@ -535,10 +535,20 @@ impl Simulation {
                 // waiting for phase B as well.
                 let done_a = marks_a.mark_when_dropped(t, epoch);
                 let done_b = marks_b.mark_when_dropped(t, epoch);
-                let (work, wait) = if t == 0 {
-                    (Phase::Thread0Work, Phase::Thread0Wait)
+                let [even, odd, head, wait] = if t == 0 {
+                    [
+                        Phase::Thread0Even,
+                        Phase::Thread0Odd,
+                        Phase::Thread0Head,
+                        Phase::Thread0Wait,
+                    ]
                 } else {
-                    (Phase::Thread1Work, Phase::Thread1Wait)
+                    [
+                        Phase::Thread1Even,
+                        Phase::Thread1Odd,
+                        Phase::Thread1Head,
+                        Phase::Thread1Wait,
+                    ]
                 };
                 let mut clock = phase_timers::start();
                 // Phase A: the even chunk (drifting the whole strip unless done).
@@ -548,7 +558,7 @@ impl Simulation {
                     unsafe { sweep.drift(drifted, hi) };
                 }
                 drop(done_a);
-                clock.lap(work);
+                clock.lap(even);
                 // Phase B: the odd chunk, once the next strip's head is swept.
                 if let Some(u) = next(t) {
                     marks_a.wait_for(u, epoch);
@@ -557,7 +567,7 @@ impl Simulation {
                 let mut drifted = hi;
                 report = report.and(unsafe { sweep.sweep(mid, hi, mid, &mut drifted, hi) });
                 drop(done_b);
-                clock.lap(work);
+                clock.lap(odd);
                 // The even chunk's head, complete once the previous strip's phase B is.
                 if let Some(u) = prev(t) {
                     marks_b.wait_for(u, epoch);
@@ -565,7 +575,7 @@ impl Simulation {
                 clock.lap(wait);
                 let r = unsafe { sweep.finish(lo, heads[2 * t]) };
                 reports[t].set(report.and(r));
-                clock.lap(work);
+                clock.lap(head);
             });
             reports[..tn]
                 .iter()

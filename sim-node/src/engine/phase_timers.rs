@@ -24,13 +24,18 @@ pub enum Phase {
     SweepAfterRebuild,
     /// A step's sweep without one.
     Sweep,
-    /// Of a sweep on two threads, thread 0's (the caller's) time in its three pieces of
-    /// work (even chunk, odd chunk, head) ...
-    Thread0Work,
+    /// Of a sweep on two threads, thread 0's (the caller's) time in each of its three
+    /// pieces of work: the even chunk (with the strip's drift), the odd chunk, the even
+    /// chunk's head ...
+    Thread0Even,
+    Thread0Odd,
+    Thread0Head,
     /// ... and in its two waits for the other thread.
     Thread0Wait,
     /// The same for thread 1 (and every further thread).
-    Thread1Work,
+    Thread1Even,
+    Thread1Odd,
+    Thread1Head,
     Thread1Wait,
 }
 
@@ -44,9 +49,13 @@ const PHASES: &[(Phase, &str)] = &[
     (Phase::Rebuild, "rebuild in all"),
     (Phase::SweepAfterRebuild, "sweep after a rebuild"),
     (Phase::Sweep, "sweep, no rebuild"),
-    (Phase::Thread0Work, "thread 0 working"),
+    (Phase::Thread0Even, "thread 0 even chunk"),
+    (Phase::Thread0Odd, "thread 0 odd chunk"),
+    (Phase::Thread0Head, "thread 0 head"),
     (Phase::Thread0Wait, "thread 0 waiting"),
-    (Phase::Thread1Work, "thread 1+ working"),
+    (Phase::Thread1Even, "thread 1+ even chunk"),
+    (Phase::Thread1Odd, "thread 1+ odd chunk"),
+    (Phase::Thread1Head, "thread 1+ head"),
     (Phase::Thread1Wait, "thread 1+ waiting"),
 ];
 
