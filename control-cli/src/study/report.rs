@@ -871,6 +871,20 @@ fn findings(w: &mut String, r: &Results) {
         t.first().copied().unwrap_or(f64::NAN)
     };
     let gamma_dt = super::scenes::READING_C.1 / (50.0 * 2000.0);
+    // Gear's energy residual from the paper's resolution on: its smallest and largest.
+    let gear_floor = r
+        .rows
+        .iter()
+        .filter(|x| {
+            x.metric == "energy"
+                && x.integrator == Gear5
+                && x.ladder_steps >= 2000
+                && x.error.is_finite()
+        })
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
+            (lo.min(x.error), hi.max(x.error))
+        });
+    let step_ratio = per_step(Gear5) / per_step(Verlet);
     let _ = writeln!(
         w,
         "Reading the panels (numbers at the paper's 2000 steps per cycle, 100.6 steps per pair contact):\n\n\
@@ -886,12 +900,13 @@ fn findings(w: &mut String, r: &Results) {
            first order in dt, for the same reason: every contact's onset is a kink.\n\
          - **Energy balance**: the ledger's residual is {} of the plate work with Gear and {} with \
            Verlet: where the force is smooth (inside contacts), Gear's order pays. Verlet's residual \
-           falls as dt²; Gear's levels off at 1e-6-1e-5 from there on (not investigated: the ledger's \
-           trapezoidal quadrature of powers that jump at every touch, and each run's different \
-           chaotic path, are the candidates).\n\
-         - **Cost**: a Gear step costs {:.2}× a Verlet step here (its predictor and corrector touch six \
-           arrays per coordinate), so where both are first order (e, positions) Verlet reaches \
-           the same accuracy for about half the cost; at its stability bound Verlet also takes {:.1}× longer steps.\n",
+           falls as dt²; Gear's stays between {:.0e} and {:.0e} from there on, not falling with dt \
+           (not investigated: the ledger's trapezoidal quadrature of powers that jump at every touch, \
+           and each run's different chaotic path, are the candidates).\n\
+         - **Cost**: a Gear step costs {:.2}× a Verlet step here (its corrector updates position, \
+           velocity and four scaled derivatives per coordinate and predicts the next step), so where \
+           both are first order (e, positions) Verlet reaches the same accuracy for {:.0} % of the \
+           cost; at its stability bound Verlet also takes {:.1}× longer steps.\n",
         e("pair_e", Gear5),
         e("pair_e", Verlet),
         at(r, "pair_e", Verlet, 2000).map(|x| x.error / gamma_dt).unwrap_or(f64::NAN),
@@ -901,7 +916,10 @@ fn findings(w: &mut String, r: &Results) {
         e("trajectory", Verlet),
         e("energy", Gear5),
         e("energy", Verlet),
-        per_step(Gear5) / per_step(Verlet),
+        gear_floor.0,
+        gear_floor.1,
+        step_ratio,
+        100.0 / step_ratio,
         {
             let min = |i| {
                 r.ladders
