@@ -871,20 +871,33 @@ fn findings(w: &mut String, r: &Results) {
         t.first().copied().unwrap_or(f64::NAN)
     };
     let gamma_dt = super::scenes::READING_C.1 / (50.0 * 2000.0);
-    // Gear's energy residual from the paper's resolution on: its smallest and largest.
-    let gear_floor = r
+    // Gear's energy residual from the paper's resolution on: its smallest and largest ("?"
+    // without such points).
+    let gear_floor: Vec<f64> = r
         .rows
         .iter()
         .filter(|x| {
             x.metric == "energy"
+                && x.reading == "C"
                 && x.integrator == Gear5
                 && x.ladder_steps >= 2000
                 && x.error.is_finite()
         })
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
-            (lo.min(x.error), hi.max(x.error))
-        });
+        .map(|x| x.error)
+        .collect();
+    let (floor_lo, floor_hi) = if gear_floor.is_empty() {
+        ("?".to_string(), "?".to_string())
+    } else {
+        let lo = gear_floor.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = gear_floor.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        (format!("{lo:.0e}"), format!("{hi:.0e}"))
+    };
     let step_ratio = per_step(Gear5) / per_step(Verlet);
+    let share = if step_ratio.is_finite() && step_ratio > 0.0 {
+        format!("{:.0} %", 100.0 / step_ratio)
+    } else {
+        "? %".to_string()
+    };
     let _ = writeln!(
         w,
         "Reading the panels (numbers at the paper's 2000 steps per cycle, 100.6 steps per pair contact):\n\n\
@@ -900,12 +913,12 @@ fn findings(w: &mut String, r: &Results) {
            first order in dt, for the same reason: every contact's onset is a kink.\n\
          - **Energy balance**: the ledger's residual is {} of the plate work with Gear and {} with \
            Verlet: where the force is smooth (inside contacts), Gear's order pays. Verlet's residual \
-           falls as dt²; Gear's stays between {:.0e} and {:.0e} from there on, not falling with dt \
+           falls as dt²; Gear's stays between {} and {} from there on, not falling with dt \
            (not investigated: the ledger's trapezoidal quadrature of powers that jump at every touch, \
            and each run's different chaotic path, are the candidates).\n\
          - **Cost**: a Gear step costs {:.2}× a Verlet step here (its corrector updates position, \
            velocity and four scaled derivatives per coordinate and predicts the next step), so where \
-           both are first order (e, positions) Verlet reaches the same accuracy for {:.0} % of the \
+           both are first order (e, positions) Verlet reaches the same accuracy for {} of the \
            cost; at its stability bound Verlet also takes {:.1}× longer steps.\n",
         e("pair_e", Gear5),
         e("pair_e", Verlet),
@@ -916,10 +929,10 @@ fn findings(w: &mut String, r: &Results) {
         e("trajectory", Verlet),
         e("energy", Gear5),
         e("energy", Verlet),
-        gear_floor.0,
-        gear_floor.1,
+        floor_lo,
+        floor_hi,
         step_ratio,
-        100.0 / step_ratio,
+        share,
         {
             let min = |i| {
                 r.ladders

@@ -39,6 +39,7 @@ fn y_range_on(y: &[f64], avx2: bool) -> (f64, f64) {
     ///
     /// # Safety
     /// The machine has AVX2.
+    #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn y_range_avx2(y: &[f64]) -> (f64, f64) {
         use std::arch::x86_64::*;
@@ -62,12 +63,13 @@ fn y_range_on(y: &[f64], avx2: bool) -> (f64, f64) {
         }
         fold_lanes(l, h, tail)
     }
+    #[cfg(target_arch = "x86_64")]
     if avx2 {
-        // SAFETY: `avx2` only if the machine has it (`CellGrid::new`).
-        unsafe { y_range_avx2(y) }
-    } else {
-        y_range(y)
+        // SAFETY: `avx2` only if the machine has it (`has_avx2`).
+        return unsafe { y_range_avx2(y) };
     }
+    let _ = avx2;
+    y_range(y)
 }
 
 /// The least and greatest of `y`, NaNs skipped (as `f64::min`/`max` would), in four lanes
@@ -102,6 +104,20 @@ fn fold_lanes(mut lo: [f64; 4], mut hi: [f64; 4], tail: &[f64]) -> (f64, f64) {
         .fold(f64::NEG_INFINITY, |a, &b| if b > a { b } else { a });
     (lo, hi)
 }
+
+/// Whether this machine has AVX2 (never off x86-64).
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return std::arch::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+/// Most columns of a grid: far above any scene's (10⁷ d0 of width, cells at least d0
+/// wide), and low enough that cols · rows stays below 2³² for the u32 cell numbers (rows
+/// are capped to fit in `CellGrid::number`) and both below 2³¹ for the binning's i32
+/// truncation.
+const MAX_COLS: usize = 1 << 24;
 
 /// Fewest particles per thread for which the binning runs on the pool. The serial sort
 /// (AVX2 binning, unchecked counting sort) takes about 3 ns per particle, so below this
@@ -149,12 +165,13 @@ impl Numbering {
     /// integer results, and the float steps are the same operations).
     #[inline]
     fn bin(&self, x: &[f64], y: &[f64], out: &mut [u32], avx2: bool) -> (u32, u32) {
+        #[cfg(target_arch = "x86_64")]
         if avx2 {
-            // SAFETY: `avx2` only if the machine has it (`CellGrid::new`).
-            unsafe { self.bin_avx2(x, y, out) }
-        } else {
-            self.bin_body(x, y, out)
+            // SAFETY: `avx2` only if the machine has it (`has_avx2`).
+            return unsafe { self.bin_avx2(x, y, out) };
         }
+        let _ = avx2;
+        self.bin_body(x, y, out)
     }
 
     /// [`Numbering::bin`] compiled for AVX2: four particles per instruction instead of
@@ -163,6 +180,7 @@ impl Numbering {
     ///
     /// # Safety
     /// The machine has AVX2.
+    #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn bin_avx2(&self, x: &[f64], y: &[f64], out: &mut [u32]) -> (u32, u32) {
         self.bin_body(x, y, out)
@@ -190,8 +208,8 @@ impl Numbering {
             let fx = clamp_cell(x[i] * cw, cmax);
             let fy = clamp_cell((y[i] - y0) * rh, rmax);
             // SAFETY: fx, fy are finite, in [0, cols - 1] and [0, rows - 1], and a grid
-            // has fewer than 2³¹ columns and rows (clamped in `CellGrid::new` and
-            // `number`). Truncated to i32, not u32: x86 converts f64 to i32 in one
+            // has fewer than 2³¹ columns and rows, and fewer than 2³² cells (`MAX_COLS`,
+            // checked and capped in `number`). Truncated to i32, not u32: x86 converts f64 to i32 in one
             // instruction, four at a time with AVX2, but has no such conversion to u32,
             // so only this way does the loop vectorise.
             let (cx, cy) = unsafe { (fx.to_int_unchecked::<i32>(), fy.to_int_unchecked::<i32>()) };
@@ -262,8 +280,7 @@ impl CellGrid {
     /// A grid for pairs closer than `cell`: the cells are at least that wide and high.
     pub fn new(width: f64, cell: f64, periodic: bool) -> CellGrid {
         let d_max = cell;
-        // Below 2³¹ (the binning truncates to i32); scenes allow 10⁷ d0, far less.
-        let mut cols = ((width / d_max).floor() as usize).clamp(1, i32::MAX as usize);
+        let mut cols = ((width / d_max).floor() as usize).clamp(1, MAX_COLS);
         if periodic && cols < 3 {
             cols = 1;
         }
@@ -273,7 +290,7 @@ impl CellGrid {
             col_width_inv: cols as f64 / width,
             row_height_inv: 1.0 / d_max,
             periodic,
-            avx2: std::arch::is_x86_feature_detected!("avx2"),
+            avx2: has_avx2(),
             min_per_thread: MIN_PER_THREAD,
             ..Default::default()
         }
@@ -282,7 +299,7 @@ impl CellGrid {
     /// With `false`, bins with the baseline instructions even on an AVX2 machine (as
     /// [`super::SimOptions::simd`] asks of every pass); the cells are the same either way.
     pub fn set_simd(&mut self, simd: bool) {
-        self.avx2 = simd && std::arch::is_x86_feature_detected!("avx2");
+        self.avx2 = simd && has_avx2();
     }
 
     /// Sorts on the pool from `per_thread` particles per thread (tests: small sets).
@@ -311,7 +328,7 @@ impl CellGrid {
     /// parallel are sorted on one thread.
     pub fn rebuild_with(&mut self, x: &[f64], y: &[f64], pool: &Pool) {
         let n = x.len();
-        let threads = (n / self.min_per_thread).clamp(1, pool.threads());
+        let threads = (n / self.min_per_thread.max(1)).clamp(1, pool.threads());
         self.sorted_in_parallel = false;
         if threads == 1 {
             self.rebuild(x, y);
@@ -475,7 +492,14 @@ impl CellGrid {
             lo = 0.0;
             hi = 0.0;
         }
-        let max_rows = (2 * n / self.cols + 8).min(i32::MAX as usize);
+        // `cols` is public: checked here, at every build, rather than trusted.
+        assert!(
+            (1..=MAX_COLS).contains(&self.cols),
+            "a grid has 1 to {MAX_COLS} columns, not {}",
+            self.cols
+        );
+        // cols · rows < 2³² (u32 cell numbers) and rows < 2³¹ (the i32 truncation).
+        let max_rows = (2 * n / self.cols + 8).min((u32::MAX as usize - 1) / self.cols);
         // Saturating: a span that overflows (a particle at 1e300 m) clamps to the top row.
         let span = ((hi - lo) * self.row_height_inv) as usize;
         self.rows = span.saturating_add(1).clamp(1, max_rows);
@@ -592,6 +616,55 @@ impl CellGrid {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    /// The AVX2 binning (where the machine has it) gives the baseline's cells, order and
+    /// starts, for ordinary positions mixed with NaN, ±inf, ±0 and huge values, with walls
+    /// and periodic sides, from no particle to many.
+    #[test]
+    fn the_avx2_binning_equals_the_baseline_one() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let odd = [
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            0.0,
+            -0.0,
+            1e300,
+            -1e300,
+        ];
+        for periodic in [false, true] {
+            for n in [0usize, 1, 2, 3, 5, 8, 1000, 4099] {
+                let pick = |rng: &mut rand::rngs::StdRng, scale: f64| {
+                    if rng.gen::<f64>() < 0.05 {
+                        odd[rng.gen_range(0..odd.len())]
+                    } else {
+                        rng.gen::<f64>() * scale
+                    }
+                };
+                let x: Vec<f64> = (0..n).map(|_| pick(&mut rng, 100.0)).collect();
+                let y: Vec<f64> = (0..n).map(|_| pick(&mut rng, 30.0)).collect();
+                let mut base = CellGrid::new(100.0, 1.3, periodic);
+                base.set_simd(false);
+                base.rebuild(&x, &y);
+                let mut fast = CellGrid::new(100.0, 1.3, periodic);
+                fast.rebuild(&x, &y);
+                assert_eq!(fast.rows, base.rows, "n {n}");
+                assert_eq!(fast.start, base.start, "n {n}");
+                assert_eq!(fast.order, base.order, "n {n}");
+                assert_eq!(fast.cell_sorted, base.cell_sorted, "n {n}");
+            }
+        }
+    }
+
+    /// A grid whose public column count was set beyond the cell numbering's range is
+    /// refused at the next build instead of binning into wrapped cell numbers.
+    #[test]
+    #[should_panic(expected = "columns")]
+    fn too_many_columns_are_refused() {
+        let mut grid = CellGrid::new(100.0, 1.3, false);
+        grid.cols = MAX_COLS + 1;
+        grid.rebuild(&[1.0], &[1.0]);
+    }
 
     /// The binning on the pool gives the serial binning's order and cell starts, on 2-4
     /// threads: for particles in random order (which it hands to the serial sort from 3

@@ -59,6 +59,10 @@ const PHASES: &[(Phase, &str)] = &[
     (Phase::Thread1Wait, "thread 1+ waiting"),
 ];
 
+// Every phase has its row (the counters are indexed by `phase as usize`).
+#[cfg(feature = "phase-timers")]
+const _: () = assert!(PHASES.len() == Phase::Thread1Wait as usize + 1);
+
 #[cfg(feature = "phase-timers")]
 mod on {
     use std::sync::atomic::{AtomicU64, Ordering};

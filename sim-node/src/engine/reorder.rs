@@ -73,7 +73,7 @@ pub struct Plan<'a> {
 
 impl Reorder {
     /// Plans reordering by `perm` (new index k holds old index `perm[k]`): finds the places
-    /// that change, in one branch-free pass.
+    /// that change, in one pass (stopping early once they are too many).
     pub fn plan<'a>(&'a mut self, perm: &'a [u32], pool: &'a Pool) -> Plan<'a> {
         let n = perm.len();
         let limit = n / SPARSE_BELOW;
@@ -121,7 +121,8 @@ impl Plan<'_> {
         assert_eq!(self.perm.len(), n, "a permutation of every particle");
         let spare = self.spares.spare();
         if let Some((moved, from)) = self.sparse {
-            // Every source read before any place is written.
+            // Every source read before any place is written (which alone makes this equal
+            // to the whole gather).
             spare.clear();
             spare.extend(from.iter().map(|&j| v[j as usize]));
             for (&k, &value) in moved.iter().zip(spare.iter()) {
