@@ -209,9 +209,9 @@ impl Numbering {
             let fy = clamp_cell((y[i] - y0) * rh, rmax);
             // SAFETY: fx, fy are finite, in [0, cols - 1] and [0, rows - 1], and a grid
             // has fewer than 2³¹ columns and rows, and fewer than 2³² cells (`MAX_COLS`,
-            // checked and capped in `number`). Truncated to i32, not u32: x86 converts f64 to i32 in one
-            // instruction, four at a time with AVX2, but has no such conversion to u32,
-            // so only this way does the loop vectorise.
+            // checked and capped in `number`). Truncated to i32, not u32: x86 converts
+            // f64 to i32 in one instruction, four at a time with AVX2, but has no such
+            // conversion to u32, so only this way does the loop vectorise.
             let (cx, cy) = unsafe { (fx.to_int_unchecked::<i32>(), fy.to_int_unchecked::<i32>()) };
             let c = cx as u32 * rows + cy as u32;
             out[i] = c;

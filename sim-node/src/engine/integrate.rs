@@ -583,7 +583,7 @@ fn predict_coordinate(x: &[f64], v: &[f64], d: Derivs<'_>, xp: &mut [f64], vp: &
 /// from the constant pool (AVX2 has no broadcast operand), a runtime value it spills once
 /// and reloads as a memory operand of the multiplication itself. Same values, same
 /// operations in the same order, so the same bits: only ten broadcasts per loop fewer
-/// (about five instructions per particle-step).
+/// (4.3 instructions per particle-step at N = 10⁴, callgrind).
 #[derive(Debug, Clone, Copy)]
 struct Coefficients {
     c: [f64; 6],

@@ -656,8 +656,23 @@ mod tests {
         pairs
     }
 
-    /// A random polydisperse bed of `n` disks over `width` × `height`, binned on a grid of
-    /// `cell` and reordered by it, as the engine leaves it before a list build.
+    /// A random polydisperse bed of `n` disks (diameters 0.75-1.25) over `width` × `height`,
+    /// in no particular order.
+    fn random_bed(rng: &mut impl Rng, n: usize, width: f64, height: f64) -> Particles {
+        Particles {
+            x: (0..n).map(|_| rng.gen::<f64>() * width).collect(),
+            y: (0..n).map(|_| rng.gen::<f64>() * height).collect(),
+            radius: (0..n)
+                .map(|_| 0.5 * (0.75 + 0.5 * rng.gen::<f64>()))
+                .collect(),
+            id: (0..n as u32).collect(),
+            radius0: 0.5,
+            ..Default::default()
+        }
+    }
+
+    /// [`random_bed`] binned on a grid of `cell` and reordered by it, as the engine leaves
+    /// it before a list build.
     fn sorted_bed(
         rng: &mut impl Rng,
         n: usize,
@@ -666,17 +681,7 @@ mod tests {
         periodic: bool,
         cell: f64,
     ) -> (Particles, CellGrid) {
-        let radius: Vec<f64> = (0..n)
-            .map(|_| 0.5 * (0.75 + 0.5 * rng.gen::<f64>()))
-            .collect();
-        let mut p = Particles {
-            x: (0..n).map(|_| rng.gen::<f64>() * width).collect(),
-            y: (0..n).map(|_| rng.gen::<f64>() * height).collect(),
-            radius,
-            id: (0..n as u32).collect(),
-            radius0: 0.5,
-            ..Default::default()
-        };
+        let mut p = random_bed(rng, n, width, height);
         let mut grid = CellGrid::new(width, cell, periodic);
         grid.rebuild(&p.x, &p.y);
         let perm = grid.order.clone();
@@ -849,16 +854,7 @@ mod tests {
             for periodic in [false, true] {
                 for n in 0..=9 {
                     for height in [0.0, 1.0, 30.0] {
-                        let mut p = Particles {
-                            x: (0..n).map(|_| rng.gen::<f64>() * width).collect(),
-                            y: (0..n).map(|_| rng.gen::<f64>() * height).collect(),
-                            radius: (0..n)
-                                .map(|_| 0.5 * (0.75 + 0.5 * rng.gen::<f64>()))
-                                .collect(),
-                            id: (0..n as u32).collect(),
-                            radius0: 0.5,
-                            ..Default::default()
-                        };
+                        let mut p = random_bed(&mut rng, n, width, height);
                         let mut grid = CellGrid::new(width, cell, periodic);
                         let cw = width / grid.cols as f64;
                         for i in 0..n {
@@ -890,16 +886,7 @@ mod tests {
         // grid's order, moved a little) and its serial fallback (out of order).
         let (width, n) = (300.0, 9000);
         for periodic in [false, true] {
-            let mut p = Particles {
-                x: (0..n).map(|_| rng.gen::<f64>() * width).collect(),
-                y: (0..n).map(|_| rng.gen::<f64>() * 60.0).collect(),
-                radius: (0..n)
-                    .map(|_| 0.5 * (0.75 + 0.5 * rng.gen::<f64>()))
-                    .collect(),
-                id: (0..n as u32).collect(),
-                radius0: 0.5,
-                ..Default::default()
-            };
+            let mut p = random_bed(&mut rng, n, width, 60.0);
             let mut grid = CellGrid::new(width, cell, periodic);
             grid.sort_on_pool_from(2048);
             let (mut perm, mut reorder) = (Vec::new(), Reorder::default());

@@ -2,11 +2,11 @@
 //! that listed partners sit close in memory at any N.
 //!
 //! Between two builds (a few tens of steps) few particles change cells, so the new order
-//! leaves most particles where they were: 97-99.9 % of them in the wall scene at N = 10⁴
-//! and in the Fig. 1 scene. A [`Plan`] therefore lists the places that change once per
-//! build and, while they are few, moves only those in every array (their values gathered
-//! into a small spare buffer, then scattered back: every source is itself a moved place,
-//! since a place that keeps its particle cannot also be another's source). Otherwise each
+//! leaves most particles where they were: 95-99.9 % of them in the wall scene at N = 10⁴,
+//! 80-100 % in the Fig. 1 scene (every tenth build sampled). A [`Plan`] therefore lists the
+//! places that change once per build and, while they are few, moves only those in every
+//! array: their new values are first gathered into a small spare buffer, then scattered,
+//! so no place is written before every source has been read. Otherwise each
 //! array is gathered whole into a spare buffer of the same length and the two are swapped:
 //! one pass over the array instead of a gather and a copy back, no allocation after the
 //! first build, and the gather is split over the pool's threads (with one serial reorder,
@@ -33,6 +33,7 @@ pub struct Reorder {
     from: Vec<u32>,
 }
 
+/// One spare buffer per element type of the per-particle arrays.
 #[derive(Debug, Default, Clone)]
 pub struct Spares {
     f64s: Vec<f64>,
@@ -152,8 +153,9 @@ impl Plan<'_> {
         std::mem::swap(v, self.spares.spare());
     }
 
-    /// Whether the plan moves only the places that change (for tests).
-    pub fn is_sparse(&self) -> bool {
+    /// Whether the plan moves only the places that change.
+    #[cfg(test)]
+    fn is_sparse(&self) -> bool {
         self.sparse.is_some()
     }
 }
