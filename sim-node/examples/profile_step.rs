@@ -2,7 +2,7 @@
 //! (`perf record`, `valgrind --tool=callgrind`) that want a plain binary:
 //! `cargo run --release -p sim-node --example profile_step -- [N] [STEPS] [verlet|gear5] [special|general] [KEY=VALUE]...`
 //! (the trailing arguments override scene keys, e.g. `particles.polydispersity=0`; `threads=T`
-//! sets `SimOptions::threads`, `window=K` prints the cost of every K steps, `simd=false` the baseline passes instead of AVX2, `ledger=true` the energy ledger on, `skin=S` the skin in d0, `scene=FILE` another scene from
+//! sets `SimOptions::threads`, `window=K` prints the cost of every K steps, `simd=false` the baseline passes instead of AVX2, `ledger=true` the energy ledger on, `ring=false` Verlet's half-step velocities in whole arrays, `skin=S` the skin in d0, `scene=FILE` another scene from
 //! `scenes/` with its own N and width, e.g. `scene=fig1b.toml`). The last field is a checksum of the
 //! final state, to check that an optimisation kept the trajectory bit for bit. Built with
 //! `--features phase-timers` it also prints the mean time of each phase of a rebuild and of
@@ -31,6 +31,7 @@ fn main() {
     let mut simd = true;
     let mut skin = SimOptions::default().skin_d0;
     let mut ledger = false;
+    let mut ring = true;
     let mut path = path;
     for a in args.iter().skip(5) {
         if let Some(t) = a.strip_prefix("threads=") {
@@ -41,6 +42,8 @@ fn main() {
             simd = s.parse().expect("simd=true|false");
         } else if let Some(l) = a.strip_prefix("ledger=") {
             ledger = l.parse().expect("ledger=true|false");
+        } else if let Some(r) = a.strip_prefix("ring=") {
+            ring = r.parse().expect("ring=true|false");
         } else if let Some(s) = a.strip_prefix("skin=") {
             skin = s.parse().expect("skin=S");
         } else if let Some(f) = a.strip_prefix("scene=") {
@@ -58,6 +61,7 @@ fn main() {
         simd,
         skin_d0: skin,
         energy_ledger: ledger,
+        half_step_ring: ring,
         ..SimOptions::default()
     };
     let mut sim = Simulation::with_options(&scene, options).expect("stable");

@@ -110,19 +110,142 @@ impl Verlet {
         }
     }
 
+    /// Raw views with every half-step velocity in [`Verlet`]'s own arrays.
     pub fn raw(&mut self) -> VerletRaw {
         VerletRaw {
             vhx: Raw::new(&mut self.vhx),
             vhy: Raw::new(&mut self.vhy),
+            ring_x: Raw::new(&mut []),
+            ring_y: Raw::new(&mut []),
+            from: usize::MAX,
         }
     }
 }
 
 /// [`Verlet`]'s arrays as raw views for the step's threads.
+///
+/// A half-step velocity lives only from a particle's drift to its kick, a few blocks later
+/// in the same sweep. Kept in arrays as long as the state, it would cost a write and a
+/// read for ownership of 16 bytes per particle-step from memory once the state outgrows
+/// the caches (a fifth of a step's traffic at N = 10⁶); so a sweep without a rebuild keeps
+/// particles `from..` in a small ring per thread (slot i mod its length, a power of two
+/// larger than the distance from the drift ahead to the kick, see
+/// [`HalfStepRing::slots_for`]), which stays in L1 or L2. A strip's head, kicked only at
+/// the end of the sweep, and every particle of a step with a rebuild (which reorders the
+/// half-step velocities with the particles) use the full arrays. The arithmetic is the
+/// same either way.
 #[derive(Debug, Clone, Copy)]
 pub struct VerletRaw {
     pub vhx: Raw<f64>,
     pub vhy: Raw<f64>,
+    /// The ring (empty: none); `ring_x.len()` is a power of two.
+    pub ring_x: Raw<f64>,
+    pub ring_y: Raw<f64>,
+    /// First particle whose half-step velocity is in the ring (`usize::MAX`: none).
+    pub from: usize,
+}
+
+impl VerletRaw {
+    /// This view with particles `from..` in `ring` (left as it is if `ring` is empty).
+    pub fn with_ring(self, ring: RingRaw, from: usize) -> VerletRaw {
+        if ring.x.is_empty() {
+            return self;
+        }
+        VerletRaw {
+            ring_x: ring.x,
+            ring_y: ring.y,
+            from,
+            ..self
+        }
+    }
+
+    /// Slots of the ring; without one, a bound no index reaches (nothing to overrun).
+    #[inline]
+    pub fn ring_slots(&self) -> usize {
+        if self.ring_x.is_empty() {
+            usize::MAX / 2
+        } else {
+            self.ring_x.len()
+        }
+    }
+
+    /// The piece `a..b` of `a..hi` whose half-step velocities are contiguous (all of it
+    /// unless it crosses `from` or the ring's end), as `(b, vhx, vhy)`. A loop over pieces
+    /// rather than a closure per piece: a closure would be a function of its own, compiled
+    /// without the AVX2 of the pass that calls it.
+    ///
+    /// # Safety
+    /// `a < hi`, and no other thread touches particles `a..hi` (nor their ring slots)
+    /// meanwhile.
+    #[inline(always)]
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn piece(&self, a: usize, hi: usize) -> (usize, &mut [f64], &mut [f64]) {
+        unsafe {
+            if a < self.from {
+                let b = hi.min(self.from);
+                (b, self.vhx.part(a, b), self.vhy.part(a, b))
+            } else {
+                let m = self.ring_x.len();
+                let slot = a & (m - 1);
+                let b = hi.min(a + (m - slot));
+                let end = slot + (b - a);
+                (b, self.ring_x.part(slot, end), self.ring_y.part(slot, end))
+            }
+        }
+    }
+}
+
+/// One thread's ring of half-step velocities (see [`VerletRaw`]): scratch, sized at each
+/// list build.
+#[derive(Debug, Clone, Default)]
+pub struct HalfStepRing {
+    x: Vec<f64>,
+    y: Vec<f64>,
+}
+
+impl HalfStepRing {
+    /// Slots a sweep needs whose pair forces reach `lead` particles ahead, or 0 (no ring)
+    /// where that is no smaller than `len`, the particles of the thread's strip. Before the
+    /// kick of a block s..e of at most `block` particles, the drift has run to at most
+    /// e + lead + 1 + block (it drifts a block at a time, just far enough for the block's
+    /// pairs), so particle s's slot must not come round again before s + lead + 1 + 2 block.
+    pub fn slots_for(lead: usize, block: usize, len: usize) -> usize {
+        let m = (lead + 2 * block + 2).next_power_of_two();
+        if m >= len {
+            0
+        } else {
+            m
+        }
+    }
+
+    /// Resizes to `slots` (0: no ring); allocates only when it grows.
+    pub fn resize(&mut self, slots: usize) {
+        self.x.resize(slots, 0.0);
+        self.y.resize(slots, 0.0);
+    }
+
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    /// Raw views for the thread that owns the ring during a sweep.
+    pub fn raw(&mut self) -> RingRaw {
+        RingRaw {
+            x: Raw::new(&mut self.x),
+            y: Raw::new(&mut self.y),
+        }
+    }
+}
+
+/// [`HalfStepRing`] as raw views.
+#[derive(Debug, Clone, Copy)]
+pub struct RingRaw {
+    x: Raw<f64>,
+    y: Raw<f64>,
 }
 
 /// Kick half a step, drift a full one, predict v(t+h) for the force evaluation, and clear
@@ -140,15 +263,19 @@ unsafe fn verlet_drift_body<const PERIODIC: bool>(
     hi: usize,
 ) {
     unsafe {
-        let (x, y) = (p.x.part(lo, hi), p.y.part(lo, hi));
-        let (vx, vy) = (p.vx.part(lo, hi), p.vy.part(lo, hi));
-        let (ax, ay) = (p.ax.part(lo, hi), p.ay.part(lo, hi));
-        let (vhx, vhy) = (v.vhx.part(lo, hi), v.vhy.part(lo, hi));
-        if PERIODIC {
-            let wraps = p.wraps.part(lo, hi);
-            verlet_drift_slices::<true>(x, y, vx, vy, ax, ay, vhx, vhy, wraps, h, width);
-        } else {
-            verlet_drift_slices::<false>(x, y, vx, vy, ax, ay, vhx, vhy, &mut [], h, width);
+        let mut a = lo;
+        while a < hi {
+            let (b, vhx, vhy) = v.piece(a, hi);
+            let (x, y) = (p.x.part(a, b), p.y.part(a, b));
+            let (vx, vy) = (p.vx.part(a, b), p.vy.part(a, b));
+            let (ax, ay) = (p.ax.part(a, b), p.ay.part(a, b));
+            if PERIODIC {
+                let wraps = p.wraps.part(a, b);
+                verlet_drift_slices::<true>(x, y, vx, vy, ax, ay, vhx, vhy, wraps, h, width);
+            } else {
+                verlet_drift_slices::<false>(x, y, vx, vy, ax, ay, vhx, vhy, &mut [], h, width);
+            }
+            a = b;
         }
     }
 }
@@ -276,16 +403,23 @@ unsafe fn verlet_kick_body<
             gravity: if G { k.gravity } else { 0.0 },
             ..*k
         };
-        let (x, y) = (p.x.part(lo, hi), p.y.part(lo, hi));
-        let (vx, vy) = (p.vx.part(lo, hi), p.vy.part(lo, hi));
-        let (ax, ay) = (p.ax.part(lo, hi), p.ay.part(lo, hi));
-        let (vhx, vhy) = (v.vhx.part(lo, hi), v.vhy.part(lo, hi));
-        let (xb, yb) = (&list.x_build[lo..hi], &list.y_build[lo..hi]);
-        if W {
-            verlet_kick_slices::<false>(x, y, vx, vy, ax, ay, vhx, vhy, xb, yb, &k)
-        } else {
-            verlet_kick_slices::<true>(x, y, vx, vy, ax, ay, vhx, vhy, xb, yb, &k)
+        let mut report = PassReport::CLEAN;
+        let mut a = lo;
+        while a < hi {
+            let (b, vhx, vhy) = v.piece(a, hi);
+            let (x, y) = (p.x.part(a, b), p.y.part(a, b));
+            let (vx, vy) = (p.vx.part(a, b), p.vy.part(a, b));
+            let (ax, ay) = (p.ax.part(a, b), p.ay.part(a, b));
+            let (xb, yb) = (&list.x_build[a..b], &list.y_build[a..b]);
+            let r = if W {
+                verlet_kick_slices::<false>(x, y, vx, vy, ax, ay, vhx, vhy, xb, yb, &k)
+            } else {
+                verlet_kick_slices::<true>(x, y, vx, vy, ax, ay, vhx, vhy, xb, yb, &k)
+            };
+            report = report.and(r);
+            a = b;
         }
+        report
     }
 }
 
@@ -974,5 +1108,63 @@ pub fn select_passes(flags: [bool; 6], simd: bool) -> Passes {
         },
         gear_correct: pick_kernel!(gear_correct [] [w, ws, ps, g, d, l]),
         avx2: false,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The pieces of a range cover it in order, below `from` in the whole arrays, from
+    /// `from` on in slot i mod the ring's length, split where the ring wraps.
+    #[test]
+    fn half_step_pieces_cover_the_range_in_the_right_slots() {
+        let (n, m, from) = (40, 8, 5);
+        let mut full = Verlet::new(n);
+        let mut ring = HalfStepRing::default();
+        ring.resize(m);
+        let v = full.raw().with_ring(ring.raw(), from);
+        let mut seen = Vec::new();
+        let mut pieces = 0;
+        for (lo, hi) in [(0, 3), (3, 13), (13, 14), (14, 31)] {
+            // SAFETY: one thread.
+            let mut a = lo;
+            while a < hi {
+                let (b, vhx, vhy) = unsafe { v.piece(a, hi) };
+                assert!(a < b && vhx.len() == b - a && vhy.len() == b - a);
+                for (k, (x, y)) in vhx.iter_mut().zip(vhy.iter_mut()).enumerate() {
+                    *x = (a + k) as f64;
+                    *y = -((a + k) as f64);
+                }
+                seen.extend(a..b);
+                pieces += 1;
+                a = b;
+            }
+            // The slots hold the last particles written to them.
+            for i in lo.max(from).max(hi.saturating_sub(m))..hi {
+                assert_eq!(ring.x[i % m], i as f64);
+                assert_eq!(ring.y[i % m], -(i as f64));
+            }
+        }
+        assert_eq!(seen, (0..31).collect::<Vec<_>>());
+        // 0..3, 3..5 | 5..8, 8..13 | 13..14 | 14..16, 16..24, 24..31.
+        assert_eq!(pieces, 8);
+        assert!((0..from).all(|i| full.vhx[i] == i as f64 && full.vhy[i] == -(i as f64)));
+        assert!(full.vhx[from..].iter().all(|&x| x == 0.0));
+    }
+
+    /// A ring smaller than what the drift ahead needs is never sized; none where it would
+    /// not be smaller than the strip.
+    #[test]
+    fn ring_slots_cover_the_drift_ahead() {
+        for lead in [0, 1, 100, 255, 256, 1000, 5000] {
+            let m = HalfStepRing::slots_for(lead, 256, 1 << 20);
+            assert!(
+                m.is_power_of_two() && m > lead + 2 * 256 + 1,
+                "lead {lead}: {m}"
+            );
+        }
+        assert_eq!(HalfStepRing::slots_for(10, 256, 1024), 0);
+        assert_eq!(HalfStepRing::slots_for(10, 256, 1025), 1024);
     }
 }

@@ -37,8 +37,8 @@ use energy::{EnergyLedger, EnergyState};
 pub use error::{DriveError, EngineError};
 use grid::CellGrid;
 use integrate::{
-    select_passes, Drift, Gear, GearCorrect, GearRaw, PassReport, StepConsts, Verlet, VerletKick,
-    VerletRaw,
+    select_passes, Drift, Gear, GearCorrect, GearRaw, HalfStepRing, PassReport, RingRaw,
+    StepConsts, Verlet, VerletKick, VerletRaw,
 };
 use msgs::scene::{IntegratorKind, Scene};
 use msgs::{ParticleState, StepHeader};
@@ -71,6 +71,11 @@ pub struct SimOptions {
     /// Use the AVX2 versions of the per-particle passes where the CPU has them: the same
     /// bits, four particles per instruction instead of two. Off to measure what they gain.
     pub simd: bool,
+    /// Keep Verlet's half-step velocities, between a particle's drift and its kick, in a
+    /// small ring per thread instead of arrays as long as the state (see
+    /// [`integrate::VerletRaw`]): the same bits, 16 bytes per particle-step less memory
+    /// traffic. Off to measure what it saves.
+    pub half_step_ring: bool,
 }
 
 impl Default for SimOptions {
@@ -82,6 +87,7 @@ impl Default for SimOptions {
             energy_ledger: false,
             threads: 1,
             simd: true,
+            half_step_ring: true,
         }
     }
 }
@@ -163,6 +169,10 @@ pub struct Simulation {
     phase_b: PhaseMarks,
     /// Sweeps so far: the epoch a multi-threaded sweep's phase marks carry.
     sweeps: u64,
+    /// Each thread's ring of Verlet half-step velocities (see [`VerletRaw`]), and raw
+    /// views of them for the step.
+    rings: Vec<HalfStepRing>,
+    ring_raws: Vec<RingRaw>,
 }
 
 impl std::fmt::Debug for Simulation {
@@ -351,6 +361,8 @@ impl Simulation {
             phase_a: PhaseMarks::new(options.threads),
             phase_b: PhaseMarks::new(options.threads),
             sweeps: 0,
+            rings: vec![HalfStepRing::default(); options.threads.max(1)],
+            ring_raws: Vec::with_capacity(options.threads.max(1)),
         };
         sim.rebuild_neighbours();
         sim.mark_boundary_candidates();
@@ -504,6 +516,8 @@ impl Simulation {
         let clock = phase_timers::start();
         self.sweeps += 1;
         let epoch = self.sweeps;
+        // Without a rebuild, half-step velocities live in the threads' rings.
+        let rings = !rebuild && self.size_rings();
         let (p, pass) = self.raws();
         let sweep = self.sweep_with(p, pass);
         let strips = &self.now.strips;
@@ -512,6 +526,11 @@ impl Simulation {
         let report = if tn <= 1 {
             let n = b[b.len() - 1];
             let mut drifted = if rebuild { n } else { 0 };
+            let sweep = if rings {
+                sweep.on_ring(0, heads[0])
+            } else {
+                sweep
+            };
             unsafe {
                 let main = sweep.sweep(0, n, heads[0], &mut drifted, n);
                 main.and(sweep.finish(0, heads[0]))
@@ -531,6 +550,11 @@ impl Simulation {
                     return;
                 }
                 let (lo, mid, hi) = (b[2 * t], b[2 * t + 1], b[2 * t + 2]);
+                let sweep = if rings {
+                    sweep.on_ring(t, heads[2 * t])
+                } else {
+                    sweep.clone()
+                };
                 // Both marks are armed first: a panic in phase A must release the neighbour
                 // waiting for phase B as well.
                 let done_a = marks_a.mark_when_dropped(t, epoch);
@@ -551,12 +575,10 @@ impl Simulation {
                     ]
                 };
                 let mut clock = phase_timers::start();
-                // Phase A: the even chunk (drifting the whole strip unless done).
+                // Phase A: the even chunk, drifting as far ahead as its pairs need (the odd
+                // chunk is this thread's alone: its drift goes on in phase B).
                 let mut drifted = if rebuild { hi } else { lo };
                 let mut report = unsafe { sweep.sweep(lo, mid, heads[2 * t], &mut drifted, hi) };
-                if drifted < hi {
-                    unsafe { sweep.drift(drifted, hi) };
-                }
                 drop(done_a);
                 clock.lap(even);
                 // Phase B: the odd chunk, once the next strip's head is swept.
@@ -564,7 +586,6 @@ impl Simulation {
                     marks_a.wait_for(u, epoch);
                 }
                 clock.lap(wait);
-                let mut drifted = hi;
                 report = report.and(unsafe { sweep.sweep(mid, hi, mid, &mut drifted, hi) });
                 drop(done_b);
                 clock.lap(odd);
@@ -606,6 +627,28 @@ impl Simulation {
         (d.particles.raw(), pass)
     }
 
+    /// Sizes each thread's ring of half-step velocities for the strips and lead of the
+    /// current list (a no-op but after a build that changed them, or a roll-back), and
+    /// takes raw views of them; false if this run uses none (Gear, or strips too short
+    /// for a ring to pay).
+    fn size_rings(&mut self) -> bool {
+        if !self.options.half_step_ring || !matches!(self.now.stepper, Stepper::Verlet(..)) {
+            return false;
+        }
+        let strips = &self.now.strips;
+        let b = &strips.bounds;
+        let tn = (b.len() / 2).max(1);
+        self.ring_raws.clear();
+        let mut any = false;
+        for (t, ring) in self.rings.iter_mut().enumerate().take(tn) {
+            let len = b[(2 * t + 2).min(b.len() - 1)] - b[2 * t];
+            ring.resize(HalfStepRing::slots_for(strips.lead, BLOCK, len));
+            any |= !ring.is_empty();
+            self.ring_raws.push(ring.raw());
+        }
+        any
+    }
+
     /// What the passes of this step need, with the plate at t + h.
     fn sweep_with(&self, p: particles::ParticlesRaw, pass: Pass) -> Sweep<'_> {
         let d = &self.now;
@@ -620,6 +663,7 @@ impl Simulation {
             consts: self.step_consts(),
             near: &d.near,
             lead: d.strips.lead,
+            rings: &self.ring_raws,
         }
     }
 
@@ -806,6 +850,12 @@ impl Simulation {
     /// narrow or holds too few particles per thread (see there).
     pub fn threads_in_use(&self) -> usize {
         (self.now.strips.bounds.len() / 2).max(1)
+    }
+
+    /// Slots of each thread's ring of half-step velocities (0: none) as the last step sized
+    /// them, a diagnostic for tests and benchmarks.
+    pub fn half_step_ring_slots(&self) -> Vec<usize> {
+        self.rings.iter().map(HalfStepRing::len).collect()
     }
 
     /// Neighbour-list builds so far (each also reorders the arrays).
@@ -1073,6 +1123,7 @@ const BLOCK: usize = 256;
 /// (pairs of chunk k reach chunk k + 1 only), and a phase that reaches into a neighbour's
 /// strip waits for the neighbour's phase that touches the same particles (see
 /// [`Simulation::advance`]).
+#[derive(Clone)]
 struct Sweep<'a> {
     p: particles::ParticlesRaw,
     pass: Pass,
@@ -1084,9 +1135,21 @@ struct Sweep<'a> {
     consts: StepConsts,
     near: &'a BoundaryCandidates,
     lead: usize,
+    /// The threads' rings of half-step velocities, for [`Sweep::on_ring`].
+    rings: &'a [RingRaw],
 }
 
 impl Sweep<'_> {
+    /// This sweep for thread t, which keeps the half-step velocities of its particles from
+    /// `from` on in its ring (Verlet; as it is for Gear, or if t has no ring).
+    fn on_ring(&self, t: usize, from: usize) -> Self {
+        let mut s = self.clone();
+        if let (Pass::Verlet(v, ..), Some(&ring)) = (&mut s.pass, self.rings.get(t)) {
+            *v = v.with_ring(ring, from);
+        }
+        s
+    }
+
     /// Drift or predict particles `lo..hi`.
     unsafe fn drift(&self, lo: usize, hi: usize) {
         let (p, h, w) = (&self.p, self.consts.h, self.consts.width);
@@ -1136,6 +1199,14 @@ impl Sweep<'_> {
                 *drifted = to;
             }
             (self.kernel)(self.law, self.list, &self.p, s, e);
+            // A particle's ring slot must still hold its half-step velocity at its kick:
+            // the drift ahead may not have come round to it (see `HalfStepRing::slots_for`).
+            if let Pass::Verlet(v, ..) = &self.pass {
+                assert!(
+                    *drifted <= s.max(head) + v.ring_slots(),
+                    "half-step ring overrun"
+                );
+            }
             report = report.and(unsafe { self.finish(s.max(head), e) });
             s = e;
         }
