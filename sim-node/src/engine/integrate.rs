@@ -118,6 +118,7 @@ impl Verlet {
             ring_x: Raw::new(&mut []),
             ring_y: Raw::new(&mut []),
             from: usize::MAX,
+            base: 0,
         }
     }
 }
@@ -143,18 +144,24 @@ pub struct VerletRaw {
     pub ring_y: Raw<f64>,
     /// First particle whose half-step velocity is in the ring (`usize::MAX`: none).
     pub from: usize,
+    /// The particle of slot 0 (≤ `from`): the first of the strip, so that the sweep's
+    /// blocks, and the drift's whole blocks ahead, never straddle the ring's end.
+    pub base: usize,
 }
 
 impl VerletRaw {
-    /// This view with particles `from..` in `ring` (left as it is if `ring` is empty).
-    pub fn with_ring(self, ring: RingRaw, from: usize) -> VerletRaw {
+    /// This view with particles `from..` in `ring`, particle i in slot (i − base) mod its
+    /// length (left as it is if `ring` is empty).
+    pub fn with_ring(self, ring: RingRaw, from: usize, base: usize) -> VerletRaw {
         if ring.x.is_empty() {
             return self;
         }
+        debug_assert!(base <= from);
         VerletRaw {
             ring_x: ring.x,
             ring_y: ring.y,
             from,
+            base,
             ..self
         }
     }
@@ -186,7 +193,7 @@ impl VerletRaw {
                 (b, self.vhx.part(a, b), self.vhy.part(a, b))
             } else {
                 let m = self.ring_x.len();
-                let slot = a & (m - 1);
+                let slot = (a - self.base) & (m - 1);
                 let b = hi.min(a + (m - slot));
                 let end = slot + (b - a);
                 (b, self.ring_x.part(slot, end), self.ring_y.part(slot, end))
@@ -1123,7 +1130,7 @@ mod tests {
         let mut full = Verlet::new(n);
         let mut ring = HalfStepRing::default();
         ring.resize(m);
-        let v = full.raw().with_ring(ring.raw(), from);
+        let v = full.raw().with_ring(ring.raw(), from, 0);
         let mut seen = Vec::new();
         let mut pieces = 0;
         for (lo, hi) in [(0, 3), (3, 13), (13, 14), (14, 31)] {

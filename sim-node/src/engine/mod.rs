@@ -527,7 +527,7 @@ impl Simulation {
             let n = b[b.len() - 1];
             let mut drifted = if rebuild { n } else { 0 };
             let sweep = if rings {
-                sweep.on_ring(0, heads[0])
+                sweep.on_ring(0, heads[0], 0)
             } else {
                 sweep
             };
@@ -551,7 +551,7 @@ impl Simulation {
                 }
                 let (lo, mid, hi) = (b[2 * t], b[2 * t + 1], b[2 * t + 2]);
                 let sweep = if rings {
-                    sweep.on_ring(t, heads[2 * t])
+                    sweep.on_ring(t, heads[2 * t], lo)
                 } else {
                     sweep.clone()
                 };
@@ -1140,12 +1140,13 @@ struct Sweep<'a> {
 }
 
 impl Sweep<'_> {
-    /// This sweep for thread t, which keeps the half-step velocities of its particles from
-    /// `from` on in its ring (Verlet; as it is for Gear, or if t has no ring).
-    fn on_ring(&self, t: usize, from: usize) -> Self {
+    /// This sweep for thread t, whose strip starts at `base`, which keeps the half-step
+    /// velocities of its particles from `from` on in its ring (Verlet; as it is for Gear,
+    /// or if t has no ring).
+    fn on_ring(&self, t: usize, from: usize, base: usize) -> Self {
         let mut s = self.clone();
         if let (Pass::Verlet(v, ..), Some(&ring)) = (&mut s.pass, self.rings.get(t)) {
-            *v = v.with_ring(ring, from);
+            *v = v.with_ring(ring, from, base);
         }
         s
     }
@@ -1194,7 +1195,9 @@ impl Sweep<'_> {
             let e = (s + BLOCK).min(hi);
             let need = (e + self.lead + 1).min(drift_end);
             if *drifted < need {
-                let to = need.max((*drifted + BLOCK).min(drift_end));
+                // Whole blocks from where the drift began (so that a range of the ring
+                // never straddles its end), at least one.
+                let to = (*drifted + (need - *drifted).div_ceil(BLOCK) * BLOCK).min(drift_end);
                 unsafe { self.drift(*drifted, to) };
                 *drifted = to;
             }
