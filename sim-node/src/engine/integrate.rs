@@ -206,9 +206,15 @@ impl VerletRaw {
 /// list build.
 #[derive(Debug, Clone, Default)]
 pub struct HalfStepRing {
-    x: Vec<f64>,
-    y: Vec<f64>,
+    /// x's slots, then y's, each between a cache line of padding: one thread's ring shares
+    /// no line with another's (or anything else) and its two halves do not sit a multiple
+    /// of 4 KiB apart (where a store to one would seem to alias a load from the other).
+    buf: Vec<f64>,
+    slots: usize,
 }
+
+/// Padding of [`HalfStepRing`]'s halves: a cache line of f64.
+const RING_PAD: usize = 8;
 
 impl HalfStepRing {
     /// Slots a sweep needs whose pair forces reach `lead` particles ahead, or 0 (no ring)
@@ -227,23 +233,39 @@ impl HalfStepRing {
 
     /// Resizes to `slots` (0: no ring); allocates only when it grows.
     pub fn resize(&mut self, slots: usize) {
-        self.x.resize(slots, 0.0);
-        self.y.resize(slots, 0.0);
+        if slots != self.slots {
+            self.slots = slots;
+            let len = if slots == 0 {
+                0
+            } else {
+                2 * slots + 3 * RING_PAD
+            };
+            self.buf.resize(len, 0.0);
+        }
     }
 
     pub fn len(&self) -> usize {
-        self.x.len()
+        self.slots
     }
 
     pub fn is_empty(&self) -> bool {
-        self.x.is_empty()
+        self.slots == 0
     }
 
     /// Raw views for the thread that owns the ring during a sweep.
     pub fn raw(&mut self) -> RingRaw {
+        let m = self.slots;
+        if m == 0 {
+            return RingRaw {
+                x: Raw::new(&mut []),
+                y: Raw::new(&mut []),
+            };
+        }
+        let (x, rest) = self.buf[RING_PAD..].split_at_mut(m);
+        let y = &mut rest[RING_PAD..RING_PAD + m];
         RingRaw {
-            x: Raw::new(&mut self.x),
-            y: Raw::new(&mut self.y),
+            x: Raw::new(x),
+            y: Raw::new(y),
         }
     }
 }
@@ -1149,8 +1171,11 @@ mod tests {
             }
             // The slots hold the last particles written to them.
             for i in lo.max(from).max(hi.saturating_sub(m))..hi {
-                assert_eq!(ring.x[i % m], i as f64);
-                assert_eq!(ring.y[i % m], -(i as f64));
+                let (x, y) = (
+                    ring.buf[RING_PAD + i % m],
+                    ring.buf[2 * RING_PAD + m + i % m],
+                );
+                assert_eq!((x, y), (i as f64, -(i as f64)));
             }
         }
         assert_eq!(seen, (0..31).collect::<Vec<_>>());
