@@ -6,7 +6,11 @@
 // analysed every step) cannot scale within 1.3x from 10^4 to 10^6 on this host whatever
 // the pair kernel does.
 //
+// With -DRING the half-step velocities go to a ring of 1024 slots, as the engine's sweep
+// keeps them since the eighth stop (two arrays fewer from memory).
+//
 //   gcc -O3 -march=native benches/stream_passes.c -o /tmp/stream_passes && /tmp/stream_passes
+//   gcc -O3 -march=native -DRING benches/stream_passes.c -o /tmp/stream_ring && /tmp/stream_ring
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>
@@ -18,7 +22,7 @@ static double now(void) {
 }
 // One block: drift (reads x y vx vy ax ay, writes them and vhx vhy), a stand-in for the
 // pair forces on the block (one add per particle), the kick (reads x y ax ay vhx vhy xb yb,
-// writes vx vy ay) with the rebuild test.
+// writes vx vy ay) with the rebuild test. hx, hy point at the block's first half-step slot.
 static int block(long b, long e, double *R x, double *R y, double *R vx, double *R vy,
                  double *R ax, double *R ay, double *R hx, double *R hy, double *R xb,
                  double *R yb) {
@@ -26,7 +30,7 @@ static int block(long b, long e, double *R x, double *R y, double *R vx, double 
   int far = 0;
   for (long i = b; i < e; i++) {
     double vhx = vx[i] + hh * ax[i], vhy = vy[i] + hh * ay[i];
-    hx[i] = vhx; hy[i] = vhy;
+    hx[i - b] = vhx; hy[i - b] = vhy;
     x[i] += h * vhx; y[i] += h * vhy;
     vx[i] = vhx + hh * ax[i]; vy[i] = vhy + hh * ay[i];
     ax[i] = 0; ay[i] = 0;
@@ -35,7 +39,7 @@ static int block(long b, long e, double *R x, double *R y, double *R vx, double 
   for (long i = b; i < e; i++) {
     double axi = ax[i], ayi = ay[i] - 10;
     ay[i] = ayi;
-    vx[i] = hx[i] + hh * axi; vy[i] = hy[i] + hh * ayi;
+    vx[i] = hx[i - b] + hh * axi; vy[i] = hy[i - b] + hh * ayi;
     double dx = x[i] - xb[i], dy = y[i] - yb[i];
     far |= dx * dx + dy * dy > 1e9;
   }
@@ -56,9 +60,15 @@ int main(void) {
     for (int rep = 0; rep < 3; rep++) {
       double t0 = now();
       for (int r = 0; r < reps; r++)
-        for (long b = 0; b < n; b += 256)
+        for (long b = 0; b < n; b += 256) {
+#ifdef RING
+          long slot = b & 1023;
+#else
+          long slot = b;
+#endif
           far |= block(b, b + 256 < n ? b + 256 : n, a[0], a[1], a[2], a[3], a[4], a[5],
-                       a[6], a[7], a[8], a[9]);
+                       a[6] + slot, a[7] + slot, a[8], a[9]);
+        }
       best[rep] = (now() - t0) * 1e9 / reps / n;
     }
     // median of 3

@@ -119,6 +119,7 @@ impl Verlet {
             ring_y: Raw::new(&mut []),
             from: usize::MAX,
             base: 0,
+            shift: 0,
         }
     }
 }
@@ -147,6 +148,9 @@ pub struct VerletRaw {
     /// The particle of slot 0 (≤ `from`): the first of the strip, so that the sweep's
     /// blocks, and the drift's whole blocks ahead, never straddle the ring's end.
     pub base: usize,
+    /// What the passes see: particle i's half-step velocity at `vhx[i − shift]` (a view
+    /// from [`VerletRaw::piece`]; 0 for the full arrays).
+    pub shift: usize,
 }
 
 impl VerletRaw {
@@ -177,28 +181,42 @@ impl VerletRaw {
     }
 
     /// The piece `a..b` of `a..hi` whose half-step velocities are contiguous (all of it
-    /// unless it crosses `from` or the ring's end), as `(b, vhx, vhy)`. A loop over pieces
-    /// rather than a closure per piece: a closure would be a function of its own, compiled
-    /// without the AVX2 of the pass that calls it.
+    /// unless it crosses `from` or the ring's end), and the view of them the passes take
+    /// (`vhx[i − shift]`, no ring). The sweep splits its ranges so, and the passes stay
+    /// the plain loops over one range they were (a split inside them cost the drift ~80
+    /// instructions per call in bounds checks and spills).
+    #[inline]
+    pub fn piece(&self, a: usize, hi: usize) -> (usize, VerletRaw) {
+        let plain = |vhx, vhy, b, shift| {
+            let view = VerletRaw {
+                vhx,
+                vhy,
+                ring_x: self.ring_x,
+                ring_y: self.ring_y,
+                from: usize::MAX,
+                base: 0,
+                shift,
+            };
+            (b, view)
+        };
+        if a < self.from {
+            plain(self.vhx, self.vhy, hi.min(self.from), self.shift)
+        } else {
+            let m = self.ring_x.len();
+            let slot = (a - self.base) & (m - 1);
+            plain(self.ring_x, self.ring_y, hi.min(a + (m - slot)), a - slot)
+        }
+    }
+
+    /// The half-step velocities of particles `lo..hi` of a view from [`VerletRaw::piece`].
     ///
     /// # Safety
-    /// `a < hi`, and no other thread touches particles `a..hi` (nor their ring slots)
-    /// meanwhile.
+    /// No other thread touches particles `lo..hi` (nor their ring slots) meanwhile.
     #[inline(always)]
     #[allow(clippy::mut_from_ref)]
-    unsafe fn piece(&self, a: usize, hi: usize) -> (usize, &mut [f64], &mut [f64]) {
-        unsafe {
-            if a < self.from {
-                let b = hi.min(self.from);
-                (b, self.vhx.part(a, b), self.vhy.part(a, b))
-            } else {
-                let m = self.ring_x.len();
-                let slot = (a - self.base) & (m - 1);
-                let b = hi.min(a + (m - slot));
-                let end = slot + (b - a);
-                (b, self.ring_x.part(slot, end), self.ring_y.part(slot, end))
-            }
-        }
+    unsafe fn half_steps(&self, lo: usize, hi: usize) -> (&mut [f64], &mut [f64]) {
+        let (a, b) = (lo - self.shift, hi - self.shift);
+        unsafe { (self.vhx.part(a, b), self.vhy.part(a, b)) }
     }
 }
 
@@ -292,19 +310,15 @@ unsafe fn verlet_drift_body<const PERIODIC: bool>(
     hi: usize,
 ) {
     unsafe {
-        let mut a = lo;
-        while a < hi {
-            let (b, vhx, vhy) = v.piece(a, hi);
-            let (x, y) = (p.x.part(a, b), p.y.part(a, b));
-            let (vx, vy) = (p.vx.part(a, b), p.vy.part(a, b));
-            let (ax, ay) = (p.ax.part(a, b), p.ay.part(a, b));
-            if PERIODIC {
-                let wraps = p.wraps.part(a, b);
-                verlet_drift_slices::<true>(x, y, vx, vy, ax, ay, vhx, vhy, wraps, h, width);
-            } else {
-                verlet_drift_slices::<false>(x, y, vx, vy, ax, ay, vhx, vhy, &mut [], h, width);
-            }
-            a = b;
+        let (x, y) = (p.x.part(lo, hi), p.y.part(lo, hi));
+        let (vx, vy) = (p.vx.part(lo, hi), p.vy.part(lo, hi));
+        let (ax, ay) = (p.ax.part(lo, hi), p.ay.part(lo, hi));
+        let (vhx, vhy) = v.half_steps(lo, hi);
+        if PERIODIC {
+            let wraps = p.wraps.part(lo, hi);
+            verlet_drift_slices::<true>(x, y, vx, vy, ax, ay, vhx, vhy, wraps, h, width);
+        } else {
+            verlet_drift_slices::<false>(x, y, vx, vy, ax, ay, vhx, vhy, &mut [], h, width);
         }
     }
 }
@@ -432,23 +446,16 @@ unsafe fn verlet_kick_body<
             gravity: if G { k.gravity } else { 0.0 },
             ..*k
         };
-        let mut report = PassReport::CLEAN;
-        let mut a = lo;
-        while a < hi {
-            let (b, vhx, vhy) = v.piece(a, hi);
-            let (x, y) = (p.x.part(a, b), p.y.part(a, b));
-            let (vx, vy) = (p.vx.part(a, b), p.vy.part(a, b));
-            let (ax, ay) = (p.ax.part(a, b), p.ay.part(a, b));
-            let (xb, yb) = (&list.x_build[a..b], &list.y_build[a..b]);
-            let r = if W {
-                verlet_kick_slices::<false>(x, y, vx, vy, ax, ay, vhx, vhy, xb, yb, &k)
-            } else {
-                verlet_kick_slices::<true>(x, y, vx, vy, ax, ay, vhx, vhy, xb, yb, &k)
-            };
-            report = report.and(r);
-            a = b;
+        let (x, y) = (p.x.part(lo, hi), p.y.part(lo, hi));
+        let (vx, vy) = (p.vx.part(lo, hi), p.vy.part(lo, hi));
+        let (ax, ay) = (p.ax.part(lo, hi), p.ay.part(lo, hi));
+        let (vhx, vhy) = v.half_steps(lo, hi);
+        let (xb, yb) = (&list.x_build[lo..hi], &list.y_build[lo..hi]);
+        if W {
+            verlet_kick_slices::<false>(x, y, vx, vy, ax, ay, vhx, vhy, xb, yb, &k)
+        } else {
+            verlet_kick_slices::<true>(x, y, vx, vy, ax, ay, vhx, vhy, xb, yb, &k)
         }
-        report
     }
 }
 
@@ -1159,7 +1166,8 @@ mod tests {
             // SAFETY: one thread.
             let mut a = lo;
             while a < hi {
-                let (b, vhx, vhy) = unsafe { v.piece(a, hi) };
+                let (b, view) = v.piece(a, hi);
+                let (vhx, vhy) = unsafe { view.half_steps(a, b) };
                 assert!(a < b && vhx.len() == b - a && vhy.len() == b - a);
                 for (k, (x, y)) in vhx.iter_mut().zip(vhy.iter_mut()).enumerate() {
                     *x = (a + k) as f64;

@@ -1151,12 +1151,20 @@ impl Sweep<'_> {
         s
     }
 
-    /// Drift or predict particles `lo..hi`.
+    /// Drift or predict particles `lo..hi` (Verlet's in pieces whose half-step
+    /// velocities are contiguous, see [`VerletRaw::piece`]).
     unsafe fn drift(&self, lo: usize, hi: usize) {
         let (p, h, w) = (&self.p, self.consts.h, self.consts.width);
         unsafe {
             match &self.pass {
-                Pass::Verlet(v, drift, _) => drift(v, p, h, w, lo, hi),
+                Pass::Verlet(v, drift, _) => {
+                    let mut a = lo;
+                    while a < hi {
+                        let (b, piece) = v.piece(a, hi);
+                        drift(&piece, p, h, w, a, b);
+                        a = b;
+                    }
+                }
                 Pass::Gear(g, predict, _) => predict(g, p, h, w, lo, hi),
             };
         }
@@ -1168,11 +1176,23 @@ impl Sweep<'_> {
             return PassReport::CLEAN;
         }
         let (p, b, plate, k, list) = (&self.p, self.boundary, &self.plate, &self.consts, self.list);
-        let near = self.near.within(lo, hi);
         unsafe {
             match &self.pass {
-                Pass::Verlet(v, _, kick) => kick(v, p, b, plate, k, list, near, lo, hi),
-                Pass::Gear(g, _, correct) => correct(g, p, b, plate, k, list, near, lo, hi),
+                Pass::Verlet(v, _, kick) => {
+                    let mut report = PassReport::CLEAN;
+                    let mut a = lo;
+                    while a < hi {
+                        let (e, piece) = v.piece(a, hi);
+                        let near = self.near.within(a, e);
+                        report = report.and(kick(&piece, p, b, plate, k, list, near, a, e));
+                        a = e;
+                    }
+                    report
+                }
+                Pass::Gear(g, _, correct) => {
+                    let near = self.near.within(lo, hi);
+                    correct(g, p, b, plate, k, list, near, lo, hi)
+                }
             }
         }
     }
