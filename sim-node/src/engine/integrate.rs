@@ -146,7 +146,7 @@ pub struct VerletRaw {
     /// First particle whose half-step velocity is in the ring (`usize::MAX`: none).
     pub from: usize,
     /// The particle of slot 0 (≤ `from`): the first of the strip, so that the sweep's
-    /// blocks, and the drift's whole blocks ahead, never straddle the ring's end.
+    /// blocks (and so its kicks) never straddle the ring's end.
     pub base: usize,
     /// What the passes see: particle i's half-step velocity at `vhx[i − shift]` (a view
     /// from [`VerletRaw::piece`]; 0 for the full arrays).

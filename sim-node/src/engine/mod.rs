@@ -1215,9 +1215,10 @@ impl Sweep<'_> {
             let e = (s + BLOCK).min(hi);
             let need = (e + self.lead + 1).min(drift_end);
             if *drifted < need {
-                // Whole blocks from where the drift began (so that a range of the ring
-                // never straddles its end), at least one.
-                let to = (*drifted + (need - *drifted).div_ceil(BLOCK) * BLOCK).min(drift_end);
+                // At least a block, but no further ahead than the pairs need: what is
+                // drifted waits in L1 for its kick (drifting whole blocks ahead instead,
+                // which would keep the ring's ranges from straddling its end, cost 2-8 %).
+                let to = need.max((*drifted + BLOCK).min(drift_end));
                 unsafe { self.drift(*drifted, to) };
                 *drifted = to;
             }
