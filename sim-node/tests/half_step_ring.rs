@@ -6,6 +6,9 @@
 //! whole arrays), on one and two threads; the engine also asserts at every block that the
 //! drift ahead never comes round to a slot not yet kicked.
 
+mod common;
+
+use common::state_bits;
 use msgs::Scene;
 use sim_node::engine::{SimOptions, Simulation};
 
@@ -18,13 +21,6 @@ fn scene(n: usize, extra: &[&str]) -> Scene {
     ];
     overrides.extend(extra.iter().map(|s| s.to_string()));
     Scene::load(path.as_ref(), &overrides).unwrap()
-}
-
-fn bits(sim: &Simulation) -> Vec<[u64; 5]> {
-    sim.states()
-        .iter()
-        .map(|s| [s.x, s.y, s.vx, s.vy, s.x_unwrapped].map(f64::to_bits))
-        .collect()
 }
 
 #[test]
@@ -49,7 +45,7 @@ fn the_half_step_ring_gives_the_same_bits_as_whole_arrays() {
                 let ledger = sim.energy_ledger().expect("the ledger is on").clone();
                 let slots = sim.half_step_ring_slots();
                 (
-                    bits(&sim),
+                    state_bits(&sim),
                     sim.neighbour_builds(),
                     ledger,
                     slots,

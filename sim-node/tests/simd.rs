@@ -4,6 +4,9 @@
 //! kernel adds its pairs into the accelerations in list order. On a CPU without AVX2 both
 //! runs take the baseline passes and the test holds trivially.
 
+mod common;
+
+use common::state_bits;
 use msgs::Scene;
 use sim_node::engine::{SimOptions, Simulation};
 
@@ -29,13 +32,6 @@ const CASES: [(&str, &[&str]); 6] = [
     ),
 ];
 
-fn bits(sim: &Simulation) -> Vec<[u64; 5]> {
-    sim.states()
-        .iter()
-        .map(|s| [s.x, s.y, s.vx, s.vy, s.x_unwrapped].map(f64::to_bits))
-        .collect()
-}
-
 #[test]
 fn avx2_and_baseline_passes_give_the_same_bits() {
     for (file, extra) in CASES {
@@ -50,7 +46,7 @@ fn avx2_and_baseline_passes_give_the_same_bits() {
                 let mut sim = Simulation::with_options(&s, options).unwrap();
                 sim.run(3000).unwrap();
                 let ledger = sim.energy_ledger().expect("the ledger is on").clone();
-                (bits(&sim), sim.neighbour_builds(), ledger)
+                (state_bits(&sim), sim.neighbour_builds(), ledger)
             };
             let (simd, baseline) = (run(true), run(false));
             assert!(

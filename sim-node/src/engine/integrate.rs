@@ -129,7 +129,7 @@ impl Verlet {
 /// A half-step velocity lives only from a particle's drift to its kick, a few blocks later
 /// in the same sweep. Kept in arrays as long as the state, it would cost a write and a
 /// read for ownership of 16 bytes per particle-step from memory once the state outgrows
-/// the caches (a fifth of a step's traffic at N = 10⁶); so a sweep without a rebuild keeps
+/// the caches (about a fifth of the bytes a step moves at N = 10⁶, by count of arrays); so a sweep without a rebuild keeps
 /// particles `from..` in a small ring per thread (slot i mod its length, a power of two
 /// larger than the distance from the drift ahead to the kick, see
 /// [`HalfStepRing::slots_for`]), which stays in L1 or L2. A strip's head, kicked only at
@@ -191,11 +191,9 @@ impl VerletRaw {
             let view = VerletRaw {
                 vhx,
                 vhy,
-                ring_x: self.ring_x,
-                ring_y: self.ring_y,
                 from: usize::MAX,
-                base: 0,
                 shift,
+                ..*self
             };
             (b, view)
         };
@@ -220,8 +218,9 @@ impl VerletRaw {
     }
 }
 
-/// One thread's ring of half-step velocities (see [`VerletRaw`]): scratch, sized at each
-/// list build.
+/// One thread's ring of half-step velocities (see [`VerletRaw`]): scratch, sized by each
+/// step for the current strips and lead (a no-op unless a list build or a roll-back changed
+/// them).
 #[derive(Debug, Clone, Default)]
 pub struct HalfStepRing {
     /// x's slots, then y's, each between a cache line of padding: one thread's ring shares

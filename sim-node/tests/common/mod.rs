@@ -204,6 +204,15 @@ pub fn state(x: f64, y: f64, vx: f64, vy: f64, diameter: f64) -> ParticleState {
     }
 }
 
+/// Every particle's state as bits (id order), for tests that two ways of stepping agree
+/// bit for bit.
+pub fn state_bits(sim: &Simulation) -> Vec<[u64; 5]> {
+    sim.states()
+        .iter()
+        .map(|s| [s.x, s.y, s.vx, s.vy, s.x_unwrapped].map(f64::to_bits))
+        .collect()
+}
+
 /// The engine started from `states`; panics with the engine's message if it refuses.
 pub fn start(scene: &Scene, states: &[ParticleState]) -> Simulation {
     Simulation::with_particles(scene, SimOptions::default(), states)
