@@ -90,6 +90,9 @@ pub struct StepConsts {
     pub width: f64,
     /// Squared displacement from the list build that forces a rebuild.
     pub trigger: f64,
+    /// The same for the f32 build positions, below which the exact test cannot fire
+    /// (`NeighbourList::coarse_trigger`).
+    pub coarse_trigger: f64,
 }
 
 /// Velocity Verlet. Velocity-dependent forces are evaluated at the predicted velocity
@@ -449,11 +452,11 @@ unsafe fn verlet_kick_body<
         let (vx, vy) = (p.vx.part(lo, hi), p.vy.part(lo, hi));
         let (ax, ay) = (p.ax.part(lo, hi), p.ay.part(lo, hi));
         let (vhx, vhy) = v.half_steps(lo, hi);
-        let (xb, yb) = (&list.x_build[lo..hi], &list.y_build[lo..hi]);
+        let build = BuildPositions::of(list, lo, hi);
         if W {
-            verlet_kick_slices::<false>(x, y, vx, vy, ax, ay, vhx, vhy, xb, yb, &k)
+            verlet_kick_slices::<false>(x, y, vx, vy, ax, ay, vhx, vhy, build, &k)
         } else {
-            verlet_kick_slices::<true>(x, y, vx, vy, ax, ay, vhx, vhy, xb, yb, &k)
+            verlet_kick_slices::<true>(x, y, vx, vy, ax, ay, vhx, vhy, build, &k)
         }
     }
 }
@@ -470,15 +473,15 @@ fn verlet_kick_slices<const PERIODIC: bool>(
     ay: &mut [f64],
     vhx: &[f64],
     vhy: &[f64],
-    xb: &[f64],
-    yb: &[f64],
+    build: BuildPositions<'_>,
     k: &StepConsts,
 ) -> PassReport {
     let (g, trigger) = (k.gravity, k.trigger);
     let half = 0.5 * k.h;
     let n = x.len();
     let (y, vx, vy, ax, ay) = (&y[..n], &mut vx[..n], &mut vy[..n], &ax[..n], &mut ay[..n]);
-    let (vhx, vhy, xb, yb) = (&vhx[..n], &vhy[..n], &xb[..n], &yb[..n]);
+    let (vhx, vhy) = (&vhx[..n], &vhy[..n]);
+    let (xc, yc) = (&build.x_f32[..n], &build.y_f32[..n]);
     let mut flag = false;
     for i in 0..n {
         let axi = ax[i];
@@ -487,14 +490,17 @@ fn verlet_kick_slices<const PERIODIC: bool>(
         let (vxi, vyi) = (vhx[i] + half * axi, vhy[i] + half * ayi);
         vx[i] = vxi;
         vy[i] = vyi;
-        let d2 = verlet_moved2::<PERIODIC>(x[i], y[i], vxi, vyi, axi, ayi, xb[i], yb[i], k);
-        flag |= beyond(d2, trigger);
+        let (xbi, ybi) = (xc[i] as f64, yc[i] as f64);
+        let d2 = verlet_moved2::<PERIODIC>(x[i], y[i], vxi, vyi, axi, ayi, xbi, ybi, k);
+        flag |= beyond(d2, k.coarse_trigger);
     }
     if !flag {
         // Every next position finite, so every term it sums (x, v, a) too.
         return PassReport::CLEAN;
     }
-    // A particle is far, or something is not finite: which (a step in tens).
+    // A particle may be far, or something is not finite: which (a step in tens), with the
+    // exact build positions.
+    let (xb, yb) = (&build.x[..n], &build.y[..n]);
     let far = (0..n).any(|i| {
         verlet_moved2::<PERIODIC>(x[i], y[i], vx[i], vy[i], ax[i], ay[i], xb[i], yb[i], k) > trigger
     });
@@ -526,6 +532,28 @@ fn verlet_moved2<const PERIODIC: bool>(
         xn = wrapped(xn, k.width);
     }
     moved2::<PERIODIC>(xn, yn, xb, yb, k.width)
+}
+
+/// The build positions of particles `lo..hi`: the exact ones, and their f32 roundings
+/// that the final passes stream for the rebuild test (see `NeighbourList::coarse_trigger`).
+#[derive(Clone, Copy)]
+struct BuildPositions<'a> {
+    x: &'a [f64],
+    y: &'a [f64],
+    x_f32: &'a [f32],
+    y_f32: &'a [f32],
+}
+
+impl<'a> BuildPositions<'a> {
+    #[inline(always)]
+    fn of(list: &'a NeighbourList, lo: usize, hi: usize) -> Self {
+        BuildPositions {
+            x: &list.x_build[lo..hi],
+            y: &list.y_build[lo..hi],
+            x_f32: &list.x_build_f32[lo..hi],
+            y_f32: &list.y_build_f32[lo..hi],
+        }
+    }
 }
 
 /// Whether a squared displacement is beyond the trigger or not a number: a next position
@@ -576,9 +604,6 @@ pub struct Gear {
     pub yp: Vec<f64>,
     pub vxp: Vec<f64>,
     pub vyp: Vec<f64>,
-    /// Scratch of the corrector: the x part of each predicted squared displacement from
-    /// the list build, from the x loop to the y loop.
-    pub moved_x2: Vec<f64>,
 }
 
 impl Gear {
@@ -600,7 +625,6 @@ impl Gear {
             yp: vec![0.0; n],
             vxp: vec![0.0; n],
             vyp: vec![0.0; n],
-            moved_x2: vec![0.0; n],
         };
         let dx = Derivs {
             r2: &mut g.r2x,
@@ -641,7 +665,6 @@ impl Gear {
             yp: Raw::new(&mut self.yp),
             vxp: Raw::new(&mut self.vxp),
             vyp: Raw::new(&mut self.vyp),
-            moved_x2: Raw::new(&mut self.moved_x2),
         }
     }
 }
@@ -661,7 +684,6 @@ pub struct GearRaw {
     pub yp: Raw<f64>,
     pub vxp: Raw<f64>,
     pub vyp: Raw<f64>,
-    pub moved_x2: Raw<f64>,
 }
 
 /// One coordinate's scaled derivatives of particles `lo..hi`, as slices of one length.
@@ -847,30 +869,34 @@ unsafe fn gear_correct_body<
         let (x, y) = (p.x.part(lo, hi), p.y.part(lo, hi));
         let (vx, vy) = (p.vx.part(lo, hi), p.vy.part(lo, hi));
         let (ax, ay) = (p.ax.part(lo, hi), p.ay.part(lo, hi));
-        let (xb, yb) = (&list.x_build[lo..hi], &list.y_build[lo..hi]);
+        let build = BuildPositions::of(list, lo, hi);
         let (width, trigger) = (k.width, k.trigger);
         // Corrector and the next step's prediction in one loop per coordinate, the
         // derivatives in registers (see `Gear`); y alone carries gravity.
         // The rebuild test rides along: the x loop leaves each particle's x part of the
-        // squared displacement in `moved_x2`, the y loop completes it.
+        // squared displacement in its x acceleration, which the x loop has used and the
+        // next pair kernel needs cleared, the y loop completes it and clears it (a scratch
+        // array as long as the state would cost a stream through memory).
         let (xp, yp) = (g.xp.part(lo, hi), g.yp.part(lo, hi));
         let (vxp, vyp) = (g.vxp.part(lo, hi), g.vyp.part(lo, hi));
-        let e2 = g.moved_x2.part(lo, hi);
         let g_y = if G { k.gravity } else { 0.0 };
+        let (xc, yc) = (build.x_f32, build.y_f32);
         if W {
-            correct_predict::<false, false>(x, vx, ax, 0.0, gx, xp, vxp, &mut [], xb, e2, k);
+            correct_predict::<false, false>(x, vx, ax, 0.0, gx, xp, vxp, &mut [], xc, &mut [], k);
         } else {
             let wraps = p.wraps.part(lo, hi);
-            correct_predict::<true, false>(x, vx, ax, 0.0, gx, xp, vxp, wraps, xb, e2, k);
+            correct_predict::<true, false>(x, vx, ax, 0.0, gx, xp, vxp, wraps, xc, &mut [], k);
         }
         let flagged =
-            correct_predict::<false, true>(y, vy, ay, g_y, gy, yp, vyp, &mut [], yb, e2, k);
+            correct_predict::<false, true>(y, vy, ay, g_y, gy, yp, vyp, &mut [], yc, ax, k);
         let (xp, yp) = (&xp[..], &yp[..]);
         if !flagged {
             // Every prediction finite, so every term it sums (x, h v, r2..r5) too.
             return PassReport::CLEAN;
         }
-        // A particle is far, or something is not finite: which (a step in tens).
+        // A particle may be far, or something is not finite: which (a step in tens), with
+        // the exact build positions.
+        let (xb, yb) = (build.x, build.y);
         PassReport {
             finite: finite_parts(x, y, vx, vy),
             far: if W {
@@ -886,10 +912,11 @@ unsafe fn gear_correct_body<
 /// `PERIODIC` (x only), then the predictor from the corrected values, as
 /// [`predict_coordinate`] does it: on slices that cannot alias (so it vectorises), one load
 /// and one store per array. `g` is subtracted from the accelerations (gravity, for y; 0 for
-/// x), which are then cleared for the next pair kernel. The rebuild test: for x (`!Y`),
-/// `e2` receives the squared x displacement of the prediction from the list build `b`
-/// (minimum image if periodic); for y, the y part is added, and the return value says
-/// whether some particle is beyond the trigger or not finite (see [`beyond`]).
+/// x). The rebuild test: for x (`!Y`), `a` receives the squared x displacement of the
+/// prediction from the f32 list build `b` (minimum image if periodic) in place of the
+/// acceleration it has used; for y, `e2` (the x accelerations) holds those, the y part is
+/// added, the return value says whether some particle is beyond the coarse trigger or not
+/// finite (see [`beyond`]), and both accelerations are cleared for the next pair kernel.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn correct_predict<const PERIODIC: bool, const Y: bool>(
@@ -901,7 +928,7 @@ fn correct_predict<const PERIODIC: bool, const Y: bool>(
     xp: &mut [f64],
     vp: &mut [f64],
     wraps: &mut [i32],
-    b: &[f64],
+    b: &[f32],
     e2: &mut [f64],
     k: &StepConsts,
 ) -> bool {
@@ -912,7 +939,8 @@ fn correct_predict<const PERIODIC: bool, const Y: bool>(
     let [c0, c1, _, c3, c4, c5] = coefficients.c;
     let n = x.len();
     let (v, a, xp, vp) = (&mut v[..n], &mut a[..n], &mut xp[..n], &mut vp[..n]);
-    let (b, e2) = (&b[..n], &mut e2[..n]);
+    let b = &b[..n];
+    let e2 = if Y { &mut e2[..n] } else { e2 };
     let (r2s, r3s, r4s, r5s) = (
         &mut d.r2[..n],
         &mut d.r3[..n],
@@ -923,7 +951,6 @@ fn correct_predict<const PERIODIC: bool, const Y: bool>(
     let mut flag = false;
     for i in 0..n {
         let dx = s * (a[i] - g) - r2s[i];
-        a[i] = 0.0;
         let mut xi = x[i] + c0 * dx;
         let vi = v[i] + c1 * dx * inv_h;
         let r2 = r2s[i] + dx;
@@ -939,14 +966,16 @@ fn correct_predict<const PERIODIC: bool, const Y: bool>(
         [xp[i], vp[i], r2s[i], r3s[i], r4s[i], r5s[i]] = [xn, vn, r2n, r3n, r4n, r5];
         // `moved2`'s arithmetic, split between the two loops.
         let e = if PERIODIC {
-            x_moved::<true>(wrapped(xn, width), b[i], width)
+            x_moved::<true>(wrapped(xn, width), b[i] as f64, width)
         } else {
-            xn - b[i]
+            xn - b[i] as f64
         };
         if Y {
-            flag |= beyond(e2[i] + e * e, k.trigger);
+            flag |= beyond(e2[i] + e * e, k.coarse_trigger);
+            e2[i] = 0.0;
+            a[i] = 0.0;
         } else {
-            e2[i] = e * e;
+            a[i] = e * e;
         }
     }
     flag
@@ -1205,5 +1234,69 @@ mod tests {
         }
         assert_eq!(HalfStepRing::slots_for(10, 256, 1024), 0);
         assert_eq!(HalfStepRing::slots_for(10, 256, 1025), 1024);
+    }
+
+    /// Wherever the exact rebuild test fires, the coarse one from the f32 build positions
+    /// fires too, in a band of displacements hugging the trigger from both sides, for
+    /// positions from 0 to 10⁴ m on walls and across the periodic seam; and the coarse
+    /// trigger is fine enough to leave the exact test rare.
+    #[test]
+    fn coarse_rebuild_test_never_misses_an_exact_one() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+        let skin = 1e-4;
+        let trigger = 0.25 * skin * skin;
+        let (mut fired, mut both) = (0u64, 0u64);
+        for magnitude in [1e-3, 0.1, 10.0, 1e4] {
+            let width = magnitude;
+            let build: Vec<(f64, f64)> = (0..2000)
+                .map(|_| (rng.gen::<f64>() * width, rng.gen::<f64>() * magnitude))
+                .collect();
+            let coarse: Vec<(f32, f32)> =
+                build.iter().map(|&(x, y)| (x as f32, y as f32)).collect();
+            let rounding = build
+                .iter()
+                .zip(&coarse)
+                .map(|(b, c)| (b.0 - c.0 as f64).abs().max((b.1 - c.1 as f64).abs()))
+                .fold(0.0, f64::max);
+            let low = crate::engine::neighbours::coarse_trigger(trigger, rounding, width);
+            if magnitude <= 10.0 {
+                assert!(low > 0.9 * trigger, "{magnitude}: {low} against {trigger}");
+            }
+            for (&(xb, yb), &(xc, yc)) in build.iter().zip(&coarse) {
+                for _ in 0..50 {
+                    let angle = rng.gen::<f64>() * std::f64::consts::TAU;
+                    let r = trigger.sqrt() * (1.0 + 1e-7 * (rng.gen::<f64>() - 0.5));
+                    let (mut x, y) = (xb + r * angle.cos(), yb + r * angle.sin());
+                    if x < 0.0 {
+                        x += width;
+                    } else if x >= width {
+                        x -= width;
+                    }
+                    for periodic in [false, true] {
+                        let (exact, approx) = if periodic {
+                            let e = moved2::<true>(x, y, xb, yb, width);
+                            (e, moved2::<true>(x, y, xc as f64, yc as f64, width))
+                        } else {
+                            let x = xb + r * angle.cos();
+                            let e = moved2::<false>(x, y, xb, yb, width);
+                            (e, moved2::<false>(x, y, xc as f64, yc as f64, width))
+                        };
+                        if beyond(exact, trigger) {
+                            fired += 1;
+                            assert!(
+                                beyond(approx, low),
+                                "missed: {exact} > {trigger} but {approx} <= {low}"
+                            );
+                            both += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert!(fired > 100_000 && fired == both);
+        // Too coarse to tell (or not finite): every test is exact.
+        assert!(crate::engine::neighbours::coarse_trigger(trigger, 1e-3, 1.0) < 0.0);
+        assert!(crate::engine::neighbours::coarse_trigger(trigger, f64::INFINITY, 1.0) < 0.0);
     }
 }

@@ -674,6 +674,7 @@ impl Simulation {
             gravity: self.now.boundary_law.gravity,
             width: self.physics.width,
             trigger: self.now.neighbours.trigger(),
+            coarse_trigger: self.now.neighbours.coarse_trigger,
         }
     }
 
@@ -841,7 +842,7 @@ impl Simulation {
             std::mem::size_of::<i32>() * p.wraps.len() + std::mem::size_of::<u32>() * p.id.len();
         bytes += match &self.now.stepper {
             Stepper::Verlet(v, ..) => f * (v.vhx.len() + v.vhy.len()),
-            Stepper::Gear(g, ..) => f * 13 * g.r2x.len(),
+            Stepper::Gear(g, ..) => f * 12 * g.r2x.len(),
         };
         bytes
     }
