@@ -1237,66 +1237,93 @@ mod tests {
     }
 
     /// Wherever the exact rebuild test fires, the coarse one from the f32 build positions
-    /// fires too, in a band of displacements hugging the trigger from both sides, for
-    /// positions from 0 to 10⁴ m on walls and across the periodic seam; and the coarse
-    /// trigger is fine enough to leave the exact test rare.
+    /// fires too: for displacements in a band hugging √trigger from both sides in random
+    /// directions, and for the worst case, the smallest displacement beyond the trigger
+    /// pointing from the exact build position straight at its f32 copy, from the copy that
+    /// rounds worst; for positions from 0 to 10 m, on walls and across the periodic seam
+    /// (build positions on it too). The coarse trigger is fine enough to leave the exact
+    /// test rare, and negative where the copies cannot tell.
     #[test]
     fn coarse_rebuild_test_never_misses_an_exact_one() {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
-        let skin = 1e-4;
+        let skin = 1e-4f64;
         let trigger = 0.25 * skin * skin;
-        let (mut fired, mut both) = (0u64, 0u64);
-        for magnitude in [1e-3, 0.1, 10.0, 1e4] {
-            let width = magnitude;
-            let build: Vec<(f64, f64)> = (0..2000)
-                .map(|_| (rng.gen::<f64>() * width, rng.gen::<f64>() * magnitude))
-                .collect();
-            let coarse: Vec<(f32, f32)> =
-                build.iter().map(|&(x, y)| (x as f32, y as f32)).collect();
-            let rounding = build
-                .iter()
-                .zip(&coarse)
-                .map(|(b, c)| (b.0 - c.0 as f64).abs().max((b.1 - c.1 as f64).abs()))
-                .fold(0.0, f64::max);
-            let low = crate::engine::neighbours::coarse_trigger(trigger, rounding, width);
-            if magnitude <= 10.0 {
-                assert!(low > 0.9 * trigger, "{magnitude}: {low} against {trigger}");
-            }
-            for (&(xb, yb), &(xc, yc)) in build.iter().zip(&coarse) {
-                for _ in 0..50 {
-                    let angle = rng.gen::<f64>() * std::f64::consts::TAU;
-                    let r = trigger.sqrt() * (1.0 + 1e-7 * (rng.gen::<f64>() - 0.5));
-                    let (mut x, y) = (xb + r * angle.cos(), yb + r * angle.sin());
-                    if x < 0.0 {
-                        x += width;
-                    } else if x >= width {
-                        x -= width;
-                    }
-                    for periodic in [false, true] {
-                        let (exact, approx) = if periodic {
-                            let e = moved2::<true>(x, y, xb, yb, width);
-                            (e, moved2::<true>(x, y, xc as f64, yc as f64, width))
-                        } else {
-                            let x = xb + r * angle.cos();
-                            let e = moved2::<false>(x, y, xb, yb, width);
-                            (e, moved2::<false>(x, y, xc as f64, yc as f64, width))
-                        };
-                        if beyond(exact, trigger) {
-                            fired += 1;
-                            assert!(
-                                beyond(approx, low),
-                                "missed: {exact} > {trigger} but {approx} <= {low}"
-                            );
-                            both += 1;
-                        }
-                    }
+        let s = trigger.sqrt();
+        let fired = std::cell::Cell::new(0u64);
+        // The tests at one build position (exact `b`, copy `c`) and displacement `d`.
+        let check = |b: (f64, f64), c: (f32, f32), d: (f64, f64), width: f64, low: f64| {
+            let (c0, c1) = (c.0 as f64, c.1 as f64);
+            for periodic in [false, true] {
+                let (exact, approx) = if periodic {
+                    let x = wrapped(b.0 + d.0, width);
+                    let y = b.1 + d.1;
+                    (
+                        moved2::<true>(x, y, b.0, b.1, width),
+                        moved2::<true>(x, y, c0, c1, width),
+                    )
+                } else {
+                    let (x, y) = (b.0 + d.0, b.1 + d.1);
+                    (
+                        moved2::<false>(x, y, b.0, b.1, width),
+                        moved2::<false>(x, y, c0, c1, width),
+                    )
+                };
+                if beyond(exact, trigger) {
+                    fired.set(fired.get() + 1);
+                    assert!(
+                        beyond(approx, low),
+                        "missed at {b:?}, {d:?}, L {width}: {exact} > {trigger} but {approx} <= {low}"
+                    );
                 }
             }
+        };
+        for magnitude in [1e-3, 0.1, 10.0] {
+            let width = magnitude;
+            let mut build: Vec<(f64, f64)> = (0..2000)
+                .map(|_| (rng.gen::<f64>() * width, rng.gen::<f64>() * magnitude))
+                .collect();
+            // On the seam and next to it.
+            build.extend([(0.0, 0.5), (width * (1.0 - 1e-9), 0.5), (width * 1e-9, 0.5)]);
+            let coarse: Vec<(f32, f32)> =
+                build.iter().map(|&(x, y)| (x as f32, y as f32)).collect();
+            let error = |k: usize| {
+                let (b, c) = (build[k], coarse[k]);
+                (b.0 - c.0 as f64).abs().max((b.1 - c.1 as f64).abs())
+            };
+            let rounding = (0..build.len()).map(error).fold(0.0, f64::max);
+            let low = crate::engine::neighbours::coarse_trigger(trigger, rounding, width);
+            assert!(low > 0.9 * trigger, "{magnitude}: {low} against {trigger}");
+            for (&b, &c) in build.iter().zip(&coarse) {
+                for _ in 0..50 {
+                    let angle = rng.gen::<f64>() * std::f64::consts::TAU;
+                    let r = s * (1.0 + 1e-7 * (rng.gen::<f64>() - 0.5));
+                    check(b, c, (r * angle.cos(), r * angle.sin()), width, low);
+                }
+            }
+            // The worst case: from the worst copy, toward it, just beyond the trigger.
+            let k = (0..build.len())
+                .max_by(|&i, &j| error(i).total_cmp(&error(j)))
+                .expect("positions");
+            let (b, c) = (build[k], coarse[k]);
+            let (ux, uy) = (c.0 as f64 - b.0, c.1 as f64 - b.1);
+            let norm = ux.hypot(uy);
+            let (ux, uy) = (ux / norm, uy / norm);
+            let mut r = s * (1.0 - 1e-12);
+            while !beyond(
+                moved2::<false>(b.0 + r * ux, b.1 + r * uy, b.0, b.1, width),
+                trigger,
+            ) {
+                r = f64::from_bits(r.to_bits() + 1);
+            }
+            let before = fired.get();
+            check(b, c, (r * ux, r * uy), width, low);
+            assert!(fired.get() > before, "the worst case fired no exact test");
         }
-        assert!(fired > 100_000 && fired == both);
+        assert!(fired.get() > 100_000, "{} exact tests fired", fired.get());
         // Too coarse to tell (or not finite): every test is exact.
-        assert!(crate::engine::neighbours::coarse_trigger(trigger, 1e-3, 1.0) < 0.0);
+        let far = (1e4f64 + 1.0 / 3.0 - (1e4f64 + 1.0 / 3.0) as f32 as f64).abs();
+        assert!(crate::engine::neighbours::coarse_trigger(trigger, far, 1e4) < 0.0);
         assert!(crate::engine::neighbours::coarse_trigger(trigger, f64::INFINITY, 1.0) < 0.0);
     }
 }

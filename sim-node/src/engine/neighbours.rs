@@ -39,9 +39,10 @@ pub struct NeighbourList {
     /// ones, and only then is the exact test made (see [`coarse_trigger`]).
     pub x_build_f32: Vec<f32>,
     pub y_build_f32: Vec<f32>,
-    /// The squared displacement from the f32 build positions below which no particle can
-    /// be beyond [`NeighbourList::trigger`] from the exact ones (negative: the f32 copies
-    /// are too coarse to tell, every test is exact; 0 before the first build).
+    /// The squared displacement from the f32 build positions at or below which no particle
+    /// can be beyond [`NeighbourList::trigger`] from the exact ones (negative: the f32
+    /// copies are too coarse to tell, e.g. a particle some 300 m from the origin, and every
+    /// test is exact; 0 before the first build).
     pub coarse_trigger: f64,
     /// Builds so far (a diagnostic of how well the skin is chosen).
     pub builds: u64,
@@ -248,9 +249,9 @@ impl NeighbourList {
 }
 
 /// Copies the positions `x` into the build positions `exact` and their f32 roundings
-/// `coarse`; returns the largest rounding error (infinite if a position is beyond f32's
-/// range; a position that is not finite is not counted: its copy is not finite either, and
-/// every test of it fires).
+/// `coarse`; returns the largest rounding error (infinite or huge if a position is beyond
+/// f32's range; a position that is not finite is not counted: its copy is not finite
+/// either, and every test of it fires).
 fn copy_build_positions(
     exact: (&mut [f64], &mut [f64]),
     coarse: (&mut [f32], &mut [f32]),
@@ -288,8 +289,9 @@ fn round_to_f32(coarse: &mut [f32], x: &[f64]) -> f64 {
 /// beyond `trigger` from the exact ones, when no f32 position is off by more than
 /// `rounding` and the period is `width`: if the exact squared displacement exceeds the
 /// trigger, the displacement is more than s = √trigger (less a few ulps of s), the one from
-/// the f32 positions at most √2 (rounding + a few ulps of the width, for the minimum
-/// image's ±L) shorter, and its square rounds down by a few ulps. The relative slacks of
+/// the f32 positions at most √2 (rounding + a few ulps of the width: across the periodic
+/// seam x − x_build is about L before the minimum image, and its rounding that large)
+/// shorter, and its square rounds down by a few ulps. The relative slacks of
 /// 10⁻¹² cover every ulp with a wide margin. Negative (so every particle counts as maybe
 /// far and gets the exact test) when the copies are too coarse, or not finite, to tell.
 pub(crate) fn coarse_trigger(trigger: f64, rounding: f64, width: f64) -> f64 {
@@ -1025,5 +1027,52 @@ mod tests {
             ..p.clone()
         };
         NeighbourList::new(0.1, false).build::<false, false>(&grid, &fewer, 20.0);
+    }
+
+    /// Each build leaves f32 copies of its positions and the coarse trigger of their
+    /// largest rounding error, on one thread and on two (where the threads' maxima meet).
+    #[test]
+    fn builds_keep_rounded_copies_and_their_coarse_trigger() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(23);
+        for (periodic, width) in [(true, 40.0), (false, 40.0), (true, 7.3)] {
+            let skin = 0.1;
+            // One particle far up, whose copy is the least exact: it sets the bound.
+            let mut p = random_bed(&mut rng, 3001, width, 30.0);
+            p.y[1000] = 3000.0 + 1.0 / 3.0;
+            let mut grid = CellGrid::new(width, 1.25 + skin, periodic);
+            grid.rebuild(&p.x, &p.y);
+            let perm = grid.order.clone();
+            p.permute(&mut Reorder::default().plan(&perm, &Pool::new(1)));
+            let rounding =
+                p.x.iter()
+                    .chain(&p.y)
+                    .map(|&v| (v - v as f32 as f64).abs())
+                    .fold(0.0, f64::max);
+            assert!(rounding > 1e-5, "the far particle rounds by {rounding}");
+            for threads in [1, 2] {
+                let pool = Pool::new(threads);
+                let cols = if threads == 1 {
+                    vec![0, grid.cols]
+                } else {
+                    vec![0, grid.cols / 2, grid.cols]
+                };
+                let mut list = NeighbourList::new(skin, false);
+                build_any(&mut list, &grid, &p, width, &pool, &cols, true, periodic);
+                assert_eq!(list.x_build, p.x);
+                assert_eq!(list.y_build, p.y);
+                assert!(list
+                    .x_build_f32
+                    .iter()
+                    .zip(&p.x)
+                    .all(|(&c, &x)| c == x as f32));
+                assert!(list
+                    .y_build_f32
+                    .iter()
+                    .zip(&p.y)
+                    .all(|(&c, &y)| c == y as f32));
+                let expected = coarse_trigger(list.trigger(), rounding, width);
+                assert_eq!(list.coarse_trigger, expected, "{threads} threads");
+            }
+        }
     }
 }
