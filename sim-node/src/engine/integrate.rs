@@ -90,7 +90,7 @@ pub struct StepConsts {
     pub width: f64,
     /// Squared displacement from the list build that forces a rebuild.
     pub trigger: f64,
-    /// The same for the f32 build positions, below which the exact test cannot fire
+    /// The same for the f32 build positions, at or below which the exact test cannot fire
     /// (`NeighbourList::coarse_trigger`).
     pub coarse_trigger: f64,
 }
