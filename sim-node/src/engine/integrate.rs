@@ -500,10 +500,13 @@ fn verlet_kick_slices<const PERIODIC: bool>(
     }
     // A particle may be far, or something is not finite: which (a step in tens), with the
     // exact build positions.
+    // A loop without an early exit, which the compiler vectorises (`any` stays scalar).
     let (xb, yb) = (&build.x[..n], &build.y[..n]);
-    let far = (0..n).any(|i| {
-        verlet_moved2::<PERIODIC>(x[i], y[i], vx[i], vy[i], ax[i], ay[i], xb[i], yb[i], k) > trigger
-    });
+    let mut far = false;
+    for i in 0..n {
+        far |= verlet_moved2::<PERIODIC>(x[i], y[i], vx[i], vy[i], ax[i], ay[i], xb[i], yb[i], k)
+            > trigger;
+    }
     PassReport {
         finite: finite_parts(x, y, vx, vy),
         far,
