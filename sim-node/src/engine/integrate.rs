@@ -499,8 +499,8 @@ fn verlet_kick_slices<const PERIODIC: bool>(
         return PassReport::CLEAN;
     }
     // A particle may be far, or something is not finite: which (a step in tens), with the
-    // exact build positions.
-    // A loop without an early exit, which the compiler vectorises (`any` stays scalar).
+    // exact build positions, in a loop without an early exit, which the compiler
+    // vectorises (`any` stays scalar).
     let (xb, yb) = (&build.x[..n], &build.y[..n]);
     let mut far = false;
     for i in 0..n {
@@ -1194,10 +1194,10 @@ mod tests {
         let mut seen = Vec::new();
         let mut pieces = 0;
         for (lo, hi) in [(0, 3), (3, 13), (13, 14), (14, 31)] {
-            // SAFETY: one thread.
             let mut a = lo;
             while a < hi {
                 let (b, view) = v.piece(a, hi);
+                // SAFETY: one thread.
                 let (vhx, vhy) = unsafe { view.half_steps(a, b) };
                 assert!(a < b && vhx.len() == b - a && vhy.len() == b - a);
                 for (k, (x, y)) in vhx.iter_mut().zip(vhy.iter_mut()).enumerate() {
