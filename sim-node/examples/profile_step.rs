@@ -6,7 +6,8 @@
 //! `scenes/` with its own N and width, e.g. `scene=fig1b.toml`). The last field is a checksum of the
 //! final state, to check that an optimisation kept the trajectory bit for bit. Built with
 //! `--features phase-timers` it also prints the mean time of each phase of a rebuild and of
-//! the sweeps (to stderr; the warm-up's steps count too).
+//! the sweeps (to stderr; the warm-up's steps count too). It ends with the listed pairs per
+//! particle and the half-step rings' slots (stderr).
 
 use msgs::Scene;
 use sim_node::engine::{SimOptions, Simulation};
@@ -92,6 +93,11 @@ fn main() {
         "{n} particles, {steps} steps, {integrator}, {threads} thread(s): {ns:.2} ns per particle-step, {} list builds, {cpu:.2} CPU-ns per particle-step (all threads), state {:016x}",
         sim.neighbour_builds(),
         sim.state_checksum()
+    );
+    eprintln!(
+        "{:.3} listed pairs per particle, ring slots {:?}",
+        sim.listed_pairs() as f64 / n as f64,
+        sim.half_step_ring_slots()
     );
     if cfg!(feature = "phase-timers") {
         eprintln!("{}", sim_node::engine::phase_timers::report());

@@ -864,6 +864,11 @@ impl Simulation {
         self.now.neighbours.builds
     }
 
+    /// Pairs in the current neighbour list (each once), a diagnostic of what a step streams.
+    pub fn listed_pairs(&self) -> usize {
+        self.now.neighbours.partners.len()
+    }
+
     /// Replays from the checkpoint to the last finite step, and says what went wrong.
     fn roll_back(&mut self) -> EngineError {
         let bad_step = self.now.step;
