@@ -1,7 +1,8 @@
 //! Verlet's half-step velocities kept in a small ring per thread between a particle's drift
 //! and its kick (`SimOptions::half_step_ring`) give the same bits as keeping them in whole
 //! arrays: the same operations, only another place for an intermediate. The scenes are
-//! large enough for a ring (it needs a few strips' worth of blocks), with walls and with
+//! large enough for a ring (it needs a few blocks' worth of particles per strip: 4096 slots
+//! with blocks of 1024, so 12,000 particles on two threads), with walls and with
 //! periodic sides (whose seam makes strip 0's head wait to the end of the sweep, in the
 //! whole arrays), on one and two threads; the engine also asserts at every block that the
 //! drift ahead never comes round to a slot not yet kicked.
@@ -31,7 +32,7 @@ fn the_half_step_ring_gives_the_same_bits_as_whole_arrays() {
         &["container.sides=periodic", "particles.polydispersity=0.5"],
     ];
     for extra in cases {
-        let s = scene(6000, extra);
+        let s = scene(12_000, extra);
         for threads in [1, 2] {
             let run = |ring| {
                 let options = SimOptions {
@@ -62,7 +63,7 @@ fn the_half_step_ring_gives_the_same_bits_as_whole_arrays() {
                 "{extra:?} {threads}T: the run must rebuild the list"
             );
             assert!(
-                ring.3[..threads].iter().all(|&m| m > 0 && m < 6000),
+                ring.3[..threads].iter().all(|&m| m > 0 && m < 12_000),
                 "{extra:?} {threads}T: every thread must use a ring, slots {:?}",
                 ring.3
             );

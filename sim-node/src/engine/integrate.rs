@@ -135,7 +135,8 @@ impl Verlet {
 /// the caches (about a fifth of the bytes a step moves at N = 10⁶, by count of arrays); so a sweep without a rebuild keeps
 /// particles `from..` in a small ring per thread (slot i mod its length, a power of two
 /// larger than the distance from the drift ahead to the kick, see
-/// [`HalfStepRing::slots_for`]), which stays in L1 or L2. A strip's head, kicked only at
+/// [`HalfStepRing::slots_for`]; 4096 slots, 64 KiB, with blocks of 1024), which stays in
+/// L2. A strip's head, kicked only at
 /// the end of the sweep, and every particle of a step with a rebuild (which reorders the
 /// half-step velocities with the particles) use the full arrays. The arithmetic is the
 /// same either way.
@@ -586,7 +587,7 @@ const GEAR_C: [f64; 6] = [
 /// [`Particles`] (r0 = x, r1 = h v); the higher scaled derivatives r2..r5 live here.
 ///
 /// The corrector of each step also predicts the next step while the corrected derivatives
-/// are in registers (and the block in L1): the predicted r2..r4 replace the corrected ones
+/// are in registers (and the block in cache): the predicted r2..r4 replace the corrected ones
 /// in place, the predicted positions and velocities go to `xp, yp, vxp, vyp`, and the next
 /// step begins by swapping those with the particles' arrays. So between steps the
 /// particles hold the corrected state (what is published), r2..r5 the predicted derivatives,

@@ -476,7 +476,7 @@ impl Simulation {
     /// The final pass of each step predicts where the next drift (or predictor) puts every
     /// particle, so the step knows beforehand whether the neighbour list will need a
     /// rebuild. If not (all but one step in tens), the step is a single sweep: drift a block
-    /// ahead, pair forces of a block, the final pass on it, the data still in L1. If so, it
+    /// ahead, pair forces of a block, the final pass on it, the data still in L2. If so, it
     /// drifts, rebuilds at the drifted positions (as a check after the drift would) and then
     /// sweeps. On several threads each owns a strip of two chunks (see [`Strips`]) and the
     /// sweep is one fork-join: phase A sweeps the even chunk, phase B the odd one once the
@@ -1118,9 +1118,14 @@ enum Pass {
 /// Fewest particles per chunk for which the step uses more than one thread.
 const MIN_PER_CHUNK: usize = 512;
 
-/// Particles of a block: the pair kernel's and the final pass's unit of work (a few KB per
-/// array, so a block's data stays in L1 between its passes).
-const BLOCK: usize = 256;
+/// Particles of a block: the pair kernel's and the final pass's unit of work. 8 KB per
+/// array, so a block's data stays in L2 between its passes, and each array is read from
+/// memory in runs of 128 cache lines: with blocks of 256 (2 KB per array, the data in L1
+/// between passes) the hardware prefetcher, switched between six to eighteen arrays every
+/// 32 lines, kept up less well once the state outgrew the caches (blocks of 1024 against 256,
+/// medians of per-round ratios over 5 rounds: N = 10⁶ Verlet 0.91, Gear 0.78; 10⁵ 0.97, 0.85;
+/// 10⁴ 0.97, 0.96; two threads at 10⁴ 0.98, 0.97; 2048 about as fast, 128 and 64 slower).
+const BLOCK: usize = 1024;
 
 /// The passes of one step over raw views of the state.
 ///
@@ -1222,7 +1227,7 @@ impl Sweep<'_> {
             let need = (e + self.lead + 1).min(drift_end);
             if *drifted < need {
                 // At least a block, but no further ahead than the pairs need: what is
-                // drifted waits in L1 for its kick (drifting whole blocks ahead instead,
+                // drifted waits in cache for its kick (drifting whole blocks ahead instead,
                 // which would keep the ring's ranges from straddling its end, cost 2-8 %).
                 let to = need.max((*drifted + BLOCK).min(drift_end));
                 unsafe { self.drift(*drifted, to) };
