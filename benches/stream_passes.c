@@ -1,20 +1,25 @@
 // The memory floor of a Verlet step: the drift and kick passes of the engine (the same
-// arrays, reads and writes, in blocks of 256 as the engine's sweep) without the pair
+// arrays, reads and writes, in blocks of BLOCK as the engine's sweep) without the pair
 // forces, at N = 10^4, 10^5, 10^6. What it shows: the ns per particle-step of passes that
 // do ~15 flops per particle grow ~2.6x from N = 10^4 (arrays in L3) to 10^6 (from memory),
 // so a step that must leave every particle's state in memory (it is published and
 // analysed every step) cannot scale within 1.3x from 10^4 to 10^6 on this host whatever
 // the pair kernel does.
 //
-// With -DRING the half-step velocities go to a ring of 1024 slots, as the engine's sweep
-// keeps them since the eighth stop (two arrays fewer from memory).
+// With -DRING the half-step velocities go to a ring of 4 * BLOCK slots, as the engine's
+// sweep keeps them since the eighth stop (two arrays fewer from memory).
 //
 //   gcc -O3 -march=native benches/stream_passes.c -o /tmp/stream_passes && /tmp/stream_passes
 //   gcc -O3 -march=native -DRING benches/stream_passes.c -o /tmp/stream_ring && /tmp/stream_ring
+//   gcc -O3 -march=native -DRING -DBLOCK=256 ...   (the blocks before the tenth stop)
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>
 #define R __restrict__
+// Particles per block (the engine's `BLOCK`: 1024 since the tenth stop, 256 before).
+#ifndef BLOCK
+#define BLOCK 1024
+#endif
 static double now(void) {
   struct timespec t;
   clock_gettime(CLOCK_MONOTONIC, &t);
@@ -60,13 +65,13 @@ int main(void) {
     for (int rep = 0; rep < 3; rep++) {
       double t0 = now();
       for (int r = 0; r < reps; r++)
-        for (long b = 0; b < n; b += 256) {
+        for (long b = 0; b < n; b += BLOCK) {
 #ifdef RING
-          long slot = b & 1023;
+          long slot = b & (4 * BLOCK - 1);
 #else
           long slot = b;
 #endif
-          far |= block(b, b + 256 < n ? b + 256 : n, a[0], a[1], a[2], a[3], a[4], a[5],
+          far |= block(b, b + BLOCK < n ? b + BLOCK : n, a[0], a[1], a[2], a[3], a[4], a[5],
                        a[6] + slot, a[7] + slot, a[8], a[9]);
         }
       best[rep] = (now() - t0) * 1e9 / reps / n;

@@ -1119,12 +1119,13 @@ enum Pass {
 const MIN_PER_CHUNK: usize = 512;
 
 /// Particles of a block: the pair kernel's and the final pass's unit of work. 8 KB per
-/// array, so a block's data stays in L2 between its passes, and each array is read from
-/// memory in runs of 128 cache lines: with blocks of 256 (2 KB per array, the data in L1
-/// between passes) the hardware prefetcher, switched between six to eighteen arrays every
-/// 32 lines, kept up less well once the state outgrew the caches (blocks of 1024 against 256,
-/// medians of per-round ratios over 5 rounds: N = 10⁶ Verlet 0.91, Gear 0.78; 10⁵ 0.97, 0.85;
-/// 10⁴ 0.97, 0.96; two threads at 10⁴ 0.98, 0.97; 2048 about as fast, 128 and 64 slower).
+/// array, so a block's data waits in L2 (not L1, as with the 256 of before) between its
+/// passes, yet 1024 is faster: against 256, medians of per-round ratios over 5 rounds, N =
+/// 10⁶ Verlet 0.91, Gear 0.78; 10⁵ 0.97, 0.85; 10⁴ 0.97, 0.96; two threads at 10⁴ 0.98, 0.97
+/// (2048 about as fast, 128 and 64 slower). Part of it is the per-block work spread over
+/// more particles (6 % fewer instructions at 10⁴); the rest, at large N, a memory effect
+/// that the drift and kick alone on ten arrays do not show (`benches/stream_passes.c
+/// -DBLOCK=`: the same at either size).
 const BLOCK: usize = 1024;
 
 /// The passes of one step over raw views of the state.
