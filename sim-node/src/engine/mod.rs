@@ -1226,6 +1226,7 @@ impl Sweep<'_> {
         while s < hi {
             let e = (s + BLOCK).min(hi);
             let need = (e + self.lead + 1).min(drift_end);
+            let mut clock = phase_timers::start();
             if *drifted < need {
                 // At least a block, but no further ahead than the pairs need: what is
                 // drifted waits in cache for its kick (drifting whole blocks ahead instead,
@@ -1233,8 +1234,10 @@ impl Sweep<'_> {
                 let to = need.max((*drifted + BLOCK).min(drift_end));
                 unsafe { self.drift(*drifted, to) };
                 *drifted = to;
+                clock.lap(Phase::BlockDrift);
             }
             (self.kernel)(self.law, self.list, &self.p, s, e);
+            clock.lap(Phase::BlockPairs);
             // A particle's ring slot must still hold its half-step velocity at its kick:
             // the drift ahead may not have come round to it (see `HalfStepRing::slots_for`).
             if let Pass::Verlet(v, ..) = &self.pass {
@@ -1244,6 +1247,7 @@ impl Sweep<'_> {
                 );
             }
             report = report.and(unsafe { self.finish(s.max(head), e) });
+            phase_timers::stop(clock, Phase::BlockFinal);
             s = e;
         }
         report

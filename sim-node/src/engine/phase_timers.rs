@@ -24,6 +24,14 @@ pub enum Phase {
     SweepAfterRebuild,
     /// A step's sweep without one.
     Sweep,
+    /// Of every sweep, each drift ahead of a block (a block or a little more of particles)
+    /// ...
+    BlockDrift,
+    /// ... each block's pair kernel ...
+    BlockPairs,
+    /// ... and each block's final pass: how the sweep's time splits between its passes
+    /// (what grows from N = 10⁴ to 10⁶, see BENCHMARKS.md, "The eleventh stop").
+    BlockFinal,
     /// Of a sweep on two threads, thread 0's (the caller's) time in each of its three
     /// pieces of work: the even chunk (with the strip's drift), the odd chunk, the even
     /// chunk's head ...
@@ -49,6 +57,9 @@ const PHASES: &[(Phase, &str)] = &[
     (Phase::Rebuild, "rebuild in all"),
     (Phase::SweepAfterRebuild, "sweep after a rebuild"),
     (Phase::Sweep, "sweep, no rebuild"),
+    (Phase::BlockDrift, "block: drift ahead"),
+    (Phase::BlockPairs, "block: pair kernel"),
+    (Phase::BlockFinal, "block: final pass"),
     (Phase::Thread0Even, "thread 0 even chunk"),
     (Phase::Thread0Odd, "thread 0 odd chunk"),
     (Phase::Thread0Head, "thread 0 head"),
