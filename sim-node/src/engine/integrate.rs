@@ -90,9 +90,6 @@ pub struct StepConsts {
     pub width: f64,
     /// Squared displacement from the list build that forces a rebuild.
     pub trigger: f64,
-    /// The same for the f32 build positions, at or below which the exact test cannot fire
-    /// (`NeighbourList::coarse_trigger`).
-    pub coarse_trigger: f64,
 }
 
 /// Velocity Verlet. Velocity-dependent forces are evaluated at the predicted velocity
@@ -482,7 +479,7 @@ fn verlet_kick_slices<const PERIODIC: bool>(
     let n = x.len();
     let (y, vx, vy, ax, ay) = (&y[..n], &mut vx[..n], &mut vy[..n], &ax[..n], &mut ay[..n]);
     let (vhx, vhy) = (&vhx[..n], &vhy[..n]);
-    let (xc, yc) = (&build.x_f32[..n], &build.y_f32[..n]);
+    let (xb, yb) = (&build.x[..n], &build.y[..n]);
     let mut flag = false;
     for i in 0..n {
         let axi = ax[i];
@@ -491,18 +488,15 @@ fn verlet_kick_slices<const PERIODIC: bool>(
         let (vxi, vyi) = (vhx[i] + half * axi, vhy[i] + half * ayi);
         vx[i] = vxi;
         vy[i] = vyi;
-        let (xbi, ybi) = (xc[i] as f64, yc[i] as f64);
-        let d2 = verlet_moved2::<PERIODIC>(x[i], y[i], vxi, vyi, axi, ayi, xbi, ybi, k);
-        flag |= beyond(d2, k.coarse_trigger);
+        let d2 = verlet_moved2::<PERIODIC>(x[i], y[i], vxi, vyi, axi, ayi, xb[i], yb[i], k);
+        flag |= beyond(d2, trigger);
     }
     if !flag {
         // Every next position finite, so every term it sums (x, v, a) too.
         return PassReport::CLEAN;
     }
-    // A particle may be far, or something is not finite: which (a step in tens), with the
-    // exact build positions, in a loop without an early exit, which the compiler
-    // vectorises (`any` stays scalar).
-    let (xb, yb) = (&build.x[..n], &build.y[..n]);
+    // A particle is far, or something is not finite: which (a step in tens), in loops
+    // without an early exit, which the compiler vectorises (`any` stays scalar).
     let mut far = false;
     for i in 0..n {
         far |= verlet_moved2::<PERIODIC>(x[i], y[i], vx[i], vy[i], ax[i], ay[i], xb[i], yb[i], k)
@@ -538,14 +532,12 @@ fn verlet_moved2<const PERIODIC: bool>(
     moved2::<PERIODIC>(xn, yn, xb, yb, k.width)
 }
 
-/// The build positions of particles `lo..hi`: the exact ones, and their f32 roundings
-/// that the final passes stream for the rebuild test (see `NeighbourList::coarse_trigger`).
+/// The build positions of particles `lo..hi`, which the final passes read for the rebuild
+/// test.
 #[derive(Clone, Copy)]
 struct BuildPositions<'a> {
     x: &'a [f64],
     y: &'a [f64],
-    x_f32: &'a [f32],
-    y_f32: &'a [f32],
 }
 
 impl<'a> BuildPositions<'a> {
@@ -554,8 +546,6 @@ impl<'a> BuildPositions<'a> {
         BuildPositions {
             x: &list.x_build[lo..hi],
             y: &list.y_build[lo..hi],
-            x_f32: &list.x_build_f32[lo..hi],
-            y_f32: &list.y_build_f32[lo..hi],
         }
     }
 }
@@ -884,23 +874,21 @@ unsafe fn gear_correct_body<
         let (xp, yp) = (g.xp.part(lo, hi), g.yp.part(lo, hi));
         let (vxp, vyp) = (g.vxp.part(lo, hi), g.vyp.part(lo, hi));
         let g_y = if G { k.gravity } else { 0.0 };
-        let (xc, yc) = (build.x_f32, build.y_f32);
+        let (xb, yb) = (build.x, build.y);
         if W {
-            correct_predict::<false, false>(x, vx, ax, 0.0, gx, xp, vxp, &mut [], xc, &mut [], k);
+            correct_predict::<false, false>(x, vx, ax, 0.0, gx, xp, vxp, &mut [], xb, &mut [], k);
         } else {
             let wraps = p.wraps.part(lo, hi);
-            correct_predict::<true, false>(x, vx, ax, 0.0, gx, xp, vxp, wraps, xc, &mut [], k);
+            correct_predict::<true, false>(x, vx, ax, 0.0, gx, xp, vxp, wraps, xb, &mut [], k);
         }
         let flagged =
-            correct_predict::<false, true>(y, vy, ay, g_y, gy, yp, vyp, &mut [], yc, ax, k);
+            correct_predict::<false, true>(y, vy, ay, g_y, gy, yp, vyp, &mut [], yb, ax, k);
         let (xp, yp) = (&xp[..], &yp[..]);
         if !flagged {
             // Every prediction finite, so every term it sums (x, h v, r2..r5) too.
             return PassReport::CLEAN;
         }
-        // A particle may be far, or something is not finite: which (a step in tens), with
-        // the exact build positions.
-        let (xb, yb) = (build.x, build.y);
+        // A particle is far, or something is not finite: which (a step in tens).
         PassReport {
             finite: finite_parts(x, y, vx, vy),
             far: if W {
@@ -917,9 +905,9 @@ unsafe fn gear_correct_body<
 /// [`predict_coordinate`] does it: on slices that cannot alias (so it vectorises), one load
 /// and one store per array. `g` is subtracted from the accelerations (gravity, for y; 0 for
 /// x). The rebuild test: for x (`!Y`), `a` receives the squared x displacement of the
-/// prediction from the f32 list build `b` (minimum image if periodic) in place of the
+/// prediction from the list build `b` (minimum image if periodic) in place of the
 /// acceleration it has used; for y, `e2` (the x accelerations) holds those, the y part is
-/// added, the return value says whether some particle is beyond the coarse trigger or not
+/// added, the return value says whether some particle is beyond the trigger or not
 /// finite (see [`beyond`]), and both accelerations are cleared for the next pair kernel.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
@@ -932,7 +920,7 @@ fn correct_predict<const PERIODIC: bool, const Y: bool>(
     xp: &mut [f64],
     vp: &mut [f64],
     wraps: &mut [i32],
-    b: &[f32],
+    b: &[f64],
     e2: &mut [f64],
     k: &StepConsts,
 ) -> bool {
@@ -970,12 +958,12 @@ fn correct_predict<const PERIODIC: bool, const Y: bool>(
         [xp[i], vp[i], r2s[i], r3s[i], r4s[i], r5s[i]] = [xn, vn, r2n, r3n, r4n, r5];
         // `moved2`'s arithmetic, split between the two loops.
         let e = if PERIODIC {
-            x_moved::<true>(wrapped(xn, width), b[i] as f64, width)
+            x_moved::<true>(wrapped(xn, width), b[i], width)
         } else {
-            xn - b[i] as f64
+            xn - b[i]
         };
         if Y {
-            flag |= beyond(e2[i] + e * e, k.coarse_trigger);
+            flag |= beyond(e2[i] + e * e, k.trigger);
             e2[i] = 0.0;
             a[i] = 0.0;
         } else {
@@ -1238,96 +1226,5 @@ mod tests {
         }
         assert_eq!(HalfStepRing::slots_for(10, 256, 1024), 0);
         assert_eq!(HalfStepRing::slots_for(10, 256, 1025), 1024);
-    }
-
-    /// Wherever the exact rebuild test fires, the coarse one from the f32 build positions
-    /// fires too: for displacements in a band hugging √trigger from both sides in random
-    /// directions, and for the worst case, the smallest displacement beyond the trigger
-    /// pointing from the exact build position straight at its f32 copy, from the copy that
-    /// rounds worst; for positions from 0 to 10 m, on walls and across the periodic seam
-    /// (build positions on it too). The coarse trigger is fine enough to leave the exact
-    /// test rare, and negative where the copies cannot tell.
-    #[test]
-    fn coarse_rebuild_test_never_misses_an_exact_one() {
-        use rand::{Rng, SeedableRng};
-        let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
-        let skin = 1e-4f64;
-        let trigger = 0.25 * skin * skin;
-        let s = trigger.sqrt();
-        let fired = std::cell::Cell::new(0u64);
-        // The tests at one build position (exact `b`, copy `c`) and displacement `d`.
-        let check = |b: (f64, f64), c: (f32, f32), d: (f64, f64), width: f64, low: f64| {
-            let (c0, c1) = (c.0 as f64, c.1 as f64);
-            for periodic in [false, true] {
-                let (exact, approx) = if periodic {
-                    let x = wrapped(b.0 + d.0, width);
-                    let y = b.1 + d.1;
-                    (
-                        moved2::<true>(x, y, b.0, b.1, width),
-                        moved2::<true>(x, y, c0, c1, width),
-                    )
-                } else {
-                    let (x, y) = (b.0 + d.0, b.1 + d.1);
-                    (
-                        moved2::<false>(x, y, b.0, b.1, width),
-                        moved2::<false>(x, y, c0, c1, width),
-                    )
-                };
-                if beyond(exact, trigger) {
-                    fired.set(fired.get() + 1);
-                    assert!(
-                        beyond(approx, low),
-                        "missed at {b:?}, {d:?}, L {width}: {exact} > {trigger} but {approx} <= {low}"
-                    );
-                }
-            }
-        };
-        for magnitude in [1e-3, 0.1, 10.0] {
-            let width = magnitude;
-            let mut build: Vec<(f64, f64)> = (0..2000)
-                .map(|_| (rng.gen::<f64>() * width, rng.gen::<f64>() * magnitude))
-                .collect();
-            // On the seam and next to it.
-            build.extend([(0.0, 0.5), (width * (1.0 - 1e-9), 0.5), (width * 1e-9, 0.5)]);
-            let coarse: Vec<(f32, f32)> =
-                build.iter().map(|&(x, y)| (x as f32, y as f32)).collect();
-            let error = |k: usize| {
-                let (b, c) = (build[k], coarse[k]);
-                (b.0 - c.0 as f64).abs().max((b.1 - c.1 as f64).abs())
-            };
-            let rounding = (0..build.len()).map(error).fold(0.0, f64::max);
-            let low = crate::engine::neighbours::coarse_trigger(trigger, rounding, width);
-            assert!(low > 0.9 * trigger, "{magnitude}: {low} against {trigger}");
-            for (&b, &c) in build.iter().zip(&coarse) {
-                for _ in 0..50 {
-                    let angle = rng.gen::<f64>() * std::f64::consts::TAU;
-                    let r = s * (1.0 + 1e-7 * (rng.gen::<f64>() - 0.5));
-                    check(b, c, (r * angle.cos(), r * angle.sin()), width, low);
-                }
-            }
-            // The worst case: from the worst copy, toward it, just beyond the trigger.
-            let k = (0..build.len())
-                .max_by(|&i, &j| error(i).total_cmp(&error(j)))
-                .expect("positions");
-            let (b, c) = (build[k], coarse[k]);
-            let (ux, uy) = (c.0 as f64 - b.0, c.1 as f64 - b.1);
-            let norm = ux.hypot(uy);
-            let (ux, uy) = (ux / norm, uy / norm);
-            let mut r = s * (1.0 - 1e-12);
-            while !beyond(
-                moved2::<false>(b.0 + r * ux, b.1 + r * uy, b.0, b.1, width),
-                trigger,
-            ) {
-                r = f64::from_bits(r.to_bits() + 1);
-            }
-            let before = fired.get();
-            check(b, c, (r * ux, r * uy), width, low);
-            assert!(fired.get() > before, "the worst case fired no exact test");
-        }
-        assert!(fired.get() > 100_000, "{} exact tests fired", fired.get());
-        // Too coarse to tell (or not finite): every test is exact.
-        let far = (1e4f64 + 1.0 / 3.0 - (1e4f64 + 1.0 / 3.0) as f32 as f64).abs();
-        assert!(crate::engine::neighbours::coarse_trigger(trigger, far, 1e4) < 0.0);
-        assert!(crate::engine::neighbours::coarse_trigger(trigger, f64::INFINITY, 1.0) < 0.0);
     }
 }

@@ -674,7 +674,6 @@ impl Simulation {
             gravity: self.now.boundary_law.gravity,
             width: self.physics.width,
             trigger: self.now.neighbours.trigger(),
-            coarse_trigger: self.now.neighbours.coarse_trigger,
         }
     }
 

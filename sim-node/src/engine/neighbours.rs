@@ -6,7 +6,6 @@
 //! than skin/2, so the list stays exact between builds. Each build also reorders the particle
 //! arrays by cell, which keeps listed partners close in memory (and makes N = 10⁶ scale).
 
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 
 use crossbeam::utils::CachePadded;
@@ -30,20 +29,11 @@ pub struct NeighbourList {
     /// before it starts, instead of a loop per particle whose zero, one or two partners make
     /// its exit branch unpredictable.
     pub owners: Vec<u32>,
-    /// Positions at the last build, for the displacement test.
+    /// Positions at the last build, for the displacement test. The final passes read them
+    /// every step as they are: f32 copies at half the bytes (the ninth stop) made every N
+    /// slower once the sweep ran in blocks of 1024 (BENCHMARKS.md, "The eleventh stop").
     pub x_build: Vec<f64>,
     pub y_build: Vec<f64>,
-    /// The same rounded to f32, which the final passes stream instead (half the bytes of
-    /// the one array they read only for the rebuild test): a particle beyond
-    /// [`NeighbourList::coarse_trigger`] from them may be beyond the trigger from the exact
-    /// ones, and only then is the exact test made (see [`coarse_trigger`]).
-    pub x_build_f32: Vec<f32>,
-    pub y_build_f32: Vec<f32>,
-    /// The squared displacement from the f32 build positions at or below which no particle
-    /// can be beyond [`NeighbourList::trigger`] from the exact ones (negative: the f32
-    /// copies are too coarse to tell, e.g. a particle some 300 m from the origin, and every
-    /// test is exact; 0 before the first build).
-    pub coarse_trigger: f64,
     /// Builds so far (a diagnostic of how well the skin is chosen).
     pub builds: u64,
     /// Whether builds may use the AVX2 candidate test where the CPU has it (the same list
@@ -65,9 +55,6 @@ impl Clone for NeighbourList {
             owners: self.owners.clone(),
             x_build: self.x_build.clone(),
             y_build: self.y_build.clone(),
-            x_build_f32: self.x_build_f32.clone(),
-            y_build_f32: self.y_build_f32.clone(),
-            coarse_trigger: self.coarse_trigger,
             builds: self.builds,
             simd: self.simd,
             pieces: Vec::new(),
@@ -81,9 +68,6 @@ impl Clone for NeighbourList {
         self.owners.clone_from(&source.owners);
         self.x_build.clone_from(&source.x_build);
         self.y_build.clone_from(&source.y_build);
-        self.x_build_f32.clone_from(&source.x_build_f32);
-        self.y_build_f32.clone_from(&source.y_build_f32);
-        self.coarse_trigger = source.coarse_trigger;
         self.builds = source.builds;
         self.simd = source.simd;
     }
@@ -165,11 +149,6 @@ impl NeighbourList {
         self.owners.clear();
         self.x_build.resize(n, 0.0);
         self.y_build.resize(n, 0.0);
-        self.x_build_f32.resize(n, 0.0);
-        self.y_build_f32.resize(n, 0.0);
-        // The largest rounding error of the f32 copies, as the bits of a non-negative f64
-        // (which order as the values do).
-        let rounding = AtomicU64::new(0);
         if threads == 1 {
             let (start, partners) = (&mut self.start, &mut self.partners);
             let owners = &mut self.owners;
@@ -181,12 +160,8 @@ impl NeighbourList {
                 cols: (cols[0], cols[1]),
             };
             list_columns::<POLY, PERIODIC>(job, start, partners, owners, self.simd);
-            let e = copy_build_positions(
-                (&mut self.x_build, &mut self.y_build),
-                (&mut self.x_build_f32, &mut self.y_build_f32),
-                (&p.x, &p.y),
-            );
-            rounding.store(e.to_bits(), Ordering::Relaxed);
+            self.x_build.copy_from_slice(&p.x);
+            self.y_build.copy_from_slice(&p.y);
         } else {
             while self.pieces.len() < threads {
                 self.pieces.push(CachePadded::new(Mutex::default()));
@@ -194,23 +169,14 @@ impl NeighbourList {
             let (pieces, skin, simd) = (&self.pieces, self.skin, self.simd);
             let first = Mutex::new((&mut self.start, &mut self.partners, &mut self.owners));
             let (xb, yb) = (Raw::new(&mut self.x_build), Raw::new(&mut self.y_build));
-            let (xb32, yb32) = (
-                Raw::new(&mut self.x_build_f32),
-                Raw::new(&mut self.y_build_f32),
-            );
-            let rounding = &rounding;
             pool.run(&|t| {
                 if t < threads {
                     let (lo, hi) = (grid.column_start(cols[t]), grid.column_start(cols[t + 1]));
                     // SAFETY: thread t alone copies the particles of its own columns.
-                    let e = unsafe {
-                        copy_build_positions(
-                            (xb.part(lo, hi), yb.part(lo, hi)),
-                            (xb32.part(lo, hi), yb32.part(lo, hi)),
-                            (&p.x[lo..hi], &p.y[lo..hi]),
-                        )
-                    };
-                    rounding.fetch_max(e.to_bits(), Ordering::Relaxed);
+                    unsafe {
+                        xb.part(lo, hi).copy_from_slice(&p.x[lo..hi]);
+                        yb.part(lo, hi).copy_from_slice(&p.y[lo..hi]);
+                    }
                     let job = Job {
                         grid,
                         p,
@@ -242,65 +208,7 @@ impl NeighbourList {
         }
         self.start.push(self.partners.len() as u32);
         debug_assert_eq!(self.start.len(), n + 1);
-        let rounding = f64::from_bits(rounding.into_inner());
-        self.coarse_trigger = coarse_trigger(self.trigger(), rounding, width);
         self.builds += 1;
-    }
-}
-
-/// Copies the positions `x` into the build positions `exact` and their f32 roundings
-/// `coarse`; returns the largest rounding error (infinite or huge if a position is beyond
-/// f32's range; a position that is not finite is not counted: its copy is not finite
-/// either, and every test of it fires).
-fn copy_build_positions(
-    exact: (&mut [f64], &mut [f64]),
-    coarse: (&mut [f32], &mut [f32]),
-    x: (&[f64], &[f64]),
-) -> f64 {
-    exact.0.copy_from_slice(x.0);
-    exact.1.copy_from_slice(x.1);
-    round_to_f32(coarse.0, x.0).max(round_to_f32(coarse.1, x.1))
-}
-
-/// `coarse[i] = x[i] as f32`; returns the largest |x[i] − coarse[i]|.
-fn round_to_f32(coarse: &mut [f32], x: &[f64]) -> f64 {
-    let coarse = &mut coarse[..x.len()];
-    // Four running maxima by compares: one running `f64::max` (whose NaN rule the
-    // compiler must keep) cost several times the instructions (callgrind).
-    let mut largest = [0.0f64; 4];
-    let (whole, rest) = x.split_at(x.len() / 4 * 4);
-    let (coarse_whole, coarse_rest) = coarse.split_at_mut(whole.len());
-    for (c, x) in coarse_whole.chunks_exact_mut(4).zip(whole.chunks_exact(4)) {
-        for l in 0..4 {
-            c[l] = x[l] as f32;
-            let e = (x[l] - c[l] as f64).abs();
-            largest[l] = if e > largest[l] { e } else { largest[l] };
-        }
-    }
-    for (c, &x) in coarse_rest.iter_mut().zip(rest) {
-        *c = x as f32;
-        let e = (x - *c as f64).abs();
-        largest[0] = if e > largest[0] { e } else { largest[0] };
-    }
-    largest.into_iter().fold(0.0, f64::max)
-}
-
-/// The squared displacement from the f32 build positions beyond which a particle may be
-/// beyond `trigger` from the exact ones, when no f32 position is off by more than
-/// `rounding` and the period is `width`: if the exact squared displacement exceeds the
-/// trigger, the displacement is more than s = √trigger (less a few ulps of s), the one from
-/// the f32 positions at most √2 (rounding + a few ulps of the width: across the periodic
-/// seam x − x_build is about L before the minimum image, and its rounding that large)
-/// shorter, and its square rounds down by a few ulps. The relative slacks of
-/// 10⁻¹² cover every ulp with a wide margin. Negative (so every particle counts as maybe
-/// far and gets the exact test) when the copies are too coarse, or not finite, to tell.
-pub(crate) fn coarse_trigger(trigger: f64, rounding: f64, width: f64) -> f64 {
-    let s = trigger.sqrt() * (1.0 - 1e-12);
-    let shorter = std::f64::consts::SQRT_2 * (rounding + width * 1e-12) * (1.0 + 1e-12);
-    if shorter < 0.5 * s {
-        (s - shorter) * (s - shorter) * (1.0 - 1e-12)
-    } else {
-        -1.0
     }
 }
 
@@ -1029,26 +937,19 @@ mod tests {
         NeighbourList::new(0.1, false).build::<false, false>(&grid, &fewer, 20.0);
     }
 
-    /// Each build leaves f32 copies of its positions and the coarse trigger of their
-    /// largest rounding error, on one thread and on two (where the threads' maxima meet).
+    /// Each build keeps the positions it was made at, on one thread and on two (where each
+    /// thread copies its own columns).
     #[test]
-    fn builds_keep_rounded_copies_and_their_coarse_trigger() {
+    fn builds_keep_their_positions() {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(23);
         for (periodic, width) in [(true, 40.0), (false, 40.0), (true, 7.3)] {
             let skin = 0.1;
-            // One particle far up, whose copy is the least exact: it sets the bound.
             let mut p = random_bed(&mut rng, 3001, width, 30.0);
             p.y[1000] = 3000.0 + 1.0 / 3.0;
             let mut grid = CellGrid::new(width, 1.25 + skin, periodic);
             grid.rebuild(&p.x, &p.y);
             let perm = grid.order.clone();
             p.permute(&mut Reorder::default().plan(&perm, &Pool::new(1)));
-            let rounding =
-                p.x.iter()
-                    .chain(&p.y)
-                    .map(|&v| (v - v as f32 as f64).abs())
-                    .fold(0.0, f64::max);
-            assert!(rounding > 1e-5, "the far particle rounds by {rounding}");
             for threads in [1, 2] {
                 let pool = Pool::new(threads);
                 let cols = if threads == 1 {
@@ -1058,20 +959,8 @@ mod tests {
                 };
                 let mut list = NeighbourList::new(skin, false);
                 build_any(&mut list, &grid, &p, width, &pool, &cols, true, periodic);
-                assert_eq!(list.x_build, p.x);
-                assert_eq!(list.y_build, p.y);
-                assert!(list
-                    .x_build_f32
-                    .iter()
-                    .zip(&p.x)
-                    .all(|(&c, &x)| c == x as f32));
-                assert!(list
-                    .y_build_f32
-                    .iter()
-                    .zip(&p.y)
-                    .all(|(&c, &y)| c == y as f32));
-                let expected = coarse_trigger(list.trigger(), rounding, width);
-                assert_eq!(list.coarse_trigger, expected, "{threads} threads");
+                assert_eq!(list.x_build, p.x, "{threads} threads");
+                assert_eq!(list.y_build, p.y, "{threads} threads");
             }
         }
     }
