@@ -12,7 +12,7 @@ use super::plate::PlateNow;
 /// `x` kept in [0, L) as the seam requires, as selects (no branch, so the loops that call
 /// it vectorise).
 #[inline(always)]
-fn wrapped(x: f64, width: f64) -> f64 {
+pub(crate) fn wrapped(x: f64, width: f64) -> f64 {
     let x = if x >= width { x - width } else { x };
     if x < 0.0 {
         x + width
@@ -53,7 +53,7 @@ fn x_moved<const PERIODIC: bool>(x: f64, xb: f64, width: f64) -> f64 {
 }
 
 /// What a final pass reports about the particles it updated.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PassReport {
     /// Every position and velocity is finite.
     pub finite: bool,
@@ -61,12 +61,16 @@ pub struct PassReport {
     /// where the neighbour list was built: the next step must rebuild first. Computed with
     /// the arithmetic of that drift, so the decision is the one a check after it would make.
     pub far: bool,
+    /// An upper bound, m, on every one of these particles' distance from its list-build
+    /// position after the next drift (see [`moved_after`]); meaningless if not `finite`.
+    pub moved: f64,
 }
 
 impl PassReport {
     pub const CLEAN: PassReport = PassReport {
         finite: true,
         far: false,
+        moved: 0.0,
     };
 
     /// Both reports' particles together.
@@ -75,8 +79,50 @@ impl PassReport {
         PassReport {
             finite: self.finite && other.finite,
             far: self.far || other.far,
+            moved: self.moved.max(other.moved),
         }
     }
+}
+
+/// Relative slack, and absolute slack in units of the width, of the bound on the distance
+/// moved: each covers every rounding of the arithmetic it is applied to many times over (a
+/// few ulps; across the periodic seam a difference is about L before the minimum image, and
+/// its rounding that large).
+const SLACK: f64 = 1e-12;
+
+/// The bound on a particle's distance from its list-build position after the next drift,
+/// from the bound `moved` at this step's force evaluation and the largest squared step
+/// `step2` of the next drift (the triangle inequality, rounded up): the final passes stream
+/// the build positions only when it reaches the trigger ([`within_trigger`]), which makes
+/// the same decisions as testing every particle every step. NaN if `step2` is.
+#[inline(always)]
+fn moved_after(moved: f64, step2: f64, width: f64) -> f64 {
+    (moved + step2.sqrt() * (1.0 + SLACK)) * (1.0 + SLACK) + SLACK * width
+}
+
+/// The bound on the distance moved from the largest squared distance from the build
+/// positions itself.
+#[inline(always)]
+fn moved_exactly(d2: f64, width: f64) -> f64 {
+    d2.sqrt() * (1.0 + SLACK) + SLACK * width
+}
+
+/// Whether no particle whose distance moved is at most `bound` can be beyond the trigger
+/// (squared distance) by the exact test's arithmetic. False for a NaN: a next position is
+/// finite only if every term of its sum is, so this one comparison per block stands for the
+/// finiteness test of the final passes too (the exact report is worked out only when it
+/// fails).
+#[inline(always)]
+fn within_trigger(bound: f64, trigger: f64, width: f64) -> bool {
+    bound < trigger.sqrt() * (1.0 - SLACK) - SLACK * width
+}
+
+/// The largest of non-negative f64s (NaN counting as larger than any) by their bits, which
+/// order as the values do: an integer maximum, which the compiler vectorises (a
+/// floating-point one it may not reorder).
+#[inline(always)]
+fn max_bits(most: u64, v: f64) -> u64 {
+    most.max(v.to_bits())
 }
 
 /// Constants of a final pass.
@@ -90,6 +136,9 @@ pub struct StepConsts {
     pub width: f64,
     /// Squared displacement from the list build that forces a rebuild.
     pub trigger: f64,
+    /// A bound on every particle's distance from its list-build position at this step's
+    /// force evaluation (`NeighbourList::moved`).
+    pub moved: f64,
 }
 
 /// Velocity Verlet. Velocity-dependent forces are evaluated at the predicted velocity
@@ -479,8 +528,9 @@ fn verlet_kick_slices<const PERIODIC: bool>(
     let n = x.len();
     let (y, vx, vy, ax, ay) = (&y[..n], &mut vx[..n], &mut vy[..n], &ax[..n], &mut ay[..n]);
     let (vhx, vhy) = (&vhx[..n], &vhy[..n]);
-    let (xb, yb) = (&build.x[..n], &build.y[..n]);
-    let mut flag = false;
+    // The largest squared step of the next drift (its arithmetic: a step "moved" from the
+    // current position); NaN if a next position is not finite.
+    let mut step2 = 0;
     for i in 0..n {
         let axi = ax[i];
         let ayi = ay[i] - g;
@@ -488,23 +538,31 @@ fn verlet_kick_slices<const PERIODIC: bool>(
         let (vxi, vyi) = (vhx[i] + half * axi, vhy[i] + half * ayi);
         vx[i] = vxi;
         vy[i] = vyi;
-        let d2 = verlet_moved2::<PERIODIC>(x[i], y[i], vxi, vyi, axi, ayi, xb[i], yb[i], k);
-        flag |= beyond(d2, trigger);
+        let s2 = verlet_moved2::<PERIODIC>(x[i], y[i], vxi, vyi, axi, ayi, x[i], y[i], k);
+        step2 = max_bits(step2, s2);
     }
-    if !flag {
+    let moved = moved_after(k.moved, f64::from_bits(step2), k.width);
+    if within_trigger(moved, trigger, k.width) {
         // Every next position finite, so every term it sums (x, v, a) too.
-        return PassReport::CLEAN;
+        return PassReport {
+            moved,
+            ..PassReport::CLEAN
+        };
     }
-    // A particle is far, or something is not finite: which (a step in tens), in loops
-    // without an early exit, which the compiler vectorises (`any` stays scalar).
-    let mut far = false;
+    // A particle may be far, or something is not finite: the exact test from the build
+    // positions (a step in tens), in loops without an early exit, which the compiler
+    // vectorises (`any` stays scalar).
+    let (xb, yb) = (&build.x[..n], &build.y[..n]);
+    let (mut far, mut most) = (false, 0);
     for i in 0..n {
-        far |= verlet_moved2::<PERIODIC>(x[i], y[i], vx[i], vy[i], ax[i], ay[i], xb[i], yb[i], k)
-            > trigger;
+        let d2 = verlet_moved2::<PERIODIC>(x[i], y[i], vx[i], vy[i], ax[i], ay[i], xb[i], yb[i], k);
+        far |= d2 > trigger;
+        most = max_bits(most, d2);
     }
     PassReport {
         finite: finite_parts(x, y, vx, vy),
         far,
+        moved: moved_exactly(f64::from_bits(most), k.width),
     }
 }
 
@@ -548,18 +606,6 @@ impl<'a> BuildPositions<'a> {
             y: &list.y_build[lo..hi],
         }
     }
-}
-
-/// Whether a squared displacement is beyond the trigger or not a number: a next position
-/// is finite only if every term of its sum is, so this one comparison per particle stands
-/// for the finiteness test of the final passes too (the exact report is worked out only
-/// when some particle sets it).
-#[inline(always)]
-fn beyond(d2: f64, trigger: f64) -> bool {
-    // Not `>`: a NaN must count.
-    #[allow(clippy::neg_cmp_op_on_partial_ord)]
-    let out = !(d2 <= trigger);
-    out
 }
 
 /// Gear corrector coefficients for second-order equations with velocity-dependent forces
@@ -881,21 +927,27 @@ unsafe fn gear_correct_body<
             let wraps = p.wraps.part(lo, hi);
             correct_predict::<true, false>(x, vx, ax, 0.0, gx, xp, vxp, wraps, xb, &mut [], k);
         }
-        let flagged =
-            correct_predict::<false, true>(y, vy, ay, g_y, gy, yp, vyp, &mut [], yb, ax, k);
+        let step2 = correct_predict::<false, true>(y, vy, ay, g_y, gy, yp, vyp, &mut [], yb, ax, k);
         let (xp, yp) = (&xp[..], &yp[..]);
-        if !flagged {
+        let moved = moved_after(k.moved, f64::from_bits(step2), width);
+        if within_trigger(moved, trigger, width) {
             // Every prediction finite, so every term it sums (x, h v, r2..r5) too.
-            return PassReport::CLEAN;
+            return PassReport {
+                moved,
+                ..PassReport::CLEAN
+            };
         }
-        // A particle is far, or something is not finite: which (a step in tens).
+        // A particle may be far, or something is not finite: the exact test from the
+        // build positions (a step in tens).
+        let (far, most) = if W {
+            any_far::<false>(xp, yp, xb, yb, width, trigger)
+        } else {
+            any_far::<true>(xp, yp, xb, yb, width, trigger)
+        };
         PassReport {
             finite: finite_parts(x, y, vx, vy),
-            far: if W {
-                any_far::<false>(xp, yp, xb, yb, width, trigger)
-            } else {
-                any_far::<true>(xp, yp, xb, yb, width, trigger)
-            },
+            far,
+            moved: moved_exactly(f64::from_bits(most), width),
         }
     }
 }
@@ -904,11 +956,12 @@ unsafe fn gear_correct_body<
 /// `PERIODIC` (x only), then the predictor from the corrected values, as
 /// [`predict_coordinate`] does it: on slices that cannot alias (so it vectorises), one load
 /// and one store per array. `g` is subtracted from the accelerations (gravity, for y; 0 for
-/// x). The rebuild test: for x (`!Y`), `a` receives the squared x displacement of the
-/// prediction from the list build `b` (minimum image if periodic) in place of the
+/// x). The rebuild test's step: for x (`!Y`), `a` receives the squared x displacement of
+/// the next prediction from this step's (minimum image if periodic) in place of the
 /// acceleration it has used; for y, `e2` (the x accelerations) holds those, the y part is
-/// added, the return value says whether some particle is beyond the trigger or not
-/// finite (see [`beyond`]), and both accelerations are cleared for the next pair kernel.
+/// added, the return value is the largest squared step as [`max_bits`] gives it (NaN if a
+/// prediction is not finite; 0 for x), and both accelerations are cleared for the next
+/// pair kernel.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn correct_predict<const PERIODIC: bool, const Y: bool>(
@@ -923,7 +976,7 @@ fn correct_predict<const PERIODIC: bool, const Y: bool>(
     b: &[f64],
     e2: &mut [f64],
     k: &StepConsts,
-) -> bool {
+) -> u64 {
     let (h, width) = (k.h, k.width);
     let s = 0.5 * h * h;
     let inv_h = 1.0 / h;
@@ -931,7 +984,7 @@ fn correct_predict<const PERIODIC: bool, const Y: bool>(
     let [c0, c1, _, c3, c4, c5] = coefficients.c;
     let n = x.len();
     let (v, a, xp, vp) = (&mut v[..n], &mut a[..n], &mut xp[..n], &mut vp[..n]);
-    let b = &b[..n];
+    let _ = b;
     let e2 = if Y { &mut e2[..n] } else { e2 };
     let (r2s, r3s, r4s, r5s) = (
         &mut d.r2[..n],
@@ -940,10 +993,11 @@ fn correct_predict<const PERIODIC: bool, const Y: bool>(
         &mut d.r5[..n],
     );
     let wraps = if PERIODIC { &mut wraps[..n] } else { wraps };
-    let mut flag = false;
+    let mut step2 = 0;
     for i in 0..n {
+        let now = x[i];
         let dx = s * (a[i] - g) - r2s[i];
-        let mut xi = x[i] + c0 * dx;
+        let mut xi = now + c0 * dx;
         let vi = v[i] + c1 * dx * inv_h;
         let r2 = r2s[i] + dx;
         let r3 = r3s[i] + c3 * dx;
@@ -956,25 +1010,25 @@ fn correct_predict<const PERIODIC: bool, const Y: bool>(
         v[i] = vi;
         let [xn, vn, r2n, r3n, r4n, _] = taylor([xi, vi, r2, r3, r4, r5], h, inv_h, &coefficients);
         [xp[i], vp[i], r2s[i], r3s[i], r4s[i], r5s[i]] = [xn, vn, r2n, r3n, r4n, r5];
-        // `moved2`'s arithmetic, split between the two loops.
+        // `moved2`'s arithmetic, split between the two loops, from this step's prediction.
         let e = if PERIODIC {
-            x_moved::<true>(wrapped(xn, width), b[i], width)
+            x_moved::<true>(wrapped(xn, width), now, width)
         } else {
-            xn - b[i]
+            xn - now
         };
         if Y {
-            flag |= beyond(e2[i] + e * e, k.trigger);
+            step2 = max_bits(step2, e2[i] + e * e);
             e2[i] = 0.0;
             a[i] = 0.0;
         } else {
             a[i] = e * e;
         }
     }
-    flag
+    step2
 }
 
 /// Whether a predicted position (x not yet wrapped) lies more than the trigger from the
-/// list build.
+/// list build, and the largest squared distance from it as [`max_bits`] gives it.
 #[inline(always)]
 fn any_far<const PERIODIC: bool>(
     xp: &[f64],
@@ -983,19 +1037,21 @@ fn any_far<const PERIODIC: bool>(
     yb: &[f64],
     width: f64,
     trigger: f64,
-) -> bool {
+) -> (bool, u64) {
     let n = xp.len();
     let (yp, xb, yb) = (&yp[..n], &xb[..n], &yb[..n]);
-    let mut far = false;
+    let (mut far, mut most) = (false, 0);
     for i in 0..n {
         let xn = if PERIODIC {
             wrapped(xp[i], width)
         } else {
             xp[i]
         };
-        far |= moved2::<PERIODIC>(xn, yp[i], xb[i], yb[i], width) > trigger;
+        let d2 = moved2::<PERIODIC>(xn, yp[i], xb[i], yb[i], width);
+        far |= d2 > trigger;
+        most = max_bits(most, d2);
     }
-    far
+    (far, most)
 }
 
 /// Defines a pass twice over one body: for the baseline target, and (on x86-64) compiled
@@ -1226,5 +1282,91 @@ mod tests {
         }
         assert_eq!(HalfStepRing::slots_for(10, 256, 1024), 0);
         assert_eq!(HalfStepRing::slots_for(10, 256, 1025), 1024);
+    }
+
+    /// The bound on the distance moved never lets a particle beyond the trigger pass: walks
+    /// from build positions between 0 and 10 m, straight (where the triangle inequality is
+    /// tight and only the slack covers the roundings) and turning at random, with steps of
+    /// up to a tenth of the trigger distance, on walls and across the periodic seam (build
+    /// positions on it too), each step's bound from the last one and the step as the final
+    /// passes compute them, reset to the exact distance where the exact test runs. The bound
+    /// is never below the distance, and where the exact test finds the particle beyond the
+    /// trigger the bound had already sent it there.
+    #[test]
+    fn the_bound_on_the_distance_moved_never_misses_the_exact_test() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+        let skin = 1e-4f64;
+        let trigger = 0.25 * skin * skin;
+        let s = trigger.sqrt();
+        let (mut beyond, mut exact_runs, mut steps) = (0u64, 0u64, 0u64);
+        for magnitude in [1e-3, 0.1, 10.0] {
+            let width = magnitude;
+            for walk in 0..400 {
+                let periodic = walk % 2 == 1;
+                let straight = walk % 4 < 2;
+                let start = match walk % 16 {
+                    3 => (0.0, 0.5 * magnitude),
+                    7 => (width * (1.0 - 1e-12), 0.5 * magnitude),
+                    _ => (rng.gen::<f64>() * width, rng.gen::<f64>() * magnitude),
+                };
+                let wrap = |x: f64| if periodic { wrapped(x, width) } else { x };
+                let d2_of = |x: f64, y: f64, xb: f64, yb: f64| {
+                    if periodic {
+                        moved2::<true>(x, y, xb, yb, width)
+                    } else {
+                        moved2::<false>(x, y, xb, yb, width)
+                    }
+                };
+                let (b, mut p, mut moved) = (start, start, 0.0);
+                let mut angle = rng.gen::<f64>() * std::f64::consts::TAU;
+                let step = s * (0.01 + 0.09 * rng.gen::<f64>());
+                for _ in 0..400 {
+                    if !straight {
+                        angle += rng.gen::<f64>() - 0.5;
+                    }
+                    let next = (wrap(p.0 + step * angle.cos()), p.1 + step * angle.sin());
+                    let bound = moved_after(moved, d2_of(next.0, next.1, p.0, p.1), width);
+                    let d2 = d2_of(next.0, next.1, b.0, b.1);
+                    steps += 1;
+                    assert!(d2.sqrt() <= bound, "{d2} against the bound {bound}");
+                    if within_trigger(bound, trigger, width) {
+                        assert!(d2 <= trigger, "missed: {d2} > {trigger}, bound {bound}");
+                        moved = bound;
+                    } else {
+                        exact_runs += 1;
+                        if d2 > trigger {
+                            beyond += 1;
+                            break;
+                        }
+                        moved = moved_exactly(d2, width);
+                    }
+                    p = next;
+                }
+            }
+        }
+        assert!(beyond > 1000, "{beyond} walks reached the trigger");
+        // Straight walks reach it within a few steps of the bound's first failure.
+        assert!(
+            exact_runs < 4 * beyond,
+            "{exact_runs} exact tests, {beyond} beyond"
+        );
+        assert!(steps > 30_000, "{steps} steps");
+        // NaN and infinity never pass.
+        assert!(!within_trigger(
+            moved_after(0.0, f64::NAN, 1.0),
+            trigger,
+            1.0
+        ));
+        assert!(!within_trigger(
+            moved_after(0.0, f64::INFINITY, 1.0),
+            trigger,
+            1.0
+        ));
+        assert_eq!(
+            max_bits(max_bits(0, 1.0), f64::NAN),
+            f64::NAN.to_bits().max(1f64.to_bits())
+        );
+        assert!(f64::from_bits(max_bits(max_bits(0, 2.0), -f64::NAN)).is_nan());
     }
 }

@@ -14,6 +14,8 @@ pub mod grid;
 pub mod integrate;
 #[cfg(target_arch = "x86_64")]
 mod lanes;
+#[cfg(test)]
+mod moved_bound_tests;
 pub mod neighbours;
 pub mod par;
 pub mod params;
@@ -27,7 +29,7 @@ pub mod states;
 mod threads_tests;
 
 use std::mem::MaybeUninit;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use crossbeam::utils::CachePadded;
 
@@ -609,6 +611,7 @@ impl Simulation {
         };
         phase_timers::stop(clock, swept);
         self.now.rebuild_due = report.far;
+        self.now.neighbours.moved = report.moved;
         self.now.step += 1;
         if let Some(mut ledger) = self.now.ledger.take() {
             ledger.step(h, &self.energy_view());
@@ -674,6 +677,7 @@ impl Simulation {
             gravity: self.now.boundary_law.gravity,
             width: self.physics.width,
             trigger: self.now.neighbours.trigger(),
+            moved: self.now.neighbours.moved,
         }
     }
 
@@ -1259,6 +1263,8 @@ impl Sweep<'_> {
 struct ThreadReport {
     finite: AtomicBool,
     far: AtomicBool,
+    /// The bits of `PassReport::moved`.
+    moved: AtomicU64,
 }
 
 impl Default for ThreadReport {
@@ -1266,6 +1272,7 @@ impl Default for ThreadReport {
         ThreadReport {
             finite: AtomicBool::new(true),
             far: AtomicBool::new(false),
+            moved: AtomicU64::new(0),
         }
     }
 }
@@ -1274,12 +1281,14 @@ impl ThreadReport {
     fn set(&self, r: PassReport) {
         self.finite.store(r.finite, Ordering::Relaxed);
         self.far.store(r.far, Ordering::Relaxed);
+        self.moved.store(r.moved.to_bits(), Ordering::Relaxed);
     }
 
     fn get(&self) -> PassReport {
         PassReport {
             finite: self.finite.load(Ordering::Relaxed),
             far: self.far.load(Ordering::Relaxed),
+            moved: f64::from_bits(self.moved.load(Ordering::Relaxed)),
         }
     }
 }

@@ -34,6 +34,11 @@ pub struct NeighbourList {
     /// slower once the sweep ran in blocks of 1024 (BENCHMARKS.md, "The eleventh stop").
     pub x_build: Vec<f64>,
     pub y_build: Vec<f64>,
+    /// An upper bound, m, on every particle's distance from its build position at the
+    /// current step's force evaluation: 0 at a build, then what each step's final passes
+    /// report (`PassReport::moved`). While it stays below half the skin by more than the
+    /// next steps, the final passes need not read the build positions at all.
+    pub moved: f64,
     /// Builds so far (a diagnostic of how well the skin is chosen).
     pub builds: u64,
     /// Whether builds may use the AVX2 candidate test where the CPU has it (the same list
@@ -55,6 +60,7 @@ impl Clone for NeighbourList {
             owners: self.owners.clone(),
             x_build: self.x_build.clone(),
             y_build: self.y_build.clone(),
+            moved: self.moved,
             builds: self.builds,
             simd: self.simd,
             pieces: Vec::new(),
@@ -68,6 +74,7 @@ impl Clone for NeighbourList {
         self.owners.clone_from(&source.owners);
         self.x_build.clone_from(&source.x_build);
         self.y_build.clone_from(&source.y_build);
+        self.moved = source.moved;
         self.builds = source.builds;
         self.simd = source.simd;
     }
@@ -208,6 +215,7 @@ impl NeighbourList {
         }
         self.start.push(self.partners.len() as u32);
         debug_assert_eq!(self.start.len(), n + 1);
+        self.moved = 0.0;
         self.builds += 1;
     }
 }
