@@ -17,27 +17,9 @@
 //   gcc -O3 -march=native benches/stream_layout.c -o /tmp/stream_layout && /tmp/stream_layout
 #include <stdio.h>
 #include <stdlib.h>
-#include <time.h>
-#define R __restrict__
+#include "stream_drift.h"
 #define BLOCK 1024
 #define ROUNDS 7
-static double now(void) {
-  struct timespec t;
-  clock_gettime(CLOCK_MONOTONIC, &t);
-  return t.tv_sec + 1e-9 * t.tv_nsec;
-}
-static const double h = 1e-6, hh = 5e-7;
-static inline __attribute__((always_inline)) void drift(long b, long e, double *R x, double *R y, double *R vx, double *R vy,
-                  double *R ax, double *R ay, double *R hx, double *R hy) {
-  for (long i = b; i < e; i++) {
-    double vhx = vx[i] + hh * ax[i], vhy = vy[i] + hh * ay[i];
-    hx[i - b] = vhx; hy[i - b] = vhy;
-    x[i] += h * vhx; y[i] += h * vhy;
-    vx[i] = vhx + hh * ax[i]; vy[i] = vhy + hh * ay[i];
-    ax[i] = 0; ay[i] = 0;
-  }
-  for (long i = b; i < e; i++) { ax[i] += 1e-3 * x[i]; ay[i] += 1e-3 * y[i]; }
-}
 // The engine's layout; `copy` says whether the rebuild test reads the f32 build copies
 // (else the step's displacement), `max` whether it keeps a running maximum.
 static inline __attribute__((always_inline)) int kick(long b, long e, double *R x, double *R y, double *R vx, double *R vy,

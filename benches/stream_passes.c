@@ -14,33 +14,19 @@
 //   gcc -O3 -march=native -DRING -DBLOCK=256 ...   (the blocks before the tenth stop)
 #include <stdio.h>
 #include <stdlib.h>
-#include <time.h>
-#define R __restrict__
+#include "stream_drift.h"
 // Particles per block (the engine's `BLOCK`: 1024 since the tenth stop, 256 before).
 #ifndef BLOCK
 #define BLOCK 1024
 #endif
-static double now(void) {
-  struct timespec t;
-  clock_gettime(CLOCK_MONOTONIC, &t);
-  return t.tv_sec + 1e-9 * t.tv_nsec;
-}
 // One block: drift (reads x y vx vy ax ay, writes them and vhx vhy), a stand-in for the
 // pair forces on the block (one add per particle), the kick (reads x y ax ay vhx vhy xb yb,
 // writes vx vy ay) with the rebuild test. hx, hy point at the block's first half-step slot.
 static int block(long b, long e, double *R x, double *R y, double *R vx, double *R vy,
                  double *R ax, double *R ay, double *R hx, double *R hy, double *R xb,
                  double *R yb) {
-  const double h = 1e-6, hh = 5e-7;
   int far = 0;
-  for (long i = b; i < e; i++) {
-    double vhx = vx[i] + hh * ax[i], vhy = vy[i] + hh * ay[i];
-    hx[i - b] = vhx; hy[i - b] = vhy;
-    x[i] += h * vhx; y[i] += h * vhy;
-    vx[i] = vhx + hh * ax[i]; vy[i] = vhy + hh * ay[i];
-    ax[i] = 0; ay[i] = 0;
-  }
-  for (long i = b; i < e; i++) { ax[i] += 1e-3 * x[i]; ay[i] += 1e-3 * y[i]; }
+  drift(b, e, x, y, vx, vy, ax, ay, hx, hy);
   for (long i = b; i < e; i++) {
     double axi = ax[i], ayi = ay[i] - 10;
     ay[i] = ayi;

@@ -92,19 +92,14 @@ const SLACK: f64 = 1e-12;
 
 /// The bound on a particle's distance from its list-build position after the next drift,
 /// from the bound `moved` at this step's force evaluation and the largest squared step
-/// `step2` of the next drift (the triangle inequality, rounded up): the final passes stream
+/// `step2` of the next drift (the triangle inequality, rounded up; with `moved` = 0 and the
+/// largest squared distance from the build positions, the bound from the exact test's
+/// distances): the final passes stream
 /// the build positions only when it reaches the trigger ([`within_trigger`]), which makes
 /// the same decisions as testing every particle every step. NaN if `step2` is.
 #[inline(always)]
 fn moved_after(moved: f64, step2: f64, width: f64) -> f64 {
     (moved + step2.sqrt() * (1.0 + SLACK)) * (1.0 + SLACK) + SLACK * width
-}
-
-/// The bound on the distance moved from the largest squared distance from the build
-/// positions itself.
-#[inline(always)]
-fn moved_exactly(d2: f64, width: f64) -> f64 {
-    d2.sqrt() * (1.0 + SLACK) + SLACK * width
 }
 
 /// Whether no particle whose distance moved is at most `bound` can be beyond the trigger
@@ -562,7 +557,7 @@ fn verlet_kick_slices<const PERIODIC: bool>(
     PassReport {
         finite: finite_parts(x, y, vx, vy),
         far,
-        moved: moved_exactly(f64::from_bits(most), k.width),
+        moved: moved_after(0.0, f64::from_bits(most), k.width),
     }
 }
 
@@ -920,14 +915,13 @@ unsafe fn gear_correct_body<
         let (xp, yp) = (g.xp.part(lo, hi), g.yp.part(lo, hi));
         let (vxp, vyp) = (g.vxp.part(lo, hi), g.vyp.part(lo, hi));
         let g_y = if G { k.gravity } else { 0.0 };
-        let (xb, yb) = (build.x, build.y);
         if W {
-            correct_predict::<false, false>(x, vx, ax, 0.0, gx, xp, vxp, &mut [], xb, &mut [], k);
+            correct_predict::<false, false>(x, vx, ax, 0.0, gx, xp, vxp, &mut [], &mut [], k);
         } else {
             let wraps = p.wraps.part(lo, hi);
-            correct_predict::<true, false>(x, vx, ax, 0.0, gx, xp, vxp, wraps, xb, &mut [], k);
+            correct_predict::<true, false>(x, vx, ax, 0.0, gx, xp, vxp, wraps, &mut [], k);
         }
-        let step2 = correct_predict::<false, true>(y, vy, ay, g_y, gy, yp, vyp, &mut [], yb, ax, k);
+        let step2 = correct_predict::<false, true>(y, vy, ay, g_y, gy, yp, vyp, &mut [], ax, k);
         let (xp, yp) = (&xp[..], &yp[..]);
         let moved = moved_after(k.moved, f64::from_bits(step2), width);
         if within_trigger(moved, trigger, width) {
@@ -939,6 +933,7 @@ unsafe fn gear_correct_body<
         }
         // A particle may be far, or something is not finite: the exact test from the
         // build positions (a step in tens).
+        let (xb, yb) = (build.x, build.y);
         let (far, most) = if W {
             any_far::<false>(xp, yp, xb, yb, width, trigger)
         } else {
@@ -947,7 +942,7 @@ unsafe fn gear_correct_body<
         PassReport {
             finite: finite_parts(x, y, vx, vy),
             far,
-            moved: moved_exactly(f64::from_bits(most), width),
+            moved: moved_after(0.0, f64::from_bits(most), width),
         }
     }
 }
@@ -973,7 +968,6 @@ fn correct_predict<const PERIODIC: bool, const Y: bool>(
     xp: &mut [f64],
     vp: &mut [f64],
     wraps: &mut [i32],
-    b: &[f64],
     e2: &mut [f64],
     k: &StepConsts,
 ) -> u64 {
@@ -984,7 +978,6 @@ fn correct_predict<const PERIODIC: bool, const Y: bool>(
     let [c0, c1, _, c3, c4, c5] = coefficients.c;
     let n = x.len();
     let (v, a, xp, vp) = (&mut v[..n], &mut a[..n], &mut xp[..n], &mut vp[..n]);
-    let _ = b;
     let e2 = if Y { &mut e2[..n] } else { e2 };
     let (r2s, r3s, r4s, r5s) = (
         &mut d.r2[..n],
@@ -1339,7 +1332,7 @@ mod tests {
                             beyond += 1;
                             break;
                         }
-                        moved = moved_exactly(d2, width);
+                        moved = moved_after(0.0, d2, width);
                     }
                     p = next;
                 }

@@ -29,15 +29,16 @@ pub struct NeighbourList {
     /// before it starts, instead of a loop per particle whose zero, one or two partners make
     /// its exit branch unpredictable.
     pub owners: Vec<u32>,
-    /// Positions at the last build, for the displacement test. The final passes read them
-    /// every step as they are: f32 copies at half the bytes (the ninth stop) made every N
-    /// slower once the sweep ran in blocks of 1024 (BENCHMARKS.md, "The eleventh stop").
+    /// Positions at the last build, for the displacement test, which the final passes make
+    /// only where [`NeighbourList::moved`] no longer rules it out (f32 copies at half the
+    /// bytes, the ninth stop's, were slower with blocks of 1024: BENCHMARKS.md, "The
+    /// eleventh stop").
     pub x_build: Vec<f64>,
     pub y_build: Vec<f64>,
     /// An upper bound, m, on every particle's distance from its build position at the
     /// current step's force evaluation: 0 at a build, then what each step's final passes
-    /// report (`PassReport::moved`). While it stays below half the skin by more than the
-    /// next steps, the final passes need not read the build positions at all.
+    /// report (`PassReport::moved`). While the bound after the next drift stays below the
+    /// trigger distance, the final passes need not read the build positions at all.
     pub moved: f64,
     /// Builds so far (a diagnostic of how well the skin is chosen).
     pub builds: u64,
