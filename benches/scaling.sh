@@ -18,9 +18,9 @@ threads=${3:-1}
 bin=${4:-target/release/examples/profile_step}
 out=$(mktemp)
 for r in $(seq "$rounds"); do
-  a=$($bin 10000 2000 "$integ" special threads="$threads" 2>/dev/null)
+  a=$("$bin" 10000 2000 "$integ" special threads="$threads" 2>/dev/null)
   b=$( { /usr/bin/time -f "RSS %M KB" "$bin" 1000000 2000 "$integ" special threads="$threads"; } 2>&1)
-  c=$($bin 10000 2000 "$integ" special threads="$threads" 2>/dev/null)
+  c=$("$bin" 10000 2000 "$integ" special threads="$threads" 2>/dev/null)
   echo "$r|$a|$b|$c" | tr '\n' ' ' >> "$out"
   echo >> "$out"
 done
