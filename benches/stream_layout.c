@@ -1,5 +1,5 @@
 // Two changes of the state's layout, measured on the memory floor of a Verlet step before
-// building them into the engine (the eleventh stop; see benches/stream_passes.c for the
+// building them into the engine (see benches/stream_passes.c for the
 // model: the drift and kick passes of the engine's sweep, blocks of 1024, half-step
 // velocities in a ring, a stand-in for the pair forces):
 //

@@ -7,15 +7,15 @@
 // the pair kernel does.
 //
 // With -DRING the half-step velocities go to a ring of 4 * BLOCK slots, as the engine's
-// sweep keeps them since the eighth stop (two arrays fewer from memory).
+// sweep keeps them (two arrays fewer from memory).
 //
 //   gcc -O3 -march=native benches/stream_passes.c -o /tmp/stream_passes && /tmp/stream_passes
 //   gcc -O3 -march=native -DRING benches/stream_passes.c -o /tmp/stream_ring && /tmp/stream_ring
-//   gcc -O3 -march=native -DRING -DBLOCK=256 ...   (the blocks before the tenth stop)
+//   gcc -O3 -march=native -DRING -DBLOCK=256 ...   (shorter blocks: 1024 measured faster)
 #include <stdio.h>
 #include <stdlib.h>
 #include "stream_drift.h"
-// Particles per block (the engine's `BLOCK`: 1024 since the tenth stop, 256 before).
+// Particles per block (the engine's `BLOCK`, 1024; 256 was measured slower).
 #ifndef BLOCK
 #define BLOCK 1024
 #endif

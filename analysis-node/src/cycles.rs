@@ -1,5 +1,5 @@
 //! Cycle-by-cycle measurement: relaxation, per-cycle blocks of v1, v2 and ⟨E⟩, the velocity
-//! field and the displacements (MODEL.md §5).
+//! field and the displacements (docs/model.md §5).
 //!
 //! [`CycleAnalysis::push`] sees every sample the simulation publishes, up to ~10⁵ per
 //! simulated second, at N up to 10⁵. It therefore does one pass over the particles with

@@ -3,7 +3,7 @@
 //! and figures.
 //!
 //! - [`CycleAnalysis`]: relaxation, per-cycle blocks of v1, v2 and ⟨E⟩ with error bars, the
-//!   coarse-grained velocity field, displacements and the last snapshot (MODEL.md §5).
+//!   coarse-grained velocity field, displacements and the last snapshot (docs/model.md §5).
 //! - [`Summary`]: the numbers of an epoch for summary.json.
 //! - [`csv`]: tables of blocks, the field and the displacements.
 //! - [`plot`]: Fig. 1a/3a (displacements), Fig. 1b/3b (snapshot with the velocity field) and

@@ -209,14 +209,14 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
         }
         // A count left by an earlier run (history) is not this run's.
         while let Ok(Some(_)) = run_end.receive() {}
-        let mut session = Session::new(
+        let mut followed = FollowedRun::new(
             &scene,
             &prefix,
             &out,
             args.relax_cycles.unwrap_or(scene.run.relax_cycles),
         );
-        session.no_figures = args.no_figures;
-        let end = session.follow(
+        followed.no_figures = args.no_figures;
+        let end = followed.follow(
             &bus,
             &states,
             &subscriber,
@@ -224,29 +224,29 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
             &results_publisher,
             trace.as_mut(),
         )?;
-        session.summary.publisher = end;
+        followed.summary.publisher = end;
         // Samples dropped for us after the last one we received leave no sequence gap; the
         // simulation's count at its end reveals them.
         if end == PublisherEnd::Ended {
             let mut sent = None;
             while let Ok(Some(r)) = run_end.receive() {
-                if r.scene_id == session.summary.scene_id {
+                if r.scene_id == followed.summary.scene_id {
                     sent = Some(r.samples_sent);
                 }
             }
-            if let (Some(sent), Some(last)) = (sent, session.summary.last_sequence) {
-                session.summary.samples_lost += sent.saturating_sub(last + 1);
+            if let (Some(sent), Some(last)) = (sent, followed.summary.last_sequence) {
+                followed.summary.samples_lost += sent.saturating_sub(last + 1);
             }
         }
-        session.write_all()?;
+        followed.write_all()?;
         if !args.quiet {
-            session.print();
+            followed.print();
         }
         if let Some(t) = trace.as_mut() {
             t.flush()?;
         }
         if args.once || end == PublisherEnd::StillRunning {
-            return Ok(session.summary);
+            return Ok(followed.summary);
         }
         run_index += 1;
     }
@@ -302,7 +302,7 @@ impl RunSummary {
 }
 
 /// One simulation run as seen by this node.
-struct Session {
+struct FollowedRun {
     scene: Scene,
     analysis: CycleAnalysis,
     relax_cycles: u64,
@@ -317,14 +317,14 @@ struct Session {
     no_figures: bool,
 }
 
-impl Session {
-    fn new(scene: &Scene, prefix: &str, out: &Path, relax_cycles: u64) -> Session {
+impl FollowedRun {
+    fn new(scene: &Scene, prefix: &str, out: &Path, relax_cycles: u64) -> FollowedRun {
         let mut summary = RunSummary::empty(prefix);
         summary.scene_id = scene.id();
         summary.scene_name = scene.scene.name.clone();
         summary.particle_count = scene.particles.count;
         summary.publisher = PublisherEnd::StillRunning;
-        Session {
+        FollowedRun {
             scene: scene.clone(),
             analysis: CycleAnalysis::from_scene(scene),
             relax_cycles,

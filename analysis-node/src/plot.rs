@@ -289,7 +289,7 @@ fn draw_sides<DB: DrawingBackend>(
 }
 
 /// The plate as a grey band whose top is the surface a resting disk sits on: a plate acts as
-/// a virtual disk of diameter d0 centred on z0 (MODEL.md §2), so disks touch it at z0 + d0/2.
+/// a virtual disk of diameter d0 centred on z0 (docs/model.md §2), so disks touch it at z0 + d0/2.
 fn draw_plate<DB: DrawingBackend>(
     chart: &mut Chart<'_, DB>,
     surface: &[(f64, f64)],

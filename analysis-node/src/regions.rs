@@ -3,7 +3,7 @@
 //! v1 is measured where the amplitude A(x) = A0 [1 - B cos(2πx/L)] is largest, the centre
 //! x ∈ [0.4L, 0.6L). v2 is measured where the flow comes down: the edges
 //! x ∈ [0, 0.1L) ∪ [0.9L, L) of a periodic box, or the strips within 2 d0 of each wall of a
-//! box with walls (MODEL.md §5).
+//! box with walls (docs/model.md §5).
 //!
 //! Membership is a pair of comparisons against bounds precomputed once, so the per-particle
 //! cost in the hot loop is a handful of branch-free instructions.
@@ -33,7 +33,7 @@ pub struct Regions {
 }
 
 impl Regions {
-    /// The regions of MODEL.md §5 for a box of width `width` (L, m) and mean diameter `d0` (m).
+    /// The regions of docs/model.md §5 for a box of width `width` (L, m) and mean diameter `d0` (m).
     pub fn new(width: f64, d0: f64, sides: Sides) -> Self {
         let (edge_below, edge_from) = match sides {
             Sides::Periodic => (PERIODIC_EDGE * width, (1.0 - PERIODIC_EDGE) * width),

@@ -45,7 +45,7 @@ pub enum Which {
     Fig2,
     Fig3,
     Fig4,
-    /// Claims 2 and 3 of MODEL.md §8: γ×10, γ_s = 0, Y, w = 0, random start, B = 0 at 50 Hz.
+    /// Claims 2 and 3 of docs/model.md §8: γ×10, γ_s = 0, Y, w = 0, random start, B = 0 at 50 Hz.
     Claims,
     /// The Fig. 2 sweep at A0 = 0.5 on the bus: one running simulation, control-cli steps f,
     /// the analysis node's epochs; compared with the headless points of `fig2`.

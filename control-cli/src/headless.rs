@@ -86,7 +86,7 @@ pub struct EnergyReport {
     pub plate_work: f64,
     pub dissipated_normal: f64,
     pub dissipated_shear: f64,
-    /// Work of the unequal pair forces of unequal masses (MODEL.md §1); 0 when monodisperse.
+    /// Work of the unequal pair forces of unequal masses (docs/model.md §1); 0 when monodisperse.
     pub asymmetry_work: f64,
     pub initial: EnergyState,
     #[serde(rename = "final")]
@@ -95,7 +95,7 @@ pub struct EnergyReport {
     pub balance_residual: f64,
 }
 
-/// The contact law in both forms (MODEL.md §3), echoed so a user sees what the rates mean.
+/// The contact law in both forms (docs/model.md §3), echoed so a user sees what the rates mean.
 #[derive(Debug, Serialize)]
 pub struct ContactEcho {
     pub stiffness_per_s2: f64,

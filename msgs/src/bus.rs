@@ -108,7 +108,7 @@ pub struct CycleReport {
     pub frequency: f64,
     pub amplitude: f64,
     pub modulation: f64,
-    /// Mean vertical velocity in the centre and edge regions over the cycle, m/s (MODEL.md §5);
+    /// Mean vertical velocity in the centre and edge regions over the cycle, m/s (docs/model.md §5);
     /// NaN when no particle was in the region.
     pub v1: f64,
     pub v2: f64,

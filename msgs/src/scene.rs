@@ -91,7 +91,7 @@ pub struct Plate {
     pub initial_phase_rad: f64,
 }
 
-/// The three contact laws (MODEL.md §1), either as rates or as restitution and contact time.
+/// The three contact laws (docs/model.md §1), either as rates or as restitution and contact time.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Contact {
@@ -99,7 +99,7 @@ pub struct Contact {
     pub stiffness_per_s2: Option<f64>,
     /// γ, the normal dissipation rate, s⁻¹.
     pub normal_damping_per_s: Option<f64>,
-    /// Pair restitution e and contact time t_c (MODEL.md §3), an alternative to Y and γ.
+    /// Pair restitution e and contact time t_c (docs/model.md §3), an alternative to Y and γ.
     pub pair_restitution: Option<f64>,
     pub pair_contact_time_ms: Option<f64>,
     /// Plate/wall restitution and contact time, another alternative to Y and γ.
@@ -252,7 +252,7 @@ pub struct ContactRates {
     pub normal_damping: f64,
 }
 
-/// Restitution and contact time of the linear spring-dashpot (MODEL.md §3).
+/// Restitution and contact time of the linear spring-dashpot (docs/model.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct CollisionForm {
     pub restitution: f64,
@@ -874,7 +874,7 @@ mod tests {
 
     #[test]
     fn restitution_form_round_trips() {
-        // Reading C of MODEL.md §3: Y = 5e6, γ = 500 gives e = 0.605, t_c = 1.01 ms.
+        // Reading C of docs/model.md §3: Y = 5e6, γ = 500 gives e = 0.605, t_c = 1.01 ms.
         let r = ContactRates {
             stiffness: 5e6,
             normal_damping: 500.0,

@@ -1,7 +1,7 @@
 //! The energy ledger closes: over a few drive cycles, the change of kinetic, gravitational
 //! and elastic energy equals the plate's work minus the normal and shear dissipation plus
 //! the asymmetry work of unequal masses, up to the integration error, which must shrink as
-//! the step is refined. This is what makes the ledger usable as an accuracy measure (issue 5).
+//! the step is refined. This is what makes the ledger usable as an accuracy measure.
 
 use msgs::Scene;
 use sim_node::engine::{SimOptions, Simulation};

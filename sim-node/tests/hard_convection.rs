@@ -1,4 +1,4 @@
-//! Hard case 12 of MODEL.md §7: the convection regression (the slowest hard case).
+//! docs/model.md §7.12: the convection regression (the slowest hard case).
 //!
 //! The paper's central result in the Fig. 1 scene (scenes/fig1b.toml: N = 200, L = 20 d0,
 //! w = 0.5, A0 = 0.5 d0, B = 0.5, reading C, periodic, regular initial rows): with the drive

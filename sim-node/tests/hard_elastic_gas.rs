@@ -1,4 +1,4 @@
-//! Hard case 2 of MODEL.md §7: an elastic gas.
+//! docs/model.md §7.2: an elastic gas.
 //!
 //! With γ = γ_s = 0 and no gravity, 50 equal disks in a closed box (side walls, still plate,
 //! lid: every boundary law) conserve the energy Σ ½v² + Σ ½Yδ² (equal masses; the laws of
@@ -163,12 +163,12 @@ fn elastic_gas_keeps_its_energy_to_second_order() {
     }
 }
 
-/// MODEL.md §7.2 as written. Ignored: no step-based integrator meets it with the paper's
+/// docs/model.md §7.2 as written. Ignored: no step-based integrator meets it with the paper's
 /// piecewise-linear contact, whose every collision changes the energy by O((ω0h)²) (see
 /// `collision_energy_error_is_second_order_in_the_step`): measured 8.1e-4 (Verlet, ω0h = 0.05),
 /// 2.9e-4 (Gear, 0.05) and 1.6e-2 (Gear, 0.3) over ~1200 collisions.
 #[test]
-#[ignore = "MODEL.md §7.2's bounds are below the O((ω0h)²) energy error of each collision of a piecewise-linear contact; run with --ignored"]
+#[ignore = "docs/model.md §7.2's bounds are below the O((ω0h)²) energy error of each collision of a piecewise-linear contact; run with --ignored"]
 fn model_criterion_verlet_drift_below_1e_6() {
     let (drift, collisions, _) = gas("verlet", 0.05, 100_000);
     eprintln!("verlet ω0h = 0.05: max relative energy drift {drift:.2e} over 1e5 steps, {collisions} pair collisions");
@@ -176,7 +176,7 @@ fn model_criterion_verlet_drift_below_1e_6() {
 }
 
 #[test]
-#[ignore = "MODEL.md §7.2's bounds are below the O((ω0h)²) energy error of each collision of a piecewise-linear contact; run with --ignored"]
+#[ignore = "docs/model.md §7.2's bounds are below the O((ω0h)²) energy error of each collision of a piecewise-linear contact; run with --ignored"]
 fn model_criterion_gear_drift_below_1e_4() {
     for omega_h in [0.05, 0.3] {
         let (drift, collisions, _) = gas("gear5", omega_h, 100_000);

@@ -1,4 +1,4 @@
-//! Hard case 5 of MODEL.md §7: multi-contact damping.
+//! docs/model.md §7.5: multi-contact damping.
 //!
 //! The §4 rule counts a particle's contacts: with z = 6, ω_max = sqrt(2zY) and
 //! c_max = 2z max(γ, γ_s). The test builds the case that rule is for: a hexagonal patch of

@@ -1,4 +1,4 @@
-//! Hard case 11 of MODEL.md §7: an overdamped pair (10× γ).
+//! docs/model.md §7.11: an overdamped pair (10× γ).
 //!
 //! With γ ten times the reading's value, γ² > 2Y and the relative coordinate of a pair is an
 //! overdamped oscillator: after first touch the overlap grows to a maximum and then creeps

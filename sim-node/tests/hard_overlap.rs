@@ -1,4 +1,4 @@
-//! Hard case 7 of MODEL.md §7: a pair that starts deep inside each other.
+//! docs/model.md §7.7: a pair that starts deep inside each other.
 //!
 //! Initial conditions can be bad: a pair overlapping by 50 % of its contact distance, and a
 //! pair with coincident centres (r = 0, where n = r/|r| is 0/0 and the engine must pick a

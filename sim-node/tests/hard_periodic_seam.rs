@@ -1,4 +1,4 @@
-//! Hard case 8 of MODEL.md §7: the periodic seam.
+//! docs/model.md §7.8: the periodic seam.
 //!
 //! In a periodic box x = 0 and x = L are the same line, so a contact that straddles the seam
 //! must be computed through the minimum image exactly as the same contact in the middle of

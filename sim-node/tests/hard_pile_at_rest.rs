@@ -1,4 +1,4 @@
-//! Hard case 3 of MODEL.md §7: a dense pile at rest.
+//! docs/model.md §7.3: a dense pile at rest.
 //!
 //! 200 equal disks in a periodic box of 20 d0 on a still plate (reading C, γ_s = 40 s⁻¹, the
 //! Fig. 1 value at 50 Hz) start from the engine's regular rows and fall into a hexagonal pile

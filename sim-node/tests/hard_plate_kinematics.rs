@@ -1,4 +1,4 @@
-//! Hard case 9 of MODEL.md §7: the plate's kinematics seen by one disk.
+//! docs/model.md §7.9: the plate's kinematics seen by one disk.
 //!
 //! A disk resting on the plate z0 = A0 sin φ (B = 0, reading C, g = 10 m/s²) stays on it as
 //! long as the plate's downward acceleration A0 ω² sin φ is below g; it leaves where it first

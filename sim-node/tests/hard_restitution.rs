@@ -1,4 +1,4 @@
-//! Hard case 1 of MODEL.md §7: a head-on pair without gravity.
+//! docs/model.md §7.1: a head-on pair without gravity.
 //!
 //! Two disks approach along x, far above a still plate, and collide once. The measured
 //! restitution e = -(v_ij·n after)/(v_ij·n before) must match the linear spring-dashpot of

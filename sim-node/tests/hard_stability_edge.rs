@@ -1,4 +1,4 @@
-//! Hard case 4 of MODEL.md §7: the stability edge.
+//! docs/model.md §7.4: the stability edge.
 //!
 //! One disk rests on a still plate, pressed into it by gravity (g = Y δ_eq with δ_eq = 0.05 d0,
 //! so the contact never opens while the motion stays linear), with γ = sqrt(Y): the plate

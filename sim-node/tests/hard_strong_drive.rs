@@ -1,4 +1,4 @@
-//! Hard case 6 of MODEL.md §7: a strong drive, Γ > 10.
+//! docs/model.md §7.6: a strong drive, Γ > 10.
 //!
 //! The Fig. 1 scene (N = 200, L = 20 d0, w = 0.5, B = 0.5, reading C) driven at 100 Hz with
 //! A0 = 0.7 d0, Γ = A0 (2πf)²/g = 27.6: the plate hits a bed that is mostly in flight at up

@@ -1,4 +1,4 @@
-//! Hard case 10 of MODEL.md §7: shear friction with a side wall.
+//! docs/model.md §7.10: shear friction with a side wall.
 //!
 //! A disk hits a side wall obliquely (no gravity, far above a still plate): while it touches
 //! the wall (the wall acts as a virtual d0 disk on its line, §2), its tangential velocity

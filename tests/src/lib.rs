@@ -354,7 +354,7 @@ pub fn read_json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("parse {}: {e}", path.display()))
 }
 
-// ---- Helpers of the reliability tests (issue 6) -------------------------------------------
+// ---- Helpers of the reliability tests -------------------------------------------
 
 impl Harness {
     /// The pid of a child spawned with [`Harness::spawn`].

@@ -1,4 +1,4 @@
-//! Bad input over the bus (issue 6): control requests out of range, of the wrong type or
+//! Bad input over the bus: control requests out of range, of the wrong type or
 //! with no simulation; another layout or version on a service name; two simulations on one
 //! machine. (Scene files are covered by `msgs/tests/scene_inputs.rs` and
 //! `sim-node/tests/scene_fuzz.rs`; a second simulation on the same prefix by

@@ -1,4 +1,4 @@
-//! `control-cli bench` (issue 7): the real binary times every configuration it is given, its
+//! `control-cli bench`: the real binary times every configuration it is given, its
 //! rounds end in the state the engine reaches in this process (so it measures the real
 //! engine, not something cheaper), and bad options are refused with a message that names
 //! the option and what is allowed.

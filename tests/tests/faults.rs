@@ -1,4 +1,4 @@
-//! Faults (issue 6): `kill -9` of the simulation, of an analysis node and of control-cli at
+//! Faults: `kill -9` of the simulation, of an analysis node and of control-cli at
 //! random moments; SIGINT/SIGTERM of every node; a lossless recorder next to a lagging reader.
 //!
 //! The moments are drawn from a seeded generator whose seed each test prints

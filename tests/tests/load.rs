@@ -1,4 +1,4 @@
-//! Load (issue 6): eight subscribers at once at N = 10,000, and N = 1,000,000 published at a
+//! Load: eight subscribers at once at N = 10,000, and N = 1,000,000 published at a
 //! stride. Memory must stay bounded: the peak RSS of every process (VmHWM in
 //! /proc/<pid>/status) and the shared memory of the prefix (/dev/shm, allocated blocks) are
 //! sampled while the run lasts, printed, and checked against bounds derived from the bus

@@ -1,4 +1,4 @@
-//! Soak (issue 6): a lossless run of at least ten minutes with a drive change every few
+//! Soak: a lossless run of at least ten minutes with a drive change every few
 //! seconds. Not in CI (`#[ignore]`); run it on demand, preferably in release:
 //!
 //! ```text

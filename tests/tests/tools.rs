@@ -1,4 +1,4 @@
-//! Cross-process tests of the operator tools (issue 8): `topic echo|hz|info`, `record` /
+//! Cross-process tests of the operator tools: `topic echo|hz|info`, `record` /
 //! `replay`, the exports of a recording, `completions`. The real binaries, each test on its
 //! own iceoryx2 prefix with a watchdog, nothing left in /dev/shm (see `tests::Harness`).
 
@@ -504,7 +504,7 @@ fn view_under_tmux_draws_and_steers() {
     let started = tmux(
         &socket,
         &[
-            "new-session",
+            "new",
             "-d",
             "-x",
             "120",
@@ -553,7 +553,7 @@ fn view_under_tmux_draws_and_steers() {
     h.wait_until("p to resume", PATIENCE, || state() == "running");
     tmux(&socket, &["send-keys", "q"]);
     h.wait_until("q to quit the view", PATIENCE, || {
-        !tmux(&socket, &["has-session"]).status.success()
+        !tmux(&socket, &["has"]).status.success()
     });
     assert!(h.cli(&["stop"]).status.success());
     assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));

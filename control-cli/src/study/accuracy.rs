@@ -1,5 +1,5 @@
-//! The four accuracy measurements of issue 5, each at every step of each integrator's ladder:
-//! the two-body collision against MODEL.md §3, a short trajectory of the Fig. 1 scene
+//! The four accuracy measurements, each at every step of each integrator's ladder:
+//! the two-body collision against docs/model.md §3, a short trajectory of the Fig. 1 scene
 //! against a finer reference, the energy ledger's residual, and v1, v2, ⟨E⟩ after the
 //! relaxation. Every point carries the wall time per simulated cycle of the Fig. 1 scene at
 //! its step (median of a few repeats of the trajectory run, engine only).

@@ -1,8 +1,8 @@
-//! `control-cli study accuracy`: what accuracy costs in time (issue 5).
+//! `control-cli study accuracy`: what accuracy costs in time.
 //!
 //! For each integrator the engine offers (Gear 5th order and velocity Verlet, f64 only) and a
 //! ladder of steps per cycle from the a-priori stability bound to 16× finer plus the
-//! paper's 2000-6000, the study measures the two-body collision against MODEL.md §3, a
+//! paper's 2000-6000, the study measures the two-body collision against docs/model.md §3, a
 //! short trajectory of the Fig. 1 scene against a finer reference, the energy ledger's
 //! residual, and v1, v2, ⟨E⟩ after the relaxation; each point carries the wall time per
 //! simulated cycle. Then the stability map: the measured largest stable step of the hard
@@ -30,7 +30,7 @@ pub struct StudyArgs {
 
 #[derive(Debug, Subcommand)]
 pub enum StudyCommand {
-    /// Work-precision study and stability map of both integrators (issue 5).
+    /// Work-precision study and stability map of both integrators.
     Accuracy(AccuracyArgs),
 }
 

@@ -16,7 +16,7 @@ pub const FIG1B: &str = include_str!("../../../scenes/fig1b.toml");
 /// d0 of every study scene, m.
 pub const D0: f64 = 1e-3;
 
-/// (Y s⁻², γ s⁻¹) of the two readings of MODEL.md §3.
+/// (Y s⁻², γ s⁻¹) of the two readings of docs/model.md §3.
 pub const READING_C: (f64, f64) = (5e6, 500.0);
 pub const READING_A: (f64, f64) = (5e7, 5000.0);
 

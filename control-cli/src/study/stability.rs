@@ -346,7 +346,7 @@ mod tests {
     use super::*;
 
     /// The resting disk at reading C is the test equation with c = 0.22 ω, where this
-    /// project's Gear (MODEL.md §4 coefficients) is stable to ωh ≈ 0.479 (from iterating the
+    /// project's Gear (docs/model.md §4 coefficients) is stable to ωh ≈ 0.479 (from iterating the
     /// scheme on x'' = −ω²x − cx'): the criterion must see the step past it as unstable,
     /// even though the growing oscillation soon lifts the disk off into a bounded bounce.
     #[test]

@@ -1,7 +1,7 @@
 //! Plate, side walls, lid and gravity: the per-particle terms.
 //!
 //! A plate or wall acts as a virtual particle of diameter d0 centred on its line at the
-//! contact point (MODEL.md §2), with the same three laws and the plate's velocity. The plate
+//! contact point (docs/model.md §2), with the same three laws and the plate's velocity. The plate
 //! normal is +y (the slope of A(x) is ignored). These terms are evaluated inside the
 //! integrator's final pass, so gravity, plate, walls and the update cost one pass.
 
@@ -65,7 +65,7 @@ impl<
 }
 
 /// One contact of a particle with the plate, a wall or the lid, seen as a pair with a
-/// virtual particle of diameter d0 (MODEL.md §2).
+/// virtual particle of diameter d0 (docs/model.md §2).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BoundaryContact {
     /// δ = distance − (r_i + d0/2), negative while touching.

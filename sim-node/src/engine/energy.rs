@@ -4,7 +4,7 @@
 //! (in units of the mass of a d0 disk) the power of a pair force splits into a part that
 //! involves only the relative velocity, with the pair's mean mass m̄ = (m_i + m_j)/2,
 //! and a part proportional to m_i − m_j that exists because the pair forces are not equal
-//! and opposite for unequal sizes (MODEL.md §1):
+//! and opposite for unequal sizes (docs/model.md §1):
 //!
 //! ```text
 //! m_i a·v_i − m_j a·v_j = m̄ a·(v_i − v_j) + (m_i − m_j)/2 a·(v_i + v_j)

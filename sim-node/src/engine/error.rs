@@ -5,7 +5,7 @@ use thiserror::Error;
 
 #[derive(Debug, Clone, Error, PartialEq)]
 pub enum EngineError {
-    /// The scene's time step is past the integrator's stability bound (MODEL.md §4).
+    /// The scene's time step is past the integrator's stability bound (docs/model.md §4).
     #[error(
         "time step dt = {dt:.3e} s is past the {integrator} stability bound {bound:.3e} s \
          ({rule}; ω_max = {omega_max:.4e} s⁻¹, c_max = {c_max:.4e} s⁻¹): \

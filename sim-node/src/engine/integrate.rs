@@ -1,4 +1,4 @@
-//! The two integrators of MODEL.md §4, each as passes over the particle arrays:
+//! The two integrators of docs/model.md §4, each as passes over the particle arrays:
 //! a pass before the pair forces (drift, or Gear's wrap of the prediction the last
 //! corrector made) and one fused pass after them (boundaries + gravity + update, and for
 //! Gear the next prediction).

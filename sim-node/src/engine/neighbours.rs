@@ -31,8 +31,8 @@ pub struct NeighbourList {
     pub owners: Vec<u32>,
     /// Positions at the last build, for the displacement test, which the final passes make
     /// only where [`NeighbourList::moved`] no longer rules it out (f32 copies at half the
-    /// bytes, the ninth stop's, were slower with blocks of 1024: BENCHMARKS.md, "The
-    /// eleventh stop").
+    /// bytes were tried and were slower with blocks of 1024: BENCHMARKS.md, "Tried and not
+    /// kept").
     pub x_build: Vec<f64>,
     pub y_build: Vec<f64>,
     /// An upper bound, m, on every particle's distance from its build position at the

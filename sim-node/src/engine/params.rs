@@ -61,7 +61,7 @@ impl Physics {
     }
 }
 
-/// Which effects of MODEL.md §6 the scene calls for. Each flag selects a monomorphised
+/// Which effects of docs/model.md §6 the scene calls for. Each flag selects a monomorphised
 /// kernel at start-up, so a disabled effect costs no branch and no memory in the step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Effects {

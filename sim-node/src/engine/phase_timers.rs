@@ -3,7 +3,7 @@
 //! [`report`] lists the means (`cargo run --release -p sim-node --features phase-timers
 //! --example profile_step -- 10000 2000 verlet special threads=2`). Without the feature
 //! every call is empty and inlines away, so the engine pays nothing for it. The figures are
-//! wall time on a shared host: compare runs interleaved, never across sessions.
+//! wall time on a shared host: compare runs interleaved, never runs made at different times.
 
 /// The phases timed.
 #[derive(Debug, Clone, Copy)]
@@ -30,7 +30,7 @@ pub enum Phase {
     /// ... each block's pair kernel ...
     BlockPairs,
     /// ... and each block's final pass: how the sweep's time splits between its passes
-    /// (what grows from N = 10⁴ to 10⁶, see BENCHMARKS.md, "The eleventh stop").
+    /// (what grows from N = 10⁴ to 10⁶, see docs/architecture.md, "Performance").
     BlockFinal,
     /// Of a sweep on two threads, thread 0's (the caller's) time in each of its three
     /// pieces of work: the even chunk (with the strip's drift), the odd chunk, the even

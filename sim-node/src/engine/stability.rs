@@ -1,9 +1,9 @@
-//! A-priori step bounds of MODEL.md §4, checked before a run and before every drive change.
+//! A-priori step bounds of docs/model.md §4, checked before a run and before every drive change.
 //!
 //! Test equation x'' = -ω²x - cx'. The fastest mode of a particle with z contacts has
 //! ω_max ≈ sqrt(2zY) and c_max ≈ 2z·max(γ, γ_s). We count a contact with a plate, wall or lid
 //! as half a pair (its ω² is Y, not 2Y), and cap the count at the 2D maximum of six pairs, so a
-//! lone disk on the plate gets its exact bound and a packing gets MODEL.md's rule.
+//! lone disk on the plate gets its exact bound and a packing gets the rule of docs/model.md §4.
 
 use super::params::Physics;
 use msgs::scene::{IntegratorKind, Sides};
@@ -24,7 +24,7 @@ pub struct StepBound {
 pub const GEAR_SAFE_PRODUCT: f64 = 0.15;
 /// Velocity Verlet as integrated here (the dashpot at the predicted velocity v + h·a, see
 /// `integrate.rs`): stable to ωh = 2 undamped but only to ch = 1 with pure damping and to
-/// ωh = 2(√2 − 1) ≈ 0.83 at c = ω (the 2.0 and 1.24 of MODEL.md §4's table hold for the
+/// ωh = 2(√2 − 1) ≈ 0.83 at c = ω (the 2.0 and 1.24 of docs/model.md §4's table hold for the
 /// dashpot at the half-step velocity); 0.8 keeps a margin at c = ω.
 pub const VERLET_SAFE_PRODUCT: f64 = 0.8;
 
@@ -74,7 +74,7 @@ impl StepBound {
 }
 
 /// Accuracy, not stability: fewer than 100 steps per pair oscillation period (2π/sqrt(2Y))
-/// resolves a contact poorly (MODEL.md §4's 0.02π/ω0 rule). Returned as a warning.
+/// resolves a contact poorly (docs/model.md §4's 0.02π/ω0 rule). Returned as a warning.
 pub fn accuracy_warning(physics: &Physics) -> Option<String> {
     let period = std::f64::consts::TAU / (2.0 * physics.stiffness).sqrt();
     let per_period = period / physics.dt;

@@ -1,4 +1,4 @@
-//! Shared helpers of the hard-case tests (MODEL.md §7): scenes built from TOML text through
+//! Shared helpers of the hard-case tests (docs/model.md §7): scenes built from TOML text through
 //! `msgs::Scene::parse`, given initial states, and the few observables the tests need that the
 //! engine does not report itself (overlaps, contact energy, the plate's acceleration on the
 //! bed, regional mean velocities). These helpers re-derive geometry only, from the published
@@ -12,7 +12,7 @@ use sim_node::engine::{SimOptions, Simulation};
 /// d0 of every test scene, m.
 pub const D0: f64 = 1e-3;
 
-/// The two readings of MODEL.md §3: (Y s⁻², γ s⁻¹).
+/// The two readings of docs/model.md §3: (Y s⁻², γ s⁻¹).
 pub const READING_C: (f64, f64) = (5e6, 500.0);
 pub const READING_A: (f64, f64) = (5e7, 5000.0);
 pub const READINGS: [(&str, (f64, f64)); 2] = [("C", READING_C), ("A", READING_A)];
@@ -256,7 +256,7 @@ pub fn pair_overlaps(
     out
 }
 
-/// The boundaries of a scene as the engine sees them (MODEL.md §2: a virtual disk of d0 on
+/// The boundaries of a scene as the engine sees them (docs/model.md §2: a virtual disk of d0 on
 /// each line): overlaps δ < 0 with the plate, the walls and the lid, per particle.
 #[derive(Debug, Clone, Copy)]
 pub struct Boundaries {
@@ -302,7 +302,7 @@ impl Boundaries {
 
 /// Total mechanical energy of a monodisperse (unit-mass) bed without gravity:
 /// Σ ½ v² + Σ_contacts ½ Y δ² (pairs and boundaries), m²/s². With equal masses the
-/// mass-normalised laws of MODEL.md §1 derive from this potential.
+/// mass-normalised laws of docs/model.md §1 derive from this potential.
 pub fn elastic_energy(sim: &Simulation) -> f64 {
     let states = sim.states();
     let y = sim.physics().stiffness;
@@ -334,7 +334,7 @@ pub fn any_contact(sim: &Simulation) -> bool {
         || states.iter().any(|s| !b.overlaps(s, &header).is_empty())
 }
 
-/// Σ over particles of the plate's acceleration on them (elastic + dashpot, MODEL.md §1-2):
+/// Σ over particles of the plate's acceleration on them (elastic + dashpot, docs/model.md §1 and §2):
 /// the plate force on the bed in units of a d0 disk's mass (N g at rest, monodisperse).
 pub fn plate_acceleration_sum(sim: &Simulation) -> f64 {
     let states = sim.states();
@@ -354,7 +354,7 @@ pub fn plate_acceleration_sum(sim: &Simulation) -> f64 {
         .sum()
 }
 
-/// Accumulates the Eulerian v1 and v2 of MODEL.md §5 (periodic scenes): the mean vy of all
+/// Accumulates the Eulerian v1 and v2 of docs/model.md §5 (periodic scenes): the mean vy of all
 /// particle-samples with x ∈ [0.4L, 0.6L) and with x ∈ [0, 0.1L) ∪ [0.9L, L).
 #[derive(Debug, Clone, Default)]
 pub struct ConvectionMeter {
