@@ -262,7 +262,7 @@ fn killed_control_cli_leaves_the_sim_serving() {
     // (and so as opening a port) is left. A client killed within the first milliseconds of
     // creating its node can stay listed as dead without details: iceoryx2 0.10 cleans such a
     // node with its global config (the default prefix), not ours; it holds no port, and
-    // `control-cli clean` / the harness remove its files (see notes/issue-6.md).
+    // `control-cli clean` / the harness remove its files.
     assert!(h.sim_step().is_some());
     let nodes = msgs::bus::list_nodes(&h.prefix).unwrap();
     let stale: Vec<_> = nodes
