@@ -4,7 +4,9 @@
 //!
 //! The points go to `--work` (default `out/figures`, `out/figures-quick` with `--quick`) and
 //! are resumable like any sweep: a second call redraws from the points already run. The
-//! figures go to `--out` (default `figures`, `figures/quick` with `--quick`).
+//! figures go to `--out` (default `out/paper-figures`, `out/paper-figures-quick` with
+//! `--quick`); `--update-committed` writes the tracked copies in `figures/` that
+//! REPRODUCTION.md shows, so that no default run rewrites a tracked file.
 //!
 //! Seeds are combined as in [`crate::sweep::combine_seeds`]: the mean of the per-seed means,
 //! with the larger of the propagated block error and the between-seed standard error.
@@ -24,11 +26,15 @@ pub struct FigureArgs {
     /// Which figure (all: every one, Fig. 2 last as it costs the most).
     #[arg(value_enum)]
     pub which: Which,
-    /// Where the figures, CSVs and JSONs go (default figures/, figures/quick/ with --quick).
-    #[arg(long)]
+    /// Where the figures, CSVs and JSONs go (default out/paper-figures/,
+    /// out/paper-figures-quick/ with --quick).
+    #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Write to figures/, the tracked copies REPRODUCTION.md shows (full runs only).
+    #[arg(long, conflicts_with_all = ["out", "quick"])]
+    pub update_committed: bool,
     /// Where the sweep points go (default out/figures/, out/figures-quick/ with --quick).
-    #[arg(long)]
+    #[arg(long, value_name = "DIR")]
     pub work: Option<PathBuf>,
     /// Fewer cycles, seeds and points: every figure in a minute or two, numbers not to quote.
     #[arg(long)]
@@ -219,10 +225,12 @@ impl Context_ {
 pub fn run(args: FigureArgs) -> Result<()> {
     let ctx = Context_ {
         out: args.out.clone().unwrap_or_else(|| {
-            PathBuf::from(if args.quick {
-                "figures/quick"
-            } else {
+            PathBuf::from(if args.update_committed {
                 "figures"
+            } else if args.quick {
+                "out/paper-figures-quick"
+            } else {
+                "out/paper-figures"
             })
         }),
         work: args.work.clone().unwrap_or_else(|| {
@@ -255,6 +263,7 @@ pub fn run(args: FigureArgs) -> Result<()> {
     };
     for w in list {
         let t0 = Instant::now();
+        let machine = crate::study::machine::Machine::now();
         let (name, mut summary) = match w {
             Which::Fig1a => ("fig1a", fig1(&ctx, "fig1a")?),
             Which::Fig1b => ("fig1b", fig1(&ctx, "fig1b")?),
@@ -268,10 +277,17 @@ pub fn run(args: FigureArgs) -> Result<()> {
         summary["figure"] = json!(name);
         summary["quick"] = json!(ctx.quick);
         summary["jobs"] = json!(ctx.jobs);
+        summary["machine"] = machine.json();
         summary["wall_seconds_this_call"] = json!(t0.elapsed().as_secs_f64());
         summary["command"] = json!(format!(
             "control-cli figure {name}{}",
-            if ctx.quick { " --quick" } else { "" }
+            if ctx.quick {
+                " --quick"
+            } else if args.update_committed {
+                " --update-committed"
+            } else {
+                ""
+            }
         ));
         ctx.write_json(&format!("{name}.json"), &summary)?;
         eprintln!(

@@ -96,7 +96,10 @@ fn citations(text: &str) -> Vec<(usize, u32, Option<u32>)> {
             let Some((n, tail)) = leading_number(rest) else {
                 continue; // `§N` as a placeholder in prose.
             };
-            let item = tail.strip_prefix('.').and_then(leading_number).map(|(m, _)| m);
+            let item = tail
+                .strip_prefix('.')
+                .and_then(leading_number)
+                .map(|(m, _)| m);
             found.push((no + 1, n, item));
         }
     }
@@ -140,7 +143,10 @@ fn every_model_citation_resolves() {
             }
         }
     }
-    assert!(count > 20, "only {count} citations found: is the scan reading the files?");
+    assert!(
+        count > 20,
+        "only {count} citations found: is the scan reading the files?"
+    );
     assert!(
         broken.is_empty(),
         "citations that do not resolve in docs/model.md (fix the citation or the section):\n{}",

@@ -11,6 +11,7 @@
 
 mod accuracy;
 mod figures;
+pub(crate) mod machine;
 pub(crate) mod measure;
 mod report;
 mod scenes;
@@ -37,7 +38,7 @@ pub enum StudyCommand {
 #[derive(Debug, Args)]
 pub struct AccuracyArgs {
     /// Folder of the CSV tables, figures and report.md.
-    #[arg(long, default_value = "figures/accuracy")]
+    #[arg(long, default_value = "out/accuracy", value_name = "DIR")]
     pub out: PathBuf,
     /// A small ladder and short runs (under a minute), to check that everything works.
     #[arg(long)]
@@ -48,7 +49,15 @@ pub struct AccuracyArgs {
     /// Leave out the stability map.
     #[arg(long)]
     pub no_stability: bool,
+    /// Regenerate the committed results: --out figures/accuracy --doc ACCURACY.md (tracked
+    /// files, so they change only when asked for).
+    #[arg(long, conflicts_with_all = ["out", "doc", "quick"])]
+    pub update_committed: bool,
 }
+
+/// Where `--update-committed` writes: the tracked copies that ACCURACY.md links to.
+const COMMITTED_OUT: &str = "figures/accuracy";
+const COMMITTED_DOC: &str = "ACCURACY.md";
 
 pub fn run(args: StudyArgs) -> Result<()> {
     match args.study {
@@ -56,12 +65,16 @@ pub fn run(args: StudyArgs) -> Result<()> {
     }
 }
 
-fn accuracy_study(args: AccuracyArgs) -> Result<()> {
+fn accuracy_study(mut args: AccuracyArgs) -> Result<()> {
+    if args.update_committed {
+        args.out = PathBuf::from(COMMITTED_OUT);
+        args.doc = Some(PathBuf::from(COMMITTED_DOC));
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let started = Instant::now();
     let cpu0 = cpu_seconds();
-    let load0 = load_average();
+    let machine = machine::Machine::now();
     let (plan, stability_plan) = if args.quick {
         (accuracy::Plan::quick(), stability::StabilityPlan::quick())
     } else {
@@ -76,10 +89,11 @@ fn accuracy_study(args: AccuracyArgs) -> Result<()> {
     };
     let facts = report::Facts {
         quick: args.quick,
+        committed: args.update_committed,
         wall_seconds: started.elapsed().as_secs_f64(),
         accuracy_seconds,
         cpu_seconds: cpu_seconds() - cpu0,
-        load: format!("{load0} at the start, {} at the end", load_average()),
+        machine,
         plan,
         stability_plan,
     };
@@ -91,14 +105,6 @@ fn accuracy_study(args: AccuracyArgs) -> Result<()> {
         args.out.display()
     );
     Ok(())
-}
-
-/// The 1-minute load average, or "unknown".
-fn load_average() -> String {
-    std::fs::read_to_string("/proc/loadavg")
-        .ok()
-        .and_then(|s| s.split_whitespace().next().map(str::to_string))
-        .unwrap_or_else(|| "unknown".into())
 }
 
 /// CPU time of this process so far (user + system), s.
