@@ -44,6 +44,61 @@ pub struct BusOptions {
     pub format: Option<Format>,
 }
 
+/// The options of a command that reads the bus and prints results but asks the simulation
+/// nothing, so it has no answer to wait for (`results`, `record`, `replay`).
+#[derive(Debug, Clone, Args)]
+pub struct ReaderOptions {
+    /// iceoryx2 prefix of the run (default: $GRANULAR_IOX2_PREFIX, else `granular_`).
+    #[arg(long)]
+    pub prefix: Option<String>,
+    /// Print JSON instead of text (the same as --format json).
+    #[arg(long)]
+    pub json: bool,
+    /// Output format: a table for people, JSON (one value per line) for scripts.
+    #[arg(long, value_enum, value_name = "FORMAT")]
+    pub format: Option<Format>,
+}
+
+impl ReaderOptions {
+    /// Folds `--format json` into `json`, which every command reads.
+    pub fn normalize(&mut self) {
+        if self.format == Some(Format::Json) {
+            self.json = true;
+        }
+    }
+
+    /// As [`BusOptions`] (the timeout is never used by these commands).
+    pub fn to_bus(&self) -> BusOptions {
+        let mut b = BusOptions {
+            prefix: self.prefix.clone(),
+            timeout: 0.0,
+            json: self.json,
+            format: self.format,
+        };
+        b.normalize();
+        b
+    }
+}
+
+/// The options of a command that asks the simulation but prints no table (`view`).
+#[derive(Debug, Clone, Args)]
+pub struct SteerOptions {
+    /// iceoryx2 prefix of the run (default: $GRANULAR_IOX2_PREFIX, else `granular_`).
+    #[arg(long)]
+    pub prefix: Option<String>,
+    /// Seconds to wait for a simulation to appear and for its answers.
+    #[arg(long, default_value_t = 5.0, value_name = "S")]
+    pub timeout: f64,
+}
+
+/// The `--prefix` of a command that only looks at the prefix's files (`clean`).
+#[derive(Debug, Clone, Args)]
+pub struct PrefixOption {
+    /// iceoryx2 prefix whose files to remove (default: $GRANULAR_IOX2_PREFIX, else `granular_`).
+    #[arg(long)]
+    pub prefix: Option<String>,
+}
+
 /// `--format table|json`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Format {
@@ -67,12 +122,11 @@ impl BusCommand {
             BusCommand::Param { bus, .. }
             | BusCommand::Node { bus, .. }
             | BusCommand::Topic { bus, .. }
-            | BusCommand::Results { bus, .. }
             | BusCommand::Status { bus }
             | BusCommand::Pause { bus }
             | BusCommand::Resume { bus }
-            | BusCommand::Stop { bus }
-            | BusCommand::Clean { bus } => Some(bus),
+            | BusCommand::Stop { bus } => Some(bus),
+            BusCommand::Results { .. } | BusCommand::Clean { .. } => None,
         }
     }
 }
@@ -125,15 +179,15 @@ pub enum BusCommand {
     /// Remove the shared-memory files of a prefix no process uses any more.
     Clean {
         #[command(flatten)]
-        bus: BusOptions,
+        bus: PrefixOption,
     },
     /// Print the analysis nodes' per-cycle results as they are published.
     Results {
         /// Exit after this many reports (default: until Ctrl-C).
-        #[arg(long)]
+        #[arg(long, value_name = "N")]
         count: Option<usize>,
         #[command(flatten)]
-        bus: BusOptions,
+        bus: ReaderOptions,
     },
 }
 
@@ -142,11 +196,20 @@ pub enum ParamAction {
     /// Print f, A0 and B with their ranges.
     List,
     /// Print one parameter.
-    Get { name: String },
+    Get {
+        /// f (drive frequency, Hz), A0 (amplitude, in d0) or B (modulation of the amplitude
+        /// along the plate, dimensionless).
+        #[arg(value_name = "NAME")]
+        name: String,
+    },
     /// Change one parameter; prints the step at which it takes effect.
     Set {
+        /// f (drive frequency, Hz; continues from the current phase), A0 (amplitude, in d0)
+        /// or B (modulation, dimensionless; A0 and B take effect at the next zero of sin φ).
+        #[arg(value_name = "NAME")]
         name: String,
-        #[arg(allow_negative_numbers = true)]
+        /// The new value, in the unit of NAME (Hz for f, d0 for A0).
+        #[arg(allow_negative_numbers = true, value_name = "VALUE")]
         value: f64,
     },
 }
@@ -217,7 +280,7 @@ fn dispatch(command: BusCommand) -> Result<i32, CliError> {
         BusCommand::Pause { bus } => simple(&bus, Command::Pause),
         BusCommand::Resume { bus } => simple(&bus, Command::Resume),
         BusCommand::Stop { bus } => simple(&bus, Command::Stop),
-        BusCommand::Results { count, bus } => results(count, &bus).map(|_| 0),
+        BusCommand::Results { count, bus } => results(count, &bus.to_bus()).map(|_| 0),
         BusCommand::Clean { bus } => {
             let prefix = bus::resolve_prefix(bus.prefix.as_deref());
             let alive = bus::list_nodes(&prefix)?

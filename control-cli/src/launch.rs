@@ -19,7 +19,7 @@ pub struct LaunchArgs {
     /// Scene file (TOML).
     pub scene: PathBuf,
     /// Override a scene key, e.g. --set plate.frequency_hz=60 (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
+    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
     pub set: Vec<String>,
     /// Results folder (default: `out/<scene file stem>`).
     #[arg(long, value_name = "DIR")]
@@ -47,6 +47,10 @@ pub struct LaunchArgs {
     /// Replace results already in --out.
     #[arg(long)]
     pub force: bool,
+    /// Threads of the simulation's step, over spatial strips (worth it from about 10⁴
+    /// particles).
+    #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub threads: u64,
     /// No figures (tables and summaries only).
     #[arg(long)]
     pub no_figures: bool,
@@ -148,6 +152,9 @@ pub fn launch(args: LaunchArgs) -> Result<i32, CliError> {
     sim_cmd.env(bus::PREFIX_ENV, &prefix);
     for s in &args.set {
         sim_cmd.arg("--set").arg(s);
+    }
+    if args.threads != 1 {
+        sim_cmd.arg("--threads").arg(args.threads.to_string());
     }
     if args.lossless {
         sim_cmd.arg("--lossless");

@@ -34,7 +34,7 @@ use msgs::control::{Command, ControlReply, ControlRequest, ReplyStatus, RunState
 use msgs::{ParticleState, Scene, StepHeader};
 use serde::{Deserialize, Serialize};
 
-use crate::commands::{BusOptions, CliError, EXIT_ERROR, EXIT_INTERRUPTED};
+use crate::commands::{CliError, ReaderOptions, EXIT_ERROR, EXIT_INTERRUPTED};
 use crate::topic::{attach, follow_states, End};
 use analysis_node::export::{ExportArgs, Exports};
 
@@ -374,7 +374,7 @@ pub struct RecordArgs {
     #[arg(long)]
     pub force: bool,
     #[command(flatten)]
-    pub bus: BusOptions,
+    pub bus: ReaderOptions,
 }
 
 /// Runs a command that reports an exit code; prints its error and exits with its code.
@@ -577,7 +577,7 @@ pub struct ReplayArgs {
     #[command(flatten)]
     pub export: ExportArgs,
     #[command(flatten)]
-    pub bus: BusOptions,
+    pub bus: ReaderOptions,
 }
 
 pub fn replay(mut args: ReplayArgs) -> Result<i32, CliError> {

@@ -65,6 +65,7 @@ pub struct SweepDefArgs {
     /// Seeds per parameter set: particles.seed = FIRST_SEED .. FIRST_SEED + SEEDS - 1.
     #[arg(long, default_value_t = 1)]
     pub seeds: u64,
+    /// The first seed of each parameter set (the next ones count up from it).
     #[arg(long, default_value_t = 1)]
     pub first_seed: u64,
     /// Override a scene key for every point: --set run.measure_cycles=100 (repeatable).
@@ -97,6 +98,7 @@ pub struct ExecArgs {
 
 #[derive(Debug, Args)]
 pub struct PlanArgs {
+    /// Scene file (TOML), e.g. scenes/fig2.toml.
     pub scene: PathBuf,
     #[command(flatten)]
     pub def: SweepDefArgs,

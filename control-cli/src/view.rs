@@ -26,7 +26,7 @@ use ratatui::widgets::canvas::{Canvas, Circle, Line};
 use ratatui::widgets::{Axis, Block, Borders, Chart, Dataset, GraphType, Paragraph};
 use ratatui::Frame;
 
-use crate::commands::{BusOptions, CliError, SimClient, EXIT_ERROR};
+use crate::commands::{BusOptions, CliError, SimClient, SteerOptions, EXIT_ERROR};
 use crate::topic::attach;
 
 #[derive(Debug, Clone, Args)]
@@ -44,7 +44,7 @@ pub struct ViewArgs {
     #[arg(long, default_value_t = 100)]
     pub history: usize,
     #[command(flatten)]
-    pub bus: BusOptions,
+    pub bus: SteerOptions,
 }
 
 /// Field bins per d0 (coarser than the analysis: a terminal has few dots).
@@ -489,8 +489,12 @@ fn apply(
 }
 
 pub fn run(args: ViewArgs) -> Result<i32, CliError> {
-    let mut options = args.bus.clone();
-    options.normalize();
+    let options = BusOptions {
+        prefix: args.bus.prefix.clone(),
+        timeout: args.bus.timeout,
+        json: false,
+        format: None,
+    };
     let prefix = bus::resolve_prefix(options.prefix.as_deref());
     let bus = Bus::new("control-cli-view", &prefix)?;
     let wait = Some(Duration::from_secs_f64(options.timeout.max(0.0)));

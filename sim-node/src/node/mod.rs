@@ -20,7 +20,7 @@ use msgs::control::{Command, ControlReply, ControlRequest, ReplyStatus, RunState
 use msgs::Scene;
 use serde::Serialize;
 
-use crate::engine::{DriveChange, DriveError, Simulation};
+use crate::engine::{DriveChange, DriveError, SimOptions, Simulation};
 
 /// `sim-node SCENE [--set k=v]... [--stride K] [--lossless]`
 #[derive(Debug, Clone, Parser)]
@@ -33,7 +33,7 @@ pub struct SimArgs {
     /// Scene file (TOML), e.g. scenes/fig1b.toml.
     pub scene: PathBuf,
     /// Override a scene key, e.g. --set plate.frequency_hz=60 (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
+    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
     pub set: Vec<String>,
     /// Publish every K-th step only (1: every step).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
@@ -67,6 +67,10 @@ pub struct SimArgs {
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Threads over spatial strips (worth it from about 10⁴ particles; results for a given
+    /// thread count are reproducible, but differ in the last bits from one thread).
+    #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub threads: u64,
 }
 
 /// What a run did, for scripts and the bus benchmark.
@@ -98,7 +102,11 @@ const HOUSEKEEPING_EVERY: Duration = Duration::from_millis(1);
 /// Runs the scene on the bus until its cycles are done, a stop request or a signal.
 pub fn run(args: SimArgs) -> anyhow::Result<SimReport> {
     let scene = Scene::load(&args.scene, &args.set)?;
-    let mut sim = Simulation::new(&scene)?;
+    let options = SimOptions {
+        threads: args.threads as usize,
+        ..SimOptions::default()
+    };
+    let mut sim = Simulation::with_options(&scene, options)?;
     for w in sim.warnings() {
         if !args.quiet {
             eprintln!("sim-node: warning: {w}");
