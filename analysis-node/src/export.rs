@@ -79,7 +79,9 @@ impl Exports {
             Some(0) => bail!("--vtk-every must be at least 1"),
             Some(k) => Some((
                 k,
-                VtkSeries::create(&out.join("vtk"), "frame")?.binary(args.vtk_binary),
+                VtkSeries::create(&out.join("vtk"), "frame")?
+                    .binary(args.vtk_binary)
+                    .with_boundary(BoundaryGeometry::of(scene)),
             )),
             None => None,
         };
@@ -150,8 +152,10 @@ pub struct VtkSeries {
     dir: PathBuf,
     stem: String,
     binary: bool,
-    /// (time in s, file name relative to `dir`).
-    entries: Vec<(f64, String)>,
+    /// The plate and walls, written beside each frame (see [`write_boundary_vtp`]).
+    boundary: Option<BoundaryGeometry>,
+    /// (time in s, file name relative to `dir`, part: 0 particles, 1 boundaries).
+    entries: Vec<(f64, String, u32)>,
 }
 
 impl VtkSeries {
@@ -162,8 +166,16 @@ impl VtkSeries {
             dir: dir.to_path_buf(),
             stem: stem.to_string(),
             binary: false,
+            boundary: None,
             entries: Vec::new(),
         })
+    }
+
+    /// Also writes the plate and walls of every frame, as `boundary-STEP.vtp`, part 1 of the
+    /// same time step in `run.pvd`: ParaView then shows them moving with the bed.
+    pub fn with_boundary(mut self, geometry: BoundaryGeometry) -> VtkSeries {
+        self.boundary = Some(geometry);
+        self
     }
 
     /// Writes the per-particle arrays in VTK's inline binary format ([`write_vtp_binary`]).
@@ -191,7 +203,18 @@ impl VtkSeries {
         written
             .and_then(|_| w.flush())
             .with_context(|| format!("cannot write {}", path.display()))?;
-        self.entries.push((header.time, name));
+        self.entries.push((header.time, name, 0));
+        if let Some(geometry) = self.boundary {
+            let name = format!("boundary-{:09}.vtp", header.step);
+            let path = self.dir.join(&name);
+            let file =
+                File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
+            let mut w = BufWriter::new(file);
+            write_boundary_vtp(&mut w, header, &geometry)
+                .and_then(|_| w.flush())
+                .with_context(|| format!("cannot write {}", path.display()))?;
+            self.entries.push((header.time, name, 1));
+        }
         Ok(path)
     }
 
@@ -201,15 +224,144 @@ impl VtkSeries {
         let mut text = String::from(
             "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n  <Collection>\n",
         );
-        for (time, file) in &self.entries {
+        for (time, file, part) in &self.entries {
             text.push_str(&format!(
-                "    <DataSet timestep=\"{time}\" group=\"\" part=\"0\" file=\"{file}\"/>\n"
+                "    <DataSet timestep=\"{time}\" group=\"\" part=\"{part}\" file=\"{file}\"/>\n"
             ));
         }
         text.push_str("  </Collection>\n</VTKFile>\n");
         std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;
         Ok(path)
     }
+}
+
+/// Points along the plate's line in a boundary file: enough for A(x)'s one cosine period.
+const PLATE_POINTS: usize = 65;
+
+/// What a boundary file draws, from the scene: the plate always, side walls and a lid if the
+/// scene has them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoundaryGeometry {
+    /// L, m.
+    pub width: f64,
+    pub walls: bool,
+    /// Lid height, m, if the scene has a lid.
+    pub lid: Option<f64>,
+    /// How high the walls are drawn, m: the lid, or the initial bed's height plus room to fly.
+    pub top: f64,
+}
+
+impl BoundaryGeometry {
+    pub fn of(scene: &Scene) -> BoundaryGeometry {
+        let d0 = scene.d0();
+        let lid = scene.container.lid_height_d0.map(|h| h * d0);
+        let rows = (scene.particles.count as f64 / scene.container.width_d0.max(1.0)).ceil();
+        let amplitude = scene.amplitude() * (1.0 + scene.plate.modulation.abs());
+        BoundaryGeometry {
+            width: scene.width(),
+            walls: scene.container.sides == Sides::Walls,
+            lid,
+            top: lid.unwrap_or((rows * 1.6 + 6.0) * d0 + 2.0 * amplitude),
+        }
+    }
+}
+
+/// The boundaries of one frame as VTK XML PolyData lines, in mm: the plate's line
+/// z0(x) = A(x) sin φ across the box (point data `velocity`: the plate's, mm/s), each side
+/// wall from the plate to the top, the lid. Cell data `boundary`: 0 plate, 1 left wall,
+/// 2 right wall, 3 lid. The disks touch these lines at half a d0 from them (the virtual
+/// particle of docs/model.md §2).
+pub fn write_boundary_vtp(
+    w: &mut impl Write,
+    header: &StepHeader,
+    geometry: &BoundaryGeometry,
+) -> std::io::Result<()> {
+    let l = geometry.width;
+    let omega_cos = std::f64::consts::TAU * header.frequency * header.phase.cos();
+    let amplitude = |x: f64| {
+        header.amplitude * (1.0 - header.modulation * (std::f64::consts::TAU * x / l).cos())
+    };
+    // (x, y, vy) in m and m/s, and the lines as (first point, points, kind).
+    let mut points: Vec<(f64, f64, f64)> = (0..PLATE_POINTS)
+        .map(|k| {
+            let x = l * k as f64 / (PLATE_POINTS - 1) as f64;
+            (x, header.plate_height(x, l), amplitude(x) * omega_cos)
+        })
+        .collect();
+    let mut lines = vec![(0usize, PLATE_POINTS, 0u8)];
+    if geometry.walls {
+        for (kind, x) in [(1u8, 0.0), (2u8, l)] {
+            lines.push((points.len(), 2, kind));
+            points.push((x, header.plate_height(x, l), 0.0));
+            points.push((x, geometry.top, 0.0));
+        }
+    }
+    if let Some(h) = geometry.lid {
+        lines.push((points.len(), 2, 3));
+        points.push((0.0, h, 0.0));
+        points.push((l, h, 0.0));
+    }
+    writeln!(w, "<?xml version=\"1.0\"?>")?;
+    writeln!(
+        w,
+        "<VTKFile type=\"PolyData\" version=\"0.1\" byte_order=\"LittleEndian\">"
+    )?;
+    writeln!(w, "  <PolyData>")?;
+    writeln!(
+        w,
+        "    <Piece NumberOfPoints=\"{}\" NumberOfVerts=\"0\" NumberOfLines=\"{}\" NumberOfStrips=\"0\" NumberOfPolys=\"0\">",
+        points.len(),
+        lines.len()
+    )?;
+    writeln!(w, "      <PointData Vectors=\"velocity\">")?;
+    writeln!(
+        w,
+        "        <DataArray type=\"Float64\" Name=\"velocity\" NumberOfComponents=\"3\" format=\"ascii\">"
+    )?;
+    for (_, _, vy) in &points {
+        writeln!(w, "          0 {} 0", vy * MM)?;
+    }
+    writeln!(w, "        </DataArray>")?;
+    writeln!(w, "      </PointData>")?;
+    writeln!(w, "      <CellData Scalars=\"boundary\">")?;
+    writeln!(
+        w,
+        "        <DataArray type=\"Int32\" Name=\"boundary\" format=\"ascii\">"
+    )?;
+    for (_, _, kind) in &lines {
+        writeln!(w, "          {kind}")?;
+    }
+    writeln!(w, "        </DataArray>")?;
+    writeln!(w, "      </CellData>")?;
+    writeln!(w, "      <Points>")?;
+    writeln!(
+        w,
+        "        <DataArray type=\"Float64\" Name=\"position\" NumberOfComponents=\"3\" format=\"ascii\">"
+    )?;
+    for (x, y, _) in &points {
+        writeln!(w, "          {} {} 0", x * MM, y * MM)?;
+    }
+    writeln!(w, "        </DataArray>")?;
+    writeln!(w, "      </Points>")?;
+    writeln!(w, "      <Lines>")?;
+    writeln!(
+        w,
+        "        <DataArray type=\"Int64\" Name=\"connectivity\" format=\"ascii\">"
+    )?;
+    write_range(w, 0..points.len(), "          ")?;
+    writeln!(w, "        </DataArray>")?;
+    writeln!(
+        w,
+        "        <DataArray type=\"Int64\" Name=\"offsets\" format=\"ascii\">"
+    )?;
+    for (first, count, _) in &lines {
+        writeln!(w, "          {}", first + count)?;
+    }
+    writeln!(w, "        </DataArray>")?;
+    writeln!(w, "      </Lines>")?;
+    writeln!(w, "    </Piece>")?;
+    writeln!(w, "  </PolyData>")?;
+    writeln!(w, "</VTKFile>")
 }
 
 /// One frame as VTK XML PolyData (ASCII): the disk centres as points and vertices, point data
@@ -446,7 +598,56 @@ const PALETTE: [u8; 15] = [
     213, 94, 0, // disk rising
 ];
 
-/// An animated GIF: the disks (rising ones orange), the plate as a grey band below the bed.
+/// Pixels between the GIF's edge and its caption.
+const CAPTION_MARGIN: usize = 3;
+/// Rows the caption's two lines take from the top of the GIF.
+#[cfg(test)]
+const CAPTION_ROWS: usize = CAPTION_MARGIN + 2 * font::HEIGHT + 3;
+
+/// A 5 × 7 pixel font for the GIF's caption: the characters its two lines use, each as seven
+/// rows of five bits (most significant bit on the left).
+mod font {
+    pub const WIDTH: usize = 5;
+    pub const HEIGHT: usize = 7;
+    /// Horizontal advance per character, pixels.
+    pub const ADVANCE: usize = WIDTH + 1;
+
+    /// The rows of `c`, or `None` for a character the font lacks (drawn as a space).
+    pub fn glyph(c: char) -> Option<[u8; HEIGHT]> {
+        Some(match c {
+            '0' => [0x0e, 0x11, 0x13, 0x15, 0x19, 0x11, 0x0e],
+            '1' => [0x04, 0x0c, 0x04, 0x04, 0x04, 0x04, 0x0e],
+            '2' => [0x0e, 0x11, 0x01, 0x02, 0x04, 0x08, 0x1f],
+            '3' => [0x1e, 0x01, 0x01, 0x0e, 0x01, 0x01, 0x1e],
+            '4' => [0x02, 0x06, 0x0a, 0x12, 0x1f, 0x02, 0x02],
+            '5' => [0x1f, 0x10, 0x1e, 0x01, 0x01, 0x11, 0x0e],
+            '6' => [0x06, 0x08, 0x10, 0x1e, 0x11, 0x11, 0x0e],
+            '7' => [0x1f, 0x01, 0x02, 0x04, 0x08, 0x08, 0x08],
+            '8' => [0x0e, 0x11, 0x11, 0x0e, 0x11, 0x11, 0x0e],
+            '9' => [0x0e, 0x11, 0x11, 0x0f, 0x01, 0x02, 0x0c],
+            '.' => [0x00, 0x00, 0x00, 0x00, 0x00, 0x0c, 0x0c],
+            '=' => [0x00, 0x00, 0x1f, 0x00, 0x1f, 0x00, 0x00],
+            '-' => [0x00, 0x00, 0x00, 0x1f, 0x00, 0x00, 0x00],
+            'a' => [0x00, 0x00, 0x0e, 0x01, 0x0f, 0x11, 0x0f],
+            'c' => [0x00, 0x00, 0x0e, 0x10, 0x10, 0x11, 0x0e],
+            'e' => [0x00, 0x00, 0x0e, 0x11, 0x1f, 0x10, 0x0e],
+            'f' => [0x06, 0x09, 0x08, 0x1c, 0x08, 0x08, 0x08],
+            'g' => [0x00, 0x0f, 0x11, 0x11, 0x0f, 0x01, 0x0e],
+            'i' => [0x04, 0x00, 0x0c, 0x04, 0x04, 0x04, 0x0e],
+            'l' => [0x0c, 0x04, 0x04, 0x04, 0x04, 0x04, 0x0e],
+            'n' => [0x00, 0x00, 0x16, 0x19, 0x11, 0x11, 0x11],
+            'o' => [0x00, 0x00, 0x0e, 0x11, 0x11, 0x11, 0x0e],
+            'r' => [0x00, 0x00, 0x16, 0x19, 0x10, 0x10, 0x10],
+            's' => [0x00, 0x00, 0x0e, 0x10, 0x0e, 0x01, 0x1e],
+            't' => [0x08, 0x08, 0x1c, 0x08, 0x08, 0x09, 0x06],
+            'y' => [0x00, 0x00, 0x11, 0x11, 0x0f, 0x01, 0x0e],
+            _ => return None,
+        })
+    }
+}
+
+/// An animated GIF: the disks (rising ones orange), the plate as a grey band below the bed,
+/// and a caption: the simulated time and cycle, and what the two disk colours mean.
 pub struct GifWriter {
     encoder: gif::Encoder<BufWriter<File>>,
     path: PathBuf,
@@ -548,6 +749,7 @@ impl GifWriter {
                 }
             }
         }
+        self.caption(header);
         let frame = gif::Frame {
             width: self.width,
             height: self.height,
@@ -560,6 +762,57 @@ impl GifWriter {
             .with_context(|| format!("cannot write {}", self.path.display()))?;
         self.frames += 1;
         Ok(())
+    }
+
+    /// Top left: "t = 0.350 s  cycle 17", then a swatch of each disk colour and its meaning.
+    fn caption(&mut self, header: &StepHeader) {
+        const MARGIN: usize = CAPTION_MARGIN;
+        let line = font::HEIGHT + 3;
+        let time = format!("t = {:.3} s  cycle {}", header.time, header.cycle);
+        self.text(MARGIN, MARGIN, &time);
+        let y = MARGIN + line;
+        let mut x = MARGIN;
+        for (colour, meaning) in [(RISING, "rising"), (DISK, "falling or at rest")] {
+            self.swatch(x, y, colour);
+            x += font::HEIGHT + 3;
+            x = self.text(x, y, meaning) + 2 * font::ADVANCE;
+        }
+    }
+
+    /// Draws `s` with its top left at pixel (x, y), clipped to the picture; returns the x
+    /// after it.
+    fn text(&mut self, x: usize, y: usize, s: &str) -> usize {
+        let mut at = x;
+        for c in s.chars() {
+            if let Some(rows) = font::glyph(c) {
+                for (dy, bits) in rows.iter().enumerate() {
+                    for dx in 0..font::WIDTH {
+                        if bits & (1 << (font::WIDTH - 1 - dx)) != 0 {
+                            self.put(at + dx, y + dy, EDGE);
+                        }
+                    }
+                }
+            }
+            at += font::ADVANCE;
+        }
+        at
+    }
+
+    /// A filled square of `colour` with an edge, one glyph high.
+    fn swatch(&mut self, x: usize, y: usize, colour: u8) {
+        for dy in 0..font::HEIGHT {
+            for dx in 0..font::HEIGHT {
+                let edge = dx == 0 || dy == 0 || dx == font::HEIGHT - 1 || dy == font::HEIGHT - 1;
+                self.put(x + dx, y + dy, if edge { EDGE } else { colour });
+            }
+        }
+    }
+
+    fn put(&mut self, x: usize, y: usize, colour: u8) {
+        let (w, h) = (self.width as usize, self.height as usize);
+        if x < w && y < h {
+            self.pixels[y * w + x] = colour;
+        }
     }
 
     fn row(&self, height: f64) -> i64 {
@@ -809,6 +1062,67 @@ mod tests {
     }
 
     #[test]
+    fn the_caption_shows_the_time() {
+        let scene = scene();
+        let out = dir("caption");
+        std::fs::create_dir_all(&out).unwrap();
+        let mut gif = GifWriter::create(&out.join("c.gif"), &scene, GifOptions::default()).unwrap();
+        let (mut h, s) = sample(&scene, 3);
+        let mut captions = Vec::new();
+        for time in [0.125, 0.375] {
+            h.time = time;
+            gif.frame(&h, &s).unwrap();
+            // The first line only: the time and cycle.
+            let rows = CAPTION_MARGIN + font::HEIGHT;
+            captions.push(gif.pixels[..rows * gif.width as usize].to_vec());
+        }
+        assert!(captions[0].contains(&EDGE));
+        assert_ne!(captions[0], captions[1], "another time, another caption");
+        // Every character of the caption exists in the font.
+        for c in "t = 0.123456789 s  cycle rising falling or at rest".chars() {
+            assert!(c == ' ' || font::glyph(c).is_some(), "{c}");
+        }
+        let _ = std::fs::remove_dir_all(&out);
+    }
+
+    #[test]
+    fn boundary_vtp_draws_plate_walls_and_lid_where_they_are() {
+        let scene = scene();
+        let (header, _) = sample(&scene, 7);
+        let geometry = BoundaryGeometry {
+            width: 0.02,
+            walls: true,
+            lid: Some(0.03),
+            top: 0.03,
+        };
+        let mut bytes = Vec::new();
+        write_boundary_vtp(&mut bytes, &header, &geometry).unwrap();
+        let text = String::from_utf8(bytes).unwrap();
+        check_xml(&text);
+        assert!(text.contains(&format!("NumberOfPoints=\"{}\"", PLATE_POINTS + 6)));
+        assert!(text.contains("NumberOfLines=\"4\""));
+        // The plate's first point is z0(0) in mm; the lid's line is at its height.
+        let position: Vec<f64> = array(&text, "position")
+            .iter()
+            .map(|v| v.parse().unwrap())
+            .collect();
+        let points: Vec<&[f64]> = position.chunks(3).collect();
+        assert!((points[0][1] - header.plate_height(0.0, 0.02) * 1e3).abs() < 1e-9);
+        assert!(points.iter().any(|p| p[0] == 20.0 && p[1] == 30.0));
+        assert_eq!(array(&text, "boundary"), vec!["0", "1", "2", "3"]);
+        let periodic = BoundaryGeometry {
+            walls: false,
+            lid: None,
+            ..geometry
+        };
+        let mut bytes = Vec::new();
+        write_boundary_vtp(&mut bytes, &header, &periodic).unwrap();
+        assert!(String::from_utf8(bytes)
+            .unwrap()
+            .contains("NumberOfLines=\"1\""));
+    }
+
+    #[test]
     fn pvd_lists_every_frame_in_order_with_its_time() {
         let scene = scene();
         let out = dir("pvd");
@@ -825,9 +1139,13 @@ mod tests {
         assert_eq!(files, vec![out.join("vtk/run.pvd")]);
         let text = std::fs::read_to_string(&files[0]).unwrap();
         let tags = check_xml(&text);
-        assert_eq!(tags.iter().filter(|t| *t == "DataSet").count(), 11);
+        assert_eq!(tags.iter().filter(|t| *t == "DataSet").count(), 22);
+        assert_eq!(text.matches("part=\"1\" file=\"boundary-").count(), 11);
         let mut last = -1.0;
-        for line in text.lines().filter(|l| l.contains("<DataSet")) {
+        for line in text
+            .lines()
+            .filter(|l| l.contains("<DataSet") && l.contains("part=\"0\""))
+        {
             let file = line
                 .split("file=\"")
                 .nth(1)
@@ -880,12 +1198,17 @@ mod tests {
         while let Some(frame) = decoder.read_next_frame().unwrap() {
             assert_eq!((frame.width, frame.height), (120, height));
             let buffer = frame.buffer.to_vec();
-            // Disks, both colours, and the plate are drawn.
+            let (caption, picture) = buffer.split_at(CAPTION_ROWS * 120);
+            // Disks, both colours, and the plate are drawn below the caption.
             for colour in [DISK, RISING, PLATE, BACKGROUND] {
                 assert!(
-                    buffer.contains(&colour),
+                    picture.contains(&colour),
                     "colour {colour} in frame {frames}"
                 );
+            }
+            // The caption: text and both swatches.
+            for colour in [EDGE, DISK, RISING] {
+                assert!(caption.contains(&colour), "caption colour {colour}");
             }
             if let Some(f) = &first {
                 assert_ne!(f, &buffer, "the plate moves between frames");

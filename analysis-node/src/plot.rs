@@ -492,13 +492,30 @@ impl Figure for SnapshotFigure<'_> {
         if let Some(field) = self.field {
             let one_bin = self.draw_field(&mut chart, field)?;
             if one_bin > 0.0 {
-                // The scale of the lines, bottom right beside the x axis label.
-                let note = format!("line of one bin: {:.2} mm/s", one_bin * 1e3);
+                // The scale of the lines, bottom right beside the x axis label: a sample line
+                // one bin long, drawn as the field's are (dot at the bin centre), and the speed
+                // it stands for. Lines are proportional to the bin's mean velocity.
+                let bin_d0 = field.grid.bin_width * inverse_d0;
+                let note = format!(
+                    "= {:.1} mm/s (a line one bin, {:.2} d0, long)",
+                    one_bin * 1e3,
+                    bin_d0
+                );
                 let style = font(LABEL_SIZE - 2);
                 let (width, height) = root.estimate_text_size(&note, &style).map_err(drawing)?;
                 let x = self.frame.size.0 as i32 - RIGHT_MARGIN as i32 - width as i32;
                 let y = self.frame.size.1 as i32 - MARGIN as i32 - height as i32;
                 root.draw_text(&note, &style, (x, y)).map_err(drawing)?;
+                let length = (px * bin_d0).round().max(2.0) as i32;
+                let (x1, ym) = (x - 6, y + height as i32 / 2);
+                let x0 = x1 - length;
+                root.draw(&PathElement::new(
+                    vec![(x0, ym), (x1, ym)],
+                    FIELD_LINE.stroke_width(2),
+                ))
+                .map_err(drawing)?;
+                root.draw(&Circle::new((x0, ym), 2, FIELD_LINE.filled()))
+                    .map_err(drawing)?;
             }
         }
         Ok(())

@@ -29,7 +29,8 @@ pub struct RunArgs {
     /// Output folder.
     #[arg(long, default_value = "out/run")]
     pub out: PathBuf,
-    /// Also write DIR/dump.lammpstrj every K steps (LAMMPS `dump custom`, mm and mm/s).
+    /// Also write DIR/dump.lammpstrj every K steps from step 0 (LAMMPS `dump custom`, mm and
+    /// mm/s, with image flags for the unwrapped x).
     #[arg(long, value_name = "K")]
     pub dump_every: Option<u64>,
     /// Replace results already in --out.
@@ -194,6 +195,13 @@ pub fn run(args: RunArgs) -> Result<()> {
     let mut stopped_early = None;
     sim.copy_states(&mut states);
     analysis.push(&sim.header(), &states)?;
+    // The initial state is a frame of every export, so that a viewer starts where the run did.
+    if let Some(x) = exports.as_mut() {
+        x.push(&sim.header(), &states)?;
+    }
+    if let Some((_, d)) = dump.as_mut() {
+        d.frame(0, &states, &scene)?;
+    }
     while !analysis.is_done() && sim.steps() < cap {
         if let Err(e) = sim.step() {
             stopped_early = Some(e.to_string());
@@ -330,7 +338,9 @@ fn print_summary(s: &RunSummary, out: &Path) {
     println!("results          {}", out.display());
 }
 
-/// LAMMPS `dump custom` text: `id type x y z vx vy vz radius`, z = 0, in mm and mm/s.
+/// LAMMPS `dump custom` text: `id type x y z ix iy iz vx vy vz radius`, z = 0, in mm and
+/// mm/s. x is in the box; `ix` counts the periodic images crossed (x + ix·L is the unwrapped
+/// position), which OVITO's "Unwrap trajectories" and displacement analyses read.
 struct LammpsDump {
     out: BufWriter<File>,
     path: PathBuf,
@@ -370,11 +380,13 @@ impl LammpsDump {
             o,
             "ITEM: BOX BOUNDS {xb} ff pp\n0 {width}\n{lo} {hi}\n-0.5 0.5"
         )?;
-        writeln!(o, "ITEM: ATOMS id type x y z vx vy vz radius")?;
+        writeln!(o, "ITEM: ATOMS id type x y z ix iy iz vx vy vz radius")?;
+        let box_width = scene.width();
         for (i, p) in states.iter().enumerate() {
+            let image = ((p.x_unwrapped - p.x) / box_width).round() as i64;
             writeln!(
                 o,
-                "{} 1 {} {} 0 {} {} 0 {}",
+                "{} 1 {} {} 0 {image} 0 0 {} {} 0 {}",
                 i + 1,
                 p.x * mm,
                 p.y * mm,
@@ -390,5 +402,56 @@ impl LammpsDump {
         self.out
             .flush()
             .with_context(|| format!("cannot write {}", self.path.display()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A particle that crossed the seam once to the right carries image flag 1, so x + ix·L
+    /// is its unwrapped position; one that crossed twice to the left carries −2.
+    #[test]
+    fn the_dump_carries_image_flags_for_the_unwrapped_x() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/fig1b.toml");
+        let scene = Scene::load(&path, &[]).unwrap();
+        let l = scene.width();
+        let state = |x: f64, xu: f64| ParticleState {
+            x,
+            y: 0.002,
+            vx: 0.0,
+            vy: 0.0,
+            x_unwrapped: xu,
+            diameter: 1e-3,
+        };
+        let dir = std::env::temp_dir().join(format!("dump-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("dump.lammpstrj");
+        let mut dump = LammpsDump::create(&file, &scene).unwrap();
+        let states = [
+            state(0.001, 0.001 + l),
+            state(0.003, 0.003 - 2.0 * l),
+            state(0.004, 0.004),
+        ];
+        dump.frame(0, &states, &scene).unwrap();
+        dump.finish().unwrap();
+        let text = std::fs::read_to_string(&file).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert!(text.starts_with("ITEM: TIMESTEP\n0\n"), "{text}");
+        let columns: Vec<&str> = text
+            .lines()
+            .find_map(|l| l.strip_prefix("ITEM: ATOMS "))
+            .unwrap()
+            .split(' ')
+            .collect();
+        let ix = columns.iter().position(|c| *c == "ix").unwrap();
+        let rows: Vec<Vec<&str>> = text
+            .lines()
+            .skip_while(|l| !l.starts_with("ITEM: ATOMS"))
+            .skip(1)
+            .map(|l| l.split(' ').collect())
+            .collect();
+        let flags: Vec<&str> = rows.iter().map(|r| r[ix]).collect();
+        assert_eq!(flags, vec!["1", "-2", "0"]);
     }
 }

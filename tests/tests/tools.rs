@@ -248,9 +248,15 @@ fn analysis_of_a_replay_equals_the_live_analysis() {
     assert!(exported.status.success(), "{}", text(&exported.stderr));
     let pvd = std::fs::read_to_string(export_dir.join("vtk/run.pvd")).unwrap();
     let last_step = live_summary["last_step"].as_u64().unwrap();
+    // Each frame's particles (part 0) and its plate and walls (part 1).
     assert_eq!(
-        pvd.matches("<DataSet").count() as u64,
+        pvd.matches("part=\"0\"").count() as u64,
         last_step / 500 + 1,
+        "{pvd}"
+    );
+    assert_eq!(
+        pvd.matches("part=\"1\"").count(),
+        pvd.matches("part=\"0\"").count(),
         "{pvd}"
     );
     let gif = std::fs::read(export_dir.join("run.gif")).unwrap();
