@@ -11,11 +11,18 @@
 //! cycle: it holds every sample whose `cycle` equals the block's, and it is closed by the
 //! first sample of a later cycle. That closing sample is also where the Lagrangian
 //! displacements of the cycle end and where the next block starts.
+//!
+//! An epoch measures for as long as its drive holds: every closed block enters the running
+//! means ([`EpochStats`], blocking error bars), and `measure_cycles` is the minimum after
+//! which the epoch's result is ready ([`CycleAnalysis::is_ready`]), not a cap. The velocity
+//! field and the displacements span that minimum window (the last `field_cycles` of it and
+//! the first `displacement_cycles`), so an epoch's figures do not depend on how long it
+//! ran on.
 
 use crate::displacement::{DisplacementSet, DisplacementTracker};
 use crate::field::{FieldGrid, VelocityField};
 use crate::regions::Regions;
-use crate::summary::Summary;
+use crate::summary::{EpochStats, Summary};
 use msgs::{ParticleState, Scene, StepHeader};
 use serde::{Deserialize, Serialize};
 
@@ -25,9 +32,11 @@ pub struct AnalysisConfig {
     /// Cycles skipped before measuring, counted from the cycle of the epoch's first sample
     /// (the paper: 10 or 20).
     pub relax_cycles: u64,
-    /// Cycles measured after the relaxation (the paper: up to 200).
+    /// Cycles measured after the relaxation before the result is ready (the paper: up to
+    /// 200); measuring goes on after it for as long as the samples come.
     pub measure_cycles: u64,
-    /// The velocity field averages the last K measured cycles (Fig. 1b: 15); `None`: all.
+    /// The velocity field averages the last K of the first `measure_cycles` measured cycles
+    /// (Fig. 1b: 15); `None`: all of them.
     pub field_cycles: Option<u64>,
     /// The field takes every k-th sample of its window (1: every sample, as the paper).
     /// The field streams its whole grid (24 bytes per bin, about one bin per particle)
@@ -36,7 +45,7 @@ pub struct AnalysisConfig {
     /// large run can take every 10th sample at no statistical cost.
     pub field_sample_interval: u64,
     /// Displacements span this many cycles from the first measured sample (Fig. 1a: 15,
-    /// Fig. 3a: 8); `None`, or more than `measure_cycles`: the whole measurement.
+    /// Fig. 3a: 8); `None`, or more than `measure_cycles`: `measure_cycles`.
     pub displacement_cycles: Option<u64>,
     pub grid: FieldGrid,
 }
@@ -72,8 +81,6 @@ pub enum Progress {
     Measuring,
     /// The sample closed the block of this cycle (and opened the next one).
     CycleClosed(u64),
-    /// All measured cycles are closed; later samples are ignored until a new epoch.
-    Done,
 }
 
 /// A sample the analysis cannot use; the bus node reports it and may start a new epoch.
@@ -122,7 +129,6 @@ enum Stage {
     AwaitingFirstSample,
     Relaxing,
     Measuring,
-    Done,
 }
 
 /// Sums over the samples of the open block.
@@ -130,6 +136,7 @@ enum Stage {
 struct BlockSums {
     cycle: u64,
     first_step: u64,
+    last_step: u64,
     start_time: f64,
     samples: u64,
     centre_vy: f64,
@@ -140,7 +147,7 @@ struct BlockSums {
     twice_energy: f64,
 }
 
-/// The drive of an epoch, as the first measured sample reported it.
+/// The drive of an epoch, as its first sample reported it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct EpochDrive {
     pub(crate) frequency: f64,
@@ -166,9 +173,10 @@ pub struct CycleAnalysis {
 
     epoch: u64,
     stage: Stage,
-    /// First measured cycle and the first cycle past the measurement.
+    /// First measured cycle, and the first cycle past the minimum measurement: the result
+    /// is ready once a sample of that cycle has closed the one before.
     measure_from: u64,
-    measure_until: u64,
+    ready_at: u64,
     field_from: u64,
     field_active: bool,
     /// Samples to skip before the field takes the next one.
@@ -179,6 +187,7 @@ pub struct CycleAnalysis {
     start_region: Vec<u8>,
     start_y: Vec<f64>,
     blocks: Vec<CycleBlock>,
+    stats: EpochStats,
     field: VelocityField,
     displacement: DisplacementTracker,
     /// Filled at every cycle boundary; reported once `snapshot_taken`.
@@ -187,8 +196,11 @@ pub struct CycleAnalysis {
 
     drive: EpochDrive,
     drive_mismatches: u64,
+    /// Samples in the closed blocks.
     samples: u64,
+    /// Sequence gaps since the first measured sample, and before it in this epoch.
     samples_lost: u64,
+    relaxation_samples_lost: u64,
     last_sequence: Option<u64>,
     first_step: Option<u64>,
     last_step: Option<u64>,
@@ -211,7 +223,7 @@ impl CycleAnalysis {
             epoch: 0,
             stage: Stage::AwaitingFirstSample,
             measure_from: 0,
-            measure_until: 0,
+            ready_at: 0,
             field_from: 0,
             field_active: false,
             field_countdown: 0,
@@ -220,6 +232,7 @@ impl CycleAnalysis {
             start_region: vec![0; n],
             start_y: vec![0.0; n],
             blocks,
+            stats: EpochStats::default(),
             field,
             displacement: DisplacementTracker::with_capacity(n),
             snapshot: Snapshot {
@@ -236,6 +249,7 @@ impl CycleAnalysis {
             drive_mismatches: 0,
             samples: 0,
             samples_lost: 0,
+            relaxation_samples_lost: 0,
             last_sequence: None,
             first_step: None,
             last_step: None,
@@ -257,6 +271,7 @@ impl CycleAnalysis {
         self.stage = Stage::AwaitingFirstSample;
         self.sums = BlockSums::default();
         self.blocks.clear();
+        self.stats.clear();
         self.field.clear();
         self.field_active = false;
         self.field_countdown = 0;
@@ -264,6 +279,7 @@ impl CycleAnalysis {
         self.drive_mismatches = 0;
         self.samples = 0;
         self.samples_lost = 0;
+        self.relaxation_samples_lost = 0;
         self.first_step = None;
         self.last_step = None;
         // `last_sequence` stays: a gap across the epoch boundary is still a lost sample, but
@@ -272,14 +288,13 @@ impl CycleAnalysis {
     }
 
     /// Whether [`CycleAnalysis::push`] of the sample with `header` will read its particles:
-    /// not while relaxing before the first measured cycle, nor once done. A caller that
+    /// not while relaxing before the first measured cycle. A caller that
     /// converts states for the analysis alone (the headless run) may skip the conversion
     /// then and pass the last states it has; the samples still count, and the result is
     /// the same bit for bit.
     pub fn needs_particles(&self, header: &StepHeader) -> bool {
         match self.stage {
             Stage::Relaxing => header.cycle >= self.measure_from,
-            Stage::Done => false,
             Stage::AwaitingFirstSample | Stage::Measuring => true,
         }
     }
@@ -296,9 +311,6 @@ impl CycleAnalysis {
                 got: particles.len(),
             });
         }
-        if self.stage == Stage::Done {
-            return Ok(Progress::Done);
-        }
         self.count_lost_samples(header);
         if self.stage == Stage::AwaitingFirstSample {
             self.begin_relaxation(header);
@@ -306,10 +318,6 @@ impl CycleAnalysis {
         if self.stage == Stage::Relaxing {
             if header.cycle < self.measure_from {
                 return Ok(Progress::Relaxing);
-            }
-            if self.config.measure_cycles == 0 {
-                self.stage = Stage::Done;
-                return Ok(Progress::Done);
             }
             self.begin_measurement(header, particles);
             return Ok(Progress::Measuring);
@@ -332,12 +340,6 @@ impl CycleAnalysis {
             self.displacement
                 .finish(header.step, cycle, header.time, particles);
         }
-        if cycle >= self.measure_until {
-            self.displacement
-                .finish(header.step, cycle, header.time, particles);
-            self.stage = Stage::Done;
-            return Ok(Progress::Done);
-        }
         self.open_block(header, particles);
         self.accumulate(header, particles);
         Ok(Progress::CycleClosed(closed))
@@ -346,7 +348,16 @@ impl CycleAnalysis {
     fn count_lost_samples(&mut self, header: &StepHeader) {
         if let Some(previous) = self.last_sequence {
             if header.sequence > previous + 1 && self.stage != Stage::AwaitingFirstSample {
-                self.samples_lost += header.sequence - previous - 1;
+                let lost = header.sequence - previous - 1;
+                // A gap that ends at the first measured sample took samples the measurement
+                // should have begun with.
+                let measuring = self.stage == Stage::Measuring
+                    || (self.stage == Stage::Relaxing && header.cycle >= self.measure_from);
+                if measuring {
+                    self.samples_lost += lost;
+                } else {
+                    self.relaxation_samples_lost += lost;
+                }
             }
         }
         self.last_sequence = Some(header.sequence);
@@ -364,20 +375,28 @@ impl CycleAnalysis {
         let skip_partial = u64::from(self.config.relax_cycles == 0 && !starts_its_cycle);
         self.measure_from = first + self.config.relax_cycles + skip_partial;
         self.stage = Stage::Relaxing;
+        // The epoch measures the drive of its first sample, even if it never gets as far as
+        // measuring (two quick changes in a row).
+        self.drive = EpochDrive {
+            frequency: header.frequency,
+            amplitude: header.amplitude,
+            modulation: header.modulation,
+            revision: header.drive_revision,
+        };
     }
 
     fn begin_measurement(&mut self, header: &StepHeader, particles: &[ParticleState]) {
         let cycle = header.cycle;
-        // Measure `measure_cycles` cycles by index from the first measured one, so that a
-        // gap (lost samples) shortens the measurement instead of stretching it.
+        // The minimum measurement is `measure_cycles` cycles by index from the first measured
+        // one, so that a gap (lost samples) shortens it instead of stretching it.
         self.measure_from = cycle;
-        self.measure_until = cycle + self.config.measure_cycles;
+        self.ready_at = cycle + self.config.measure_cycles;
         let field_span = self
             .config
             .field_cycles
             .unwrap_or(u64::MAX)
             .min(self.config.measure_cycles);
-        self.field_from = self.measure_until - field_span;
+        self.field_from = self.ready_at - field_span;
         let displacement_span = self
             .config
             .displacement_cycles
@@ -386,12 +405,6 @@ impl CycleAnalysis {
         self.displacement_until = cycle + displacement_span;
         self.displacement
             .start(header.step, cycle, header.time, particles);
-        self.drive = EpochDrive {
-            frequency: header.frequency,
-            amplitude: header.amplitude,
-            modulation: header.modulation,
-            revision: header.drive_revision,
-        };
         self.first_step = Some(header.step);
         self.stage = Stage::Measuring;
         self.open_block(header, particles);
@@ -405,7 +418,7 @@ impl CycleAnalysis {
             start_time: header.time,
             ..Default::default()
         };
-        self.field_active = header.cycle >= self.field_from;
+        self.field_active = header.cycle >= self.field_from && header.cycle < self.ready_at;
         self.field.cycles += u64::from(self.field_active);
         let regions = self.regions;
         for ((region, y), p) in self
@@ -444,6 +457,7 @@ impl CycleAnalysis {
         s.edge_count += edge_count;
         s.twice_energy += twice_energy;
         s.samples += 1;
+        s.last_step = header.step;
         if self.field_active {
             if self.field_countdown == 0 {
                 self.field.accumulate(particles);
@@ -454,8 +468,6 @@ impl CycleAnalysis {
         if header.drive_revision != self.drive.revision {
             self.drive_mismatches += 1;
         }
-        self.samples += 1;
-        self.last_step = Some(header.step);
     }
 
     /// Closes the open block with `header`/`particles`, the first sample after it.
@@ -477,7 +489,9 @@ impl CycleAnalysis {
         };
         let mean = |sum: f64, count: u64| (count > 0).then(|| sum / count as f64);
         let per_sample = 1.0 / s.samples as f64;
-        self.blocks.push(CycleBlock {
+        self.samples += s.samples;
+        self.last_step = Some(s.last_step);
+        let block = CycleBlock {
             cycle: s.cycle,
             first_step: s.first_step,
             samples: s.samples,
@@ -489,24 +503,36 @@ impl CycleAnalysis {
             centre_particles: s.centre_count as f64 * per_sample,
             edge_particles: s.edge_count as f64 * per_sample,
             kinetic_energy: 0.5 * s.twice_energy * per_sample,
-        });
-        self.snapshot.header = *header;
-        self.snapshot.particles.clear();
-        self.snapshot.particles.extend_from_slice(particles);
-        self.snapshot_taken = true;
+        };
+        self.stats.push(&block);
+        self.blocks.push(block);
+        // The figures show the minimum window: the snapshot goes with the field's cycles.
+        if header.cycle <= self.ready_at {
+            self.snapshot.header = *header;
+            self.snapshot.particles.clear();
+            self.snapshot.particles.extend_from_slice(particles);
+            self.snapshot_taken = true;
+        }
     }
 
-    pub fn is_done(&self) -> bool {
-        self.stage == Stage::Done
+    /// Whether the epoch's first `measure_cycles` measured cycles are closed: its result is
+    /// ready. Later samples keep refining the means.
+    pub fn is_ready(&self) -> bool {
+        self.stage == Stage::Measuring && self.sums.cycle >= self.ready_at
     }
 
-    /// Whether the relaxation is over (measuring or done).
+    /// Whether the relaxation is over.
     pub fn is_measuring(&self) -> bool {
-        matches!(self.stage, Stage::Measuring | Stage::Done)
+        self.stage == Stage::Measuring
     }
 
     pub fn epoch(&self) -> u64 {
         self.epoch
+    }
+
+    /// The drive revision of the epoch's first sample.
+    pub fn drive_revision(&self) -> u64 {
+        self.drive.revision
     }
 
     pub fn config(&self) -> &AnalysisConfig {
@@ -522,6 +548,16 @@ impl CycleAnalysis {
         &self.blocks
     }
 
+    /// The running means and blocking errors over the closed blocks.
+    pub fn stats(&self) -> &EpochStats {
+        &self.stats
+    }
+
+    /// Sequence gaps in this epoch: since its first measured sample, and before it.
+    pub fn samples_lost(&self) -> (u64, u64) {
+        (self.samples_lost, self.relaxation_samples_lost)
+    }
+
     /// The velocity field averaged over the field window so far.
     pub fn velocity_field(&self) -> &VelocityField {
         &self.field
@@ -532,16 +568,16 @@ impl CycleAnalysis {
         self.displacement.result()
     }
 
-    /// The first sample of the most recent cycle boundary of the measurement, i.e. the
-    /// positions at the end of the last closed cycle (Fig. 1b, Fig. 3b).
+    /// The first sample of the most recent cycle boundary of the minimum measurement, i.e.
+    /// the positions at the end of its last closed cycle (Fig. 1b, Fig. 3b).
     pub fn snapshot(&self) -> Option<&Snapshot> {
         self.snapshot_taken.then_some(&self.snapshot)
     }
 
     /// Everything measured so far in this epoch, as numbers for summary.json.
     pub fn summary(&self) -> Summary {
-        Summary::from_blocks(
-            &self.blocks,
+        Summary::from_stats(
+            &self.stats,
             crate::summary::EpochFacts {
                 scene_id: self.scene_id,
                 epoch: self.epoch,
@@ -552,13 +588,14 @@ impl CycleAnalysis {
                 measure_cycles: self.config.measure_cycles,
                 samples: self.samples,
                 samples_lost: self.samples_lost,
+                relaxation_samples_lost: self.relaxation_samples_lost,
                 drive_mismatches: self.drive_mismatches,
                 first_step: self.first_step,
                 last_step: self.last_step,
                 displacement_cycles: self.displacement.result().map(|d| d.cycles),
                 field_samples: self.field.samples,
                 field_cycles: self.field.cycles,
-                done: self.is_done(),
+                done: self.is_ready(),
             },
         )
     }
@@ -633,8 +670,8 @@ mod tests {
         let mut a = CycleAnalysis::from_scene(&s);
         let (mut ps, motion) = convection(&s);
         let progress = feed(&mut a, &s, 0..=7 * STEPS_PER_CYCLE, &mut ps, motion);
-        assert_eq!(*progress.last().unwrap(), Progress::Done);
-        assert!(a.is_done());
+        assert_eq!(*progress.last().unwrap(), Progress::CycleClosed(6));
+        assert!(a.is_ready());
         let sum = a.summary();
         assert!((sum.v1_mm_s.unwrap() - 3.0).abs() < 1e-12, "{sum:?}");
         assert!((sum.v2_mm_s.unwrap() + 2.0).abs() < 1e-12, "{sum:?}");
@@ -668,10 +705,17 @@ mod tests {
             .blocks()
             .iter()
             .all(|b| (b.duration - 0.02).abs() < 1e-12 && b.samples == STEPS_PER_CYCLE));
-        // Samples after the end change nothing.
+        // The measurement goes on past `measure_cycles`: the next cycle enters the means
+        // once a later sample closes it.
         let before = a.summary();
-        assert_eq!(a.push(&header(&s, 701), &ps), Ok(Progress::Done));
+        assert_eq!(a.push(&header(&s, 701), &ps), Ok(Progress::Measuring));
         assert_eq!(a.summary(), before);
+        let (mut ps, motion) = convection(&s);
+        feed(&mut a, &s, 702..=800, &mut ps, motion);
+        let after = a.summary();
+        assert_eq!((after.cycles_measured, after.last_step), (6, Some(799)));
+        assert!((after.v1_mm_s.unwrap() - 3.0).abs() < 1e-12);
+        assert!(after.done);
     }
 
     #[test]
@@ -697,14 +741,12 @@ mod tests {
             };
             lean.push(&h, given).expect("valid sample");
         }
-        assert!(full.is_done() && lean.is_done());
-        // Relaxation is cycles 0 and 1; the first sample is read (to place the cycle), and
-        // everything after the last measured cycle closes is not.
+        assert!(full.is_ready() && lean.is_ready());
+        // Relaxation is cycles 0 and 1; the first sample is read (to place the cycle).
         assert!(
             skipped >= 2 * STEPS_PER_CYCLE - 1,
             "{skipped} samples skipped"
         );
-        assert!(!lean.needs_particles(&header(&s, 6 * STEPS_PER_CYCLE + 1)));
         assert_eq!(
             serde_json::to_string(&full.summary()).unwrap(),
             serde_json::to_string(&lean.summary()).unwrap()
@@ -876,7 +918,7 @@ mod tests {
         assert!((d.x0 - 19.0 * d0).abs() < 1e-12);
         assert!((d.dx - 4.0 * d0).abs() < 1e-12, "dx = {} d0", d.dx / d0);
         assert_eq!(d.dy, 0.0);
-        assert!(!a.is_done());
+        assert!(!a.is_ready());
     }
 
     #[test]
@@ -924,7 +966,7 @@ mod tests {
         assert_eq!(snap.header.step, 200);
         assert_eq!(snap.particles[0], ps_at(&s, 200));
         feed(&mut a, &s, 251..=400, &mut ps, &mut motion);
-        assert!(a.is_done());
+        assert!(a.is_ready());
         assert_eq!(a.snapshot().unwrap().header.step, 300);
         assert_eq!(a.snapshot().unwrap().particles.len(), 4);
     }
@@ -942,11 +984,11 @@ mod tests {
         let mut a = CycleAnalysis::from_scene(&s);
         let (mut ps, mut motion) = convection(&s);
         feed(&mut a, &s, 0..=300, &mut ps, &mut motion);
-        assert!(a.is_done());
+        assert!(a.is_ready());
         a.start_epoch(3);
         assert_eq!(a.epoch(), 1);
         assert!(
-            !a.is_done()
+            !a.is_ready()
                 && a.blocks().is_empty()
                 && a.snapshot().is_none()
                 && a.displacements().is_none()
@@ -997,7 +1039,9 @@ mod tests {
             a.push(&h, &ps).unwrap();
         }
         assert_eq!(a.summary().samples_lost, 3);
-        assert_eq!(a.summary().samples, 118);
+        assert_eq!(a.summary().relaxation_samples_lost, 0);
+        // Cycle 0 (100 steps less the 3 lost) is closed; cycle 1 is still open.
+        assert_eq!(a.summary().samples, 97);
         assert_eq!(
             a.push(&header(&s, 121), &ps[..3]),
             Err(AnalysisError::ParticleCount {
@@ -1044,7 +1088,7 @@ mod tests {
             a.push(h, &ps).unwrap();
         }
         assert_eq!(allocations::count() - before, 0);
-        assert!(a.is_done());
+        assert!(a.is_ready());
     }
 
     /// Throughput of `push` at N = 200 and 100 000, with and without the velocity field;

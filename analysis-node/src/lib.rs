@@ -48,7 +48,7 @@
 //!     ParticleState { x: 0.5 * d0, y: 1.0 * d0, diameter: d0, ..Default::default() },
 //! ];
 //! let mut step = 0;
-//! while !analysis.is_done() {
+//! while !analysis.is_ready() {
 //!     step += 1;
 //!     let header = StepHeader {
 //!         step,

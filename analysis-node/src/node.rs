@@ -3,11 +3,16 @@
 //! - It learns the scene from the scene service (history 1), so it can attach at any time.
 //! - A change of `drive_revision` closes the epoch (its files are written) and starts a new
 //!   one, which relaxes for `--relax-cycles` before measuring again.
-//! - Gaps in the sequence numbers are lost samples: counted, reported, never hidden.
+//! - Gaps in the sequence numbers are lost samples: counted, reported, never hidden. With
+//!   `--lossless` (what `control-cli launch` starts) the simulation waits for this node
+//!   and nothing is lost, while other subscribers still never slow it.
+//! - An epoch keeps measuring for as long as its drive holds; its files are written when
+//!   its first `measure_cycles` are in (the result is ready) and again when it ends.
 //! - When the publisher goes away (a clean end, or a death noticed through the node list
 //!   and cleaned up here) it writes what it has; then it exits (`--once`) or waits for the
 //!   next simulation on the same prefix.
-//! - Each closed measured cycle is published as a [`CycleReport`] on the results service.
+//! - Each closed measured cycle is published as a [`CycleReport`] on the results service,
+//!   with the epoch's running means and blocking error bars.
 //!
 //! Samples are analysed in place in shared memory; nothing is copied per sample.
 
@@ -23,7 +28,8 @@ use msgs::{ParticleState, Scene, StepHeader};
 use serde::Serialize;
 
 use crate::outputs::{write_atomic, write_epoch_outputs, OutputOptions};
-use crate::{CycleAnalysis, Progress, Summary};
+use crate::summary::finite_estimate;
+use crate::{CycleAnalysis, Summary};
 
 /// `analysis-node --out DIR [--once]`
 #[derive(Debug, Clone, Parser)]
@@ -39,6 +45,11 @@ pub struct AnalysisArgs {
     /// Exit when the first simulation seen ends (or dies); otherwise wait for the next one.
     #[arg(long)]
     pub once: bool,
+    /// Ask for every sample: the simulation waits for this node when its queue is full, so
+    /// the results equal a headless `run` of the same scene; other subscribers still never
+    /// slow the simulation. Without it a loaded machine may drop samples (counted).
+    #[arg(long)]
+    pub lossless: bool,
     /// Relaxation cycles of an epoch that starts at a drive change (default: the scene's
     /// run.relax_cycles).
     #[arg(long)]
@@ -89,8 +100,12 @@ pub struct RunSummary {
     pub prefix: String,
     pub publisher: PublisherEnd,
     pub samples_received: u64,
-    /// Sequence gaps over the whole run (every epoch and the relaxation included).
+    /// Sequence gaps over the whole run (every epoch and the relaxation included), and the
+    /// samples sent after the last one received.
     pub samples_lost: u64,
+    /// Samples the run sent before this node's first received one (it attached late), or
+    /// all of them if it received none.
+    pub samples_before_attach: u64,
     pub first_sequence: Option<u64>,
     pub last_sequence: Option<u64>,
     pub first_step: Option<u64>,
@@ -195,10 +210,12 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
             Err(e) if e.is_interrupted() => return Ok(RunSummary::empty(&prefix)),
             Err(e) => return Err(e.into()),
         };
-        let subscriber = states
-            .subscriber_builder()
-            .create()
-            .map_err(|e| too_many(&bus, bus::names::STATES, e))?;
+        let subscriber = if args.lossless {
+            bus.states_subscriber_lossless(&states)
+        } else {
+            bus.states_subscriber(&states)
+        }
+        .map_err(|e| too_many(&bus, bus::names::STATES, e))?;
         if !args.quiet {
             eprintln!(
                 "analysis-node: attached to `{}` ({} particles, prefix `{prefix}`), writing to {}",
@@ -207,8 +224,14 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
                 out.display()
             );
         }
-        // A count left by an earlier run (history) is not this run's.
-        while let Ok(Some(_)) = run_end.receive() {}
+        // What is queued came after the last run's end was taken: a run so short that it
+        // ended before we attached (its count tells what we missed).
+        let mut early_end = None;
+        while let Ok(Some(r)) = run_end.receive() {
+            if r.scene_id == scene.id() {
+                early_end = Some(r.samples_sent);
+            }
+        }
         let mut session = Session::new(
             &scene,
             &prefix,
@@ -216,6 +239,7 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
             args.relax_cycles.unwrap_or(scene.run.relax_cycles),
         );
         session.no_figures = args.no_figures;
+        session.run_ended = early_end.is_some();
         let end = session.follow(
             &bus,
             &states,
@@ -228,14 +252,21 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
         // Samples dropped for us after the last one we received leave no sequence gap; the
         // simulation's count at its end reveals them.
         if end == PublisherEnd::Ended {
-            let mut sent = None;
+            let mut sent = early_end;
             while let Ok(Some(r)) = run_end.receive() {
                 if r.scene_id == session.summary.scene_id {
                     sent = Some(r.samples_sent);
                 }
             }
-            if let (Some(sent), Some(last)) = (sent, session.summary.last_sequence) {
-                session.summary.samples_lost += sent.saturating_sub(last + 1);
+            if let Some(sent) = sent {
+                let s = &mut session.summary;
+                match (s.first_sequence, s.last_sequence) {
+                    (Some(first), Some(last)) => {
+                        s.samples_before_attach = first;
+                        s.samples_lost += sent.saturating_sub(last + 1);
+                    }
+                    _ => s.samples_before_attach = sent,
+                }
             }
         }
         session.write_all()?;
@@ -291,6 +322,7 @@ impl RunSummary {
             publisher: PublisherEnd::NeverSeen,
             samples_received: 0,
             samples_lost: 0,
+            samples_before_attach: 0,
             first_sequence: None,
             last_sequence: None,
             first_step: None,
@@ -315,6 +347,8 @@ struct Session {
     /// Epoch numbers whose files have been written (finished epochs).
     written: Vec<u64>,
     no_figures: bool,
+    /// The run's end was already queued when this node attached.
+    run_ended: bool,
 }
 
 impl Session {
@@ -336,6 +370,7 @@ impl Session {
             last_sample_at: None,
             written: Vec::new(),
             no_figures: false,
+            run_ended: false,
         }
     }
 
@@ -353,7 +388,7 @@ impl Session {
         let mut idle_since: Option<Instant> = None;
         let mut last_liveness = Instant::now();
         let mut last_signal_check = Instant::now();
-        let mut end_announced = false;
+        let mut end_announced = self.run_ended;
         let mut saw_publisher = false;
         loop {
             let mut got = 0u64;
@@ -490,38 +525,23 @@ impl Session {
         }
         self.revision = Some(header.drive_revision);
         let blocks_before = self.analysis.blocks().len();
+        let was_ready = self.analysis.is_ready();
         let progress = self.analysis.push(header, particles);
-        // A block closed (also by the sample that ends the measurement): report it.
         if self.analysis.blocks().len() > blocks_before {
-            if let Some(block) = self.analysis.blocks().last() {
-                let report = CycleReport {
-                    source: std::process::id() as u64,
-                    epoch: self.analysis.epoch(),
-                    cycle: block.cycle,
-                    step: header.step,
-                    samples: block.samples,
-                    lost_samples: self.summary.samples_lost,
-                    measuring: 1,
-                    reserved: 0,
-                    frequency: header.frequency,
-                    amplitude: header.amplitude,
-                    modulation: header.modulation,
-                    v1: block.v1.unwrap_or(f64::NAN),
-                    v2: block.v2.unwrap_or(f64::NAN),
-                    energy: block.kinetic_energy,
-                };
-                let _ = results.send_copy(report);
-            }
+            let _ = results.send_copy(self.report(header));
         }
         match progress {
-            Ok(Progress::Done) => {
-                let epoch = self.analysis.epoch();
-                if !self.written.contains(&epoch) {
-                    self.write_epoch()?;
-                    self.written.push(epoch);
+            Ok(_) => {
+                // The result is ready: write the epoch's files now, so that they exist while
+                // the measurement goes on (they are written again when the epoch ends).
+                if self.analysis.is_ready() && !was_ready {
+                    let epoch = self.analysis.epoch();
+                    if !self.written.contains(&epoch) {
+                        self.write_epoch()?;
+                        self.written.push(epoch);
+                    }
                 }
             }
-            Ok(_) => {}
             Err(e) => {
                 eprintln!("analysis-node: {e}; starting a new epoch");
                 self.finish_epoch()?;
@@ -529,6 +549,76 @@ impl Session {
             }
         }
         Ok(())
+    }
+
+    /// The report of the block just closed (by `header`'s sample): its values and the
+    /// epoch's running means.
+    fn report(&self, header: &StepHeader) -> CycleReport {
+        use msgs::wire::report_valid as bit;
+        let a = &self.analysis;
+        let stats = a.stats();
+        let block = a.blocks().last().copied();
+        let (lost, relaxation_lost) = a.samples_lost();
+        let mut r = CycleReport {
+            source: std::process::id() as u64,
+            epoch: a.epoch(),
+            drive_revision: a.drive_revision(),
+            cycle: block.map_or(0, |b| b.cycle),
+            step: header.step,
+            samples: block.map_or(0, |b| b.samples),
+            samples_lost: lost,
+            relaxation_samples_lost: relaxation_lost,
+            cycles_measured: a.blocks().len() as u64,
+            measure_cycles: a.config().measure_cycles,
+            ready: u32::from(a.is_ready()),
+            frequency: header.frequency,
+            amplitude: header.amplitude,
+            modulation: header.modulation,
+            ..Default::default()
+        };
+        r.set(bit::V1, |r| &mut r.v1, block.and_then(|b| b.v1));
+        r.set(bit::V2, |r| &mut r.v2, block.and_then(|b| b.v2));
+        r.set(
+            bit::ENERGY,
+            |r| &mut r.energy,
+            block.map(|b| b.kinetic_energy),
+        );
+        let d = finite_estimate(&stats.v1_minus_v2, 1.0);
+        r.set(
+            bit::V1_MINUS_V2_MEAN,
+            |r| &mut r.v1_minus_v2_mean,
+            d.map(|m| m.mean),
+        );
+        r.set(
+            bit::V1_MINUS_V2_STDERR,
+            |r| &mut r.v1_minus_v2_stderr,
+            d.and_then(|m| m.stderr),
+        );
+        r.v1_minus_v2_block_cycles = d
+            .filter(|m| m.stderr.is_some())
+            .map_or(0, |m| m.block_len as u64);
+        let v1 = finite_estimate(&stats.v1, 1.0);
+        r.set(bit::V1_MEAN, |r| &mut r.v1_mean, v1.map(|m| m.mean));
+        r.set(
+            bit::V1_STDERR,
+            |r| &mut r.v1_stderr,
+            v1.and_then(|m| m.stderr),
+        );
+        let v2 = finite_estimate(&stats.v2, 1.0);
+        r.set(bit::V2_MEAN, |r| &mut r.v2_mean, v2.map(|m| m.mean));
+        r.set(
+            bit::V2_STDERR,
+            |r| &mut r.v2_stderr,
+            v2.and_then(|m| m.stderr),
+        );
+        let e = finite_estimate(&stats.kinetic_energy, 1.0);
+        r.set(bit::ENERGY_MEAN, |r| &mut r.energy_mean, e.map(|m| m.mean));
+        r.set(
+            bit::ENERGY_STDERR,
+            |r| &mut r.energy_stderr,
+            e.and_then(|m| m.stderr),
+        );
+        r
     }
 
     /// Writes the open epoch (if it measured anything) and keeps its summary.
@@ -581,28 +671,55 @@ impl Session {
     fn print(&self) {
         let s = &self.summary;
         println!(
-            "analysis-node: `{}`: {} samples received, {} lost, publisher {:?}",
-            s.scene_name, s.samples_received, s.samples_lost, s.publisher
+            "analysis-node: `{}`: {} samples received, {} lost, {} sent before it attached, publisher {:?}",
+            s.scene_name, s.samples_received, s.samples_lost, s.samples_before_attach, s.publisher
         );
         for e in &s.epochs {
-            let show = |v: Option<f64>, err: Option<f64>| match (v, err) {
-                (Some(v), Some(e)) => format!("{v:.3} ± {e:.3}"),
-                (Some(v), None) => format!("{v:.3}"),
-                _ => "-".into(),
-            };
-            println!(
-                "  epoch {}: f = {} Hz, A0 = {:.3} d0, B = {}: {} cycles, v1 = {} mm/s, v2 = {} mm/s, <E> = {}",
-                e.epoch,
-                e.frequency_hz,
-                e.amplitude_d0,
-                e.modulation,
-                e.cycles_measured,
-                show(e.v1_mm_s, e.v1_stderr_mm_s),
-                show(e.v2_mm_s, e.v2_stderr_mm_s),
-                show(e.kinetic_energy_mean, e.kinetic_energy_stderr),
-            );
+            println!("  {}", epoch_line(e));
         }
     }
+}
+
+/// `v1 ± e` with as many digits as the error asks for (three decimals without one).
+pub fn with_error(v: Option<f64>, err: Option<f64>) -> String {
+    match (v, err) {
+        (Some(v), Some(e)) => format!("{v:.3} ± {e:.3}"),
+        (Some(v), None) => format!("{v:.3}"),
+        _ => "-".into(),
+    }
+}
+
+/// v1 − v2 with its error and whether it is significant, e.g.
+/// `5.210 ± 0.410 mm/s, significant (12.7σ)`.
+pub fn difference_text(e: &Summary) -> String {
+    let sig = e
+        .v1_minus_v2_mm_s
+        .and_then(|d| crate::stats::Significance::of(d, e.v1_minus_v2_stderr_mm_s));
+    let mut text = format!(
+        "{} mm/s",
+        with_error(e.v1_minus_v2_mm_s, e.v1_minus_v2_stderr_mm_s)
+    );
+    if let Some(sig) = sig {
+        text.push_str(&format!(", {sig}"));
+    }
+    text
+}
+
+/// One epoch on one line, v1 − v2 first.
+pub fn epoch_line(e: &Summary) -> String {
+    format!(
+        "epoch {}: f = {} Hz, A0 = {:.3} d0, B = {}: {} cycles{}, v1 - v2 = {}, v1 = {} mm/s, v2 = {} mm/s, <E> = {}",
+        e.epoch,
+        e.frequency_hz,
+        e.amplitude_d0,
+        e.modulation,
+        e.cycles_measured,
+        if e.done { "" } else { " (not ready)" },
+        difference_text(e),
+        with_error(e.v1_mm_s, e.v1_stderr_mm_s),
+        with_error(e.v2_mm_s, e.v2_stderr_mm_s),
+        with_error(e.kinetic_energy_mean, e.kinetic_energy_stderr),
+    )
 }
 
 /// `sequence step cycle checksum f φ A0 B`, floats printed so that they read back exactly.

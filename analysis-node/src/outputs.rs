@@ -188,7 +188,7 @@ mod tests {
             }
             a.push(&h, &ps).unwrap();
         }
-        assert!(a.is_done());
+        assert!(a.is_ready());
         let dir =
             std::env::temp_dir().join(format!("analysis-node-outputs-{}", std::process::id()));
         let files = write_epoch_outputs(&s, &a, &dir, &OutputOptions::default()).unwrap();

@@ -1,12 +1,13 @@
-//! The numbers of one epoch, as written to summary.json: v1 and v2 (Eulerian and
-//! Lagrangian) and ⟨E⟩, each with its error bar from per-cycle blocks, and the drive they
+//! The numbers of one epoch, as written to summary.json: v1 − v2, v1 and v2 (Eulerian and
+//! Lagrangian) and ⟨E⟩, each the mean over the epoch's measured cycles with its error bar
+//! from a blocking analysis of the per-cycle series (docs/model.md §5), and the drive they
 //! were measured at.
 //!
 //! No field is ever NaN: a quantity that could not be measured (no block, or no scatter
 //! with fewer than two blocks) is `None`, which JSON writes as `null`.
 
 use crate::cycles::{CycleBlock, EpochDrive};
-use crate::stats::MeanWithError;
+use crate::stats::{Blocking, MeanWithError, Significance};
 use serde::{Deserialize, Serialize};
 
 /// m/s to mm/s.
@@ -29,30 +30,31 @@ pub struct Summary {
     /// Γ = A0 (2πf)² / g; `None` without gravity.
     pub drive_strength: Option<f64>,
     pub relax_cycles: u64,
-    /// Cycles asked for.
+    /// Cycles measured before the result is reported ready (the measurement goes on after).
     pub measure_cycles: u64,
-    /// Cycles whose block closed (fewer than asked while running, or after lost cycles).
+    /// Cycles whose block closed and entered the means.
     pub cycles_measured: u64,
     /// Samples that went into the blocks.
     pub samples: u64,
-    /// Samples missing from the sequence numbers since the epoch's first sample.
+    /// Samples missing from the sequence numbers since the epoch's first measured sample.
     pub samples_lost: u64,
+    /// Samples missing from the sequence numbers while the epoch relaxed (they touch no mean).
+    #[serde(default)]
+    pub relaxation_samples_lost: u64,
     /// Measured samples whose drive revision differed from the epoch's (the drive changed
     /// without a new epoch; the averages then mix two drives).
     pub drive_mismatched_samples: u64,
     /// Steps of the first and the last sample that went into the blocks.
     pub first_step: Option<u64>,
     pub last_step: Option<u64>,
-    /// Whether all `measure_cycles` were measured.
+    /// Whether `measure_cycles` cycles have been measured (the result is ready).
     pub done: bool,
+    /// How the error bars were found: a blocking analysis of the per-cycle values, the
+    /// error taken at the block length (in cycles, the `*_block_cycles` fields) where it
+    /// stops changing within its uncertainty (docs/model.md §5).
+    #[serde(default)]
+    pub error_method: String,
 
-    /// v1, Eulerian: mean vy in the centre x ∈ [0.4L, 0.6L), mm/s.
-    pub v1_mm_s: Option<f64>,
-    pub v1_stderr_mm_s: Option<f64>,
-    /// v2, Eulerian: mean vy at the edges (periodic: x < 0.1L or x ≥ 0.9L; walls: within
-    /// 2 d0 of a wall), mm/s.
-    pub v2_mm_s: Option<f64>,
-    pub v2_stderr_mm_s: Option<f64>,
     /// v1 - v2 (Eulerian), the strength of the convection: the mean and error bar of the
     /// per-cycle differences. The whole bed's vertical motion over a cycle is common to v1
     /// and v2 and cancels in each block; at Γ ≈ 5 the bed's flights alternate between
@@ -60,6 +62,30 @@ pub struct Summary {
     /// while their difference stays sharp.
     pub v1_minus_v2_mm_s: Option<f64>,
     pub v1_minus_v2_stderr_mm_s: Option<f64>,
+    #[serde(default)]
+    pub v1_minus_v2_block_cycles: Option<u64>,
+    /// |v1 − v2| in units of its error, and whether that reaches
+    /// [`crate::stats::SIGNIFICANCE_SIGMA`]; `None` without an error bar (or with a zero one).
+    #[serde(default)]
+    pub v1_minus_v2_sigmas: Option<f64>,
+    #[serde(default)]
+    pub v1_minus_v2_significant: Option<bool>,
+    /// Whether the blocking analysis of v1 − v2 found its plateau (false: too few cycles,
+    /// the error is a conservative bound).
+    #[serde(default)]
+    pub v1_minus_v2_error_converged: Option<bool>,
+
+    /// v1, Eulerian: mean vy in the centre x ∈ [0.4L, 0.6L), mm/s.
+    pub v1_mm_s: Option<f64>,
+    pub v1_stderr_mm_s: Option<f64>,
+    #[serde(default)]
+    pub v1_block_cycles: Option<u64>,
+    /// v2, Eulerian: mean vy at the edges (periodic: x < 0.1L or x ≥ 0.9L; walls: within
+    /// 2 d0 of a wall), mm/s.
+    pub v2_mm_s: Option<f64>,
+    pub v2_stderr_mm_s: Option<f64>,
+    #[serde(default)]
+    pub v2_block_cycles: Option<u64>,
     /// v1, Lagrangian: displacement rate over a cycle of the particles that start it in the
     /// centre, mm/s.
     pub v1_lagrangian_mm_s: Option<f64>,
@@ -69,8 +95,10 @@ pub struct Summary {
     /// ⟨E⟩: time mean of the total kinetic energy Σ ½ m_i v_i², with m_i = (d_i/d0)² in units
     /// of m0, the mass of a disk of diameter d0. Units m0·m²/s² (multiply by m0 in kg for J).
     pub kinetic_energy_mean: Option<f64>,
-    /// Standard error of ⟨E⟩ from the per-cycle blocks, m0·m²/s².
+    /// Standard error of ⟨E⟩ from the blocking analysis, m0·m²/s².
     pub kinetic_energy_stderr: Option<f64>,
+    #[serde(default)]
+    pub kinetic_energy_block_cycles: Option<u64>,
     /// Mean number of particles in the centre and edge regions, so a reader can tell how
     /// many particles v1 and v2 rest on.
     pub centre_particles_mean: Option<f64>,
@@ -94,6 +122,7 @@ pub(crate) struct EpochFacts {
     pub(crate) measure_cycles: u64,
     pub(crate) samples: u64,
     pub(crate) samples_lost: u64,
+    pub(crate) relaxation_samples_lost: u64,
     pub(crate) drive_mismatches: u64,
     pub(crate) first_step: Option<u64>,
     pub(crate) last_step: Option<u64>,
@@ -103,28 +132,105 @@ pub(crate) struct EpochFacts {
     pub(crate) done: bool,
 }
 
+/// Text of [`Summary::error_method`].
+pub const ERROR_METHOD: &str = "blocking analysis of per-cycle values (Flyvbjerg-Petersen; error at the first block length where it agrees with the next within that one's uncertainty)";
+
+/// The running means of an epoch: one blocking analysis per quantity, fed one closed cycle
+/// at a time (absent values, a region nobody visited, are skipped).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct EpochStats {
+    pub v1: Blocking,
+    pub v2: Blocking,
+    pub v1_minus_v2: Blocking,
+    pub v1_lagrangian: Blocking,
+    pub v2_lagrangian: Blocking,
+    pub kinetic_energy: Blocking,
+    pub centre_particles: Blocking,
+    pub edge_particles: Blocking,
+}
+
+impl EpochStats {
+    pub fn push(&mut self, b: &CycleBlock) {
+        let put = |s: &mut Blocking, v: Option<f64>| {
+            if let Some(v) = v {
+                s.push(v)
+            }
+        };
+        put(&mut self.v1, b.v1);
+        put(&mut self.v2, b.v2);
+        put(&mut self.v1_minus_v2, b.v1.zip(b.v2).map(|(a, c)| a - c));
+        put(&mut self.v1_lagrangian, b.v1_lagrangian);
+        put(&mut self.v2_lagrangian, b.v2_lagrangian);
+        put(&mut self.kinetic_energy, Some(b.kinetic_energy));
+        put(&mut self.centre_particles, Some(b.centre_particles));
+        put(&mut self.edge_particles, Some(b.edge_particles));
+    }
+
+    pub fn clear(&mut self) {
+        // Clearing each keeps its allocation.
+        for s in [
+            &mut self.v1,
+            &mut self.v2,
+            &mut self.v1_minus_v2,
+            &mut self.v1_lagrangian,
+            &mut self.v2_lagrangian,
+            &mut self.kinetic_energy,
+            &mut self.centre_particles,
+            &mut self.edge_particles,
+        ] {
+            s.clear();
+        }
+    }
+
+    pub fn of_blocks(blocks: &[CycleBlock]) -> EpochStats {
+        let mut s = EpochStats::default();
+        blocks.iter().for_each(|b| s.push(b));
+        s
+    }
+}
+
+/// A mean and its error as a summary reports them: in the given units, never non-finite.
+/// The engine never publishes a non-finite state, but a summary must stay valid JSON with
+/// numbers in it even if one slipped through: a non-finite mean drops its error bar too.
+pub fn finite_estimate(b: &Blocking, scale: f64) -> Option<MeanWithError> {
+    b.estimate()
+        .map(|m| m.scaled(scale))
+        .filter(|m| m.mean.is_finite())
+        .map(|m| MeanWithError {
+            stderr: m.stderr.filter(|e| e.is_finite()),
+            ..m
+        })
+}
+
 impl Summary {
+    #[cfg(test)]
     pub(crate) fn from_blocks(blocks: &[CycleBlock], facts: EpochFacts) -> Summary {
-        let stat = |pick: fn(&CycleBlock) -> Option<f64>, scale: f64| {
-            // The engine never publishes a non-finite state, but a summary must stay valid
-            // JSON with numbers in it even if one slipped through: a non-finite mean drops
-            // its error bar too.
-            let m = MeanWithError::of_blocks(blocks.iter().map(pick))
-                .map(|m| m.scaled(scale))
-                .filter(|m| m.mean.is_finite());
+        Summary::from_stats(&EpochStats::of_blocks(blocks), facts)
+    }
+
+    pub(crate) fn from_stats(stats: &EpochStats, facts: EpochFacts) -> Summary {
+        let stat = |b: &Blocking, scale: f64| {
+            let m = finite_estimate(b, scale);
             (
                 m.map(|m| m.mean),
-                m.and_then(|m| m.stderr.filter(|e| e.is_finite())),
+                m.and_then(|m| m.stderr),
+                m.filter(|m| m.stderr.is_some()).map(|m| m.block_len as u64),
             )
         };
-        let (v1, v1_err) = stat(|b| b.v1, MM_PER_M);
-        let (v2, v2_err) = stat(|b| b.v2, MM_PER_M);
-        let (difference, difference_err) = stat(|b| Some(b.v1? - b.v2?), MM_PER_M);
-        let (v1_l, v1_l_err) = stat(|b| b.v1_lagrangian, MM_PER_M);
-        let (v2_l, v2_l_err) = stat(|b| b.v2_lagrangian, MM_PER_M);
-        let (energy, energy_err) = stat(|b| Some(b.kinetic_energy), 1.0);
-        let (centre, _) = stat(|b| Some(b.centre_particles), 1.0);
-        let (edge, _) = stat(|b| Some(b.edge_particles), 1.0);
+        let (v1, v1_err, v1_block) = stat(&stats.v1, MM_PER_M);
+        let (v2, v2_err, v2_block) = stat(&stats.v2, MM_PER_M);
+        let (difference, difference_err, difference_block) = stat(&stats.v1_minus_v2, MM_PER_M);
+        let difference_converged = finite_estimate(&stats.v1_minus_v2, MM_PER_M)
+            .filter(|m| m.stderr.is_some())
+            .map(|m| m.converged);
+        let significance = difference
+            .and_then(|d| Significance::of(d, difference_err))
+            .filter(|s| s.sigmas.is_finite());
+        let (v1_l, v1_l_err, _) = stat(&stats.v1_lagrangian, MM_PER_M);
+        let (v2_l, v2_l_err, _) = stat(&stats.v2_lagrangian, MM_PER_M);
+        let (energy, energy_err, energy_block) = stat(&stats.kinetic_energy, 1.0);
+        let (centre, _, _) = stat(&stats.centre_particles, 1.0);
+        let (edge, _, _) = stat(&stats.edge_particles, 1.0);
         let drive = facts.drive;
         let drive_strength = (facts.gravity > 0.0).then(|| {
             drive.amplitude * (std::f64::consts::TAU * drive.frequency).powi(2) / facts.gravity
@@ -139,25 +245,34 @@ impl Summary {
             drive_strength,
             relax_cycles: facts.relax_cycles,
             measure_cycles: facts.measure_cycles,
-            cycles_measured: blocks.len() as u64,
+            cycles_measured: stats.kinetic_energy.len(),
             samples: facts.samples,
             samples_lost: facts.samples_lost,
+            relaxation_samples_lost: facts.relaxation_samples_lost,
             drive_mismatched_samples: facts.drive_mismatches,
             first_step: facts.first_step,
             last_step: facts.last_step,
             done: facts.done,
-            v1_mm_s: v1,
-            v1_stderr_mm_s: v1_err,
-            v2_mm_s: v2,
-            v2_stderr_mm_s: v2_err,
+            error_method: ERROR_METHOD.to_string(),
             v1_minus_v2_mm_s: difference,
             v1_minus_v2_stderr_mm_s: difference_err,
+            v1_minus_v2_block_cycles: difference_block,
+            v1_minus_v2_sigmas: significance.map(|s| s.sigmas),
+            v1_minus_v2_significant: significance.map(|s| s.significant),
+            v1_minus_v2_error_converged: difference_converged,
+            v1_mm_s: v1,
+            v1_stderr_mm_s: v1_err,
+            v1_block_cycles: v1_block,
+            v2_mm_s: v2,
+            v2_stderr_mm_s: v2_err,
+            v2_block_cycles: v2_block,
             v1_lagrangian_mm_s: v1_l,
             v1_lagrangian_stderr_mm_s: v1_l_err,
             v2_lagrangian_mm_s: v2_l,
             v2_lagrangian_stderr_mm_s: v2_l_err,
             kinetic_energy_mean: energy,
             kinetic_energy_stderr: energy_err,
+            kinetic_energy_block_cycles: energy_block,
             centre_particles_mean: centre,
             edge_particles_mean: edge,
             displacement_cycles: facts.displacement_cycles,
@@ -208,6 +323,7 @@ mod tests {
             measure_cycles: 20,
             samples: 2,
             samples_lost: 0,
+            relaxation_samples_lost: 0,
             drive_mismatches: 0,
             first_step: Some(1),
             last_step: Some(2),

@@ -127,7 +127,10 @@ pub enum BusCommand {
         #[command(flatten)]
         bus: BusOptions,
     },
-    /// Print the analysis nodes' per-cycle results as they are published.
+    /// Print the analysis nodes' running results, one line per measured cycle: v1 − v2 with
+    /// its error and significance, v1, v2, ⟨E⟩ (the means so far of the epoch, with
+    /// blocking error bars); `cycles` shows measured/needed, `*` until the result is ready.
+    /// Reports of an earlier drive than the simulation's are skipped.
     Results {
         /// Exit after this many reports (default: until Ctrl-C).
         #[arg(long)]
@@ -538,6 +541,38 @@ fn topic_list(options: &BusOptions) -> Result<(), CliError> {
     Ok(())
 }
 
+/// `mean ± stderr` in mm/s from a report's m/s values.
+fn mm_with_error(mean: Option<f64>, stderr: Option<f64>) -> String {
+    analysis_node::node::with_error(mean.map(|v| v * 1e3), stderr.map(|e| e * 1e3))
+}
+
+/// A report's running means, v1 − v2 first with its significance.
+pub fn report_means(r: &bus::CycleReport) -> String {
+    let sig = r
+        .v1_minus_v2_mean()
+        .and_then(|d| analysis_node::stats::Significance::of(d, r.v1_minus_v2_stderr()))
+        .map(|s| format!(" {s}"))
+        .unwrap_or_default();
+    format!(
+        "v1-v2 {} mm/s{sig} v1 {} mm/s v2 {} mm/s <E> {}",
+        mm_with_error(r.v1_minus_v2_mean(), r.v1_minus_v2_stderr()),
+        mm_with_error(r.v1_mean(), r.v1_stderr()),
+        mm_with_error(r.v2_mean(), r.v2_stderr()),
+        analysis_node::node::with_error(r.energy_mean(), r.energy_stderr()),
+    )
+}
+
+/// The drive revision in force, if a simulation answers on the prefix: reports of an
+/// earlier drive (the results service keeps a short history for late subscribers) are
+/// then not printed as if they were current.
+fn current_drive_revision(options: &BusOptions) -> Option<u64> {
+    let client = SimClient::connect(options).ok()?;
+    client
+        .request(Command::Status, 0.0)
+        .ok()
+        .map(|r| r.drive_revision)
+}
+
 fn results(count: Option<usize>, options: &BusOptions) -> Result<(), CliError> {
     let prefix = bus::resolve_prefix(options.prefix.as_deref());
     let bus = Bus::new("control-cli", &prefix)?;
@@ -551,8 +586,23 @@ fn results(count: Option<usize>, options: &BusOptions) -> Result<(), CliError> {
         .subscriber_builder()
         .create()
         .map_err(|e| CliError::new(EXIT_ERROR, bus.port_err(bus::names::RESULTS, e).to_string()))?;
+    let current = current_drive_revision(options);
     if !options.json {
-        println!("source   epoch cycle  step        f/Hz    A0/mm     B      v1/(mm/s)  v2/(mm/s)  <E>        lost");
+        println!(
+            "{:<5} {:<4} {:<7} {:<9} {:<8} {:<8} {:<5} {:<20} {:<26} {:<18} {:<18} {:<22} lost",
+            "epoch",
+            "rev",
+            "cycle",
+            "cycles",
+            "f/Hz",
+            "A0/mm",
+            "B",
+            "v1-v2/(mm/s)",
+            "",
+            "v1/(mm/s)",
+            "v2/(mm/s)",
+            "<E>/(m0 m²/s²)"
+        );
     }
     let mut seen = 0usize;
     loop {
@@ -561,30 +611,38 @@ fn results(count: Option<usize>, options: &BusOptions) -> Result<(), CliError> {
             .map_err(|e| CliError::new(EXIT_ERROR, format!("cannot receive results: {e:?}")))?
         {
             let r = *sample.payload();
+            if current.is_some_and(|c| r.drive_revision < c) {
+                continue;
+            }
             if options.json {
-                println!(
-                    "{}",
-                    serde_json::json!({
-                        "source": r.source, "epoch": r.epoch, "cycle": r.cycle, "step": r.step,
-                        "samples": r.samples, "lost_samples": r.lost_samples,
-                        "frequency_hz": r.frequency, "amplitude_m": r.amplitude, "modulation": r.modulation,
-                        "v1_mm_s": finite(r.v1 * 1e3), "v2_mm_s": finite(r.v2 * 1e3), "kinetic_energy": r.energy,
-                    })
-                );
+                println!("{}", crate::topic::report_json(&r));
             } else {
+                let sig = r
+                    .v1_minus_v2_mean()
+                    .and_then(|d| analysis_node::stats::Significance::of(d, r.v1_minus_v2_stderr()))
+                    .map(|s| s.to_string())
+                    .unwrap_or_default();
+                let cycles = format!(
+                    "{}/{}{}",
+                    r.cycles_measured,
+                    r.measure_cycles,
+                    if r.ready != 0 { "" } else { "*" }
+                );
                 println!(
-                    "{:<8} {:<5} {:<6} {:<11} {:<7} {:<9.4} {:<6} {:<10.4} {:<10.4} {:<10.4e} {}",
-                    r.source,
+                    "{:<5} {:<4} {:<7} {:<9} {:<8} {:<8.4} {:<5} {:<20} {:<26} {:<18} {:<18} {:<22} {}",
                     r.epoch,
+                    r.drive_revision,
                     r.cycle,
-                    r.step,
+                    cycles,
                     r.frequency,
                     r.amplitude * 1e3,
                     r.modulation,
-                    r.v1 * 1e3,
-                    r.v2 * 1e3,
-                    r.energy,
-                    r.lost_samples
+                    mm_with_error(r.v1_minus_v2_mean(), r.v1_minus_v2_stderr()),
+                    sig,
+                    mm_with_error(r.v1_mean(), r.v1_stderr()),
+                    mm_with_error(r.v2_mean(), r.v2_stderr()),
+                    analysis_node::node::with_error(r.energy_mean(), r.energy_stderr()),
+                    r.samples_lost
                 );
             }
             seen += 1;
@@ -596,8 +654,4 @@ fn results(count: Option<usize>, options: &BusOptions) -> Result<(), CliError> {
             return Ok(());
         }
     }
-}
-
-fn finite(v: f64) -> Option<f64> {
-    v.is_finite().then_some(v)
 }

@@ -55,6 +55,16 @@ pub struct RunArgs {
 #[derive(Debug, Serialize)]
 pub struct RunSummary {
     pub scene_name: String,
+    /// v1 − v2, the strength of the convection, with its blocking error (docs/model.md §5).
+    pub v1_minus_v2_mm_s: Option<f64>,
+    pub v1_minus_v2_stderr_mm_s: Option<f64>,
+    /// Cycles per block at which the error of v1 − v2 was taken.
+    pub v1_minus_v2_block_cycles: Option<u64>,
+    /// |v1 − v2| / its error, and whether that reaches the significance threshold.
+    pub v1_minus_v2_sigmas: Option<f64>,
+    pub v1_minus_v2_significant: Option<bool>,
+    /// How every error bar here was found.
+    pub error_method: String,
     pub v1_mm_s: Option<f64>,
     pub v1_stderr_mm_s: Option<f64>,
     pub v2_mm_s: Option<f64>,
@@ -194,7 +204,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     let mut stopped_early = None;
     sim.copy_states(&mut states);
     analysis.push(&sim.header(), &states)?;
-    while !analysis.is_done() && sim.steps() < cap {
+    while !analysis.is_ready() && sim.steps() < cap {
         if let Err(e) = sim.step() {
             stopped_early = Some(e.to_string());
             break;
@@ -236,6 +246,12 @@ pub fn run(args: RunArgs) -> Result<()> {
     let a = analysis.summary();
     let summary = RunSummary {
         scene_name: scene.scene.name.clone(),
+        v1_minus_v2_mm_s: a.v1_minus_v2_mm_s,
+        v1_minus_v2_stderr_mm_s: a.v1_minus_v2_stderr_mm_s,
+        v1_minus_v2_block_cycles: a.v1_minus_v2_block_cycles,
+        v1_minus_v2_sigmas: a.v1_minus_v2_sigmas,
+        v1_minus_v2_significant: a.v1_minus_v2_significant,
+        error_method: a.error_method.clone(),
         v1_mm_s: a.v1_mm_s,
         v1_stderr_mm_s: a.v1_stderr_mm_s,
         v2_mm_s: a.v2_mm_s,
@@ -316,13 +332,22 @@ fn print_summary(s: &RunSummary, out: &Path) {
         _ => "n/a".to_string(),
     };
     println!("scene            {}", s.scene_name);
+    println!(
+        "v1 - v2          {}",
+        analysis_node::node::difference_text(&s.analysis)
+    );
     println!("v1               {} mm/s", pm(s.v1_mm_s, s.v1_stderr_mm_s));
     println!("v2               {} mm/s", pm(s.v2_mm_s, s.v2_stderr_mm_s));
     println!(
         "<E>              {} m0·m²/s²",
         pm(s.kinetic_energy_mean, s.kinetic_energy_stderr)
     );
-    println!("cycles measured  {}", s.cycles_measured);
+    println!(
+        "cycles measured  {} (errors from blocks of {} cycles)",
+        s.cycles_measured,
+        s.v1_minus_v2_block_cycles
+            .map_or("-".to_string(), |b| b.to_string())
+    );
     println!(
         "steps            {} in {:.2} s ({:.3e} particle-steps/s)",
         s.steps, s.wall_seconds, s.particle_steps_per_second

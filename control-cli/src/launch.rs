@@ -2,7 +2,9 @@
 //! prefix, waits for the run to end, prints the results; Ctrl-C stops both cleanly.
 //!
 //! The analysis node starts first and the simulation waits for its subscriber before the
-//! first step, so the analysis sees the whole run. The binaries are looked up next to this
+//! first step, so the analysis sees the whole run. The analysis subscribes losslessly: the
+//! simulation waits for it, never for other subscribers, so its results equal a headless
+//! `run` of the same scene while a viewer or recorder attached on the side cannot slow it. The binaries are looked up next to this
 //! executable, then in `$GRANULAR_BIN_DIR`, then on `PATH`.
 
 use std::path::{Path, PathBuf};
@@ -27,12 +29,16 @@ pub struct LaunchArgs {
     /// Publish every K-th step only.
     #[arg(long, default_value_t = 1)]
     pub stride: u64,
-    /// Lossless: the simulation waits for the analysis, so every sample is analysed and the
-    /// results equal a headless `run` of the same scene bit for bit. Without it a loaded
-    /// machine may drop samples (counted in summary.json).
+    /// Lossless for every subscriber, extra ones too (a recorder that must see every
+    /// sample); a slow one then slows the run. Launch's own analysis is lossless without it.
     #[arg(long)]
     pub lossless: bool,
-    /// Drive cycles to run (default: the scene's relax + measure cycles).
+    /// Let launch's own analysis lose samples rather than pace the simulation (losses are
+    /// counted in summary.json).
+    #[arg(long, conflicts_with = "lossless")]
+    pub lossy_analysis: bool,
+    /// Drive cycles to run (default: the scene's relax + measure cycles); every cycle after
+    /// the relaxation is measured.
     #[arg(long, conflicts_with = "forever")]
     pub cycles: Option<u64>,
     /// Run until `control-cli stop` or Ctrl-C.
@@ -126,6 +132,9 @@ pub fn launch(args: LaunchArgs) -> Result<i32, CliError> {
         .arg(&out)
         .arg("--once")
         .env(bus::PREFIX_ENV, &prefix);
+    if !args.lossy_analysis {
+        analysis_cmd.arg("--lossless");
+    }
     if let Some(r) = args.relax_cycles {
         analysis_cmd.arg("--relax-cycles").arg(r.to_string());
     }

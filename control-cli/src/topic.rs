@@ -268,13 +268,20 @@ fn header_json(h: &StepHeader) -> serde_json::Value {
     })
 }
 
-fn report_json(r: &bus::CycleReport) -> serde_json::Value {
-    let finite = |v: f64| v.is_finite().then_some(v);
+pub fn report_json(r: &bus::CycleReport) -> serde_json::Value {
     serde_json::json!({
-        "source": r.source, "epoch": r.epoch, "cycle": r.cycle, "step": r.step,
-        "samples": r.samples, "lost_samples": r.lost_samples, "measuring": r.measuring != 0,
+        "source": r.source, "epoch": r.epoch, "drive_revision": r.drive_revision,
+        "cycle": r.cycle, "step": r.step, "samples": r.samples,
+        "samples_lost": r.samples_lost, "relaxation_samples_lost": r.relaxation_samples_lost,
+        "cycles_measured": r.cycles_measured, "measure_cycles": r.measure_cycles,
+        "ready": r.ready != 0,
         "frequency_hz": r.frequency, "amplitude_m": r.amplitude, "modulation": r.modulation,
-        "v1_m_s": finite(r.v1), "v2_m_s": finite(r.v2), "kinetic_energy": finite(r.energy),
+        "v1_minus_v2_m_s": r.v1_minus_v2_mean(), "v1_minus_v2_stderr_m_s": r.v1_minus_v2_stderr(),
+        "v1_minus_v2_block_cycles": r.v1_minus_v2_block_cycles,
+        "v1_mean_m_s": r.v1_mean(), "v1_stderr_m_s": r.v1_stderr(),
+        "v2_mean_m_s": r.v2_mean(), "v2_stderr_m_s": r.v2_stderr(),
+        "kinetic_energy_mean": r.energy_mean(), "kinetic_energy_stderr": r.energy_stderr(),
+        "cycle_v1_m_s": r.v1(), "cycle_v2_m_s": r.v2(), "cycle_kinetic_energy": r.energy_value(),
     })
 }
 
@@ -378,9 +385,9 @@ fn echo(
                     } else {
                         writeln!(
                             out,
-                            "source {} epoch {} cycle {} step {} f {} Hz A0 {:.4e} m B {} v1 {:.4} mm/s v2 {:.4} mm/s <E> {:.4e} lost {}",
+                            "source {} epoch {} cycle {} step {} f {} Hz A0 {:.4e} m B {} {} lost {}",
                             r.source, r.epoch, r.cycle, r.step, r.frequency, r.amplitude,
-                            r.modulation, r.v1 * 1e3, r.v2 * 1e3, r.energy, r.lost_samples
+                            r.modulation, crate::commands::report_means(r), r.samples_lost
                         )
                         .map_err(io)?;
                     }

@@ -2,6 +2,9 @@
 //! one more states subscriber. A braille canvas shows the disks, the plate and the velocity
 //! field averaged over the last complete cycle; strip charts show v1, v2 and ⟨E⟩ per cycle,
 //! computed from the samples the view receives (Eulerian means, as the analysis defines them).
+//! A status line shows the analysis node's running result for the drive in force (v1 − v2
+//! first, with its blocking error and significance; then v1, v2, ⟨E⟩), taken from the
+//! results service, so the error bars seen shrinking are those of the analysis.
 //!
 //! Keys: `f` / `F` lower / raise f, `a` / `A` lower / raise A0, `p` or space pause / resume,
 //! `q` or Esc quit. The changes go through the control service, as `control-cli param set`.
@@ -75,6 +78,8 @@ pub struct ViewState {
     pub message: String,
     pub state: Option<RunState>,
     pub publisher_gone: bool,
+    /// The newest analysis report of the drive revision in force.
+    pub result: Option<bus::CycleReport>,
 }
 
 impl ViewState {
@@ -110,6 +115,7 @@ impl ViewState {
             message: String::new(),
             state: None,
             publisher_gone: false,
+            result: None,
         }
     }
 
@@ -187,7 +193,7 @@ impl ViewState {
         let rows = Layout::default()
             .direction(Direction::Vertical)
             .constraints([
-                Constraint::Length(2),
+                Constraint::Length(3),
                 Constraint::Min(8),
                 Constraint::Length(10),
             ])
@@ -228,7 +234,22 @@ impl ViewState {
             "keys: f/F f∓  a/A A0∓  p pause/resume  q quit   {}",
             self.message
         );
-        vec![TextLine::from(first), TextLine::from(second)]
+        let third = match (&self.result, self.header()) {
+            (Some(r), Some(h)) if r.drive_revision == h.drive_revision => format!(
+                "analysis, epoch {} ({}/{} cycles{}): {}",
+                r.epoch,
+                r.cycles_measured,
+                r.measure_cycles,
+                if r.ready != 0 { "" } else { ", not ready" },
+                crate::commands::report_means(r)
+            ),
+            _ => "analysis: no result for this drive yet (relaxing, or no analysis-node)".into(),
+        };
+        vec![
+            TextLine::from(first),
+            TextLine::from(third),
+            TextLine::from(second),
+        ]
     }
 
     fn draw_bed(&self, frame: &mut Frame, area: Rect) {
@@ -498,6 +519,11 @@ pub fn run(args: ViewArgs) -> Result<i32, CliError> {
         return Ok(0);
     };
     let mut view = ViewState::new(&attached.scene, args.history);
+    let results_service = bus.results()?;
+    let results = results_service
+        .subscriber_builder()
+        .create()
+        .map_err(|e| CliError::new(EXIT_ERROR, bus.port_err(bus::names::RESULTS, e).to_string()))?;
     let mut client: Option<SimClient> = None;
     let mut wanted = None;
     let mut terminal = ratatui::try_init()
@@ -524,6 +550,16 @@ pub fn run(args: ViewArgs) -> Result<i32, CliError> {
             }
             if let Some(sample) = newest {
                 view.push_state_only(sample.user_header(), sample.payload());
+            }
+            while let Ok(Some(report)) = results.receive() {
+                let r = *report.payload();
+                // The newest report of the newest epoch (several analysis nodes may report).
+                if view.result.is_none_or(|old| {
+                    (r.drive_revision, r.cycles_measured)
+                        >= (old.drive_revision, old.cycles_measured)
+                }) {
+                    view.result = Some(r);
+                }
             }
             if last_check.elapsed() > Duration::from_millis(200) {
                 last_check = Instant::now();

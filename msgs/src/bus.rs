@@ -13,6 +13,12 @@
 //! only; the simulation never waits) or `RetryUntilDelivered` for a lossless recorder. Overflow
 //! is a property of the service, so turning it on for one mode would make the two modes
 //! incompatible on one service; backpressure is a property of the publisher.
+//!
+//! A subscriber can also ask for lossless delivery itself, by naming its port
+//! [`LOSSLESS_SUBSCRIBER`] ([`Bus::states_subscriber_lossless`]): the default publisher then
+//! retries for that subscriber alone and still discards for every other one, so the
+//! analysis that `control-cli launch` starts sees every sample while a viewer, a recorder or
+//! a Python subscriber attached on the side can never slow the simulation.
 
 use std::fmt::Debug;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -85,36 +91,8 @@ pub fn state_queue_len(particle_count: usize) -> usize {
     (SUBSCRIBER_QUEUE_BYTES / bytes).clamp(4, 1024)
 }
 
-/// One analysis node's result for one drive cycle, published on [`names::RESULTS`].
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("granular.CycleReport.v1")]
-pub struct CycleReport {
-    /// Process id of the analysis node (several may publish).
-    pub source: u64,
-    /// Epoch: one per drive setting, counted from 0.
-    pub epoch: u64,
-    /// The cycle ⌊φ / 2π⌋ this report closes.
-    pub cycle: u64,
-    /// Last step of the cycle seen.
-    pub step: u64,
-    /// Samples received in this cycle and lost (sequence gaps) since the start.
-    pub samples: u64,
-    pub lost_samples: u64,
-    /// Whether this cycle counts towards the epoch's averages (false while relaxing).
-    pub measuring: u32,
-    pub reserved: u32,
-    /// Drive of the cycle: f (Hz), A0 (m), B.
-    pub frequency: f64,
-    pub amplitude: f64,
-    pub modulation: f64,
-    /// Mean vertical velocity in the centre and edge regions over the cycle, m/s (MODEL.md §5);
-    /// NaN when no particle was in the region.
-    pub v1: f64,
-    pub v2: f64,
-    /// Mean total kinetic energy over the cycle, J per unit mass of a d0 disk.
-    pub energy: f64,
-}
+/// One analysis node's report per closed measured cycle, published on [`names::RESULTS`].
+pub use crate::wire::CycleReport;
 
 /// The end of a run: published once on [`names::RUN_END`] before the end-of-run event.
 /// Sequence gaps reveal samples lost *between* received ones; those dropped after a
@@ -235,14 +213,61 @@ pub fn retry_transient<T, E: Debug>(mut f: impl FnMut() -> Result<T, E>) -> Resu
 /// but slow subscriber keeps pacing the run.
 pub const DEAD_RECEIVER_CHECK_AFTER: Duration = Duration::from_millis(200);
 
+/// Port name of a states subscriber that asks for lossless delivery.
+pub const LOSSLESS_SUBSCRIBER: &str = "lossless";
+
+/// Which subscribers a full queue makes the publisher wait for.
+enum Paced {
+    /// Every subscriber (`sim-node --lossless`).
+    All,
+    /// Only those named [`LOSSLESS_SUBSCRIBER`]; `lookup` finds a subscriber's name, and
+    /// the answers are kept (a port keeps its name and its unique id for life).
+    Named {
+        lookup: StatesService,
+        known: std::sync::Mutex<std::collections::HashMap<u128, bool>>,
+    },
+}
+
+impl Paced {
+    fn waits_for(&self, receiver_port_id: u128) -> bool {
+        match self {
+            Paced::All => true,
+            Paced::Named { lookup, known } => {
+                let mut known = known.lock().unwrap_or_else(|e| e.into_inner());
+                if let Some(lossless) = known.get(&receiver_port_id) {
+                    return *lossless;
+                }
+                let mut lossless = None;
+                lookup.dynamic_config().list_subscribers(|d| {
+                    if d.subscriber_id.value() == receiver_port_id {
+                        lossless = Some(d.subscriber_name.as_str() == LOSSLESS_SUBSCRIBER);
+                        CallbackProgression::Stop
+                    } else {
+                        CallbackProgression::Continue
+                    }
+                });
+                // A receiver not (yet) listed is asked again next time.
+                if let Some(l) = lossless {
+                    known.insert(receiver_port_id, l);
+                }
+                lossless.unwrap_or(false)
+            }
+        }
+    }
+}
+
 fn lossless_handler(
     config: Config,
     dead_receiver: Arc<AtomicBool>,
     terminate: Arc<AtomicBool>,
+    paced: Paced,
 ) -> impl Fn(&iceoryx2::port::BackpressureInfo) -> iceoryx2::port::BackpressureAction + Send {
     use iceoryx2::port::BackpressureAction;
     let last_check = std::sync::Mutex::new(std::time::Instant::now());
     move |info| {
+        if !paced.waits_for(info.receiver_port_id) {
+            return BackpressureAction::DiscardData;
+        }
         // SIGINT/SIGTERM while a live subscriber stalls the run: give up this sample so the
         // simulation can end cleanly (the flag is consumed here, so keep it for the node).
         if terminate.load(Ordering::Relaxed)
@@ -407,7 +432,8 @@ impl Bus {
     }
 
     /// The publisher of the states service: lossless paces the simulation by its slowest
-    /// subscriber; otherwise a full subscriber queue drops the new sample for it.
+    /// subscriber; otherwise a full queue drops the new sample for its subscriber, unless
+    /// that one asked for lossless delivery ([`Bus::states_subscriber_lossless`]).
     pub fn states_publisher(
         &self,
         service: &StatesService,
@@ -419,20 +445,26 @@ impl Bus {
         } else {
             BackpressureStrategy::DiscardData
         };
-        let mut builder = service
+        let paced = if lossless {
+            Paced::All
+        } else {
+            Paced::Named {
+                lookup: self.states(particle_count)?,
+                known: Default::default(),
+            }
+        };
+        service
             .publisher_builder()
             .initial_max_slice_len(particle_count.max(1))
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .max_loaned_samples(2)
-            .backpressure_strategy(strategy);
-        if lossless {
-            builder = builder.set_backpressure_handler(lossless_handler(
+            .backpressure_strategy(strategy)
+            .set_backpressure_handler(lossless_handler(
                 self.config().clone(),
                 self.dead_receiver.clone(),
                 self.terminate.clone(),
-            ));
-        }
-        builder
+                paced,
+            ))
             .create()
             .map_err(|e| {
                 let text = format!("{e:?}");
@@ -449,6 +481,21 @@ impl Bus {
     pub fn states_subscriber(&self, service: &StatesService) -> Result<StatesSubscriber, BusError> {
         service
             .subscriber_builder()
+            .create()
+            .map_err(|e| self.port_err(names::STATES, e))
+    }
+
+    /// A subscriber for which even the default publisher waits when its queue is full: it
+    /// sees every sample and paces the simulation (the analysis of `control-cli launch`).
+    pub fn states_subscriber_lossless(
+        &self,
+        service: &StatesService,
+    ) -> Result<StatesSubscriber, BusError> {
+        let name = iceoryx2::prelude::PortName::new(LOSSLESS_SUBSCRIBER)
+            .expect("LOSSLESS_SUBSCRIBER is a valid port name");
+        service
+            .subscriber_builder()
+            .name(&name)
             .create()
             .map_err(|e| self.port_err(names::STATES, e))
     }

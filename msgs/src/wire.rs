@@ -62,3 +62,127 @@ impl StepHeader {
         a * self.phase.sin()
     }
 }
+
+/// Bits of [`CycleReport::valid`]: which of the report's numbers hold a value. A quantity
+/// that could not be measured (no particle in a region, fewer than two cycles for an error)
+/// is 0.0 with its bit clear, never NaN.
+pub mod report_valid {
+    pub const V1: u32 = 1 << 0;
+    pub const V2: u32 = 1 << 1;
+    pub const V1_MINUS_V2_MEAN: u32 = 1 << 2;
+    pub const V1_MINUS_V2_STDERR: u32 = 1 << 3;
+    pub const V1_MEAN: u32 = 1 << 4;
+    pub const V1_STDERR: u32 = 1 << 5;
+    pub const V2_MEAN: u32 = 1 << 6;
+    pub const V2_STDERR: u32 = 1 << 7;
+    pub const ENERGY_MEAN: u32 = 1 << 8;
+    pub const ENERGY_STDERR: u32 = 1 << 9;
+    pub const ENERGY: u32 = 1 << 10;
+}
+
+/// One analysis node's report at the close of a measured drive cycle, published on the
+/// results service: that cycle's values and the epoch's running means with their blocking
+/// error bars (docs/model.md §5), which shrink for as long as the drive holds.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("granular.CycleReport.v2")]
+pub struct CycleReport {
+    /// Process id of the analysis node (several may publish).
+    pub source: u64,
+    /// Epoch: one per drive setting, counted from 0.
+    pub epoch: u64,
+    /// `drive_revision` the epoch measures (the one its first sample carried).
+    pub drive_revision: u64,
+    /// The cycle ⌊φ / 2π⌋ this report closes.
+    pub cycle: u64,
+    /// Step of the sample that closed the cycle.
+    pub step: u64,
+    /// Samples in this cycle.
+    pub samples: u64,
+    /// Sequence gaps of the epoch since its first measured sample, and while it relaxed.
+    pub samples_lost: u64,
+    pub relaxation_samples_lost: u64,
+    /// Cycles in the running means, and the count after which the result is ready.
+    pub cycles_measured: u64,
+    pub measure_cycles: u64,
+    /// Cycles per block at which the error of v1 − v2 was taken (0: no error yet).
+    pub v1_minus_v2_block_cycles: u64,
+    /// [`report_valid`] bits.
+    pub valid: u32,
+    /// 1 once `cycles_measured >= measure_cycles`.
+    pub ready: u32,
+    /// Drive of the cycle: f (Hz), A0 (m), B.
+    pub frequency: f64,
+    pub amplitude: f64,
+    pub modulation: f64,
+    /// This cycle's mean vertical velocity in the centre and edge regions, m/s, and its mean
+    /// kinetic energy, m0·m²/s² (docs/model.md §5).
+    pub v1: f64,
+    pub v2: f64,
+    pub energy: f64,
+    /// Running means over the epoch's measured cycles and their standard errors (m/s;
+    /// m0·m²/s² for the energy).
+    pub v1_minus_v2_mean: f64,
+    pub v1_minus_v2_stderr: f64,
+    pub v1_mean: f64,
+    pub v1_stderr: f64,
+    pub v2_mean: f64,
+    pub v2_stderr: f64,
+    pub energy_mean: f64,
+    pub energy_stderr: f64,
+}
+
+impl CycleReport {
+    fn pick(&self, bit: u32, value: f64) -> Option<f64> {
+        (self.valid & bit != 0).then_some(value)
+    }
+
+    /// Stores `value` under `bit` (a non-finite value is stored as absent).
+    pub fn set(&mut self, bit: u32, slot: fn(&mut CycleReport) -> &mut f64, value: Option<f64>) {
+        match value.filter(|v| v.is_finite()) {
+            Some(v) => {
+                *slot(self) = v;
+                self.valid |= bit;
+            }
+            None => {
+                *slot(self) = 0.0;
+                self.valid &= !bit;
+            }
+        }
+    }
+
+    pub fn v1(&self) -> Option<f64> {
+        self.pick(report_valid::V1, self.v1)
+    }
+    pub fn v2(&self) -> Option<f64> {
+        self.pick(report_valid::V2, self.v2)
+    }
+    pub fn v1_minus_v2_mean(&self) -> Option<f64> {
+        self.pick(report_valid::V1_MINUS_V2_MEAN, self.v1_minus_v2_mean)
+    }
+    pub fn v1_minus_v2_stderr(&self) -> Option<f64> {
+        self.pick(report_valid::V1_MINUS_V2_STDERR, self.v1_minus_v2_stderr)
+    }
+    pub fn v1_mean(&self) -> Option<f64> {
+        self.pick(report_valid::V1_MEAN, self.v1_mean)
+    }
+    pub fn v1_stderr(&self) -> Option<f64> {
+        self.pick(report_valid::V1_STDERR, self.v1_stderr)
+    }
+    pub fn v2_mean(&self) -> Option<f64> {
+        self.pick(report_valid::V2_MEAN, self.v2_mean)
+    }
+    pub fn v2_stderr(&self) -> Option<f64> {
+        self.pick(report_valid::V2_STDERR, self.v2_stderr)
+    }
+    /// This cycle's kinetic energy.
+    pub fn energy_value(&self) -> Option<f64> {
+        self.pick(report_valid::ENERGY, self.energy)
+    }
+    pub fn energy_mean(&self) -> Option<f64> {
+        self.pick(report_valid::ENERGY_MEAN, self.energy_mean)
+    }
+    pub fn energy_stderr(&self) -> Option<f64> {
+        self.pick(report_valid::ENERGY_STDERR, self.energy_stderr)
+    }
+}

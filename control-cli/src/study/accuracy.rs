@@ -554,7 +554,7 @@ fn observe(
     let t0 = Instant::now();
     sim.copy_states(&mut states);
     analysis.push(&sim.header(), &states)?;
-    while !analysis.is_done() && sim.steps() < cap {
+    while !analysis.is_ready() && sim.steps() < cap {
         sim.step()?;
         sim.copy_states(&mut states);
         analysis.push(&sim.header(), &states)?;
