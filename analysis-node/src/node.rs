@@ -104,8 +104,9 @@ pub struct RunSummary {
     /// samples sent after the last one received.
     pub samples_lost: u64,
     /// Samples the run sent before this node's first received one (it attached late), or
-    /// all of them if it received none.
-    pub samples_before_attach: u64,
+    /// all of them if it received none; `None` if it received none and the run went away
+    /// before its count of samples sent could be read.
+    pub samples_before_attach: Option<u64>,
     pub first_sequence: Option<u64>,
     pub last_sequence: Option<u64>,
     pub first_step: Option<u64>,
@@ -239,12 +240,13 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
             args.relax_cycles.unwrap_or(scene.run.relax_cycles),
         );
         session.no_figures = args.no_figures;
-        session.run_ended = early_end.is_some();
+        session.run_end_sent = early_end;
         let end = session.follow(
             &bus,
             &states,
             &subscriber,
             &listener,
+            &run_end,
             &results_publisher,
             trace.as_mut(),
         )?;
@@ -252,22 +254,19 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
         // Samples dropped for us after the last one we received leave no sequence gap; the
         // simulation's count at its end reveals them.
         if end == PublisherEnd::Ended {
-            let mut sent = early_end;
-            while let Ok(Some(r)) = run_end.receive() {
-                if r.scene_id == session.summary.scene_id {
-                    sent = Some(r.samples_sent);
+            session.take_run_end(&run_end);
+        }
+        // The first sequence number received says how many were sent before; with nothing
+        // received only the run's own count can tell (unknown if it went away first).
+        let s = &mut session.summary;
+        match (s.first_sequence, s.last_sequence, session.run_end_sent) {
+            (Some(first), Some(last), sent) => {
+                s.samples_before_attach = Some(first);
+                if let Some(sent) = sent.filter(|_| end == PublisherEnd::Ended) {
+                    s.samples_lost += sent.saturating_sub(last + 1);
                 }
             }
-            if let Some(sent) = sent {
-                let s = &mut session.summary;
-                match (s.first_sequence, s.last_sequence) {
-                    (Some(first), Some(last)) => {
-                        s.samples_before_attach = first;
-                        s.samples_lost += sent.saturating_sub(last + 1);
-                    }
-                    _ => s.samples_before_attach = sent,
-                }
-            }
+            (_, _, sent) => s.samples_before_attach = sent,
         }
         session.write_all()?;
         if !args.quiet {
@@ -322,7 +321,7 @@ impl RunSummary {
             publisher: PublisherEnd::NeverSeen,
             samples_received: 0,
             samples_lost: 0,
-            samples_before_attach: 0,
+            samples_before_attach: None,
             first_sequence: None,
             last_sequence: None,
             first_step: None,
@@ -347,8 +346,9 @@ struct Session {
     /// Epoch numbers whose files have been written (finished epochs).
     written: Vec<u64>,
     no_figures: bool,
-    /// The run's end was already queued when this node attached.
-    run_ended: bool,
+    /// Samples sent, from the run's end message (read as soon as it comes: it cannot be
+    /// read once the simulation has exited).
+    run_end_sent: Option<u64>,
 }
 
 impl Session {
@@ -370,7 +370,7 @@ impl Session {
             last_sample_at: None,
             written: Vec::new(),
             no_figures: false,
-            run_ended: false,
+            run_end_sent: None,
         }
     }
 
@@ -381,6 +381,7 @@ impl Session {
         states: &StatesService,
         subscriber: &StatesSubscriber,
         listener: &iceoryx2::port::listener::Listener<bus::Ipc>,
+        run_end: &iceoryx2::port::subscriber::Subscriber<bus::Ipc, bus::RunEnd, ()>,
         results: &iceoryx2::port::publisher::Publisher<bus::Ipc, CycleReport, ()>,
         mut trace: Option<&mut std::io::BufWriter<std::fs::File>>,
     ) -> anyhow::Result<PublisherEnd> {
@@ -388,7 +389,7 @@ impl Session {
         let mut idle_since: Option<Instant> = None;
         let mut last_liveness = Instant::now();
         let mut last_signal_check = Instant::now();
-        let mut end_announced = self.run_ended;
+        let mut end_announced = self.run_end_sent.is_some();
         let mut saw_publisher = false;
         loop {
             let mut got = 0u64;
@@ -435,6 +436,9 @@ impl Session {
                 },
                 SLEEP,
             );
+            if self.take_run_end(run_end) {
+                end_announced = true;
+            }
             if dead {
                 // Whatever is still queued was sent before the death; take it, then stop.
                 self.drain(bus, subscriber, results, trace.as_deref_mut())?;
@@ -470,6 +474,21 @@ impl Session {
                 });
             }
         }
+    }
+
+    /// Reads the run's end message if it is there; whether it was.
+    fn take_run_end(
+        &mut self,
+        run_end: &iceoryx2::port::subscriber::Subscriber<bus::Ipc, bus::RunEnd, ()>,
+    ) -> bool {
+        let mut found = false;
+        while let Ok(Some(r)) = run_end.receive() {
+            if r.scene_id == self.summary.scene_id {
+                self.run_end_sent = Some(r.samples_sent);
+                found = true;
+            }
+        }
+        found
     }
 
     fn drain(
@@ -672,7 +691,12 @@ impl Session {
         let s = &self.summary;
         println!(
             "analysis-node: `{}`: {} samples received, {} lost, {} sent before it attached, publisher {:?}",
-            s.scene_name, s.samples_received, s.samples_lost, s.samples_before_attach, s.publisher
+            s.scene_name,
+            s.samples_received,
+            s.samples_lost,
+            s.samples_before_attach
+                .map_or("unknown".to_string(), |n| n.to_string()),
+            s.publisher
         );
         for e in &s.epochs {
             println!("  {}", epoch_line(e));

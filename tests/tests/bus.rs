@@ -23,15 +23,16 @@ fn fig1b() -> String {
 
 /// (1) `launch` on the bus and `run` headless give the same numbers to the last bit.
 ///
-/// Lossless mode, so that the analysis sees every sample as the headless run does; the
-/// simulation publishes its initial state first, as the headless run feeds it.
+/// `launch` as it comes: its analysis subscribes losslessly by default, so it sees every
+/// sample as the headless run does; the simulation publishes its initial state first, as
+/// the headless run feeds it.
 #[test]
 fn launch_matches_headless_run() {
     let h = Harness::new("launch", DEADLINE);
     let bus_out = h.dir.join("bus");
     let headless_out = h.dir.join("headless");
     let scene_path = fig1b();
-    let mut args = vec!["launch", &scene_path, "--lossless", "--out"];
+    let mut args = vec!["launch", &scene_path, "--out"];
     let bus_out_s = bus_out.display().to_string();
     args.push(&bus_out_s);
     args.extend(SHORT);
@@ -64,7 +65,21 @@ fn launch_matches_headless_run() {
     let bus_epoch = &bus["epochs"][0];
     let headless_analysis = &headless["analysis"];
     assert!(bus_epoch["v1_mm_s"].is_number(), "{bus_epoch}");
+    for key in [
+        "v1_minus_v2_mm_s",
+        "v1_mm_s",
+        "v2_mm_s",
+        "kinetic_energy_mean",
+        "cycles_measured",
+    ] {
+        assert_eq!(bus_epoch[key], headless_analysis[key], "{key}");
+        assert_eq!(headless[key], headless_analysis[key], "{key} at the top");
+    }
     assert_eq!(bus_epoch, headless_analysis);
+    assert!(headless["error_method"]
+        .as_str()
+        .unwrap()
+        .contains("blocking"));
     // To the last bit: serde_json prints the shortest text that reads back as the same f64,
     // so equal text is equal bits (comparing parsed values could hide one ulp).
     let bus_text = std::fs::read_to_string(bus_out.join("epoch-00/summary.json")).unwrap();
@@ -466,7 +481,8 @@ fn analysis_resumes_with_the_next_simulation() {
     let mut h = Harness::new("resume", DEADLINE);
     let out = h.dir.join("out");
     let mut a = h.command("analysis-node");
-    a.arg("--no-figures").arg("--out").arg(&out);
+    // Lossless, so that a loaded machine cannot make it drop samples.
+    a.arg("--no-figures").arg("--lossless").arg("--out").arg(&out);
     h.spawn("a", a);
     for (name, f) in [("sim1", "50"), ("sim2", "55")] {
         let mut sim = h.command("sim-node");
@@ -557,10 +573,14 @@ fn cycle_results_are_published() {
     assert!(h.wait("a", PATIENCE).success());
     let blocks = std::fs::read_to_string(h.dir.join("a/epoch-00/blocks.csv")).unwrap();
     assert_eq!(blocks.lines().count(), 1 + reports.len(), "{blocks}");
-    for r in &reports {
-        assert_eq!(r.measuring, 1);
+    for (i, r) in reports.iter().enumerate() {
+        assert_eq!(r.cycles_measured, i as u64 + 1);
         assert_eq!(r.frequency, 50.0);
-        assert!(r.v1.is_finite() && r.energy > 0.0, "{r:?}");
+        assert!(
+            r.v1().is_some() && r.energy_value().is_some_and(|e| e > 0.0),
+            "{r:?}"
+        );
+        assert_eq!(r.v1_mean().is_some(), r.v1().is_some());
     }
     // `control-cli results` printed the same reports.
     assert!(h.wait("cli", PATIENCE).success(), "{}", h.log("cli"));
@@ -573,12 +593,8 @@ fn cycle_results_are_published() {
     for (p, r) in printed.iter().zip(&reports) {
         assert_eq!(p["cycle"], r.cycle);
         // serde_json's default parser may differ from the printed value in the last bit.
-        let v1 = p["v1_mm_s"].as_f64().unwrap();
-        assert!(
-            (v1 - r.v1 * 1e3).abs() <= 1e-12 * v1.abs(),
-            "{v1} vs {}",
-            r.v1 * 1e3
-        );
+        let v1 = p["cycle_v1_m_s"].as_f64().unwrap();
+        assert!((v1 - r.v1).abs() <= 1e-12 * v1.abs(), "{v1} vs {}", r.v1);
     }
     drop(subscriber);
     drop(results);
@@ -629,17 +645,26 @@ fn stride_publishes_every_kth_step() {
 }
 
 /// A subscriber that stops reading (SIGSTOP) never stalls the simulation in the default
-/// mode; once it reads again it reports the samples it lost.
+/// mode, even while another one asks for lossless delivery (as launch's analysis does);
+/// once it reads again it reports the samples it lost, and the lossless one lost none.
 #[test]
 fn stalled_subscriber_does_not_stall_the_sim() {
     let mut h = Harness::new("stall", DEADLINE);
     let out = h.dir.join("a");
+    let lossless_out = h.dir.join("b");
     let mut a = h.command("analysis-node");
     a.arg("--once").arg("--no-figures").arg("--out").arg(&out);
     h.spawn("a", a);
+    let mut b = h.command("analysis-node");
+    b.arg("--once")
+        .arg("--no-figures")
+        .arg("--lossless")
+        .arg("--out")
+        .arg(&lossless_out);
+    h.spawn("b", b);
     let mut sim = h.command("sim-node");
     sim.arg(fig1b())
-        .args(["--forever", "--wait-for-subscribers", "1"]);
+        .args(["--forever", "--wait-for-subscribers", "2"]);
     h.spawn("sim", sim);
     h.wait_until("the simulation to pass step 500", PATIENCE, || {
         h.sim_step().is_some_and(|s| s > 500)
@@ -663,6 +688,15 @@ fn stalled_subscriber_does_not_stall_the_sim() {
         received + lost,
         sent,
         "every sample is either received or counted lost"
+    );
+    assert!(h.wait("b", PATIENCE).success(), "{}", h.log("b"));
+    let lossless = read_json(&lossless_out.join("summary.json"));
+    assert_eq!(lossless["samples_lost"], 0, "{lossless}");
+    assert_eq!(lossless["first_sequence"], 0, "{lossless}");
+    assert!(lossless["last_sequence"].as_u64().unwrap() + 1 >= sent);
+    assert_eq!(
+        lossless["samples_received"].as_u64().unwrap(),
+        lossless["last_sequence"].as_u64().unwrap() + 1
     );
     h.finish();
 }
