@@ -614,6 +614,7 @@ impl CycleAnalysis {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::stats::MeanWithError;
     use crate::test_support::{
         allocations, header, particle, scene, scene_of_width, STEPS_PER_CYCLE,
     };
@@ -1057,6 +1058,106 @@ mod tests {
                 step: 10
             })
         ));
+    }
+
+    #[test]
+    fn relaxation_losses_are_counted_apart_from_measurement_losses() {
+        // Relax cycle 0, measure from cycle 1: 4 samples lost while relaxing, 2 while measuring.
+        let s = scene(4, "periodic", 1, 3);
+        let mut a = CycleAnalysis::from_scene(&s);
+        let (mut ps, mut motion) = convection(&s);
+        let gaps = |step: &u64| (40..44).contains(step) || (150..152).contains(step);
+        for step in (0..=300).filter(|s| !gaps(s)) {
+            let h = header(&s, step);
+            motion(step, h.time, &mut ps);
+            a.push(&h, &ps).unwrap();
+        }
+        let sum = a.summary();
+        assert_eq!((sum.samples_lost, sum.relaxation_samples_lost), (2, 4));
+        assert_eq!(a.samples_lost(), (2, 4));
+    }
+
+    #[test]
+    fn an_epoch_carries_the_drive_of_its_first_sample_even_unmeasured() {
+        // Two drive changes in quick succession: the first epoch never gets past its
+        // relaxation, yet it reports the drive it saw, not the one before it.
+        let s = scene(4, "periodic", 2, 2);
+        let mut a = CycleAnalysis::from_scene(&s);
+        let (mut ps, mut motion) = convection(&s);
+        let mut feed_drive =
+            |a: &mut CycleAnalysis, steps: std::ops::RangeInclusive<u64>, f: f64, rev: u64| {
+                for step in steps {
+                    let mut h = header(&s, step);
+                    h.frequency = f;
+                    h.drive_revision = rev;
+                    motion(step, h.time, &mut ps);
+                    a.push(&h, &ps).unwrap();
+                }
+            };
+        feed_drive(&mut a, 0..=500, 50.0, 0);
+        a.start_epoch(2);
+        feed_drive(&mut a, 501..=510, 69.0, 1);
+        let quick = a.summary();
+        assert_eq!(
+            (
+                quick.epoch,
+                quick.drive_revision,
+                quick.frequency_hz,
+                quick.cycles_measured
+            ),
+            (1, 1, 69.0, 0)
+        );
+        assert!(!quick.done && quick.v1_mm_s.is_none());
+        a.start_epoch(2);
+        feed_drive(&mut a, 511..=1100, 70.0, 2);
+        let measured = a.summary();
+        assert_eq!(
+            (
+                measured.epoch,
+                measured.drive_revision,
+                measured.frequency_hz
+            ),
+            (2, 2, 70.0)
+        );
+        // Cycles 5 (partial) and 6 relax; 7..=10 are closed by step 1100.
+        assert_eq!(measured.cycles_measured, 4);
+        assert!(measured.done);
+        assert_eq!(measured.drive_mismatched_samples, 0);
+    }
+
+    #[test]
+    fn running_errors_shrink_as_the_epoch_goes_on() {
+        // v1 alternates by ±1 mm/s between cycles around 3 mm/s (period doubling) plus a
+        // small deterministic scatter: the blocking error falls as cycles accumulate.
+        let s = scene(1, "periodic", 0, 8);
+        let d0 = s.d0();
+        let mut a = CycleAnalysis::from_scene(&s);
+        let mut ps = vec![particle(10.0 * d0, 0.005, 0.0, 0.0, d0)];
+        let mut errors = Vec::new();
+        for step in 0..=256 * STEPS_PER_CYCLE {
+            let h = header(&s, step);
+            let c = step / STEPS_PER_CYCLE;
+            let alternation = if c % 2 == 0 { 1e-3 } else { -1e-3 };
+            let scatter = 1e-4 * ((c * 7919 % 13) as f64 - 6.0);
+            ps[0].vy = 3e-3 + alternation + scatter;
+            if let Progress::CycleClosed(_) = a.push(&h, &ps).unwrap() {
+                if let Some(e) = a.summary().v1_stderr_mm_s {
+                    errors.push(e);
+                }
+            }
+        }
+        let sum = a.summary();
+        assert_eq!(sum.cycles_measured, 256);
+        assert!((sum.v1_mm_s.unwrap() - 3.0).abs() < 0.01, "{sum:?}");
+        let naive = MeanWithError::of_blocks(a.blocks().iter().map(|b| b.v1))
+            .unwrap()
+            .stderr
+            .unwrap()
+            * 1e3;
+        let blocked = sum.v1_stderr_mm_s.unwrap();
+        assert!(blocked < naive / 3.0, "blocked {blocked}, naive {naive}");
+        assert!(sum.v1_block_cycles.unwrap() >= 2);
+        assert!(errors.last().unwrap() < &(errors[0] / 1.5), "{errors:?}");
     }
 
     #[test]

@@ -482,7 +482,10 @@ fn analysis_resumes_with_the_next_simulation() {
     let out = h.dir.join("out");
     let mut a = h.command("analysis-node");
     // Lossless, so that a loaded machine cannot make it drop samples.
-    a.arg("--no-figures").arg("--lossless").arg("--out").arg(&out);
+    a.arg("--no-figures")
+        .arg("--lossless")
+        .arg("--out")
+        .arg(&out);
     h.spawn("a", a);
     for (name, f) in [("sim1", "50"), ("sim2", "55")] {
         let mut sim = h.command("sim-node");
