@@ -483,7 +483,7 @@ mod tests {
         for seed in SEEDS {
             let mut g = Normal(seed);
             let series: Vec<f64> = (0..N)
-                .map(|t| if t % 2 == 0 { a } else { -a } + sigma * g.next())
+                .map(|t| if t.is_multiple_of(2) { a } else { -a } + sigma * g.next())
                 .collect();
             check(&format!("period 2, seed {seed}"), &series, truth);
         }

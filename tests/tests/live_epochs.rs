@@ -19,6 +19,7 @@ const RELAX: u64 = 5;
 const MINIMUM: u64 = 5;
 /// Cycles each steered epoch measures before the next change: far beyond the minimum.
 const MEASURE: u64 = 40;
+const _: () = assert!(MEASURE > 4 * MINIMUM);
 
 /// The reports `control-cli results --json` printed so far.
 fn reports(h: &Harness) -> Vec<serde_json::Value> {
@@ -140,7 +141,7 @@ fn steered_epochs_follow_the_drive_and_their_errors_shrink() {
     for (i, e) in epochs.iter().enumerate().take(1 + steered.len()) {
         // Kept measuring past the scene's measure_cycles, and said it was ready.
         let cycles = e["cycles_measured"].as_u64().unwrap();
-        assert!(cycles >= MEASURE && cycles > MINIMUM, "epoch {i}: {e}");
+        assert!(cycles >= MEASURE, "epoch {i}: {e}");
         assert_eq!(e["done"], true);
         assert_eq!(e["samples_lost"], 0);
         // (cycles measured, error of v1 - v2) as published, cycle by cycle.
