@@ -3,11 +3,16 @@
 //! - It learns the scene from the scene service (history 1), so it can attach at any time.
 //! - A change of `drive_revision` closes the epoch (its files are written) and starts a new
 //!   one, which relaxes for `--relax-cycles` before measuring again.
-//! - Gaps in the sequence numbers are lost samples: counted, reported, never hidden.
+//! - Gaps in the sequence numbers are lost samples: counted, reported, never hidden. With
+//!   `--lossless` (what `control-cli launch` starts) the simulation waits for this node
+//!   and nothing is lost, while other subscribers still never slow it.
+//! - An epoch keeps measuring for as long as its drive holds; its files are written when
+//!   its first `measure_cycles` are in (the result is ready) and again when it ends.
 //! - When the publisher goes away (a clean end, or a death noticed through the node list
 //!   and cleaned up here) it writes what it has; then it exits (`--once`) or waits for the
 //!   next simulation on the same prefix.
-//! - Each closed measured cycle is published as a [`CycleReport`] on the results service.
+//! - Each closed measured cycle is published as a [`CycleReport`] on the results service,
+//!   with the epoch's running means and blocking error bars.
 //!
 //! Samples are analysed in place in shared memory; nothing is copied per sample.
 
@@ -23,7 +28,8 @@ use msgs::{ParticleState, Scene, StepHeader};
 use serde::Serialize;
 
 use crate::outputs::{write_atomic, write_epoch_outputs, OutputOptions};
-use crate::{CycleAnalysis, Progress, Summary};
+use crate::summary::finite_estimate;
+use crate::{CycleAnalysis, Summary};
 
 /// `analysis-node --out DIR [--once]`
 #[derive(Debug, Clone, Parser)]
@@ -39,6 +45,11 @@ pub struct AnalysisArgs {
     /// Exit when the first simulation seen ends (or dies); otherwise wait for the next one.
     #[arg(long)]
     pub once: bool,
+    /// Ask for every sample: the simulation waits for this node when its queue is full, so
+    /// the results equal a headless `run` of the same scene; other subscribers still never
+    /// slow the simulation. Without it a loaded machine may drop samples (counted).
+    #[arg(long)]
+    pub lossless: bool,
     /// Relaxation cycles of an epoch that starts at a drive change (default: the scene's
     /// run.relax_cycles).
     #[arg(long)]
@@ -89,8 +100,13 @@ pub struct RunSummary {
     pub prefix: String,
     pub publisher: PublisherEnd,
     pub samples_received: u64,
-    /// Sequence gaps over the whole run (every epoch and the relaxation included).
+    /// Sequence gaps over the whole run (every epoch and the relaxation included), and the
+    /// samples sent after the last one received.
     pub samples_lost: u64,
+    /// Samples the run sent before this node's first received one (it attached late), or
+    /// all of them if it received none; `None` if it received none and the run went away
+    /// before its count of samples sent could be read.
+    pub samples_before_attach: Option<u64>,
     pub first_sequence: Option<u64>,
     pub last_sequence: Option<u64>,
     pub first_step: Option<u64>,
@@ -195,10 +211,12 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
             Err(e) if e.is_interrupted() => return Ok(RunSummary::empty(&prefix)),
             Err(e) => return Err(e.into()),
         };
-        let subscriber = states
-            .subscriber_builder()
-            .create()
-            .map_err(|e| too_many(&bus, bus::names::STATES, e))?;
+        let subscriber = if args.lossless {
+            bus.states_subscriber_lossless(&states)
+        } else {
+            bus.states_subscriber(&states)
+        }
+        .map_err(|e| too_many(&bus, bus::names::STATES, e))?;
         if !args.quiet {
             eprintln!(
                 "analysis-node: attached to `{}` ({} particles, prefix `{prefix}`), writing to {}",
@@ -207,46 +225,58 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
                 out.display()
             );
         }
-        // A count left by an earlier run (history) is not this run's.
-        while let Ok(Some(_)) = run_end.receive() {}
-        let mut followed = FollowedRun::new(
+        // What is queued came after the last run's end was taken: a run so short that it
+        // ended before we attached (its count tells what we missed).
+        let mut early_end = None;
+        while let Ok(Some(r)) = run_end.receive() {
+            if r.scene_id == scene.id() {
+                early_end = Some(r.samples_sent);
+            }
+        }
+        let mut session = Session::new(
             &scene,
             &prefix,
             &out,
             args.relax_cycles.unwrap_or(scene.run.relax_cycles),
         );
-        followed.no_figures = args.no_figures;
-        let end = followed.follow(
+        session.no_figures = args.no_figures;
+        session.run_end_sent = early_end;
+        let end = session.follow(
             &bus,
             &states,
             &subscriber,
             &listener,
+            &run_end,
             &results_publisher,
             trace.as_mut(),
         )?;
-        followed.summary.publisher = end;
+        session.summary.publisher = end;
         // Samples dropped for us after the last one we received leave no sequence gap; the
         // simulation's count at its end reveals them.
         if end == PublisherEnd::Ended {
-            let mut sent = None;
-            while let Ok(Some(r)) = run_end.receive() {
-                if r.scene_id == followed.summary.scene_id {
-                    sent = Some(r.samples_sent);
+            session.take_run_end(&run_end);
+        }
+        // The first sequence number received says how many were sent before; with nothing
+        // received only the run's own count can tell (unknown if it went away first).
+        let s = &mut session.summary;
+        match (s.first_sequence, s.last_sequence, session.run_end_sent) {
+            (Some(first), Some(last), sent) => {
+                s.samples_before_attach = Some(first);
+                if let Some(sent) = sent.filter(|_| end == PublisherEnd::Ended) {
+                    s.samples_lost += sent.saturating_sub(last + 1);
                 }
             }
-            if let (Some(sent), Some(last)) = (sent, followed.summary.last_sequence) {
-                followed.summary.samples_lost += sent.saturating_sub(last + 1);
-            }
+            (_, _, sent) => s.samples_before_attach = sent,
         }
-        followed.write_all()?;
+        session.write_all()?;
         if !args.quiet {
-            followed.print();
+            session.print();
         }
         if let Some(t) = trace.as_mut() {
             t.flush()?;
         }
         if args.once || end == PublisherEnd::StillRunning {
-            return Ok(followed.summary);
+            return Ok(session.summary);
         }
         run_index += 1;
     }
@@ -291,6 +321,7 @@ impl RunSummary {
             publisher: PublisherEnd::NeverSeen,
             samples_received: 0,
             samples_lost: 0,
+            samples_before_attach: None,
             first_sequence: None,
             last_sequence: None,
             first_step: None,
@@ -302,7 +333,7 @@ impl RunSummary {
 }
 
 /// One simulation run as seen by this node.
-struct FollowedRun {
+struct Session {
     scene: Scene,
     analysis: CycleAnalysis,
     relax_cycles: u64,
@@ -315,16 +346,19 @@ struct FollowedRun {
     /// Epoch numbers whose files have been written (finished epochs).
     written: Vec<u64>,
     no_figures: bool,
+    /// Samples sent, from the run's end message (read as soon as it comes: it cannot be
+    /// read once the simulation has exited).
+    run_end_sent: Option<u64>,
 }
 
-impl FollowedRun {
-    fn new(scene: &Scene, prefix: &str, out: &Path, relax_cycles: u64) -> FollowedRun {
+impl Session {
+    fn new(scene: &Scene, prefix: &str, out: &Path, relax_cycles: u64) -> Session {
         let mut summary = RunSummary::empty(prefix);
         summary.scene_id = scene.id();
         summary.scene_name = scene.scene.name.clone();
         summary.particle_count = scene.particles.count;
         summary.publisher = PublisherEnd::StillRunning;
-        FollowedRun {
+        Session {
             scene: scene.clone(),
             analysis: CycleAnalysis::from_scene(scene),
             relax_cycles,
@@ -336,6 +370,7 @@ impl FollowedRun {
             last_sample_at: None,
             written: Vec::new(),
             no_figures: false,
+            run_end_sent: None,
         }
     }
 
@@ -346,6 +381,7 @@ impl FollowedRun {
         states: &StatesService,
         subscriber: &StatesSubscriber,
         listener: &iceoryx2::port::listener::Listener<bus::Ipc>,
+        run_end: &iceoryx2::port::subscriber::Subscriber<bus::Ipc, bus::RunEnd, ()>,
         results: &iceoryx2::port::publisher::Publisher<bus::Ipc, CycleReport, ()>,
         mut trace: Option<&mut std::io::BufWriter<std::fs::File>>,
     ) -> anyhow::Result<PublisherEnd> {
@@ -353,7 +389,7 @@ impl FollowedRun {
         let mut idle_since: Option<Instant> = None;
         let mut last_liveness = Instant::now();
         let mut last_signal_check = Instant::now();
-        let mut end_announced = false;
+        let mut end_announced = self.run_end_sent.is_some();
         let mut saw_publisher = false;
         loop {
             let mut got = 0u64;
@@ -400,6 +436,9 @@ impl FollowedRun {
                 },
                 SLEEP,
             );
+            if self.take_run_end(run_end) {
+                end_announced = true;
+            }
             if dead {
                 // Whatever is still queued was sent before the death; take it, then stop.
                 self.drain(bus, subscriber, results, trace.as_deref_mut())?;
@@ -435,6 +474,21 @@ impl FollowedRun {
                 });
             }
         }
+    }
+
+    /// Reads the run's end message if it is there; whether it was.
+    fn take_run_end(
+        &mut self,
+        run_end: &iceoryx2::port::subscriber::Subscriber<bus::Ipc, bus::RunEnd, ()>,
+    ) -> bool {
+        let mut found = false;
+        while let Ok(Some(r)) = run_end.receive() {
+            if r.scene_id == self.summary.scene_id {
+                self.run_end_sent = Some(r.samples_sent);
+                found = true;
+            }
+        }
+        found
     }
 
     fn drain(
@@ -490,38 +544,23 @@ impl FollowedRun {
         }
         self.revision = Some(header.drive_revision);
         let blocks_before = self.analysis.blocks().len();
+        let was_ready = self.analysis.is_ready();
         let progress = self.analysis.push(header, particles);
-        // A block closed (also by the sample that ends the measurement): report it.
         if self.analysis.blocks().len() > blocks_before {
-            if let Some(block) = self.analysis.blocks().last() {
-                let report = CycleReport {
-                    source: std::process::id() as u64,
-                    epoch: self.analysis.epoch(),
-                    cycle: block.cycle,
-                    step: header.step,
-                    samples: block.samples,
-                    lost_samples: self.summary.samples_lost,
-                    measuring: 1,
-                    reserved: 0,
-                    frequency: header.frequency,
-                    amplitude: header.amplitude,
-                    modulation: header.modulation,
-                    v1: block.v1.unwrap_or(f64::NAN),
-                    v2: block.v2.unwrap_or(f64::NAN),
-                    energy: block.kinetic_energy,
-                };
-                let _ = results.send_copy(report);
-            }
+            let _ = results.send_copy(self.report(header));
         }
         match progress {
-            Ok(Progress::Done) => {
-                let epoch = self.analysis.epoch();
-                if !self.written.contains(&epoch) {
-                    self.write_epoch()?;
-                    self.written.push(epoch);
+            Ok(_) => {
+                // The result is ready: write the epoch's files now, so that they exist while
+                // the measurement goes on (they are written again when the epoch ends).
+                if self.analysis.is_ready() && !was_ready {
+                    let epoch = self.analysis.epoch();
+                    if !self.written.contains(&epoch) {
+                        self.write_epoch()?;
+                        self.written.push(epoch);
+                    }
                 }
             }
-            Ok(_) => {}
             Err(e) => {
                 eprintln!("analysis-node: {e}; starting a new epoch");
                 self.finish_epoch()?;
@@ -529,6 +568,76 @@ impl FollowedRun {
             }
         }
         Ok(())
+    }
+
+    /// The report of the block just closed (by `header`'s sample): its values and the
+    /// epoch's running means.
+    fn report(&self, header: &StepHeader) -> CycleReport {
+        use msgs::wire::report_valid as bit;
+        let a = &self.analysis;
+        let stats = a.stats();
+        let block = a.blocks().last().copied();
+        let (lost, relaxation_lost) = a.samples_lost();
+        let mut r = CycleReport {
+            source: std::process::id() as u64,
+            epoch: a.epoch(),
+            drive_revision: a.drive_revision(),
+            cycle: block.map_or(0, |b| b.cycle),
+            step: header.step,
+            samples: block.map_or(0, |b| b.samples),
+            samples_lost: lost,
+            relaxation_samples_lost: relaxation_lost,
+            cycles_measured: a.blocks().len() as u64,
+            measure_cycles: a.config().measure_cycles,
+            ready: u32::from(a.is_ready()),
+            frequency: header.frequency,
+            amplitude: header.amplitude,
+            modulation: header.modulation,
+            ..Default::default()
+        };
+        r.set(bit::V1, |r| &mut r.v1, block.and_then(|b| b.v1));
+        r.set(bit::V2, |r| &mut r.v2, block.and_then(|b| b.v2));
+        r.set(
+            bit::ENERGY,
+            |r| &mut r.energy,
+            block.map(|b| b.kinetic_energy),
+        );
+        let d = finite_estimate(&stats.v1_minus_v2, 1.0);
+        r.set(
+            bit::V1_MINUS_V2_MEAN,
+            |r| &mut r.v1_minus_v2_mean,
+            d.map(|m| m.mean),
+        );
+        r.set(
+            bit::V1_MINUS_V2_STDERR,
+            |r| &mut r.v1_minus_v2_stderr,
+            d.and_then(|m| m.stderr),
+        );
+        r.v1_minus_v2_block_cycles = d
+            .filter(|m| m.stderr.is_some())
+            .map_or(0, |m| m.block_len as u64);
+        let v1 = finite_estimate(&stats.v1, 1.0);
+        r.set(bit::V1_MEAN, |r| &mut r.v1_mean, v1.map(|m| m.mean));
+        r.set(
+            bit::V1_STDERR,
+            |r| &mut r.v1_stderr,
+            v1.and_then(|m| m.stderr),
+        );
+        let v2 = finite_estimate(&stats.v2, 1.0);
+        r.set(bit::V2_MEAN, |r| &mut r.v2_mean, v2.map(|m| m.mean));
+        r.set(
+            bit::V2_STDERR,
+            |r| &mut r.v2_stderr,
+            v2.and_then(|m| m.stderr),
+        );
+        let e = finite_estimate(&stats.kinetic_energy, 1.0);
+        r.set(bit::ENERGY_MEAN, |r| &mut r.energy_mean, e.map(|m| m.mean));
+        r.set(
+            bit::ENERGY_STDERR,
+            |r| &mut r.energy_stderr,
+            e.and_then(|m| m.stderr),
+        );
+        r
     }
 
     /// Writes the open epoch (if it measured anything) and keeps its summary.
@@ -581,28 +690,60 @@ impl FollowedRun {
     fn print(&self) {
         let s = &self.summary;
         println!(
-            "analysis-node: `{}`: {} samples received, {} lost, publisher {:?}",
-            s.scene_name, s.samples_received, s.samples_lost, s.publisher
+            "analysis-node: `{}`: {} samples received, {} lost, {} sent before it attached, publisher {:?}",
+            s.scene_name,
+            s.samples_received,
+            s.samples_lost,
+            s.samples_before_attach
+                .map_or("unknown".to_string(), |n| n.to_string()),
+            s.publisher
         );
         for e in &s.epochs {
-            let show = |v: Option<f64>, err: Option<f64>| match (v, err) {
-                (Some(v), Some(e)) => format!("{v:.3} ± {e:.3}"),
-                (Some(v), None) => format!("{v:.3}"),
-                _ => "-".into(),
-            };
-            println!(
-                "  epoch {}: f = {} Hz, A0 = {:.3} d0, B = {}: {} cycles, v1 = {} mm/s, v2 = {} mm/s, <E> = {}",
-                e.epoch,
-                e.frequency_hz,
-                e.amplitude_d0,
-                e.modulation,
-                e.cycles_measured,
-                show(e.v1_mm_s, e.v1_stderr_mm_s),
-                show(e.v2_mm_s, e.v2_stderr_mm_s),
-                show(e.kinetic_energy_mean, e.kinetic_energy_stderr),
-            );
+            println!("  {}", epoch_line(e));
         }
     }
+}
+
+/// `v1 ± e` with as many digits as the error asks for (three decimals without one).
+pub fn with_error(v: Option<f64>, err: Option<f64>) -> String {
+    match (v, err) {
+        (Some(v), Some(e)) => format!("{v:.3} ± {e:.3}"),
+        (Some(v), None) => format!("{v:.3}"),
+        _ => "-".into(),
+    }
+}
+
+/// v1 − v2 with its error and whether it is significant, e.g.
+/// `5.210 ± 0.410 mm/s, significant (12.7σ)`.
+pub fn difference_text(e: &Summary) -> String {
+    let sig = e
+        .v1_minus_v2_mm_s
+        .and_then(|d| crate::stats::Significance::of(d, e.v1_minus_v2_stderr_mm_s));
+    let mut text = format!(
+        "{} mm/s",
+        with_error(e.v1_minus_v2_mm_s, e.v1_minus_v2_stderr_mm_s)
+    );
+    if let Some(sig) = sig {
+        text.push_str(&format!(", {sig}"));
+    }
+    text
+}
+
+/// One epoch on one line, v1 − v2 first.
+pub fn epoch_line(e: &Summary) -> String {
+    format!(
+        "epoch {}: f = {} Hz, A0 = {:.3} d0, B = {}: {} cycles{}, v1 - v2 = {}, v1 = {} mm/s, v2 = {} mm/s, <E> = {}",
+        e.epoch,
+        e.frequency_hz,
+        e.amplitude_d0,
+        e.modulation,
+        e.cycles_measured,
+        if e.done { "" } else { " (not ready)" },
+        difference_text(e),
+        with_error(e.v1_mm_s, e.v1_stderr_mm_s),
+        with_error(e.v2_mm_s, e.v2_stderr_mm_s),
+        with_error(e.kinetic_energy_mean, e.kinetic_energy_stderr),
+    )
 }
 
 /// `sequence step cycle checksum f φ A0 B`, floats printed so that they read back exactly.
