@@ -1,9 +1,10 @@
 #!/bin/bash
-# The interleaved comparison of BENCHMARKS.md ("Engine: performance"): our engine
-# (`profile_step`, one or more builds) and LAMMPS (`lmp`, Debian's package `lammps`) on the
-# Fig. 3d wall scene, rounds of every configuration one after the other so that the
-# machine's drift hits all of them alike; then N = 10^6 with peak RSS, and the Fig. 1 scene
-# headless. Medians: python3 benches/compare_table.py OUT.
+# The interleaved cost table of BENCHMARKS.md ("Engine: performance"): our engine
+# (`profile_step`, one or more builds) on the Fig. 3d wall scene, rounds of every
+# configuration one after the other so that the machine's drift hits all of them alike; then
+# N = 10^6 with peak RSS, and the Fig. 1 scene headless. Medians: python3
+# benches/compare_table.py OUT. The comparison with LAMMPS is benches/lammps_harness.py
+# (both codes from one settled bed, LAMMPS at its best settings, its diagnostics checked).
 #
 #   cargo build --release -p sim-node --example profile_step && cargo build --release -p control-cli
 #   benches/compare.sh [OUT] [ROUNDS]        (default /tmp/compare.txt, 3 rounds; ~15 min)
@@ -17,10 +18,9 @@ rounds=${2:-3}
 OURS=${OURS:-now=target/release/examples/profile_step}
 CLI=${CLI:-now=target/release/control-cli}
 : > "$out"
-have_lmp=$(command -v lmp >/dev/null && echo 1 || echo 0)
 for rep in $(seq "$rounds"); do
-  # Every N measures the same window as LAMMPS (2000 steps after 1500): the bed fluidises
-  # over the first ~10^4 steps and a step costs more as it does.
+  # Every N measures the same window (2000 steps after 1500): the bed fluidises over the
+  # first ~10^4 steps and a step costs more as it does.
   for spec in "200 2000" "10000 2000" "100000 2000"; do
     set -- $spec; n=$1; steps=$2
     for integ in verlet gear5; do
@@ -33,13 +33,6 @@ for rep in $(seq "$rounds"); do
         done
       done
     done
-    if [ "$have_lmp" = 1 ]; then
-      for np in 1 2; do
-        if [ $np = 1 ]; then cmd="lmp"; else cmd="mpirun --allow-run-as-root --oversubscribe -np 2 lmp"; fi
-        r=$(cd benches/lammps && $cmd -var N "$n" -in in.fig3d -log /tmp/lmp.log 2>&1 | grep -E "Loop time|CPU use" | tr '\n' ' ')
-        echo "rep=$rep N=$n lammps np=$np :: $r" >> "$out"
-      done
-    fi
   done
 done
 # N = 10^6 (last build of OURS), each right after N = 10^4 of the same configuration.

@@ -1,11 +1,11 @@
 """Medians of a benches/compare.sh run: python3 benches/compare_table.py /tmp/compare.txt
 
-Prints, per configuration, the median wall and CPU ns per particle-step (LAMMPS: loop time
-per atom-step, CPU = wall x CPU use x ranks), the runs themselves and the peak RSS in MB;
-for the Fig. 1 lines, seconds wall and user. Then the ratios that BENCHMARKS.md quotes, each
-the median of per-round ratios (the rounds share the host's drift; a ratio of medians would
-not): two threads against one, Gear against Verlet, every build against the first one named,
-and LAMMPS (one rank) against each build on one thread.
+Prints, per configuration, the median wall and CPU ns per particle-step, the runs themselves
+and the peak RSS in MB; for the Fig. 1 lines, seconds wall and user. Then the ratios that
+BENCHMARKS.md quotes, each the median of per-round ratios (the rounds share the host's
+drift; a ratio of medians would not): two threads against one, Gear against Verlet, and
+every build against the first one named. The comparison with LAMMPS is
+benches/lammps_harness.py.
 """
 import collections
 import re
@@ -22,17 +22,7 @@ for line in open(sys.argv[1] if len(sys.argv) > 1 else "/tmp/compare.txt"):
     head, r = line.split(" :: ", 1)
     rep = head.split()[0]
     key = tuple(head.split()[1:])
-    if "lammps" in key:
-        loops = re.findall(
-            r"Loop time of ([\d.]+) on (\d+) procs for (\d+) steps with (\d+) atoms ([\d.]+)% CPU", r
-        )
-        if not loops:
-            continue
-        t, ranks, steps, atoms, cpu = loops[-1]
-        wall = float(t) * 1e9 / int(steps) / int(atoms)
-        runs[key].append((wall, wall * float(cpu) / 100 * int(ranks)))
-        by_round[key][rep] = wall
-    elif (m := re.search(r"TIME ([\d.]+) wall ([\d.]+) user", r)):
+    if (m := re.search(r"TIME ([\d.]+) wall ([\d.]+) user", r)):
         runs[key].append((float(m.group(1)), float(m.group(2))))
     elif (m := re.search(r"([\d.]+) ns per particle-step.*?([\d.]+) CPU-ns", r)):
         runs[key].append((float(m.group(1)), float(m.group(2))))
@@ -80,8 +70,6 @@ for n in sizes:
         for t in ("t=1", "t=2"):
             show("%s %s %s: Gear / Verlet" % (ns, b, t),
                  ratio((ns, b, "gear5", t), (ns, b, "verlet", t)))
-        show("%s %s verlet t=1: LAMMPS 1 rank / ours" % (ns, b),
-             ratio((ns, "lammps", "np=1"), (ns, b, "verlet", "t=1")))
     for b in builds[1:]:
         for i in ("verlet", "gear5"):
             for t in ("t=1", "t=2"):
