@@ -78,10 +78,16 @@ QUICK = False
 
 
 def window_steps(n):
-    """Timed steps per round: whole cycles, more of them for small beds (two with --quick)."""
-    if QUICK:
-        return 2 * STEPS_PER_CYCLE
-    return 10 * STEPS_PER_CYCLE if n <= 1000 else 2 * STEPS_PER_CYCLE if n <= 20000 else STEPS_PER_CYCLE
+    """Timed steps per round: ten cycles, about one flight of the bed (at Γ = 19.7 the bed
+    leaves the plate for several cycles, so a shorter window times one phase of its flight);
+    two with --quick."""
+    return (2 if QUICK else 10) * STEPS_PER_CYCLE
+
+
+def cpu_ns(r):
+    """LAMMPS's ns per particle-step on the CPU: wall time times its "% CPU use" (the share
+    of the loop its ranks ran), what a quiet host would give; the sweep ranks by it."""
+    return ns_per_particle_step(r) * r.get("cpu_percent", 100.0) / 100.0
 
 
 def run(cmd, what):
@@ -263,7 +269,8 @@ BASE = {"skin": 0.4, "every": 10, "newton": "on", "sort": 1000, "integ": "nve/sp
 
 def sweep(args, lmp, n, ranks, data, ref_run, start):
     """Greedy search: each group's candidates against the best so far, `passes` times
-    interleaved; a candidate's figure is its fastest pass."""
+    interleaved; a candidate's figure is its fastest pass in CPU ns per particle-step (on a
+    shared host the wall time of one short run says more about the neighbours' jobs)."""
     y, gamma = READINGS[args.reading]
     steps = min(window_steps(n), 4 * STEPS_PER_CYCLE if n <= 1000 else STEPS_PER_CYCLE)
     variables = {"data": data, "Y": y, "gam": gamma, "warmup": 200, "steps": steps, "sample": SAMPLE, "mass": args.mass}
@@ -277,7 +284,7 @@ def sweep(args, lmp, n, ranks, data, ref_run, start):
                 r = lmp.go("in.bed", ranks, c, variables)
                 ok = "error" not in r and r.get("dangerous", 1) == 0
                 if ok:
-                    times[i].append(ns_per_particle_step(r))
+                    times[i].append(cpu_ns(r))
                 rows.append((dict(c), r))
         scored = [(min(t), i) for i, t in enumerate(times) if t]
         if not scored:
@@ -285,16 +292,16 @@ def sweep(args, lmp, n, ranks, data, ref_run, start):
             break
         best_ns, i = min(scored)
         best = cands[i]
-    print("\nsweep N=%d, %d rank(s), %d steps per run (ns per particle-step; builds, dangerous, neighbours/atom):"
-          % (n, ranks, steps))
+    print("\nsweep N=%d, %d rank(s), %d steps per run (ns per particle-step wall, CPU; builds, dangerous, "
+          "neighbours/atom):" % (n, ranks, steps))
     for c, r in rows:
         desc = " ".join("%s=%s" % (k, c[k]) for k in sorted(c))
         if "error" in r:
             print("  %-75s error: %s" % (desc, r["error"][:80]))
         else:
-            print("  %-75s %7.2f  %5d %3d %6.3f" % (desc, ns_per_particle_step(r), r.get("builds", -1),
-                                                 r.get("dangerous", -1), r.get("neighs_per_atom", 0)))
-    print("  best: %s (%.2f ns)" % (" ".join("%s=%s" % (k, best[k]) for k in sorted(best)), best_ns or float("nan")))
+            print("  %-75s %7.2f %7.2f  %5d %3d %6.3f" % (desc, ns_per_particle_step(r), cpu_ns(r), r.get("builds", -1),
+                                                       r.get("dangerous", -1), r.get("neighs_per_atom", 0)))
+    print("  best: %s (%.2f CPU ns)" % (" ".join("%s=%s" % (k, best[k]) for k in sorted(best)), best_ns or float("nan")))
     return best, [{"settings": c, "result": r} for c, r in rows]
 
 
@@ -384,6 +391,7 @@ def main():
                     if check_lammps(r, n, probe, label):
                         check_state(r["end"]["ke_per_grain"], r["end"]["com_height_d0"], ref, args, label)
                         r["ns_per_particle_step"] = ns_per_particle_step(r)
+                        r["cpu_ns_per_particle_step"] = cpu_ns(r)
                     row[(who, t)] = r
             rounds.append(row)
         report["sizes"][n] = summarise(n, steps, ref, rounds, configs, best, sweeps)
@@ -412,11 +420,15 @@ def summarise(n, steps, ref, rounds, configs, best, sweeps):
         lns = [b["ns_per_particle_step"] for b in l if "ns_per_particle_step" in b]
         if not lns:
             continue
+        cpu_ratios = [b["cpu_ns_per_particle_step"] / a["cpu_ns_per_particle_step"]
+                      for a, b in zip(e, l) if "cpu_ns_per_particle_step" in b]
         entry = {
             "engine_ns": st.median(ens), "engine_rounds": ens,
             "engine_cpu_ns": st.median(a["cpu_ns_per_particle_step"] for a in e),
             "lammps_ns": st.median(lns), "lammps_rounds": lns,
+            "lammps_cpu_ns": st.median(b["cpu_ns_per_particle_step"] for b in l if "cpu_ns_per_particle_step" in b),
             "ratio_median": st.median(ratios), "ratios": ratios,
+            "cpu_ratio_median": st.median(cpu_ratios), "cpu_ratios": cpu_ratios,
             "engine_ke": st.median(a["ke_per_grain"] for a in e),
             "engine_com": st.median(a["com_height_d0"] for a in e),
             "lammps_ke": st.median(b["end"]["ke_per_grain"] for b in l if "end" in b),
@@ -431,6 +443,8 @@ def summarise(n, steps, ref, rounds, configs, best, sweeps):
         print("  engine %d thread(s) %7.2f  [%s]   LAMMPS %d rank(s) %7.2f  [%s]   ratio %.2f  [%s]"
               % (t, entry["engine_ns"], " ".join("%.2f" % x for x in ens), t, entry["lammps_ns"],
                  " ".join("%.2f" % x for x in lns), entry["ratio_median"], " ".join("%.2f" % x for x in ratios)))
+        print("    CPU ns per particle-step: engine %.2f, LAMMPS %.2f, ratio %.2f (median of per-round ratios)"
+              % (entry["engine_cpu_ns"], entry["lammps_cpu_ns"], entry["cpu_ratio_median"]))
         print("    steady state: kinetic energy per grain engine %.4g, LAMMPS %.4g, reference %.4g m0·m²/s²; "
               "centre of mass %.3f, %.3f, %.3f d0"
               % (entry["engine_ke"], entry["lammps_ke"], ref["ke_per_grain"], entry["engine_com"],
