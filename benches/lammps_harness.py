@@ -3,7 +3,7 @@
 
     cargo build --release -p sim-node --example lammps_bed
     python3 benches/lammps_harness.py [--sizes 200,10000,100000] [--two-ranks 10000]
-                                      [--reading A] [--rounds 5] [--json OUT.json]
+                                      [--reading A] [--rounds 5] [--rounds-large 3] [--json OUT.json]
 
 The scene is the Fig. 3d wall scene (docs/model.md §2-§3), monodisperse (the only case where
 LAMMPS's gran/hooke, whose dashpot carries the pair's effective mass, is this engine's
@@ -17,8 +17,8 @@ per-mass law), velocity Verlet, 2000 steps per cycle, N/10 d0 wide. What it does
    window the timed runs cover: the reference. Both codes then start every run from that
    file (LAMMPS by read_data, each grain given the mass m0 of a d0 disk).
 3. A sweep of LAMMPS's settings on that bed (skin, neigh_modify every, newton, atom sort,
-   nve or nve/sphere; with two ranks also the processor grid and binding); the fastest with
-   no dangerous build wins.
+   nve or nve/sphere, fix enforce2d or not; with two ranks also the processor grid and
+   binding); the fastest with no dangerous build wins.
 4. Interleaved rounds: this engine on one thread, LAMMPS on one rank (and two threads
    against two ranks for --two-ranks sizes), each from the data file, a short untimed
    warm-up, then the timed window, both sampling the kinetic energy per grain and the
@@ -250,11 +250,15 @@ def sweep_space(n, ranks, quick):
     if quick:
         return [[{"skin": s} for s in (0.3, 0.5)]] if ranks == 1 else [[{"newton": "off"}]]
     if ranks == 1:
+        # Above 2·10^4 grains a run costs seconds: the list checks every step or every
+        # five, never faster below, are left out.
+        everies = (1, 5, 10, 20) if n <= 20000 else (10, 20)
         return [
-            [{"skin": s, "every": e} for s in (0.3, 0.4, 0.5) for e in (1, 5, 10, 20)],
+            [{"skin": s, "every": e} for s in (0.3, 0.4, 0.5) for e in everies],
             [{"newton": "off"}],
             [{"sort": 0}, {"sort": 100}],
             [{"integ": "nve"}],
+            [{"flat": "no"}],
         ]
     return [
         [{"newton": "off"}],
@@ -264,7 +268,7 @@ def sweep_space(n, ranks, quick):
     ]
 
 
-BASE = {"skin": 0.4, "every": 10, "newton": "on", "sort": 1000, "integ": "nve/sphere", "procs": "* * *"}
+BASE = {"skin": 0.4, "every": 10, "newton": "on", "sort": 1000, "integ": "nve/sphere", "flat": "yes", "procs": "* * *"}
 
 
 def sweep(args, lmp, n, ranks, data, ref_run, start):
@@ -272,7 +276,8 @@ def sweep(args, lmp, n, ranks, data, ref_run, start):
     interleaved; a candidate's figure is its fastest pass in CPU ns per particle-step (on a
     shared host the wall time of one short run says more about the neighbours' jobs)."""
     y, gamma = READINGS[args.reading]
-    steps = min(window_steps(n), 4 * STEPS_PER_CYCLE if n <= 1000 else STEPS_PER_CYCLE)
+    steps = min(window_steps(n), 4 * STEPS_PER_CYCLE if n <= 1000 else STEPS_PER_CYCLE if n <= 20000
+                else STEPS_PER_CYCLE // 2)
     variables = {"data": data, "Y": y, "gam": gamma, "warmup": 200, "steps": steps, "sample": SAMPLE, "mass": args.mass}
     best, best_ns, rows = dict(start), None, []
     passes = 1 if n > 20000 or args.quick else 2
@@ -323,6 +328,7 @@ def main():
     ap.add_argument("--two-ranks", default="10000", help="sizes also timed with 2 threads / 2 ranks ('' for none)")
     ap.add_argument("--reading", default="A", choices=sorted(READINGS), help="Y and γ (docs/model.md §3)")
     ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--rounds-large", type=int, default=3, help="rounds for N > 20000 (a LAMMPS round of 10^5 grains takes about a minute)")
     ap.add_argument("--settle-cycles", type=int, default=20)
     ap.add_argument("--ke-tolerance", type=float, default=0.10, help="relative, per timed window")
     ap.add_argument("--com-tolerance", type=float, default=0.25, help="d0, per timed window")
@@ -335,8 +341,8 @@ def main():
     ap.add_argument("--json", help="write every run, check and figure here")
     ap.add_argument("--work", help="folder for data files and LAMMPS logs (default: a temporary one)")
     args = ap.parse_args()
-    if args.rounds < 1:
-        die("--rounds must be at least 1")
+    if args.rounds < 1 or args.rounds_large < 1:
+        die("--rounds and --rounds-large must be at least 1")
     try:
         sizes = [int(s) for s in args.sizes.split(",") if s]
         two = [int(s) for s in args.two_ranks.split(",") if s]
@@ -378,7 +384,7 @@ def main():
                 best[ranks], sweeps[ranks] = sweep(args, lmp, n, ranks, data, probe, best.get(1, BASE))
         variables = {"data": data, "Y": y, "gam": gamma, "warmup": 200, "steps": steps, "sample": SAMPLE, "mass": args.mass}
         rounds = []
-        for k in range(args.rounds):
+        for k in range(args.rounds if n <= 20000 else args.rounds_large):
             row = {"load": load()}
             for who, t in configs:
                 label = "N=%d round %d %s %s" % (n, k + 1, who, "%d thread(s)" % t if who == "engine" else "%d rank(s)" % t)
