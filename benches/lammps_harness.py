@@ -51,9 +51,10 @@ STEPS_PER_CYCLE = 2000
 FREQUENCY = 100.0
 DT = 1.0 / (STEPS_PER_CYCLE * FREQUENCY)
 SAMPLE = 100  # steps between samples of the kinetic energy and the centre of mass
-# Listed neighbours per atom (half list) a dense or fluidised monodisperse 2D bed can have:
-# at least the pairs the engine lists with its smaller skin, at most the six touching
-# neighbours of a hexagonal packing plus a shell (a half list holds each pair once).
+# Listed neighbours per atom a dense or fluidised monodisperse 2D bed can have: at least the
+# pairs the engine lists with its smaller skin; at most six, all the touching neighbours of
+# a hexagonal packing (a half list holds three of them; a skin up to 0.6 d0 reaches no
+# second shell, at √3 d0).
 MAX_NEIGHS = 6.0
 
 failures = []
@@ -250,11 +251,12 @@ def sweep_space(n, ranks, quick):
     if quick:
         return [[{"skin": s} for s in (0.3, 0.5)]] if ranks == 1 else [[{"newton": "off"}]]
     if ranks == 1:
-        # Above 2·10^4 grains a run costs seconds: the list checks every step or every
-        # five, never faster below, are left out.
-        everies = (1, 5, 10, 20) if n <= 20000 else (10, 20)
+        # 0.6 d0 and every 40 steps bracket the optimum, which lies at 0.3-0.5 d0 and every
+        # 10-20. Above 2·10^4 grains a run costs seconds: the list checks every step or
+        # every five, never faster at smaller N, are left out.
+        everies = (1, 5, 10, 20, 40) if n <= 20000 else (10, 20, 40)
         return [
-            [{"skin": s, "every": e} for s in (0.3, 0.4, 0.5) for e in everies],
+            [{"skin": s, "every": e} for s in (0.3, 0.4, 0.5, 0.6) for e in everies],
             [{"newton": "off"}],
             [{"sort": 0}, {"sort": 100}],
             [{"integ": "nve"}],
@@ -426,15 +428,17 @@ def summarise(n, steps, ref, rounds, configs, best, sweeps):
         lns = [b["ns_per_particle_step"] for b in l if "ns_per_particle_step" in b]
         if not lns:
             continue
+        # The engine's CPU time comes from the kernel's per-thread run times, which advance
+        # at scheduler ticks: a window of a few ms may read 0.
         cpu_ratios = [b["cpu_ns_per_particle_step"] / a["cpu_ns_per_particle_step"]
-                      for a, b in zip(e, l) if "cpu_ns_per_particle_step" in b]
+                      for a, b in zip(e, l) if "cpu_ns_per_particle_step" in b and a["cpu_ns_per_particle_step"] > 0]
         entry = {
             "engine_ns": st.median(ens), "engine_rounds": ens,
             "engine_cpu_ns": st.median(a["cpu_ns_per_particle_step"] for a in e),
             "lammps_ns": st.median(lns), "lammps_rounds": lns,
             "lammps_cpu_ns": st.median(b["cpu_ns_per_particle_step"] for b in l if "cpu_ns_per_particle_step" in b),
             "ratio_median": st.median(ratios), "ratios": ratios,
-            "cpu_ratio_median": st.median(cpu_ratios), "cpu_ratios": cpu_ratios,
+            "cpu_ratio_median": st.median(cpu_ratios) if cpu_ratios else None, "cpu_ratios": cpu_ratios,
             "engine_ke": st.median(a["ke_per_grain"] for a in e),
             "engine_com": st.median(a["com_height_d0"] for a in e),
             "lammps_ke": st.median(b["end"]["ke_per_grain"] for b in l if "end" in b),
@@ -449,8 +453,9 @@ def summarise(n, steps, ref, rounds, configs, best, sweeps):
         print("  engine %d thread(s) %7.2f  [%s]   LAMMPS %d rank(s) %7.2f  [%s]   ratio %.2f  [%s]"
               % (t, entry["engine_ns"], " ".join("%.2f" % x for x in ens), t, entry["lammps_ns"],
                  " ".join("%.2f" % x for x in lns), entry["ratio_median"], " ".join("%.2f" % x for x in ratios)))
-        print("    CPU ns per particle-step: engine %.2f, LAMMPS %.2f, ratio %.2f (median of per-round ratios)"
-              % (entry["engine_cpu_ns"], entry["lammps_cpu_ns"], entry["cpu_ratio_median"]))
+        print("    CPU ns per particle-step: engine %.2f, LAMMPS %.2f, ratio %s (median of per-round ratios)"
+              % (entry["engine_cpu_ns"], entry["lammps_cpu_ns"],
+                 "%.2f" % entry["cpu_ratio_median"] if cpu_ratios else "-"))
         print("    steady state: kinetic energy per grain engine %.4g, LAMMPS %.4g, reference %.4g m0·m²/s²; "
               "centre of mass %.3f, %.3f, %.3f d0"
               % (entry["engine_ke"], entry["lammps_ke"], ref["ke_per_grain"], entry["engine_com"],
