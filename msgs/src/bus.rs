@@ -40,6 +40,9 @@ pub mod names {
     pub const STATES: &str = "granular/states";
     /// The scene as bincode bytes, history 1, for nodes that attach late.
     pub const SCENE: &str = "granular/scene";
+    /// The same scene as UTF-8 JSON, history 1, for subscribers that cannot read bincode
+    /// (Python): the scene's keys plus the derived quantities an analysis needs (L, d0, dt).
+    pub const SCENE_JSON: &str = "granular/scene/json";
     /// `ControlRequest` -> `ControlReply`, served by the simulation between steps.
     pub const CONTROL: &str = "granular/control";
     /// `CycleReport`s of the analysis nodes.
@@ -468,6 +471,24 @@ impl Bus {
                 .open_or_create()
         })
         .map_err(|e| self.open_err(names::SCENE, e))
+    }
+
+    /// The JSON twin of [`Bus::scene`], with the same settings (a byte slice, newest only).
+    pub fn scene_json(&self) -> Result<SceneService, BusError> {
+        let name = Self::name(names::SCENE_JSON);
+        retry_transient(|| {
+            self.node
+                .service_builder(&name)
+                .publish_subscribe::<[u8]>()
+                .enable_safe_overflow(true)
+                .history_size(1)
+                .subscriber_max_buffer_size(1)
+                .max_publishers(1)
+                .max_subscribers(16)
+                .max_nodes(MAX_NODES)
+                .open_or_create()
+        })
+        .map_err(|e| self.open_err(names::SCENE_JSON, e))
     }
 
     pub fn results(&self) -> Result<ResultsService, BusError> {

@@ -22,6 +22,8 @@ use serde::Serialize;
 
 use crate::engine::{DriveChange, DriveError, Simulation};
 
+pub mod scene_json;
+
 /// `sim-node SCENE [--set k=v]... [--stride K] [--lossless]`
 #[derive(Debug, Clone, Parser)]
 #[command(
@@ -150,6 +152,8 @@ struct SimNode {
     // A late subscriber gets the scene from this publisher's history, delivered when the
     // publisher updates its connections (it sends only once, so `serve` does it).
     scene_publisher: iceoryx2::port::publisher::Publisher<bus::Ipc, [u8], ()>,
+    /// The same scene as JSON (see [`scene_json`]), delivered to late subscribers the same way.
+    scene_json_publisher: iceoryx2::port::publisher::Publisher<bus::Ipc, [u8], ()>,
     /// Publishes the run's sample count at its end (lagging subscribers count tail losses).
     run_end: iceoryx2::port::publisher::Publisher<bus::Ipc, bus::RunEnd, ()>,
     _services: (
@@ -158,6 +162,7 @@ struct SimNode {
         bus::WakeService,
         bus::SceneService,
         bus::RunEndService,
+        bus::SceneService,
     ),
     d0: f64,
     scene_id: u64,
@@ -218,6 +223,13 @@ impl SimNode {
             .write_from_slice(&bytes)
             .send()
             .map_err(|e| bus.port_err(msgs::bus::names::SCENE, e))?;
+        let scene_json_service = bus.scene_json()?;
+        let scene_json_publisher = publish_bytes(
+            &bus,
+            &scene_json_service,
+            msgs::bus::names::SCENE_JSON,
+            &scene_json::scene_json(scene),
+        )?;
         let wake = bus.wake()?;
         let notifier = wake
             .notifier_builder()
@@ -230,7 +242,15 @@ impl SimNode {
             server,
             notifier,
             scene_publisher,
-            _services: (states, control, wake, scene_service, run_end_service),
+            scene_json_publisher,
+            _services: (
+                states,
+                control,
+                wake,
+                scene_service,
+                run_end_service,
+                scene_json_service,
+            ),
             d0: scene.d0(),
             scene_id: scene.id(),
             sequence: 0,
@@ -304,6 +324,7 @@ impl SimNode {
         {
             use iceoryx2::port::update_connections::UpdateConnections;
             let _ = self.scene_publisher.update_connections();
+            let _ = self.scene_json_publisher.update_connections();
         }
         loop {
             let request = match self.server.receive() {
@@ -501,6 +522,29 @@ impl SimNode {
             ended_by: ended_by.to_string(),
         }
     }
+}
+
+/// A publisher on a byte-slice service (history 1) that has sent `bytes` once.
+fn publish_bytes(
+    bus: &Bus,
+    service: &bus::SceneService,
+    name: &str,
+    bytes: &[u8],
+) -> anyhow::Result<iceoryx2::port::publisher::Publisher<bus::Ipc, [u8], ()>> {
+    let publisher = service
+        .publisher_builder()
+        .initial_max_slice_len(bytes.len())
+        .allocation_strategy(iceoryx2::prelude::AllocationStrategy::PowerOfTwo)
+        .create()
+        .map_err(|e| bus.port_err(name, e))?;
+    let sample = publisher
+        .loan_slice_uninit(bytes.len())
+        .map_err(|e| bus.port_err(name, e))?;
+    sample
+        .write_from_slice(bytes)
+        .send()
+        .map_err(|e| bus.port_err(name, e))?;
+    Ok(publisher)
 }
 
 fn drive_reason(e: DriveError) -> String {
