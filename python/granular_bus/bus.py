@@ -18,6 +18,8 @@ import numpy as np
 
 from .wire import (
     PARTICLE_DTYPE,
+    ControlReply,
+    ControlRequest,
     CycleReport,
     ParticleState,
     RunEnd,
@@ -403,6 +405,41 @@ class Bus:
                 self.prefix,
             )
         )
+
+    def control_service(self, create: bool = False):
+        """The control service; opened only (clients), or also created (``create=True``)."""
+
+        def build():
+            builder = (
+                self.node.service_builder(_service_name(names.CONTROL))
+                .request_response(ControlRequest, ControlReply)
+                .max_servers(1)
+                .max_clients(16)
+                .max_nodes(MAX_NODES)
+            )
+            return builder.open_or_create() if create else builder.open()
+
+        return self._keep(_retry_transient(build, names.CONTROL, self.prefix))
+
+    def open_every_service(self, particle_count: int) -> list:
+        """Opens (or creates) every service of the bus with this package's settings; the
+        layout test uses it to show that Python and Rust agree on all of them."""
+        self._bytes_service(names.SCENE)
+        self._bytes_service(names.SCENE_JSON)
+        self.states_service(particle_count)
+        self.results_service()
+        self.run_end_service()
+        self.wake_service()
+        self.control_service(create=True)
+        return [
+            names.SCENE,
+            names.SCENE_JSON,
+            names.STATES,
+            names.RESULTS,
+            names.RUN_END,
+            names.WAKE,
+            names.CONTROL,
+        ]
 
     # -- ports ---------------------------------------------------------------------------------
 

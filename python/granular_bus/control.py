@@ -9,9 +9,7 @@ import math
 import time
 from dataclasses import dataclass
 
-import iceoryx2 as iox2
-
-from .bus import PREFIX_ENV, BusError, _retry_transient, _service_name, names, MAX_NODES
+from .bus import PREFIX_ENV, BusError
 from .wire import Command, ControlReply, ControlRequest, ReplyStatus, RunState
 
 __all__ = ["ControlClient", "Reply", "NoSimulation", "OutOfRange", "NoAnswer"]
@@ -88,23 +86,13 @@ class ControlClient:
             f" `control-cli launch SCENE` or `sim-node SCENE`, or pass its prefix / set {PREFIX_ENV})"
         )
         try:
-            service = _retry_transient(
-                lambda: bus.node.service_builder(_service_name(names.CONTROL))
-                .request_response(ControlRequest, ControlReply)
-                .max_servers(1)
-                .max_clients(16)
-                .max_nodes(MAX_NODES)
-                .open(),
-                names.CONTROL,
-                bus.prefix,
-            )
+            service = bus.control_service()
         except BusError as e:
             if "DoesNotExist" in str(e):
                 raise no_sim from None
             raise
         if service.dynamic_config.number_of_servers == 0:
             raise no_sim
-        self._service = bus._keep(service)
         self._client = bus._port(service.client_builder().create())
 
     def request(self, command: Command, value: float = 0.0) -> ControlReply:
