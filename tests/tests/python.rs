@@ -296,10 +296,11 @@ fn python_types_and_settings_match_rust() {
     h.finish();
 }
 
-/// `python/examples/live_v1_v2.py` and analysis-node on the same lossless run: the same
-/// cycles, and v1, v2, v1 - v2 equal to the printed digits (and to 1e-9 relative).
+/// `python/examples/live_v1_v2.py` and analysis-node on the same lossless run, steered
+/// through a drive change: the same epochs with the same drives and cycles, and v1, v2,
+/// v1 - v2 equal to the printed digits (and to 1e-9 relative).
 ///
-/// measure_cycles is set far beyond the run, so the run's end, not the cap, ends the
+/// measure_cycles is set far beyond the run, so the run's end, not the cap, ends each
 /// measurement: every cycle after the relaxation that the run closed is averaged.
 #[test]
 fn python_live_example_agrees_with_analysis_node() {
@@ -319,22 +320,35 @@ fn python_live_example_agrees_with_analysis_node() {
     let report = h.dir.join("report.json");
     let mut sim = h.command("sim-node");
     sim.arg(scene("fig1b.toml"))
-        .args([
-            "--lossless",
-            "--wait-for-subscribers",
-            "2",
-            "--cycles",
-            "10",
-        ])
-        .args([
-            "--set",
-            "run.relax_cycles=3",
-            "--set",
-            "run.measure_cycles=100000",
-        ])
+        .args(["--forever", "--lossless", "--wait-for-subscribers", "2"])
+        .args(["--set", "run.relax_cycles=3"])
+        .args(["--set", "run.measure_cycles=100000"])
         .arg("--report")
         .arg(&report);
     h.spawn("sim", sim);
+    // 2000 steps per cycle at 50 Hz: epoch 0 relaxes 3 cycles and measures at least 2.
+    h.wait_for_step_or_end(10_000, PATIENCE);
+    let out = h.cli(&["param", "set", "f", "55"]);
+    let said = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let effective: u64 = said
+        .split("effective at step ")
+        .nth(1)
+        .and_then(|rest| rest.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no effective step in `{said}`"));
+    // About 1818 steps per cycle at 55 Hz: epoch 1 relaxes 3 cycles and measures about 5.
+    h.wait_for_step_or_end(effective + 15_000, PATIENCE);
+    let out = h.cli(&["stop"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
     assert!(
         h.wait("analysis", PATIENCE).success(),
@@ -349,28 +363,28 @@ fn python_live_example_agrees_with_analysis_node() {
     assert_eq!(py["samples_received"], sent, "{py}");
     assert_eq!(py["samples_lost"], 0, "{py}");
     assert_eq!(rust["samples_lost"], 0, "{rust}");
-    let (r, p) = (&rust["epochs"][0], &py["epochs"][0]);
-    assert_eq!(rust["epochs"].as_array().map(Vec::len), Some(1), "{rust}");
-    assert_eq!(py["epochs"].as_array().map(Vec::len), Some(1), "{py}");
-    // Cycles 3..=9, the last closed by the first sample of cycle 10.
-    assert_eq!(p["cycles_measured"], 7, "{py}");
-    assert_eq!(r["cycles_measured"], p["cycles_measured"], "{rust}\n{py}");
-    for key in ["v1_mm_s", "v2_mm_s", "v1_minus_v2_mm_s"] {
-        let (a, b) = (r[key].as_f64(), p[key].as_f64());
-        let (Some(a), Some(b)) = (a, b) else {
-            panic!("{key}: analysis-node {:?}, Python {:?}", r[key], p[key]);
-        };
-        assert_eq!(format!("{a:.3}"), format!("{b:.3}"), "{key}");
-        assert!(
-            (a - b).abs() <= 1e-9 * a.abs().max(1.0),
-            "{key}: analysis-node {a}, Python {b}"
-        );
-    }
+    let epochs = |v: &Value| v["epochs"].as_array().cloned().unwrap_or_default();
+    let (rust_epochs, py_epochs) = (epochs(&rust), epochs(&py));
+    assert_eq!(py_epochs.len(), 2, "{py}");
+    assert_eq!(rust_epochs.len(), py_epochs.len(), "{rust}\n{py}");
     let stdout = std::fs::read_to_string(h.dir.join("python.out")).unwrap();
-    assert!(
-        stdout.contains(&format!("v1 = {:.3} mm/s", r["v1_mm_s"].as_f64().unwrap())),
-        "{stdout}"
-    );
+    for (r, p) in rust_epochs.iter().zip(&py_epochs) {
+        assert_eq!(r["frequency_hz"], p["frequency_hz"], "{r}\n{p}");
+        assert!(p["cycles_measured"].as_u64().unwrap() >= 2, "{p}");
+        assert_eq!(r["cycles_measured"], p["cycles_measured"], "{r}\n{p}");
+        for key in ["v1_mm_s", "v2_mm_s", "v1_minus_v2_mm_s"] {
+            let (Some(a), Some(b)) = (r[key].as_f64(), p[key].as_f64()) else {
+                panic!("{key}: analysis-node {:?}, Python {:?}", r[key], p[key]);
+            };
+            assert_eq!(format!("{a:.3}"), format!("{b:.3}"), "{key}");
+            assert!(
+                (a - b).abs() <= 1e-9 * a.abs().max(1.0),
+                "{key}: analysis-node {a}, Python {b}"
+            );
+            assert!(stdout.contains(&format!(" = {a:.3} mm/s")), "{stdout}");
+        }
+    }
+    assert_eq!(py_epochs[1]["frequency_hz"], 55.0);
     h.finish();
 }
 
