@@ -34,7 +34,7 @@ pub struct BusOptions {
     #[arg(long, global = true)]
     pub prefix: Option<String>,
     /// Seconds to wait for the simulation's answer.
-    #[arg(long, global = true, default_value_t = 5.0)]
+    #[arg(long, global = true, default_value_t = 5.0, value_parser = crate::args::seconds)]
     pub timeout: f64,
     /// Print JSON instead of text (the same as --format json).
     #[arg(long, global = true)]
@@ -220,6 +220,8 @@ fn dispatch(command: BusCommand) -> Result<i32, CliError> {
         BusCommand::Results { count, bus } => results(count, &bus).map(|_| 0),
         BusCommand::Clean { bus } => {
             let prefix = bus::resolve_prefix(bus.prefix.as_deref());
+            // What dead nodes left is safe to take even beside live ones.
+            let dead = bus::remove_dead_nodes(&prefix)?;
             let alive = bus::list_nodes(&prefix)?
                 .into_iter()
                 .filter(|n| n.state == "alive")
@@ -227,7 +229,8 @@ fn dispatch(command: BusCommand) -> Result<i32, CliError> {
             if alive > 0 {
                 return Err(CliError::new(
                     EXIT_ERROR,
-                    format!("{alive} node(s) still alive on prefix `{prefix}`; stop them first (control-cli node list)"),
+                    format!("{alive} node(s) still alive on prefix `{prefix}`; removed what {dead} dead node(s) left, \
+                             the live run's files stay; stop it first (control-cli stop, control-cli node list)"),
                 ));
             }
             let removed = bus::remove_prefix_files(&prefix)
@@ -296,7 +299,7 @@ impl SimClient {
             _service: service,
             bus,
             prefix,
-            timeout: Duration::from_secs_f64(options.timeout.max(0.0)),
+            timeout: crate::args::duration(options.timeout),
         })
     }
 
@@ -494,6 +497,12 @@ fn param(action: ParamAction, options: &BusOptions) -> Result<(), CliError> {
 
 fn node_list(options: &BusOptions) -> Result<(), CliError> {
     let prefix = bus::resolve_prefix(options.prefix.as_deref());
+    // Nodes of processes that exited or were killed are of no use to anyone: remove them, so
+    // that the list shows what runs.
+    let removed = bus::remove_dead_nodes(&prefix)?;
+    if removed > 0 && !options.json {
+        eprintln!("removed {removed} dead node(s) of exited processes");
+    }
     let nodes = bus::list_nodes(&prefix)?;
     if options.json {
         let list: Vec<_> = nodes

@@ -3,6 +3,7 @@
 //! `run` simulates a scene headless (engine and analysis in one process); the other
 //! subcommands talk to running nodes over the bus.
 
+mod args;
 mod bench;
 mod commands;
 mod completions;
@@ -53,8 +54,28 @@ enum Command {
 }
 
 fn main() {
-    let cli = Cli::parse();
-    let result = match cli.command {
+    msgs::bus::hangup_ends_the_run();
+    quiet_broken_pipe();
+    // A closed stdout (`control-cli status | head -1`) makes `println!` panic; unwinding
+    // drops the command's bus node (its shared memory goes with it), and here the process
+    // ends quietly, as other Unix tools do on SIGPIPE.
+    let result = std::panic::catch_unwind(|| {
+        let cli = Cli::parse();
+        dispatch(cli.command)
+    });
+    match result {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => {
+            eprintln!("Error: {e:#}");
+            std::process::exit(exit_code(&e));
+        }
+        Err(payload) if is_broken_pipe(payload.as_ref()) => std::process::exit(EXIT_BROKEN_PIPE),
+        Err(payload) => std::panic::resume_unwind(payload),
+    }
+}
+
+fn dispatch(command: Command) -> anyhow::Result<()> {
+    match command {
         Command::Run(args) => headless::run(args),
         Command::Sweep(args) => sweep::run(args),
         Command::Figure(args) => figures::run(args),
@@ -67,9 +88,44 @@ fn main() {
         Command::Completions(args) => {
             completions::run(args, <Cli as clap::CommandFactory>::command())
         }
-    };
-    if let Err(e) = result {
-        eprintln!("Error: {e:#}");
-        std::process::exit(1);
     }
+}
+
+/// 128 + SIGPIPE: what a shell reports for a tool that SIGPIPE ended (`yes | head -1`).
+const EXIT_BROKEN_PIPE: i32 = 141;
+
+/// The exit code of an error that reached `main`: a scene past the stability bound is a
+/// refusal (4, as for a drive change past it), anything else 1.
+fn exit_code(e: &anyhow::Error) -> i32 {
+    let unstable = e.chain().any(|c| {
+        matches!(
+            c.downcast_ref::<sim_node::engine::EngineError>(),
+            Some(sim_node::engine::EngineError::Unstable { .. })
+        )
+    });
+    if unstable {
+        commands::EXIT_REFUSED
+    } else {
+        commands::EXIT_ERROR
+    }
+}
+
+/// Whether a panic is `println!` (or a completion generator) finding stdout closed.
+fn is_broken_pipe(payload: &(dyn std::any::Any + Send)) -> bool {
+    let text = payload
+        .downcast_ref::<String>()
+        .map(String::as_str)
+        .or_else(|| payload.downcast_ref::<&str>().copied())
+        .unwrap_or("");
+    text.contains("Broken pipe") || text.contains("os error 32")
+}
+
+/// Keeps the default panic message for real panics, and none for a closed stdout.
+fn quiet_broken_pipe() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if !is_broken_pipe(info.payload()) {
+            default(info);
+        }
+    }));
 }

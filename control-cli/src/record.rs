@@ -368,7 +368,7 @@ pub struct RecordArgs {
     #[arg(short = 'n', long = "count", value_name = "N")]
     pub count: Option<u64>,
     /// Seconds to wait for a simulation to appear (default: until Ctrl-C).
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", value_parser = crate::args::seconds)]
     pub wait_for_sim: Option<f64>,
     /// Replace FILE if it exists.
     #[arg(long)]
@@ -402,9 +402,7 @@ pub fn record(mut args: RecordArgs) -> Result<i32, CliError> {
     }
     let prefix = bus::resolve_prefix(args.bus.prefix.as_deref());
     let bus = Bus::new("control-cli-record", &prefix)?;
-    let wait = args
-        .wait_for_sim
-        .map(|s| Duration::from_secs_f64(s.max(0.0)));
+    let wait = args.wait_for_sim.map(crate::args::duration);
     let Some(a) = attach(&bus, wait)? else {
         return Ok(EXIT_INTERRUPTED);
     };
@@ -553,7 +551,7 @@ pub struct ReplayArgs {
     pub file: PathBuf,
     /// Speed in simulated seconds per wall second (1: as recorded in simulated time;
     /// 0: as fast as the subscribers take them).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = crate::args::rate)]
     pub rate: f64,
     /// Start at the first sample of this step (seeks through the index).
     #[arg(long, value_name = "STEP")]
@@ -718,9 +716,10 @@ pub fn replay(mut args: ReplayArgs) -> Result<i32, CliError> {
             let header = frame.header();
             if args.rate > 0.0 {
                 let t0 = *t0.get_or_insert(header.time);
-                let due = Duration::from_secs_f64(((header.time - t0) / args.rate).max(0.0));
+                let due = crate::args::duration((header.time - t0) / args.rate);
                 while started.elapsed() < due {
-                    let left = due - started.elapsed();
+                    // The clock runs on between the test and here: never below zero.
+                    let left = due.saturating_sub(started.elapsed());
                     if bus.node().wait(left.min(Duration::from_millis(1))).is_err() {
                         interrupted = true;
                         break;

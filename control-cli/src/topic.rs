@@ -50,7 +50,7 @@ pub enum TopicAction {
         #[arg(long, default_value_t = 10_000)]
         window: usize,
         /// Seconds between two reports.
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = 1.0, value_parser = crate::args::seconds)]
         every: f64,
         /// Exit after this many reports.
         #[arg(long, value_name = "N")]
@@ -286,7 +286,7 @@ fn echo(
 ) -> Result<i32, CliError> {
     let prefix = bus::resolve_prefix(options.prefix.as_deref());
     let bus = Bus::new("control-cli-echo", &prefix)?;
-    let wait = Some(Duration::from_secs_f64(options.timeout.max(0.0)));
+    let wait = Some(crate::args::duration(options.timeout));
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     let mut seen = 0usize;
@@ -520,8 +520,8 @@ fn hz(
 ) -> Result<i32, CliError> {
     let prefix = bus::resolve_prefix(options.prefix.as_deref());
     let bus = Bus::new("control-cli-hz", &prefix)?;
-    let wait = Some(Duration::from_secs_f64(options.timeout.max(0.0)));
-    let every = Duration::from_secs_f64(every.max(0.01));
+    let wait = Some(crate::args::duration(options.timeout));
+    let every = crate::args::duration(every.max(0.01));
     let mut stats = RateWindow::new(window);
     let mut last_report = Instant::now();
     let mut printed = 0usize;
@@ -643,10 +643,7 @@ fn info(topic: &str, options: &BusOptions) -> Result<i32, CliError> {
     match topic {
         bus::names::STATES => {
             // The queue length is a property derived from N: learn N from the scene.
-            let a = attach(
-                &bus,
-                Some(Duration::from_secs_f64(options.timeout.max(0.0))),
-            )?;
+            let a = attach(&bus, Some(crate::args::duration(options.timeout)))?;
             if let Some(a) = a {
                 let s = a.states.static_config();
                 let d = a.states.dynamic_config();

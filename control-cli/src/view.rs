@@ -32,7 +32,7 @@ use crate::topic::attach;
 #[derive(Debug, Clone, Args)]
 pub struct ViewArgs {
     /// Screen refreshes per second.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 20.0, value_parser = crate::args::positive)]
     pub fps: f64,
     /// Step of the `f` / `F` keys, Hz.
     #[arg(long, default_value_t = 1.0)]
@@ -493,7 +493,7 @@ pub fn run(args: ViewArgs) -> Result<i32, CliError> {
     options.normalize();
     let prefix = bus::resolve_prefix(options.prefix.as_deref());
     let bus = Bus::new("control-cli-view", &prefix)?;
-    let wait = Some(Duration::from_secs_f64(options.timeout.max(0.0)));
+    let wait = Some(crate::args::duration(options.timeout));
     let Some(attached) = attach(&bus, wait)? else {
         return Ok(0);
     };

@@ -141,7 +141,7 @@ pub type RunEndService = publish_subscribe::PortFactory<Ipc, RunEnd, ()>;
 /// Something on the bus failed; the message says what and how to get on.
 #[derive(Debug, thiserror::Error)]
 pub enum BusError {
-    #[error("the iceoryx2 prefix `{0}` is not a valid file name prefix (use letters, digits, `_`, `-`, `.`; set it with --prefix or {PREFIX_ENV})")]
+    #[error("the iceoryx2 prefix `{0}` is not a valid file name prefix (1 to {MAX_PREFIX_LEN} characters: letters, digits, `_`, `-`, `.`; set it with --prefix or {PREFIX_ENV})")]
     BadPrefix(String),
     #[error("cannot create the iceoryx2 node `{name}`: {detail}")]
     Node { name: String, detail: String },
@@ -181,6 +181,27 @@ pub fn quiet_logging() {
     iceoryx2::prelude::set_log_level_from_env_or(LogLevel::Error);
 }
 
+/// Makes SIGHUP (the terminal closed, an ssh session dropped) end a node the way SIGTERM
+/// does: cleanly, with its results written and its shared memory removed. The handler sends
+/// SIGTERM to this process, which iceoryx2's own handler turns into a termination request
+/// (by default SIGHUP kills at once and leaves every file of the run behind). Call it first
+/// thing in `main`.
+pub fn hangup_ends_the_run() {
+    extern "C" fn on_hangup(_: libc::c_int) {
+        // SAFETY: kill(2) and getpid(2) are async-signal-safe.
+        unsafe {
+            libc::kill(libc::getpid(), libc::SIGTERM);
+        }
+    }
+    // SAFETY: installs a handler that only calls async-signal-safe functions.
+    unsafe {
+        libc::signal(
+            libc::SIGHUP,
+            on_hangup as extern "C" fn(libc::c_int) as libc::sighandler_t,
+        );
+    }
+}
+
 /// The prefix to use: the flag if given, else [`PREFIX_ENV`], else [`DEFAULT_PREFIX`].
 pub fn resolve_prefix(flag: Option<&str>) -> String {
     match flag {
@@ -189,8 +210,37 @@ pub fn resolve_prefix(flag: Option<&str>) -> String {
     }
 }
 
+/// The longest prefix accepted. iceoryx2 puts the prefix in front of file names that carry a
+/// hash and a suffix, and a name past 255 bytes fails deep inside it (from about 178
+/// characters of prefix); 64 leaves room to spare.
+pub const MAX_PREFIX_LEN: usize = 64;
+
+/// Checks a prefix before iceoryx2 sees it: 1 to [`MAX_PREFIX_LEN`] characters, each a letter,
+/// a digit, `_`, `-` or `.`, and not `.` or `..` (file names of their own).
+pub fn validate_prefix(prefix: &str) -> Result<(), BusError> {
+    let ok = !prefix.is_empty()
+        && prefix.len() <= MAX_PREFIX_LEN
+        && prefix != "."
+        && prefix != ".."
+        && prefix
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'_' | b'-' | b'.'));
+    if ok {
+        Ok(())
+    } else {
+        let shown: String = prefix.chars().take(80).collect();
+        let shown = if shown.len() < prefix.len() {
+            format!("{shown}… ({} bytes)", prefix.len())
+        } else {
+            shown
+        };
+        Err(BusError::BadPrefix(shown))
+    }
+}
+
 /// The iceoryx2 configuration of a run: defaults plus our prefix.
 pub fn config_for(prefix: &str) -> Result<Config, BusError> {
+    validate_prefix(prefix)?;
     let mut config = Config::default();
     config.global.prefix =
         FileName::new(prefix.as_bytes()).map_err(|_| BusError::BadPrefix(prefix.to_string()))?;
@@ -570,12 +620,33 @@ impl Bus {
     /// Removes the stale resources of dead nodes under this prefix; returns how many.
     /// (iceoryx2 does it on node creation too, but a long-lived node must ask.)
     pub fn cleanup_dead_nodes(&self) -> u64 {
-        self.node.try_cleanup_dead_nodes().cleanups
+        let cleaned = self.node.try_cleanup_dead_nodes().cleanups;
+        cleaned + remove_dead_nodes_without_details(self.config()) as u64
     }
 }
 
+/// Whether iceoryx2 made the file `name` for exactly `prefix`, not for a longer prefix that
+/// starts with it (`h3_` must not take the files of a live `h3_live_` run). iceoryx2 puts
+/// one of three things right after the prefix: a 40-digit hex hash (services, segments,
+/// the global management), a long decimal id (nodes, ports) or `node.` (a node's details).
+fn belongs_to_prefix(name: &str, prefix: &str) -> bool {
+    let Some(rest) = name.strip_prefix(prefix) else {
+        return false;
+    };
+    let ends_a_field = |tail: &str| tail.is_empty() || tail.starts_with(['_', '.']);
+    let hex = rest
+        .bytes()
+        .take_while(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(b))
+        .count();
+    let digits = rest.bytes().take_while(u8::is_ascii_digit).count();
+    (hex == 40 && ends_a_field(&rest[40..]))
+        || (digits >= 16 && ends_a_field(&rest[digits..]))
+        || rest.starts_with("node.")
+}
+
 /// Removes every file of `prefix` from shared memory and from iceoryx2's root directory
-/// (`/tmp/iceoryx2`), e.g. the global management segment a node leaves behind. Only for a
+/// (`/tmp/iceoryx2`), e.g. the global management segment a node leaves behind; the files of
+/// other prefixes, also of longer ones that start with this one, stay. Only for a
 /// prefix no live process uses (tests, `control-cli clean`): deleting the files of a live
 /// service corrupts it. Returns how many entries were removed.
 pub fn remove_prefix_files(prefix: &str) -> std::io::Result<usize> {
@@ -598,7 +669,7 @@ pub fn remove_prefix_files(prefix: &str) -> std::io::Result<usize> {
         };
         for entry in entries.flatten() {
             let path = entry.path();
-            let matches = entry.file_name().to_string_lossy().starts_with(prefix);
+            let matches = belongs_to_prefix(&entry.file_name().to_string_lossy(), prefix);
             let is_dir = entry.file_type().map(|t| t.is_dir()).unwrap_or(false);
             if matches {
                 let r = if is_dir {
@@ -624,6 +695,80 @@ pub fn remove_prefix_files(prefix: &str) -> std::io::Result<usize> {
     walk(std::path::Path::new("/dev/shm"), prefix, 0, &mut removed)?;
     walk(&root, prefix, 0, &mut removed)?;
     Ok(removed)
+}
+
+/// Removes what the dead nodes of `prefix` left behind (their ports, their place in the
+/// services, their monitor files), so that `node list` no longer shows them and a new run
+/// starts clean. Live nodes are not touched. Returns how many dead nodes were removed.
+pub fn remove_dead_nodes(prefix: &str) -> Result<usize, BusError> {
+    quiet_logging();
+    let config = config_for(prefix)?;
+    let mut dead = Vec::new();
+    Node::<Ipc>::list(&config, |n| {
+        if let NodeState::Dead(view) = n {
+            dead.push(view);
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| BusError::Open {
+        service: "<node list>".into(),
+        prefix: prefix.into(),
+        detail: format!("{e:?}"),
+    })?;
+    let mut removed = 0;
+    for view in dead {
+        use iceoryx2::node::NodeView;
+        if view.details().is_some() && view.try_remove_stale_resources().is_ok() {
+            removed += 1;
+        }
+    }
+    Ok(removed + remove_dead_nodes_without_details(&config))
+}
+
+/// A process killed while its node was being created leaves a monitor without details (the
+/// `pid 0 dead` rows of `node list`). iceoryx2 cleans such a node up under its *global*
+/// configuration, whose prefix is not ours, so it never goes away by itself. It cannot have
+/// opened a service yet (that needs a finished node), so its files are only the monitor and
+/// its details folder: remove them here.
+fn remove_dead_nodes_without_details(config: &Config) -> usize {
+    use iceoryx2::node::NodeView;
+    let mut orphans = Vec::new();
+    let _ = Node::<Ipc>::list(config, |n| {
+        if let NodeState::Dead(view) = &n {
+            if view.details().is_none() {
+                orphans.push(view.id().value());
+            }
+        }
+        CallbackProgression::Continue
+    });
+    if orphans.is_empty() {
+        return 0;
+    }
+    let prefix = config.global.prefix.to_string();
+    let nodes = std::path::PathBuf::from(config.global.node_dir().to_string());
+    let mut removed = 0;
+    for id in orphans {
+        let id = id.to_string();
+        let mut any = false;
+        for suffix in [
+            "node_monitor",
+            "node_monitor_context",
+            "node_monitor_owner_lock",
+        ] {
+            any |= std::fs::remove_file(nodes.join(format!("{prefix}{id}.{suffix}"))).is_ok();
+        }
+        let dir = nodes.join(&id);
+        if let Ok(entries) = std::fs::read_dir(&dir) {
+            for e in entries.flatten() {
+                if belongs_to_prefix(&e.file_name().to_string_lossy(), &prefix) {
+                    any |= std::fs::remove_file(e.path()).is_ok();
+                }
+            }
+            let _ = std::fs::remove_dir(&dir);
+        }
+        removed += usize::from(any);
+    }
+    removed
 }
 
 /// A node seen on the bus.
@@ -781,6 +926,43 @@ mod tests {
         assert!(!open("PublishSubscribeOpenError(DoesNotExist)").is_interrupted());
         assert!(!open("PublishSubscribeOpenError(IncompatibleTypes) — a process built with other message types").is_interrupted());
         assert!(!BusError::BadPrefix("a b".into()).is_interrupted());
+    }
+
+    #[test]
+    fn a_prefix_owns_only_its_own_files() {
+        let hash = "0354a209029e7d094a819e2d4030ea331e6caaf0";
+        let p = "h3_";
+        assert!(belongs_to_prefix(
+            &format!("{p}{hash}_158456684721626498035120865826.data"),
+            p
+        ));
+        assert!(belongs_to_prefix(&format!("{p}{hash}.service"), p));
+        assert!(belongs_to_prefix(
+            &format!("{p}{hash}_node.0_10_0.global_mgmt"),
+            p
+        ));
+        assert!(belongs_to_prefix(
+            &format!("{p}359697313113763343237665.node_monitor"),
+            p
+        ));
+        assert!(belongs_to_prefix(&format!("{p}node.details"), p));
+        assert!(!belongs_to_prefix(&format!("{p}live_{hash}.service"), p));
+        assert!(!belongs_to_prefix(&format!("{p}live_node.details"), p));
+        assert!(!belongs_to_prefix(&format!("{p}0_tag_{hash}.service"), p));
+        assert!(!belongs_to_prefix(&format!("x{p}{hash}.service"), p));
+    }
+
+    #[test]
+    fn prefixes_are_checked_before_iceoryx2_sees_them() {
+        for good in ["granular_", "a", "run-1.b_", &"p".repeat(MAX_PREFIX_LEN)] {
+            assert!(validate_prefix(good).is_ok(), "{good}");
+        }
+        let long = "p".repeat(200);
+        for bad in ["", "a b", "a/b", "é_", ".", "..", "x\0", &long, "tab\t"] {
+            assert!(validate_prefix(bad).is_err(), "{bad:?}");
+            assert!(config_for(bad).is_err(), "{bad:?}");
+        }
+        assert!(remove_prefix_files(&long).is_err());
     }
 
     fn prefix(tag: &str) -> String {

@@ -366,12 +366,17 @@ impl Scene {
             value,
             allowed,
         };
-        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
-            err(
-                "",
-                String::new(),
-                format!("not valid TOML: {}", e.message()),
-            )
+        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| SceneError {
+            file: match e.span() {
+                Some(span) => {
+                    let (line, column) = line_and_column(text, span.start);
+                    format!("{file}:{line}:{column}")
+                }
+                None => file.to_string(),
+            },
+            key: String::new(),
+            value: String::new(),
+            allowed: syntax_message(text, &e),
         })?;
         for o in overrides {
             apply_override(&mut table, o).map_err(|m| SceneError {
@@ -786,6 +791,35 @@ impl Scene {
     }
 }
 
+/// 1-based line and column (in characters) of byte `offset` of `text`, as editors count.
+fn line_and_column(text: &str, offset: usize) -> (usize, usize) {
+    let mut offset = offset.min(text.len());
+    while !text.is_char_boundary(offset) {
+        offset -= 1;
+    }
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    (line, text[line_start..offset].chars().count() + 1)
+}
+
+/// A TOML syntax error as `not valid TOML: <what>`, then the offending line with a caret
+/// under the place, so that the fix is visible without opening the file.
+fn syntax_message(text: &str, e: &toml::de::Error) -> String {
+    let what = e.message().trim();
+    let Some(span) = e.span() else {
+        return format!("not valid TOML: {what}");
+    };
+    let (line, column) = line_and_column(text, span.start);
+    let source = text.lines().nth(line - 1).unwrap_or("");
+    let shown: String = source.chars().take(200).collect();
+    let caret = " ".repeat(column.saturating_sub(1).min(200));
+    format!(
+        "not valid TOML: {what}\n  {line} | {shown}\n  {} | {caret}^",
+        " ".repeat(line.to_string().len())
+    )
+}
+
 /// Applies `section.key=value`; the value is read as TOML (number, bool, string) or, failing
 /// that, as a bare string (`run.integrator=verlet`).
 fn apply_override(table: &mut toml::Table, spec: &str) -> Result<(), String> {
@@ -836,6 +870,18 @@ mod tests {
         integrator = "gear5"
         steps_per_cycle = 2000
     "#;
+
+    #[test]
+    fn a_syntax_error_names_file_line_column_and_text() {
+        let text = "[plate]\nfrequency_hz = 50\namplitude_d0 = = 0.5\n";
+        let e = Scene::parse(text, "s.toml", &[]).unwrap_err();
+        assert_eq!(e.file, "s.toml:3:16", "{e}");
+        let shown = e.to_string();
+        assert!(shown.contains("amplitude_d0 = = 0.5"), "{shown}");
+        assert!(shown.contains("not valid TOML"), "{shown}");
+        assert_eq!(line_and_column("ab\ncd", 4), (2, 2));
+        assert_eq!(line_and_column("é", 1), (1, 1));
+    }
 
     #[test]
     fn parses_and_overrides() {

@@ -92,6 +92,22 @@ pub fn main_from_env() -> anyhow::Result<()> {
     run(SimArgs::parse()).map(|_| ())
 }
 
+/// The exit code of a failed run: 4 when the scene is past the stability bound (a refusal,
+/// as `control-cli` reports one), 2 for bad usage is clap's, 1 for anything else.
+pub fn exit_code(e: &anyhow::Error) -> i32 {
+    let unstable = e.chain().any(|c| {
+        matches!(
+            c.downcast_ref::<crate::engine::EngineError>(),
+            Some(crate::engine::EngineError::Unstable { .. })
+        )
+    });
+    if unstable {
+        4
+    } else {
+        1
+    }
+}
+
 /// Wall time between two rounds of housekeeping.
 const HOUSEKEEPING_EVERY: Duration = Duration::from_millis(1);
 
