@@ -560,6 +560,9 @@ fn results(count: Option<usize>, options: &BusOptions) -> Result<(), CliError> {
         .subscriber_builder()
         .create()
         .map_err(|e| CliError::new(EXIT_ERROR, bus.port_err(bus::names::RESULTS, e).to_string()))?;
+    if !wait_for_a_run(&bus, &service, options.timeout)? {
+        return Ok(());
+    }
     if !options.json {
         println!("source   epoch cycle  step        f/Hz    A0/mm     B      v1/(mm/s)  v2/(mm/s)  <E>        lost");
     }
@@ -603,6 +606,50 @@ fn results(count: Option<usize>, options: &BusOptions) -> Result<(), CliError> {
         }
         if bus.node().wait(Duration::from_millis(20)).is_err() {
             return Ok(());
+        }
+    }
+}
+
+/// Waits up to `timeout` seconds for something to report on: a simulation serving on the
+/// prefix, or a publisher of results (an analysis of a replay). Exit code 3 after that, as
+/// `view` and `topic hz`; `Ok(false)` on a signal.
+fn wait_for_a_run(
+    bus: &Bus,
+    results: &bus::ResultsService,
+    timeout: f64,
+) -> Result<bool, CliError> {
+    use iceoryx2::prelude::PortFactory;
+    let started = Instant::now();
+    let deadline = crate::args::duration(timeout);
+    let mut last_check = None::<Instant>;
+    loop {
+        if results.dynamic_config().number_of_publishers() > 0 {
+            return Ok(true);
+        }
+        if last_check.is_none_or(|t| t.elapsed() > Duration::from_millis(100)) {
+            last_check = Some(Instant::now());
+            bus.cleanup_dead_nodes();
+            let serving = bus
+                .control_if_running()?
+                .is_some_and(|c| c.dynamic_config().number_of_servers() > 0);
+            if serving {
+                return Ok(true);
+            }
+        }
+        if started.elapsed() > deadline {
+            return Err(CliError::new(
+                EXIT_NO_SIMULATION,
+                format!(
+                    "no simulation or analysis reports on the iceoryx2 prefix `{}` (none within \
+                     {timeout:.1} s; raise --timeout to wait longer); start one or pass its \
+                     --prefix / set {}",
+                    bus.prefix(),
+                    bus::PREFIX_ENV
+                ),
+            ));
+        }
+        if bus.node().wait(Duration::from_millis(10)).is_err() {
+            return Ok(false);
         }
     }
 }

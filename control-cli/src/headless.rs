@@ -133,17 +133,40 @@ pub fn run(args: RunArgs) -> Result<()> {
             earlier.join(", ")
         );
     }
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
     if args.threads == 0 {
         bail!("--threads must be at least 1");
+    }
+    if args.dump_every == Some(0) {
+        bail!("--dump-every must be at least 1");
     }
     let options = SimOptions {
         energy_ledger: !args.no_energy_ledger,
         threads: args.threads,
         ..SimOptions::default()
     };
-    let mut sim = Simulation::with_options(&scene, options)?;
+    // The scene's checks (the stability bound among them) before anything touches --out.
+    let sim = Simulation::with_options(&scene, options)?;
+    // An unwritable folder is found now, not after the whole run; --force replaces the whole
+    // earlier result (epoch folders, figures a --no-figures run would not overwrite).
+    crate::outdir::prepare(&args.out, args.force)?;
+    simulate(&args, &scene, sim).map_err(|e| {
+        if crate::outdir::is_disk_full(&e) {
+            // Partial tables and figures are of no use and keep the disk full.
+            let removed = crate::outdir::clear_results(&args.out).unwrap_or(0);
+            e.context(format!(
+                "the disk holding {} is full; removed the {removed} partial result file(s) \
+                 written there; free some space or choose another --out",
+                args.out.display()
+            ))
+        } else {
+            e
+        }
+    })
+}
+
+/// Steps the scene to its end and writes the results into the prepared --out.
+fn simulate(args: &RunArgs, scene: &Scene, mut sim: Simulation) -> Result<()> {
+    let scene = scene.clone();
     let rates = scene.contact_rates();
     let contact = ContactEcho {
         stiffness_per_s2: rates.stiffness,
@@ -267,7 +290,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         analysis: a,
         scene: scene.clone(),
     };
-    write_outputs(&args, &scene, &analysis, &summary)?;
+    write_outputs(args, &scene, &analysis, &summary)?;
     print_summary(&summary, &args.out);
     if let Some(e) = stopped_early {
         bail!(

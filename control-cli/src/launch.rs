@@ -24,8 +24,8 @@ pub struct LaunchArgs {
     /// Results folder (default: `out/<scene file stem>`).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Publish every K-th step only.
-    #[arg(long, default_value_t = 1)]
+    /// Publish every K-th step only (K ≥ 1).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     pub stride: u64,
     /// Lossless: the simulation waits for the analysis, so every sample is analysed and the
     /// results equal a headless `run` of the same scene bit for bit. Without it a loaded
@@ -92,8 +92,46 @@ fn wait_timeout(child: &mut Child, timeout: Duration) -> std::io::Result<Option<
     }
 }
 
+/// Refuses a prefix on which a simulation (or a replay) already serves: our sim-node would be
+/// refused, and our analysis would attach to the other run and write *its* results.
+fn refuse_a_busy_prefix(watcher: &Bus, prefix: &str) -> Result<(), CliError> {
+    use msgs::bus::iceoryx2::prelude::PortFactory;
+    let Some(control) = watcher.control_if_running()? else {
+        return Ok(());
+    };
+    if control.dynamic_config().number_of_servers() == 0 {
+        return Ok(());
+    }
+    Err(CliError::new(
+        EXIT_ERROR,
+        format!(
+            "another simulation already runs on the iceoryx2 prefix `{prefix}` (see control-cli \
+             status --prefix {prefix}); nothing was started and nothing written. Stop it \
+             (control-cli stop --prefix {prefix}) or give this run its own prefix (--prefix or {})",
+            bus::PREFIX_ENV
+        ),
+    ))
+}
+
+/// Says why a child ended before the run did, in words (`exit status: 2` is not a reason).
+fn describe(status: &ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(2), _) => "exited with code 2: bad usage, see its message above".into(),
+        (Some(4), _) => {
+            "exited with code 4: the scene is past the stability bound, see its message above"
+                .into()
+        }
+        (Some(c), _) => format!("exited with code {c}, see its message above"),
+        (None, Some(9)) => "was killed (SIGKILL; out of memory, or kill -9)".into(),
+        (None, Some(s)) => format!("was ended by signal {s}"),
+        (None, None) => status.to_string(),
+    }
+}
+
 pub fn launch(args: LaunchArgs) -> Result<i32, CliError> {
     let prefix = bus::resolve_prefix(args.prefix.as_deref());
+    bus::validate_prefix(&prefix)?;
     let out = args.out.clone().unwrap_or_else(|| {
         let stem = args
             .scene
@@ -117,6 +155,13 @@ pub fn launch(args: LaunchArgs) -> Result<i32, CliError> {
     // Our node catches Ctrl-C / SIGTERM for us; the children get their own SIGINT from the
     // terminal and end cleanly on it, or our SIGTERM.
     let watcher = Bus::new("control-cli-launch", &prefix)?;
+    // Nodes of killed processes would otherwise linger in `node list` and in the services.
+    let _ = bus::remove_dead_nodes(&prefix);
+    watcher.cleanup_dead_nodes();
+    refuse_a_busy_prefix(&watcher, &prefix)?;
+    // Before any child starts: a folder that takes data, and with --force no earlier epoch
+    // or run folder left beside the new result.
+    crate::outdir::prepare(&out, args.force)?;
     let spawn_error = |what: &str, e: std::io::Error| {
         CliError::new(EXIT_ERROR, format!("cannot start {what} ({e}); build it (cargo build) or put it on PATH / in $GRANULAR_BIN_DIR"))
     };
@@ -185,7 +230,10 @@ pub fn launch(args: LaunchArgs) -> Result<i32, CliError> {
             .map_err(|e| CliError::new(EXIT_ERROR, e.to_string()))?
         {
             // The analysis ended first (an error): the simulation alone is of no use.
-            eprintln!("launch: analysis-node exited first ({s}); stopping sim-node");
+            eprintln!(
+                "launch: analysis-node {} before the run ended; stopping sim-node",
+                describe(&s)
+            );
             terminate(&sim);
             let _ = sim.wait();
             return Ok(if s.success() { 0 } else { EXIT_ERROR });
@@ -205,6 +253,15 @@ pub fn launch(args: LaunchArgs) -> Result<i32, CliError> {
             };
         }
     };
+    if !interrupted && !sim_status.success() {
+        // The run is over: the analysis writes what it has now rather than waiting for a
+        // publisher that will not come back.
+        eprintln!(
+            "launch: sim-node {} before the run ended; stopping analysis-node (it writes what it has)",
+            describe(&sim_status)
+        );
+        terminate(&analysis);
+    }
     // The analysis sees the end of the run (or the publisher vanish) and writes its files.
     let analysis_status = match wait_timeout(&mut analysis, Duration::from_secs(30))
         .map_err(|e| CliError::new(EXIT_ERROR, e.to_string()))?

@@ -10,6 +10,7 @@ mod completions;
 mod figures;
 mod headless;
 mod launch;
+mod outdir;
 mod record;
 mod study;
 mod sweep;

@@ -176,11 +176,34 @@ impl RecordWriter {
         })
     }
 
+    #[cfg(test)]
     pub fn push(&mut self, header: &StepHeader, states: &[ParticleState]) -> std::io::Result<()> {
+        self.encode(header, states)?;
+        self.write_encoded(header)
+    }
+
+    /// Counts a sample left out on purpose (`--stride`): not a loss.
+    pub fn skip(&mut self, header: &StepHeader) {
+        self.count_losses(header);
+    }
+
+    fn count_losses(&mut self, header: &StepHeader) {
         if let Some(e) = self.expected {
             self.index.lost += header.sequence.saturating_sub(e);
         }
         self.expected = Some(header.sequence + 1);
+    }
+
+    /// The size the file would have with the encoded frame and the index written: what a
+    /// `--max-size` cap is checked against before the frame is written.
+    pub fn size_with_encoded(&self) -> u64 {
+        // bincode's varints: at most 9 bytes per u64 of an index entry, plus the trailer.
+        let index = (self.index.frames.len() as u64 + 1) * 27 + 16;
+        self.offset + 4 + self.buffer.len() as u64 + index + 16
+    }
+
+    /// Encodes a frame into the buffer (`write_encoded` writes it).
+    pub fn encode(&mut self, header: &StepHeader, states: &[ParticleState]) -> std::io::Result<()> {
         // The bincode encoding of `Frame::from_sample(header, states)`, without building it:
         // the header, the length as bincode writes a sequence's, then every f64's bits in
         // little-endian order (what bincode writes for `[f64; 6]`). The reader decodes it
@@ -200,6 +223,12 @@ impl RecordWriter {
                 self.buffer.extend_from_slice(&v.to_le_bytes());
             }
         }
+        Ok(())
+    }
+
+    /// Writes the frame `encode` left in the buffer.
+    pub fn write_encoded(&mut self, header: &StepHeader) -> std::io::Result<()> {
+        self.count_losses(header);
         self.out
             .write_all(&(self.buffer.len() as u32).to_le_bytes())?;
         self.out.write_all(&self.buffer)?;
@@ -212,6 +241,11 @@ impl RecordWriter {
 
     pub fn frames(&self) -> usize {
         self.index.frames.len()
+    }
+
+    /// Bytes of frames written so far (the header included, the index not).
+    pub fn size_written(&self) -> u64 {
+        self.offset
     }
 
     pub fn lost(&self) -> u64 {
@@ -373,8 +407,76 @@ pub struct RecordArgs {
     /// Replace FILE if it exists.
     #[arg(long)]
     pub force: bool,
+    /// Stop cleanly (index written, file complete) before the file passes this size:
+    /// bytes, or with a suffix k, M, G (powers of 1024), e.g. 500M. A 200-particle run
+    /// makes about 10 kB per sample.
+    #[arg(long, value_name = "SIZE", value_parser = parse_size)]
+    pub max_size: Option<u64>,
+    /// Record every K-th sample only (by sequence number; the others are not counted lost).
+    #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub stride: u64,
     #[command(flatten)]
     pub bus: BusOptions,
+}
+
+/// `500M`, `2G`, `4096`: a size in bytes (k, M, G, T are powers of 1024).
+fn parse_size(text: &str) -> Result<u64, String> {
+    let t = text.trim();
+    let (number, unit) = match t.char_indices().find(|(_, c)| c.is_ascii_alphabetic()) {
+        Some((i, _)) => t.split_at(i),
+        None => (t, ""),
+    };
+    let factor: u64 = match unit.to_ascii_lowercase().trim_end_matches(['b', 'i']) {
+        "" => 1,
+        "k" => 1 << 10,
+        "m" => 1 << 20,
+        "g" => 1 << 30,
+        "t" => 1 << 40,
+        _ => {
+            return Err(format!(
+                "`{text}`: the unit must be k, M, G or T (powers of 1024)"
+            ))
+        }
+    };
+    let v: f64 = number
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{text}` is not a size, e.g. 500M or 2G"))?;
+    let bytes = v * factor as f64;
+    if !bytes.is_finite() || bytes < 4096.0 || bytes > 1e18 {
+        return Err(format!(
+            "`{text}` is out of range: allowed 4k to 1e18 bytes"
+        ));
+    }
+    Ok(bytes as u64)
+}
+
+/// Free bytes for an unprivileged writer on the file system holding `path`.
+pub fn free_bytes(path: &Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let c = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+    // SAFETY: statvfs(3) writes into the zeroed struct we own; `c` is NUL-terminated.
+    unsafe {
+        let mut st: libc::statvfs = std::mem::zeroed();
+        (libc::statvfs(c.as_ptr(), &mut st) == 0).then(|| st.f_bavail as u64 * st.f_frsize as u64)
+    }
+}
+
+/// Below this much free space the recorder warns (once).
+const LOW_FREE_BYTES: u64 = 1 << 30;
+/// The recorder stops cleanly while this much is still free (the index and the rest of the
+/// system need room too).
+const RESERVE_FREE_BYTES: u64 = 32 << 20;
+
+/// Why a recording stopped before its run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Cap {
+    MaxSize,
+    DiskFull,
 }
 
 /// Runs a command that reports an exit code; prints its error and exits with its code.
@@ -416,15 +518,75 @@ pub fn record(mut args: RecordArgs) -> Result<i32, CliError> {
         args.output.display()
     );
     let mut failure = None;
+    let mut capped = None;
+    let mut warned_low = false;
+    let mut last_space_check: Option<Instant> = None;
+    let mut free = free_bytes(&args.output);
     let end = follow_states(&bus, &a, |h, p| {
-        if let Err(e) = writer.push(h, p) {
+        if h.sequence % args.stride != 0 {
+            writer.skip(h);
+            return Ok(true);
+        }
+        if let Err(e) = writer.encode(h, p) {
+            failure = Some(e);
+            return Ok(false);
+        }
+        if args
+            .max_size
+            .is_some_and(|cap| writer.size_with_encoded() > cap)
+        {
+            capped = Some(Cap::MaxSize);
+            return Ok(false);
+        }
+        // statvfs costs a system call: look every 100 ms, and stop while the index still fits.
+        if last_space_check.is_none_or(|t| t.elapsed() > Duration::from_millis(100)) {
+            last_space_check = Some(Instant::now());
+            free = free_bytes(&args.output);
+        }
+        if let Some(bytes) = free {
+            if !warned_low && bytes < LOW_FREE_BYTES {
+                warned_low = true;
+                eprintln!(
+                    "record: warning: only {:.1} MB free where {} is written; it stops cleanly \
+                     {} MB before the disk is full (--max-size caps the file)",
+                    bytes as f64 / 1e6,
+                    args.output.display(),
+                    RESERVE_FREE_BYTES >> 20
+                );
+            }
+            let frame = writer
+                .size_with_encoded()
+                .saturating_sub(writer.size_written());
+            if bytes < RESERVE_FREE_BYTES + frame {
+                capped = Some(Cap::DiskFull);
+                return Ok(false);
+            }
+            free = Some(bytes.saturating_sub(frame));
+        }
+        if let Err(e) = writer.write_encoded(h) {
             failure = Some(e);
             return Ok(false);
         }
         Ok(args.count.is_none_or(|c| (writer.frames() as u64) < c))
     })?;
     if let Some(e) = failure {
+        // A recording that cannot be finished is of no use and would keep the disk full.
+        drop(writer);
+        let _ = std::fs::remove_file(&args.output);
         return Err(io(e));
+    }
+    match capped {
+        Some(Cap::MaxSize) => eprintln!(
+            "record: stopped at the --max-size cap of {} bytes; the recording is complete up to here",
+            args.max_size.unwrap_or_default()
+        ),
+        Some(Cap::DiskFull) => eprintln!(
+            "record: stopped: the disk holding {} is nearly full (less than {} MB free); the \
+             recording is complete up to here",
+            args.output.display(),
+            RESERVE_FREE_BYTES >> 20
+        ),
+        None => {}
     }
     let frames = writer.frames();
     let lost = writer.lost();
@@ -691,7 +853,21 @@ pub fn replay(mut args: ReplayArgs) -> Result<i32, CliError> {
     let mut sent = 0u64;
     {
         use iceoryx2::prelude::PortFactory;
+        let waiting_since = Instant::now();
+        let mut announced = false;
         while states.dynamic_config().number_of_subscribers() < args.wait_for_subscribers {
+            // A replay that waits in silence looks hung: say what it waits for, once, after
+            // the moment a subscriber started beside it needs to attach.
+            if !announced && waiting_since.elapsed() > Duration::from_millis(500) {
+                announced = true;
+                eprintln!(
+                    "replay: waiting for {} states subscriber(s) on prefix `{prefix}` (now {}); \
+                     start one (analysis-node, control-cli view, topic echo states) or pass \
+                     --wait-for-subscribers 0",
+                    args.wait_for_subscribers,
+                    states.dynamic_config().number_of_subscribers()
+                );
+            }
             update();
             control.serve(&current, sent);
             if control.stop {

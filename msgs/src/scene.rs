@@ -766,11 +766,15 @@ impl Scene {
             "",
         )?;
         let r = &self.run;
-        if r.steps_per_cycle < 4 || r.steps_per_cycle > 100_000_000 {
+        if !STEPS_PER_CYCLE.contains(&r.steps_per_cycle) {
             bad(
                 "run.steps_per_cycle",
                 r.steps_per_cycle,
-                "allowed range is [4, 100000000]",
+                &format!(
+                    "allowed range is [{}, {}]",
+                    STEPS_PER_CYCLE.start(),
+                    STEPS_PER_CYCLE.end()
+                ),
             )?;
         }
         if r.relax_cycles > 1_000_000 {
@@ -819,6 +823,10 @@ fn syntax_message(text: &str, e: &toml::de::Error) -> String {
         " ".repeat(line.to_string().len())
     )
 }
+
+/// Steps per drive cycle a scene may ask for: fewer than 4 cannot follow the sine of the
+/// plate; a drive change at run time keeps dt, so its f must give a count in this range too.
+pub const STEPS_PER_CYCLE: std::ops::RangeInclusive<u64> = 4..=100_000_000;
 
 /// Applies `section.key=value`; the value is read as TOML (number, bool, string) or, failing
 /// that, as a bare string (`run.integrator=verlet`).

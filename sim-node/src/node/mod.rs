@@ -335,7 +335,8 @@ impl SimNode {
                     asked.command
                 )),
                 Some(Command::Status) => Ok(None),
-                Some(Command::SetFrequency) => sim.set_frequency(asked.value).map(Some).map_err(drive_reason),
+                Some(Command::SetFrequency) => steps_per_cycle_admitted(sim, asked.value)
+                    .and_then(|()| sim.set_frequency(asked.value).map(Some).map_err(drive_reason)),
                 Some(Command::SetAmplitude) => sim.set_amplitude(asked.value).map(Some).map_err(drive_reason),
                 Some(Command::SetModulation) => sim.set_modulation(asked.value).map(Some).map_err(drive_reason),
                 Some(Command::Pause) => {
@@ -517,6 +518,31 @@ impl SimNode {
             ended_by: ended_by.to_string(),
         }
     }
+}
+
+/// A frequency change keeps the run's dt, so it must leave as many steps per cycle as a
+/// scene may have (`msgs::scene::STEPS_PER_CYCLE`): at f = 30 kHz a scene stepped 2000 times
+/// per 50 Hz cycle gets 3.3 steps per cycle and the plate's sine is no longer followed. The
+/// range and the contact stability bound (γ_s may follow f) are the engine's checks, after.
+fn steps_per_cycle_admitted(sim: &Simulation, hz: f64) -> Result<(), String> {
+    let dt = sim.time_step();
+    let range = msgs::scene::STEPS_PER_CYCLE;
+    if !(hz.is_finite() && hz > 0.0 && dt > 0.0) {
+        // Out of range: the engine says so in its words.
+        return Ok(());
+    }
+    let steps = 1.0 / (hz * dt);
+    let (lo, hi) = (*range.start() as f64, *range.end() as f64);
+    if steps >= lo * (1.0 - 1e-9) && steps <= hi * (1.0 + 1e-9) {
+        return Ok(());
+    }
+    Err(format!(
+        "f = {hz} would break the step's stability bound: at the run's dt = {dt:.3e} s it gives \
+         {steps:.3} steps per cycle, and a scene needs {lo}-{hi} (run.steps_per_cycle); this run \
+         admits f from {:.6} Hz to {:.6} Hz; for more, restart with more run.steps_per_cycle",
+        1.0 / (hi * dt),
+        1.0 / (lo * dt)
+    ))
 }
 
 fn drive_reason(e: DriveError) -> String {
