@@ -179,6 +179,42 @@ impl Harness {
         child.wait_with_output().expect("wait for a command")
     }
 
+    /// Runs `cmd` to completion within `patience`; `None` if it still ran then (it is killed
+    /// and reaped), so that one hung command fails its test instead of the whole binary's
+    /// watchdog. Output goes to files, so a child that writes much never blocks on a pipe.
+    pub fn output_within(&self, mut cmd: Command, patience: Duration) -> Option<Output> {
+        let n = COUNTER.fetch_add(1, Ordering::SeqCst);
+        let out_path = self.dir.join(format!("bounded-{n}.out"));
+        let err_path = self.dir.join(format!("bounded-{n}.err"));
+        let mut child = cmd
+            .stdout(std::fs::File::create(&out_path).expect("log file"))
+            .stderr(std::fs::File::create(&err_path).expect("log file"))
+            .stdin(Stdio::null())
+            .spawn()
+            .expect("spawn");
+        self.pids.lock().unwrap().push(child.id());
+        let started = Instant::now();
+        let status = loop {
+            if let Some(s) = child.try_wait().expect("try_wait") {
+                break Some(s);
+            }
+            if started.elapsed() > patience {
+                let _ = child.kill();
+                let _ = child.wait();
+                break None;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        };
+        let output = status.map(|status| Output {
+            status,
+            stdout: std::fs::read(&out_path).unwrap_or_default(),
+            stderr: std::fs::read(&err_path).unwrap_or_default(),
+        });
+        let _ = std::fs::remove_file(&out_path);
+        let _ = std::fs::remove_file(&err_path);
+        output
+    }
+
     /// `control-cli ARGS...` to completion.
     pub fn cli(&self, args: &[&str]) -> Output {
         let mut cmd = self.command("control-cli");
