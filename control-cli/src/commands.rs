@@ -34,7 +34,7 @@ pub struct BusOptions {
     #[arg(long, global = true)]
     pub prefix: Option<String>,
     /// Seconds to wait for the simulation's answer.
-    #[arg(long, global = true, default_value_t = 5.0)]
+    #[arg(long, global = true, default_value_t = 5.0, value_parser = crate::args::seconds)]
     pub timeout: f64,
     /// Print JSON instead of text (the same as --format json).
     #[arg(long, global = true)]
@@ -45,7 +45,7 @@ pub struct BusOptions {
 }
 
 /// The options of a command that reads the bus and prints results but asks the simulation
-/// nothing, so it has no answer to wait for (`results`, `record`, `replay`).
+/// nothing, so it has no answer to wait for (`record`, `replay`).
 #[derive(Debug, Clone, Args)]
 pub struct ReaderOptions {
     /// iceoryx2 prefix of the run (default: $GRANULAR_IOX2_PREFIX, else `granular_`).
@@ -65,18 +65,6 @@ impl ReaderOptions {
         if self.format == Some(Format::Json) {
             self.json = true;
         }
-    }
-
-    /// As [`BusOptions`] (the timeout is never used by these commands).
-    pub fn to_bus(&self) -> BusOptions {
-        let mut b = BusOptions {
-            prefix: self.prefix.clone(),
-            timeout: 0.0,
-            json: self.json,
-            format: self.format,
-        };
-        b.normalize();
-        b
     }
 }
 
@@ -125,8 +113,9 @@ impl BusCommand {
             | BusCommand::Status { bus }
             | BusCommand::Pause { bus }
             | BusCommand::Resume { bus }
-            | BusCommand::Stop { bus } => Some(bus),
-            BusCommand::Results { .. } | BusCommand::Clean { .. } => None,
+            | BusCommand::Stop { bus }
+            | BusCommand::Results { bus, .. } => Some(bus),
+            BusCommand::Clean { .. } => None,
         }
     }
 }
@@ -190,7 +179,7 @@ pub enum BusCommand {
         #[arg(long, value_name = "N")]
         count: Option<usize>,
         #[command(flatten)]
-        bus: ReaderOptions,
+        bus: BusOptions,
     },
 }
 
@@ -283,9 +272,11 @@ fn dispatch(command: BusCommand) -> Result<i32, CliError> {
         BusCommand::Pause { bus } => simple(&bus, Command::Pause),
         BusCommand::Resume { bus } => simple(&bus, Command::Resume),
         BusCommand::Stop { bus } => simple(&bus, Command::Stop),
-        BusCommand::Results { count, bus } => results(count, &bus.to_bus()).map(|_| 0),
+        BusCommand::Results { count, bus } => results(count, &bus).map(|_| 0),
         BusCommand::Clean { bus } => {
             let prefix = bus::resolve_prefix(bus.prefix.as_deref());
+            // What dead nodes left is safe to take even beside live ones.
+            let dead = bus::remove_dead_nodes(&prefix)?;
             let alive = bus::list_nodes(&prefix)?
                 .into_iter()
                 .filter(|n| n.state == "alive")
@@ -293,7 +284,8 @@ fn dispatch(command: BusCommand) -> Result<i32, CliError> {
             if alive > 0 {
                 return Err(CliError::new(
                     EXIT_ERROR,
-                    format!("{alive} node(s) still alive on prefix `{prefix}`; stop them first (control-cli node list)"),
+                    format!("{alive} node(s) still alive on prefix `{prefix}`; removed what {dead} dead node(s) left, \
+                             the live run's files stay; stop it first (control-cli stop, control-cli node list)"),
                 ));
             }
             let removed = bus::remove_prefix_files(&prefix)
@@ -362,7 +354,7 @@ impl SimClient {
             _service: service,
             bus,
             prefix,
-            timeout: Duration::from_secs_f64(options.timeout.max(0.0)),
+            timeout: crate::args::duration(options.timeout),
         })
     }
 
@@ -560,6 +552,12 @@ fn param(action: ParamAction, options: &BusOptions) -> Result<(), CliError> {
 
 fn node_list(options: &BusOptions) -> Result<(), CliError> {
     let prefix = bus::resolve_prefix(options.prefix.as_deref());
+    // Nodes of processes that exited or were killed are of no use to anyone: remove them, so
+    // that the list shows what runs.
+    let removed = bus::remove_dead_nodes(&prefix)?;
+    if removed > 0 && !options.json {
+        eprintln!("removed {removed} dead node(s) of exited processes");
+    }
     let nodes = bus::list_nodes(&prefix)?;
     if options.json {
         let list: Vec<_> = nodes
@@ -649,6 +647,9 @@ fn results(count: Option<usize>, options: &BusOptions) -> Result<(), CliError> {
         .subscriber_builder()
         .create()
         .map_err(|e| CliError::new(EXIT_ERROR, bus.port_err(bus::names::RESULTS, e).to_string()))?;
+    if !wait_for_a_run(&bus, &service, options.timeout)? {
+        return Ok(());
+    }
     let current = current_drive_revision(options);
     if !options.json {
         println!(
@@ -715,6 +716,50 @@ fn results(count: Option<usize>, options: &BusOptions) -> Result<(), CliError> {
         }
         if bus.node().wait(Duration::from_millis(20)).is_err() {
             return Ok(());
+        }
+    }
+}
+
+/// Waits up to `timeout` seconds for something to report on: a simulation serving on the
+/// prefix, or a publisher of results (an analysis of a replay). Exit code 3 after that, as
+/// `view` and `topic hz`; `Ok(false)` on a signal.
+fn wait_for_a_run(
+    bus: &Bus,
+    results: &bus::ResultsService,
+    timeout: f64,
+) -> Result<bool, CliError> {
+    use iceoryx2::prelude::PortFactory;
+    let started = Instant::now();
+    let deadline = crate::args::duration(timeout);
+    let mut last_check = None::<Instant>;
+    loop {
+        if results.dynamic_config().number_of_publishers() > 0 {
+            return Ok(true);
+        }
+        if last_check.is_none_or(|t| t.elapsed() > Duration::from_millis(100)) {
+            last_check = Some(Instant::now());
+            bus.cleanup_dead_nodes();
+            let serving = bus
+                .control_if_running()?
+                .is_some_and(|c| c.dynamic_config().number_of_servers() > 0);
+            if serving {
+                return Ok(true);
+            }
+        }
+        if started.elapsed() > deadline {
+            return Err(CliError::new(
+                EXIT_NO_SIMULATION,
+                format!(
+                    "no simulation or analysis reports on the iceoryx2 prefix `{}` (none within \
+                     {timeout:.1} s; raise --timeout to wait longer); start one or pass its \
+                     --prefix / set {}",
+                    bus.prefix(),
+                    bus::PREFIX_ENV
+                ),
+            ));
+        }
+        if bus.node().wait(Duration::from_millis(10)).is_err() {
+            return Ok(false);
         }
     }
 }

@@ -98,6 +98,22 @@ pub fn main_from_env() -> anyhow::Result<()> {
     run(SimArgs::parse()).map(|_| ())
 }
 
+/// The exit code of a failed run: 4 when the scene is past the stability bound (a refusal,
+/// as `control-cli` reports one), 2 for bad usage is clap's, 1 for anything else.
+pub fn exit_code(e: &anyhow::Error) -> i32 {
+    let unstable = e.chain().any(|c| {
+        matches!(
+            c.downcast_ref::<crate::engine::EngineError>(),
+            Some(crate::engine::EngineError::Unstable { .. })
+        )
+    });
+    if unstable {
+        4
+    } else {
+        1
+    }
+}
+
 /// Wall time between two rounds of housekeeping.
 const HOUSEKEEPING_EVERY: Duration = Duration::from_millis(1);
 
@@ -348,7 +364,8 @@ impl SimNode {
                     asked.command
                 )),
                 Some(Command::Status) => Ok(None),
-                Some(Command::SetFrequency) => sim.set_frequency(asked.value).map(Some).map_err(drive_reason),
+                Some(Command::SetFrequency) => steps_per_cycle_admitted(sim, asked.value)
+                    .and_then(|()| sim.set_frequency(asked.value).map(Some).map_err(drive_reason)),
                 Some(Command::SetAmplitude) => sim.set_amplitude(asked.value).map(Some).map_err(drive_reason),
                 Some(Command::SetModulation) => sim.set_modulation(asked.value).map(Some).map_err(drive_reason),
                 Some(Command::Pause) => {
@@ -553,6 +570,31 @@ fn publish_bytes(
         .send()
         .map_err(|e| bus.port_err(name, e))?;
     Ok(publisher)
+}
+
+/// A frequency change keeps the run's dt, so it must leave as many steps per cycle as a
+/// scene may have (`msgs::scene::STEPS_PER_CYCLE`): at f = 30 kHz a scene stepped 2000 times
+/// per 50 Hz cycle gets 3.3 steps per cycle and the plate's sine is no longer followed. The
+/// range and the contact stability bound (γ_s may follow f) are the engine's checks, after.
+fn steps_per_cycle_admitted(sim: &Simulation, hz: f64) -> Result<(), String> {
+    let dt = sim.time_step();
+    let range = msgs::scene::STEPS_PER_CYCLE;
+    if !(hz.is_finite() && hz > 0.0 && dt > 0.0) {
+        // Out of range: the engine says so in its words.
+        return Ok(());
+    }
+    let steps = 1.0 / (hz * dt);
+    let (lo, hi) = (*range.start() as f64, *range.end() as f64);
+    if steps >= lo * (1.0 - 1e-9) && steps <= hi * (1.0 + 1e-9) {
+        return Ok(());
+    }
+    Err(format!(
+        "f = {hz} would break the step's stability bound: at the run's dt = {dt:.3e} s it gives \
+         {steps:.3} steps per cycle, and a scene needs {lo}-{hi} (run.steps_per_cycle); this run \
+         admits f from {:.6} Hz to {:.6} Hz; for more, restart with more run.steps_per_cycle",
+        1.0 / (hi * dt),
+        1.0 / (lo * dt)
+    ))
 }
 
 fn drive_reason(e: DriveError) -> String {
