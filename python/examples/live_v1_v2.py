@@ -24,6 +24,7 @@ and v1 - v2 in mm/s. It measures exactly as analysis-node does, so on a lossless
 import argparse
 import json
 import math
+import signal
 import sys
 
 import iceoryx2 as iox2
@@ -188,6 +189,11 @@ class Live:
             f"live_v1_v2: `{self.scene.name}`: {self.received} samples received,"
             f" {self.lost + tail} lost"
         )
+        if self.lost + tail:
+            print(
+                "live_v1_v2: lost samples bias the cycle averages; run the simulation with"
+                " --lossless to measure every sample (as analysis-node does on that run)"
+            )
         for m in results:
             print(
                 f"  epoch {m['epoch']}: f = {plain(m['frequency_hz'])} Hz,"
@@ -203,7 +209,13 @@ class Live:
         }
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def main() -> int:
+    for number in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(number, _interrupt)
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--prefix", help=f"iceoryx2 prefix (default: ${gb.PREFIX_ENV}, else granular_)")
     parser.add_argument("--json", metavar="FILE", help="also write the epochs' results as JSON")
@@ -234,20 +246,18 @@ def main() -> int:
         live = Live(scene, relax, args.quiet)
         ended = False
         samples_sent = None
-        while True:
-            for sample in states.drain():
-                live.take(sample)
-            if ended:
-                break
-            try:
+        try:
+            while True:
+                for sample in states.drain():
+                    live.take(sample)
+                if ended:
+                    break
                 activations = wake.timed_wait(iox2.Duration.from_millis(20))
-            except Exception:  # SIGINT / SIGTERM interrupt the wait
-                break
-            ids = {a.id.as_value for a in activations}
-            if ids & {gb.events.END_OF_RUN, gb.events.PUBLISHER_DROPPED, gb.events.PUBLISHER_DEAD}:
-                ended = True  # drain once more: the last samples came before the event
-            if not bus.wait(0.0):
-                break
+                ids = {a.id.as_value for a in activations}
+                if ids & {gb.events.END_OF_RUN, gb.events.PUBLISHER_DROPPED, gb.events.PUBLISHER_DEAD}:
+                    ended = True  # drain once more: the last samples came before the event
+        except KeyboardInterrupt:
+            pass  # Ctrl-C or SIGTERM: report what was measured
         end = run_end.receive()
         if end is not None and end.scene_id == scene.scene_id:
             samples_sent = end.samples_sent

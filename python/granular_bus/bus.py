@@ -285,7 +285,16 @@ class Bus:
     ...     states = bus.states(scene.particle_count)
     """
 
-    def __init__(self, prefix: Optional[str] = None, node_name: str = "python"):
+    def __init__(
+        self,
+        prefix: Optional[str] = None,
+        node_name: str = "python",
+        iceoryx2_signal_handling: bool = False,
+    ):
+        """``prefix``: the run's iceoryx2 prefix (default ``$GRANULAR_IOX2_PREFIX``, else
+        ``granular_``). By default Ctrl-C raises ``KeyboardInterrupt`` as usual; with
+        ``iceoryx2_signal_handling`` iceoryx2 catches SIGINT/SIGTERM instead and
+        :meth:`wait` reports them."""
         iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
         self.prefix = resolve_prefix(prefix)
         try:
@@ -297,9 +306,15 @@ class Bus:
                 f" letters, digits, `_`, `-`, `.`; pass prefix= or set {PREFIX_ENV}): {e}"
             ) from e
         try:
+            mode = (
+                iox2.SignalHandlingMode.HandleTerminationRequests
+                if iceoryx2_signal_handling
+                else iox2.SignalHandlingMode.Disabled
+            )
             self.node = (
                 iox2.NodeBuilder.new()
                 .name(iox2.NodeName.new(node_name))
+                .signal_handling_mode(mode)
                 .config(config)
                 .create(iox2.ServiceType.Ipc)
             )
@@ -493,7 +508,8 @@ class Bus:
         return ControlClient(self, timeout)
 
     def wait(self, seconds: float) -> bool:
-        """Sleeps; ``False`` once SIGINT or SIGTERM arrived (iceoryx2 catches them)."""
+        """Sleeps; ``False`` once SIGINT or SIGTERM arrived (only with
+        ``iceoryx2_signal_handling``; otherwise Python's own handlers see them)."""
         try:
             self.node.wait(iox2.Duration.from_secs_f64(seconds))
             return True
