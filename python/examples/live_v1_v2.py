@@ -18,7 +18,10 @@ and v1 - v2 in mm/s. It measures exactly as analysis-node does, so on a lossless
   per-cycle differences. Blocks still open when the run ends are left out.
 - Every epoch first relaxes: the cycle of its first sample and the next K - 1 are skipped
   (K = the scene's run.relax_cycles, or --relax-cycles for epochs after a drive change). A
-  new epoch starts whenever the header's drive_revision changes (set f, A0 or B).
+  new epoch starts whenever the header's drive_revision changes (set f, A0 or B); an epoch
+  that ended before its relaxation did is not reported.
+- Nothing caps the measurement (the scene's measure_cycles is no limit here): an epoch
+  averages every cycle it closed until the drive changes or the run ends.
 """
 
 import argparse
