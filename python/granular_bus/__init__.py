@@ -36,6 +36,7 @@ from .wire import (
     ControlReply,
     ControlRequest,
     CycleReport,
+    ReportValid,
     ParticleState,
     ReplyStatus,
     RunEnd,

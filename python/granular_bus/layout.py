@@ -67,6 +67,7 @@ def python_layout() -> dict:
             },
             "scene_json_format": bus.SCENE_JSON_FORMAT,
         },
+        "report_valid": dict(wire.ReportValid.BITS),
         "control": {
             "reason_len": wire.REASON_LEN,
             "commands": {c.label: int(c) for c in wire.Command},

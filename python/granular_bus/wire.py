@@ -16,6 +16,7 @@ __all__ = [
     "ParticleState",
     "StepHeader",
     "CycleReport",
+    "ReportValid",
     "RunEnd",
     "ControlRequest",
     "ControlReply",
@@ -73,28 +74,69 @@ class StepHeader(ctypes.Structure):
 
 
 class CycleReport(ctypes.Structure):
-    """One analysis node's result for one drive cycle (``granular/results``)."""
+    """One analysis node's report at the close of a measured cycle (``granular/results``).
+
+    The cycle's own v1, v2 and ⟨E⟩ and the epoch's running means with their blocking error
+    bars (docs/model.md §5). A value is present only when its bit in ``valid`` is set
+    (:class:`ReportValid`); use :meth:`value` rather than the raw field.
+    """
 
     _fields_ = [
         ("source", _u64),
         ("epoch", _u64),
+        ("drive_revision", _u64),
         ("cycle", _u64),
         ("step", _u64),
         ("samples", _u64),
-        ("lost_samples", _u64),
-        ("measuring", _u32),
-        ("reserved", _u32),
+        ("samples_lost", _u64),
+        ("relaxation_samples_lost", _u64),
+        ("cycles_measured", _u64),
+        ("measure_cycles", _u64),
+        ("v1_minus_v2_block_cycles", _u64),
+        ("valid", _u32),
+        ("ready", _u32),
         ("frequency", _f64),
         ("amplitude", _f64),
         ("modulation", _f64),
         ("v1", _f64),
         ("v2", _f64),
         ("energy", _f64),
+        ("v1_minus_v2_mean", _f64),
+        ("v1_minus_v2_stderr", _f64),
+        ("v1_mean", _f64),
+        ("v1_stderr", _f64),
+        ("v2_mean", _f64),
+        ("v2_stderr", _f64),
+        ("energy_mean", _f64),
+        ("energy_stderr", _f64),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "granular.CycleReport.v1"
+        return "granular.CycleReport.v2"
+
+    def value(self, name: str):
+        """The field `name` if its validity bit is set, else None."""
+        bit = ReportValid.BITS[name]
+        return getattr(self, name) if self.valid & bit else None
+
+
+class ReportValid:
+    """Validity bits of :class:`CycleReport` (``msgs::wire::report_valid``)."""
+
+    BITS = {
+        "v1": 1 << 0,
+        "v2": 1 << 1,
+        "v1_minus_v2_mean": 1 << 2,
+        "v1_minus_v2_stderr": 1 << 3,
+        "v1_mean": 1 << 4,
+        "v1_stderr": 1 << 5,
+        "v2_mean": 1 << 6,
+        "v2_stderr": 1 << 7,
+        "energy_mean": 1 << 8,
+        "energy_stderr": 1 << 9,
+        "energy": 1 << 10,
+    }
 
 
 class RunEnd(ctypes.Structure):

@@ -15,6 +15,7 @@ use msgs::bus::iceoryx2::prelude::ZeroCopySend;
 use msgs::bus::{self, events, Bus, CycleReport, RunEnd};
 use msgs::control::{Command as ControlCommand, ControlReply, ControlRequest, Param};
 use msgs::control::{ReplyStatus, RunState, REASON_LEN};
+use msgs::wire::report_valid;
 use msgs::{ParticleState, StepHeader};
 use serde_json::{json, Value};
 use tests::{read_json, scene, workspace_root, Harness, PREFIX_ENV};
@@ -96,8 +97,11 @@ fn rust_layout() -> Value {
             drive_revision, particle_count, time_step,
         }),
         "CycleReport": layout!(CycleReport {
-            source, epoch, cycle, step, samples, lost_samples, measuring, reserved, frequency,
-            amplitude, modulation, v1, v2, energy,
+            source, epoch, drive_revision, cycle, step, samples, samples_lost,
+            relaxation_samples_lost, cycles_measured, measure_cycles, v1_minus_v2_block_cycles,
+            valid, ready, frequency, amplitude, modulation, v1, v2, energy, v1_minus_v2_mean,
+            v1_minus_v2_stderr, v1_mean, v1_stderr, v2_mean, v2_stderr, energy_mean,
+            energy_stderr,
         }),
         "RunEnd": layout!(RunEnd { scene_id, samples_sent }),
         "ControlRequest": layout!(ControlRequest { command, reserved, value }),
@@ -138,6 +142,19 @@ fn rust_layout() -> Value {
             "subscriber_queue_bytes": bus::SUBSCRIBER_QUEUE_BYTES,
             "state_queue_len": queue,
             "scene_json_format": sim_node::node::scene_json::FORMAT,
+        },
+        "report_valid": {
+            "v1": report_valid::V1,
+            "v2": report_valid::V2,
+            "v1_minus_v2_mean": report_valid::V1_MINUS_V2_MEAN,
+            "v1_minus_v2_stderr": report_valid::V1_MINUS_V2_STDERR,
+            "v1_mean": report_valid::V1_MEAN,
+            "v1_stderr": report_valid::V1_STDERR,
+            "v2_mean": report_valid::V2_MEAN,
+            "v2_stderr": report_valid::V2_STDERR,
+            "energy_mean": report_valid::ENERGY_MEAN,
+            "energy_stderr": report_valid::ENERGY_STDERR,
+            "energy": report_valid::ENERGY,
         },
         "control": {
             "reason_len": REASON_LEN,
@@ -293,6 +310,10 @@ fn python_types_and_settings_match_rust() {
     }
     drop(child.stdin.take());
     assert!(child.wait().unwrap().success());
+    // Cleaning a prefix takes only its own files: the two longer prefixes are cleaned apart.
+    for sub in ["big_", "py_"] {
+        bus::remove_prefix_files(&format!("{}{sub}", h.prefix)).expect("clean a sub-prefix");
+    }
     h.finish();
 }
 
