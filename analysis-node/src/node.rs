@@ -44,7 +44,7 @@ pub struct AnalysisArgs {
     #[arg(long)]
     pub relax_cycles: Option<u64>,
     /// Give up if no simulation appears within this many seconds (default: wait forever).
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", value_parser = seconds)]
     pub wait_for_sim: Option<f64>,
     /// Write one line per received sample (sequence, step, cycle, checksum of the particle
     /// bytes) to this file, to compare what two subscribers saw.
@@ -263,6 +263,14 @@ fn existing_results(out: &Path) -> Option<String> {
         .flatten()
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .find(|n| n.starts_with("epoch-") || n.starts_with("run-"))
+}
+
+/// `--wait-for-sim`: 0 to 1e6 s (`inf` or `NaN` would wait forever unasked).
+fn seconds(text: &str) -> Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(v) if (0.0..=1e6).contains(&v) => Ok(v.max(0.0)),
+        _ => Err(format!("`{text}` is not a number of seconds from 0 to 1e6")),
+    }
 }
 
 /// A port refused because the service's limit is reached says which limit and what to do.

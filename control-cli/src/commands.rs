@@ -11,7 +11,8 @@
 //! | 3 | no simulation is running on the prefix |
 //! | 4 | refused: out of range (checked before sending) or by the simulation (stability) |
 //! | 5 | the simulation did not answer in time |
-//! | 130 | `launch` was interrupted (Ctrl-C / SIGTERM) and stopped its children cleanly |
+//! | 130 | `launch` was interrupted (Ctrl-C / SIGTERM / SIGHUP) and stopped its children cleanly |
+//! | 141 | stdout was closed (`\| head -1`): the command ended quietly |
 
 use std::time::{Duration, Instant};
 
@@ -26,6 +27,9 @@ pub const EXIT_NO_SIMULATION: i32 = 3;
 pub const EXIT_REFUSED: i32 = 4;
 pub const EXIT_TIMEOUT: i32 = 5;
 pub const EXIT_INTERRUPTED: i32 = 130;
+/// 128 + SIGPIPE: stdout was closed (`| head -1`); what a shell reports for a tool that
+/// SIGPIPE ended. Nothing is printed.
+pub const EXIT_BROKEN_PIPE: i32 = 141;
 
 /// Options every bus subcommand takes.
 #[derive(Debug, Clone, Args)]
@@ -193,7 +197,9 @@ pub fn run(mut command: BusCommand) -> anyhow::Result<()> {
         Ok(0) => Ok(()),
         Ok(code) => std::process::exit(code),
         Err(e) => {
-            eprintln!("Error: {}", e.message);
+            if e.code != EXIT_BROKEN_PIPE {
+                eprintln!("Error: {}", e.message);
+            }
             std::process::exit(e.code);
         }
     }

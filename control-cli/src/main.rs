@@ -70,7 +70,9 @@ fn main() {
             eprintln!("Error: {e:#}");
             std::process::exit(exit_code(&e));
         }
-        Err(payload) if is_broken_pipe(payload.as_ref()) => std::process::exit(EXIT_BROKEN_PIPE),
+        Err(payload) if is_broken_pipe(payload.as_ref()) => {
+            std::process::exit(commands::EXIT_BROKEN_PIPE)
+        }
         Err(payload) => std::panic::resume_unwind(payload),
     }
 }
@@ -91,9 +93,6 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
         }
     }
 }
-
-/// 128 + SIGPIPE: what a shell reports for a tool that SIGPIPE ended (`yes | head -1`).
-const EXIT_BROKEN_PIPE: i32 = 141;
 
 /// The exit code of an error that reached `main`: a scene past the stability bound is a
 /// refusal (4, as for a drive change past it), anything else 1.

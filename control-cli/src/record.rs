@@ -485,7 +485,9 @@ pub fn exit_with(result: Result<i32, CliError>) -> anyhow::Result<()> {
         Ok(0) => Ok(()),
         Ok(code) => std::process::exit(code),
         Err(e) => {
-            eprintln!("Error: {}", e.message);
+            if e.code != crate::commands::EXIT_BROKEN_PIPE {
+                eprintln!("Error: {}", e.message);
+            }
             std::process::exit(e.code);
         }
     }

@@ -290,7 +290,14 @@ fn echo(
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     let mut seen = 0usize;
-    let io = |e: std::io::Error| CliError::new(EXIT_ERROR, format!("cannot write: {e}"));
+    let io = |e: std::io::Error| {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            // `topic echo states | head -1`: the reader had enough; end quietly.
+            CliError::new(crate::commands::EXIT_BROKEN_PIPE, "")
+        } else {
+            CliError::new(EXIT_ERROR, format!("cannot write: {e}"))
+        }
+    };
     match topic {
         bus::names::STATES => {
             let Some(a) = attach(&bus, wait)? else {

@@ -353,3 +353,508 @@ fn two_simulations_on_two_prefixes_do_not_cross_talk() {
     one.finish();
     two.finish();
 }
+
+/// Every subcommand with hostile values (inf, NaN, -0, 1e308, empty, 10 kB, non-UTF-8, an
+/// over-long prefix): none panics (exit 101) and none hangs (each invocation is bounded and
+/// killed past its patience). No simulation runs, so bus commands end with exit 3 at most
+/// after their (short) timeout.
+#[test]
+fn hostile_values_never_panic_or_hang() {
+    use std::ffi::{OsStr, OsString};
+    use std::os::unix::ffi::OsStrExt;
+    let h = Harness::new("hostile", DEADLINE);
+    let big = "9".repeat(10_000);
+    let long_prefix = "p".repeat(200);
+    let not_utf8 = OsStr::from_bytes(b"\xff\xfe\x80").to_os_string();
+    let mut values: Vec<OsString> = ["inf", "-inf", "NaN", "-0", "1e308", "-1", ""]
+        .iter()
+        .map(OsString::from)
+        .collect();
+    values.push(OsString::from(&big));
+    values.push(not_utf8);
+    let f = fig1b();
+    let nowhere = h.dir.join("none.grec").display().to_string();
+    let rec = h.dir.join("r.grec").display().to_string();
+    // `V` is replaced by each value, `OUT` by a fresh folder.
+    let t = "0.2";
+    let templates: Vec<Vec<&str>> = vec![
+        vec!["control-cli", "status", "--timeout", "V"],
+        vec!["control-cli", "status", "--prefix", "V", "--timeout", t],
+        vec!["control-cli", "param", "set", "f", "V", "--timeout", t],
+        vec!["control-cli", "param", "set", "A0", "V", "--timeout", t],
+        vec!["control-cli", "param", "set", "V", "1", "--timeout", t],
+        vec!["control-cli", "param", "get", "V", "--timeout", t],
+        vec!["control-cli", "pause", "--timeout", "V"],
+        vec!["control-cli", "stop", "--timeout", "V"],
+        vec!["control-cli", "node", "list", "--prefix", "V"],
+        vec!["control-cli", "clean", "--prefix", "V"],
+        vec!["control-cli", "topic", "echo", "states", "--timeout", "V"],
+        vec!["control-cli", "topic", "echo", "V", "--timeout", t],
+        vec![
+            "control-cli",
+            "topic",
+            "echo",
+            "states",
+            "--count",
+            "V",
+            "--timeout",
+            t,
+        ],
+        vec![
+            "control-cli",
+            "topic",
+            "hz",
+            "states",
+            "--every",
+            "V",
+            "--timeout",
+            t,
+        ],
+        vec![
+            "control-cli",
+            "topic",
+            "hz",
+            "states",
+            "--window",
+            "V",
+            "--timeout",
+            t,
+        ],
+        vec!["control-cli", "topic", "info", "V", "--timeout", t],
+        vec!["control-cli", "results", "--timeout", "V"],
+        vec!["control-cli", "results", "--count", "V", "--timeout", t],
+        vec!["control-cli", "view", "--fps", "V", "--timeout", t],
+        vec!["control-cli", "record", "-o", "OUT", "--wait-for-sim", "V"],
+        vec![
+            "control-cli",
+            "record",
+            "-o",
+            "OUT",
+            "--max-size",
+            "V",
+            "--wait-for-sim",
+            t,
+        ],
+        vec![
+            "control-cli",
+            "record",
+            "-o",
+            "OUT",
+            "--stride",
+            "V",
+            "--wait-for-sim",
+            t,
+        ],
+        vec!["control-cli", "record", "-o", "V", "--wait-for-sim", t],
+        vec!["control-cli", "replay", "V"],
+        vec!["control-cli", "replay", &nowhere, "--rate", "V"],
+        vec![
+            "control-cli",
+            "replay",
+            &rec,
+            "--rate",
+            "V",
+            "--wait-for-subscribers",
+            "0",
+        ],
+        vec!["control-cli", "replay", &rec, "--start", "V", "--info"],
+        vec!["control-cli", "launch", &f, "--stride", "V", "--out", "OUT"],
+        vec![
+            "control-cli",
+            "launch",
+            &f,
+            "--cycles",
+            "V",
+            "--out",
+            "OUT",
+            "--prefix",
+            "a b",
+        ],
+        vec!["control-cli", "launch", &f, "--prefix", "V", "--out", "OUT"],
+        vec!["control-cli", "launch", "V", "--out", "OUT"],
+        vec![
+            "control-cli",
+            "run",
+            &f,
+            "--set",
+            "plate.frequency_hz=V",
+            "--out",
+            "OUT",
+        ],
+        vec![
+            "control-cli",
+            "run",
+            &f,
+            "--set",
+            "run.steps_per_cycle=V",
+            "--out",
+            "OUT",
+        ],
+        vec!["control-cli", "run", &f, "--set", "V", "--out", "OUT"],
+        vec!["control-cli", "run", &f, "--threads", "V", "--out", "OUT"],
+        vec![
+            "control-cli",
+            "run",
+            &f,
+            "--dump-every",
+            "V",
+            "--set",
+            "run.steps_per_cycle=1",
+            "--out",
+            "OUT",
+        ],
+        vec!["control-cli", "run", "V", "--out", "OUT"],
+        vec![
+            "control-cli",
+            "run",
+            &f,
+            "--out",
+            "V",
+            "--set",
+            "run.steps_per_cycle=1",
+        ],
+        vec![
+            "control-cli",
+            "sweep",
+            "plan",
+            &f,
+            "--vary",
+            "plate.frequency_hz=V",
+        ],
+        vec!["control-cli", "sweep", "plan", &f, "--vary", "V"],
+        vec![
+            "control-cli",
+            "sweep",
+            "plan",
+            &f,
+            "--vary",
+            "plate.frequency_hz=40:V:10",
+        ],
+        vec![
+            "control-cli",
+            "sweep",
+            "plan",
+            &f,
+            "--vary",
+            "plate.frequency_hz=40,50",
+            "--seeds",
+            "V",
+        ],
+        vec![
+            "control-cli",
+            "sweep",
+            "plan",
+            &f,
+            "--vary",
+            "plate.frequency_hz=40,50",
+            "--shards",
+            "V",
+        ],
+        vec!["control-cli", "sweep", "collect", "V"],
+        vec!["control-cli", "figure", "V"],
+        vec![
+            "control-cli",
+            "figure",
+            "fig1a",
+            "--jobs",
+            "V",
+            "--out",
+            "OUT",
+            "--work",
+            "OUT",
+        ],
+        vec!["control-cli", "study", "V"],
+        vec![
+            "control-cli",
+            "bench",
+            &f,
+            "--steps",
+            "V",
+            "--rounds",
+            "1",
+            "--warmup",
+            "0",
+        ],
+        vec![
+            "control-cli",
+            "bench",
+            &f,
+            "--threads",
+            "V",
+            "--steps",
+            "10",
+            "--rounds",
+            "1",
+            "--warmup",
+            "0",
+        ],
+        vec![
+            "control-cli",
+            "bench",
+            &f,
+            "--integrator",
+            "V",
+            "--steps",
+            "10",
+            "--rounds",
+            "1",
+        ],
+        vec![
+            "control-cli",
+            "bench",
+            &f,
+            "--set",
+            "particles.count=V",
+            "--steps",
+            "10",
+            "--rounds",
+            "1",
+            "--warmup",
+            "0",
+        ],
+        vec!["control-cli", "completions", "V"],
+        vec!["control-cli", "V"],
+        vec!["sim-node", &f, "--stride", "V", "--steps", "10"],
+        vec![
+            "sim-node",
+            &f,
+            "--steps",
+            "V",
+            "--set",
+            "run.steps_per_cycle=1",
+        ],
+        vec![
+            "sim-node",
+            &f,
+            "--set",
+            "plate.amplitude_d0=V",
+            "--steps",
+            "10",
+        ],
+        vec!["sim-node", &f, "--prefix", "V", "--steps", "10"],
+        vec!["sim-node", "V"],
+        vec![
+            "analysis-node",
+            "--out",
+            "OUT",
+            "--once",
+            "--wait-for-sim",
+            "V",
+        ],
+        vec!["analysis-node", "--out", "V", "--once", "--wait-for-sim", t],
+        vec![
+            "analysis-node",
+            "--out",
+            "OUT",
+            "--once",
+            "--prefix",
+            "V",
+            "--wait-for-sim",
+            t,
+        ],
+    ];
+    // A real recording for the replay cases: a short headless-free sim, recorded.
+    make_recording(&h, &rec);
+    let mut jobs: Vec<Vec<OsString>> = Vec::new();
+    for template in &templates {
+        let mut with: Vec<&OsString> = values.iter().collect();
+        let prefix = OsString::from(&long_prefix);
+        if template.contains(&"--prefix") {
+            with.push(&prefix);
+        }
+        for v in with {
+            let n = jobs.len();
+            jobs.push(
+                template
+                    .iter()
+                    .map(|a| match *a {
+                        "V" => v.clone(),
+                        "OUT" => h.dir.join(format!("out-{n}")).into_os_string(),
+                        other if other.contains('V') && other.contains('=') => {
+                            let mut s = OsString::from(other.replace('V', ""));
+                            s.push(v);
+                            s
+                        }
+                        other => OsString::from(other),
+                    })
+                    .collect(),
+            );
+        }
+    }
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let failures = std::sync::Mutex::new(Vec::<String>::new());
+    std::thread::scope(|s| {
+        for _ in 0..3 {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                let Some(args) = jobs.get(i) else { return };
+                let mut cmd = h.command(args[0].to_str().unwrap());
+                cmd.args(&args[1..]);
+                let shown: Vec<String> = args
+                    .iter()
+                    .map(|a| {
+                        let t = a.to_string_lossy();
+                        if t.len() > 40 {
+                            format!("{}…({} bytes)", &t[..20], t.len())
+                        } else {
+                            t.into_owned()
+                        }
+                    })
+                    .collect();
+                match h.output_within(cmd, Duration::from_secs(30)) {
+                    None => failures
+                        .lock()
+                        .unwrap()
+                        .push(format!("hung: {}", shown.join(" "))),
+                    Some(o) => {
+                        let e = stderr(&o);
+                        if o.status.code() == Some(101) || e.contains("panicked") {
+                            failures.lock().unwrap().push(format!(
+                                "panicked ({:?}): {}\n{}",
+                                o.status.code(),
+                                shown.join(" "),
+                                e.lines().take(3).collect::<Vec<_>>().join("\n")
+                            ));
+                        }
+                    }
+                }
+            });
+        }
+    });
+    let failures = failures.into_inner().unwrap();
+    assert!(
+        failures.is_empty(),
+        "{} of {} invocations failed:\n{}",
+        failures.len(),
+        jobs.len(),
+        failures.join("\n")
+    );
+    h.finish();
+}
+
+/// Records a few samples of a short run to `path`.
+fn make_recording(h: &Harness, path: &str) {
+    let mut sim = h.command("sim-node");
+    sim.args([
+        &fig1b(),
+        "--lossless",
+        "--wait-for-subscribers",
+        "1",
+        "--steps",
+        "50",
+        "-q",
+    ]);
+    let sim = sim
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("spawn sim-node");
+    let out = h.cli(&["record", "-o", path, "--wait-for-sim", "30"]);
+    assert!(out.status.success(), "record: {}", stderr(&out));
+    let out = sim.wait_with_output().expect("sim-node ends");
+    assert!(out.status.success());
+}
+
+/// A closed stdout (`| head -1`) ends a command quietly, without a panic message, and
+/// with its node removed from the bus.
+#[test]
+fn a_closed_pipe_ends_commands_quietly() {
+    use std::process::Stdio;
+    let mut h = Harness::new("pipe", DEADLINE);
+    let mut sim = h.command("sim-node");
+    sim.arg(fig1b()).arg("--forever");
+    h.spawn("sim", sim);
+    h.wait_until("the simulation to answer", PATIENCE, || {
+        h.sim_step().is_some()
+    });
+    for args in [
+        vec!["status"],
+        vec!["topic", "hz", "states", "--every", "0.05"],
+        vec!["topic", "echo", "states"],
+        vec!["completions", "bash"],
+        vec!["node", "list"],
+    ] {
+        let mut cmd = h.command("control-cli");
+        let mut child = cmd
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn control-cli");
+        // Close the reading end before the command writes: its first line finds no reader.
+        drop(child.stdout.take());
+        let out = child.wait_with_output().expect("wait");
+        let e = stderr(&out);
+        assert_eq!(out.status.code(), Some(141), "{args:?}: {e}");
+        assert!(!e.contains("panicked"), "{args:?}: {e}");
+    }
+    let nodes = msgs::bus::list_nodes(&h.prefix).unwrap();
+    assert!(
+        nodes
+            .iter()
+            .all(|n| n.name == "sim-node" && n.state == "alive"),
+        "{nodes:?}"
+    );
+    h.finish();
+}
+
+/// `run` with a scene past the stability bound exits 4 (refused), as the README says,
+/// and creates no results folder; prefixes that iceoryx2 would choke on are refused.
+#[test]
+fn refusals_have_their_exit_codes() {
+    let h = Harness::new("refusals", DEADLINE);
+    let out_dir = h.dir.join("unstable");
+    let od = out_dir.display().to_string();
+    let out = h.cli(&[
+        "run",
+        &fig1b(),
+        "--set",
+        "run.steps_per_cycle=4",
+        "--out",
+        &od,
+    ]);
+    assert_eq!(out.status.code(), Some(4), "{}", stderr(&out));
+    assert!(stderr(&out).contains("stability bound"), "{}", stderr(&out));
+    assert!(!out_dir.exists());
+    let mut sim = h.command("sim-node");
+    sim.args([&fig1b(), "--set", "run.steps_per_cycle=4"]);
+    let out = h.output(sim);
+    assert_eq!(out.status.code(), Some(4), "{}", stderr(&out));
+    for prefix in ["p".repeat(178), "p".repeat(255), "a b".into(), "x/y".into()] {
+        let out = h.cli(&["status", "--prefix", &prefix]);
+        assert_eq!(out.status.code(), Some(1), "{prefix}: {}", stderr(&out));
+        assert!(stderr(&out).contains("not a valid"), "{}", stderr(&out));
+        let mut sim = h.command("sim-node");
+        sim.args([&fig1b(), "--steps", "1"])
+            .env(tests::PREFIX_ENV, &prefix);
+        let out = h.output(sim);
+        assert_eq!(out.status.code(), Some(1), "{prefix}: {}", stderr(&out));
+    }
+    h.finish();
+}
+
+/// `replay` at its recorded rate waits between samples; the clock runs on between its check
+/// and its subtraction, which once panicked ("overflow when subtracting durations") in most
+/// replays. Five replays of a short recording, each with a subscriber attached, end with 0.
+#[test]
+fn replay_at_the_recorded_rate_never_panics() {
+    let mut h = Harness::new("replayrate", DEADLINE);
+    let rec = h.dir.join("r.grec").display().to_string();
+    make_recording(&h, &rec);
+    for round in 0..5 {
+        let name = format!("echo{round}");
+        let mut echo = h.command("control-cli");
+        echo.args(["topic", "echo", "states", "--timeout", "30"]);
+        h.spawn(&name, echo);
+        let out = h.cli(&["replay", &rec]);
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "round {round}: {}",
+            stderr(&out)
+        );
+        let s = h.wait(&name, PATIENCE);
+        assert!(s.success(), "{}", h.log(&name));
+    }
+    h.finish();
+}
