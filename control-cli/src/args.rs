@@ -13,7 +13,7 @@ pub fn seconds(text: &str) -> Result<f64, String> {
         .trim()
         .parse()
         .map_err(|_| format!("`{text}` is not a number of seconds"))?;
-    if !v.is_finite() || v < 0.0 || v > MAX_SECONDS {
+    if !(0.0..=MAX_SECONDS).contains(&v) {
         return Err(format!(
             "`{text}` seconds is out of range: allowed 0 to {MAX_SECONDS:e} (finite)"
         ));
@@ -42,7 +42,7 @@ pub fn rate(text: &str) -> Result<f64, String> {
         .trim()
         .parse()
         .map_err(|_| format!("`{text}` is not a number"))?;
-    if !v.is_finite() || v < 0.0 || v > 1e6 {
+    if !(0.0..=1e6).contains(&v) {
         return Err(format!(
             "`{text}` is out of range: allowed 0 (as fast as possible) or a finite number up to 1e6"
         ));

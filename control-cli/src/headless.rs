@@ -225,7 +225,9 @@ fn simulate(args: &RunArgs, scene: &Scene, mut sim: Simulation) -> Result<()> {
         let header = sim.header();
         // The id-ordered states cost as much as a fifth of a small run: convert them only
         // for a step that something reads (the analysis skips the relaxation's).
-        let dump_frame = dump.as_mut().filter(|(k, _)| header.step % *k == 0);
+        let dump_frame = dump
+            .as_mut()
+            .filter(|(k, _)| header.step.is_multiple_of(*k));
         let read = dump_frame.is_some()
             || analysis.needs_particles(&header)
             || exports
@@ -241,7 +243,7 @@ fn simulate(args: &RunArgs, scene: &Scene, mut sim: Simulation) -> Result<()> {
         if let Some((_, d)) = dump_frame {
             d.frame(header.step, &states, &scene)?;
         }
-        if header.step % 1024 == 0 {
+        if header.step.is_multiple_of(1024) {
             bar.set_position(header.step.min(planned));
         }
     }

@@ -443,7 +443,7 @@ fn parse_size(text: &str) -> Result<u64, String> {
         .parse()
         .map_err(|_| format!("`{text}` is not a size, e.g. 500M or 2G"))?;
     let bytes = v * factor as f64;
-    if !bytes.is_finite() || bytes < 4096.0 || bytes > 1e18 {
+    if !(4096.0..=1e18).contains(&bytes) {
         return Err(format!(
             "`{text}` is out of range: allowed 4k to 1e18 bytes"
         ));
@@ -525,7 +525,7 @@ pub fn record(mut args: RecordArgs) -> Result<i32, CliError> {
     let mut last_space_check: Option<Instant> = None;
     let mut free = free_bytes(&args.output);
     let end = follow_states(&bus, &a, |h, p| {
-        if h.sequence % args.stride != 0 {
+        if !h.sequence.is_multiple_of(args.stride) {
             writer.skip(h);
             return Ok(true);
         }

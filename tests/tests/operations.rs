@@ -104,7 +104,7 @@ fn names_in(dir: &Path) -> Vec<String> {
     v
 }
 
-/// 1. `clean --prefix P` takes only P's files: a live run on a longer prefix that starts
+/// Case 1: `clean --prefix P` takes only P's files: a live run on a longer prefix that starts
 /// with P keeps serving, and a live run on P itself is never touched.
 #[test]
 fn clean_touches_only_its_exact_prefix_and_no_live_node() {
@@ -146,7 +146,7 @@ fn clean_touches_only_its_exact_prefix_and_no_live_node() {
     h.finish();
 }
 
-/// 2. `launch` on a prefix where another simulation runs refuses at once and writes
+/// Case 2: `launch` on a prefix where another simulation runs refuses at once and writes
 /// nothing (its analysis would otherwise record the other run's results).
 #[test]
 fn launch_on_a_busy_prefix_refuses_and_writes_nothing() {
@@ -182,7 +182,7 @@ fn launch_on_a_busy_prefix_refuses_and_writes_nothing() {
     h.finish();
 }
 
-/// 3. A run-time frequency change keeps dt, so it is held to the steps per cycle a scene
+/// Case 3: A run-time frequency change keeps dt, so it is held to the steps per cycle a scene
 /// may have: f = 30000 (3.3 steps per cycle at fig1b's dt) and f = 1e5 are refused with
 /// the bound (exit 4); f = 20000 (5 steps) is taken.
 #[test]
@@ -209,7 +209,7 @@ fn a_drive_change_is_held_to_the_scenes_bound() {
     h.finish();
 }
 
-/// 4. An --out that cannot take the results is found before the first step (a file, a
+/// Case 4: An --out that cannot take the results is found before the first step (a file, a
 /// read-only folder, a full disk); a disk that fills while writing keeps no partial file.
 #[test]
 fn an_unwritable_out_is_found_before_the_first_step() {
@@ -270,7 +270,7 @@ fn an_unwritable_out_is_found_before_the_first_step() {
     h.finish();
 }
 
-/// 5. SIGHUP (the terminal closed) ends launch, sim-node and analysis-node as SIGTERM does:
+/// Case 5: SIGHUP (the terminal closed) ends launch, sim-node and analysis-node as SIGTERM does:
 /// results written, every shared-memory file removed.
 #[test]
 fn sighup_stops_every_node_cleanly() {
@@ -326,7 +326,7 @@ fn sighup_stops_every_node_cleanly() {
     h.finish();
 }
 
-/// 6. `--force` replaces the whole earlier result: no epoch or run folder, no figure of
+/// Case 6: `--force` replaces the whole earlier result: no epoch or run folder, no figure of
 /// the earlier run beside the new summary (also with --no-figures).
 #[test]
 fn force_replaces_the_whole_result() {
@@ -370,7 +370,7 @@ fn force_replaces_the_whole_result() {
     h.finish();
 }
 
-/// 7. launch notices a child that ends early at once and says why: a bad --stride never
+/// Case 7: launch notices a child that ends early at once and says why: a bad --stride never
 /// starts one; a sim-node killed with kill -9 stops the analysis (which writes what it
 /// has) without launch waiting for it.
 #[test]
@@ -419,7 +419,7 @@ fn launch_notices_a_dead_child_and_says_why() {
     h.finish();
 }
 
-/// 8. `results` with no simulation ends after --timeout with exit 3; `replay` with no
+/// Case 8: `results` with no simulation ends after --timeout with exit 3; `replay` with no
 /// subscriber says what it waits for.
 #[test]
 fn results_honours_timeout_and_replay_says_it_waits() {
@@ -448,7 +448,7 @@ fn results_honours_timeout_and_replay_says_it_waits() {
     h.finish();
 }
 
-/// 9. The recorder stops cleanly at --max-size (the file complete, with its index), keeps
+/// Case 9: The recorder stops cleanly at --max-size (the file complete, with its index), keeps
 /// every K-th sample with --stride, and warns and stops before a small disk is full.
 #[test]
 fn recorder_caps_size_and_stride_and_watches_free_space() {
@@ -528,7 +528,7 @@ fn recorder_caps_size_and_stride_and_watches_free_space() {
     h.finish();
 }
 
-/// 10. Clients killed with kill -9 (also one killed while its node was still being created,
+/// Case 10: Clients killed with kill -9 (also one killed while its node was still being created,
 /// which has no details: the `pid 0 dead` rows) are gone from the next `node list`, and a
 /// `launch` starts on a clean prefix, without a manual `clean`.
 #[test]
@@ -584,7 +584,7 @@ fn dead_nodes_of_killed_clients_are_cleaned_by_the_next_command() {
     h.finish();
 }
 
-/// 11. A TOML syntax error names file:line:col and shows the offending line, in every
+/// Case 11: A TOML syntax error names file:line:col and shows the offending line, in every
 /// command that reads a scene.
 #[test]
 fn toml_syntax_errors_name_line_and_column() {
