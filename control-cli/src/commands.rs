@@ -160,49 +160,14 @@ pub enum ListAction {
     List,
 }
 
-/// A failure with the exit code it maps to.
-#[derive(Debug)]
-pub struct CliError {
-    pub code: i32,
-    pub message: String,
-}
+pub use crate::error::CliError;
 
-impl CliError {
-    pub fn new(code: i32, message: impl Into<String>) -> CliError {
-        CliError {
-            code,
-            message: message.into(),
-        }
-    }
-}
-
-impl From<anyhow::Error> for CliError {
-    fn from(e: anyhow::Error) -> Self {
-        CliError::new(EXIT_ERROR, format!("{e:#}"))
-    }
-}
-
-impl From<bus::BusError> for CliError {
-    fn from(e: bus::BusError) -> Self {
-        CliError::new(EXIT_ERROR, e.to_string())
-    }
-}
-
-/// Runs a bus subcommand; on failure prints the message and exits with its code.
-pub fn run(mut command: BusCommand) -> anyhow::Result<()> {
+/// Runs a bus subcommand; returns the exit code (`main` prints the error and exits).
+pub fn run(mut command: BusCommand) -> Result<i32, CliError> {
     if let Some(options) = command.options_mut() {
         options.normalize();
     }
-    match dispatch(command) {
-        Ok(0) => Ok(()),
-        Ok(code) => std::process::exit(code),
-        Err(e) => {
-            if e.code != EXIT_BROKEN_PIPE {
-                eprintln!("Error: {}", e.message);
-            }
-            std::process::exit(e.code);
-        }
-    }
+    dispatch(command)
 }
 
 fn dispatch(command: BusCommand) -> Result<i32, CliError> {

@@ -7,6 +7,7 @@ mod args;
 mod bench;
 mod commands;
 mod completions;
+mod error;
 mod figures;
 mod headless;
 mod launch;
@@ -17,7 +18,10 @@ mod sweep;
 mod topic;
 mod view;
 
+use std::process::ExitCode;
+
 use clap::{Parser, Subcommand};
+use error::CliError;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -54,59 +58,49 @@ enum Command {
     View(view::ViewArgs),
 }
 
-fn main() {
+fn main() -> ExitCode {
     msgs::bus::hangup_ends_the_run();
     quiet_broken_pipe();
     // A closed stdout (`control-cli status | head -1`) makes `println!` panic; unwinding
     // drops the command's bus node (its shared memory goes with it), and here the process
     // ends quietly, as other Unix tools do on SIGPIPE.
-    let result = std::panic::catch_unwind(|| {
-        let cli = Cli::parse();
-        dispatch(cli.command)
+    let outcome = std::panic::catch_unwind(|| match Cli::try_parse() {
+        Ok(cli) => dispatch(cli.command),
+        Err(usage) => {
+            // Help and version go to stdout with 0; bad usage to stderr with 2.
+            let _ = usage.print();
+            Ok(usage.exit_code())
+        }
     });
-    match result {
-        Ok(Ok(())) => {}
+    let code = match outcome {
+        Ok(Ok(code)) => code,
         Ok(Err(e)) => {
-            eprintln!("Error: {e:#}");
-            std::process::exit(exit_code(&e));
+            e.report();
+            e.exit_code()
         }
-        Err(payload) if is_broken_pipe(payload.as_ref()) => {
-            std::process::exit(commands::EXIT_BROKEN_PIPE)
-        }
+        Err(payload) if is_broken_pipe(payload.as_ref()) => commands::EXIT_BROKEN_PIPE,
         Err(payload) => std::panic::resume_unwind(payload),
-    }
+    };
+    ExitCode::from(u8::try_from(code).unwrap_or(1))
 }
 
-fn dispatch(command: Command) -> anyhow::Result<()> {
+/// Runs one subcommand; its exit code, or the error `main` reports.
+fn dispatch(command: Command) -> Result<i32, CliError> {
+    let done = |r: anyhow::Result<()>| r.map(|()| 0).map_err(CliError::from);
     match command {
-        Command::Run(args) => headless::run(args),
-        Command::Sweep(args) => sweep::run(args),
-        Command::Figure(args) => figures::run(args),
-        Command::Study(args) => study::run(args),
-        Command::Bench(args) => bench::run(args),
+        Command::Run(args) => done(headless::run(args)),
+        Command::Sweep(args) => done(sweep::run(args)),
+        Command::Figure(args) => done(figures::run(args)),
+        Command::Study(args) => done(study::run(args)),
+        Command::Bench(args) => done(bench::run(args)),
         Command::Bus(command) => commands::run(command),
-        Command::Record(args) => record::exit_with(record::record(args)),
-        Command::Replay(args) => record::exit_with(record::replay(args)),
-        Command::View(args) => record::exit_with(view::run(args)),
-        Command::Completions(args) => {
-            completions::run(args, <Cli as clap::CommandFactory>::command())
-        }
-    }
-}
-
-/// The exit code of an error that reached `main`: a scene past the stability bound is a
-/// refusal (4, as for a drive change past it), anything else 1.
-fn exit_code(e: &anyhow::Error) -> i32 {
-    let unstable = e.chain().any(|c| {
-        matches!(
-            c.downcast_ref::<sim_node::engine::EngineError>(),
-            Some(sim_node::engine::EngineError::Unstable { .. })
-        )
-    });
-    if unstable {
-        commands::EXIT_REFUSED
-    } else {
-        commands::EXIT_ERROR
+        Command::Record(args) => record::record(args),
+        Command::Replay(args) => record::replay(args),
+        Command::View(args) => view::run(args),
+        Command::Completions(args) => done(completions::run(
+            args,
+            <Cli as clap::CommandFactory>::command(),
+        )),
     }
 }
 

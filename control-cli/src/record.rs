@@ -479,20 +479,6 @@ enum Cap {
     DiskFull,
 }
 
-/// Runs a command that reports an exit code; prints its error and exits with its code.
-pub fn exit_with(result: Result<i32, CliError>) -> anyhow::Result<()> {
-    match result {
-        Ok(0) => Ok(()),
-        Ok(code) => std::process::exit(code),
-        Err(e) => {
-            if e.code != crate::commands::EXIT_BROKEN_PIPE {
-                eprintln!("Error: {}", e.message);
-            }
-            std::process::exit(e.code);
-        }
-    }
-}
-
 pub fn record(mut args: RecordArgs) -> Result<i32, CliError> {
     args.bus.normalize();
     if args.output.exists() && !args.force {

@@ -430,7 +430,7 @@ fn apply(
     if client.is_none() {
         match SimClient::connect(options) {
             Ok(c) => *client = Some(c),
-            Err(e) => return e.message,
+            Err(e) => return e.to_string(),
         }
     }
     let Some(c) = client.as_ref() else {
@@ -440,7 +440,7 @@ fn apply(
         Ok(r) => r,
         Err(e) => {
             *client = None;
-            return e.message;
+            return e.to_string();
         }
     };
     // The values asked for last (A0 waits for a zero of sin φ, so the header lags).
@@ -484,7 +484,7 @@ fn apply(
             format!("{shown}: accepted, effective at step {}", r.effective_step)
         }
         Ok(r) => format!("{shown}: refused: {}", r.reason()),
-        Err(e) => e.message,
+        Err(e) => e.to_string(),
     }
 }
 

@@ -654,7 +654,7 @@ fn hostile_values_never_panic_or_hang() {
         ],
     ];
     // A real recording for the replay cases: a short headless-free sim, recorded.
-    make_recording(&h, &rec);
+    make_recording(&h, &rec, 200, 50);
     let mut jobs: Vec<Vec<OsString>> = Vec::new();
     for template in &templates {
         let mut with: Vec<&OsString> = values.iter().collect();
@@ -732,18 +732,14 @@ fn hostile_values_never_panic_or_hang() {
     h.finish();
 }
 
-/// Records a few samples of a short run to `path`.
-fn make_recording(h: &Harness, path: &str) {
+/// Records `steps` steps of fig1b with `particles` disks to `path`.
+fn make_recording(h: &Harness, path: &str, particles: u32, steps: u32) {
     let mut sim = h.command("sim-node");
-    sim.args([
-        &fig1b(),
-        "--lossless",
-        "--wait-for-subscribers",
-        "1",
-        "--steps",
-        "50",
-        "-q",
-    ]);
+    sim.args([&fig1b(), "--lossless", "--wait-for-subscribers", "1", "-q"])
+        .arg("--steps")
+        .arg(steps.to_string())
+        .arg("--set")
+        .arg(format!("particles.count={particles}"));
     let sim = sim
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
@@ -834,27 +830,21 @@ fn refusals_have_their_exit_codes() {
 }
 
 /// `replay` at its recorded rate waits between samples; the clock runs on between its check
-/// and its subtraction, which once panicked ("overflow when subtracting durations") in most
-/// replays. Five replays of a short recording, each with a subscriber attached, end with 0.
+/// and its subtraction, which panicked ("overflow when subtracting durations") in about
+/// four replays of five of 20,000 small samples. Five such replays end with 0.
 #[test]
 fn replay_at_the_recorded_rate_never_panics() {
-    let mut h = Harness::new("replayrate", DEADLINE);
+    let h = Harness::new("replayrate", DEADLINE);
     let rec = h.dir.join("r.grec").display().to_string();
-    make_recording(&h, &rec);
+    make_recording(&h, &rec, 4, 20_000);
     for round in 0..5 {
-        let name = format!("echo{round}");
-        let mut echo = h.command("control-cli");
-        echo.args(["topic", "echo", "states", "--timeout", "30"]);
-        h.spawn(&name, echo);
-        let out = h.cli(&["replay", &rec]);
+        let out = h.cli(&["replay", &rec, "--wait-for-subscribers", "0"]);
         assert_eq!(
             out.status.code(),
             Some(0),
             "round {round}: {}",
             stderr(&out)
         );
-        let s = h.wait(&name, PATIENCE);
-        assert!(s.success(), "{}", h.log(&name));
     }
     h.finish();
 }
