@@ -367,6 +367,30 @@ fn force_replaces_the_whole_result() {
     assert!(left.contains(&"my-notes.txt".to_string()), "{left:?}");
     let summary = read_json(&o.join("summary.json"));
     assert_eq!(summary["scene_name"], "fig1b");
+
+    // launch --force: the bus analysis' epoch and run folders of an earlier result go too.
+    let o2 = h.dir.join("o2");
+    for d in ["epoch-07", "run-3"] {
+        std::fs::create_dir_all(o2.join(d)).unwrap();
+        std::fs::write(o2.join(d).join("summary.json"), "{}").unwrap();
+    }
+    std::fs::write(o2.join("summary.json"), "{}").unwrap();
+    let o2d = o2.display().to_string();
+    let mut args = vec![
+        "launch",
+        "scenes/fig1b.toml",
+        "--out",
+        &o2d,
+        "--no-figures",
+        "--force",
+    ];
+    args.extend(SHORT);
+    let out = cli(&h, &args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let left = names_in(&o2);
+    assert!(!left.contains(&"epoch-07".to_string()), "{left:?}");
+    assert!(!left.contains(&"run-3".to_string()), "{left:?}");
+    assert!(left.contains(&"epoch-00".to_string()), "{left:?}");
     h.finish();
 }
 

@@ -1,9 +1,14 @@
 //! `analysis-node --out DIR [--once]`: see `analysis_node::node`.
 
-fn main() {
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
     msgs::bus::hangup_ends_the_run();
-    if let Err(e) = analysis_node::node::main_from_env() {
-        eprintln!("Error: {e:#}");
-        std::process::exit(1);
+    match analysis_node::node::main_from_env() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("Error: {e:#}");
+            ExitCode::FAILURE
+        }
     }
 }

@@ -1,9 +1,14 @@
 //! `sim-node SCENE [--set k=v]... [--stride K] [--lossless]`: see `sim_node::node`.
 
-fn main() {
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
     msgs::bus::hangup_ends_the_run();
-    if let Err(e) = sim_node::node::main_from_env() {
-        eprintln!("Error: {e:#}");
-        std::process::exit(sim_node::node::exit_code(&e));
+    match sim_node::node::main_from_env() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("Error: {e:#}");
+            ExitCode::from(sim_node::node::exit_code(&e))
+        }
     }
 }

@@ -93,8 +93,8 @@ pub fn main_from_env() -> anyhow::Result<()> {
 }
 
 /// The exit code of a failed run: 4 when the scene is past the stability bound (a refusal,
-/// as `control-cli` reports one), 2 for bad usage is clap's, 1 for anything else.
-pub fn exit_code(e: &anyhow::Error) -> i32 {
+/// as `control-cli` reports one), 1 for anything else (2, bad usage, is clap's).
+pub fn exit_code(e: &anyhow::Error) -> u8 {
     let unstable = e.chain().any(|c| {
         matches!(
             c.downcast_ref::<crate::engine::EngineError>(),
