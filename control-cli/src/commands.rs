@@ -11,7 +11,8 @@
 //! | 3 | no simulation is running on the prefix |
 //! | 4 | refused: out of range (checked before sending) or by the simulation (stability) |
 //! | 5 | the simulation did not answer in time |
-//! | 130 | `launch` was interrupted (Ctrl-C / SIGTERM) and stopped its children cleanly |
+//! | 130 | `launch` was interrupted (Ctrl-C / SIGTERM / SIGHUP) and stopped its children cleanly |
+//! | 141 | stdout was closed (`\| head -1`): the command ended quietly |
 
 use std::time::{Duration, Instant};
 
@@ -26,6 +27,9 @@ pub const EXIT_NO_SIMULATION: i32 = 3;
 pub const EXIT_REFUSED: i32 = 4;
 pub const EXIT_TIMEOUT: i32 = 5;
 pub const EXIT_INTERRUPTED: i32 = 130;
+/// 128 + SIGPIPE: stdout was closed (`| head -1`); what a shell reports for a tool that
+/// SIGPIPE ended. Nothing is printed.
+pub const EXIT_BROKEN_PIPE: i32 = 141;
 
 /// Options every bus subcommand takes.
 #[derive(Debug, Clone, Args)]
@@ -211,47 +215,14 @@ pub enum ListAction {
     List,
 }
 
-/// A failure with the exit code it maps to.
-#[derive(Debug)]
-pub struct CliError {
-    pub code: i32,
-    pub message: String,
-}
+pub use crate::error::CliError;
 
-impl CliError {
-    pub fn new(code: i32, message: impl Into<String>) -> CliError {
-        CliError {
-            code,
-            message: message.into(),
-        }
-    }
-}
-
-impl From<anyhow::Error> for CliError {
-    fn from(e: anyhow::Error) -> Self {
-        CliError::new(EXIT_ERROR, format!("{e:#}"))
-    }
-}
-
-impl From<bus::BusError> for CliError {
-    fn from(e: bus::BusError) -> Self {
-        CliError::new(EXIT_ERROR, e.to_string())
-    }
-}
-
-/// Runs a bus subcommand; on failure prints the message and exits with its code.
-pub fn run(mut command: BusCommand) -> anyhow::Result<()> {
+/// Runs a bus subcommand; returns the exit code (`main` prints the error and exits).
+pub fn run(mut command: BusCommand) -> Result<i32, CliError> {
     if let Some(options) = command.options_mut() {
         options.normalize();
     }
-    match dispatch(command) {
-        Ok(0) => Ok(()),
-        Ok(code) => std::process::exit(code),
-        Err(e) => {
-            eprintln!("Error: {}", e.message);
-            std::process::exit(e.code);
-        }
-    }
+    dispatch(command)
 }
 
 fn dispatch(command: BusCommand) -> Result<i32, CliError> {

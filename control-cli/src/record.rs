@@ -443,7 +443,7 @@ fn parse_size(text: &str) -> Result<u64, String> {
         .parse()
         .map_err(|_| format!("`{text}` is not a size, e.g. 500M or 2G"))?;
     let bytes = v * factor as f64;
-    if !bytes.is_finite() || bytes < 4096.0 || bytes > 1e18 {
+    if !(4096.0..=1e18).contains(&bytes) {
         return Err(format!(
             "`{text}` is out of range: allowed 4k to 1e18 bytes"
         ));
@@ -479,18 +479,6 @@ enum Cap {
     DiskFull,
 }
 
-/// Runs a command that reports an exit code; prints its error and exits with its code.
-pub fn exit_with(result: Result<i32, CliError>) -> anyhow::Result<()> {
-    match result {
-        Ok(0) => Ok(()),
-        Ok(code) => std::process::exit(code),
-        Err(e) => {
-            eprintln!("Error: {}", e.message);
-            std::process::exit(e.code);
-        }
-    }
-}
-
 pub fn record(mut args: RecordArgs) -> Result<i32, CliError> {
     args.bus.normalize();
     if args.output.exists() && !args.force {
@@ -523,7 +511,7 @@ pub fn record(mut args: RecordArgs) -> Result<i32, CliError> {
     let mut last_space_check: Option<Instant> = None;
     let mut free = free_bytes(&args.output);
     let end = follow_states(&bus, &a, |h, p| {
-        if h.sequence % args.stride != 0 {
+        if !h.sequence.is_multiple_of(args.stride) {
             writer.skip(h);
             return Ok(true);
         }
