@@ -30,6 +30,10 @@ use msgs::{ParticleState, Scene, StepHeader};
 /// The command-line flags of the exports (flatten them into a command's arguments).
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct ExportArgs {
+    /// Write DIR/dump.lammpstrj every K steps from step 0 (LAMMPS `dump custom` for OVITO, mm
+    /// and mm/s, with image flags for the unwrapped x).
+    #[arg(long, value_name = "K")]
+    pub dump_every: Option<u64>,
     /// Write DIR/vtk/frame-STEP.vtp every K steps and DIR/vtk/run.pvd (ParaView time series).
     #[arg(long, value_name = "K")]
     pub vtk_every: Option<u64>,
@@ -53,12 +57,37 @@ pub struct ExportArgs {
 impl ExportArgs {
     /// Whether any export was asked for.
     pub fn any(&self) -> bool {
-        self.vtk_every.is_some() || self.gif
+        self.dump_every.is_some() || self.vtk_every.is_some() || self.gif
+    }
+
+    /// The same flags as command-line arguments, for a child process that takes them too
+    /// (`launch` hands them to `analysis-node`).
+    pub fn to_args(&self) -> Vec<String> {
+        let mut a = Vec::new();
+        let mut opt = |name: &str, v: Option<String>| {
+            if let Some(v) = v {
+                a.push(format!("--{name}"));
+                a.push(v);
+            }
+        };
+        opt("dump-every", self.dump_every.map(|k| k.to_string()));
+        opt("vtk-every", self.vtk_every.map(|k| k.to_string()));
+        opt("gif-every", self.gif_every.map(|k| k.to_string()));
+        if self.gif {
+            opt("gif-width", Some(self.gif_width.to_string()));
+            opt("gif-fps", Some(self.gif_fps.to_string()));
+            a.push("--gif".into());
+        }
+        if self.vtk_binary {
+            a.push("--vtk-binary".into());
+        }
+        a
     }
 }
 
 /// Every export asked for by [`ExportArgs`], fed one sample at a time.
 pub struct Exports {
+    dump: Option<(u64, LammpsDump)>,
     vtk: Option<(u64, VtkSeries)>,
     gif: Option<(u64, GifWriter)>,
 }
@@ -75,6 +104,15 @@ impl std::fmt::Debug for Exports {
 impl Exports {
     /// Creates the exports `args` asks for under `out` (nothing when it asks for none).
     pub fn new(args: &ExportArgs, out: &Path, scene: &Scene) -> Result<Exports> {
+        let dump = match args.dump_every {
+            Some(0) => bail!("--dump-every must be at least 1"),
+            Some(k) => {
+                std::fs::create_dir_all(out)
+                    .with_context(|| format!("cannot create {}", out.display()))?;
+                Some((k, LammpsDump::create(&out.join("dump.lammpstrj"), scene)?))
+            }
+            None => None,
+        };
         let vtk = match args.vtk_every {
             Some(0) => bail!("--vtk-every must be at least 1"),
             Some(k) => Some((
@@ -102,17 +140,23 @@ impl Exports {
         } else {
             None
         };
-        Ok(Exports { vtk, gif })
+        Ok(Exports { dump, vtk, gif })
     }
 
     /// Writes the sample to every export whose interval it falls on.
     /// Whether [`Exports::push`] writes a frame of step `step` (and so reads its states).
     pub fn needs_particles(&self, step: u64) -> bool {
-        self.vtk.as_ref().is_some_and(|(k, _)| is_frame(*k, step))
+        self.dump.as_ref().is_some_and(|(k, _)| is_frame(*k, step))
+            || self.vtk.as_ref().is_some_and(|(k, _)| is_frame(*k, step))
             || self.gif.as_ref().is_some_and(|(k, _)| is_frame(*k, step))
     }
 
     pub fn push(&mut self, header: &StepHeader, states: &[ParticleState]) -> Result<()> {
+        if let Some((k, d)) = self.dump.as_mut() {
+            if is_frame(*k, header.step) {
+                d.frame(header.step, states)?;
+            }
+        }
         if let Some((k, v)) = self.vtk.as_mut() {
             if is_frame(*k, header.step) {
                 v.frame(header, states)?;
@@ -129,6 +173,9 @@ impl Exports {
     /// Writes the `.pvd` index and closes the GIF; returns the files written.
     pub fn finish(self) -> Result<Vec<PathBuf>> {
         let mut files = Vec::new();
+        if let Some((_, d)) = self.dump {
+            files.push(d.finish()?);
+        }
         if let Some((_, v)) = self.vtk {
             files.push(v.finish()?);
         }
@@ -136,6 +183,77 @@ impl Exports {
             files.push(g.finish()?);
         }
         Ok(files)
+    }
+}
+
+/// LAMMPS `dump custom` text: `id type x y z ix iy iz vx vy vz radius`, z = 0, in mm and
+/// mm/s. x is in the box; `ix` counts the periodic images crossed (x + ix·L is the unwrapped
+/// position), which OVITO's "Unwrap trajectories" and displacement analyses read.
+pub struct LammpsDump {
+    out: BufWriter<File>,
+    path: PathBuf,
+    /// L, m.
+    width: f64,
+    periodic: bool,
+}
+
+impl LammpsDump {
+    pub fn create(path: &Path, scene: &Scene) -> Result<LammpsDump> {
+        let file =
+            File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        Ok(LammpsDump {
+            out: BufWriter::new(file),
+            path: path.to_path_buf(),
+            width: scene.width(),
+            periodic: scene.container.sides == Sides::Periodic,
+        })
+    }
+
+    /// Appends the frame of step `step`.
+    pub fn frame(&mut self, step: u64, states: &[ParticleState]) -> Result<()> {
+        let mm = 1e3;
+        let width = self.width * mm;
+        let (lo, hi) = states.iter().fold((0.0f64, 0.0f64), |(lo, hi), p| {
+            (
+                lo.min(p.y * mm - p.diameter * mm),
+                hi.max(p.y * mm + p.diameter * mm),
+            )
+        });
+        let xb = if self.periodic { "pp" } else { "ff" };
+        let o = &mut self.out;
+        writeln!(
+            o,
+            "ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{}",
+            states.len()
+        )?;
+        writeln!(
+            o,
+            "ITEM: BOX BOUNDS {xb} ff pp\n0 {width}\n{lo} {hi}\n-0.5 0.5"
+        )?;
+        writeln!(o, "ITEM: ATOMS id type x y z ix iy iz vx vy vz radius")?;
+        let box_width = self.width;
+        for (i, p) in states.iter().enumerate() {
+            let image = ((p.x_unwrapped - p.x) / box_width).round() as i64;
+            writeln!(
+                o,
+                "{} 1 {} {} 0 {image} 0 0 {} {} 0 {}",
+                i + 1,
+                p.x * mm,
+                p.y * mm,
+                p.vx * mm,
+                p.vy * mm,
+                p.diameter * mm / 2.0
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Flushes the file; returns its path.
+    pub fn finish(mut self) -> Result<PathBuf> {
+        self.out
+            .flush()
+            .with_context(|| format!("cannot write {}", self.path.display()))?;
+        Ok(self.path)
     }
 }
 
@@ -1059,6 +1177,52 @@ mod tests {
             20
         );
         assert_eq!(array(&text, "TIME"), vec![header.time.to_string()]);
+    }
+
+    /// A particle that crossed the seam once to the right carries image flag 1, so x + ix·L
+    /// is its unwrapped position; one that crossed twice to the left carries −2.
+    #[test]
+    fn the_dump_carries_image_flags_for_the_unwrapped_x() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/fig1b.toml");
+        let scene = Scene::load(&path, &[]).unwrap();
+        let l = scene.width();
+        let state = |x: f64, xu: f64| ParticleState {
+            x,
+            y: 0.002,
+            vx: 0.0,
+            vy: 0.0,
+            x_unwrapped: xu,
+            diameter: 1e-3,
+        };
+        let dir = std::env::temp_dir().join(format!("dump-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("dump.lammpstrj");
+        let mut dump = LammpsDump::create(&file, &scene).unwrap();
+        let states = [
+            state(0.001, 0.001 + l),
+            state(0.003, 0.003 - 2.0 * l),
+            state(0.004, 0.004),
+        ];
+        dump.frame(0, &states).unwrap();
+        dump.finish().unwrap();
+        let text = std::fs::read_to_string(&file).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert!(text.starts_with("ITEM: TIMESTEP\n0\n"), "{text}");
+        let columns: Vec<&str> = text
+            .lines()
+            .find_map(|l| l.strip_prefix("ITEM: ATOMS "))
+            .unwrap()
+            .split(' ')
+            .collect();
+        let ix = columns.iter().position(|c| *c == "ix").unwrap();
+        let rows: Vec<Vec<&str>> = text
+            .lines()
+            .skip_while(|l| !l.starts_with("ITEM: ATOMS"))
+            .skip(1)
+            .map(|l| l.split(' ').collect())
+            .collect();
+        let flags: Vec<&str> = rows.iter().map(|r| r[ix]).collect();
+        assert_eq!(flags, vec!["1", "-2", "0"]);
     }
 
     #[test]

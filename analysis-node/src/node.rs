@@ -22,6 +22,7 @@ use msgs::bus::{self, events, Bus, CycleReport, StatesService, StatesSubscriber}
 use msgs::{ParticleState, Scene, StepHeader};
 use serde::Serialize;
 
+use crate::export::{ExportArgs, Exports};
 use crate::outputs::{write_atomic, write_epoch_outputs, OutputOptions};
 use crate::{CycleAnalysis, Progress, Summary};
 
@@ -62,6 +63,9 @@ pub struct AnalysisArgs {
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
+    /// LAMMPS dump, VTK time series and GIF of every sample received, in --out.
+    #[command(flatten)]
+    pub exports: ExportArgs,
 }
 
 /// How the simulation's run ended, as far as this node could tell.
@@ -216,6 +220,9 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
             args.relax_cycles.unwrap_or(scene.run.relax_cycles),
         );
         followed.no_figures = args.no_figures;
+        if args.exports.any() {
+            followed.exports = Some(Exports::new(&args.exports, &out, &scene)?);
+        }
         let end = followed.follow(
             &bus,
             &states,
@@ -239,6 +246,9 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
             }
         }
         followed.write_all()?;
+        if let Some(x) = followed.exports.take() {
+            x.finish()?;
+        }
         if !args.quiet {
             followed.print();
         }
@@ -315,6 +325,8 @@ struct FollowedRun {
     /// Epoch numbers whose files have been written (finished epochs).
     written: Vec<u64>,
     no_figures: bool,
+    /// The exports asked for, fed every sample received.
+    exports: Option<Exports>,
 }
 
 impl FollowedRun {
@@ -336,6 +348,7 @@ impl FollowedRun {
             last_sample_at: None,
             written: Vec::new(),
             no_figures: false,
+            exports: None,
         }
     }
 
@@ -491,6 +504,9 @@ impl FollowedRun {
         self.revision = Some(header.drive_revision);
         let blocks_before = self.analysis.blocks().len();
         let progress = self.analysis.push(header, particles);
+        if let Some(x) = self.exports.as_mut() {
+            x.push(header, particles)?;
+        }
         // A block closed (also by the sample that ends the measurement): report it.
         if self.analysis.blocks().len() > blocks_before {
             if let Some(block) = self.analysis.blocks().last() {

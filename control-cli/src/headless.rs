@@ -2,8 +2,6 @@
 //! and the results land in `--out`: summary.json, CSV tables, figures and, on request, a
 //! LAMMPS dump that OVITO opens.
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -13,7 +11,7 @@ use analysis_node::{write_epoch_outputs, CycleAnalysis, OutputOptions, Summary};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use msgs::scene::{CollisionForm, Scene, Sides};
+use msgs::scene::{CollisionForm, Scene};
 use msgs::ParticleState;
 use serde::Serialize;
 use sim_node::engine::energy::EnergyState;
@@ -29,10 +27,6 @@ pub struct RunArgs {
     /// Output folder.
     #[arg(long, default_value = "out/run")]
     pub out: PathBuf,
-    /// Also write DIR/dump.lammpstrj every K steps from step 0 (LAMMPS `dump custom`, mm and
-    /// mm/s, with image flags for the unwrapped x).
-    #[arg(long, value_name = "K")]
-    pub dump_every: Option<u64>,
     /// Replace results already in --out.
     #[arg(long)]
     pub force: bool,
@@ -40,7 +34,7 @@ pub struct RunArgs {
     /// thread count are reproducible, but differ in the last bits from one thread).
     #[arg(long, default_value_t = 1, value_name = "N")]
     pub threads: usize,
-    /// VTK time series (ParaView) and animated GIF of the run.
+    /// LAMMPS dump (OVITO), VTK time series (ParaView) and animated GIF of the run.
     #[command(flatten)]
     pub exports: ExportArgs,
     /// No figures (tables and summary only).
@@ -178,14 +172,6 @@ pub fn run(args: RunArgs) -> Result<()> {
     let planned = cycles * scene.run.steps_per_cycle;
     let cap = planned + 2 * scene.run.steps_per_cycle;
     let bar = progress_bar(planned);
-    let mut dump = match args.dump_every {
-        Some(0) => bail!("--dump-every must be at least 1"),
-        Some(k) => Some((
-            k,
-            LammpsDump::create(&args.out.join("dump.lammpstrj"), &scene)?,
-        )),
-        None => None,
-    };
     let mut exports = match args.exports.any() {
         true => Some(Exports::new(&args.exports, &args.out, &scene)?),
         false => None,
@@ -199,9 +185,6 @@ pub fn run(args: RunArgs) -> Result<()> {
     if let Some(x) = exports.as_mut() {
         x.push(&sim.header(), &states)?;
     }
-    if let Some((_, d)) = dump.as_mut() {
-        d.frame(0, &states, &scene)?;
-    }
     while !analysis.is_done() && sim.steps() < cap {
         if let Err(e) = sim.step() {
             stopped_early = Some(e.to_string());
@@ -210,9 +193,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         let header = sim.header();
         // The id-ordered states cost as much as a fifth of a small run: convert them only
         // for a step that something reads (the analysis skips the relaxation's).
-        let dump_frame = dump.as_mut().filter(|(k, _)| header.step % *k == 0);
-        let read = dump_frame.is_some()
-            || analysis.needs_particles(&header)
+        let read = analysis.needs_particles(&header)
             || exports
                 .as_ref()
                 .is_some_and(|x| x.needs_particles(header.step));
@@ -223,18 +204,12 @@ pub fn run(args: RunArgs) -> Result<()> {
         if let Some(x) = exports.as_mut() {
             x.push(&header, &states)?;
         }
-        if let Some((_, d)) = dump_frame {
-            d.frame(header.step, &states, &scene)?;
-        }
         if header.step % 1024 == 0 {
             bar.set_position(header.step.min(planned));
         }
     }
     bar.finish_and_clear();
     let wall_seconds = started.elapsed().as_secs_f64();
-    if let Some((_, d)) = dump {
-        d.finish()?;
-    }
     if let Some(x) = exports {
         for file in x.finish()? {
             eprintln!("wrote {}", file.display());
@@ -336,122 +311,4 @@ fn print_summary(s: &RunSummary, out: &Path) {
         s.steps, s.wall_seconds, s.particle_steps_per_second
     );
     println!("results          {}", out.display());
-}
-
-/// LAMMPS `dump custom` text: `id type x y z ix iy iz vx vy vz radius`, z = 0, in mm and
-/// mm/s. x is in the box; `ix` counts the periodic images crossed (x + ix·L is the unwrapped
-/// position), which OVITO's "Unwrap trajectories" and displacement analyses read.
-struct LammpsDump {
-    out: BufWriter<File>,
-    path: PathBuf,
-}
-
-impl LammpsDump {
-    fn create(path: &Path, _scene: &Scene) -> Result<LammpsDump> {
-        let file =
-            File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-        Ok(LammpsDump {
-            out: BufWriter::new(file),
-            path: path.to_path_buf(),
-        })
-    }
-
-    fn frame(&mut self, step: u64, states: &[ParticleState], scene: &Scene) -> Result<()> {
-        let mm = 1e3;
-        let width = scene.width() * mm;
-        let (lo, hi) = states.iter().fold((0.0f64, 0.0f64), |(lo, hi), p| {
-            (
-                lo.min(p.y * mm - p.diameter * mm),
-                hi.max(p.y * mm + p.diameter * mm),
-            )
-        });
-        let xb = if scene.container.sides == Sides::Periodic {
-            "pp"
-        } else {
-            "ff"
-        };
-        let o = &mut self.out;
-        writeln!(
-            o,
-            "ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{}",
-            states.len()
-        )?;
-        writeln!(
-            o,
-            "ITEM: BOX BOUNDS {xb} ff pp\n0 {width}\n{lo} {hi}\n-0.5 0.5"
-        )?;
-        writeln!(o, "ITEM: ATOMS id type x y z ix iy iz vx vy vz radius")?;
-        let box_width = scene.width();
-        for (i, p) in states.iter().enumerate() {
-            let image = ((p.x_unwrapped - p.x) / box_width).round() as i64;
-            writeln!(
-                o,
-                "{} 1 {} {} 0 {image} 0 0 {} {} 0 {}",
-                i + 1,
-                p.x * mm,
-                p.y * mm,
-                p.vx * mm,
-                p.vy * mm,
-                p.diameter * mm / 2.0
-            )?;
-        }
-        Ok(())
-    }
-
-    fn finish(mut self) -> Result<()> {
-        self.out
-            .flush()
-            .with_context(|| format!("cannot write {}", self.path.display()))
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// A particle that crossed the seam once to the right carries image flag 1, so x + ix·L
-    /// is its unwrapped position; one that crossed twice to the left carries −2.
-    #[test]
-    fn the_dump_carries_image_flags_for_the_unwrapped_x() {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/fig1b.toml");
-        let scene = Scene::load(&path, &[]).unwrap();
-        let l = scene.width();
-        let state = |x: f64, xu: f64| ParticleState {
-            x,
-            y: 0.002,
-            vx: 0.0,
-            vy: 0.0,
-            x_unwrapped: xu,
-            diameter: 1e-3,
-        };
-        let dir = std::env::temp_dir().join(format!("dump-test-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let file = dir.join("dump.lammpstrj");
-        let mut dump = LammpsDump::create(&file, &scene).unwrap();
-        let states = [
-            state(0.001, 0.001 + l),
-            state(0.003, 0.003 - 2.0 * l),
-            state(0.004, 0.004),
-        ];
-        dump.frame(0, &states, &scene).unwrap();
-        dump.finish().unwrap();
-        let text = std::fs::read_to_string(&file).unwrap();
-        let _ = std::fs::remove_dir_all(&dir);
-        assert!(text.starts_with("ITEM: TIMESTEP\n0\n"), "{text}");
-        let columns: Vec<&str> = text
-            .lines()
-            .find_map(|l| l.strip_prefix("ITEM: ATOMS "))
-            .unwrap()
-            .split(' ')
-            .collect();
-        let ix = columns.iter().position(|c| *c == "ix").unwrap();
-        let rows: Vec<Vec<&str>> = text
-            .lines()
-            .skip_while(|l| !l.starts_with("ITEM: ATOMS"))
-            .skip(1)
-            .map(|l| l.split(' ').collect())
-            .collect();
-        let flags: Vec<&str> = rows.iter().map(|r| r[ix]).collect();
-        assert_eq!(flags, vec!["1", "-2", "0"]);
-    }
 }

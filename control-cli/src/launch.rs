@@ -51,6 +51,10 @@ pub struct LaunchArgs {
     /// particles).
     #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     pub threads: u64,
+    /// LAMMPS dump, VTK time series and GIF of the run in --out, written by the analysis
+    /// node from the samples it receives (all of them with --lossless).
+    #[command(flatten)]
+    pub exports: analysis_node::export::ExportArgs,
     /// No figures (tables and summaries only).
     #[arg(long)]
     pub no_figures: bool,
@@ -136,6 +140,7 @@ pub fn launch(args: LaunchArgs) -> Result<i32, CliError> {
     if args.force {
         analysis_cmd.arg("--force");
     }
+    analysis_cmd.args(args.exports.to_args());
     if args.no_figures {
         analysis_cmd.arg("--no-figures");
     }
