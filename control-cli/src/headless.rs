@@ -24,9 +24,9 @@ pub struct RunArgs {
     /// Override a scene key: --set plate.frequency_hz=60 (repeatable).
     #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
     pub overrides: Vec<String>,
-    /// Output folder.
-    #[arg(long, default_value = "out/run")]
-    pub out: PathBuf,
+    /// Results folder (default: `out/<scene file stem>`, as `launch`).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
     /// Replace results already in --out.
     #[arg(long)]
     pub force: bool,
@@ -113,23 +113,35 @@ const RESULT_FILES: &[&str] = &[
     "vtk/run.pvd",
 ];
 
-pub fn run(args: RunArgs) -> Result<()> {
+/// The results folder a command writes to when not told: `out/<scene file stem>`.
+pub fn default_out(scene: &Path) -> PathBuf {
+    let stem = scene
+        .file_stem()
+        .map_or_else(|| "run".into(), |s| s.to_string_lossy());
+    Path::new("out").join(stem.as_ref())
+}
+
+pub fn run(mut args: RunArgs) -> Result<()> {
+    let out = args.out.take().unwrap_or_else(|| default_out(&args.scene));
+    run_to(args, out)
+}
+
+fn run_to(args: RunArgs, out: PathBuf) -> Result<()> {
     let scene = Scene::load(&args.scene, &args.overrides)?;
     // A run killed before its summary still leaves a dump or tables: refuse on any of them.
     let earlier: Vec<&str> = RESULT_FILES
         .iter()
         .copied()
-        .filter(|f| args.out.join(f).exists())
+        .filter(|f| out.join(f).exists())
         .collect();
     if !earlier.is_empty() && !args.force {
         bail!(
             "{} already holds results ({}); choose another --out or pass --force to replace them",
-            args.out.display(),
+            out.display(),
             earlier.join(", ")
         );
     }
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     if args.threads == 0 {
         bail!("--threads must be at least 1");
     }
@@ -173,7 +185,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     let cap = planned + 2 * scene.run.steps_per_cycle;
     let bar = progress_bar(planned);
     let mut exports = match args.exports.any() {
-        true => Some(Exports::new(&args.exports, &args.out, &scene)?),
+        true => Some(Exports::new(&args.exports, &out, &scene)?),
         false => None,
     };
     let mut states: Vec<ParticleState> = Vec::with_capacity(sim.particle_count());
@@ -250,12 +262,12 @@ pub fn run(args: RunArgs) -> Result<()> {
         analysis: a,
         scene: scene.clone(),
     };
-    write_outputs(&args, &scene, &analysis, &summary)?;
-    print_summary(&summary, &args.out);
+    write_outputs(&args, &out, &scene, &analysis, &summary)?;
+    print_summary(&summary, &out);
     if let Some(e) = stopped_early {
         bail!(
             "the run stopped early; what was measured until then is in {}: {e}",
-            args.out.display()
+            out.display()
         );
     }
     Ok(())
@@ -276,6 +288,7 @@ fn progress_bar(len: u64) -> ProgressBar {
 /// summary.json; every file written atomically.
 fn write_outputs(
     args: &RunArgs,
+    out: &Path,
     scene: &Scene,
     analysis: &CycleAnalysis,
     summary: &RunSummary,
@@ -285,8 +298,8 @@ fn write_outputs(
         summary: false,
         ..OutputOptions::default()
     };
-    write_epoch_outputs(scene, analysis, &args.out, &options)?;
-    let path = args.out.join("summary.json");
+    write_epoch_outputs(scene, analysis, out, &options)?;
+    let path = out.join("summary.json");
     write_atomic(&path, serde_json::to_string_pretty(summary)?.as_bytes())
         .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
