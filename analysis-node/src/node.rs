@@ -27,6 +27,7 @@ use msgs::bus::{self, events, Bus, CycleReport, StatesService, StatesSubscriber}
 use msgs::{ParticleState, Scene, StepHeader};
 use serde::Serialize;
 
+use crate::export::{ExportArgs, Exports};
 use crate::outputs::{write_atomic, write_epoch_outputs, OutputOptions};
 use crate::summary::finite_estimate;
 use crate::{CycleAnalysis, Summary};
@@ -73,6 +74,9 @@ pub struct AnalysisArgs {
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
+    /// LAMMPS dump, VTK time series and GIF of every sample received, in --out.
+    #[command(flatten)]
+    pub exports: ExportArgs,
 }
 
 /// How the simulation's run ended, as far as this node could tell.
@@ -241,6 +245,9 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
         );
         session.no_figures = args.no_figures;
         session.run_end_sent = early_end;
+        if args.exports.any() {
+            session.exports = Some(Exports::new(&args.exports, &out, &scene)?);
+        }
         let end = session.follow(
             &bus,
             &states,
@@ -269,6 +276,9 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
             (_, _, sent) => s.samples_before_attach = sent,
         }
         session.write_all()?;
+        if let Some(x) = session.exports.take() {
+            x.finish()?;
+        }
         if !args.quiet {
             session.print();
         }
@@ -357,6 +367,8 @@ struct Session {
     /// Samples sent, from the run's end message (read as soon as it comes: it cannot be
     /// read once the simulation has exited).
     run_end_sent: Option<u64>,
+    /// The exports asked for, fed every sample received.
+    exports: Option<Exports>,
 }
 
 impl Session {
@@ -379,6 +391,7 @@ impl Session {
             written: Vec::new(),
             no_figures: false,
             run_end_sent: None,
+            exports: None,
         }
     }
 
@@ -554,6 +567,9 @@ impl Session {
         let blocks_before = self.analysis.blocks().len();
         let was_ready = self.analysis.is_ready();
         let progress = self.analysis.push(header, particles);
+        if let Some(x) = self.exports.as_mut() {
+            x.push(header, particles)?;
+        }
         if self.analysis.blocks().len() > blocks_before {
             let _ = results.send_copy(self.report(header));
         }

@@ -2,8 +2,6 @@
 //! and the results land in `--out`: summary.json, CSV tables, figures and, on request, a
 //! LAMMPS dump that OVITO opens.
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -13,7 +11,7 @@ use analysis_node::{write_epoch_outputs, CycleAnalysis, OutputOptions, Summary};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use msgs::scene::{CollisionForm, Scene, Sides};
+use msgs::scene::{CollisionForm, Scene};
 use msgs::ParticleState;
 use serde::Serialize;
 use sim_node::engine::energy::EnergyState;
@@ -26,13 +24,9 @@ pub struct RunArgs {
     /// Override a scene key: --set plate.frequency_hz=60 (repeatable).
     #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
     pub overrides: Vec<String>,
-    /// Output folder.
-    #[arg(long, default_value = "out/run")]
-    pub out: PathBuf,
-    /// Also write DIR/dump.lammpstrj every K steps from step 0 (LAMMPS `dump custom`, mm and
-    /// mm/s, with image flags for the unwrapped x).
-    #[arg(long, value_name = "K")]
-    pub dump_every: Option<u64>,
+    /// Results folder (default: `out/<scene file stem>`, as `launch`).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
     /// Replace results already in --out.
     #[arg(long)]
     pub force: bool,
@@ -40,7 +34,7 @@ pub struct RunArgs {
     /// thread count are reproducible, but differ in the last bits from one thread).
     #[arg(long, default_value_t = 1, value_name = "N")]
     pub threads: usize,
-    /// VTK time series (ParaView) and animated GIF of the run.
+    /// LAMMPS dump (OVITO), VTK time series (ParaView) and animated GIF of the run.
     #[command(flatten)]
     pub exports: ExportArgs,
     /// No figures (tables and summary only).
@@ -129,26 +123,43 @@ const RESULT_FILES: &[&str] = &[
     "vtk/run.pvd",
 ];
 
-pub fn run(args: RunArgs) -> Result<()> {
+/// The results folder a command writes to when not told: `out/<scene file stem>`.
+pub fn default_out(scene: &Path) -> PathBuf {
+    let stem = scene
+        .file_stem()
+        .map_or_else(|| "run".into(), |s| s.to_string_lossy());
+    Path::new("out").join(stem.as_ref())
+}
+
+pub fn run(mut args: RunArgs) -> Result<()> {
+    let out = args.out.take().unwrap_or_else(|| default_out(&args.scene));
+    run_to(args, out)
+}
+
+fn run_to(args: RunArgs, out: PathBuf) -> Result<()> {
     let scene = Scene::load(&args.scene, &args.overrides)?;
     // A run killed before its summary still leaves a dump or tables: refuse on any of them.
     let earlier: Vec<&str> = RESULT_FILES
         .iter()
         .copied()
-        .filter(|f| args.out.join(f).exists())
+        .filter(|f| out.join(f).exists())
         .collect();
     if !earlier.is_empty() && !args.force {
         bail!(
             "{} already holds results ({}); choose another --out or pass --force to replace them",
-            args.out.display(),
+            out.display(),
             earlier.join(", ")
         );
     }
     if args.threads == 0 {
         bail!("--threads must be at least 1");
     }
-    if args.dump_every == Some(0) {
+    // Before --force clears anything: a bad export flag loses no earlier result.
+    if args.exports.dump_every == Some(0) {
         bail!("--dump-every must be at least 1");
+    }
+    if args.exports.vtk_every == Some(0) {
+        bail!("--vtk-every must be at least 1");
     }
     let options = SimOptions {
         energy_ledger: !args.no_energy_ledger,
@@ -159,15 +170,15 @@ pub fn run(args: RunArgs) -> Result<()> {
     let sim = Simulation::with_options(&scene, options)?;
     // An unwritable folder is found now, not after the whole run; --force replaces the whole
     // earlier result (epoch folders, figures a --no-figures run would not overwrite).
-    crate::outdir::prepare(&args.out, args.force)?;
-    simulate(&args, &scene, sim).map_err(|e| {
+    crate::outdir::prepare(&out, args.force)?;
+    simulate(&args, &out, &scene, sim).map_err(|e| {
         if crate::outdir::is_disk_full(&e) {
             // Partial tables and figures are of no use and keep the disk full.
-            let removed = crate::outdir::clear_results(&args.out).unwrap_or(0);
+            let removed = crate::outdir::clear_results(&out).unwrap_or(0);
             e.context(format!(
                 "the disk holding {} is full; removed the {removed} partial result file(s) \
                  written there; free some space or choose another --out",
-                args.out.display()
+                out.display()
             ))
         } else {
             e
@@ -176,7 +187,7 @@ pub fn run(args: RunArgs) -> Result<()> {
 }
 
 /// Steps the scene to its end and writes the results into the prepared --out.
-fn simulate(args: &RunArgs, scene: &Scene, mut sim: Simulation) -> Result<()> {
+fn simulate(args: &RunArgs, out: &Path, scene: &Scene, mut sim: Simulation) -> Result<()> {
     let scene = scene.clone();
     let rates = scene.contact_rates();
     let contact = ContactEcho {
@@ -211,16 +222,8 @@ fn simulate(args: &RunArgs, scene: &Scene, mut sim: Simulation) -> Result<()> {
     let planned = cycles * scene.run.steps_per_cycle;
     let cap = planned + 2 * scene.run.steps_per_cycle;
     let bar = progress_bar(planned);
-    let mut dump = match args.dump_every {
-        Some(0) => bail!("--dump-every must be at least 1"),
-        Some(k) => Some((
-            k,
-            LammpsDump::create(&args.out.join("dump.lammpstrj"), &scene)?,
-        )),
-        None => None,
-    };
     let mut exports = match args.exports.any() {
-        true => Some(Exports::new(&args.exports, &args.out, &scene)?),
+        true => Some(Exports::new(&args.exports, out, &scene)?),
         false => None,
     };
     let mut states: Vec<ParticleState> = Vec::with_capacity(sim.particle_count());
@@ -232,9 +235,6 @@ fn simulate(args: &RunArgs, scene: &Scene, mut sim: Simulation) -> Result<()> {
     if let Some(x) = exports.as_mut() {
         x.push(&sim.header(), &states)?;
     }
-    if let Some((_, d)) = dump.as_mut() {
-        d.frame(0, &states, &scene)?;
-    }
     while !analysis.is_ready() && sim.steps() < cap {
         if let Err(e) = sim.step() {
             stopped_early = Some(e.to_string());
@@ -243,11 +243,7 @@ fn simulate(args: &RunArgs, scene: &Scene, mut sim: Simulation) -> Result<()> {
         let header = sim.header();
         // The id-ordered states cost as much as a fifth of a small run: convert them only
         // for a step that something reads (the analysis skips the relaxation's).
-        let dump_frame = dump
-            .as_mut()
-            .filter(|(k, _)| header.step.is_multiple_of(*k));
-        let read = dump_frame.is_some()
-            || analysis.needs_particles(&header)
+        let read = analysis.needs_particles(&header)
             || exports
                 .as_ref()
                 .is_some_and(|x| x.needs_particles(header.step));
@@ -258,18 +254,12 @@ fn simulate(args: &RunArgs, scene: &Scene, mut sim: Simulation) -> Result<()> {
         if let Some(x) = exports.as_mut() {
             x.push(&header, &states)?;
         }
-        if let Some((_, d)) = dump_frame {
-            d.frame(header.step, &states, &scene)?;
-        }
         if header.step.is_multiple_of(1024) {
             bar.set_position(header.step.min(planned));
         }
     }
     bar.finish_and_clear();
     let wall_seconds = started.elapsed().as_secs_f64();
-    if let Some((_, d)) = dump {
-        d.finish()?;
-    }
     if let Some(x) = exports {
         for file in x.finish()? {
             eprintln!("wrote {}", file.display());
@@ -316,12 +306,12 @@ fn simulate(args: &RunArgs, scene: &Scene, mut sim: Simulation) -> Result<()> {
         analysis: a,
         scene: scene.clone(),
     };
-    write_outputs(args, &scene, &analysis, &summary)?;
-    print_summary(&summary, &args.out);
+    write_outputs(args, out, &scene, &analysis, &summary)?;
+    print_summary(&summary, out);
     if let Some(e) = stopped_early {
         bail!(
             "the run stopped early; what was measured until then is in {}: {e}",
-            args.out.display()
+            out.display()
         );
     }
     Ok(())
@@ -342,6 +332,7 @@ fn progress_bar(len: u64) -> ProgressBar {
 /// summary.json; every file written atomically.
 fn write_outputs(
     args: &RunArgs,
+    out: &Path,
     scene: &Scene,
     analysis: &CycleAnalysis,
     summary: &RunSummary,
@@ -351,8 +342,8 @@ fn write_outputs(
         summary: false,
         ..OutputOptions::default()
     };
-    write_epoch_outputs(scene, analysis, &args.out, &options)?;
-    let path = args.out.join("summary.json");
+    write_epoch_outputs(scene, analysis, out, &options)?;
+    let path = out.join("summary.json");
     write_atomic(&path, serde_json::to_string_pretty(summary)?.as_bytes())
         .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
@@ -386,122 +377,4 @@ fn print_summary(s: &RunSummary, out: &Path) {
         s.steps, s.wall_seconds, s.particle_steps_per_second
     );
     println!("results          {}", out.display());
-}
-
-/// LAMMPS `dump custom` text: `id type x y z ix iy iz vx vy vz radius`, z = 0, in mm and
-/// mm/s. x is in the box; `ix` counts the periodic images crossed (x + ix·L is the unwrapped
-/// position), which OVITO's "Unwrap trajectories" and displacement analyses read.
-struct LammpsDump {
-    out: BufWriter<File>,
-    path: PathBuf,
-}
-
-impl LammpsDump {
-    fn create(path: &Path, _scene: &Scene) -> Result<LammpsDump> {
-        let file =
-            File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-        Ok(LammpsDump {
-            out: BufWriter::new(file),
-            path: path.to_path_buf(),
-        })
-    }
-
-    fn frame(&mut self, step: u64, states: &[ParticleState], scene: &Scene) -> Result<()> {
-        let mm = 1e3;
-        let width = scene.width() * mm;
-        let (lo, hi) = states.iter().fold((0.0f64, 0.0f64), |(lo, hi), p| {
-            (
-                lo.min(p.y * mm - p.diameter * mm),
-                hi.max(p.y * mm + p.diameter * mm),
-            )
-        });
-        let xb = if scene.container.sides == Sides::Periodic {
-            "pp"
-        } else {
-            "ff"
-        };
-        let o = &mut self.out;
-        writeln!(
-            o,
-            "ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{}",
-            states.len()
-        )?;
-        writeln!(
-            o,
-            "ITEM: BOX BOUNDS {xb} ff pp\n0 {width}\n{lo} {hi}\n-0.5 0.5"
-        )?;
-        writeln!(o, "ITEM: ATOMS id type x y z ix iy iz vx vy vz radius")?;
-        let box_width = scene.width();
-        for (i, p) in states.iter().enumerate() {
-            let image = ((p.x_unwrapped - p.x) / box_width).round() as i64;
-            writeln!(
-                o,
-                "{} 1 {} {} 0 {image} 0 0 {} {} 0 {}",
-                i + 1,
-                p.x * mm,
-                p.y * mm,
-                p.vx * mm,
-                p.vy * mm,
-                p.diameter * mm / 2.0
-            )?;
-        }
-        Ok(())
-    }
-
-    fn finish(mut self) -> Result<()> {
-        self.out
-            .flush()
-            .with_context(|| format!("cannot write {}", self.path.display()))
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// A particle that crossed the seam once to the right carries image flag 1, so x + ix·L
-    /// is its unwrapped position; one that crossed twice to the left carries −2.
-    #[test]
-    fn the_dump_carries_image_flags_for_the_unwrapped_x() {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes/fig1b.toml");
-        let scene = Scene::load(&path, &[]).unwrap();
-        let l = scene.width();
-        let state = |x: f64, xu: f64| ParticleState {
-            x,
-            y: 0.002,
-            vx: 0.0,
-            vy: 0.0,
-            x_unwrapped: xu,
-            diameter: 1e-3,
-        };
-        let dir = std::env::temp_dir().join(format!("dump-test-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let file = dir.join("dump.lammpstrj");
-        let mut dump = LammpsDump::create(&file, &scene).unwrap();
-        let states = [
-            state(0.001, 0.001 + l),
-            state(0.003, 0.003 - 2.0 * l),
-            state(0.004, 0.004),
-        ];
-        dump.frame(0, &states, &scene).unwrap();
-        dump.finish().unwrap();
-        let text = std::fs::read_to_string(&file).unwrap();
-        let _ = std::fs::remove_dir_all(&dir);
-        assert!(text.starts_with("ITEM: TIMESTEP\n0\n"), "{text}");
-        let columns: Vec<&str> = text
-            .lines()
-            .find_map(|l| l.strip_prefix("ITEM: ATOMS "))
-            .unwrap()
-            .split(' ')
-            .collect();
-        let ix = columns.iter().position(|c| *c == "ix").unwrap();
-        let rows: Vec<Vec<&str>> = text
-            .lines()
-            .skip_while(|l| !l.starts_with("ITEM: ATOMS"))
-            .skip(1)
-            .map(|l| l.split(' ').collect())
-            .collect();
-        let flags: Vec<&str> = rows.iter().map(|r| r[ix]).collect();
-        assert_eq!(flags, vec!["1", "-2", "0"]);
-    }
 }
