@@ -16,7 +16,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use msgs::scene::{CollisionForm, Scene, Sides};
 use msgs::ParticleState;
 use serde::Serialize;
-use sim_node::engine::energy::EnergyState;
+use sim_node::engine::EnergyState;
 use sim_node::engine::{SimOptions, Simulation};
 
 #[derive(Debug, Args)]

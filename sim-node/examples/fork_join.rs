@@ -1,7 +1,7 @@
 //! What one fork-join of the step's pool costs on this machine: `Pool::run` with an empty
 //! job, many times, against the same calls on one thread.
 //! `cargo run --release -p sim-node --example fork_join -- [CALLS]`
-use sim_node::engine::par::Pool;
+use sim_node::engine::internals::Pool;
 use std::time::Instant;
 
 fn main() {

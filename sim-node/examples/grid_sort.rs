@@ -4,8 +4,8 @@
 //! Prints the median and least time of 2000 sorts per thread count, and whether the pool
 //! was used (it is only from `MIN_PER_THREAD` particles per thread).
 
-use sim_node::engine::grid::CellGrid;
-use sim_node::engine::par::Pool;
+use sim_node::engine::internals::CellGrid;
+use sim_node::engine::internals::Pool;
 
 fn main() {
     let n: usize = std::env::args()

@@ -100,7 +100,7 @@ fn main() {
         sim.half_step_ring_slots()
     );
     if cfg!(feature = "phase-timers") {
-        eprintln!("{}", sim_node::engine::phase_timers::report());
+        eprintln!("{}", sim_node::engine::internals::phase_report());
     }
 }
 

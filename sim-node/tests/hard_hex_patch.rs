@@ -30,7 +30,7 @@ fn rule(integrator: &str) -> f64 {
     let product = if integrator == "gear5" {
         0.15
     } else {
-        sim_node::engine::stability::VERLET_SAFE_PRODUCT
+        sim_node::engine::VERLET_SAFE_PRODUCT
     };
     product / fastest
 }

@@ -31,7 +31,7 @@ fn bound(integrator: &str) -> f64 {
         "gear5" => 0.15,
         // The engine's Verlet constant (0.8 since the dashpot is taken at the predicted
         // velocity; its edge at c = ω is 2(√2 − 1) ≈ 0.83): a looser constant fails at 0.9×.
-        _ => sim_node::engine::stability::VERLET_SAFE_PRODUCT,
+        _ => sim_node::engine::VERLET_SAFE_PRODUCT,
     };
     product / omega()
 }

@@ -31,7 +31,6 @@ pub trait BoundaryEffects {
     const WALLS: bool;
     const WALL_SHEAR: bool;
     const PLATE_SHEAR: bool;
-    const GRAVITY: bool;
     const DAMP: bool;
     const LID: bool;
 }
@@ -59,7 +58,6 @@ impl<
     const WALLS: bool = W;
     const WALL_SHEAR: bool = WS;
     const PLATE_SHEAR: bool = PS;
-    const GRAVITY: bool = G;
     const DAMP: bool = D;
     const LID: bool = L;
 }

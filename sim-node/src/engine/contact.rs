@@ -24,16 +24,22 @@ pub struct PairLaw {
 
 /// Signature shared by every specialisation, so one can be picked at start-up: adds the
 /// accelerations of the listed pairs (i, j) with i in `lo..hi`.
-pub type PairKernel = fn(&PairLaw, &NeighbourList, &ParticlesRaw, usize, usize);
+///
+/// # Safety
+/// No other thread touches, meanwhile, a particle that a pair listed under `lo..hi`
+/// reaches (the step's strips and phase waits guarantee it).
+pub type PairKernel = unsafe fn(&PairLaw, &NeighbourList, &ParticlesRaw<'_>, usize, usize);
 
 /// Adds the pair accelerations at the current positions and velocities to `ax, ay`, which
 /// the integrator's first pass has cleared, for the pairs listed under i in `lo..hi`.
 ///
-/// Threads may run disjoint ranges at once as long as no two of them write the same
-/// particle: the step's strips guarantee it (see `Simulation::advance`). The list's
-/// invariants (`start.len() == n + 1`, every partner `< n`) are checked once here, so the
-/// loop needs no bounds checks.
-pub fn pair_accelerations<
+/// The list's invariants (`start.len() == n + 1`, one owner per partner) are checked once
+/// here, and its indices (`< n`) at its build, so the loop needs no bounds checks.
+///
+/// # Safety
+/// As [`PairKernel`]: threads may run disjoint ranges at once as long as no two of them
+/// touch the same particle (the step's strips guarantee it, see `sweep::Crew::sweep`).
+pub unsafe fn pair_accelerations<
     const DAMP: bool,
     const SHEAR: bool,
     const POLY: bool,
@@ -46,8 +52,9 @@ pub fn pair_accelerations<
     hi: usize,
 ) {
     check_list::<POLY>(list, p, lo, hi);
-    let (a, b) = (list.start[lo] as usize, list.start[hi] as usize);
-    pair_range::<DAMP, SHEAR, POLY, PERIODIC>(law, list, p, a, b);
+    let (a, b) = (list.start()[lo] as usize, list.start()[hi] as usize);
+    // SAFETY: the caller's promise, passed on.
+    unsafe { pair_range::<DAMP, SHEAR, POLY, PERIODIC>(law, list, p, a, b) };
 }
 
 /// The list's invariants the kernels rely on instead of bounds checks (`start.len() ==
@@ -55,15 +62,23 @@ pub fn pair_accelerations<
 #[inline(always)]
 fn check_list<const POLY: bool>(list: &NeighbourList, p: &ParticlesRaw, lo: usize, hi: usize) {
     let n = p.n;
-    assert!(list.start.len() == n + 1 && hi <= n && lo <= hi);
-    assert!(list.partners.len() == list.start[n] as usize);
-    assert!(list.owners.len() == list.partners.len());
+    assert!(list.start().len() == n + 1 && hi <= n && lo <= hi);
+    assert!(list.partners().len() == list.start()[n] as usize);
+    assert!(list.owners().len() == list.partners().len());
     assert!(!POLY || p.radius.len() == n);
 }
 
 /// The kernel on the listed pairs `a..b` (after [`check_list`]).
+///
+/// # Safety
+/// As [`pair_accelerations`], for the pairs `a..b`.
 #[inline(always)]
-fn pair_range<const DAMP: bool, const SHEAR: bool, const POLY: bool, const PERIODIC: bool>(
+unsafe fn pair_range<
+    const DAMP: bool,
+    const SHEAR: bool,
+    const POLY: bool,
+    const PERIODIC: bool,
+>(
     law: &PairLaw,
     list: &NeighbourList,
     p: &ParticlesRaw,
@@ -72,7 +87,7 @@ fn pair_range<const DAMP: bool, const SHEAR: bool, const POLY: bool, const PERIO
 ) {
     let r0 = p.radius0;
     let (width, half_width) = (law.width, 0.5 * law.width);
-    let (owners, partners) = (&list.owners[a..b], &list.partners[a..b]);
+    let (owners, partners) = (&list.owners()[a..b], &list.partners()[a..b]);
     let (stiffness, damping, shear) = (law.stiffness, law.normal_damping, law.shear_damping);
     let clip = law.clip_attraction;
     // SAFETY: indices are < n by the asserts above and the list's construction; this range's
@@ -156,10 +171,13 @@ pub fn select_pair_kernel(
     pick_kernel!(pair_accelerations [] [damp, shear, poly, periodic])
 }
 
-/// [`avx2::pair_accelerations`] behind the safe [`PairKernel`] signature: only
+/// [`avx2::pair_accelerations`] behind the [`PairKernel`] signature: only
 /// [`select_pair_kernel`] hands it out, after checking that the CPU has AVX2.
+///
+/// # Safety
+/// As [`PairKernel`].
 #[cfg(target_arch = "x86_64")]
-fn pair_accelerations_avx2<
+unsafe fn pair_accelerations_avx2<
     const DAMP: bool,
     const SHEAR: bool,
     const POLY: bool,
@@ -171,7 +189,7 @@ fn pair_accelerations_avx2<
     lo: usize,
     hi: usize,
 ) {
-    // SAFETY: selected only where the CPU has AVX2 (see above).
+    // SAFETY: selected only where the CPU has AVX2 (see above); the rest is the caller's.
     unsafe { avx2::pair_accelerations::<DAMP, SHEAR, POLY, PERIODIC>(law, list, p, lo, hi) }
 }
 
@@ -206,12 +224,12 @@ mod avx2 {
         hi: usize,
     ) {
         check_list::<POLY>(list, p, lo, hi);
-        let (a, b) = (list.start[lo] as usize, list.start[hi] as usize);
+        let (a, b) = (list.start()[lo] as usize, list.start()[hi] as usize);
         let whole = a + (b - a) / 4 * 4;
         let (x, y) = (p.x.as_ptr(), p.y.as_ptr());
         let (vx, vy) = (p.vx.as_ptr(), p.vy.as_ptr());
         let radius = p.radius.as_ptr();
-        let (owners, partners) = (&list.owners[..], &list.partners[..]);
+        let (owners, partners) = (list.owners(), list.partners());
         // SAFETY: indices are < n by the asserts above and the list's construction; the
         // writes touch particles no other thread writes meanwhile (the caller's strips).
         unsafe {
@@ -287,6 +305,7 @@ mod avx2 {
             }
         }
         // The last pairs of the block, fewer than four, one by one.
-        pair_range::<DAMP, SHEAR, POLY, PERIODIC>(law, list, p, whole, b);
+        // SAFETY: the caller's promise, for these pairs.
+        unsafe { pair_range::<DAMP, SHEAR, POLY, PERIODIC>(law, list, p, whole, b) };
     }
 }

@@ -163,8 +163,8 @@ impl View<'_> {
         let p = self.particles;
         let n = p.len();
         let list = &self.neighbours;
-        let m = list.owners.len();
-        let (owners, partners) = (&list.owners[first..], &list.partners[first..m]);
+        let m = list.owners().len();
+        let (owners, partners) = (&list.owners()[first..], &list.partners()[first..m]);
         let (x, y) = (&p.x[..n], &p.y[..n]);
         let radius = if POLY { &p.radius[..n] } else { &[][..] };
         let radius_of = |i: usize| if POLY { radius[i] } else { p.radius0 };
@@ -444,8 +444,8 @@ mod avx2 {
         let n = p.len();
         let list = view.neighbours;
         // Every listed index is < n by the list's construction (as the pair kernel relies on).
-        assert!(list.start.len() == n + 1 && list.owners.len() == list.partners.len());
-        let (owners, partners) = (&list.owners[..], &list.partners[..]);
+        assert!(list.start().len() == n + 1 && list.owners().len() == list.partners().len());
+        let (owners, partners) = (list.owners(), list.partners());
         let poly = !p.radius.is_empty();
         assert!(!poly || p.radius.len() == n);
         let (x, y, vx, vy) = (p.x.as_ptr(), p.y.as_ptr(), p.vx.as_ptr(), p.vy.as_ptr());

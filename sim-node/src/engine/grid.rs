@@ -407,15 +407,17 @@ impl CellGrid {
         drop(view);
         let mut guards = guards;
         // Cursors go to separate arrays: the counts are read by the neighbours meanwhile.
-        let cursors: Vec<Raw<u32>> = guards
+        // Taken out of the pieces for the job, which reads the rest of every piece.
+        let mut cursor_bufs: Vec<Vec<u32>> = guards
             .iter_mut()
             .map(|g| {
-                let g = &mut **g;
-                g.cursor.clear();
-                g.cursor.resize(g.hist.len(), 0);
-                Raw::new(&mut g.cursor)
+                let mut c = std::mem::take(&mut g.cursor);
+                c.clear();
+                c.resize(g.hist.len(), 0);
+                c
             })
             .collect();
+        let cursors: Vec<Raw<u32>> = cursor_bufs.iter_mut().map(|c| Raw::new(c)).collect();
         let view: Vec<&Piece> = guards.iter().map(|g| &**g).collect();
         let (start, order) = (Raw::new(&mut self.start), Raw::new(&mut self.order));
         let sorted = Raw::new(&mut self.cell_sorted);
@@ -480,6 +482,10 @@ impl CellGrid {
                 }
             }
         });
+        drop(view);
+        for (g, c) in guards.iter_mut().zip(cursor_bufs) {
+            g.cursor = c;
+        }
         self.start[cells] = n as u32;
         self.sorted_in_parallel = true;
     }

@@ -155,7 +155,7 @@ impl Verlet {
     }
 
     /// Raw views with every half-step velocity in [`Verlet`]'s own arrays.
-    pub fn raw(&mut self) -> VerletRaw {
+    pub fn raw(&mut self) -> VerletRaw<'_> {
         VerletRaw {
             vhx: Raw::new(&mut self.vhx),
             vhy: Raw::new(&mut self.vhy),
@@ -182,12 +182,12 @@ impl Verlet {
 /// half-step velocities with the particles) use the full arrays. The arithmetic is the
 /// same either way.
 #[derive(Debug, Clone, Copy)]
-pub struct VerletRaw {
-    pub vhx: Raw<f64>,
-    pub vhy: Raw<f64>,
+pub struct VerletRaw<'a> {
+    pub vhx: Raw<'a, f64>,
+    pub vhy: Raw<'a, f64>,
     /// The ring (empty: none); `ring_x.len()` is a power of two.
-    pub ring_x: Raw<f64>,
-    pub ring_y: Raw<f64>,
+    pub ring_x: Raw<'a, f64>,
+    pub ring_y: Raw<'a, f64>,
     /// First particle whose half-step velocity is in the ring (`usize::MAX`: none).
     pub from: usize,
     /// The particle of slot 0 (≤ `from`): the first of the strip, so that the sweep's
@@ -198,10 +198,10 @@ pub struct VerletRaw {
     pub shift: usize,
 }
 
-impl VerletRaw {
+impl<'a> VerletRaw<'a> {
     /// This view with particles `from..` in `ring`, particle i in slot (i − base) mod its
     /// length (left as it is if `ring` is empty).
-    pub fn with_ring(self, ring: RingRaw, from: usize, base: usize) -> VerletRaw {
+    pub fn with_ring(self, ring: RingRaw<'a>, from: usize, base: usize) -> VerletRaw<'a> {
         if ring.x.is_empty() {
             return self;
         }
@@ -231,7 +231,7 @@ impl VerletRaw {
     /// the plain loops over one range they were (a split inside them cost the drift ~80
     /// instructions per call in bounds checks and spills).
     #[inline]
-    pub fn piece(&self, a: usize, hi: usize) -> (usize, VerletRaw) {
+    pub fn piece(&self, a: usize, hi: usize) -> (usize, VerletRaw<'a>) {
         let plain = |vhx, vhy, b, shift| {
             let view = VerletRaw {
                 vhx,
@@ -315,7 +315,7 @@ impl HalfStepRing {
     }
 
     /// Raw views for the thread that owns the ring during a sweep.
-    pub fn raw(&mut self) -> RingRaw {
+    pub fn raw(&mut self) -> RingRaw<'_> {
         let m = self.slots;
         if m == 0 {
             return RingRaw {
@@ -334,9 +334,9 @@ impl HalfStepRing {
 
 /// [`HalfStepRing`] as raw views.
 #[derive(Debug, Clone, Copy)]
-pub struct RingRaw {
-    x: Raw<f64>,
-    y: Raw<f64>,
+pub struct RingRaw<'a> {
+    x: Raw<'a, f64>,
+    y: Raw<'a, f64>,
 }
 
 /// Kick half a step, drift a full one, predict v(t+h) for the force evaluation, and clear
@@ -597,8 +597,8 @@ impl<'a> BuildPositions<'a> {
     #[inline(always)]
     fn of(list: &'a NeighbourList, lo: usize, hi: usize) -> Self {
         BuildPositions {
-            x: &list.x_build[lo..hi],
-            y: &list.y_build[lo..hi],
+            x: &list.x_build()[lo..hi],
+            y: &list.y_build()[lo..hi],
         }
     }
 }
@@ -686,7 +686,7 @@ impl Gear {
         std::mem::swap(&mut self.vyp, &mut p.vy);
     }
 
-    pub fn raw(&mut self) -> GearRaw {
+    pub fn raw(&mut self) -> GearRaw<'_> {
         GearRaw {
             r2x: Raw::new(&mut self.r2x),
             r3x: Raw::new(&mut self.r3x),
@@ -706,19 +706,19 @@ impl Gear {
 
 /// [`Gear`]'s arrays as raw views for the step's threads.
 #[derive(Debug, Clone, Copy)]
-pub struct GearRaw {
-    pub r2x: Raw<f64>,
-    pub r3x: Raw<f64>,
-    pub r4x: Raw<f64>,
-    pub r5x: Raw<f64>,
-    pub r2y: Raw<f64>,
-    pub r3y: Raw<f64>,
-    pub r4y: Raw<f64>,
-    pub r5y: Raw<f64>,
-    pub xp: Raw<f64>,
-    pub yp: Raw<f64>,
-    pub vxp: Raw<f64>,
-    pub vyp: Raw<f64>,
+pub struct GearRaw<'a> {
+    pub r2x: Raw<'a, f64>,
+    pub r3x: Raw<'a, f64>,
+    pub r4x: Raw<'a, f64>,
+    pub r5x: Raw<'a, f64>,
+    pub r2y: Raw<'a, f64>,
+    pub r3y: Raw<'a, f64>,
+    pub r4y: Raw<'a, f64>,
+    pub r5y: Raw<'a, f64>,
+    pub xp: Raw<'a, f64>,
+    pub yp: Raw<'a, f64>,
+    pub vxp: Raw<'a, f64>,
+    pub vyp: Raw<'a, f64>,
 }
 
 /// One coordinate's scaled derivatives of particles `lo..hi`, as slices of one length.
@@ -729,7 +729,7 @@ struct Derivs<'a> {
     r5: &'a mut [f64],
 }
 
-impl GearRaw {
+impl GearRaw<'_> {
     /// # Safety
     /// No other thread touches particles `lo..hi` meanwhile.
     unsafe fn parts(&self, lo: usize, hi: usize) -> (Derivs<'_>, Derivs<'_>) {
@@ -1122,33 +1122,17 @@ pass_variants!(
     ) -> PassReport
 );
 
-/// Signature of a drift (Verlet) or predictor (Gear) over particles `lo..hi`.
-pub type Drift<R> = unsafe fn(&R, &ParticlesRaw, f64, f64, usize, usize);
+/// Signature of Verlet's drift over particles `lo..hi` (for views of any lifetime: a
+/// function pointer's elided lifetimes are its own).
+pub type VerletDrift = unsafe fn(&VerletRaw<'_>, &ParticlesRaw<'_>, f64, f64, usize, usize);
+/// Signature of Gear's predictor over particles `lo..hi`.
+pub type GearPredict = unsafe fn(&GearRaw<'_>, &ParticlesRaw<'_>, f64, f64, usize, usize);
 
 /// Whether every position and velocity is finite. v·0 is 0 for a finite v and NaN for an
 /// infinite or NaN one, so the sum of v·0 is 0 exactly when all are finite, and cannot
 /// overflow as a plain sum of large values would. A separate pass with eight independent
 /// sums, which the compiler vectorises: a running sum inside the update loops would be one
 /// long chain of dependent adds and cost more than the update itself.
-pub fn all_finite(p: &Particles) -> bool {
-    finite_parts(&p.x, &p.y, &p.vx, &p.vy)
-}
-
-/// [`all_finite`] for particles `lo..hi`.
-///
-/// # Safety
-/// No thread writes particles `lo..hi` meanwhile.
-pub unsafe fn all_finite_range(p: &ParticlesRaw, lo: usize, hi: usize) -> bool {
-    unsafe {
-        finite_parts(
-            p.x.part(lo, hi),
-            p.y.part(lo, hi),
-            p.vx.part(lo, hi),
-            p.vy.part(lo, hi),
-        )
-    }
-}
-
 fn finite_parts(x: &[f64], y: &[f64], vx: &[f64], vy: &[f64]) -> bool {
     fn zeros(v: &[f64]) -> f64 {
         let mut lanes = [0.0f64; 8];
@@ -1167,12 +1151,10 @@ fn finite_parts(x: &[f64], y: &[f64], vx: &[f64], vy: &[f64]) -> bool {
 /// The passes a run uses, specialised for its effects.
 #[derive(Clone, Copy)]
 pub struct Passes {
-    pub verlet_drift: Drift<VerletRaw>,
+    pub verlet_drift: VerletDrift,
     pub verlet_kick: VerletKick,
-    pub gear_predict: Drift<GearRaw>,
+    pub gear_predict: GearPredict,
     pub gear_correct: GearCorrect,
-    /// Whether these are the AVX2 versions.
-    pub avx2: bool,
 }
 
 /// The passes for the effects `[walls, wall shear, plate shear, gravity, normal damping,
@@ -1195,7 +1177,6 @@ pub fn select_passes(flags: [bool; 6], simd: bool) -> Passes {
                 gear_predict_avx2::<true>
             },
             gear_correct: pick_kernel!(gear_correct_avx2 [] [w, ws, ps, g, d, l]),
-            avx2: true,
         };
     }
     let _ = simd;
@@ -1212,7 +1193,6 @@ pub fn select_passes(flags: [bool; 6], simd: bool) -> Passes {
             gear_predict::<true>
         },
         gear_correct: pick_kernel!(gear_correct [] [w, ws, ps, g, d, l]),
-        avx2: false,
     }
 }
 
@@ -1228,10 +1208,11 @@ mod tests {
         let mut full = Verlet::new(n);
         let mut ring = HalfStepRing::default();
         ring.resize(m);
-        let v = full.raw().with_ring(ring.raw(), from, 0);
         let mut seen = Vec::new();
         let mut pieces = 0;
         for (lo, hi) in [(0, 3), (3, 13), (13, 14), (14, 31)] {
+            // A view per range: the slots are read below, once it is done with.
+            let v = full.raw().with_ring(ring.raw(), from, 0);
             let mut a = lo;
             while a < hi {
                 let (b, view) = v.piece(a, hi);

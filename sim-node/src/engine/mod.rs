@@ -4,54 +4,56 @@
 //! specialised pair kernel and one fused per-particle pass (see [`params::Effects`]); the
 //! step then runs with no branch or memory for effects the scene does not call for.
 
-pub mod boundary;
+pub(crate) mod boundary;
 #[cfg(test)]
 mod candidates_tests;
-pub mod contact;
-pub mod energy;
-pub mod error;
-pub mod grid;
-pub mod integrate;
+pub(crate) mod contact;
+pub(crate) mod energy;
+pub(crate) mod error;
+pub(crate) mod grid;
+pub(crate) mod integrate;
 #[cfg(target_arch = "x86_64")]
 mod lanes;
 #[cfg(test)]
 mod moved_bound_tests;
-pub mod neighbours;
-pub mod par;
-pub mod params;
-pub mod particles;
-pub mod phase_timers;
-pub mod plate;
-pub mod reorder;
-pub mod stability;
-pub mod states;
+pub(crate) mod neighbours;
+pub(crate) mod par;
+pub(crate) mod params;
+pub(crate) mod particles;
+pub(crate) mod phase_timers;
+pub(crate) mod plate;
+pub(crate) mod reorder;
+pub(crate) mod stability;
+pub(crate) mod states;
+mod sweep;
 #[cfg(test)]
 mod threads_tests;
 
 use std::mem::MaybeUninit;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-
-use crossbeam::utils::CachePadded;
 
 use boundary::{BoundaryCandidates, BoundaryLaw};
 use contact::{select_pair_kernel, PairKernel, PairLaw};
-use energy::{EnergyLedger, EnergyState};
+pub use energy::{EnergyLedger, EnergyState};
 pub use error::{DriveError, EngineError};
 use grid::CellGrid;
 use integrate::{
-    select_passes, Drift, Gear, GearCorrect, GearRaw, HalfStepRing, PassReport, RingRaw,
-    StepConsts, Verlet, VerletKick, VerletRaw,
+    select_passes, Gear, GearCorrect, GearPredict, HalfStepRing, StepConsts, Verlet, VerletDrift,
+    VerletKick,
 };
 use msgs::scene::{IntegratorKind, Scene};
 use msgs::{ParticleState, StepHeader};
 use neighbours::NeighbourList;
-use par::{PhaseMarks, Pool};
 pub use params::{Effects, Physics};
 use particles::Particles;
 use phase_timers::Phase;
-use plate::Plate;
+pub use plate::Plate;
+use plate::PlateNow;
 use reorder::Reorder;
-pub use stability::StepBound;
+pub use stability::{StepBound, GEAR_SAFE_PRODUCT, VERLET_SAFE_PRODUCT};
+use sweep::{Crew, Pass, Strips, Sweep};
+
+#[cfg(feature = "internals")]
+pub mod internals;
 
 /// Knobs that do not change the physics.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -105,8 +107,38 @@ pub struct DriveChange {
 #[derive(Clone)]
 #[allow(clippy::large_enum_variant)]
 enum Stepper {
-    Verlet(Verlet, Drift<VerletRaw>, VerletKick),
-    Gear(Gear, Drift<GearRaw>, GearCorrect),
+    Verlet(Verlet, VerletDrift, VerletKick),
+    Gear(Gear, GearPredict, GearCorrect),
+}
+
+impl Dynamic {
+    /// The passes of a sweep over raw views of this state (without the threads' rings,
+    /// which [`Crew::sweep`] adds), and the strips that share it out.
+    fn sweep(
+        &mut self,
+        consts: StepConsts,
+        plate: PlateNow,
+        kernel: PairKernel,
+    ) -> (Sweep<'_>, &Strips) {
+        let pass = match &mut self.stepper {
+            Stepper::Verlet(v, drift, kick) => Pass::Verlet(v.raw(), *drift, *kick),
+            Stepper::Gear(g, predict, correct) => Pass::Gear(g.raw(), *predict, *correct),
+        };
+        let sweep = Sweep {
+            p: self.particles.raw(),
+            pass,
+            list: &self.neighbours,
+            law: &self.pair_law,
+            boundary: &self.boundary_law,
+            plate,
+            kernel,
+            consts,
+            near: &self.near,
+            lead: self.strips.lead,
+            rings: &[],
+        };
+        (sweep, &self.strips)
+    }
 }
 
 /// Everything that changes from step to step: what a checkpoint holds.
@@ -129,21 +161,6 @@ struct Dynamic {
     near: BoundaryCandidates,
 }
 
-/// The step's cut of the particles (in list order) into chunks.
-#[derive(Clone, Debug, Default)]
-struct Strips {
-    /// Chunk k is particles `bounds[k]..bounds[k + 1]`, whole cell columns; thread t owns
-    /// chunks 2t and 2t + 1. One chunk when running on one thread.
-    bounds: Vec<usize>,
-    /// `bounds[k]..heads[k]`: the particles of chunk k that pairs listed under an earlier
-    /// chunk (or, for chunk 0, across the periodic seam) write to. An even chunk's head is
-    /// finished only after phase B.
-    heads: Vec<usize>,
-    /// Largest j − i over the listed pairs (seam pairs aside): the pairs of particle i read
-    /// and write particles up to i + lead.
-    lead: usize,
-}
-
 /// One run of the paper's model.
 pub struct Simulation {
     scene: Scene,
@@ -159,22 +176,10 @@ pub struct Simulation {
     /// Spare buffers of the spatial sort at each list build.
     reorder: Reorder,
     perm: Vec<u32>,
-    pool: Pool,
+    /// The threads that share the step.
+    crew: Crew,
     /// Cell columns of each thread's strip, for the parallel neighbour-list build.
     col_bounds: Vec<usize>,
-    /// Per-thread results of a step (a particle will be too far from the list build;
-    /// finiteness), each in its own cache lines: side by side, the two threads' stores
-    /// would move one line between the cores every sweep.
-    reports: Vec<CachePadded<ThreadReport>>,
-    /// Each thread's phases A and B of the current multi-threaded sweep, done.
-    phase_a: PhaseMarks,
-    phase_b: PhaseMarks,
-    /// Sweeps so far: the epoch a multi-threaded sweep's phase marks carry.
-    sweeps: u64,
-    /// Each thread's ring of Verlet half-step velocities (see [`VerletRaw`]), and raw
-    /// views of them for the step.
-    rings: Vec<HalfStepRing>,
-    ring_raws: Vec<RingRaw>,
 }
 
 impl std::fmt::Debug for Simulation {
@@ -355,37 +360,29 @@ impl Simulation {
             warnings,
             reorder: Reorder::default(),
             perm: Vec::new(),
-            pool: Pool::new(options.threads),
+            crew: Crew::new(options.threads),
             col_bounds: Vec::new(),
-            reports: (0..options.threads.max(1))
-                .map(|_| CachePadded::new(ThreadReport::default()))
-                .collect(),
-            phase_a: PhaseMarks::new(options.threads),
-            phase_b: PhaseMarks::new(options.threads),
-            sweeps: 0,
-            rings: vec![HalfStepRing::default(); options.threads.max(1)],
-            ring_raws: Vec::with_capacity(options.threads.max(1)),
         };
         sim.rebuild_neighbours();
         sim.mark_boundary_candidates();
         // a(0): the Verlet pass with h = 0 adds boundaries to the pair accelerations and
         // leaves velocities as they are.
-        let d = &mut sim.now;
-        d.particles.ax.fill(0.0);
-        d.particles.ay.fill(0.0);
-        let raw = d.particles.raw();
-        (sim.pair_kernel)(&d.pair_law, &d.neighbours, &raw, 0, n);
-        let mut at_rest = Verlet {
-            vhx: d.particles.vx.clone(),
-            vhy: d.particles.vy.clone(),
-        };
-        let plate_now = d.plate.now(sim.physics.width);
         let consts = StepConsts {
             h: 0.0,
             ..sim.step_consts()
         };
         let d = &mut sim.now;
+        d.particles.ax.fill(0.0);
+        d.particles.ay.fill(0.0);
+        let mut at_rest = Verlet {
+            vhx: d.particles.vx.clone(),
+            vhy: d.particles.vy.clone(),
+        };
+        let plate_now = d.plate.now(sim.physics.width);
+        let raw = d.particles.raw();
         // SAFETY: one thread; `raw` views `d.particles`, which is not otherwise touched.
+        unsafe { (sim.pair_kernel)(&d.pair_law, &d.neighbours, &raw, 0, n) };
+        // SAFETY: as for the kernel.
         unsafe {
             kick(
                 &at_rest.raw(),
@@ -493,21 +490,9 @@ impl Simulation {
         // A drive change that raised the plate's top makes the boundary candidates stale.
         let rebuild = self.now.rebuild_due || self.now.plate.top() > self.now.near.plate_top;
         if rebuild {
-            let (p, pass) = self.raws();
-            let sweep = self.sweep_with(p, pass);
-            let b = &self.now.strips.bounds;
-            let tn = b.len() / 2;
-            if tn <= 1 {
-                // SAFETY (every call on a `Sweep`): one thread, or thread t alone in its
-                // strip, as the strips guarantee; see `Sweep`.
-                unsafe { sweep.drift(0, b[b.len() - 1]) };
-            } else {
-                self.pool.run(&|t| {
-                    if t < tn {
-                        unsafe { sweep.drift(b[2 * t], b[2 * t + 2]) };
-                    }
-                });
-            }
+            let (consts, plate, kernel) = self.sweep_consts();
+            let (sweep, strips) = self.now.sweep(consts, plate, kernel);
+            self.crew.drift(&sweep, strips);
             let clock = phase_timers::start();
             self.rebuild_neighbours();
             let candidates = phase_timers::start();
@@ -516,94 +501,14 @@ impl Simulation {
             phase_timers::stop(clock, Phase::Rebuild);
         }
         let clock = phase_timers::start();
-        self.sweeps += 1;
-        let epoch = self.sweeps;
         // Without a rebuild, half-step velocities live in the threads' rings.
-        let rings = !rebuild && self.size_rings();
-        let (p, pass) = self.raws();
-        let sweep = self.sweep_with(p, pass);
-        let strips = &self.now.strips;
-        let (b, heads) = (&strips.bounds[..], &strips.heads[..]);
-        let tn = b.len() / 2;
-        let report = if tn <= 1 {
-            let n = b[b.len() - 1];
-            let mut drifted = if rebuild { n } else { 0 };
-            let sweep = if rings {
-                sweep.on_ring(0, heads[0], 0)
-            } else {
-                sweep
-            };
-            unsafe {
-                let main = sweep.sweep(0, n, heads[0], &mut drifted, n);
-                main.and(sweep.finish(0, heads[0]))
-            }
-        } else {
-            let reports = &self.reports[..];
-            // Thread t's odd chunk writes into the next strip's even head (across the
-            // periodic seam, the last strip's into strip 0's), so its phase B waits for that
-            // strip's phase A, and that strip's head waits for t's phase B: every particle
-            // sees the same operations in the same order as with a fork-join per phase.
-            let periodic = self.effects.periodic;
-            let next = |t: usize| (t + 1 < tn || periodic).then_some((t + 1) % tn);
-            let prev = |t: usize| (t > 0 || periodic).then_some((t + tn - 1) % tn);
-            let (marks_a, marks_b) = (&self.phase_a, &self.phase_b);
-            self.pool.run(&|t| {
-                if t >= tn {
-                    return;
-                }
-                let (lo, mid, hi) = (b[2 * t], b[2 * t + 1], b[2 * t + 2]);
-                let sweep = if rings {
-                    sweep.on_ring(t, heads[2 * t], lo)
-                } else {
-                    sweep.clone()
-                };
-                // Both marks are armed first: a panic in phase A must release the neighbour
-                // waiting for phase B as well.
-                let done_a = marks_a.mark_when_dropped(t, epoch);
-                let done_b = marks_b.mark_when_dropped(t, epoch);
-                let [even, odd, head, wait] = if t == 0 {
-                    [
-                        Phase::Thread0Even,
-                        Phase::Thread0Odd,
-                        Phase::Thread0Head,
-                        Phase::Thread0Wait,
-                    ]
-                } else {
-                    [
-                        Phase::Thread1Even,
-                        Phase::Thread1Odd,
-                        Phase::Thread1Head,
-                        Phase::Thread1Wait,
-                    ]
-                };
-                let mut clock = phase_timers::start();
-                // Phase A: the even chunk, drifting as far ahead as its pairs need (the odd
-                // chunk is this thread's alone: its drift goes on in phase B).
-                let mut drifted = if rebuild { hi } else { lo };
-                let mut report = unsafe { sweep.sweep(lo, mid, heads[2 * t], &mut drifted, hi) };
-                drop(done_a);
-                clock.lap(even);
-                // Phase B: the odd chunk, once the next strip's head is swept.
-                if let Some(u) = next(t) {
-                    marks_a.wait_for(u, epoch);
-                }
-                clock.lap(wait);
-                report = report.and(unsafe { sweep.sweep(mid, hi, mid, &mut drifted, hi) });
-                drop(done_b);
-                clock.lap(odd);
-                // The even chunk's head, complete once the previous strip's phase B is.
-                if let Some(u) = prev(t) {
-                    marks_b.wait_for(u, epoch);
-                }
-                clock.lap(wait);
-                let r = unsafe { sweep.finish(lo, heads[2 * t]) };
-                reports[t].set(report.and(r));
-                clock.lap(head);
-            });
-            reports[..tn]
-                .iter()
-                .fold(PassReport::CLEAN, |all, r| all.and(r.get()))
-        };
+        let rings = !rebuild
+            && self.options.half_step_ring
+            && matches!(self.now.stepper, Stepper::Verlet(..));
+        let periodic = self.effects.periodic;
+        let (consts, plate, kernel) = self.sweep_consts();
+        let (sweep, strips) = self.now.sweep(consts, plate, kernel);
+        let report = self.crew.sweep(sweep, strips, rebuild, rings, periodic);
         let swept = if rebuild {
             Phase::SweepAfterRebuild
         } else {
@@ -611,7 +516,7 @@ impl Simulation {
         };
         phase_timers::stop(clock, swept);
         self.now.rebuild_due = report.far;
-        self.now.neighbours.moved = report.moved;
+        self.now.neighbours.set_moved(report.moved);
         self.now.step += 1;
         if let Some(mut ledger) = self.now.ledger.take() {
             ledger.step(h, &self.energy_view());
@@ -620,54 +525,11 @@ impl Simulation {
         report.finite
     }
 
-    /// Raw views of the state for the passes of a step.
-    fn raws(&mut self) -> (particles::ParticlesRaw, Pass) {
-        let d = &mut self.now;
-        let pass = match &mut d.stepper {
-            Stepper::Verlet(v, drift, kick) => Pass::Verlet(v.raw(), *drift, *kick),
-            Stepper::Gear(g, predict, correct) => Pass::Gear(g.raw(), *predict, *correct),
-        };
-        (d.particles.raw(), pass)
-    }
-
-    /// Sizes each thread's ring of half-step velocities for the strips and lead of the
-    /// current list (a no-op but after a build that changed them, or a roll-back), and
-    /// takes raw views of them; false if this run uses none (Gear, or strips too short
-    /// for a ring to pay).
-    fn size_rings(&mut self) -> bool {
-        if !self.options.half_step_ring || !matches!(self.now.stepper, Stepper::Verlet(..)) {
-            return false;
-        }
-        let strips = &self.now.strips;
-        let b = &strips.bounds;
-        let tn = (b.len() / 2).max(1);
-        self.ring_raws.clear();
-        let mut any = false;
-        for (t, ring) in self.rings.iter_mut().enumerate().take(tn) {
-            let len = b[(2 * t + 2).min(b.len() - 1)] - b[2 * t];
-            ring.resize(HalfStepRing::slots_for(strips.lead, BLOCK, len));
-            any |= !ring.is_empty();
-            self.ring_raws.push(ring.raw());
-        }
-        any
-    }
-
-    /// What the passes of this step need, with the plate at t + h.
-    fn sweep_with(&self, p: particles::ParticlesRaw, pass: Pass) -> Sweep<'_> {
-        let d = &self.now;
-        Sweep {
-            p,
-            pass,
-            list: &d.neighbours,
-            law: &d.pair_law,
-            boundary: &d.boundary_law,
-            plate: d.plate.now(self.physics.width),
-            kernel: self.pair_kernel,
-            consts: self.step_consts(),
-            near: &d.near,
-            lead: d.strips.lead,
-            rings: &self.ring_raws,
-        }
+    /// What every sweep of this step shares: the final passes' constants, the plate at
+    /// t + h, the pair kernel.
+    fn sweep_consts(&self) -> (StepConsts, PlateNow, PairKernel) {
+        let plate = self.now.plate.now(self.physics.width);
+        (self.step_consts(), plate, self.pair_kernel)
     }
 
     /// The constants of this run's final passes.
@@ -677,7 +539,7 @@ impl Simulation {
             gravity: self.now.boundary_law.gravity,
             width: self.physics.width,
             trigger: self.now.neighbours.trigger(),
-            moved: self.now.neighbours.moved,
+            moved: self.now.neighbours.moved(),
         }
     }
 
@@ -692,8 +554,8 @@ impl Simulation {
             d.plate.top(),
             !self.effects.periodic,
             margin,
-            &d.neighbours.x_build,
-            &d.neighbours.y_build,
+            d.neighbours.x_build(),
+            d.neighbours.y_build(),
             |i| p.radius_of(i),
         );
     }
@@ -729,12 +591,12 @@ impl Simulation {
         let mut clock = phase_timers::start();
         let d = &mut self.now;
         self.grid
-            .rebuild_with(&d.particles.x, &d.particles.y, &self.pool);
+            .rebuild_with(&d.particles.x, &d.particles.y, &self.crew.pool);
         clock.lap(Phase::Grid);
         // The grid's order is scratch until the next rebuild: trade it for last time's perm.
         std::mem::swap(&mut self.perm, &mut self.grid.order);
         let perm = &self.perm;
-        let mut plan = self.reorder.plan(perm, &self.pool);
+        let mut plan = self.reorder.plan(perm, &self.crew.pool);
         d.particles.permute(&mut plan);
         let mut apply = |v: &mut Vec<f64>| plan.apply(v);
         match &mut d.stepper {
@@ -753,14 +615,14 @@ impl Simulation {
             }
         }
         clock.lap(Phase::Permute);
-        self.split_strips(None);
+        self.split_strips(false);
         let d = &mut self.now;
         let (width, list, grid, p, pool, cols) = (
             self.physics.width,
             &mut d.neighbours,
             &self.grid,
             &d.particles,
-            &self.pool,
+            &self.crew.pool,
             &self.col_bounds[..],
         );
         match (self.effects.polydisperse, self.effects.periodic) {
@@ -772,60 +634,24 @@ impl Simulation {
         clock.lap(Phase::List);
         // The sweep's chunks again, now by the work the list says they hold.
         if self.now.strips.bounds.len() > 2 {
-            let start = std::mem::take(&mut self.now.neighbours.start);
-            self.split_strips(Some(&start));
-            self.now.neighbours.start = start;
+            self.split_strips(true);
         }
         let d = &mut self.now;
         d.strips.mark_heads(&d.neighbours);
         clock.lap(Phase::Strips);
     }
 
-    /// Cuts the bed into 2·threads chunks of whole cell columns (one chunk if the box has
-    /// too few columns) with about equal work: equal numbers of particles for the list
-    /// build (`pair_start` None; it sets the list build's columns too), or, given the new
-    /// list's `start`, equal particles + 1.5 × pairs for the step's sweep (a pair costs
-    /// the pair kernel about 1.5 times what a particle costs the drift and the kick; with
-    /// equal particle counts alone, `perf` found the calling thread spinning in the fork-join for
-    /// 6.9 % of a two-thread run's samples, later in a run).
-    fn split_strips(&mut self, pair_start: Option<&[u32]>) {
-        let n = self.now.particles.len();
-        let threads = self.pool.threads();
-        let grid = &self.grid;
-        let chunks = 2 * threads;
-        let bounds = &mut self.now.strips.bounds;
-        bounds.clear();
-        // A fork-join costs microseconds (a whole time slice if a worker is descheduled):
-        // below a few hundred particles per chunk one thread is faster.
-        if threads == 1 || grid.cols < chunks || n < MIN_PER_CHUNK * chunks {
-            bounds.extend([0, n]);
-            self.col_bounds.clear();
-            self.col_bounds.extend([0, grid.cols]);
-            return;
-        }
-        // Work before particle index i (a column's first particle), in half-particles.
-        let work = |i: usize| match pair_start {
-            Some(start) => 2 * i + 3 * start[i] as usize,
-            None => i,
-        };
-        let total = work(n);
-        let mut cols = vec![0usize];
-        for k in 1..chunks {
-            let target = k * total / chunks;
-            let prev = *cols.last().expect("starts with 0");
-            // First column starting at or after the target, leaving a column per chunk.
-            let mut c = prev + 1;
-            while c < grid.cols - (chunks - k) && work(grid.column_start(c)) < target {
-                c += 1;
-            }
-            cols.push(c);
-        }
-        cols.push(grid.cols);
-        bounds.extend(cols.iter().map(|&c| grid.column_start(c)));
-        if pair_start.is_none() {
-            self.col_bounds.clear();
-            self.col_bounds.extend(cols.iter().step_by(2));
-        }
+    /// [`Strips::split`] of this state (by the list's pairs if `by_pairs`).
+    fn split_strips(&mut self, by_pairs: bool) {
+        let d = &mut self.now;
+        let pair_start = by_pairs.then(|| d.neighbours.start());
+        d.strips.split(
+            d.particles.len(),
+            self.crew.pool.threads(),
+            &self.grid,
+            &mut self.col_bounds,
+            pair_start,
+        );
     }
 
     /// Bytes of per-particle state held for the step (particles and integrator): what the
@@ -859,17 +685,17 @@ impl Simulation {
     /// Slots of each thread's ring of half-step velocities (0: none) as the last step sized
     /// them, a diagnostic for tests and benchmarks.
     pub fn half_step_ring_slots(&self) -> Vec<usize> {
-        self.rings.iter().map(HalfStepRing::len).collect()
+        self.crew.rings.iter().map(HalfStepRing::len).collect()
     }
 
     /// Neighbour-list builds so far (each also reorders the arrays).
     pub fn neighbour_builds(&self) -> u64 {
-        self.now.neighbours.builds
+        self.now.neighbours.builds()
     }
 
     /// Pairs in the current neighbour list (each once), a diagnostic of what a step streams.
     pub fn listed_pairs(&self) -> usize {
-        self.now.neighbours.partners.len()
+        self.now.neighbours.partners().len()
     }
 
     /// Replays from the checkpoint to the last finite step, and says what went wrong.
@@ -1071,224 +897,6 @@ impl Simulation {
         plate.pending = Some((a0, b));
         DriveChange {
             effective_step: self.now.step + plate.steps_to_next_zero(self.physics.dt),
-        }
-    }
-}
-
-impl Strips {
-    /// Heads and lead of the list just built. One branch-free pass over the pairs finds the
-    /// lead (the longest forward reach j − i) and the furthest partner across the periodic
-    /// seam (j < i: into column 0, i.e. chunk 0); then only the last `lead` particles of
-    /// each chunk can reach the next one, and only their pairs are looked at for its head.
-    /// (A loop over particles with a branch per pair had mispredicted on nearly every
-    /// particle: a few partners each, their number irregular.)
-    fn mark_heads(&mut self, list: &NeighbourList) {
-        let b = &self.bounds;
-        let chunks = b.len() - 1;
-        self.heads.clear();
-        self.heads.extend_from_slice(&b[..chunks]);
-        let (mut lead, mut seam) = (0u32, 0u32);
-        for (&i, &j) in list.owners.iter().zip(&list.partners) {
-            lead = lead.max(j.saturating_sub(i));
-            seam = seam.max(if j < i { j + 1 } else { 0 });
-        }
-        let lead = lead as usize;
-        debug_assert!(seam as usize <= b[1]);
-        self.heads[0] = self.heads[0].max(seam as usize);
-        for k in 0..chunks - 1 {
-            let end = b[k + 1];
-            let from = b[k].max(end.saturating_sub(lead));
-            let (lo, hi) = (list.start[from] as usize, list.start[end] as usize);
-            for (&i, &j) in list.owners[lo..hi].iter().zip(&list.partners[lo..hi]) {
-                let j = j as usize;
-                if j >= end {
-                    debug_assert!(j > i as usize && k + 2 <= chunks && j < b[k + 2]);
-                    self.heads[k + 1] = self.heads[k + 1].max(j + 1);
-                }
-            }
-        }
-        self.lead = lead;
-    }
-}
-
-/// The final pass of the integrator, with its arrays.
-#[derive(Clone, Copy)]
-enum Pass {
-    Verlet(VerletRaw, Drift<VerletRaw>, VerletKick),
-    Gear(GearRaw, Drift<GearRaw>, GearCorrect),
-}
-
-/// Fewest particles per chunk for which the step uses more than one thread.
-const MIN_PER_CHUNK: usize = 512;
-
-/// Particles of a block: the pair kernel's and the final pass's unit of work. 8 KB per
-/// array, so a block's data waits in L2 (not L1, as with the 256 of before) between its
-/// passes, yet 1024 is faster: against 256, medians of per-round ratios over 5 rounds, N =
-/// 10⁶ Verlet 0.91, Gear 0.78; 10⁵ 0.97, 0.85; 10⁴ 0.97, 0.96; two threads at 10⁴ 0.98, 0.97
-/// (2048 about as fast, 128 and 64 slower). Part of it is the per-block work spread over
-/// more particles (6 % fewer instructions at 10⁴); the rest, at large N, a memory effect
-/// that the drift and kick alone on ten arrays do not show (`benches/stream_passes.c
-/// -DBLOCK=`: the same at either size).
-const BLOCK: usize = 1024;
-
-/// The passes of one step over raw views of the state.
-///
-/// Safety of its methods: the caller guarantees that no two threads touch the same
-/// particle at once: the ranges given to concurrent calls are the strips of [`Strips`]
-/// (pairs of chunk k reach chunk k + 1 only), and a phase that reaches into a neighbour's
-/// strip waits for the neighbour's phase that touches the same particles (see
-/// [`Simulation::advance`]).
-#[derive(Clone)]
-struct Sweep<'a> {
-    p: particles::ParticlesRaw,
-    pass: Pass,
-    list: &'a NeighbourList,
-    law: &'a PairLaw,
-    boundary: &'a BoundaryLaw,
-    plate: plate::PlateNow,
-    kernel: PairKernel,
-    consts: StepConsts,
-    near: &'a BoundaryCandidates,
-    lead: usize,
-    /// The threads' rings of half-step velocities, for [`Sweep::on_ring`].
-    rings: &'a [RingRaw],
-}
-
-impl Sweep<'_> {
-    /// This sweep for thread t, whose strip starts at `base`, which keeps the half-step
-    /// velocities of its particles from `from` on in its ring (Verlet; as it is for Gear,
-    /// or if t has no ring).
-    fn on_ring(&self, t: usize, from: usize, base: usize) -> Self {
-        let mut s = self.clone();
-        if let (Pass::Verlet(v, ..), Some(&ring)) = (&mut s.pass, self.rings.get(t)) {
-            *v = v.with_ring(ring, from, base);
-        }
-        s
-    }
-
-    /// Drift or predict particles `lo..hi` (Verlet's in pieces whose half-step
-    /// velocities are contiguous, see [`VerletRaw::piece`]).
-    unsafe fn drift(&self, lo: usize, hi: usize) {
-        let (p, h, w) = (&self.p, self.consts.h, self.consts.width);
-        unsafe {
-            match &self.pass {
-                Pass::Verlet(v, drift, _) => {
-                    let mut a = lo;
-                    while a < hi {
-                        let (b, piece) = v.piece(a, hi);
-                        drift(&piece, p, h, w, a, b);
-                        a = b;
-                    }
-                }
-                Pass::Gear(g, predict, _) => predict(g, p, h, w, lo, hi),
-            };
-        }
-    }
-
-    /// The final pass (boundaries, gravity, update) on particles `lo..hi`.
-    unsafe fn finish(&self, lo: usize, hi: usize) -> PassReport {
-        if lo >= hi {
-            return PassReport::CLEAN;
-        }
-        let (p, b, plate, k, list) = (&self.p, self.boundary, &self.plate, &self.consts, self.list);
-        unsafe {
-            match &self.pass {
-                Pass::Verlet(v, _, kick) => {
-                    let mut report = PassReport::CLEAN;
-                    let mut a = lo;
-                    while a < hi {
-                        let (e, piece) = v.piece(a, hi);
-                        let near = self.near.within(a, e);
-                        report = report.and(kick(&piece, p, b, plate, k, list, near, a, e));
-                        a = e;
-                    }
-                    report
-                }
-                Pass::Gear(g, _, correct) => {
-                    let near = self.near.within(lo, hi);
-                    correct(g, p, b, plate, k, list, near, lo, hi)
-                }
-            }
-        }
-    }
-
-    /// Pair forces of the pairs listed under `lo..hi` and the final pass on
-    /// `max(lo, head)..hi`, block by block, drifting ahead of them from `*drifted` up to
-    /// `drift_end` (pairs under i touch particles up to i + lead, which must have been
-    /// drifted, and had their accelerations cleared, first).
-    unsafe fn sweep(
-        &self,
-        lo: usize,
-        hi: usize,
-        head: usize,
-        drifted: &mut usize,
-        drift_end: usize,
-    ) -> PassReport {
-        let mut report = PassReport::CLEAN;
-        let mut s = lo;
-        while s < hi {
-            let e = (s + BLOCK).min(hi);
-            let need = (e + self.lead + 1).min(drift_end);
-            let mut clock = phase_timers::start();
-            if *drifted < need {
-                // At least a block, but no further ahead than the pairs need: what is
-                // drifted waits in cache for its kick (drifting whole blocks ahead instead,
-                // which would keep the ring's ranges from straddling its end, cost 2-8 %).
-                let to = need.max((*drifted + BLOCK).min(drift_end));
-                unsafe { self.drift(*drifted, to) };
-                *drifted = to;
-                clock.lap(Phase::BlockDrift);
-            }
-            (self.kernel)(self.law, self.list, &self.p, s, e);
-            clock.lap(Phase::BlockPairs);
-            // A particle's ring slot must still hold its half-step velocity at its kick:
-            // the drift ahead may not have come round to it (see `HalfStepRing::slots_for`).
-            if let Pass::Verlet(v, ..) = &self.pass {
-                assert!(
-                    *drifted <= s.max(head) + v.ring_slots(),
-                    "half-step ring overrun"
-                );
-            }
-            report = report.and(unsafe { self.finish(s.max(head), e) });
-            phase_timers::stop(clock, Phase::BlockFinal);
-            s = e;
-        }
-        report
-    }
-}
-
-/// One thread's [`PassReport`] of a multi-threaded sweep, for the caller. Relaxed
-/// accesses suffice: the pool's join orders the worker's store before the caller's load.
-#[derive(Debug)]
-struct ThreadReport {
-    finite: AtomicBool,
-    far: AtomicBool,
-    /// The bits of `PassReport::moved`.
-    moved: AtomicU64,
-}
-
-impl Default for ThreadReport {
-    fn default() -> Self {
-        ThreadReport {
-            finite: AtomicBool::new(true),
-            far: AtomicBool::new(false),
-            moved: AtomicU64::new(0),
-        }
-    }
-}
-
-impl ThreadReport {
-    fn set(&self, r: PassReport) {
-        self.finite.store(r.finite, Ordering::Relaxed);
-        self.far.store(r.far, Ordering::Relaxed);
-        self.moved.store(r.moved.to_bits(), Ordering::Relaxed);
-    }
-
-    fn get(&self) -> PassReport {
-        PassReport {
-            finite: self.finite.load(Ordering::Relaxed),
-            far: self.far.load(Ordering::Relaxed),
-            moved: f64::from_bits(self.moved.load(Ordering::Relaxed)),
         }
     }
 }

@@ -39,11 +39,11 @@ fn farthest(sim: &Simulation) -> f64 {
     let (x, y) = next_positions(sim);
     let mut most: f64 = 0.0;
     for i in 0..x.len() {
-        let mut dx = x[i] - list.x_build[i];
+        let mut dx = x[i] - list.x_build()[i];
         if sim.effects.periodic {
             dx -= width * (dx / width).round();
         }
-        most = most.max(dx.hypot(y[i] - list.y_build[i]));
+        most = most.max(dx.hypot(y[i] - list.y_build()[i]));
     }
     most
 }
@@ -58,7 +58,7 @@ fn check(overrides: &[&str], threads: usize, steps: u64) {
     let (mut tight, builds) = (0, sim.neighbour_builds());
     for k in 0..steps {
         sim.step().unwrap();
-        let (far, bound) = (farthest(&sim), sim.now.neighbours.moved);
+        let (far, bound) = (farthest(&sim), sim.now.neighbours.moved());
         assert!(far <= bound, "step {k}: {far} m moved, bound {bound}");
         // The bound follows the farthest particle, not the sum of every step's fastest
         // one (what keeps the reads of the build positions rare).

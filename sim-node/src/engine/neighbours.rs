@@ -17,34 +17,37 @@ use super::particles::Particles;
 /// One thread's part of a parallel build: offsets (local), partners and owners.
 type Piece = (Vec<u32>, Vec<u32>, Vec<u32>);
 
+/// The list. Its fields are private and only [`NeighbourList::build_with`] writes them, after
+/// checking every index it lists against the particle count: the kernels then trust them
+/// without bounds checks.
 #[derive(Debug, Default)]
 pub struct NeighbourList {
     /// Extra distance beyond contact, m.
-    pub skin: f64,
+    skin: f64,
     /// Partners of particle i: `partners[start[i]..start[i + 1]]`.
-    pub start: Vec<u32>,
-    pub partners: Vec<u32>,
+    start: Vec<u32>,
+    partners: Vec<u32>,
     /// The i of every listed pair (`owners[k] = i` for k in `start[i]..start[i + 1]`): with
     /// it the pair kernel runs one flat loop over a block's pairs, whose trip count is known
     /// before it starts, instead of a loop per particle whose zero, one or two partners make
     /// its exit branch unpredictable.
-    pub owners: Vec<u32>,
+    owners: Vec<u32>,
     /// Positions at the last build, for the displacement test, which the final passes make
     /// only where [`NeighbourList::moved`] no longer rules it out (f32 copies at half the
     /// bytes, the ninth stop's, were slower with blocks of 1024: BENCHMARKS.md, "The
     /// eleventh stop").
-    pub x_build: Vec<f64>,
-    pub y_build: Vec<f64>,
+    x_build: Vec<f64>,
+    y_build: Vec<f64>,
     /// An upper bound, m, on every particle's distance from its build position at the
     /// current step's force evaluation: 0 at a build, then what each step's final passes
     /// report (`PassReport::moved`). While the bound after the next drift stays below the
     /// trigger distance, the final passes need not read the build positions at all.
-    pub moved: f64,
+    moved: f64,
     /// Builds so far (a diagnostic of how well the skin is chosen).
-    pub builds: u64,
+    builds: u64,
     /// Whether builds may use the AVX2 candidate test where the CPU has it (the same list
     /// as the scalar one, pair for pair; `SimOptions::simd`).
-    pub simd: bool,
+    simd: bool,
     /// Per-thread pieces of a parallel build (scratch) for threads 1.., local offsets and
     /// partners; thread 0 writes straight into `start` and `partners`. Each piece sits in
     /// its own cache lines, since the threads push to them at once (two `Vec` headers in
@@ -112,6 +115,54 @@ impl NeighbourList {
         }
     }
 
+    /// `start[i]..start[i + 1]` indexes the pairs of particle i in [`Self::partners`] and
+    /// [`Self::owners`]; `n + 1` entries.
+    #[inline(always)]
+    pub fn start(&self) -> &[u32] {
+        &self.start
+    }
+
+    /// The j of every listed pair, each `< n`.
+    #[inline(always)]
+    pub fn partners(&self) -> &[u32] {
+        &self.partners
+    }
+
+    /// The i of every listed pair, each `< n`.
+    #[inline(always)]
+    pub fn owners(&self) -> &[u32] {
+        &self.owners
+    }
+
+    /// x at the last build, m.
+    #[inline(always)]
+    pub fn x_build(&self) -> &[f64] {
+        &self.x_build
+    }
+
+    /// y at the last build, m.
+    #[inline(always)]
+    pub fn y_build(&self) -> &[f64] {
+        &self.y_build
+    }
+
+    /// The bound on every particle's distance from its build position, m (see the field).
+    #[inline(always)]
+    pub fn moved(&self) -> f64 {
+        self.moved
+    }
+
+    /// Sets the bound after a step's final passes (`PassReport::moved`).
+    #[inline(always)]
+    pub fn set_moved(&mut self, moved: f64) {
+        self.moved = moved;
+    }
+
+    /// Builds so far.
+    pub fn builds(&self) -> u64 {
+        self.builds
+    }
+
     /// Half the skin squared: the squared displacement that forces a rebuild.
     #[inline]
     pub fn trigger(&self) -> f64 {
@@ -120,6 +171,7 @@ impl NeighbourList {
 
     /// Lists every pair within contact + skin. `grid` must have been rebuilt from `p` and `p`
     /// reordered by it, so that the particles of cell c are `start[c]..start[c + 1]`.
+    #[cfg_attr(not(feature = "internals"), allow(dead_code))]
     pub fn build<const POLY: bool, const PERIODIC: bool>(
         &mut self,
         grid: &CellGrid,
@@ -215,7 +267,17 @@ impl NeighbourList {
             }
         }
         self.start.push(self.partners.len() as u32);
-        debug_assert_eq!(self.start.len(), n + 1);
+        // The invariants the kernels read the particles by, unchecked: checked here once per
+        // build (two vectorised scans, a fraction of the build's cost), so that nothing but
+        // a list whose every index is in range can reach them.
+        let below_n = |v: &[u32]| v.iter().copied().max().is_none_or(|m| (m as usize) < n);
+        assert!(
+            self.start.len() == n + 1
+                && self.owners.len() == self.partners.len()
+                && below_n(&self.owners)
+                && below_n(&self.partners),
+            "a neighbour list with an index out of range"
+        );
         self.moved = 0.0;
         self.builds += 1;
     }

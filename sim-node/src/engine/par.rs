@@ -8,7 +8,8 @@
 //! [`Pool::run`] is a fork-join: every thread t in 0..T runs `job(t)` (the caller is
 //! thread 0) and the call returns when all have finished.
 
-use std::cell::UnsafeCell;
+use std::cell::{Cell, UnsafeCell};
+use std::marker::PhantomData;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -53,10 +54,14 @@ fn wait_until(ready: impl Fn() -> bool) {
 }
 
 /// `threads - 1` workers plus the calling thread.
+///
+/// Not `Sync`: [`Pool::run`] hands the workers one job at a time, so two threads must never
+/// call it at once, and a job (which is `Sync`) cannot reach its own pool.
 pub struct Pool {
     threads: usize,
     shared: Arc<Shared>,
     workers: Vec<JoinHandle<()>>,
+    _one_caller: PhantomData<Cell<()>>,
 }
 
 impl std::fmt::Debug for Pool {
@@ -90,6 +95,7 @@ impl Pool {
             threads,
             shared,
             workers,
+            _one_caller: PhantomData,
         }
     }
 
@@ -201,27 +207,34 @@ impl PhaseMarks {
     }
 }
 
-/// A slice shared between the pool's threads, each of which touches its own elements.
+/// A slice shared between the pool's threads, each of which touches its own elements. It
+/// borrows the slice mutably for `'a`, so it can neither outlive it nor coexist with
+/// another borrow of it.
 #[derive(Debug)]
-pub struct Raw<T> {
+pub struct Raw<'a, T> {
     ptr: *mut T,
     len: usize,
+    _borrow: PhantomData<&'a mut [T]>,
 }
 
-impl<T> Clone for Raw<T> {
+impl<T> Clone for Raw<'_, T> {
     fn clone(&self) -> Self {
         *self
     }
 }
-impl<T> Copy for Raw<T> {}
-unsafe impl<T: Send> Send for Raw<T> {}
-unsafe impl<T: Send> Sync for Raw<T> {}
+impl<T> Copy for Raw<'_, T> {}
+// SAFETY: a `Raw` is a `&mut [T]` whose accesses are `unsafe`, each demanding that no two
+// threads touch one element at once; sending or sharing it moves no `T` by itself.
+unsafe impl<T: Send> Send for Raw<'_, T> {}
+// SAFETY: as for `Send`.
+unsafe impl<T: Send> Sync for Raw<'_, T> {}
 
-impl<T: Copy> Raw<T> {
-    pub fn new(v: &mut [T]) -> Raw<T> {
+impl<'a, T: Copy> Raw<'a, T> {
+    pub fn new(v: &'a mut [T]) -> Raw<'a, T> {
         Raw {
             ptr: v.as_mut_ptr(),
             len: v.len(),
+            _borrow: PhantomData,
         }
     }
 
@@ -244,7 +257,7 @@ impl<T: Copy> Raw<T> {
     /// No other thread may touch these elements while the slice lives.
     #[inline(always)]
     #[allow(clippy::mut_from_ref)]
-    pub unsafe fn part(&self, lo: usize, hi: usize) -> &mut [T] {
+    pub unsafe fn part(&self, lo: usize, hi: usize) -> &'a mut [T] {
         if self.len == 0 {
             return &mut [];
         }

@@ -34,6 +34,7 @@ impl Particles {
         self.x.len()
     }
 
+    #[cfg_attr(not(feature = "internals"), allow(dead_code))]
     pub fn is_empty(&self) -> bool {
         self.x.is_empty()
     }
@@ -48,7 +49,8 @@ impl Particles {
     }
 
     /// The arrays as raw views that the step's threads share (each touching its own range).
-    pub fn raw(&mut self) -> ParticlesRaw {
+    pub fn raw(&mut self) -> ParticlesRaw<'_> {
+        let n = self.x.len();
         ParticlesRaw {
             x: Raw::new(&mut self.x),
             y: Raw::new(&mut self.y),
@@ -59,7 +61,7 @@ impl Particles {
             radius: Raw::new(&mut self.radius),
             wraps: Raw::new(&mut self.wraps),
             radius0: self.radius0,
-            n: self.x.len(),
+            n,
         }
     }
 
@@ -85,17 +87,17 @@ impl Particles {
 /// [`Particles`] as raw views for the step's threads; valid while the `Particles` it was
 /// made from is neither moved nor resized.
 #[derive(Debug, Clone, Copy)]
-pub struct ParticlesRaw {
-    pub x: Raw<f64>,
-    pub y: Raw<f64>,
-    pub vx: Raw<f64>,
-    pub vy: Raw<f64>,
-    pub ax: Raw<f64>,
-    pub ay: Raw<f64>,
+pub struct ParticlesRaw<'a> {
+    pub x: Raw<'a, f64>,
+    pub y: Raw<'a, f64>,
+    pub vx: Raw<'a, f64>,
+    pub vy: Raw<'a, f64>,
+    pub ax: Raw<'a, f64>,
+    pub ay: Raw<'a, f64>,
     /// Empty when monodisperse.
-    pub radius: Raw<f64>,
+    pub radius: Raw<'a, f64>,
     /// Empty unless periodic.
-    pub wraps: Raw<i32>,
+    pub wraps: Raw<'a, i32>,
     pub radius0: f64,
     pub n: usize,
 }

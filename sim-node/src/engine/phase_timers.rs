@@ -138,19 +138,22 @@ mod on {
         pub fn lap(&mut self, _: super::Phase) {}
     }
 
+    #[cfg_attr(not(feature = "internals"), allow(dead_code))]
     pub fn means() -> Vec<(&'static str, f64, u64)> {
         Vec::new()
     }
 }
 
-pub use on::{start, stop, Clock};
+pub use on::{start, stop};
 
 /// Mean µs per call and calls of every phase so far (empty without the feature).
+#[cfg_attr(not(feature = "internals"), allow(dead_code))]
 pub fn means() -> Vec<(&'static str, f64, u64)> {
     on::means()
 }
 
 /// The means as lines of text, or a note that the feature is off.
+#[cfg_attr(not(feature = "internals"), allow(dead_code))]
 pub fn report() -> String {
     let means = means();
     if means.is_empty() {
