@@ -90,7 +90,11 @@ unsafe fn pair_range<
     let (owners, partners) = (&list.owners()[a..b], &list.partners()[a..b]);
     let (stiffness, damping, shear) = (law.stiffness, law.normal_damping, law.shear_damping);
     let clip = law.clip_attraction;
-    // SAFETY: indices are < n by the asserts above and the list's construction; this range's
+    #[expect(
+        clippy::multiple_unsafe_ops_per_block,
+        reason = "the loads and stores of the scalar kernel, all at indices the list's build checked"
+    )]
+    // SAFETY: indices are < n by the asserts above and the list's build; this range's
     // writes touch particles no other thread writes meanwhile (the caller's strips).
     unsafe {
         for (&i, &j) in owners.iter().zip(partners) {
@@ -230,79 +234,96 @@ mod avx2 {
         let (vx, vy) = (p.vx.as_ptr(), p.vy.as_ptr());
         let radius = p.radius.as_ptr();
         let (owners, partners) = (list.owners(), list.partners());
-        // SAFETY: indices are < n by the asserts above and the list's construction; the
-        // writes touch particles no other thread writes meanwhile (the caller's strips).
-        unsafe {
-            let diameter = _mm256_set1_pd(2.0 * p.radius0);
-            let stiffness = _mm256_set1_pd(law.stiffness);
-            let damping = _mm256_set1_pd(law.normal_damping);
-            let shear = _mm256_set1_pd(law.shear_damping);
-            let (zero, one) = (_mm256_setzero_pd(), _mm256_set1_pd(1.0));
-            let sign = _mm256_set1_pd(-0.0);
-            let mut k = a;
-            while k < whole {
-                let i = [0, 1, 2, 3].map(|l| *owners.get_unchecked(k + l) as usize);
-                let j = [0, 1, 2, 3].map(|l| *partners.get_unchecked(k + l) as usize);
-                let (xi, yi) = (gather(x, i), gather(y, i));
-                let mut dx = _mm256_sub_pd(gather(x, j), xi);
-                if PERIODIC {
-                    dx = min_image(dx, law.width);
-                }
-                let dy = _mm256_sub_pd(gather(y, j), yi);
-                let reach = if POLY {
-                    _mm256_add_pd(gather(radius, i), gather(radius, j))
-                } else {
-                    diameter
-                };
-                let r2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
-                // Not `<`: the scalar kernel skips a pair only if r2 >= reach², so a NaN
-                // goes on (and shows up in the accelerations).
-                let touch = _mm256_cmp_pd::<_CMP_NGE_UQ>(r2, _mm256_mul_pd(reach, reach));
-                let mut mask = _mm256_movemask_pd(touch);
-                if mask == 0 {
-                    k += 4;
-                    continue;
-                }
-                let r = _mm256_sqrt_pd(r2);
-                let inv = _mm256_div_pd(one, r);
-                let apart = _mm256_cmp_pd::<_CMP_GT_OQ>(r, zero);
-                let nx = select(apart, _mm256_mul_pd(dx, inv), zero);
-                let ny = select(apart, _mm256_mul_pd(dy, inv), one);
-                let dvx = _mm256_sub_pd(gather(vx, i), gather(vx, j));
-                let dvy = _mm256_sub_pd(gather(vy, i), gather(vy, j));
-                let mut normal = _mm256_mul_pd(stiffness, _mm256_sub_pd(r, reach));
-                if DAMP {
-                    let vn = _mm256_add_pd(_mm256_mul_pd(dvx, nx), _mm256_mul_pd(dvy, ny));
-                    normal = _mm256_sub_pd(normal, _mm256_mul_pd(damping, vn));
-                }
-                if law.clip_attraction {
-                    let pull = _mm256_cmp_pd::<_CMP_GT_OQ>(normal, zero);
-                    normal = select(pull, zero, normal);
-                }
-                let mut pair_x = _mm256_mul_pd(normal, nx);
-                let mut pair_y = _mm256_mul_pd(normal, ny);
-                if SHEAR {
-                    // t = n rotated by +90°.
-                    let (tx, ty) = (_mm256_xor_pd(ny, sign), nx);
-                    let vt = _mm256_add_pd(_mm256_mul_pd(dvx, tx), _mm256_mul_pd(dvy, ty));
-                    let tangential = _mm256_mul_pd(shear, vt);
-                    pair_x = _mm256_sub_pd(pair_x, _mm256_mul_pd(tangential, tx));
-                    pair_y = _mm256_sub_pd(pair_y, _mm256_mul_pd(tangential, ty));
-                }
-                let (mut px, mut py) = ([0.0f64; 4], [0.0f64; 4]);
-                _mm256_storeu_pd(px.as_mut_ptr(), pair_x);
-                _mm256_storeu_pd(py.as_mut_ptr(), pair_y);
-                while mask != 0 {
-                    let l = mask.trailing_zeros() as usize;
-                    mask &= mask - 1;
-                    let (i, j) = (i[l], j[l]);
+        // Only the loads, gathers and stores below are unsafe. Every index is < n (the
+        // list's build checked them, `check_list` ties the list to `p`), and no other thread
+        // writes what this range reads or touches what it writes (the caller's strips): the
+        // one reason each `SAFETY` below stands on.
+        let diameter = _mm256_set1_pd(2.0 * p.radius0);
+        let stiffness = _mm256_set1_pd(law.stiffness);
+        let damping = _mm256_set1_pd(law.normal_damping);
+        let shear = _mm256_set1_pd(law.shear_damping);
+        let (zero, one) = (_mm256_setzero_pd(), _mm256_set1_pd(1.0));
+        let sign = _mm256_set1_pd(-0.0);
+        let mut k = a;
+        while k < whole {
+            // SAFETY: k + 3 < whole <= b <= owners.len() (`check_list`).
+            let i = [0, 1, 2, 3].map(|l| unsafe { *owners.get_unchecked(k + l) } as usize);
+            // SAFETY: likewise for the partners.
+            let j = [0, 1, 2, 3].map(|l| unsafe { *partners.get_unchecked(k + l) } as usize);
+            // SAFETY: i, j < n, not written meanwhile (see above).
+            let (xi, yi) = (unsafe { gather(x, i) }, unsafe { gather(y, i) });
+            // SAFETY: as above.
+            let mut dx = _mm256_sub_pd(unsafe { gather(x, j) }, xi);
+            if PERIODIC {
+                dx = min_image(dx, law.width);
+            }
+            // SAFETY: as above.
+            let dy = _mm256_sub_pd(unsafe { gather(y, j) }, yi);
+            let reach = if POLY {
+                // SAFETY: as above.
+                _mm256_add_pd(unsafe { gather(radius, i) }, unsafe { gather(radius, j) })
+            } else {
+                diameter
+            };
+            let r2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
+            // Not `<`: the scalar kernel skips a pair only if r2 >= reach², so a NaN
+            // goes on (and shows up in the accelerations).
+            let touch = _mm256_cmp_pd::<_CMP_NGE_UQ>(r2, _mm256_mul_pd(reach, reach));
+            let mut mask = _mm256_movemask_pd(touch);
+            if mask == 0 {
+                k += 4;
+                continue;
+            }
+            let r = _mm256_sqrt_pd(r2);
+            let inv = _mm256_div_pd(one, r);
+            let apart = _mm256_cmp_pd::<_CMP_GT_OQ>(r, zero);
+            let nx = select(apart, _mm256_mul_pd(dx, inv), zero);
+            let ny = select(apart, _mm256_mul_pd(dy, inv), one);
+            // SAFETY: as above.
+            let dvx = _mm256_sub_pd(unsafe { gather(vx, i) }, unsafe { gather(vx, j) });
+            // SAFETY: as above.
+            let dvy = _mm256_sub_pd(unsafe { gather(vy, i) }, unsafe { gather(vy, j) });
+            let mut normal = _mm256_mul_pd(stiffness, _mm256_sub_pd(r, reach));
+            if DAMP {
+                let vn = _mm256_add_pd(_mm256_mul_pd(dvx, nx), _mm256_mul_pd(dvy, ny));
+                normal = _mm256_sub_pd(normal, _mm256_mul_pd(damping, vn));
+            }
+            if law.clip_attraction {
+                let pull = _mm256_cmp_pd::<_CMP_GT_OQ>(normal, zero);
+                normal = select(pull, zero, normal);
+            }
+            let mut pair_x = _mm256_mul_pd(normal, nx);
+            let mut pair_y = _mm256_mul_pd(normal, ny);
+            if SHEAR {
+                // t = n rotated by +90°.
+                let (tx, ty) = (_mm256_xor_pd(ny, sign), nx);
+                let vt = _mm256_add_pd(_mm256_mul_pd(dvx, tx), _mm256_mul_pd(dvy, ty));
+                let tangential = _mm256_mul_pd(shear, vt);
+                pair_x = _mm256_sub_pd(pair_x, _mm256_mul_pd(tangential, tx));
+                pair_y = _mm256_sub_pd(pair_y, _mm256_mul_pd(tangential, ty));
+            }
+            let (mut px, mut py) = ([0.0f64; 4], [0.0f64; 4]);
+            // SAFETY: four f64 fit each array.
+            unsafe { _mm256_storeu_pd(px.as_mut_ptr(), pair_x) };
+            // SAFETY: likewise.
+            unsafe { _mm256_storeu_pd(py.as_mut_ptr(), pair_y) };
+            while mask != 0 {
+                let l = mask.trailing_zeros() as usize;
+                mask &= mask - 1;
+                let (i, j) = (i[l], j[l]);
+                #[expect(
+                    clippy::multiple_unsafe_ops_per_block,
+                    reason = "one pair's read-modify-writes, under one reason"
+                )]
+                // SAFETY: as above (the caller's strips: no other thread touches i or j).
+                unsafe {
                     p.ax.set(i, p.ax.get(i) + px[l]);
                     p.ay.set(i, p.ay.get(i) + py[l]);
                     p.ax.set(j, p.ax.get(j) - px[l]);
                     p.ay.set(j, p.ay.get(j) - py[l]);
                 }
-                k += 4;
             }
+            k += 4;
         }
         // The last pairs of the block, fewer than four, one by one.
         // SAFETY: the caller's promise, for these pairs.

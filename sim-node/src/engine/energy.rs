@@ -401,8 +401,10 @@ mod avx2 {
         type Output = F4;
         #[inline(always)]
         fn neg(self) -> F4 {
+            // SAFETY: as above.
+            let sign = unsafe { _mm256_set1_pd(-0.0) };
             // SAFETY: as above. A sign flip, as scalar negation.
-            F4(unsafe { _mm256_xor_pd(self.0, _mm256_set1_pd(-0.0)) })
+            F4(unsafe { _mm256_xor_pd(self.0, sign) })
         }
     }
 
@@ -415,20 +417,20 @@ mod avx2 {
         #[inline(always)]
         fn zero_where_positive(self) -> F4 {
             // SAFETY: as above.
-            unsafe {
-                let pos = _mm256_cmp_pd::<_CMP_GT_OQ>(self.0, _mm256_setzero_pd());
-                F4(select(pos, _mm256_setzero_pd(), self.0))
-            }
+            let zero = unsafe { _mm256_setzero_pd() };
+            // SAFETY: as above.
+            let pos = unsafe { _mm256_cmp_pd::<_CMP_GT_OQ>(self.0, zero) };
+            // SAFETY: as above.
+            F4(unsafe { select(pos, zero, self.0) })
         }
     }
 
     /// `View::mass_of_radius` on four lanes: (2 r / d0)².
-    #[inline(always)]
-    unsafe fn mass(r: __m256d, two: __m256d, d0: __m256d) -> __m256d {
-        unsafe {
-            let t = _mm256_div_pd(_mm256_mul_pd(two, r), d0);
-            _mm256_mul_pd(t, t)
-        }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn mass(r: __m256d, two: __m256d, d0: __m256d) -> __m256d {
+        let t = _mm256_div_pd(_mm256_mul_pd(two, r), d0);
+        _mm256_mul_pd(t, t)
     }
 
     /// The pair part of [`View::powers`], four listed pairs at a time: each touching
@@ -453,79 +455,88 @@ mod avx2 {
         let d0 = view.d0;
         let m0 = view.mass_of_radius(p.radius0);
         let whole = owners.len() / 4 * 4;
-        // SAFETY: every index is < n (the list's construction).
-        unsafe {
-            let loose = _mm256_set1_pd(1.0 + 1e-9);
-            let (zero, one, two) = (
-                _mm256_setzero_pd(),
-                _mm256_set1_pd(1.0),
-                _mm256_set1_pd(2.0),
+        // Only the loads and gathers below are unsafe: every index is < n (the list's
+        // build checked them, the asserts above tie the list to these particles), the one
+        // reason each `SAFETY` below stands on.
+        let loose = _mm256_set1_pd(1.0 + 1e-9);
+        let (zero, one, two) = (
+            _mm256_setzero_pd(),
+            _mm256_set1_pd(1.0),
+            _mm256_set1_pd(2.0),
+        );
+        let d04 = _mm256_set1_pd(d0);
+        let radius = p.radius.as_ptr();
+        let mut k = 0;
+        while k < whole {
+            // SAFETY: k + 3 < whole <= owners.len().
+            let i = [0, 1, 2, 3].map(|l| unsafe { *owners.get_unchecked(k + l) } as usize);
+            // SAFETY: likewise for the partners.
+            let j = [0, 1, 2, 3].map(|l| unsafe { *partners.get_unchecked(k + l) } as usize);
+            k += 4;
+            let (ri, rj) = if poly {
+                // SAFETY: i, j < n (see above).
+                (unsafe { gather(radius, i) }, unsafe { gather(radius, j) })
+            } else {
+                let r = _mm256_set1_pd(p.radius0);
+                (r, r)
+            };
+            // SAFETY: as above.
+            let mut dx = _mm256_sub_pd(unsafe { gather(x, j) }, unsafe { gather(x, i) });
+            if view.periodic {
+                dx = min_image(dx, law.width);
+            }
+            // SAFETY: as above.
+            let dy = _mm256_sub_pd(unsafe { gather(y, j) }, unsafe { gather(y, i) });
+            let reach = _mm256_add_pd(ri, rj);
+            let d2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
+            let bound = _mm256_mul_pd(_mm256_mul_pd(reach, reach), loose);
+            // The scalar loop goes on unless d2 >= bound (a NaN goes on).
+            let near = _mm256_cmp_pd::<_CMP_NGE_UQ>(d2, bound);
+            if _mm256_movemask_pd(near) == 0 {
+                continue;
+            }
+            let r = _mm256_sqrt_pd(d2);
+            // ... and visits the pair if r < reach (a NaN does not).
+            let touch = _mm256_and_pd(near, _mm256_cmp_pd::<_CMP_LT_OQ>(r, reach));
+            let mut mask = _mm256_movemask_pd(touch);
+            if mask == 0 {
+                continue;
+            }
+            let apart = _mm256_cmp_pd::<_CMP_GT_OQ>(r, zero);
+            let nx = select(apart, _mm256_div_pd(dx, r), zero);
+            let ny = select(apart, _mm256_div_pd(dy, r), one);
+            let (mi, mj) = if poly {
+                (mass(ri, two, d04), mass(rj, two, d04))
+            } else {
+                (_mm256_set1_pd(m0), _mm256_set1_pd(m0))
+            };
+            // SAFETY: as above.
+            let (vxi, vxj) = (unsafe { gather(vx, i) }, unsafe { gather(vx, j) });
+            // SAFETY: as above.
+            let (vyi, vyj) = (unsafe { gather(vy, i) }, unsafe { gather(vy, j) });
+            let rates = pair_rates(
+                law,
+                F4(_mm256_sub_pd(r, reach)),
+                F4(nx),
+                F4(ny),
+                F4(_mm256_sub_pd(vxi, vxj)),
+                F4(_mm256_sub_pd(vyi, vyj)),
+                F4(_mm256_add_pd(vxi, vxj)),
+                F4(_mm256_add_pd(vyi, vyj)),
+                F4(mi),
+                F4(mj),
             );
-            let d04 = _mm256_set1_pd(d0);
-            let mut k = 0;
-            while k < whole {
-                let i = [0, 1, 2, 3].map(|l| *owners.get_unchecked(k + l) as usize);
-                let j = [0, 1, 2, 3].map(|l| *partners.get_unchecked(k + l) as usize);
-                k += 4;
-                let (ri, rj) = if poly {
-                    (gather(p.radius.as_ptr(), i), gather(p.radius.as_ptr(), j))
-                } else {
-                    let r = _mm256_set1_pd(p.radius0);
-                    (r, r)
-                };
-                let mut dx = _mm256_sub_pd(gather(x, j), gather(x, i));
-                if view.periodic {
-                    dx = min_image(dx, law.width);
-                }
-                let dy = _mm256_sub_pd(gather(y, j), gather(y, i));
-                let reach = _mm256_add_pd(ri, rj);
-                let d2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
-                let bound = _mm256_mul_pd(_mm256_mul_pd(reach, reach), loose);
-                // The scalar loop goes on unless d2 >= bound (a NaN goes on).
-                let near = _mm256_cmp_pd::<_CMP_NGE_UQ>(d2, bound);
-                if _mm256_movemask_pd(near) == 0 {
-                    continue;
-                }
-                let r = _mm256_sqrt_pd(d2);
-                // ... and visits the pair if r < reach (a NaN does not).
-                let touch = _mm256_and_pd(near, _mm256_cmp_pd::<_CMP_LT_OQ>(r, reach));
-                let mut mask = _mm256_movemask_pd(touch);
-                if mask == 0 {
-                    continue;
-                }
-                let apart = _mm256_cmp_pd::<_CMP_GT_OQ>(r, zero);
-                let nx = select(apart, _mm256_div_pd(dx, r), zero);
-                let ny = select(apart, _mm256_div_pd(dy, r), one);
-                let (mi, mj) = if poly {
-                    (mass(ri, two, d04), mass(rj, two, d04))
-                } else {
-                    (_mm256_set1_pd(m0), _mm256_set1_pd(m0))
-                };
-                let (vxi, vxj) = (gather(vx, i), gather(vx, j));
-                let (vyi, vyj) = (gather(vy, i), gather(vy, j));
-                let rates = pair_rates(
-                    law,
-                    F4(_mm256_sub_pd(r, reach)),
-                    F4(nx),
-                    F4(ny),
-                    F4(_mm256_sub_pd(vxi, vxj)),
-                    F4(_mm256_sub_pd(vyi, vyj)),
-                    F4(_mm256_add_pd(vxi, vxj)),
-                    F4(_mm256_add_pd(vyi, vyj)),
-                    F4(mi),
-                    F4(mj),
-                );
-                let mut lanes = [[0.0f64; 4]; 3];
-                for (out, v) in lanes.iter_mut().zip(rates) {
-                    _mm256_storeu_pd(out.as_mut_ptr(), v.0);
-                }
-                while mask != 0 {
-                    let l = mask.trailing_zeros() as usize;
-                    mask &= mask - 1;
-                    w.dissipated_normal -= lanes[0][l];
-                    w.dissipated_shear += lanes[1][l];
-                    w.asymmetry += lanes[2][l];
-                }
+            let mut lanes = [[0.0f64; 4]; 3];
+            for (out, v) in lanes.iter_mut().zip(rates) {
+                // SAFETY: four f64 fit each array.
+                unsafe { _mm256_storeu_pd(out.as_mut_ptr(), v.0) };
+            }
+            while mask != 0 {
+                let l = mask.trailing_zeros() as usize;
+                mask &= mask - 1;
+                w.dissipated_normal -= lanes[0][l];
+                w.dissipated_shear += lanes[1][l];
+                w.asymmetry += lanes[2][l];
             }
         }
         // The last pairs, fewer than four, as the scalar loop does them.

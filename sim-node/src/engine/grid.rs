@@ -56,11 +56,10 @@ fn y_range_on(y: &[f64], avx2: bool) -> (f64, f64) {
             hi = _mm256_max_pd(v, hi);
         }
         let (mut l, mut h) = ([0.0; 4], [0.0; 4]);
-        // SAFETY: four f64 each.
-        unsafe {
-            _mm256_storeu_pd(l.as_mut_ptr(), lo);
-            _mm256_storeu_pd(h.as_mut_ptr(), hi);
-        }
+        // SAFETY: four f64 fit each array.
+        unsafe { _mm256_storeu_pd(l.as_mut_ptr(), lo) };
+        // SAFETY: likewise.
+        unsafe { _mm256_storeu_pd(h.as_mut_ptr(), hi) };
         fold_lanes(l, h, tail)
     }
     #[cfg(target_arch = "x86_64")]
@@ -212,7 +211,9 @@ impl Numbering {
             // checked and capped in `number`). Truncated to i32, not u32: x86 converts
             // f64 to i32 in one instruction, four at a time with AVX2, but has no such
             // conversion to u32, so only this way does the loop vectorise.
-            let (cx, cy) = unsafe { (fx.to_int_unchecked::<i32>(), fy.to_int_unchecked::<i32>()) };
+            let cx = unsafe { fx.to_int_unchecked::<i32>() };
+            // SAFETY: likewise.
+            let cy = unsafe { fy.to_int_unchecked::<i32>() };
             let c = cx as u32 * rows + cy as u32;
             out[i] = c;
             lo = lo.min(c);
@@ -427,14 +428,12 @@ impl CellGrid {
                 let me = view[t];
                 let prev = if t > 0 { Some(view[t - 1]) } else { None };
                 let next = view.get(t + 1).copied();
-                // SAFETY: thread t alone writes `start` over its cells, its own cursors
-                // and the slots of `order` that its cursors pass through.
-                let (starts, cursor) = unsafe {
-                    (
-                        start.part(from[t] as usize, from[t + 1] as usize),
-                        cursors[t].part(0, me.hist.len()),
-                    )
-                };
+                // SAFETY: thread t alone writes `start` over its cells (`from` rises to the
+                // cell count), its own cursors and the slots of `order` that its cursors
+                // pass through.
+                let starts = unsafe { start.part(from[t] as usize, from[t + 1] as usize) };
+                // SAFETY: as above; its cursors have one entry per cell of its range.
+                let cursor = unsafe { cursors[t].part(0, me.hist.len()) };
                 let (f0, f1) = (from[t], from[t + 1]);
                 let mut running = offset[t];
                 // Cells f0..f1 get their start, cells me.lo..=me.hi this thread's cursor.
@@ -470,6 +469,10 @@ impl CellGrid {
                 }
                 let (a, b) = share(t);
                 for (i, &c) in (a..b).zip(&cell_of[a..b]) {
+                    #[expect(
+                        clippy::multiple_unsafe_ops_per_block,
+                        reason = "one particle's slot, under the one reason above"
+                    )]
                     // SAFETY: me.lo ≤ c ≤ me.hi (its share's range), and `cursor` has an
                     // entry per cell of that range; the cursors of all threads pass through
                     // disjoint slots of `order`, all below n.
@@ -551,6 +554,10 @@ impl CellGrid {
             &mut self.cursor[..cells],
         );
         for (i, &c) in cell_of.iter().enumerate() {
+            #[expect(
+                clippy::multiple_unsafe_ops_per_block,
+                reason = "one particle's slot, under the one reason above"
+            )]
             // SAFETY: c < cells; cursor[c] starts at the number of particles in cells below
             // c and passes through exactly the count of cell c, so k < start[c + 1] ≤ n.
             unsafe {

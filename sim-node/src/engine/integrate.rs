@@ -259,7 +259,12 @@ impl<'a> VerletRaw<'a> {
     #[allow(clippy::mut_from_ref)]
     unsafe fn half_steps(&self, lo: usize, hi: usize) -> (&mut [f64], &mut [f64]) {
         let (a, b) = (lo - self.shift, hi - self.shift);
-        unsafe { (self.vhx.part(a, b), self.vhy.part(a, b)) }
+        // SAFETY: the view's arrays hold particles lo..hi at a..b, which no other thread
+        // touches (the caller's promise).
+        let vhx = unsafe { self.vhx.part(a, b) };
+        // SAFETY: likewise.
+        let vhy = unsafe { self.vhy.part(a, b) };
+        (vhx, vhy)
     }
 }
 
@@ -345,6 +350,10 @@ pub struct RingRaw<'a> {
 /// # Safety
 /// No other thread touches particles `lo..hi` meanwhile.
 #[inline(always)]
+#[expect(
+    clippy::multiple_unsafe_ops_per_block,
+    reason = "every slice taken here is of particles lo..hi, under the function's one promise"
+)]
 unsafe fn verlet_drift_body<const PERIODIC: bool>(
     v: &VerletRaw,
     p: &ParticlesRaw,
@@ -353,6 +362,7 @@ unsafe fn verlet_drift_body<const PERIODIC: bool>(
     lo: usize,
     hi: usize,
 ) {
+    // SAFETY: the caller's promise: particles lo..hi are this thread's alone.
     unsafe {
         let (x, y) = (p.x.part(lo, hi), p.y.part(lo, hi));
         let (vx, vy) = (p.vx.part(lo, hi), p.vy.part(lo, hi));
@@ -428,6 +438,10 @@ unsafe fn boundary_pass<E: BoundaryEffects>(
     let poly = !p.radius.is_empty();
     for &i in near {
         let i = i as usize;
+        #[expect(
+            clippy::multiple_unsafe_ops_per_block,
+            reason = "one particle's loads and stores, under the one promise above"
+        )]
         // SAFETY: candidates are particle indices (< n) in the caller's range.
         unsafe {
             let r = if poly { p.radius.get(i) } else { p.radius0 };
@@ -447,6 +461,9 @@ unsafe fn boundary_pass<E: BoundaryEffects>(
 }
 
 /// Signature of the fused final Verlet pass over particles `lo..hi`.
+///
+/// # Safety
+/// No other thread touches particles `lo..hi` (nor the candidates among them) meanwhile.
 pub type VerletKick = unsafe fn(
     &VerletRaw,
     &ParticlesRaw,
@@ -484,6 +501,12 @@ unsafe fn verlet_kick_body<
     lo: usize,
     hi: usize,
 ) -> PassReport {
+    #[expect(
+        clippy::multiple_unsafe_ops_per_block,
+        reason = "every slice taken here is of particles lo..hi, under the function's one promise"
+    )]
+    // SAFETY: the caller's promise: particles lo..hi (and the candidates among them) are
+    // this thread's alone.
     unsafe {
         boundary_pass::<Fx<W, WS, PS, G, D, L>>(p, law, plate, near);
         let k = StepConsts {
@@ -732,8 +755,13 @@ struct Derivs<'a> {
 impl GearRaw<'_> {
     /// # Safety
     /// No other thread touches particles `lo..hi` meanwhile.
+    #[expect(
+        clippy::multiple_unsafe_ops_per_block,
+        reason = "every slice taken here is of particles lo..hi, under the function's one promise"
+    )]
     unsafe fn parts(&self, lo: usize, hi: usize) -> (Derivs<'_>, Derivs<'_>) {
         let n = hi - lo;
+        // SAFETY: the caller's promise.
         unsafe {
             (
                 Derivs {
@@ -768,12 +796,13 @@ unsafe fn gear_predict_body<const PERIODIC: bool>(
     lo: usize,
     hi: usize,
 ) {
-    unsafe {
-        if PERIODIC {
-            let x = p.x.part(lo, hi);
-            for (x, w) in x.iter_mut().zip(p.wraps.part(lo, hi).iter_mut()) {
-                wrap(x, w, width);
-            }
+    if PERIODIC {
+        // SAFETY: the caller's promise: particles lo..hi are this thread's alone.
+        let x = unsafe { p.x.part(lo, hi) };
+        // SAFETY: likewise.
+        let wraps = unsafe { p.wraps.part(lo, hi) };
+        for (x, w) in x.iter_mut().zip(wraps.iter_mut()) {
+            wrap(x, w, width);
         }
     }
 }
@@ -860,6 +889,9 @@ fn taylor([x, v, r2, r3, r4, r5]: [f64; 6], h: f64, inv_h: f64, k: &Coefficients
 }
 
 /// Signature of the fused Gear corrector pass over particles `lo..hi`.
+///
+/// # Safety
+/// As [`VerletKick`].
 pub type GearCorrect = unsafe fn(
     &GearRaw,
     &ParticlesRaw,
@@ -898,6 +930,12 @@ unsafe fn gear_correct_body<
     lo: usize,
     hi: usize,
 ) -> PassReport {
+    #[expect(
+        clippy::multiple_unsafe_ops_per_block,
+        reason = "every slice taken here is of particles lo..hi, under the function's one promise"
+    )]
+    // SAFETY: the caller's promise: particles lo..hi (and the candidates among them) are
+    // this thread's alone.
     unsafe {
         boundary_pass::<Fx<W, WS, PS, G, D, L>>(p, law, plate, near);
         let (gx, gy) = g.parts(lo, hi);
@@ -1059,6 +1097,7 @@ macro_rules! pass_variants {
         /// # Safety
         /// No other thread touches particles `lo..hi` meanwhile.
         pub unsafe fn $name<$(const $c: bool),*>($($arg: $ty),*) $(-> $ret)? {
+            // SAFETY: the caller's promise, passed on.
             unsafe { $body::<$($c),*>($($arg),*) }
         }
 
@@ -1069,6 +1108,7 @@ macro_rules! pass_variants {
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx2")]
         pub unsafe fn $avx2<$(const $c: bool),*>($($arg: $ty),*) $(-> $ret)? {
+            // SAFETY: the caller's promise, passed on.
             unsafe { $body::<$($c),*>($($arg),*) }
         }
     };
@@ -1124,8 +1164,14 @@ pass_variants!(
 
 /// Signature of Verlet's drift over particles `lo..hi` (for views of any lifetime: a
 /// function pointer's elided lifetimes are its own).
+///
+/// # Safety
+/// No other thread touches particles `lo..hi` meanwhile.
 pub type VerletDrift = unsafe fn(&VerletRaw<'_>, &ParticlesRaw<'_>, f64, f64, usize, usize);
 /// Signature of Gear's predictor over particles `lo..hi`.
+///
+/// # Safety
+/// As [`VerletDrift`].
 pub type GearPredict = unsafe fn(&GearRaw<'_>, &ParticlesRaw<'_>, f64, f64, usize, usize);
 
 /// Whether every position and velocity is finite. v·0 is 0 for a finite v and NaN for an

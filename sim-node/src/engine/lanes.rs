@@ -2,19 +2,24 @@
 //! `energy.rs`): four f64 lanes, loaded from four particle indices, with the scalar code's
 //! selects and minimum image, so those loops run the scalar operations lane by lane.
 //!
-//! # Safety
-//! Every function here may only run where the CPU has AVX2; callers are
-//! `#[target_feature(enable = "avx2")]` functions picked after a run-time check, into which
-//! these inline.
+//! The value helpers are safe `#[target_feature]` functions (Rust 1.87): callable without
+//! `unsafe` from the AVX2 kernels, which are picked after a run-time check, and into which
+//! they inline. Only [`gather`], which loads, is `unsafe`.
 
 use std::arch::x86_64::*;
 
 /// Four values of one array at four particle indices.
 ///
 /// # Safety
-/// AVX2; every index is within the array `base` points into.
+/// AVX2; every index is within the array `base` points into, and no thread writes those
+/// elements meanwhile.
 #[inline(always)]
+#[expect(
+    clippy::multiple_unsafe_ops_per_block,
+    reason = "four loads under the one promise above"
+)]
 pub unsafe fn gather(base: *const f64, k: [usize; 4]) -> __m256d {
+    // SAFETY: the caller's promise: each index is in the array and not being written.
     unsafe {
         _mm256_set_pd(
             *base.add(k[3]),
@@ -26,27 +31,21 @@ pub unsafe fn gather(base: *const f64, k: [usize; 4]) -> __m256d {
 }
 
 /// `if a { b } else { c }` lane by lane (`a` a comparison's mask).
-///
-/// # Safety
-/// AVX2.
-#[inline(always)]
-pub unsafe fn select(a: __m256d, b: __m256d, c: __m256d) -> __m256d {
-    unsafe { _mm256_blendv_pd(c, b, a) }
+#[inline]
+#[target_feature(enable = "avx2")]
+pub fn select(a: __m256d, b: __m256d, c: __m256d) -> __m256d {
+    _mm256_blendv_pd(c, b, a)
 }
 
 /// `neighbours::min_image` lane by lane: both tests on the difference before either
 /// correction, as its `if … else if …`.
-///
-/// # Safety
-/// AVX2.
-#[inline(always)]
-pub unsafe fn min_image(dx: __m256d, width: f64) -> __m256d {
-    unsafe {
-        let half = 0.5 * width;
-        let over = _mm256_cmp_pd::<_CMP_GT_OQ>(dx, _mm256_set1_pd(half));
-        let under = _mm256_cmp_pd::<_CMP_LT_OQ>(dx, _mm256_set1_pd(-half));
-        let w = _mm256_set1_pd(width);
-        let wrapped = select(under, _mm256_add_pd(dx, w), dx);
-        select(over, _mm256_sub_pd(dx, w), wrapped)
-    }
+#[inline]
+#[target_feature(enable = "avx2")]
+pub fn min_image(dx: __m256d, width: f64) -> __m256d {
+    let half = 0.5 * width;
+    let over = _mm256_cmp_pd::<_CMP_GT_OQ>(dx, _mm256_set1_pd(half));
+    let under = _mm256_cmp_pd::<_CMP_LT_OQ>(dx, _mm256_set1_pd(-half));
+    let w = _mm256_set1_pd(width);
+    let wrapped = select(under, _mm256_add_pd(dx, w), dx);
+    select(over, _mm256_sub_pd(dx, w), wrapped)
 }

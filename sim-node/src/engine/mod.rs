@@ -3,6 +3,13 @@
 //! [`Simulation`] owns the state. At start-up the scene's set of effects picks one
 //! specialised pair kernel and one fused per-particle pass (see [`params::Effects`]); the
 //! step then runs with no branch or memory for effects the scene does not call for.
+//!
+//! Every `unsafe` block says why it is sound (`// SAFETY:`), and holds as few unsafe
+//! operations as it can: with value intrinsics safe inside `#[target_feature]` functions
+//! (Rust 1.87), what stays unsafe is the loads, stores and gathers, and the calls that
+//! rely on a promise.
+#![deny(clippy::undocumented_unsafe_blocks)]
+#![warn(clippy::multiple_unsafe_ops_per_block)]
 
 pub(crate) mod boundary;
 #[cfg(test)]

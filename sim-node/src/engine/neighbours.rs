@@ -232,11 +232,11 @@ impl NeighbourList {
             pool.run(&|t| {
                 if t < threads {
                     let (lo, hi) = (grid.column_start(cols[t]), grid.column_start(cols[t + 1]));
-                    // SAFETY: thread t alone copies the particles of its own columns.
-                    unsafe {
-                        xb.part(lo, hi).copy_from_slice(&p.x[lo..hi]);
-                        yb.part(lo, hi).copy_from_slice(&p.y[lo..hi]);
-                    }
+                    // SAFETY: thread t alone copies the particles of its own columns, within
+                    // the n the grid binned.
+                    unsafe { xb.part(lo, hi) }.copy_from_slice(&p.x[lo..hi]);
+                    // SAFETY: likewise.
+                    unsafe { yb.part(lo, hi) }.copy_from_slice(&p.y[lo..hi]);
                     let job = Job {
                         grid,
                         p,
@@ -382,10 +382,9 @@ fn list_columns_scalar<const POLY: bool, const PERIODIC: bool>(
                 if !per_cell {
                     let room = (up_end - i - 1) + (r_hi - r_lo);
                     // SAFETY: elements below `len` were written.
-                    unsafe {
-                        partners.set_len(len);
-                        owners.set_len(len);
-                    }
+                    unsafe { partners.set_len(len) };
+                    // SAFETY: likewise.
+                    unsafe { owners.set_len(len) };
                     partners.reserve(room);
                     owners.reserve(room);
                     (pp, op) = (partners.as_mut_ptr(), owners.as_mut_ptr());
@@ -397,6 +396,10 @@ fn list_columns_scalar<const POLY: bool, const PERIODIC: bool>(
                 // near: a branch on it would mispredict often (in a dense bed about half
                 // the candidates are near).
                 let mut candidate = |j: usize| {
+                    #[expect(
+                        clippy::multiple_unsafe_ops_per_block,
+                        reason = "one candidate's loads and stores, under the one reason above"
+                    )]
                     // SAFETY: the grid's ranges hold particle indices (< n), and room
                     // was reserved for every candidate visited: for the cell's `most`
                     // past the length at its start, or for this particle's past `len`.
@@ -424,10 +427,9 @@ fn list_columns_scalar<const POLY: bool, const PERIODIC: bool>(
                 }
             }
             // SAFETY: elements below `len` were written (each before `len` could pass it).
-            unsafe {
-                partners.set_len(len);
-                owners.set_len(len);
-            }
+            unsafe { partners.set_len(len) };
+            // SAFETY: likewise.
+            unsafe { owners.set_len(len) };
         }
     }
 }
@@ -507,6 +509,14 @@ mod avx2 {
         op: *mut u32,
         len: &mut usize,
     ) {
+        #[expect(
+            clippy::multiple_unsafe_ops_per_block,
+            reason = "inlined into AVX2 code without being AVX2 code itself (an \
+                      `inline(always)` function cannot carry `target_feature`), every \
+                      intrinsic here is an unsafe call; the masked loads and the stores \
+                      stand on the promise above"
+        )]
+        // SAFETY: the caller's promise: AVX2, particle indices, room for four entries.
         unsafe {
             let valid = _mm256_cmpgt_epi64(
                 _mm256_set1_epi64x(count as i64),
@@ -596,15 +606,19 @@ mod avx2 {
                 k0,
                 k1,
             };
-            // SAFETY: AVX2; the grid is one binning's output for n particles.
-            unsafe {
-                if room <= MOST_PER_COLUMN {
-                    partners.reserve(room);
-                    owners.reserve(room);
-                    column::<POLY, PERIODIC, false>(&col, &mut probe, start, partners, owners);
-                } else {
-                    column::<POLY, PERIODIC, true>(&col, &mut probe, start, partners, owners);
-                }
+            if room <= MOST_PER_COLUMN {
+                partners.reserve(room);
+                owners.reserve(room);
+                // SAFETY: AVX2; the grid is one binning's output for n particles, and room
+                // is reserved for the column's candidates.
+                unsafe {
+                    column::<POLY, PERIODIC, false>(&col, &mut probe, start, partners, owners)
+                };
+            } else {
+                // SAFETY: AVX2; the grid is one binning's output for n particles.
+                unsafe {
+                    column::<POLY, PERIODIC, true>(&col, &mut probe, start, partners, owners)
+                };
             }
         }
     }
@@ -650,6 +664,10 @@ mod avx2 {
         let mut cap = partners.capacity().min(owners.capacity());
         let sp = start.as_mut_ptr().wrapping_add(start.len());
         for k in k0..k1 {
+            #[expect(
+                clippy::multiple_unsafe_ops_per_block,
+                reason = "one particle's loads and stores, under the one reason above"
+            )]
             // SAFETY: k < n; the grid's cells and starts are in range, its ranges hold
             // particle indices; room was made for this particle's candidates plus four
             // (below, or by the caller for the whole column), and for the column's starts.
@@ -695,11 +713,11 @@ mod avx2 {
             }
         }
         // SAFETY: entries below `len` and the column's starts were written.
-        unsafe {
-            partners.set_len(len);
-            owners.set_len(len);
-            start.set_len(start.len() + (k1 - k0));
-        }
+        unsafe { partners.set_len(len) };
+        // SAFETY: likewise.
+        unsafe { owners.set_len(len) };
+        // SAFETY: likewise.
+        unsafe { start.set_len(start.len() + (k1 - k0)) };
     }
 }
 

@@ -29,9 +29,10 @@ struct Shared {
     job: UnsafeCell<Option<Job>>,
 }
 
-// The job pointer is written by the caller before the generation is released and read by
-// workers after they acquire it; it is only dereferenced while `run` waits for them.
+// SAFETY: the job pointer is written by the caller before the generation is released and
+// read by workers after they acquire it; it is only dereferenced while `run` waits for them.
 unsafe impl Sync for Shared {}
+// SAFETY: as for `Sync`; the rest is atomics.
 unsafe impl Send for Shared {}
 
 /// Waits until `ready()` holds: spins, then yields, then sleeps in 50 µs naps.
@@ -115,6 +116,8 @@ impl Pool {
         // dereference the pointer after seeing the new generation and report `done`
         // before this function returns.
         let ptr: Job = unsafe { std::mem::transmute::<&(dyn Fn(usize) + Sync), Job>(job) };
+        // SAFETY: no worker reads the slot until the generation moves, below; `Pool` is not
+        // `Sync`, so no other caller writes it meanwhile.
         unsafe { *s.job.get() = Some(ptr) };
         s.done.store(0, Ordering::Relaxed);
         s.generation.fetch_add(1, Ordering::Release);
@@ -142,6 +145,7 @@ fn worker(t: usize, s: &Shared) {
         seen = s.generation.load(Ordering::Acquire);
         // SAFETY: see `Pool::run`; the caller waits for `done` before the job goes away.
         let job = unsafe { (*s.job.get()).expect("a job is set before the generation moves") };
+        // SAFETY: as above: the job lives until every worker has reported `done`.
         let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| unsafe { (*job)(t) }));
         if r.is_err() {
             s.panicked.store(true, Ordering::Relaxed);
@@ -254,7 +258,8 @@ impl<'a, T: Copy> Raw<'a, T> {
     /// Elements `lo..hi` (empty if the array is empty, as optional arrays are).
     ///
     /// # Safety
-    /// No other thread may touch these elements while the slice lives.
+    /// `lo <= hi <= len` (unless the array is empty), and no other thread may touch these
+    /// elements while the slice lives.
     #[inline(always)]
     #[allow(clippy::mut_from_ref)]
     pub unsafe fn part(&self, lo: usize, hi: usize) -> &'a mut [T] {
@@ -262,7 +267,11 @@ impl<'a, T: Copy> Raw<'a, T> {
             return &mut [];
         }
         debug_assert!(lo <= hi && hi <= self.len);
-        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(lo), hi - lo) }
+        // SAFETY: `lo <= len` (the caller's promise), so the pointer stays in the slice.
+        let first = unsafe { self.ptr.add(lo) };
+        // SAFETY: `lo..hi` lies in the borrowed slice (likewise), and nothing else touches
+        // it while the returned slice lives (likewise).
+        unsafe { std::slice::from_raw_parts_mut(first, hi - lo) }
     }
 
     /// # Safety
@@ -270,7 +279,10 @@ impl<'a, T: Copy> Raw<'a, T> {
     #[inline(always)]
     pub unsafe fn get(&self, i: usize) -> T {
         debug_assert!(i < self.len);
-        unsafe { *self.ptr.add(i) }
+        // SAFETY: i < len (the caller's promise).
+        let at = unsafe { self.ptr.add(i) };
+        // SAFETY: element i of the borrowed slice, which no thread writes (likewise).
+        unsafe { at.read() }
     }
 
     /// # Safety
@@ -278,7 +290,10 @@ impl<'a, T: Copy> Raw<'a, T> {
     #[inline(always)]
     pub unsafe fn set(&self, i: usize, v: T) {
         debug_assert!(i < self.len);
-        unsafe { *self.ptr.add(i) = v }
+        // SAFETY: i < len (the caller's promise).
+        let at = unsafe { self.ptr.add(i) };
+        // SAFETY: element i of the borrowed slice, which no other thread touches (likewise).
+        unsafe { at.write(v) }
     }
 }
 
@@ -308,6 +323,7 @@ mod tests {
                     }
                 } else {
                     marks.wait_for(1, epoch);
+                    // SAFETY: thread 1 is done writing this epoch (its mark is seen).
                     let v = unsafe { shared.part(0, shared.len()) };
                     let good = v
                         .iter()

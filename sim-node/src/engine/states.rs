@@ -109,60 +109,71 @@ mod avx2 {
         let slots = out.len();
         let base = out.as_mut_ptr() as *mut f64;
         let groups = n / 4;
-        unsafe {
-            let (two, w) = (_mm256_set1_pd(2.0), _mm256_set1_pd(width));
-            let r0 = _mm256_set1_pd(p.radius0);
-            for g in 0..groups {
-                let i = 4 * g;
-                let k: [usize; 4] = std::array::from_fn(|l| id[i + l] as usize);
-                for &slot in &k {
-                    assert!(
-                        slot < slots,
-                        "particle id {slot} out of range (N = {slots})"
-                    );
+        let (two, w) = (_mm256_set1_pd(2.0), _mm256_set1_pd(width));
+        let r0 = _mm256_set1_pd(p.radius0);
+        for g in 0..groups {
+            let i = 4 * g;
+            let k: [usize; 4] = std::array::from_fn(|l| id[i + l] as usize);
+            for &slot in &k {
+                assert!(
+                    slot < slots,
+                    "particle id {slot} out of range (N = {slots})"
+                );
+            }
+            // The loads: i + 3 < n, the length of every array read (sliced to n above).
+            // SAFETY: as just said.
+            let xs = unsafe { _mm256_loadu_pd(x[i..i + 4].as_ptr()) };
+            // SAFETY: likewise.
+            let ys = unsafe { _mm256_loadu_pd(y[i..i + 4].as_ptr()) };
+            // SAFETY: likewise.
+            let vxs = unsafe { _mm256_loadu_pd(vx[i..i + 4].as_ptr()) };
+            // SAFETY: likewise.
+            let vys = unsafe { _mm256_loadu_pd(vy[i..i + 4].as_ptr()) };
+            let turns = match wraps {
+                Some(wr) => {
+                    // SAFETY: likewise (four i32).
+                    let turns = unsafe { _mm_loadu_si128(wr[i..i + 4].as_ptr().cast()) };
+                    _mm256_cvtepi32_pd(turns)
                 }
-                let xs = _mm256_loadu_pd(x.as_ptr().add(i));
-                let ys = _mm256_loadu_pd(y.as_ptr().add(i));
-                let vxs = _mm256_loadu_pd(vx.as_ptr().add(i));
-                let vys = _mm256_loadu_pd(vy.as_ptr().add(i));
-                let turns = match wraps {
-                    Some(wr) => _mm256_cvtepi32_pd(_mm_loadu_si128(wr.as_ptr().add(i).cast())),
-                    None => _mm256_setzero_pd(),
-                };
-                // x + wraps·L and 2r, as the scalar loop computes them (no fused multiply-add).
-                let unwrapped = _mm256_add_pd(xs, _mm256_mul_pd(turns, w));
-                let rs = match radius {
-                    Some(r) => _mm256_loadu_pd(r.as_ptr().add(i)),
-                    None => r0,
-                };
-                let diameters = _mm256_mul_pd(two, rs);
-                // Transpose: (x, y, vx, vy) of particles i, i+1, i+2, i+3.
-                let xy_even = _mm256_unpacklo_pd(xs, ys); // x0 y0 x2 y2
-                let xy_odd = _mm256_unpackhi_pd(xs, ys); // x1 y1 x3 y3
-                let v_even = _mm256_unpacklo_pd(vxs, vys); // vx0 vy0 vx2 vy2
-                let v_odd = _mm256_unpackhi_pd(vxs, vys); // vx1 vy1 vx3 vy3
-                let rows = [
-                    _mm256_permute2f128_pd::<0x20>(xy_even, v_even),
-                    _mm256_permute2f128_pd::<0x20>(xy_odd, v_odd),
-                    _mm256_permute2f128_pd::<0x31>(xy_even, v_even),
-                    _mm256_permute2f128_pd::<0x31>(xy_odd, v_odd),
-                ];
-                let tail_even = _mm256_unpacklo_pd(unwrapped, diameters); // u0 d0 u2 d2
-                let tail_odd = _mm256_unpackhi_pd(unwrapped, diameters); // u1 d1 u3 d3
-                let tails = [
-                    _mm256_castpd256_pd128(tail_even),
-                    _mm256_castpd256_pd128(tail_odd),
-                    _mm256_extractf128_pd::<1>(tail_even),
-                    _mm256_extractf128_pd::<1>(tail_odd),
-                ];
-                for l in 0..4 {
-                    // SAFETY: k[l] < slots (checked above), and a state is six f64.
-                    let at = base.add(6 * k[l]);
-                    _mm256_storeu_pd(at, rows[l]);
-                    _mm_storeu_pd(at.add(4), tails[l]);
-                }
+                None => _mm256_setzero_pd(),
+            };
+            // x + wraps·L and 2r, as the scalar loop computes them (no fused multiply-add).
+            let unwrapped = _mm256_add_pd(xs, _mm256_mul_pd(turns, w));
+            let rs = match radius {
+                // SAFETY: likewise.
+                Some(r) => unsafe { _mm256_loadu_pd(r[i..i + 4].as_ptr()) },
+                None => r0,
+            };
+            let diameters = _mm256_mul_pd(two, rs);
+            // Transpose: (x, y, vx, vy) of particles i, i+1, i+2, i+3.
+            let xy_even = _mm256_unpacklo_pd(xs, ys); // x0 y0 x2 y2
+            let xy_odd = _mm256_unpackhi_pd(xs, ys); // x1 y1 x3 y3
+            let v_even = _mm256_unpacklo_pd(vxs, vys); // vx0 vy0 vx2 vy2
+            let v_odd = _mm256_unpackhi_pd(vxs, vys); // vx1 vy1 vx3 vy3
+            let rows = [
+                _mm256_permute2f128_pd::<0x20>(xy_even, v_even),
+                _mm256_permute2f128_pd::<0x20>(xy_odd, v_odd),
+                _mm256_permute2f128_pd::<0x31>(xy_even, v_even),
+                _mm256_permute2f128_pd::<0x31>(xy_odd, v_odd),
+            ];
+            let tail_even = _mm256_unpacklo_pd(unwrapped, diameters); // u0 d0 u2 d2
+            let tail_odd = _mm256_unpackhi_pd(unwrapped, diameters); // u1 d1 u3 d3
+            let tails = [
+                _mm256_castpd256_pd128(tail_even),
+                _mm256_castpd256_pd128(tail_odd),
+                _mm256_extractf128_pd::<1>(tail_even),
+                _mm256_extractf128_pd::<1>(tail_odd),
+            ];
+            for l in 0..4 {
+                // SAFETY: k[l] < slots (checked above), and a state is six f64.
+                let at = unsafe { base.add(6 * k[l]) };
+                // SAFETY: as above, the state's first four.
+                unsafe { _mm256_storeu_pd(at, rows[l]) };
+                // SAFETY: as above, its last two.
+                unsafe { _mm_storeu_pd(at.wrapping_add(4), tails[l]) };
             }
         }
+
         4 * groups
     }
 }

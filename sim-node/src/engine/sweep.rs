@@ -180,46 +180,53 @@ impl<'a> Sweep<'a> {
 
     /// Drift or predict particles `lo..hi` (Verlet's in pieces whose half-step
     /// velocities are contiguous, see [`VerletRaw::piece`]).
+    ///
+    /// # Safety
+    /// No other thread touches particles `lo..hi` meanwhile (see [`Sweep`]).
     unsafe fn drift(&self, lo: usize, hi: usize) {
         let (p, h, w) = (&self.p, self.consts.h, self.consts.width);
-        unsafe {
-            match &self.pass {
-                Pass::Verlet(v, drift, _) => {
-                    let mut a = lo;
-                    while a < hi {
-                        let (b, piece) = v.piece(a, hi);
-                        drift(&piece, p, h, w, a, b);
-                        a = b;
-                    }
+        match &self.pass {
+            Pass::Verlet(v, drift, _) => {
+                let mut a = lo;
+                while a < hi {
+                    let (b, piece) = v.piece(a, hi);
+                    // SAFETY: a..b is within lo..hi, the caller's.
+                    unsafe { drift(&piece, p, h, w, a, b) };
+                    a = b;
                 }
-                Pass::Gear(g, predict, _) => predict(g, p, h, w, lo, hi),
-            };
-        }
+            }
+            // SAFETY: the caller's promise.
+            Pass::Gear(g, predict, _) => unsafe { predict(g, p, h, w, lo, hi) },
+        };
     }
 
     /// The final pass (boundaries, gravity, update) on particles `lo..hi`.
+    ///
+    /// # Safety
+    /// No other thread touches particles `lo..hi` meanwhile (see [`Sweep`]).
     unsafe fn finish(&self, lo: usize, hi: usize) -> PassReport {
         if lo >= hi {
             return PassReport::CLEAN;
         }
         let (p, b, plate, k, list) = (&self.p, self.boundary, &self.plate, &self.consts, self.list);
-        unsafe {
-            match &self.pass {
-                Pass::Verlet(v, _, kick) => {
-                    let mut report = PassReport::CLEAN;
-                    let mut a = lo;
-                    while a < hi {
-                        let (e, piece) = v.piece(a, hi);
-                        let near = self.near.within(a, e);
-                        report = report.and(kick(&piece, p, b, plate, k, list, near, a, e));
-                        a = e;
-                    }
-                    report
+        match &self.pass {
+            Pass::Verlet(v, _, kick) => {
+                let mut report = PassReport::CLEAN;
+                let mut a = lo;
+                while a < hi {
+                    let (e, piece) = v.piece(a, hi);
+                    let near = self.near.within(a, e);
+                    // SAFETY: a..e is within lo..hi, the caller's.
+                    let r = unsafe { kick(&piece, p, b, plate, k, list, near, a, e) };
+                    report = report.and(r);
+                    a = e;
                 }
-                Pass::Gear(g, _, correct) => {
-                    let near = self.near.within(lo, hi);
-                    correct(g, p, b, plate, k, list, near, lo, hi)
-                }
+                report
+            }
+            Pass::Gear(g, _, correct) => {
+                let near = self.near.within(lo, hi);
+                // SAFETY: the caller's promise.
+                unsafe { correct(g, p, b, plate, k, list, near, lo, hi) }
             }
         }
     }
@@ -228,6 +235,10 @@ impl<'a> Sweep<'a> {
     /// `max(lo, head)..hi`, block by block, drifting ahead of them from `*drifted` up to
     /// `drift_end` (pairs under i touch particles up to i + lead, which must have been
     /// drifted, and had their accelerations cleared, first).
+    ///
+    /// # Safety
+    /// No other thread touches, meanwhile, particles `lo..drift_end` nor those that the
+    /// pairs listed under `lo..hi` reach (see [`Sweep`]).
     unsafe fn sweep(
         &self,
         lo: usize,
@@ -247,6 +258,7 @@ impl<'a> Sweep<'a> {
                 // drifted waits in cache for its kick (drifting whole blocks ahead instead,
                 // which would keep the ring's ranges from straddling its end, cost 2-8 %).
                 let to = need.max((*drifted + BLOCK).min(drift_end));
+                // SAFETY: within `lo..drift_end`, the caller's.
                 unsafe { self.drift(*drifted, to) };
                 *drifted = to;
                 clock.lap(Phase::BlockDrift);
@@ -262,6 +274,7 @@ impl<'a> Sweep<'a> {
                     "half-step ring overrun"
                 );
             }
+            // SAFETY: within `lo..hi`, the caller's.
             report = report.and(unsafe { self.finish(s.max(head), e) });
             phase_timers::stop(clock, Phase::BlockFinal);
             s = e;
@@ -347,13 +360,12 @@ impl Crew {
         let b = &strips.bounds;
         let tn = b.len() / 2;
         if tn <= 1 {
-            // SAFETY (every call on a `Sweep`): one thread, or thread t alone in its
-            // strip, as the strips guarantee; see `Sweep`.
+            // SAFETY: one thread.
             unsafe { sweep.drift(0, b[b.len() - 1]) };
         } else {
             self.pool.run(&|t| {
                 if t < tn {
-                    // SAFETY: as above.
+                    // SAFETY: thread t alone drifts its strip, and nothing else runs.
                     unsafe { sweep.drift(b[2 * t], b[2 * t + 2]) };
                 }
             });
@@ -410,10 +422,9 @@ impl Crew {
                 sweep
             };
             // SAFETY: one thread.
-            unsafe {
-                let main = sweep.sweep(0, n, heads[0], &mut drifted, n);
-                main.and(sweep.finish(0, heads[0]))
-            }
+            let main = unsafe { sweep.sweep(0, n, heads[0], &mut drifted, n) };
+            // SAFETY: likewise.
+            main.and(unsafe { sweep.finish(0, heads[0]) })
         } else {
             let reports = &self.reports[..];
             // Thread t's odd chunk writes into the next strip's even head (across the
