@@ -8,7 +8,7 @@
 //!
 //! ```no_run
 //! # use analysis_node::export::{ExportArgs, Exports};
-//! # fn demo(scene: &msgs::Scene, samples: &[(msgs::StepHeader, Vec<msgs::ParticleState>)]) -> anyhow::Result<()> {
+//! # fn demo(scene: &msgs::Scene, samples: &[(msgs::StepHeader, Vec<msgs::ParticleState>)]) -> Result<(), analysis_node::export::ExportError> {
 //! let args = ExportArgs { vtk_every: Some(100), gif: true, ..ExportArgs::default() };
 //! let mut exports = Exports::new(&args, std::path::Path::new("out/run"), scene)?;
 //! for (header, states) in samples {
@@ -23,30 +23,62 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
 use msgs::scene::Sides;
 use msgs::{ParticleState, Scene, StepHeader};
 
-/// The command-line flags of the exports (flatten them into a command's arguments).
-#[derive(Debug, Clone, Default, clap::Args)]
+/// What stops an export: an option out of range (refused before anything is written) or a
+/// file that cannot be created or written.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    #[error("{0}")]
+    Invalid(&'static str),
+    #[error("cannot {what} {}", path.display())]
+    File {
+        what: &'static str,
+        path: PathBuf,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+}
+
+impl ExportError {
+    fn file(
+        what: &'static str,
+        path: &Path,
+        source: impl std::error::Error + Send + Sync + 'static,
+    ) -> ExportError {
+        ExportError::File {
+            what,
+            path: path.to_path_buf(),
+            source: Box::new(source),
+        }
+    }
+}
+
+type Result<T, E = ExportError> = std::result::Result<T, E>;
+
+/// The command-line flags of the exports (flatten them into a command's arguments; the
+/// `clap` derive comes with the `node` feature).
+#[derive(Debug, Clone, Default)]
+#[cfg_attr(feature = "node", derive(clap::Args))]
 pub struct ExportArgs {
     /// Write DIR/vtk/frame-STEP.vtp every K steps and DIR/vtk/run.pvd (ParaView time series).
-    #[arg(long, value_name = "K")]
+    #[cfg_attr(feature = "node", arg(long, value_name = "K"))]
     pub vtk_every: Option<u64>,
     /// VTK: per-particle arrays in the inline binary format (smaller at large N) instead of text.
-    #[arg(long)]
+    #[cfg_attr(feature = "node", arg(long))]
     pub vtk_binary: bool,
     /// Write an animated GIF of the run to DIR/run.gif.
-    #[arg(long)]
+    #[cfg_attr(feature = "node", arg(long))]
     pub gif: bool,
     /// GIF: one frame every K steps (default: 8 frames per drive cycle).
-    #[arg(long, value_name = "K")]
+    #[cfg_attr(feature = "node", arg(long, value_name = "K"))]
     pub gif_every: Option<u64>,
     /// GIF: image width in pixels (the height follows the bed).
-    #[arg(long, value_name = "PX", default_value_t = 400)]
+    #[cfg_attr(feature = "node", arg(long, value_name = "PX", default_value_t = 400))]
     pub gif_width: u32,
     /// GIF: frames per second when played.
-    #[arg(long, value_name = "FPS", default_value_t = 20)]
+    #[cfg_attr(feature = "node", arg(long, value_name = "FPS", default_value_t = 20))]
     pub gif_fps: u32,
 }
 
@@ -76,7 +108,7 @@ impl Exports {
     /// Creates the exports `args` asks for under `out` (nothing when it asks for none).
     pub fn new(args: &ExportArgs, out: &Path, scene: &Scene) -> Result<Exports> {
         let vtk = match args.vtk_every {
-            Some(0) => bail!("--vtk-every must be at least 1"),
+            Some(0) => return Err(ExportError::Invalid("--vtk-every must be at least 1")),
             Some(k) => Some((
                 k,
                 VtkSeries::create(&out.join("vtk"), "frame")?.binary(args.vtk_binary),
@@ -85,7 +117,7 @@ impl Exports {
         };
         let gif = if args.gif {
             let every = match args.gif_every {
-                Some(0) => bail!("--gif-every must be at least 1"),
+                Some(0) => return Err(ExportError::Invalid("--gif-every must be at least 1")),
                 Some(k) => k,
                 None => (scene.run.steps_per_cycle / 8).max(1),
             };
@@ -157,7 +189,7 @@ pub struct VtkSeries {
 impl VtkSeries {
     /// Files go to `dir` (created): `STEM-STEP.vtp`, and `run.pvd` on [`VtkSeries::finish`].
     pub fn create(dir: &Path, stem: &str) -> Result<VtkSeries> {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        std::fs::create_dir_all(dir).map_err(|e| ExportError::file("create", dir, e))?;
         Ok(VtkSeries {
             dir: dir.to_path_buf(),
             stem: stem.to_string(),
@@ -180,8 +212,7 @@ impl VtkSeries {
     pub fn frame(&mut self, header: &StepHeader, states: &[ParticleState]) -> Result<PathBuf> {
         let name = format!("{}-{:09}.vtp", self.stem, header.step);
         let path = self.dir.join(&name);
-        let file =
-            File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
+        let file = File::create(&path).map_err(|e| ExportError::file("create", &path, e))?;
         let mut w = BufWriter::new(file);
         let written = if self.binary {
             write_vtp_binary(&mut w, header, states)
@@ -190,7 +221,7 @@ impl VtkSeries {
         };
         written
             .and_then(|_| w.flush())
-            .with_context(|| format!("cannot write {}", path.display()))?;
+            .map_err(|e| ExportError::file("write", &path, e))?;
         self.entries.push((header.time, name));
         Ok(path)
     }
@@ -207,7 +238,7 @@ impl VtkSeries {
             ));
         }
         text.push_str("  </Collection>\n</VTKFile>\n");
-        std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;
+        std::fs::write(&path, text).map_err(|e| ExportError::file("write", &path, e))?;
         Ok(path)
     }
 }
@@ -470,7 +501,9 @@ impl GifWriter {
     /// lid, or to the initial bed's height (rows of N / (L/d0) disks) plus room to fly.
     pub fn create(path: &Path, scene: &Scene, options: GifOptions) -> Result<GifWriter> {
         if options.width < 16 || options.width > 4096 {
-            bail!("--gif-width must be between 16 and 4096 pixels");
+            return Err(ExportError::Invalid(
+                "--gif-width must be between 16 and 4096 pixels",
+            ));
         }
         let d0 = scene.d0();
         let box_width = scene.width();
@@ -483,18 +516,17 @@ impl GifWriter {
         let bottom = -amplitude - 1.5 * d0;
         let scale = options.width as f64 / box_width;
         let height = (((top - bottom) * scale).ceil() as u32).clamp(8, 4096);
-        let file =
-            File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        let file = File::create(path).map_err(|e| ExportError::file("create", path, e))?;
         let mut encoder = gif::Encoder::new(
             BufWriter::new(file),
             options.width as u16,
             height as u16,
             &PALETTE,
         )
-        .with_context(|| format!("cannot write {}", path.display()))?;
+        .map_err(|e| ExportError::file("write", path, e))?;
         encoder
             .set_repeat(gif::Repeat::Infinite)
-            .with_context(|| format!("cannot write {}", path.display()))?;
+            .map_err(|e| ExportError::file("write", path, e))?;
         Ok(GifWriter {
             encoder,
             path: path.to_path_buf(),
@@ -557,7 +589,7 @@ impl GifWriter {
         };
         self.encoder
             .write_frame(&frame)
-            .with_context(|| format!("cannot write {}", self.path.display()))?;
+            .map_err(|e| ExportError::file("write", &self.path, e))?;
         self.frames += 1;
         Ok(())
     }
@@ -597,10 +629,10 @@ impl GifWriter {
         let mut inner = self
             .encoder
             .into_inner()
-            .with_context(|| format!("cannot write {}", path.display()))?;
+            .map_err(|e| ExportError::file("write", &path, e))?;
         inner
             .flush()
-            .with_context(|| format!("cannot write {}", path.display()))?;
+            .map_err(|e| ExportError::file("write", &path, e))?;
         Ok(path)
     }
 }

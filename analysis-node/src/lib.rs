@@ -76,6 +76,7 @@ pub mod cycles;
 pub mod displacement;
 pub mod export;
 pub mod field;
+#[cfg(feature = "node")]
 pub mod node;
 pub mod outputs;
 pub mod plot;

@@ -184,6 +184,12 @@ impl From<bus::BusError> for CliError {
     }
 }
 
+impl From<analysis_node::export::ExportError> for CliError {
+    fn from(e: analysis_node::export::ExportError) -> Self {
+        CliError::new(EXIT_ERROR, format!("{:#}", anyhow::Error::from(e)))
+    }
+}
+
 /// Runs a bus subcommand; on failure prints the message and exits with its code.
 pub fn run(mut command: BusCommand) -> anyhow::Result<()> {
     if let Some(options) = command.options_mut() {

@@ -4,6 +4,7 @@
 //! process (another version, a bug) must be refused with a reason, and reading an invalid
 //! enum discriminant would be undefined behaviour.
 
+#[cfg(feature = "bus")]
 use iceoryx2::prelude::ZeroCopySend;
 use std::fmt;
 
@@ -55,8 +56,9 @@ impl Command {
 
 /// One request on the control service.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("granular.ControlRequest.v1")]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "bus", derive(ZeroCopySend))]
+#[cfg_attr(feature = "bus", type_name("granular.ControlRequest.v1"))]
 pub struct ControlRequest {
     /// A [`Command`] code.
     pub command: u32,
@@ -108,8 +110,9 @@ pub const REASON_LEN: usize = 240;
 
 /// The answer to every request: the outcome plus a snapshot of the run after it.
 #[repr(C)]
-#[derive(Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("granular.ControlReply.v1")]
+#[derive(Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "bus", derive(ZeroCopySend))]
+#[cfg_attr(feature = "bus", type_name("granular.ControlReply.v1"))]
 pub struct ControlReply {
     /// A [`ReplyStatus`] code.
     pub status: u32,

@@ -1,3 +1,4 @@
+#[cfg(feature = "bus")]
 pub mod bus;
 pub mod control;
 pub mod scene;

@@ -4,6 +4,7 @@
 //! another process can read it in place. The `type_name` carries a layout version: a node
 //! built from an older layout gets a service-open error instead of misreading bytes.
 
+#[cfg(feature = "bus")]
 use iceoryx2::prelude::ZeroCopySend;
 
 /// The state of one disk at the end of a step, in SI units (m, m/s).
@@ -11,8 +12,9 @@ use iceoryx2::prelude::ZeroCopySend;
 /// `x` is wrapped into `[0, L)` for periodic scenes; `x_unwrapped` keeps counting across the
 /// seam so that displacements (Fig. 1a) need no guessing.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("granular.ParticleState.v1")]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "bus", derive(ZeroCopySend))]
+#[cfg_attr(feature = "bus", type_name("granular.ParticleState.v1"))]
 pub struct ParticleState {
     pub x: f64,
     pub y: f64,
@@ -25,8 +27,9 @@ pub struct ParticleState {
 
 /// What every sample carries besides the particles: where in the run and in the drive it is.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("granular.StepHeader.v1")]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "bus", derive(ZeroCopySend))]
+#[cfg_attr(feature = "bus", type_name("granular.StepHeader.v1"))]
 pub struct StepHeader {
     /// Steps completed since the start of the run (the state is at the end of this step).
     pub step: u64,

@@ -2,4 +2,5 @@
 //! node that publishes it over iceoryx2.
 
 pub mod engine;
+#[cfg(feature = "node")]
 pub mod node;
