@@ -50,7 +50,7 @@ use integrate::{
 use msgs::scene::{IntegratorKind, Scene};
 use msgs::{ParticleState, StepHeader};
 use neighbours::NeighbourList;
-pub use params::{Effects, Physics};
+pub use params::{Bed, Drive, Effects, Parameters, Physics};
 use particles::Particles;
 use phase_timers::Phase;
 pub use plate::Plate;
@@ -170,7 +170,7 @@ struct Dynamic {
 
 /// One run of the paper's model.
 pub struct Simulation {
-    scene: Scene,
+    parameters: Parameters,
     physics: Physics,
     effects: Effects,
     options: SimOptions,
@@ -192,7 +192,7 @@ pub struct Simulation {
 impl std::fmt::Debug for Simulation {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Simulation")
-            .field("scene", &self.scene.scene.name)
+            .field("scene", &self.parameters.name)
             .field("step", &self.now.step)
             .field("effects", &self.effects)
             .finish()
@@ -206,7 +206,16 @@ impl Simulation {
     }
 
     pub fn with_options(scene: &Scene, options: SimOptions) -> Result<Simulation, EngineError> {
-        Simulation::build(scene, options, None)
+        Simulation::from_parameters(&Parameters::from_scene(scene), options)
+    }
+
+    /// [`Simulation::with_options`] from parameters rather than a scene (a binding, a
+    /// notebook, a sweep that varies one of them).
+    pub fn from_parameters(
+        parameters: &Parameters,
+        options: SimOptions,
+    ) -> Result<Simulation, EngineError> {
+        Simulation::build(parameters, options, None)
     }
 
     /// Starts from given states (id order) instead of the scene's initial condition: for
@@ -217,11 +226,20 @@ impl Simulation {
         options: SimOptions,
         states: &[ParticleState],
     ) -> Result<Simulation, EngineError> {
-        if states.len() as u64 != scene.particles.count {
+        Simulation::from_parameters_and_particles(&Parameters::from_scene(scene), options, states)
+    }
+
+    /// [`Simulation::with_particles`] from parameters rather than a scene.
+    pub fn from_parameters_and_particles(
+        parameters: &Parameters,
+        options: SimOptions,
+        states: &[ParticleState],
+    ) -> Result<Simulation, EngineError> {
+        if states.len() != parameters.bed.count {
             return Err(EngineError::Initial(format!(
                 "{} states given for particles.count = {}",
                 states.len(),
-                scene.particles.count
+                parameters.bed.count
             )));
         }
         if let Some((i, _)) = states.iter().enumerate().find(|(_, s)| {
@@ -234,32 +252,32 @@ impl Simulation {
                 "state of particle {i} is not finite or has diameter ≤ 0"
             )));
         }
-        Simulation::build(scene, options, Some(states))
+        Simulation::build(parameters, options, Some(states))
     }
 
     fn build(
-        scene: &Scene,
+        parameters: &Parameters,
         options: SimOptions,
         given: Option<&[ParticleState]>,
     ) -> Result<Simulation, EngineError> {
-        let mut physics = Physics::from_scene(scene);
+        let mut physics = parameters.physics.clone();
         if let Some(g) = given {
             // The cell size must cover the largest given disk.
             physics.d_max = g.iter().map(|s| s.diameter).fold(physics.d_max, f64::max);
         }
-        let n = scene.particles.count as usize;
+        let n = parameters.bed.count;
         let bound = StepBound::of(&physics, n, physics.shear_damping);
-        if !bound.admits(physics.dt) && !scene.run.skip_stability_check {
+        if !bound.admits(physics.dt) && !parameters.skip_stability_check {
             return Err(unstable(
                 &bound,
-                scene,
+                parameters.steps_per_cycle,
                 physics.dt,
-                scene.plate.frequency_hz,
+                parameters.drive.frequency_hz,
             ));
         }
         let mut warnings = Vec::new();
         warnings.extend(stability::accuracy_warning(&physics));
-        let scene_effects = Effects::of(scene, &physics);
+        let scene_effects = Effects::of(&parameters.bed, &physics);
         let mut effects = if options.general_kernels {
             scene_effects.general()
         } else {
@@ -269,9 +287,13 @@ impl Simulation {
         if given.is_some_and(|g| g.iter().any(|s| s.diameter != physics.d0)) {
             effects.polydisperse = true;
         }
-        let mut particles =
-            particles::initial_particles(scene, effects.polydisperse, effects.periodic)
-                .map_err(EngineError::Initial)?;
+        let mut particles = particles::initial_particles(
+            &parameters.bed,
+            &physics,
+            effects.polydisperse,
+            effects.periodic,
+        )
+        .map_err(EngineError::Initial)?;
         if effects.polydisperse && particles.radius.is_empty() {
             particles.radius = vec![particles.radius0; n];
         }
@@ -289,11 +311,12 @@ impl Simulation {
                 }
             }
         }
+        let drive = parameters.drive;
         let plate = Plate::new(
-            scene.plate.frequency_hz,
-            scene.amplitude(),
-            scene.plate.modulation,
-            scene.plate.initial_phase_rad,
+            drive.frequency_hz,
+            drive.amplitude_m,
+            drive.modulation,
+            drive.initial_phase_rad,
         );
         let pair_law = PairLaw {
             stiffness: physics.stiffness,
@@ -343,8 +366,8 @@ impl Simulation {
         let mut grid = CellGrid::new(physics.width, physics.d_max + skin, effects.periodic);
         grid.set_simd(options.simd);
         let mut sim = Simulation {
-            scene_id: scene.id(),
-            scene: scene.clone(),
+            scene_id: parameters.scene_id,
+            parameters: parameters.clone(),
             physics,
             effects,
             options,
@@ -418,8 +441,9 @@ impl Simulation {
         Ok(sim)
     }
 
-    pub fn scene(&self) -> &Scene {
-        &self.scene
+    /// What this simulation runs (the drive as at t = 0; [`Simulation::plate`] has it now).
+    pub fn parameters(&self) -> &Parameters {
+        &self.parameters
     }
 
     pub fn physics(&self) -> &Physics {
@@ -835,7 +859,7 @@ impl Simulation {
             .map(|gf| gf / hz)
             .unwrap_or(self.physics.shear_damping);
         let bound = StepBound::of(&self.physics, self.particle_count(), shear);
-        if !bound.admits(self.physics.dt) && !self.scene.run.skip_stability_check {
+        if !bound.admits(self.physics.dt) && !self.parameters.skip_stability_check {
             return Err(DriveError::Unstable {
                 what: "f",
                 value: hz,
@@ -908,7 +932,7 @@ impl Simulation {
     }
 }
 
-fn unstable(bound: &StepBound, scene: &Scene, dt: f64, f: f64) -> EngineError {
+fn unstable(bound: &StepBound, steps_per_cycle: u64, dt: f64, f: f64) -> EngineError {
     EngineError::Unstable {
         integrator: bound.integrator.to_string(),
         dt,
@@ -916,7 +940,7 @@ fn unstable(bound: &StepBound, scene: &Scene, dt: f64, f: f64) -> EngineError {
         rule: bound.rule.to_string(),
         omega_max: bound.omega_max,
         c_max: bound.c_max,
-        steps_per_cycle: scene.run.steps_per_cycle,
+        steps_per_cycle,
         min_steps_per_cycle: bound.min_steps_per_cycle(f),
     }
 }

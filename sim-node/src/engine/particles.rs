@@ -1,10 +1,11 @@
 //! Particle state as one array per field, and the paper's two initial conditions.
 
-use msgs::scene::{Placement, Scene, Velocities};
+use msgs::scene::{Placement, Velocities};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
 use super::par::Raw;
+use super::params::{Bed, Physics};
 use super::reorder::Plan;
 
 /// Per-particle state, structure of arrays. Arrays an effect does not need stay empty:
@@ -102,17 +103,18 @@ pub struct ParticlesRaw<'a> {
     pub n: usize,
 }
 
-/// Builds diameters, positions and velocities from the scene's seed: same seed, same bits.
+/// Builds diameters, positions and velocities from the bed's seed: same seed, same bits.
 pub fn initial_particles(
-    scene: &Scene,
+    bed: &Bed,
+    physics: &Physics,
     polydisperse: bool,
     periodic: bool,
 ) -> Result<Particles, String> {
-    let n = scene.particles.count as usize;
-    let d0 = scene.d0();
-    let w = scene.particles.polydispersity;
-    let width = scene.width();
-    let mut rng = Pcg64::seed_from_u64(scene.particles.seed);
+    let n = bed.count;
+    let d0 = physics.d0;
+    let w = bed.polydispersity;
+    let width = physics.width;
+    let mut rng = Pcg64::seed_from_u64(bed.seed);
     let diameters: Vec<f64> = (0..n)
         .map(|_| {
             if w > 0.0 {
@@ -125,7 +127,7 @@ pub fn initial_particles(
     let d_max = d0 * (1.0 + w / 2.0);
     // Resting on the plate's rest line means y - 0 = (d_i + d0)/2; a row of the largest disks.
     let bottom = (d_max + d0) / 2.0;
-    let (x, y) = match scene.initial.placement {
+    let (x, y) = match bed.placement {
         Placement::Regular => regular(n, width, d_max, d0, bottom, periodic),
         Placement::Random => random(
             n,
@@ -135,14 +137,14 @@ pub fn initial_particles(
             if periodic { 0.0 } else { d0 / 2.0 },
             bottom,
             &diameters,
-            scene.initial.height_factor,
+            bed.height_factor,
             &mut rng,
         )?,
     };
-    let (vx, vy) = match scene.initial.velocities {
+    let (vx, vy) = match bed.velocities {
         Velocities::Zero => (vec![0.0; n], vec![0.0; n]),
         Velocities::Random => {
-            let s = scene.initial.speed_m_s;
+            let s = bed.speed_m_s;
             let mut g = || gaussian(&mut rng) * s;
             let v: Vec<(f64, f64)> = (0..n).map(|_| (g(), g())).collect();
             v.into_iter().unzip()

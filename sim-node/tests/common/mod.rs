@@ -274,6 +274,16 @@ impl Boundaries {
         }
     }
 
+    /// The boundaries a simulation runs with.
+    pub fn of_sim(sim: &Simulation) -> Boundaries {
+        let physics = &sim.parameters().physics;
+        Boundaries {
+            width: physics.width,
+            walls: physics.sides == msgs::scene::Sides::Walls,
+            lid: physics.lid,
+        }
+    }
+
     /// Overlaps (δ < 0) of particle `s` with every boundary it touches, plate first.
     pub fn overlaps(&self, s: &ParticleState, header: &StepHeader) -> Vec<f64> {
         let reach = 0.5 * (s.diameter + D0);
@@ -306,7 +316,7 @@ impl Boundaries {
 pub fn elastic_energy(sim: &Simulation) -> f64 {
     let states = sim.states();
     let y = sim.physics().stiffness;
-    let b = Boundaries::of(sim.scene());
+    let b = Boundaries::of_sim(sim);
     let header = sim.header();
     let periodic = !b.walls;
     let kinetic: f64 = states
@@ -328,7 +338,7 @@ pub fn elastic_energy(sim: &Simulation) -> f64 {
 /// Whether any pair or boundary contact is active.
 pub fn any_contact(sim: &Simulation) -> bool {
     let states = sim.states();
-    let b = Boundaries::of(sim.scene());
+    let b = Boundaries::of_sim(sim);
     let header = sim.header();
     !pair_overlaps(&states, b.width, !b.walls).is_empty()
         || states.iter().any(|s| !b.overlaps(s, &header).is_empty())
@@ -339,7 +349,7 @@ pub fn any_contact(sim: &Simulation) -> bool {
 pub fn plate_acceleration_sum(sim: &Simulation) -> f64 {
     let states = sim.states();
     let header = sim.header();
-    let b = Boundaries::of(sim.scene());
+    let b = Boundaries::of_sim(sim);
     let p = sim.physics();
     let omega = std::f64::consts::TAU * header.frequency;
     states
