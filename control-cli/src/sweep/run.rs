@@ -1,0 +1,405 @@
+//! Running a sweep: which points are ready, refused or done, the pool of headless child
+//! processes (one per point), their records and the report at the end.
+
+use anyhow::{bail, Context, Result};
+use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
+use serde::{Deserialize, Serialize};
+use sim_node::engine::{Physics, StepBound};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use super::*;
+
+#[derive(Debug, Clone)]
+pub struct ExecOptions {
+    pub jobs: usize,
+    pub shard: Option<Shard>,
+    pub figures: bool,
+    /// The binary whose `run` the children call (default: this one).
+    pub exe: Option<PathBuf>,
+}
+
+impl ExecOptions {
+    pub fn from_args(a: &ExecArgs) -> Result<ExecOptions> {
+        let jobs = match a.jobs {
+            Some(0) => bail!("--jobs must be at least 1"),
+            Some(j) => j,
+            None => default_jobs(),
+        };
+        Ok(ExecOptions {
+            jobs,
+            shard: a
+                .shard
+                .as_deref()
+                .map(|s| Shard::parse(s, a.shard_base))
+                .transpose()?,
+            figures: a.figures,
+            exe: None,
+        })
+    }
+}
+
+pub fn default_jobs() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}
+
+/// What `point.json` holds.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PointRecord {
+    #[serde(flatten)]
+    pub point: Point,
+    pub scene: PathBuf,
+    /// Every `--set` the child got, in order.
+    pub overrides: Vec<String>,
+    pub steps_per_cycle: u64,
+    /// Steps per cycle of the scene when --raise-steps raised them.
+    pub raised_from: Option<u64>,
+}
+
+/// What a refused point's `refused.json` holds.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Refusal {
+    pub reason: String,
+    pub steps_per_cycle: u64,
+    pub min_steps_per_cycle: u64,
+}
+
+/// Where a point stands before the sweep runs it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Readiness {
+    /// summary.json exists.
+    Done,
+    /// To run with these extra overrides and this many steps per cycle.
+    Runnable {
+        extra: Vec<String>,
+        steps_per_cycle: u64,
+        raised_from: Option<u64>,
+        /// Particle-steps, for the progress bar.
+        cost: f64,
+    },
+    /// Past the stability bound.
+    Refused(String, u64, u64),
+}
+
+pub const SUMMARY: &str = "summary.json";
+pub const POINT: &str = "point.json";
+pub const REFUSED: &str = "refused.json";
+pub const FAILED: &str = "failed.txt";
+
+/// Whether a point is done, runnable (and how) or refused; a scene that does not load at
+/// all (a typo in a key) is an error for the whole sweep.
+pub fn assess(spec: &SweepSpec, point: &Point) -> Result<Readiness> {
+    if spec.out.join(&point.name).join(SUMMARY).exists() {
+        return Ok(Readiness::Done);
+    }
+    let scene = spec.scene_of(point, &[])?;
+    let physics = Physics::from_scene(&scene);
+    let bound = StepBound::of(
+        &physics,
+        scene.particles.count as usize,
+        physics.shear_damping,
+    );
+    let cost = |spc: u64| {
+        ((scene.run.relax_cycles + scene.run.measure_cycles) * spc) as f64
+            * scene.particles.count as f64
+    };
+    let spc = scene.run.steps_per_cycle;
+    if bound.admits(scene.time_step()) || scene.run.skip_stability_check {
+        return Ok(Readiness::Runnable {
+            extra: vec![],
+            steps_per_cycle: spc,
+            raised_from: None,
+            cost: cost(spc),
+        });
+    }
+    let min = bound.min_steps_per_cycle(scene.plate.frequency_hz);
+    if spec.raise_steps {
+        let raised = min.div_ceil(100) * 100;
+        return Ok(Readiness::Runnable {
+            extra: vec![format!("run.steps_per_cycle={raised}")],
+            steps_per_cycle: raised,
+            raised_from: Some(spc),
+            cost: cost(raised),
+        });
+    }
+    Ok(Readiness::Refused(
+        format!(
+            "dt = {:.3e} s is past the {} bound {:.3e} s ({}; ω_max = {:.3e} s⁻¹, c_max = {:.3e} s⁻¹): \
+             needs run.steps_per_cycle ≥ {min} (the scene has {spc}); rerun with --raise-steps or --set run.steps_per_cycle={min}",
+            scene.time_step(),
+            scene.run.integrator,
+            bound.limit,
+            bound.rule,
+            bound.omega_max,
+            bound.c_max,
+        ),
+        spc,
+        min,
+    ))
+}
+
+/// What a sweep did.
+#[derive(Debug, Default, Clone)]
+pub struct Report {
+    pub total: usize,
+    pub in_shard: usize,
+    pub ran: Vec<String>,
+    pub skipped: Vec<String>,
+    /// (point, reason)
+    pub refused: Vec<(String, String)>,
+    pub failed: Vec<(String, String)>,
+    pub wall_seconds: f64,
+    pub jobs: usize,
+}
+
+impl Report {
+    pub fn print(&self) {
+        eprintln!(
+            "sweep: {} points, {} in this shard: {} run, {} already done, {} refused, {} failed ({:.1} s wall on {} jobs)",
+            self.total,
+            self.in_shard,
+            self.ran.len(),
+            self.skipped.len(),
+            self.refused.len(),
+            self.failed.len(),
+            self.wall_seconds,
+            self.jobs
+        );
+        for (p, r) in &self.refused {
+            eprintln!("refused {p}: {r}");
+        }
+        for (p, r) in &self.failed {
+            eprintln!("failed  {p}: {r}");
+        }
+    }
+
+    pub fn into_result(self) -> Result<()> {
+        if self.refused.is_empty() && self.failed.is_empty() {
+            Ok(())
+        } else {
+            bail!(
+                "{} points refused and {} failed (listed above, and in points.csv with their reasons)",
+                self.refused.len(),
+                self.failed.len()
+            )
+        }
+    }
+}
+
+/// Runs the points of `spec` (of the shard, if any) that are not done, `jobs` at a time.
+pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
+    let started = Instant::now();
+    std::fs::create_dir_all(&spec.out)
+        .with_context(|| format!("cannot create {}", spec.out.display()))?;
+    let all = spec.points();
+    let mut report = Report {
+        total: all.len(),
+        jobs: opts.jobs,
+        ..Default::default()
+    };
+    let mut todo = vec![];
+    for point in all
+        .into_iter()
+        .filter(|p| opts.shard.is_none_or(|s| s.contains(p)))
+    {
+        report.in_shard += 1;
+        let dir = spec.out.join(&point.name);
+        match assess(spec, &point)? {
+            Readiness::Done => report.skipped.push(point.name.clone()),
+            Readiness::Refused(reason, steps, min) => {
+                std::fs::create_dir_all(&dir)?;
+                write_json(&dir.join(POINT), &record(spec, &point, &[], steps, None))?;
+                write_json(
+                    &dir.join(REFUSED),
+                    &Refusal {
+                        reason: reason.clone(),
+                        steps_per_cycle: steps,
+                        min_steps_per_cycle: min,
+                    },
+                )?;
+                report.refused.push((point.name.clone(), reason));
+            }
+            Readiness::Runnable {
+                extra,
+                steps_per_cycle,
+                raised_from,
+                cost,
+            } => {
+                std::fs::create_dir_all(&dir)?;
+                let _ = std::fs::remove_file(dir.join(REFUSED));
+                let _ = std::fs::remove_file(dir.join(FAILED));
+                let rec = record(spec, &point, &extra, steps_per_cycle, raised_from);
+                write_json(&dir.join(POINT), &rec)?;
+                todo.push((rec, cost));
+            }
+        }
+    }
+    if todo.is_empty() {
+        report.wall_seconds = started.elapsed().as_secs_f64();
+        return Ok(report);
+    }
+    let exe = match &opts.exe {
+        Some(e) => e.clone(),
+        None => std::env::current_exe().context("cannot find this binary to run the points")?,
+    };
+    let total_cost: f64 = todo.iter().map(|(_, c)| c).sum();
+    let multi = MultiProgress::new();
+    if !std::io::stderr().is_terminal() {
+        multi.set_draw_target(ProgressDrawTarget::hidden());
+    }
+    // The bar counts particle-steps (in millions) so that the ETA weighs long points more.
+    let bar = multi.add(ProgressBar::new((total_cost / 1e6).ceil().max(1.0) as u64));
+    bar.set_style(
+        ProgressStyle::with_template("{prefix} [{elapsed_precise}] {wide_bar} {msg}, ETA {eta}")
+            .expect("valid template"),
+    );
+    bar.set_prefix(spec.out.display().to_string());
+    let n_todo = todo.len();
+    bar.set_message(format!("0/{n_todo} points"));
+    bar.enable_steady_tick(Duration::from_millis(500));
+    let next = AtomicUsize::new(0);
+    let finished = AtomicUsize::new(0);
+    let results: Mutex<Vec<(String, Result<(), String>)>> = Mutex::new(vec![]);
+    let say = |msg: String| {
+        if multi.is_hidden() {
+            eprintln!("{msg}");
+        } else {
+            let _ = multi.println(msg);
+        }
+    };
+    std::thread::scope(|s| {
+        for _ in 0..opts.jobs.min(n_todo) {
+            s.spawn(|| {
+                let line = multi.add(ProgressBar::new_spinner());
+                line.set_style(
+                    ProgressStyle::with_template("  {spinner} {elapsed:>4} {msg}")
+                        .expect("valid template"),
+                );
+                loop {
+                    let k = next.fetch_add(1, Ordering::SeqCst);
+                    let Some((rec, cost)) = todo.get(k) else {
+                        break;
+                    };
+                    line.reset_elapsed();
+                    line.set_message(rec.point.name.clone());
+                    line.enable_steady_tick(Duration::from_millis(250));
+                    let t0 = Instant::now();
+                    let outcome = run_point(&exe, spec, rec, opts.figures);
+                    let done = finished.fetch_add(1, Ordering::SeqCst) + 1;
+                    bar.inc((cost / 1e6).round() as u64);
+                    bar.set_message(format!("{done}/{n_todo} points"));
+                    say(format!(
+                        "[{done}/{n_todo}] {} {} in {:.1} s",
+                        rec.point.name,
+                        if outcome.is_ok() { "done" } else { "FAILED" },
+                        t0.elapsed().as_secs_f64()
+                    ));
+                    results
+                        .lock()
+                        .expect("no panics while holding the lock")
+                        .push((rec.point.name.clone(), outcome));
+                }
+                line.finish_and_clear();
+            });
+        }
+    });
+    bar.finish_and_clear();
+    for (name, outcome) in results.into_inner().expect("threads joined") {
+        match outcome {
+            Ok(()) => report.ran.push(name),
+            Err(e) => report.failed.push((name, e)),
+        }
+    }
+    report.wall_seconds = started.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+pub(super) fn record(
+    spec: &SweepSpec,
+    point: &Point,
+    extra: &[String],
+    steps_per_cycle: u64,
+    raised_from: Option<u64>,
+) -> PointRecord {
+    PointRecord {
+        point: point.clone(),
+        scene: spec.scene.clone(),
+        overrides: spec
+            .overrides
+            .iter()
+            .cloned()
+            .chain(point.overrides())
+            .chain(extra.iter().cloned())
+            .collect(),
+        steps_per_cycle,
+        raised_from,
+    }
+}
+
+/// The child's command line (without the binary).
+pub fn child_args(rec: &PointRecord, out: &Path, figures: bool) -> Vec<String> {
+    let mut args = vec!["run".to_string(), rec.scene.display().to_string()];
+    for o in &rec.overrides {
+        args.push("--set".into());
+        args.push(o.clone());
+    }
+    args.push("--out".into());
+    args.push(out.join(&rec.point.name).display().to_string());
+    // The sweep already skips finished points (summary.json); what is left of a killed
+    // attempt is replaced, which `run` only does when told.
+    args.push("--force".into());
+    if !figures {
+        args.push("--no-figures".into());
+    }
+    args
+}
+
+/// One child, its output in run.log; a failure leaves failed.txt with the log's last lines.
+pub(super) fn run_point(
+    exe: &Path,
+    spec: &SweepSpec,
+    rec: &PointRecord,
+    figures: bool,
+) -> Result<(), String> {
+    let dir = spec.out.join(&rec.point.name);
+    let log_path = dir.join("run.log");
+    let log = std::fs::File::create(&log_path)
+        .map_err(|e| format!("cannot create {}: {e}", log_path.display()))?;
+    let err_log = log
+        .try_clone()
+        .map_err(|e| format!("cannot share {}: {e}", log_path.display()))?;
+    let status = Command::new(exe)
+        .args(child_args(rec, &spec.out, figures))
+        .stdin(Stdio::null())
+        .stdout(log)
+        .stderr(err_log)
+        .status()
+        .map_err(|e| format!("cannot start {}: {e}", exe.display()))?;
+    if status.success() && dir.join(SUMMARY).exists() {
+        return Ok(());
+    }
+    let text = std::fs::read_to_string(&log_path).unwrap_or_default();
+    let reason = text
+        .lines()
+        .rev()
+        .find(|l| l.starts_with("Error:"))
+        .unwrap_or_else(|| text.lines().last().unwrap_or("no output"))
+        .to_string();
+    let reason = format!("{status}: {reason} (see {})", log_path.display());
+    let _ = std::fs::write(dir.join(FAILED), &reason);
+    Err(reason)
+}
+
+pub(super) fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(value)? + "\n")
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
