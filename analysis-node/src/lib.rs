@@ -9,6 +9,8 @@
 //! - [`plot`]: Fig. 1a/3a (displacements), Fig. 1b/3b (snapshot with the velocity field) and
 //!   Fig. 2/4 (series with error bars), as PNG and SVG with an embedded font.
 //! - [`outputs`]: all files of an epoch in one call ([`write_epoch_outputs`]).
+//! - [`fits`]: the figures' least-squares fits with their covariance, and the bootstrap of a
+//!   series' peak.
 //!
 //! The bus node (`node`) and the headless runner feed the same [`CycleAnalysis`], so a run on
 //! the bus and a run in one process produce the same files.
@@ -76,6 +78,7 @@ pub mod cycles;
 pub mod displacement;
 pub mod export;
 pub mod field;
+pub mod fits;
 #[cfg(feature = "node")]
 pub mod node;
 pub mod outputs;

@@ -12,6 +12,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use analysis_node::fits::{self, fit_exponential, fit_linear, Fit};
 use analysis_node::plot::{self, Marker, Series, SeriesPlot, SeriesPoint};
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
@@ -634,78 +635,10 @@ fn fig2(ctx: &Context_) -> Result<Value> {
     Ok(result)
 }
 
-/// The position of the maximum of a series, with its uncertainty: the argmax of the means,
-/// and over `draws` redraws of every point from N(mean, error²) the mean and standard
-/// deviation of the argmax and the share of draws that agree with it.
+/// [`fits::peak`] of a series, as figures.json records it (null for an empty series).
 pub fn peak(points: &[SeriesPoint], draws: usize, seed: u64) -> Value {
-    let argmax = |ys: &[f64]| -> usize {
-        ys.iter()
-            .enumerate()
-            .max_by(|a, b| a.1.total_cmp(b.1))
-            .map(|(i, _)| i)
-            .unwrap_or(0)
-    };
-    if points.is_empty() {
-        return Value::Null;
-    }
-    let ys: Vec<f64> = points.iter().map(|p| p.y).collect();
-    let best = argmax(&ys);
-    let mut rng = Gauss::new(seed);
-    let mut xs = Vec::with_capacity(draws);
-    let mut agree = 0usize;
-    for _ in 0..draws {
-        let drawn: Vec<f64> = points
-            .iter()
-            .map(|p| p.y + p.error.unwrap_or(0.0) * rng.next())
-            .collect();
-        let k = argmax(&drawn);
-        agree += usize::from(k == best);
-        xs.push(points[k].x);
-    }
-    let n = xs.len().max(1) as f64;
-    let mean = xs.iter().sum::<f64>() / n;
-    let sd = (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();
-    json!({
-        "x_at_max": points[best].x,
-        "max": points[best].y,
-        "max_error": points[best].error,
-        "redrawn_argmax_mean": mean,
-        "redrawn_argmax_sd": sd,
-        "share_agreeing": agree as f64 / n,
-    })
-}
-
-/// Standard normal deviates: SplitMix64 and Box–Muller (deterministic, no dependency).
-struct Gauss {
-    state: u64,
-    spare: Option<f64>,
-}
-
-impl Gauss {
-    fn new(seed: u64) -> Gauss {
-        Gauss {
-            state: seed,
-            spare: None,
-        }
-    }
-    fn uniform(&mut self) -> f64 {
-        self.state = self.state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^= z >> 31;
-        ((z >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-    fn next(&mut self) -> f64 {
-        if let Some(s) = self.spare.take() {
-            return s;
-        }
-        let (u, v) = (self.uniform(), self.uniform());
-        let r = (-2.0 * u.ln()).sqrt();
-        let t = std::f64::consts::TAU * v;
-        self.spare = Some(r * t.sin());
-        r * t.cos()
-    }
+    let points: Vec<_> = points.iter().map(|p| (p.x, p.y, p.error)).collect();
+    serde_json::to_value(fits::peak(&points, draws, seed)).unwrap_or(Value::Null)
 }
 
 // ---------------------------------------------------------------------------------------
@@ -1082,136 +1015,14 @@ fn surface_height(column: &[(f64, f64, f64)]) -> Option<f64> {
 // Fig. 4 and the fits
 // ---------------------------------------------------------------------------------------
 
-/// A fitted two-parameter model.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Fit {
-    /// Linear: intercept a, slope b (y = a + b x). Exponential: amplitude A, rate c
-    /// (y = A exp(-c x)).
-    pub p: [f64; 2],
-    /// Standard errors from the covariance (XᵀWX)⁻¹ with W = 1/σ² (not rescaled).
-    pub err: [f64; 2],
-    pub chi2: f64,
-    pub dof: usize,
-}
-
-impl Fit {
-    pub fn linear_at(&self, x: f64) -> f64 {
-        self.p[0] + self.p[1] * x
-    }
-    pub fn exponential_at(&self, x: f64) -> f64 {
-        self.p[0] * (-self.p[1] * x).exp()
-    }
-    fn json(&self, names: [&str; 2]) -> Value {
-        json!({
-            names[0]: self.p[0], format!("{}_error", names[0]): self.err[0],
-            names[1]: self.p[1], format!("{}_error", names[1]): self.err[1],
-            "chi2": self.chi2, "dof": self.dof,
-            "chi2_per_dof": if self.dof > 0 { self.chi2 / self.dof as f64 } else { f64::NAN },
-        })
-    }
-}
-
-/// Weighted least squares of y = a + b x; `sigma` the error bars (all > 0).
-pub fn fit_linear(x: &[f64], y: &[f64], sigma: &[f64]) -> Option<Fit> {
-    let n = x.len();
-    if n < 2 || y.len() != n || sigma.len() != n || sigma.iter().any(|&s| s.is_nan() || s <= 0.0) {
-        return None;
-    }
-    let (mut s, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for i in 0..n {
-        let w = 1.0 / (sigma[i] * sigma[i]);
-        s += w;
-        sx += w * x[i];
-        sy += w * y[i];
-        sxx += w * x[i] * x[i];
-        sxy += w * x[i] * y[i];
-    }
-    let det = s * sxx - sx * sx;
-    if det.is_nan() || det == 0.0 {
-        return None;
-    }
-    let a = (sxx * sy - sx * sxy) / det;
-    let b = (s * sxy - sx * sy) / det;
-    let chi2 = (0..n)
-        .map(|i| ((y[i] - a - b * x[i]) / sigma[i]).powi(2))
-        .sum();
-    Some(Fit {
-        p: [a, b],
-        err: [(sxx / det).sqrt(), (s / det).sqrt()],
-        chi2,
-        dof: n - 2,
-    })
-}
-
-/// Weighted least squares of y = A exp(-c x) on y itself (not on ln y): started from the
-/// weighted fit of ln y, then Gauss–Newton with step halving.
-pub fn fit_exponential(x: &[f64], y: &[f64], sigma: &[f64]) -> Option<Fit> {
-    let n = x.len();
-    if n < 2 || y.iter().any(|&v| v.is_nan() || v <= 0.0) {
-        return None;
-    }
-    // ln y has error σ/y.
-    let ln_y: Vec<f64> = y.iter().map(|v| v.ln()).collect();
-    let ln_sigma: Vec<f64> = y.iter().zip(sigma).map(|(v, s)| s / v).collect();
-    let start = fit_linear(x, &ln_y, &ln_sigma)?;
-    let mut p = [start.p[0].exp(), -start.p[1]];
-    let chi2 = |p: &[f64; 2]| -> f64 {
-        (0..n)
-            .map(|i| ((y[i] - p[0] * (-p[1] * x[i]).exp()) / sigma[i]).powi(2))
-            .sum()
-    };
-    let normal = |p: &[f64; 2]| {
-        let (mut m, mut g) = ([[0.0; 2]; 2], [0.0; 2]);
-        for i in 0..n {
-            let e = (-p[1] * x[i]).exp();
-            let j = [e, -p[0] * x[i] * e];
-            let w = 1.0 / (sigma[i] * sigma[i]);
-            let r = y[i] - p[0] * e;
-            for a in 0..2 {
-                g[a] += w * j[a] * r;
-                for b in 0..2 {
-                    m[a][b] += w * j[a] * j[b];
-                }
-            }
-        }
-        (m, g)
-    };
-    let mut current = chi2(&p);
-    for _ in 0..200 {
-        let (m, g) = normal(&p);
-        let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
-        if det.is_nan() || det == 0.0 {
-            break;
-        }
-        let step = [
-            (m[1][1] * g[0] - m[0][1] * g[1]) / det,
-            (m[0][0] * g[1] - m[1][0] * g[0]) / det,
-        ];
-        let mut scale = 1.0;
-        let mut improved = false;
-        while scale > 1e-6 {
-            let trial = [p[0] + scale * step[0], p[1] + scale * step[1]];
-            let c = chi2(&trial);
-            if c <= current {
-                let change = (current - c).abs();
-                p = trial;
-                current = c;
-                improved = change > 1e-15 * (1.0 + current);
-                break;
-            }
-            scale *= 0.5;
-        }
-        if !improved {
-            break;
-        }
-    }
-    let (m, _) = normal(&p);
-    let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
-    Some(Fit {
-        p,
-        err: [(m[1][1] / det).sqrt(), (m[0][0] / det).sqrt()],
-        chi2: current,
-        dof: n - 2,
+/// A fit as figures.json records it, its parameters under `names`.
+fn fit_json(fit: &Fit, names: [&str; 2]) -> Value {
+    json!({
+        names[0]: fit.p[0], format!("{}_error", names[0]): fit.err[0],
+        names[1]: fit.p[1], format!("{}_error", names[1]): fit.err[1],
+        "covariance": fit.covariance,
+        "chi2": fit.chi2, "dof": fit.dof,
+        "chi2_per_dof": if fit.dof > 0 { fit.chi2 / fit.dof as f64 } else { f64::NAN },
     })
 }
 
@@ -1357,8 +1168,8 @@ fn fig4(ctx: &Context_) -> Result<Value> {
     ctx.write_text("fig4.csv", &csv)?;
     // Is there a decrease at all? The slope in units of its error.
     Ok(json!({
-        "linear": lin.map(|f| f.json(["intercept", "slope_per_gamma"])),
-        "exponential": exp.map(|f| f.json(["amplitude", "rate_c"])),
+        "linear": lin.map(|f| fit_json(&f, ["intercept", "slope_per_gamma"])),
+        "exponential": exp.map(|f| fit_json(&f, ["amplitude", "rate_c"])),
         "slope_over_error": lin.map(|f| f.p[1] / f.err[1]),
         "relative_drop_over_range": match (lin, x.first(), x.last()) {
             (Some(f), Some(&a), Some(&b)) => json!((f.linear_at(a) - f.linear_at(b)) / f.linear_at(a)),
@@ -1491,50 +1302,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn linear_fit_of_exact_data_is_exact_with_textbook_errors() {
-        let x = [0.0, 1.0, 2.0, 3.0, 4.0];
-        let y: Vec<f64> = x.iter().map(|x| 2.5 - 0.75 * x).collect();
-        let s = [0.1; 5];
-        let f = fit_linear(&x, &y, &s).unwrap();
-        assert!((f.p[0] - 2.5).abs() < 1e-12 && (f.p[1] + 0.75).abs() < 1e-12);
-        assert!(f.chi2 < 1e-20 && f.dof == 3);
-        // σ_b = σ / sqrt(Σ (x - x̄)²) = 0.1 / sqrt(10); σ_a = σ sqrt(Σx² / (n Σ(x - x̄)²)).
-        assert!((f.err[1] - 0.1 / 10f64.sqrt()).abs() < 1e-12);
-        assert!((f.err[0] - 0.1 * (30.0f64 / 50.0).sqrt()).abs() < 1e-12);
-        assert!(fit_linear(&[1.0], &[1.0], &[1.0]).is_none());
-        assert!(fit_linear(&[1.0, 1.0], &[1.0, 2.0], &[1.0, 1.0]).is_none());
-        assert!(fit_linear(&[1.0, 2.0], &[1.0, 2.0], &[0.0, 1.0]).is_none());
-    }
-
-    #[test]
-    fn exponential_fit_of_exact_data_is_exact() {
-        let x: Vec<f64> = (1..=15).map(|k| 100.0 * k as f64).collect();
-        let y: Vec<f64> = x.iter().map(|x| 1.7 * (-4.0e-4 * x).exp()).collect();
-        // Errors that are not proportional to y, so the log start is not already the answer.
-        let s: Vec<f64> = x.iter().map(|x| 0.01 + 1e-5 * x).collect();
-        let f = fit_exponential(&x, &y, &s).unwrap();
-        assert!((f.p[0] - 1.7).abs() < 1e-9, "{:?}", f);
-        assert!((f.p[1] - 4.0e-4).abs() < 1e-12, "{:?}", f);
-        assert!(f.chi2 < 1e-15);
-        assert!(f.err[0] > 0.0 && f.err[1] > 0.0);
-        // Noisy data: Gauss–Newton lowers χ² below the log-linear start.
-        let noisy: Vec<f64> = y
-            .iter()
-            .enumerate()
-            .map(|(i, v)| v + if i % 2 == 0 { 0.02 } else { -0.02 })
-            .collect();
-        let f = fit_exponential(&x, &noisy, &s).unwrap();
-        let ln: Vec<f64> = noisy.iter().map(|v| v.ln()).collect();
-        let ls: Vec<f64> = noisy.iter().zip(&s).map(|(v, s)| s / v).collect();
-        let start = fit_linear(&x, &ln, &ls).unwrap();
-        let chi2_start: f64 = (0..x.len())
-            .map(|i| ((noisy[i] - start.p[0].exp() * (start.p[1] * x[i]).exp()) / s[i]).powi(2))
-            .sum();
-        assert!(f.chi2 <= chi2_start);
-        assert!(fit_exponential(&x, &vec![-1.0; x.len()], &s).is_none());
-    }
-
-    #[test]
     fn the_peak_and_its_spread() {
         let pts: Vec<SeriesPoint> = [(20.0, 1.0), (40.0, 5.0), (60.0, 9.0), (80.0, 4.0)]
             .iter()
@@ -1555,15 +1322,6 @@ mod tests {
         let share = p["share_agreeing"].as_f64().unwrap();
         assert!(share > 0.35 && share < 0.65, "{share}");
         assert!((p["redrawn_argmax_mean"].as_f64().unwrap() - 50.0).abs() < 3.0);
-    }
-
-    #[test]
-    fn gaussian_deviates_have_unit_variance() {
-        let mut g = Gauss::new(7);
-        let v: Vec<f64> = (0..20000).map(|_| g.next()).collect();
-        let m = v.iter().sum::<f64>() / v.len() as f64;
-        let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64;
-        assert!(m.abs() < 0.03 && (var - 1.0).abs() < 0.05, "{m} {var}");
     }
 
     #[test]
