@@ -111,7 +111,7 @@ pub fn write_file(
         std::fs::create_dir_all(dir)?;
     }
     // Temp file + rename: a reader, or a kill mid-write, sees the old file or the new one.
-    let tmp = crate::outputs::temp_path(path);
+    let tmp = crate::atomic::temp_path(path);
     let mut out = BufWriter::new(File::create(&tmp)?);
     write(&mut out)?;
     out.flush()?;

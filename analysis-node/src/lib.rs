@@ -73,6 +73,8 @@
 //! assert_eq!(summary.cycles_measured, 3);
 //! ```
 
+mod atomic;
+mod block;
 pub mod csv;
 pub mod cycles;
 pub mod displacement;

@@ -147,8 +147,8 @@ fn render(figure: &impl Figure, stem: &Path) -> Result<FigureFiles, PlotError> {
     // Drawn under temporary names (same extension, which picks the encoder) and renamed, so
     // a figure on disk is always complete.
     let (png_tmp, svg_tmp) = (
-        crate::outputs::temp_path(&png),
-        crate::outputs::temp_path(&svg),
+        crate::atomic::temp_path(&png),
+        crate::atomic::temp_path(&svg),
     );
     {
         let root = BitMapBackend::new(&png_tmp, size).into_drawing_area();

@@ -5,7 +5,7 @@
 //! No field is ever NaN: a quantity that could not be measured (no block, or no scatter
 //! with fewer than two blocks) is `None`, which JSON writes as `null`.
 
-use crate::cycles::{CycleBlock, EpochDrive};
+use crate::block::{CycleBlock, EpochDrive};
 use crate::stats::MeanWithError;
 use serde::{Deserialize, Serialize};
 
