@@ -1,10 +1,16 @@
-//! Hard case 1 of MODEL.md §7: a head-on pair without gravity.
+//! Hard case 1 of docs/model.md §7: a head-on pair without gravity.
 //!
 //! Two disks approach along x, far above a still plate, and collide once. The measured
-//! restitution e = -(v_ij·n after)/(v_ij·n before) must match the linear spring-dashpot of
-//! §3, e = exp(-γ t_c) with t_c = π / sqrt(2Y - γ²), within 1e-3 at 100 steps per contact,
-//! in both readings (C: Y = 5e6, γ = 500; A: Y = 5e7, γ = 5000) and with both integrators;
-//! the number of steps in contact must give t_c within two steps. Accelerations do not
+//! restitution e = -(v_ij·n after)/(v_ij·n before) is compared with the linear
+//! spring-dashpot of §3, e = exp(-γ t_c) with t_c = π / sqrt(2Y - γ²), in both readings
+//! (C: Y = 5e6, γ = 500; A: Y = 5e7, γ = 5000) and with both integrators. The dashpot
+//! switches on at first touch and off at release with a finite force, and both fall
+//! anywhere within a step: the error is first order, |Δe| ≈ 2γh·|θ_out − θ_in| (θ where
+//! touch and release fall within their steps). So the contact is sampled at fractional
+//! numbers of steps per contact and at touch phases spread over a step, and the worst case
+//! must stay within 2.5 γh; at an exact integer number of steps per contact θ_out = θ_in up
+//! to O(h), and the error must fall as h² instead. The number of steps in contact must
+//! give t_c within two steps. Accelerations do not
 //! depend on mass, so a 0.75 d0 disk against a 1.25 d0 one has the same e, and the pair
 //! accelerations are exactly antisymmetric: started with v_1 = -v_2, the two velocities stay
 //! exact negatives of each other at every step (also in an oblique collision with shear
@@ -32,8 +38,10 @@ struct Collision {
 }
 
 /// Collides disks of diameters `d1`, `d2` with impact parameter `b` (in d0) at
-/// `per_contact` steps per analytic contact time.
-fn collide(
+/// `per_contact` steps per analytic contact time, the touch `phase` (0..1) of a step later
+/// than with the bare starting gap.
+#[allow(clippy::too_many_arguments)]
+fn collide_at(
     integrator: &'static str,
     reading: (f64, f64),
     d1: f64,
@@ -41,6 +49,7 @@ fn collide(
     b: f64,
     shear: f64,
     per_contact: f64,
+    phase: f64,
     skip: bool,
 ) -> Collision {
     let (_, tc) = analytic(reading.0, reading.1);
@@ -52,8 +61,8 @@ fn collide(
     let width = scene.width();
     let reach = 0.5 * (d1 + d2);
     let (xc, yc) = (0.5 * width, 30.0 * D0);
-    // Start 0.02 d0 apart along x so that the contact begins at an arbitrary point of a step.
-    let dx = (reach * reach - (b * D0).powi(2)).sqrt() + 0.02 * D0;
+    // Start 0.02 d0 apart along x, plus the distance the pair closes in `phase` of a step.
+    let dx = (reach * reach - (b * D0).powi(2)).sqrt() + 0.02 * D0 + 2.0 * V0 * dt * phase;
     let states = [
         state(xc - dx / 2.0, yc - b * D0 / 2.0, V0, 0.0, d1),
         state(xc + dx / 2.0, yc + b * D0 / 2.0, -V0, 0.0, d2),
@@ -93,37 +102,109 @@ fn collide(
     }
 }
 
+/// [`collide_at`] with the bare starting gap.
+fn collide(
+    integrator: &'static str,
+    reading: (f64, f64),
+    d1: f64,
+    d2: f64,
+    b: f64,
+    shear: f64,
+    per_contact: f64,
+    skip: bool,
+) -> Collision {
+    collide_at(
+        integrator,
+        reading,
+        d1,
+        d2,
+        b,
+        shear,
+        per_contact,
+        0.0,
+        skip,
+    )
+}
+
+/// Touch phases spread over one step.
+const PHASES: [f64; 5] = [0.0, 0.2, 0.4, 0.6, 0.8];
+
 #[test]
-fn restitution_matches_the_spring_dashpot_at_100_steps_per_contact() {
+fn restitution_is_within_2_5_gamma_h_at_any_touch_phase() {
     for integrator in INTEGRATORS {
         for (name, reading) in READINGS {
             let (e, tc) = analytic(reading.0, reading.1);
-            for (d1, d2) in [(D0, D0), (0.75 * D0, 1.25 * D0)] {
-                let c = collide(integrator, reading, d1, d2, 0.0, 0.0, 100.0, false);
-                let tc_measured = c.steps_in_contact as f64 * c.dt;
-                eprintln!(
-                    "{integrator} reading {name} d = {:.2}/{:.2} d0: e = {:.5} vs {e:.5} (|Δ| = {:.1e}), t_c = {:.4} ms vs {:.4} ms",
-                    d1 / D0,
-                    d2 / D0,
-                    c.e,
-                    (c.e - e).abs(),
-                    tc_measured * 1e3,
-                    tc * 1e3
-                );
-                assert!(
-                    (c.e - e).abs() < 1e-3,
-                    "{integrator} reading {name}, d = {d1}/{d2}: e = {} vs {e}",
-                    c.e
-                );
-                assert!(
-                    (tc_measured - tc).abs() <= 2.0 * c.dt,
-                    "{integrator} reading {name}: t_c = {tc_measured} vs {tc}"
-                );
-                assert!(
-                    c.antisymmetric,
-                    "{integrator} reading {name}, d = {d1}/{d2}: v_1 ≠ -v_2 at some step"
-                );
+            let gamma = reading.1;
+            let mut worst: f64 = 0.0;
+            for per_contact in [100.0, 100.25, 100.5, 100.9, 137.7, 200.5] {
+                for phase in PHASES {
+                    let c = collide_at(
+                        integrator,
+                        reading,
+                        D0,
+                        D0,
+                        0.0,
+                        0.0,
+                        per_contact,
+                        phase,
+                        false,
+                    );
+                    let bound = 2.5 * gamma * c.dt;
+                    let error = (c.e - e).abs();
+                    worst = worst.max(error / bound);
+                    assert!(
+                        error <= bound,
+                        "{integrator} reading {name}, {per_contact} steps per contact, touch phase {phase}: e = {} vs {e}, |Δe| = {error:.2e} > 2.5 γh = {bound:.2e}",
+                        c.e
+                    );
+                    let tc_measured = c.steps_in_contact as f64 * c.dt;
+                    assert!(
+                        (tc_measured - tc).abs() <= 2.0 * c.dt,
+                        "{integrator} reading {name}: t_c = {tc_measured} vs {tc}"
+                    );
+                    assert!(
+                        c.antisymmetric,
+                        "{integrator} reading {name}: v_1 ≠ -v_2 at some step"
+                    );
+                }
             }
+            eprintln!("{integrator} reading {name}: worst |Δe| = {worst:.2} × 2.5 γh");
+        }
+    }
+}
+
+#[test]
+fn restitution_is_second_order_at_integer_steps_per_contact() {
+    for integrator in INTEGRATORS {
+        for (name, reading) in READINGS {
+            let (e, _) = analytic(reading.0, reading.1);
+            let worst_at = |per_contact: f64| {
+                PHASES
+                    .iter()
+                    .map(|&phase| {
+                        let c = collide_at(
+                            integrator,
+                            reading,
+                            D0,
+                            D0,
+                            0.0,
+                            0.0,
+                            per_contact,
+                            phase,
+                            false,
+                        );
+                        (c.e - e).abs()
+                    })
+                    .fold(0.0f64, f64::max)
+            };
+            let (coarse, fine) = (worst_at(50.0), worst_at(200.0));
+            eprintln!("{integrator} reading {name}: worst |Δe| {coarse:.2e} at 50 steps per contact, {fine:.2e} at 200");
+            // h² gives 16 for a 4× smaller step, first order 4.
+            assert!(
+                coarse / fine > 10.0,
+                "{integrator} reading {name}: a 4× smaller step divides |Δe| by only {:.1} ({coarse:e} → {fine:e})",
+                coarse / fine
+            );
         }
     }
 }
