@@ -953,8 +953,8 @@ pub fn plot_series(plot: &SeriesPlot, stem: &Path) -> Result<FigureFiles, PlotEr
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::displacement::Displacement;
     use crate::field::FieldGrid;
+    use crate::test_support::{cells, snapshot};
     use msgs::{ParticleState, StepHeader};
 
     fn out_dir(name: &str) -> PathBuf {
@@ -994,32 +994,6 @@ mod tests {
         assert!(text.trim_end().ends_with("</svg>"));
     }
 
-    /// Two convection cells in a periodic box of 20 d0: up in the centre, down at the edges.
-    fn cells(d0: f64) -> DisplacementSet {
-        let mut particles = vec![];
-        for row in 0..10 {
-            for col in 0..20 {
-                let x = (col as f64 + 0.5 + 0.5 * (row % 2) as f64) * d0;
-                let y = (0.5 + row as f64 * 0.87 + 0.5) * d0;
-                let phase = std::f64::consts::TAU * x / (20.0 * d0);
-                particles.push(Displacement {
-                    x0: x % (20.0 * d0),
-                    y0: y,
-                    dx: 1.2 * d0 * phase.sin() * (y / d0 / 10.0 - 0.5),
-                    dy: -1.2 * d0 * phase.cos() * (1.0 - (2.0 * y / d0 / 10.0 - 1.0).powi(2)),
-                    diameter: d0 * (0.75 + 0.5 * ((row * 20 + col) % 7) as f64 / 6.0),
-                });
-            }
-        }
-        DisplacementSet {
-            cycles: 15,
-            start_step: 0,
-            end_step: 30_000,
-            duration: 0.15,
-            particles,
-        }
-    }
-
     #[test]
     fn displacement_figure_is_written_as_png_and_svg() {
         let d0 = 1e-3;
@@ -1056,27 +1030,6 @@ mod tests {
         // A tall narrow box is capped in height.
         let tall = BoxFrame::new((0.0, 5.0), (0.0, 500.0));
         assert!(tall.size.1 <= BOX_FIGURE_MAX_HEIGHT && tall.size.0 < BOX_FIGURE_WIDTH);
-    }
-
-    fn snapshot(d0: f64) -> Snapshot {
-        let particles = cells(d0)
-            .particles
-            .iter()
-            .map(|d| ParticleState {
-                x: d.x0,
-                y: d.y0 + 0.2 * d0,
-                x_unwrapped: d.x0,
-                diameter: d.diameter,
-                ..Default::default()
-            })
-            .collect();
-        let header = StepHeader {
-            amplitude: 0.5 * d0,
-            modulation: 0.5,
-            phase: 1.0,
-            ..Default::default()
-        };
-        Snapshot { header, particles }
     }
 
     #[test]
@@ -1325,71 +1278,5 @@ mod tests {
             plot_displacements(&set, &geometry, "t", Path::new("x")),
             Err(PlotError::Empty(_))
         ));
-    }
-
-    /// Writes the test figures to $ANALYSIS_NODE_FIGURES for a look by eye:
-    /// `ANALYSIS_NODE_FIGURES=/tmp/figs cargo test -p analysis-node -- --ignored write_example_figures`.
-    #[test]
-    #[ignore]
-    fn write_example_figures() {
-        let dir = PathBuf::from(
-            std::env::var("ANALYSIS_NODE_FIGURES")
-                .unwrap_or_else(|_| "/tmp/analysis-node-figures".into()),
-        );
-        let d0 = 1e-3;
-        let geometry = BoxGeometry {
-            width: 20.0 * d0,
-            d0,
-            sides: Sides::Periodic,
-        };
-        plot_displacements(
-            &cells(d0),
-            &geometry,
-            "Fig. 1a: displacements over 15 cycles",
-            &dir.join("fig1a"),
-        )
-        .unwrap();
-        let grid = FieldGrid {
-            nx: 20,
-            ny: 12,
-            bin_width: d0,
-            bin_height: d0,
-            y_origin: -0.75 * d0,
-        };
-        let mut field = VelocityField::new(grid);
-        let mut moving = snapshot(d0).particles;
-        for p in &mut moving {
-            let phase = std::f64::consts::TAU * p.x / (20.0 * d0);
-            p.vx = 0.01 * phase.sin() * (p.y / d0 / 10.0 - 0.5);
-            p.vy = -0.01 * phase.cos();
-        }
-        field.accumulate(&moving);
-        plot_snapshot_with_field(
-            &snapshot(d0),
-            Some(&field),
-            &geometry,
-            &FieldStyle::default(),
-            "Fig. 1b: snapshot, f = 50 Hz",
-            &dir.join("fig1b"),
-        )
-        .unwrap();
-        let plot = SeriesPlot {
-            title: "Fig. 4: ⟨E⟩ against γ".into(),
-            x_label: "γ / s⁻¹".into(),
-            y_label: "⟨E⟩ / (m0·m²/s²)".into(),
-            series: vec![Series {
-                label: "⟨E⟩".into(),
-                points: (1..=6)
-                    .map(|k| SeriesPoint {
-                        x: 100.0 * k as f64,
-                        y: 1e-3 * (7.0 - k as f64),
-                        error: Some(3e-4),
-                    })
-                    .collect(),
-                marker: Some(Marker::Square),
-                line: false,
-            }],
-        };
-        plot_series(&plot, &dir.join("fig4")).unwrap();
     }
 }

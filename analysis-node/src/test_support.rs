@@ -1,5 +1,7 @@
 //! Scenes and samples with known answers for the unit tests.
 
+use crate::cycles::Snapshot;
+use crate::displacement::{Displacement, DisplacementSet};
 use msgs::{ParticleState, Scene, StepHeader};
 
 /// The Fig. 1 scene (L = 20 d0, periodic, N as given), 100 steps per cycle at 50 Hz.
@@ -109,4 +111,52 @@ pub(crate) mod allocations {
     pub(crate) fn count() -> u64 {
         COUNT.with(|c| c.get())
     }
+}
+
+/// Two convection cells in a periodic box of 20 d0: up in the centre, down at the edges.
+pub(crate) fn cells(d0: f64) -> DisplacementSet {
+    let mut particles = vec![];
+    for row in 0..10 {
+        for col in 0..20 {
+            let x = (col as f64 + 0.5 + 0.5 * (row % 2) as f64) * d0;
+            let y = (0.5 + row as f64 * 0.87 + 0.5) * d0;
+            let phase = std::f64::consts::TAU * x / (20.0 * d0);
+            particles.push(Displacement {
+                x0: x % (20.0 * d0),
+                y0: y,
+                dx: 1.2 * d0 * phase.sin() * (y / d0 / 10.0 - 0.5),
+                dy: -1.2 * d0 * phase.cos() * (1.0 - (2.0 * y / d0 / 10.0 - 1.0).powi(2)),
+                diameter: d0 * (0.75 + 0.5 * ((row * 20 + col) % 7) as f64 / 6.0),
+            });
+        }
+    }
+    DisplacementSet {
+        cycles: 15,
+        start_step: 0,
+        end_step: 30_000,
+        duration: 0.15,
+        particles,
+    }
+}
+
+/// The cells' particles at rest, a little above where they started.
+pub(crate) fn snapshot(d0: f64) -> Snapshot {
+    let particles = cells(d0)
+        .particles
+        .iter()
+        .map(|d| ParticleState {
+            x: d.x0,
+            y: d.y0 + 0.2 * d0,
+            x_unwrapped: d.x0,
+            diameter: d.diameter,
+            ..Default::default()
+        })
+        .collect();
+    let header = StepHeader {
+        amplitude: 0.5 * d0,
+        modulation: 0.5,
+        phase: 1.0,
+        ..Default::default()
+    };
+    Snapshot { header, particles }
 }

@@ -15,8 +15,7 @@ use sim_node::engine::{SimOptions, Simulation};
 use std::time::Duration;
 
 fn scene(file: &str, overrides: &[String]) -> Scene {
-    let path = format!("{}/../scenes/{file}", env!("CARGO_MANIFEST_DIR"));
-    Scene::load(path.as_ref(), overrides).expect("bench scene loads")
+    sim_node::engine::internals::repo_scene(file, overrides)
 }
 
 /// The Fig. 3d wall scene with `n` disks in a box `n / 10` d0 wide (the same ~10 layers).

@@ -9,7 +9,6 @@
 //! the sweeps (to stderr; the warm-up's steps count too). It ends with the listed pairs per
 //! particle and the half-step rings' slots (stderr).
 
-use msgs::Scene;
 use sim_node::engine::{SimOptions, Simulation};
 
 fn main() {
@@ -21,7 +20,6 @@ fn main() {
         .unwrap_or(2000);
     let integrator = args.get(3).cloned().unwrap_or_else(|| "verlet".into());
     let general = args.get(4).is_some_and(|s| s == "general");
-    let path = format!("{}/../scenes/fig3d.toml", env!("CARGO_MANIFEST_DIR"));
     let mut overrides = vec![
         format!("particles.count={n}"),
         format!("container.width_d0={}", n / 10),
@@ -33,7 +31,7 @@ fn main() {
     let mut skin = SimOptions::default().skin_d0;
     let mut ledger = false;
     let mut ring = true;
-    let mut path = path;
+    let mut file = "fig3d.toml".to_string();
     for a in args.iter().skip(5) {
         if let Some(t) = a.strip_prefix("threads=") {
             threads = t.parse().expect("threads=T");
@@ -48,13 +46,13 @@ fn main() {
         } else if let Some(s) = a.strip_prefix("skin=") {
             skin = s.parse().expect("skin=S");
         } else if let Some(f) = a.strip_prefix("scene=") {
-            path = format!("{}/../scenes/{f}", env!("CARGO_MANIFEST_DIR"));
+            file = f.to_string();
             overrides.retain(|o| o.starts_with("run."));
         } else {
             overrides.push(a.clone());
         }
     }
-    let scene = Scene::load(path.as_ref(), &overrides).expect("scene");
+    let scene = sim_node::engine::internals::repo_scene(&file, &overrides);
     let n = scene.particles.count;
     let options = SimOptions {
         general_kernels: general,

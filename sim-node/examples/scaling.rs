@@ -5,18 +5,16 @@
 //! `cargo run --release -p sim-node --example scaling -- [verlet|gear5] [N_SMALL] [N_LARGE] [ROUNDS] [threads=T]`
 //! (the Fig. 3d wall scene, N/10 d0 wide, as `profile_step`; defaults 10⁴, 10⁶, 9 rounds).
 
-use msgs::Scene;
 use sim_node::engine::{SimOptions, Simulation};
 use std::time::Instant;
 
 fn sim(n: u64, integrator: &str, threads: usize) -> Simulation {
-    let path = format!("{}/../scenes/fig3d.toml", env!("CARGO_MANIFEST_DIR"));
     let overrides = [
         format!("particles.count={n}"),
         format!("container.width_d0={}", n / 10),
         format!("run.integrator={integrator}"),
     ];
-    let scene = Scene::load(path.as_ref(), &overrides).expect("scene");
+    let scene = sim_node::engine::internals::repo_scene("fig3d.toml", &overrides);
     let options = SimOptions {
         threads,
         ..SimOptions::default()

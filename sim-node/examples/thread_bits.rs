@@ -1,7 +1,6 @@
 //! Runs the wall scene on one and on T threads in lockstep and reports the first step at
 //! which any particle's state differs (a diagnostic of what makes the trajectory depend on
 //! the thread count): `thread_bits N STEPS T [KEY=VALUE]...`.
-use msgs::Scene;
 use sim_node::engine::{SimOptions, Simulation};
 
 fn main() {
@@ -9,14 +8,13 @@ fn main() {
     let n: u64 = args[1].parse().expect("N");
     let steps: u64 = args[2].parse().expect("STEPS");
     let threads: usize = args[3].parse().expect("T");
-    let path = format!("{}/../scenes/fig3d.toml", env!("CARGO_MANIFEST_DIR"));
     let mut overrides = vec![
         format!("particles.count={n}"),
         format!("container.width_d0={}", n / 10),
         "run.integrator=verlet".to_string(),
     ];
     overrides.extend(args.iter().skip(4).cloned());
-    let scene = Scene::load(path.as_ref(), &overrides).expect("scene");
+    let scene = sim_node::engine::internals::repo_scene("fig3d.toml", &overrides);
     // THREAD_BITS_SIMD=false: the baseline passes on both.
     let simd = std::env::var("THREAD_BITS_SIMD").map_or(true, |v| v != "false");
     let one = SimOptions {

@@ -7,7 +7,6 @@ use msgs::Scene;
 use sim_node::engine::{SimOptions, Simulation};
 
 fn wall_scene(integrator: &str, steps_per_cycle: u64, polydispersity: f64) -> Scene {
-    let path = format!("{}/../scenes/fig3d.toml", env!("CARGO_MANIFEST_DIR"));
     let overrides = vec![
         format!("run.integrator={integrator}"),
         format!("run.steps_per_cycle={steps_per_cycle}"),
@@ -17,7 +16,7 @@ fn wall_scene(integrator: &str, steps_per_cycle: u64, polydispersity: f64) -> Sc
         // Shear on, so that both dissipation channels are exercised.
         "contact.shear_damping_per_s=300".to_string(),
     ];
-    Scene::load(path.as_ref(), &overrides).unwrap()
+    sim_node::engine::internals::repo_scene("fig3d.toml", &overrides)
 }
 
 /// Largest |residual| over the run, sampled every tenth of a cycle, relative to the plate's

@@ -14,14 +14,13 @@ use msgs::Scene;
 use sim_node::engine::{SimOptions, Simulation};
 
 fn scene(n: usize, extra: &[&str]) -> Scene {
-    let path = format!("{}/../scenes/fig3d.toml", env!("CARGO_MANIFEST_DIR"));
     let mut overrides = vec![
         format!("particles.count={n}"),
         format!("container.width_d0={}", n / 10),
         "run.integrator=verlet".to_string(),
     ];
     overrides.extend(extra.iter().map(|s| s.to_string()));
-    Scene::load(path.as_ref(), &overrides).unwrap()
+    sim_node::engine::internals::repo_scene("fig3d.toml", &overrides)
 }
 
 #[test]

@@ -11,10 +11,9 @@ use msgs::Scene;
 use sim_node::engine::{SimOptions, Simulation};
 
 fn scene(file: &str, integrator: &str, extra: &[&str]) -> Scene {
-    let path = format!("{}/../scenes/{file}", env!("CARGO_MANIFEST_DIR"));
     let mut overrides = vec![format!("run.integrator={integrator}")];
     overrides.extend(extra.iter().map(|s| s.to_string()));
-    Scene::load(path.as_ref(), &overrides).unwrap()
+    sim_node::engine::internals::repo_scene(file, &overrides)
 }
 
 /// The scenes: walls, periodic sides, and the two boundary branches the plain scenes leave

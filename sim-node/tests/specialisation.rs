@@ -8,9 +8,7 @@ use msgs::Scene;
 use sim_node::engine::{SimOptions, Simulation};
 
 fn scene(file: &str, overrides: &[&str]) -> Scene {
-    let path = format!("{}/../scenes/{file}", env!("CARGO_MANIFEST_DIR"));
-    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
-    Scene::load(path.as_ref(), &overrides).unwrap()
+    sim_node::engine::internals::repo_scene(file, overrides)
 }
 
 fn max_difference(a: &Simulation, b: &Simulation) -> f64 {

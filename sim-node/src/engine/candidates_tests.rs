@@ -7,9 +7,7 @@ use super::{SimOptions, Simulation};
 use msgs::Scene;
 
 fn scene(file: &str, overrides: &[&str]) -> Scene {
-    let path = format!("{}/../scenes/{file}", env!("CARGO_MANIFEST_DIR"));
-    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
-    Scene::load(path.as_ref(), &overrides).unwrap()
+    super::internals::repo_scene(file, overrides)
 }
 
 /// Particles touching a boundary now that are not candidates, the number touching one, and

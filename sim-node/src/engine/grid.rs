@@ -635,7 +635,7 @@ mod tests {
     /// and periodic sides, from no particle to many.
     #[test]
     fn the_avx2_binning_equals_the_baseline_one() {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
         let odd = [
             f64::NAN,
             f64::INFINITY,
@@ -647,7 +647,7 @@ mod tests {
         ];
         for periodic in [false, true] {
             for n in [0usize, 1, 2, 3, 5, 8, 1000, 4099] {
-                let pick = |rng: &mut rand::rngs::StdRng, scale: f64| {
+                let pick = |rng: &mut rand_pcg::Pcg64, scale: f64| {
                     if rng.gen::<f64>() < 0.05 {
                         odd[rng.gen_range(0..odd.len())]
                     } else {
@@ -686,14 +686,14 @@ mod tests {
     /// cell (which it sorts in parallel), with walls and periodic sides.
     #[test]
     fn the_parallel_binning_equals_the_serial_one() {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
         let (width, cell, n) = (600.0, 1.2, 13_001);
         for periodic in [false, true] {
             let x: Vec<f64> = (0..n).map(|_| rng.gen::<f64>() * width).collect();
             let y: Vec<f64> = (0..n).map(|_| rng.gen::<f64>() * 25.0).collect();
             let mut first = CellGrid::new(width, cell, periodic);
             first.rebuild(&x, &y);
-            let jitter = |v: f64, rng: &mut rand::rngs::StdRng| v + (rng.gen::<f64>() - 0.5) * cell;
+            let jitter = |v: f64, rng: &mut rand_pcg::Pcg64| v + (rng.gen::<f64>() - 0.5) * cell;
             let xs: Vec<f64> = first
                 .order
                 .iter()

@@ -57,8 +57,23 @@
 //! let _ = &list.partners;
 //! ```
 
+use std::path::Path;
+
+use msgs::Scene;
+
 pub use super::grid::CellGrid;
 pub use super::neighbours::NeighbourList;
 pub use super::par::Pool;
 pub use super::particles::{Particles, ParticlesRaw};
 pub use super::phase_timers::report as phase_report;
+
+/// A scene of the repository's `scenes/` folder with `key=value` overrides, as the crate's
+/// tests, examples and benchmarks load them. Panics with the file and the reason if it does
+/// not load: a test's scene is part of the test.
+pub fn repo_scene<S: AsRef<str>>(file: &str, overrides: &[S]) -> Scene {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../scenes")
+        .join(file);
+    let overrides: Vec<String> = overrides.iter().map(|s| s.as_ref().to_string()).collect();
+    Scene::load(&path, &overrides).unwrap_or_else(|e| panic!("scenes/{file}: {e}"))
+}

@@ -59,7 +59,7 @@ use reorder::Reorder;
 pub use stability::{StepBound, GEAR_SAFE_PRODUCT, VERLET_SAFE_PRODUCT};
 use sweep::{Crew, Pass, Strips, Sweep};
 
-#[cfg(feature = "internals")]
+#[cfg(any(test, feature = "internals"))]
 pub mod internals;
 
 /// Knobs that do not change the physics.

@@ -10,9 +10,7 @@ use super::{SimOptions, Simulation, Stepper};
 use msgs::Scene;
 
 fn scene(overrides: &[&str]) -> Scene {
-    let path = format!("{}/../scenes/fig3d.toml", env!("CARGO_MANIFEST_DIR"));
-    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
-    Scene::load(path.as_ref(), &overrides).unwrap()
+    super::internals::repo_scene("fig3d.toml", overrides)
 }
 
 /// Where the next drift (Verlet, its arithmetic) or the last corrector's prediction (Gear)

@@ -169,7 +169,7 @@ mod tests {
     /// the identity to a full shuffle, with several arrays per plan.
     #[test]
     fn sparse_and_whole_plans_reorder_like_a_gather() {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
         let pool = Pool::new(2);
         let mut reorder = Reorder::default();
         let (mut sparse_seen, mut whole_seen) = (false, false);

@@ -5,8 +5,7 @@ use super::{SimOptions, Simulation};
 use msgs::Scene;
 
 fn scene(file: &str, overrides: &[String]) -> Scene {
-    let path = format!("{}/../scenes/{file}", env!("CARGO_MANIFEST_DIR"));
-    Scene::load(path.as_ref(), overrides).unwrap()
+    super::internals::repo_scene(file, overrides)
 }
 
 fn wide(file: &str, n: u64, integrator: &str) -> Scene {
