@@ -44,8 +44,8 @@ pub use energy::{EnergyLedger, EnergyState};
 pub use error::{DriveError, EngineError};
 use grid::CellGrid;
 use integrate::{
-    select_passes, Gear, GearCorrect, GearPredict, HalfStepRing, StepConsts, Verlet, VerletDrift,
-    VerletKick,
+    select_passes, Gear, GearCorrect, GearPredict, HalfStepRing, RingRaw, StepConsts, Verlet,
+    VerletDrift, VerletKick,
 };
 use msgs::scene::{IntegratorKind, Scene};
 use msgs::{ParticleState, StepHeader};
@@ -57,7 +57,7 @@ pub use plate::Plate;
 use plate::PlateNow;
 use reorder::Reorder;
 pub use stability::{StepBound, GEAR_SAFE_PRODUCT, VERLET_SAFE_PRODUCT};
-use sweep::{Crew, Pass, Strips, Sweep};
+use sweep::{Crew, Pass, Rings, Strips, Sweep};
 
 #[cfg(any(test, feature = "internals"))]
 pub mod internals;
@@ -119,14 +119,15 @@ enum Stepper {
 }
 
 impl Dynamic {
-    /// The passes of a sweep over raw views of this state (without the threads' rings,
-    /// which [`Crew::sweep`] adds), and the strips that share it out.
-    fn sweep(
-        &mut self,
+    /// The passes of a sweep over raw views of this state with the threads' `rings` (of
+    /// [`Rings::views`], or none), and the strips that share it out.
+    fn sweep<'a>(
+        &'a mut self,
         consts: StepConsts,
         plate: PlateNow,
         kernel: PairKernel,
-    ) -> (Sweep<'_>, &Strips) {
+        rings: &'a [RingRaw<'a>],
+    ) -> (Sweep<'a>, &'a Strips) {
         let pass = match &mut self.stepper {
             Stepper::Verlet(v, drift, kick) => Pass::Verlet(v.raw(), *drift, *kick),
             Stepper::Gear(g, predict, correct) => Pass::Gear(g.raw(), *predict, *correct),
@@ -142,7 +143,7 @@ impl Dynamic {
             consts,
             near: &self.near,
             lead: self.strips.lead,
-            rings: &[],
+            rings,
         };
         (sweep, &self.strips)
     }
@@ -185,6 +186,8 @@ pub struct Simulation {
     perm: Vec<u32>,
     /// The threads that share the step.
     crew: Crew,
+    /// Their rings of Verlet half-step velocities.
+    rings: Rings,
     /// Cell columns of each thread's strip, for the parallel neighbour-list build.
     col_bounds: Vec<usize>,
 }
@@ -391,6 +394,7 @@ impl Simulation {
             reorder: Reorder::default(),
             perm: Vec::new(),
             crew: Crew::new(options.threads),
+            rings: Rings::new(options.threads),
             col_bounds: Vec::new(),
         };
         sim.rebuild_neighbours();
@@ -522,7 +526,7 @@ impl Simulation {
         let rebuild = self.now.rebuild_due || self.now.plate.top() > self.now.near.plate_top;
         if rebuild {
             let (consts, plate, kernel) = self.sweep_consts();
-            let (sweep, strips) = self.now.sweep(consts, plate, kernel);
+            let (sweep, strips) = self.now.sweep(consts, plate, kernel, &[]);
             self.crew.drift(&sweep, strips);
             let clock = phase_timers::start();
             self.rebuild_neighbours();
@@ -538,8 +542,13 @@ impl Simulation {
             && matches!(self.now.stepper, Stepper::Verlet(..));
         let periodic = self.effects.periodic;
         let (consts, plate, kernel) = self.sweep_consts();
-        let (sweep, strips) = self.now.sweep(consts, plate, kernel);
-        let report = self.crew.sweep(sweep, strips, rebuild, rings, periodic);
+        let views = self.rings.views(&self.now.strips, rings);
+        let (sweep, strips) = self.now.sweep(consts, plate, kernel, &views.views);
+        let report = self
+            .crew
+            .sweep(&sweep, strips, rebuild, views.any, periodic);
+        let spare = views.into_spare();
+        self.rings.keep(spare);
         let swept = if rebuild {
             Phase::SweepAfterRebuild
         } else {
@@ -716,7 +725,7 @@ impl Simulation {
     /// Slots of each thread's ring of half-step velocities (0: none) as the last step sized
     /// them, a diagnostic for tests and benchmarks.
     pub fn half_step_ring_slots(&self) -> Vec<usize> {
-        self.crew.rings.iter().map(HalfStepRing::len).collect()
+        self.rings.rings.iter().map(HalfStepRing::len).collect()
     }
 
     /// Neighbour-list builds so far (each also reorders the arrays).

@@ -332,11 +332,71 @@ pub(super) struct Crew {
     phase_b: PhaseMarks,
     /// Sweeps so far: the epoch a multi-threaded sweep's phase marks carry.
     sweeps: u64,
-    /// Each thread's ring of Verlet half-step velocities (see [`VerletRaw`]).
+}
+
+/// Each thread's ring of Verlet half-step velocities (see [`VerletRaw`]).
+pub(super) struct Rings {
     pub(super) rings: Vec<HalfStepRing>,
     /// Storage for a sweep's views of the rings, empty between sweeps: kept so that a
     /// step allocates nothing (a view borrows its ring, so none outlives the sweep).
-    ring_views: Vec<RingRaw<'static>>,
+    spare: Vec<RingRaw<'static>>,
+}
+
+/// Raw views of the rings for one sweep.
+pub(super) struct RingViews<'a> {
+    pub(super) views: Vec<RingRaw<'a>>,
+    /// Whether any ring has slots (else the sweep keeps the half-step velocities in the
+    /// whole arrays).
+    pub(super) any: bool,
+}
+
+impl Rings {
+    pub(super) fn new(threads: usize) -> Rings {
+        let threads = threads.max(1);
+        Rings {
+            rings: vec![HalfStepRing::default(); threads],
+            spare: Vec::with_capacity(threads),
+        }
+    }
+
+    /// Sizes each thread's ring for the strips' lengths and lead (a no-op but after a
+    /// build that changed them) and takes views of them; none unless `wanted`.
+    pub(super) fn views(&mut self, strips: &Strips, wanted: bool) -> RingViews<'_> {
+        // The recycled storage, emptied, for views of this sweep's lifetime (collecting an
+        // empty vector into one of the same layout keeps its allocation).
+        let mut views: Vec<RingRaw<'_>> = std::mem::take(&mut self.spare)
+            .into_iter()
+            .map(|_| unreachable!("kept empty"))
+            .collect();
+        let b = &strips.bounds;
+        let tn = (b.len() / 2).max(1);
+        let mut any = false;
+        if wanted {
+            for (t, ring) in self.rings.iter_mut().enumerate().take(tn) {
+                let len = b[(2 * t + 2).min(b.len() - 1)] - b[2 * t];
+                ring.resize(HalfStepRing::slots_for(strips.lead, BLOCK, len));
+                any |= !ring.is_empty();
+                views.push(ring.raw());
+            }
+        }
+        RingViews { views, any }
+    }
+
+    /// Takes back the storage of views whose sweep is over.
+    pub(super) fn keep(&mut self, spare: Vec<RingRaw<'static>>) {
+        self.spare = spare;
+    }
+}
+
+impl RingViews<'_> {
+    /// The views' storage, emptied: it no longer borrows the rings.
+    pub(super) fn into_spare(mut self) -> Vec<RingRaw<'static>> {
+        self.views.clear();
+        self.views
+            .into_iter()
+            .map(|_| unreachable!("cleared"))
+            .collect()
+    }
 }
 
 impl Crew {
@@ -350,8 +410,6 @@ impl Crew {
             phase_a: PhaseMarks::new(threads),
             phase_b: PhaseMarks::new(threads),
             sweeps: 0,
-            rings: vec![HalfStepRing::default(); threads],
-            ring_views: Vec::with_capacity(threads),
         }
     }
 
@@ -375,7 +433,7 @@ impl Crew {
     /// One sweep of the step over every strip: pair forces and the final pass, block by
     /// block, drifting ahead (all particles are drifted already if `drifted`, after a
     /// rebuild). With `rings`, Verlet's half-step velocities live in the threads' rings
-    /// (sized here for the strips' lengths and lead).
+    /// (the sweep's, from [`Rings::views`]).
     ///
     /// On several threads each owns a strip of two chunks (see [`Strips`]) and the sweep is
     /// one fork-join: phase A sweeps the even chunk, phase B the odd one once the next
@@ -383,7 +441,7 @@ impl Crew {
     /// B is (waits between neighbours, not barriers of all threads).
     pub(super) fn sweep(
         &mut self,
-        sweep: Sweep<'_>,
+        sweep: &Sweep<'_>,
         strips: &Strips,
         drifted: bool,
         rings: bool,
@@ -393,31 +451,13 @@ impl Crew {
         let epoch = self.sweeps;
         let (b, heads) = (&strips.bounds[..], &strips.heads[..]);
         let tn = b.len() / 2;
-        // The recycled storage, emptied, for views of this sweep's lifetime (collecting
-        // an empty vector into one of the same layout keeps its allocation).
-        let mut views: Vec<RingRaw<'_>> = std::mem::take(&mut self.ring_views)
-            .into_iter()
-            .map(|_| unreachable!("kept empty"))
-            .collect();
-        let rings = rings && {
-            let mut any = false;
-            for (t, ring) in self.rings.iter_mut().enumerate().take(tn.max(1)) {
-                let len = b[(2 * t + 2).min(b.len() - 1)] - b[2 * t];
-                ring.resize(HalfStepRing::slots_for(strips.lead, BLOCK, len));
-                any |= !ring.is_empty();
-                views.push(ring.raw());
-            }
-            any
-        };
-        let sweep = Sweep {
-            rings: &views,
-            ..sweep
-        };
-        let report = if tn <= 1 {
+        if tn <= 1 {
             let n = b[b.len() - 1];
             let mut drifted = if drifted { n } else { 0 };
+            let ringed;
             let sweep = if rings {
-                sweep.on_ring(0, heads[0], 0)
+                ringed = sweep.on_ring(0, heads[0], 0);
+                &ringed
             } else {
                 sweep
             };
@@ -497,9 +537,6 @@ impl Crew {
             reports[..tn]
                 .iter()
                 .fold(PassReport::CLEAN, |all, r| all.and(r.get()))
-        };
-        views.clear();
-        self.ring_views = views.into_iter().map(|_| unreachable!("cleared")).collect();
-        report
+        }
     }
 }
