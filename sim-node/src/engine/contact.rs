@@ -4,6 +4,7 @@
 //! each pair is computed once and applied as ±a: exactly antisymmetric. The kernel is
 //! generic over the effects a scene enables; a disabled effect is compiled out.
 
+use super::lanes::Lanes;
 use super::neighbours::{min_image, NeighbourList};
 use super::particles::ParticlesRaw;
 
@@ -68,6 +69,68 @@ fn check_list<const POLY: bool>(list: &NeighbourList, p: &ParticlesRaw, lo: usiz
     assert!(!POLY || p.radius.len() == n);
 }
 
+/// The pair law's coefficients as lanes, made once per call of a kernel (inside the loop the
+/// stores through the raw views could alias the law, so its fields would be loaded again).
+struct Coefficients<T> {
+    stiffness: T,
+    damping: T,
+    shear: T,
+    clip_attraction: bool,
+}
+
+impl<T: Lanes> Coefficients<T> {
+    #[inline(always)]
+    fn of(law: &PairLaw) -> Coefficients<T> {
+        Coefficients {
+            stiffness: T::splat(law.stiffness),
+            damping: T::splat(law.normal_damping),
+            shear: T::splat(law.shear_damping),
+            clip_attraction: law.clip_attraction,
+        }
+    }
+}
+
+/// The acceleration a_i of particle i by its partner j in a touching pair (a_j = −a_i),
+/// from r², the reach r_i + r_j, the separation (dx, dy) = x_j − x_i and the relative
+/// velocity (dvx, dvy) = v_i − v_j: eqs. 1a-c divided by m_i. Written once, for one pair
+/// (`f64`, the scalar kernel) and for four (`F4`, the AVX2 kernel): the same IEEE
+/// operations in the same order, so the kernels agree bit for bit.
+#[inline(always)]
+fn pair_acceleration<T: Lanes, const DAMP: bool, const SHEAR: bool>(
+    c: &Coefficients<T>,
+    r2: T,
+    reach: T,
+    dx: T,
+    dy: T,
+    dvx: T,
+    dvy: T,
+) -> (T, T) {
+    let r = r2.sqrt();
+    // Coincident centres: a defined direction instead of 0/0.
+    let apart = r.positive();
+    let inv = T::splat(1.0) / r;
+    let nx = T::select(apart, dx * inv, T::splat(0.0));
+    let ny = T::select(apart, dy * inv, T::splat(1.0));
+    // Coefficient of n in a_i: elastic Y δ (δ < 0) minus the dashpot γ (v_ij·n).
+    let mut normal = c.stiffness * (r - reach);
+    if DAMP {
+        normal = normal - c.damping * (dvx * nx + dvy * ny);
+    }
+    if c.clip_attraction {
+        normal = normal.zero_where_positive();
+    }
+    let mut pair_x = normal * nx;
+    let mut pair_y = normal * ny;
+    if SHEAR {
+        // t = n rotated by +90°.
+        let (tx, ty) = (-ny, nx);
+        let tangential = c.shear * (dvx * tx + dvy * ty);
+        pair_x = pair_x - tangential * tx;
+        pair_y = pair_y - tangential * ty;
+    }
+    (pair_x, pair_y)
+}
+
 /// The kernel on the listed pairs `a..b` (after [`check_list`]).
 ///
 /// # Safety
@@ -88,8 +151,7 @@ unsafe fn pair_range<
     let r0 = p.radius0;
     let (width, half_width) = (law.width, 0.5 * law.width);
     let (owners, partners) = (&list.owners()[a..b], &list.partners()[a..b]);
-    let (stiffness, damping, shear) = (law.stiffness, law.normal_damping, law.shear_damping);
-    let clip = law.clip_attraction;
+    let c = Coefficients::<f64>::of(law);
     #[expect(
         clippy::multiple_unsafe_ops_per_block,
         reason = "the loads and stores of the scalar kernel, all at indices the list's build checked"
@@ -114,33 +176,10 @@ unsafe fn pair_range<
             if r2 >= reach * reach {
                 continue;
             }
-            let r = r2.sqrt();
-            // Coincident centres: a defined direction instead of 0/0.
-            let (nx, ny) = if r > 0.0 {
-                let inv = 1.0 / r;
-                (dx * inv, dy * inv)
-            } else {
-                (0.0, 1.0)
-            };
             let dvx = p.vx.get(i) - p.vx.get(j);
             let dvy = p.vy.get(i) - p.vy.get(j);
-            // Coefficient of n in a_i: elastic Y δ (δ < 0) minus the dashpot γ (v_ij·n).
-            let mut normal = stiffness * (r - reach);
-            if DAMP {
-                normal -= damping * (dvx * nx + dvy * ny);
-            }
-            if clip && normal > 0.0 {
-                normal = 0.0;
-            }
-            let mut pair_x = normal * nx;
-            let mut pair_y = normal * ny;
-            if SHEAR {
-                // t = n rotated by +90°.
-                let (tx, ty) = (-ny, nx);
-                let tangential = shear * (dvx * tx + dvy * ty);
-                pair_x -= tangential * tx;
-                pair_y -= tangential * ty;
-            }
+            let (pair_x, pair_y) =
+                pair_acceleration::<f64, DAMP, SHEAR>(&c, r2, reach, dx, dy, dvx, dvy);
             p.ax.set(i, p.ax.get(i) + pair_x);
             p.ay.set(i, p.ay.get(i) + pair_y);
             p.ax.set(j, p.ax.get(j) - pair_x);
@@ -201,8 +240,8 @@ unsafe fn pair_accelerations_avx2<
 mod avx2 {
     use std::arch::x86_64::*;
 
-    use super::super::lanes::{gather, min_image, select};
-    use super::{check_list, pair_range, NeighbourList, PairLaw, ParticlesRaw};
+    use super::super::lanes::{gather, min_image, F4};
+    use super::{check_list, pair_range, Coefficients, NeighbourList, PairLaw, ParticlesRaw};
 
     /// The scalar kernel's arithmetic on four listed pairs at once (the same IEEE
     /// operations in the same order on each pair, no FMA, so the same bits), then its
@@ -239,11 +278,7 @@ mod avx2 {
         // writes what this range reads or touches what it writes (the caller's strips): the
         // one reason each `SAFETY` below stands on.
         let diameter = _mm256_set1_pd(2.0 * p.radius0);
-        let stiffness = _mm256_set1_pd(law.stiffness);
-        let damping = _mm256_set1_pd(law.normal_damping);
-        let shear = _mm256_set1_pd(law.shear_damping);
-        let (zero, one) = (_mm256_setzero_pd(), _mm256_set1_pd(1.0));
-        let sign = _mm256_set1_pd(-0.0);
+        let c = Coefficients::<F4>::of(law);
         let mut k = a;
         while k < whole {
             // SAFETY: k + 3 < whole <= b <= owners.len() (`check_list`).
@@ -274,39 +309,24 @@ mod avx2 {
                 k += 4;
                 continue;
             }
-            let r = _mm256_sqrt_pd(r2);
-            let inv = _mm256_div_pd(one, r);
-            let apart = _mm256_cmp_pd::<_CMP_GT_OQ>(r, zero);
-            let nx = select(apart, _mm256_mul_pd(dx, inv), zero);
-            let ny = select(apart, _mm256_mul_pd(dy, inv), one);
             // SAFETY: as above.
             let dvx = _mm256_sub_pd(unsafe { gather(vx, i) }, unsafe { gather(vx, j) });
             // SAFETY: as above.
             let dvy = _mm256_sub_pd(unsafe { gather(vy, i) }, unsafe { gather(vy, j) });
-            let mut normal = _mm256_mul_pd(stiffness, _mm256_sub_pd(r, reach));
-            if DAMP {
-                let vn = _mm256_add_pd(_mm256_mul_pd(dvx, nx), _mm256_mul_pd(dvy, ny));
-                normal = _mm256_sub_pd(normal, _mm256_mul_pd(damping, vn));
-            }
-            if law.clip_attraction {
-                let pull = _mm256_cmp_pd::<_CMP_GT_OQ>(normal, zero);
-                normal = select(pull, zero, normal);
-            }
-            let mut pair_x = _mm256_mul_pd(normal, nx);
-            let mut pair_y = _mm256_mul_pd(normal, ny);
-            if SHEAR {
-                // t = n rotated by +90°.
-                let (tx, ty) = (_mm256_xor_pd(ny, sign), nx);
-                let vt = _mm256_add_pd(_mm256_mul_pd(dvx, tx), _mm256_mul_pd(dvy, ty));
-                let tangential = _mm256_mul_pd(shear, vt);
-                pair_x = _mm256_sub_pd(pair_x, _mm256_mul_pd(tangential, tx));
-                pair_y = _mm256_sub_pd(pair_y, _mm256_mul_pd(tangential, ty));
-            }
+            let (pair_x, pair_y) = super::pair_acceleration::<F4, DAMP, SHEAR>(
+                &c,
+                F4::new(r2),
+                F4::new(reach),
+                F4::new(dx),
+                F4::new(dy),
+                F4::new(dvx),
+                F4::new(dvy),
+            );
             let (mut px, mut py) = ([0.0f64; 4], [0.0f64; 4]);
             // SAFETY: four f64 fit each array.
-            unsafe { _mm256_storeu_pd(px.as_mut_ptr(), pair_x) };
+            unsafe { _mm256_storeu_pd(px.as_mut_ptr(), pair_x.get()) };
             // SAFETY: likewise.
-            unsafe { _mm256_storeu_pd(py.as_mut_ptr(), pair_y) };
+            unsafe { _mm256_storeu_pd(py.as_mut_ptr(), pair_y.get()) };
             while mask != 0 {
                 let l = mask.trailing_zeros() as usize;
                 mask &= mask - 1;

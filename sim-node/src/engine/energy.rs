@@ -31,6 +31,8 @@ use super::particles::Particles;
 use super::plate::PlateNow;
 use serde::Serialize;
 
+use super::lanes::Lanes;
+
 /// Energies of the state at one instant.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct EnergyState {
@@ -342,88 +344,12 @@ fn pair_rates<T: Lanes>(
     ]
 }
 
-/// What [`pair_rates`] needs of a number: f64, or four of them in an AVX2 register.
-trait Lanes:
-    Copy
-    + std::ops::Add<Output = Self>
-    + std::ops::Sub<Output = Self>
-    + std::ops::Mul<Output = Self>
-    + std::ops::Neg<Output = Self>
-{
-    fn splat(v: f64) -> Self;
-    /// 0 where positive, itself elsewhere (NaN included).
-    fn zero_where_positive(self) -> Self;
-}
-
-impl Lanes for f64 {
-    #[inline(always)]
-    fn splat(v: f64) -> f64 {
-        v
-    }
-    #[inline(always)]
-    fn zero_where_positive(self) -> f64 {
-        if self > 0.0 {
-            0.0
-        } else {
-            self
-        }
-    }
-}
-
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use std::arch::x86_64::*;
 
-    use super::super::lanes::{gather, min_image, select};
-    use super::{pair_rates, Lanes, Powers, View};
-
-    /// Four f64 lanes; the operators are the IEEE ones, lane by lane (no FMA).
-    #[derive(Clone, Copy)]
-    pub(super) struct F4(__m256d);
-
-    macro_rules! op {
-        ($tr:ident, $f:ident, $intr:ident) => {
-            impl std::ops::$tr for F4 {
-                type Output = F4;
-                #[inline(always)]
-                fn $f(self, o: F4) -> F4 {
-                    // SAFETY: F4 only exists inside AVX2 code (see `pair_powers`).
-                    F4(unsafe { $intr(self.0, o.0) })
-                }
-            }
-        };
-    }
-    op!(Add, add, _mm256_add_pd);
-    op!(Sub, sub, _mm256_sub_pd);
-    op!(Mul, mul, _mm256_mul_pd);
-
-    impl std::ops::Neg for F4 {
-        type Output = F4;
-        #[inline(always)]
-        fn neg(self) -> F4 {
-            // SAFETY: as above.
-            let sign = unsafe { _mm256_set1_pd(-0.0) };
-            // SAFETY: as above. A sign flip, as scalar negation.
-            F4(unsafe { _mm256_xor_pd(self.0, sign) })
-        }
-    }
-
-    impl Lanes for F4 {
-        #[inline(always)]
-        fn splat(v: f64) -> F4 {
-            // SAFETY: as above.
-            F4(unsafe { _mm256_set1_pd(v) })
-        }
-        #[inline(always)]
-        fn zero_where_positive(self) -> F4 {
-            // SAFETY: as above.
-            let zero = unsafe { _mm256_setzero_pd() };
-            // SAFETY: as above.
-            let pos = unsafe { _mm256_cmp_pd::<_CMP_GT_OQ>(self.0, zero) };
-            // SAFETY: as above.
-            F4(unsafe { select(pos, zero, self.0) })
-        }
-    }
+    use super::super::lanes::{gather, min_image, select, F4};
+    use super::{pair_rates, Powers, View};
 
     /// `View::mass_of_radius` on four lanes: (2 r / d0)².
     #[inline]
@@ -516,20 +442,20 @@ mod avx2 {
             let (vyi, vyj) = (unsafe { gather(vy, i) }, unsafe { gather(vy, j) });
             let rates = pair_rates(
                 law,
-                F4(_mm256_sub_pd(r, reach)),
-                F4(nx),
-                F4(ny),
-                F4(_mm256_sub_pd(vxi, vxj)),
-                F4(_mm256_sub_pd(vyi, vyj)),
-                F4(_mm256_add_pd(vxi, vxj)),
-                F4(_mm256_add_pd(vyi, vyj)),
-                F4(mi),
-                F4(mj),
+                F4::new(_mm256_sub_pd(r, reach)),
+                F4::new(nx),
+                F4::new(ny),
+                F4::new(_mm256_sub_pd(vxi, vxj)),
+                F4::new(_mm256_sub_pd(vyi, vyj)),
+                F4::new(_mm256_add_pd(vxi, vxj)),
+                F4::new(_mm256_add_pd(vyi, vyj)),
+                F4::new(mi),
+                F4::new(mj),
             );
             let mut lanes = [[0.0f64; 4]; 3];
             for (out, v) in lanes.iter_mut().zip(rates) {
                 // SAFETY: four f64 fit each array.
-                unsafe { _mm256_storeu_pd(out.as_mut_ptr(), v.0) };
+                unsafe { _mm256_storeu_pd(out.as_mut_ptr(), v.get()) };
             }
             while mask != 0 {
                 let l = mask.trailing_zeros() as usize;

@@ -19,7 +19,6 @@ pub(crate) mod energy;
 pub(crate) mod error;
 pub(crate) mod grid;
 pub(crate) mod integrate;
-#[cfg(target_arch = "x86_64")]
 mod lanes;
 #[cfg(test)]
 mod moved_bound_tests;
