@@ -19,12 +19,13 @@
 //! the first `displacement_cycles`), so an epoch's figures do not depend on how long it
 //! ran on.
 
+pub use crate::block::CycleBlock;
+pub(crate) use crate::block::EpochDrive;
 use crate::displacement::{DisplacementSet, DisplacementTracker};
 use crate::field::{FieldGrid, VelocityField};
 use crate::regions::Regions;
 use crate::summary::{EpochStats, Summary};
 use msgs::{ParticleState, Scene, StepHeader};
-use serde::{Deserialize, Serialize};
 
 /// What the analysis measures and for how long.
 #[derive(Debug, Clone, PartialEq)]
@@ -92,31 +93,6 @@ pub enum AnalysisError {
     CycleWentBack { from: u64, to: u64, step: u64 },
 }
 
-/// The per-cycle block: means over all samples of one drive cycle. Velocities in m/s,
-/// energies in m0·m²/s².
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct CycleBlock {
-    pub cycle: u64,
-    pub first_step: u64,
-    pub samples: u64,
-    /// From the block's first sample to the sample that closed it, s.
-    pub duration: f64,
-    /// Eulerian v1: mean vy of the particle-samples in the centre; `None` if none was there.
-    pub v1: Option<f64>,
-    /// Eulerian v2: the same in the edge region.
-    pub v2: Option<f64>,
-    /// Lagrangian v1: mean vertical displacement over the cycle, divided by its duration, of
-    /// the particles that were in the centre at the block's first sample.
-    pub v1_lagrangian: Option<f64>,
-    pub v2_lagrangian: Option<f64>,
-    /// Mean number of particles in the centre and edge regions per sample.
-    pub centre_particles: f64,
-    pub edge_particles: f64,
-    /// ⟨E⟩ over the cycle: the mean of Σ ½ m_i v_i², m_i = (d_i/d0)² in units of m0, the mass
-    /// of a disk of diameter d0; units m0·m²/s².
-    pub kinetic_energy: f64,
-}
-
 /// Particle positions and velocities at one sample (the end of the last measured cycle).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Snapshot {
@@ -145,15 +121,6 @@ struct BlockSums {
     edge_count: u64,
     /// Σ over samples of Σ m_i v_i² (twice the kinetic energy).
     twice_energy: f64,
-}
-
-/// The drive of an epoch, as its first sample reported it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct EpochDrive {
-    pub(crate) frequency: f64,
-    pub(crate) amplitude: f64,
-    pub(crate) modulation: f64,
-    pub(crate) revision: u64,
 }
 
 /// Region bits of a particle at the start of a block, for the Lagrangian velocities.
@@ -1190,53 +1157,5 @@ mod tests {
         }
         assert_eq!(allocations::count() - before, 0);
         assert!(a.is_ready());
-    }
-
-    /// Throughput of `push` at N = 200 and 100 000, with and without the velocity field;
-    /// run with `cargo test -p analysis-node --release --lib -- --ignored --nocapture
-    /// push_throughput`.
-    #[test]
-    #[ignore]
-    fn push_throughput() {
-        for (n, width_d0, steps) in [(200u64, 20.0, 200_000u64), (100_000, 1000.0, 300)] {
-            let s = scene_of_width(n, "periodic", width_d0, 0, 1_000_000);
-            let d0 = s.d0();
-            let columns = width_d0 as u64;
-            // Shuffled ids, as after many cycles of convection: neighbours in memory are
-            // not neighbours in space.
-            let mut ps: Vec<ParticleState> = (0..n)
-                .map(|i| {
-                    let k = (i * 7919) % n;
-                    particle(
-                        (k % columns) as f64 * d0,
-                        (k / columns) as f64 * d0,
-                        1e-3,
-                        -1e-3,
-                        d0,
-                    )
-                })
-                .collect();
-            for (label, field_cycles, interval) in [
-                ("field on", None, 1),
-                ("field every 10th sample", None, 10),
-                ("field off", Some(0), 1),
-            ] {
-                let mut config = AnalysisConfig::from_scene(&s);
-                config.field_cycles = field_cycles;
-                config.field_sample_interval = interval;
-                let mut a = CycleAnalysis::new(&s, config);
-                let headers: Vec<StepHeader> = (0..steps).map(|step| header(&s, step)).collect();
-                let start = std::time::Instant::now();
-                for h in &headers {
-                    ps[0].vy = h.time;
-                    a.push(h, &ps).unwrap();
-                }
-                let per_particle = start.elapsed().as_secs_f64() / (steps * n) as f64;
-                println!(
-                    "push, N = {n} ({label}): {:.2} ns per particle",
-                    per_particle * 1e9
-                );
-            }
-        }
     }
 }

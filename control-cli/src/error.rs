@@ -88,6 +88,12 @@ impl From<BusError> for CliError {
     }
 }
 
+impl From<analysis_node::export::ExportError> for CliError {
+    fn from(e: analysis_node::export::ExportError) -> Self {
+        CliError::Failed(format!("{:#}", anyhow::Error::from(e)))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

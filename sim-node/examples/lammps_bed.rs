@@ -113,7 +113,7 @@ fn scene(n: u64, reading: &str, extra: &[String]) -> Scene {
 fn bed_stats(sim: &Simulation, states: &mut Vec<ParticleState>) -> (f64, f64) {
     let n = sim.particle_count() as f64;
     sim.copy_states(states);
-    let d0 = sim.scene().d0();
+    let d0 = sim.parameters().physics.d0;
     let com = states.iter().map(|s| s.y).sum::<f64>() / n / d0;
     (sim.kinetic_energy() / n, com)
 }

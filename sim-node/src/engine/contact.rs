@@ -4,6 +4,7 @@
 //! each pair is computed once and applied as ±a: exactly antisymmetric. The kernel is
 //! generic over the effects a scene enables; a disabled effect is compiled out.
 
+use super::lanes::Lanes;
 use super::neighbours::{min_image, NeighbourList};
 use super::particles::ParticlesRaw;
 
@@ -24,16 +25,22 @@ pub struct PairLaw {
 
 /// Signature shared by every specialisation, so one can be picked at start-up: adds the
 /// accelerations of the listed pairs (i, j) with i in `lo..hi`.
-pub type PairKernel = fn(&PairLaw, &NeighbourList, &ParticlesRaw, usize, usize);
+///
+/// # Safety
+/// No other thread touches, meanwhile, a particle that a pair listed under `lo..hi`
+/// reaches (the step's strips and phase waits guarantee it).
+pub type PairKernel = unsafe fn(&PairLaw, &NeighbourList, &ParticlesRaw<'_>, usize, usize);
 
 /// Adds the pair accelerations at the current positions and velocities to `ax, ay`, which
 /// the integrator's first pass has cleared, for the pairs listed under i in `lo..hi`.
 ///
-/// Threads may run disjoint ranges at once as long as no two of them write the same
-/// particle: the step's strips guarantee it (see `Simulation::advance`). The list's
-/// invariants (`start.len() == n + 1`, every partner `< n`) are checked once here, so the
-/// loop needs no bounds checks.
-pub fn pair_accelerations<
+/// The list's invariants (`start.len() == n + 1`, one owner per partner) are checked once
+/// here, and its indices (`< n`) at its build, so the loop needs no bounds checks.
+///
+/// # Safety
+/// As [`PairKernel`]: threads may run disjoint ranges at once as long as no two of them
+/// touch the same particle (the step's strips guarantee it, see `sweep::Crew::sweep`).
+pub unsafe fn pair_accelerations<
     const DAMP: bool,
     const SHEAR: bool,
     const POLY: bool,
@@ -46,8 +53,9 @@ pub fn pair_accelerations<
     hi: usize,
 ) {
     check_list::<POLY>(list, p, lo, hi);
-    let (a, b) = (list.start[lo] as usize, list.start[hi] as usize);
-    pair_range::<DAMP, SHEAR, POLY, PERIODIC>(law, list, p, a, b);
+    let (a, b) = (list.start()[lo] as usize, list.start()[hi] as usize);
+    // SAFETY: the caller's promise, passed on.
+    unsafe { pair_range::<DAMP, SHEAR, POLY, PERIODIC>(law, list, p, a, b) };
 }
 
 /// The list's invariants the kernels rely on instead of bounds checks (`start.len() ==
@@ -55,15 +63,85 @@ pub fn pair_accelerations<
 #[inline(always)]
 fn check_list<const POLY: bool>(list: &NeighbourList, p: &ParticlesRaw, lo: usize, hi: usize) {
     let n = p.n;
-    assert!(list.start.len() == n + 1 && hi <= n && lo <= hi);
-    assert!(list.partners.len() == list.start[n] as usize);
-    assert!(list.owners.len() == list.partners.len());
+    assert!(list.start().len() == n + 1 && hi <= n && lo <= hi);
+    assert!(list.partners().len() == list.start()[n] as usize);
+    assert!(list.owners().len() == list.partners().len());
     assert!(!POLY || p.radius.len() == n);
 }
 
-/// The kernel on the listed pairs `a..b` (after [`check_list`]).
+/// The pair law's coefficients as lanes, made once per call of a kernel (inside the loop the
+/// stores through the raw views could alias the law, so its fields would be loaded again).
+struct Coefficients<T> {
+    stiffness: T,
+    damping: T,
+    shear: T,
+    clip_attraction: bool,
+}
+
+impl<T: Lanes> Coefficients<T> {
+    #[inline(always)]
+    fn of(law: &PairLaw) -> Coefficients<T> {
+        Coefficients {
+            stiffness: T::splat(law.stiffness),
+            damping: T::splat(law.normal_damping),
+            shear: T::splat(law.shear_damping),
+            clip_attraction: law.clip_attraction,
+        }
+    }
+}
+
+/// The acceleration a_i of particle i by its partner j in a touching pair (a_j = −a_i),
+/// from r², the reach r_i + r_j, the separation (dx, dy) = x_j − x_i and the relative
+/// velocity (dvx, dvy) = v_i − v_j: eqs. 1a-c divided by m_i. Written once, for one pair
+/// (`f64`, the scalar kernel) and for four (`F4`, the AVX2 kernel): the same IEEE
+/// operations in the same order, so the kernels agree bit for bit.
 #[inline(always)]
-fn pair_range<const DAMP: bool, const SHEAR: bool, const POLY: bool, const PERIODIC: bool>(
+fn pair_acceleration<T: Lanes, const DAMP: bool, const SHEAR: bool>(
+    c: &Coefficients<T>,
+    r2: T,
+    reach: T,
+    dx: T,
+    dy: T,
+    dvx: T,
+    dvy: T,
+) -> (T, T) {
+    let r = r2.sqrt();
+    // Coincident centres: a defined direction instead of 0/0.
+    let apart = r.positive();
+    let inv = T::splat(1.0) / r;
+    let nx = T::select(apart, dx * inv, T::splat(0.0));
+    let ny = T::select(apart, dy * inv, T::splat(1.0));
+    // Coefficient of n in a_i: elastic Y δ (δ < 0) minus the dashpot γ (v_ij·n).
+    let mut normal = c.stiffness * (r - reach);
+    if DAMP {
+        normal = normal - c.damping * (dvx * nx + dvy * ny);
+    }
+    if c.clip_attraction {
+        normal = normal.zero_where_positive();
+    }
+    let mut pair_x = normal * nx;
+    let mut pair_y = normal * ny;
+    if SHEAR {
+        // t = n rotated by +90°.
+        let (tx, ty) = (-ny, nx);
+        let tangential = c.shear * (dvx * tx + dvy * ty);
+        pair_x = pair_x - tangential * tx;
+        pair_y = pair_y - tangential * ty;
+    }
+    (pair_x, pair_y)
+}
+
+/// The kernel on the listed pairs `a..b` (after [`check_list`]).
+///
+/// # Safety
+/// As [`pair_accelerations`], for the pairs `a..b`.
+#[inline(always)]
+unsafe fn pair_range<
+    const DAMP: bool,
+    const SHEAR: bool,
+    const POLY: bool,
+    const PERIODIC: bool,
+>(
     law: &PairLaw,
     list: &NeighbourList,
     p: &ParticlesRaw,
@@ -72,10 +150,13 @@ fn pair_range<const DAMP: bool, const SHEAR: bool, const POLY: bool, const PERIO
 ) {
     let r0 = p.radius0;
     let (width, half_width) = (law.width, 0.5 * law.width);
-    let (owners, partners) = (&list.owners[a..b], &list.partners[a..b]);
-    let (stiffness, damping, shear) = (law.stiffness, law.normal_damping, law.shear_damping);
-    let clip = law.clip_attraction;
-    // SAFETY: indices are < n by the asserts above and the list's construction; this range's
+    let (owners, partners) = (&list.owners()[a..b], &list.partners()[a..b]);
+    let c = Coefficients::<f64>::of(law);
+    #[expect(
+        clippy::multiple_unsafe_ops_per_block,
+        reason = "the loads and stores of the scalar kernel, all at indices the list's build checked"
+    )]
+    // SAFETY: indices are < n by the asserts above and the list's build; this range's
     // writes touch particles no other thread writes meanwhile (the caller's strips).
     unsafe {
         for (&i, &j) in owners.iter().zip(partners) {
@@ -95,33 +176,10 @@ fn pair_range<const DAMP: bool, const SHEAR: bool, const POLY: bool, const PERIO
             if r2 >= reach * reach {
                 continue;
             }
-            let r = r2.sqrt();
-            // Coincident centres: a defined direction instead of 0/0.
-            let (nx, ny) = if r > 0.0 {
-                let inv = 1.0 / r;
-                (dx * inv, dy * inv)
-            } else {
-                (0.0, 1.0)
-            };
             let dvx = p.vx.get(i) - p.vx.get(j);
             let dvy = p.vy.get(i) - p.vy.get(j);
-            // Coefficient of n in a_i: elastic Y δ (δ < 0) minus the dashpot γ (v_ij·n).
-            let mut normal = stiffness * (r - reach);
-            if DAMP {
-                normal -= damping * (dvx * nx + dvy * ny);
-            }
-            if clip && normal > 0.0 {
-                normal = 0.0;
-            }
-            let mut pair_x = normal * nx;
-            let mut pair_y = normal * ny;
-            if SHEAR {
-                // t = n rotated by +90°.
-                let (tx, ty) = (-ny, nx);
-                let tangential = shear * (dvx * tx + dvy * ty);
-                pair_x -= tangential * tx;
-                pair_y -= tangential * ty;
-            }
+            let (pair_x, pair_y) =
+                pair_acceleration::<f64, DAMP, SHEAR>(&c, r2, reach, dx, dy, dvx, dvy);
             p.ax.set(i, p.ax.get(i) + pair_x);
             p.ay.set(i, p.ay.get(i) + pair_y);
             p.ax.set(j, p.ax.get(j) - pair_x);
@@ -156,10 +214,13 @@ pub fn select_pair_kernel(
     pick_kernel!(pair_accelerations [] [damp, shear, poly, periodic])
 }
 
-/// [`avx2::pair_accelerations`] behind the safe [`PairKernel`] signature: only
+/// [`avx2::pair_accelerations`] behind the [`PairKernel`] signature: only
 /// [`select_pair_kernel`] hands it out, after checking that the CPU has AVX2.
+///
+/// # Safety
+/// As [`PairKernel`].
 #[cfg(target_arch = "x86_64")]
-fn pair_accelerations_avx2<
+unsafe fn pair_accelerations_avx2<
     const DAMP: bool,
     const SHEAR: bool,
     const POLY: bool,
@@ -171,7 +232,7 @@ fn pair_accelerations_avx2<
     lo: usize,
     hi: usize,
 ) {
-    // SAFETY: selected only where the CPU has AVX2 (see above).
+    // SAFETY: selected only where the CPU has AVX2 (see above); the rest is the caller's.
     unsafe { avx2::pair_accelerations::<DAMP, SHEAR, POLY, PERIODIC>(law, list, p, lo, hi) }
 }
 
@@ -179,8 +240,8 @@ fn pair_accelerations_avx2<
 mod avx2 {
     use std::arch::x86_64::*;
 
-    use super::super::lanes::{gather, min_image, select};
-    use super::{check_list, pair_range, NeighbourList, PairLaw, ParticlesRaw};
+    use super::super::lanes::{gather, min_image, F4};
+    use super::{check_list, pair_range, Coefficients, NeighbourList, PairLaw, ParticlesRaw};
 
     /// The scalar kernel's arithmetic on four listed pairs at once (the same IEEE
     /// operations in the same order on each pair, no FMA, so the same bits), then its
@@ -206,87 +267,86 @@ mod avx2 {
         hi: usize,
     ) {
         check_list::<POLY>(list, p, lo, hi);
-        let (a, b) = (list.start[lo] as usize, list.start[hi] as usize);
+        let (a, b) = (list.start()[lo] as usize, list.start()[hi] as usize);
         let whole = a + (b - a) / 4 * 4;
         let (x, y) = (p.x.as_ptr(), p.y.as_ptr());
         let (vx, vy) = (p.vx.as_ptr(), p.vy.as_ptr());
         let radius = p.radius.as_ptr();
-        let (owners, partners) = (&list.owners[..], &list.partners[..]);
-        // SAFETY: indices are < n by the asserts above and the list's construction; the
-        // writes touch particles no other thread writes meanwhile (the caller's strips).
-        unsafe {
-            let diameter = _mm256_set1_pd(2.0 * p.radius0);
-            let stiffness = _mm256_set1_pd(law.stiffness);
-            let damping = _mm256_set1_pd(law.normal_damping);
-            let shear = _mm256_set1_pd(law.shear_damping);
-            let (zero, one) = (_mm256_setzero_pd(), _mm256_set1_pd(1.0));
-            let sign = _mm256_set1_pd(-0.0);
-            let mut k = a;
-            while k < whole {
-                let i = [0, 1, 2, 3].map(|l| *owners.get_unchecked(k + l) as usize);
-                let j = [0, 1, 2, 3].map(|l| *partners.get_unchecked(k + l) as usize);
-                let (xi, yi) = (gather(x, i), gather(y, i));
-                let mut dx = _mm256_sub_pd(gather(x, j), xi);
-                if PERIODIC {
-                    dx = min_image(dx, law.width);
-                }
-                let dy = _mm256_sub_pd(gather(y, j), yi);
-                let reach = if POLY {
-                    _mm256_add_pd(gather(radius, i), gather(radius, j))
-                } else {
-                    diameter
-                };
-                let r2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
-                // Not `<`: the scalar kernel skips a pair only if r2 >= reach², so a NaN
-                // goes on (and shows up in the accelerations).
-                let touch = _mm256_cmp_pd::<_CMP_NGE_UQ>(r2, _mm256_mul_pd(reach, reach));
-                let mut mask = _mm256_movemask_pd(touch);
-                if mask == 0 {
-                    k += 4;
-                    continue;
-                }
-                let r = _mm256_sqrt_pd(r2);
-                let inv = _mm256_div_pd(one, r);
-                let apart = _mm256_cmp_pd::<_CMP_GT_OQ>(r, zero);
-                let nx = select(apart, _mm256_mul_pd(dx, inv), zero);
-                let ny = select(apart, _mm256_mul_pd(dy, inv), one);
-                let dvx = _mm256_sub_pd(gather(vx, i), gather(vx, j));
-                let dvy = _mm256_sub_pd(gather(vy, i), gather(vy, j));
-                let mut normal = _mm256_mul_pd(stiffness, _mm256_sub_pd(r, reach));
-                if DAMP {
-                    let vn = _mm256_add_pd(_mm256_mul_pd(dvx, nx), _mm256_mul_pd(dvy, ny));
-                    normal = _mm256_sub_pd(normal, _mm256_mul_pd(damping, vn));
-                }
-                if law.clip_attraction {
-                    let pull = _mm256_cmp_pd::<_CMP_GT_OQ>(normal, zero);
-                    normal = select(pull, zero, normal);
-                }
-                let mut pair_x = _mm256_mul_pd(normal, nx);
-                let mut pair_y = _mm256_mul_pd(normal, ny);
-                if SHEAR {
-                    // t = n rotated by +90°.
-                    let (tx, ty) = (_mm256_xor_pd(ny, sign), nx);
-                    let vt = _mm256_add_pd(_mm256_mul_pd(dvx, tx), _mm256_mul_pd(dvy, ty));
-                    let tangential = _mm256_mul_pd(shear, vt);
-                    pair_x = _mm256_sub_pd(pair_x, _mm256_mul_pd(tangential, tx));
-                    pair_y = _mm256_sub_pd(pair_y, _mm256_mul_pd(tangential, ty));
-                }
-                let (mut px, mut py) = ([0.0f64; 4], [0.0f64; 4]);
-                _mm256_storeu_pd(px.as_mut_ptr(), pair_x);
-                _mm256_storeu_pd(py.as_mut_ptr(), pair_y);
-                while mask != 0 {
-                    let l = mask.trailing_zeros() as usize;
-                    mask &= mask - 1;
-                    let (i, j) = (i[l], j[l]);
+        let (owners, partners) = (list.owners(), list.partners());
+        // Only the loads, gathers and stores below are unsafe. Every index is < n (the
+        // list's build checked them, `check_list` ties the list to `p`), and no other thread
+        // writes what this range reads or touches what it writes (the caller's strips): the
+        // one reason each `SAFETY` below stands on.
+        let diameter = _mm256_set1_pd(2.0 * p.radius0);
+        let c = Coefficients::<F4>::of(law);
+        let mut k = a;
+        while k < whole {
+            // SAFETY: k + 3 < whole <= b <= owners.len() (`check_list`).
+            let i = [0, 1, 2, 3].map(|l| unsafe { *owners.get_unchecked(k + l) } as usize);
+            // SAFETY: likewise for the partners.
+            let j = [0, 1, 2, 3].map(|l| unsafe { *partners.get_unchecked(k + l) } as usize);
+            // SAFETY: i, j < n, not written meanwhile (see above).
+            let (xi, yi) = (unsafe { gather(x, i) }, unsafe { gather(y, i) });
+            // SAFETY: as above.
+            let mut dx = _mm256_sub_pd(unsafe { gather(x, j) }, xi);
+            if PERIODIC {
+                dx = min_image(dx, law.width);
+            }
+            // SAFETY: as above.
+            let dy = _mm256_sub_pd(unsafe { gather(y, j) }, yi);
+            let reach = if POLY {
+                // SAFETY: as above.
+                _mm256_add_pd(unsafe { gather(radius, i) }, unsafe { gather(radius, j) })
+            } else {
+                diameter
+            };
+            let r2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
+            // Not `<`: the scalar kernel skips a pair only if r2 >= reach², so a NaN
+            // goes on (and shows up in the accelerations).
+            let touch = _mm256_cmp_pd::<_CMP_NGE_UQ>(r2, _mm256_mul_pd(reach, reach));
+            let mut mask = _mm256_movemask_pd(touch);
+            if mask == 0 {
+                k += 4;
+                continue;
+            }
+            // SAFETY: as above.
+            let dvx = _mm256_sub_pd(unsafe { gather(vx, i) }, unsafe { gather(vx, j) });
+            // SAFETY: as above.
+            let dvy = _mm256_sub_pd(unsafe { gather(vy, i) }, unsafe { gather(vy, j) });
+            let (pair_x, pair_y) = super::pair_acceleration::<F4, DAMP, SHEAR>(
+                &c,
+                F4::new(r2),
+                F4::new(reach),
+                F4::new(dx),
+                F4::new(dy),
+                F4::new(dvx),
+                F4::new(dvy),
+            );
+            let (mut px, mut py) = ([0.0f64; 4], [0.0f64; 4]);
+            // SAFETY: four f64 fit each array.
+            unsafe { _mm256_storeu_pd(px.as_mut_ptr(), pair_x.get()) };
+            // SAFETY: likewise.
+            unsafe { _mm256_storeu_pd(py.as_mut_ptr(), pair_y.get()) };
+            while mask != 0 {
+                let l = mask.trailing_zeros() as usize;
+                mask &= mask - 1;
+                let (i, j) = (i[l], j[l]);
+                #[expect(
+                    clippy::multiple_unsafe_ops_per_block,
+                    reason = "one pair's read-modify-writes, under one reason"
+                )]
+                // SAFETY: as above (the caller's strips: no other thread touches i or j).
+                unsafe {
                     p.ax.set(i, p.ax.get(i) + px[l]);
                     p.ay.set(i, p.ay.get(i) + py[l]);
                     p.ax.set(j, p.ax.get(j) - px[l]);
                     p.ay.set(j, p.ay.get(j) - py[l]);
                 }
-                k += 4;
             }
+            k += 4;
         }
         // The last pairs of the block, fewer than four, one by one.
-        pair_range::<DAMP, SHEAR, POLY, PERIODIC>(law, list, p, whole, b);
+        // SAFETY: the caller's promise, for these pairs.
+        unsafe { pair_range::<DAMP, SHEAR, POLY, PERIODIC>(law, list, p, whole, b) };
     }
 }

@@ -56,11 +56,10 @@ fn y_range_on(y: &[f64], avx2: bool) -> (f64, f64) {
             hi = _mm256_max_pd(v, hi);
         }
         let (mut l, mut h) = ([0.0; 4], [0.0; 4]);
-        // SAFETY: four f64 each.
-        unsafe {
-            _mm256_storeu_pd(l.as_mut_ptr(), lo);
-            _mm256_storeu_pd(h.as_mut_ptr(), hi);
-        }
+        // SAFETY: four f64 fit each array.
+        unsafe { _mm256_storeu_pd(l.as_mut_ptr(), lo) };
+        // SAFETY: likewise.
+        unsafe { _mm256_storeu_pd(h.as_mut_ptr(), hi) };
         fold_lanes(l, h, tail)
     }
     #[cfg(target_arch = "x86_64")]
@@ -212,7 +211,9 @@ impl Numbering {
             // checked and capped in `number`). Truncated to i32, not u32: x86 converts
             // f64 to i32 in one instruction, four at a time with AVX2, but has no such
             // conversion to u32, so only this way does the loop vectorise.
-            let (cx, cy) = unsafe { (fx.to_int_unchecked::<i32>(), fy.to_int_unchecked::<i32>()) };
+            let cx = unsafe { fx.to_int_unchecked::<i32>() };
+            // SAFETY: likewise.
+            let cy = unsafe { fy.to_int_unchecked::<i32>() };
             let c = cx as u32 * rows + cy as u32;
             out[i] = c;
             lo = lo.min(c);
@@ -407,15 +408,17 @@ impl CellGrid {
         drop(view);
         let mut guards = guards;
         // Cursors go to separate arrays: the counts are read by the neighbours meanwhile.
-        let cursors: Vec<Raw<u32>> = guards
+        // Taken out of the pieces for the job, which reads the rest of every piece.
+        let mut cursor_bufs: Vec<Vec<u32>> = guards
             .iter_mut()
             .map(|g| {
-                let g = &mut **g;
-                g.cursor.clear();
-                g.cursor.resize(g.hist.len(), 0);
-                Raw::new(&mut g.cursor)
+                let mut c = std::mem::take(&mut g.cursor);
+                c.clear();
+                c.resize(g.hist.len(), 0);
+                c
             })
             .collect();
+        let cursors: Vec<Raw<u32>> = cursor_bufs.iter_mut().map(|c| Raw::new(c)).collect();
         let view: Vec<&Piece> = guards.iter().map(|g| &**g).collect();
         let (start, order) = (Raw::new(&mut self.start), Raw::new(&mut self.order));
         let sorted = Raw::new(&mut self.cell_sorted);
@@ -425,14 +428,12 @@ impl CellGrid {
                 let me = view[t];
                 let prev = if t > 0 { Some(view[t - 1]) } else { None };
                 let next = view.get(t + 1).copied();
-                // SAFETY: thread t alone writes `start` over its cells, its own cursors
-                // and the slots of `order` that its cursors pass through.
-                let (starts, cursor) = unsafe {
-                    (
-                        start.part(from[t] as usize, from[t + 1] as usize),
-                        cursors[t].part(0, me.hist.len()),
-                    )
-                };
+                // SAFETY: thread t alone writes `start` over its cells (`from` rises to the
+                // cell count), its own cursors and the slots of `order` that its cursors
+                // pass through.
+                let starts = unsafe { start.part(from[t] as usize, from[t + 1] as usize) };
+                // SAFETY: as above; its cursors have one entry per cell of its range.
+                let cursor = unsafe { cursors[t].part(0, me.hist.len()) };
                 let (f0, f1) = (from[t], from[t + 1]);
                 let mut running = offset[t];
                 // Cells f0..f1 get their start, cells me.lo..=me.hi this thread's cursor.
@@ -468,6 +469,10 @@ impl CellGrid {
                 }
                 let (a, b) = share(t);
                 for (i, &c) in (a..b).zip(&cell_of[a..b]) {
+                    #[expect(
+                        clippy::multiple_unsafe_ops_per_block,
+                        reason = "one particle's slot, under the one reason above"
+                    )]
                     // SAFETY: me.lo ≤ c ≤ me.hi (its share's range), and `cursor` has an
                     // entry per cell of that range; the cursors of all threads pass through
                     // disjoint slots of `order`, all below n.
@@ -480,6 +485,10 @@ impl CellGrid {
                 }
             }
         });
+        drop(view);
+        for (g, c) in guards.iter_mut().zip(cursor_bufs) {
+            g.cursor = c;
+        }
         self.start[cells] = n as u32;
         self.sorted_in_parallel = true;
     }
@@ -545,6 +554,10 @@ impl CellGrid {
             &mut self.cursor[..cells],
         );
         for (i, &c) in cell_of.iter().enumerate() {
+            #[expect(
+                clippy::multiple_unsafe_ops_per_block,
+                reason = "one particle's slot, under the one reason above"
+            )]
             // SAFETY: c < cells; cursor[c] starts at the number of particles in cells below
             // c and passes through exactly the count of cell c, so k < start[c + 1] ≤ n.
             unsafe {
@@ -622,7 +635,7 @@ mod tests {
     /// and periodic sides, from no particle to many.
     #[test]
     fn the_avx2_binning_equals_the_baseline_one() {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
         let odd = [
             f64::NAN,
             f64::INFINITY,
@@ -634,7 +647,7 @@ mod tests {
         ];
         for periodic in [false, true] {
             for n in [0usize, 1, 2, 3, 5, 8, 1000, 4099] {
-                let pick = |rng: &mut rand::rngs::StdRng, scale: f64| {
+                let pick = |rng: &mut rand_pcg::Pcg64, scale: f64| {
                     if rng.gen::<f64>() < 0.05 {
                         odd[rng.gen_range(0..odd.len())]
                     } else {
@@ -673,14 +686,14 @@ mod tests {
     /// cell (which it sorts in parallel), with walls and periodic sides.
     #[test]
     fn the_parallel_binning_equals_the_serial_one() {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
         let (width, cell, n) = (600.0, 1.2, 13_001);
         for periodic in [false, true] {
             let x: Vec<f64> = (0..n).map(|_| rng.gen::<f64>() * width).collect();
             let y: Vec<f64> = (0..n).map(|_| rng.gen::<f64>() * 25.0).collect();
             let mut first = CellGrid::new(width, cell, periodic);
             first.rebuild(&x, &y);
-            let jitter = |v: f64, rng: &mut rand::rngs::StdRng| v + (rng.gen::<f64>() - 0.5) * cell;
+            let jitter = |v: f64, rng: &mut rand_pcg::Pcg64| v + (rng.gen::<f64>() - 0.5) * cell;
             let xs: Vec<f64> = first
                 .order
                 .iter()

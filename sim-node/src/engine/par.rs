@@ -8,7 +8,8 @@
 //! [`Pool::run`] is a fork-join: every thread t in 0..T runs `job(t)` (the caller is
 //! thread 0) and the call returns when all have finished.
 
-use std::cell::UnsafeCell;
+use std::cell::{Cell, UnsafeCell};
+use std::marker::PhantomData;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -28,9 +29,10 @@ struct Shared {
     job: UnsafeCell<Option<Job>>,
 }
 
-// The job pointer is written by the caller before the generation is released and read by
-// workers after they acquire it; it is only dereferenced while `run` waits for them.
+// SAFETY: the job pointer is written by the caller before the generation is released and
+// read by workers after they acquire it; it is only dereferenced while `run` waits for them.
 unsafe impl Sync for Shared {}
+// SAFETY: as for `Sync`; the rest is atomics.
 unsafe impl Send for Shared {}
 
 /// Waits until `ready()` holds: spins, then yields, then sleeps in 50 µs naps.
@@ -53,10 +55,14 @@ fn wait_until(ready: impl Fn() -> bool) {
 }
 
 /// `threads - 1` workers plus the calling thread.
+///
+/// Not `Sync`: [`Pool::run`] hands the workers one job at a time, so two threads must never
+/// call it at once, and a job (which is `Sync`) cannot reach its own pool.
 pub struct Pool {
     threads: usize,
     shared: Arc<Shared>,
     workers: Vec<JoinHandle<()>>,
+    _one_caller: PhantomData<Cell<()>>,
 }
 
 impl std::fmt::Debug for Pool {
@@ -90,6 +96,7 @@ impl Pool {
             threads,
             shared,
             workers,
+            _one_caller: PhantomData,
         }
     }
 
@@ -109,6 +116,8 @@ impl Pool {
         // dereference the pointer after seeing the new generation and report `done`
         // before this function returns.
         let ptr: Job = unsafe { std::mem::transmute::<&(dyn Fn(usize) + Sync), Job>(job) };
+        // SAFETY: no worker reads the slot until the generation moves, below; `Pool` is not
+        // `Sync`, so no other caller writes it meanwhile.
         unsafe { *s.job.get() = Some(ptr) };
         s.done.store(0, Ordering::Relaxed);
         s.generation.fetch_add(1, Ordering::Release);
@@ -136,6 +145,7 @@ fn worker(t: usize, s: &Shared) {
         seen = s.generation.load(Ordering::Acquire);
         // SAFETY: see `Pool::run`; the caller waits for `done` before the job goes away.
         let job = unsafe { (*s.job.get()).expect("a job is set before the generation moves") };
+        // SAFETY: as above: the job lives until every worker has reported `done`.
         let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| unsafe { (*job)(t) }));
         if r.is_err() {
             s.panicked.store(true, Ordering::Relaxed);
@@ -201,27 +211,34 @@ impl PhaseMarks {
     }
 }
 
-/// A slice shared between the pool's threads, each of which touches its own elements.
+/// A slice shared between the pool's threads, each of which touches its own elements. It
+/// borrows the slice mutably for `'a`, so it can neither outlive it nor coexist with
+/// another borrow of it.
 #[derive(Debug)]
-pub struct Raw<T> {
+pub struct Raw<'a, T> {
     ptr: *mut T,
     len: usize,
+    _borrow: PhantomData<&'a mut [T]>,
 }
 
-impl<T> Clone for Raw<T> {
+impl<T> Clone for Raw<'_, T> {
     fn clone(&self) -> Self {
         *self
     }
 }
-impl<T> Copy for Raw<T> {}
-unsafe impl<T: Send> Send for Raw<T> {}
-unsafe impl<T: Send> Sync for Raw<T> {}
+impl<T> Copy for Raw<'_, T> {}
+// SAFETY: a `Raw` is a `&mut [T]` whose accesses are `unsafe`, each demanding that no two
+// threads touch one element at once; sending or sharing it moves no `T` by itself.
+unsafe impl<T: Send> Send for Raw<'_, T> {}
+// SAFETY: as for `Send`.
+unsafe impl<T: Send> Sync for Raw<'_, T> {}
 
-impl<T: Copy> Raw<T> {
-    pub fn new(v: &mut [T]) -> Raw<T> {
+impl<'a, T: Copy> Raw<'a, T> {
+    pub fn new(v: &'a mut [T]) -> Raw<'a, T> {
         Raw {
             ptr: v.as_mut_ptr(),
             len: v.len(),
+            _borrow: PhantomData,
         }
     }
 
@@ -241,15 +258,20 @@ impl<T: Copy> Raw<T> {
     /// Elements `lo..hi` (empty if the array is empty, as optional arrays are).
     ///
     /// # Safety
-    /// No other thread may touch these elements while the slice lives.
+    /// `lo <= hi <= len` (unless the array is empty), and no other thread may touch these
+    /// elements while the slice lives.
     #[inline(always)]
     #[allow(clippy::mut_from_ref)]
-    pub unsafe fn part(&self, lo: usize, hi: usize) -> &mut [T] {
+    pub unsafe fn part(&self, lo: usize, hi: usize) -> &'a mut [T] {
         if self.len == 0 {
             return &mut [];
         }
         debug_assert!(lo <= hi && hi <= self.len);
-        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(lo), hi - lo) }
+        // SAFETY: `lo <= len` (the caller's promise), so the pointer stays in the slice.
+        let first = unsafe { self.ptr.add(lo) };
+        // SAFETY: `lo..hi` lies in the borrowed slice (likewise), and nothing else touches
+        // it while the returned slice lives (likewise).
+        unsafe { std::slice::from_raw_parts_mut(first, hi - lo) }
     }
 
     /// # Safety
@@ -257,7 +279,10 @@ impl<T: Copy> Raw<T> {
     #[inline(always)]
     pub unsafe fn get(&self, i: usize) -> T {
         debug_assert!(i < self.len);
-        unsafe { *self.ptr.add(i) }
+        // SAFETY: i < len (the caller's promise).
+        let at = unsafe { self.ptr.add(i) };
+        // SAFETY: element i of the borrowed slice, which no thread writes (likewise).
+        unsafe { at.read() }
     }
 
     /// # Safety
@@ -265,7 +290,10 @@ impl<T: Copy> Raw<T> {
     #[inline(always)]
     pub unsafe fn set(&self, i: usize, v: T) {
         debug_assert!(i < self.len);
-        unsafe { *self.ptr.add(i) = v }
+        // SAFETY: i < len (the caller's promise).
+        let at = unsafe { self.ptr.add(i) };
+        // SAFETY: element i of the borrowed slice, which no other thread touches (likewise).
+        unsafe { at.write(v) }
     }
 }
 
@@ -295,6 +323,7 @@ mod tests {
                     }
                 } else {
                     marks.wait_for(1, epoch);
+                    // SAFETY: thread 1 is done writing this epoch (its mark is seen).
                     let v = unsafe { shared.part(0, shared.len()) };
                     let good = v
                         .iter()

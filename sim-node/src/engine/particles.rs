@@ -1,10 +1,11 @@
 //! Particle state as one array per field, and the paper's two initial conditions.
 
-use msgs::scene::{Placement, Scene, Velocities};
+use msgs::scene::{Placement, Velocities};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
 use super::par::Raw;
+use super::params::{Bed, Physics};
 use super::reorder::Plan;
 
 /// Per-particle state, structure of arrays. Arrays an effect does not need stay empty:
@@ -34,6 +35,7 @@ impl Particles {
         self.x.len()
     }
 
+    #[cfg_attr(not(feature = "internals"), allow(dead_code))]
     pub fn is_empty(&self) -> bool {
         self.x.is_empty()
     }
@@ -48,7 +50,8 @@ impl Particles {
     }
 
     /// The arrays as raw views that the step's threads share (each touching its own range).
-    pub fn raw(&mut self) -> ParticlesRaw {
+    pub fn raw(&mut self) -> ParticlesRaw<'_> {
+        let n = self.x.len();
         ParticlesRaw {
             x: Raw::new(&mut self.x),
             y: Raw::new(&mut self.y),
@@ -59,7 +62,7 @@ impl Particles {
             radius: Raw::new(&mut self.radius),
             wraps: Raw::new(&mut self.wraps),
             radius0: self.radius0,
-            n: self.x.len(),
+            n,
         }
     }
 
@@ -85,32 +88,33 @@ impl Particles {
 /// [`Particles`] as raw views for the step's threads; valid while the `Particles` it was
 /// made from is neither moved nor resized.
 #[derive(Debug, Clone, Copy)]
-pub struct ParticlesRaw {
-    pub x: Raw<f64>,
-    pub y: Raw<f64>,
-    pub vx: Raw<f64>,
-    pub vy: Raw<f64>,
-    pub ax: Raw<f64>,
-    pub ay: Raw<f64>,
+pub struct ParticlesRaw<'a> {
+    pub x: Raw<'a, f64>,
+    pub y: Raw<'a, f64>,
+    pub vx: Raw<'a, f64>,
+    pub vy: Raw<'a, f64>,
+    pub ax: Raw<'a, f64>,
+    pub ay: Raw<'a, f64>,
     /// Empty when monodisperse.
-    pub radius: Raw<f64>,
+    pub radius: Raw<'a, f64>,
     /// Empty unless periodic.
-    pub wraps: Raw<i32>,
+    pub wraps: Raw<'a, i32>,
     pub radius0: f64,
     pub n: usize,
 }
 
-/// Builds diameters, positions and velocities from the scene's seed: same seed, same bits.
+/// Builds diameters, positions and velocities from the bed's seed: same seed, same bits.
 pub fn initial_particles(
-    scene: &Scene,
+    bed: &Bed,
+    physics: &Physics,
     polydisperse: bool,
     periodic: bool,
 ) -> Result<Particles, String> {
-    let n = scene.particles.count as usize;
-    let d0 = scene.d0();
-    let w = scene.particles.polydispersity;
-    let width = scene.width();
-    let mut rng = Pcg64::seed_from_u64(scene.particles.seed);
+    let n = bed.count;
+    let d0 = physics.d0;
+    let w = bed.polydispersity;
+    let width = physics.width;
+    let mut rng = Pcg64::seed_from_u64(bed.seed);
     let diameters: Vec<f64> = (0..n)
         .map(|_| {
             if w > 0.0 {
@@ -123,7 +127,7 @@ pub fn initial_particles(
     let d_max = d0 * (1.0 + w / 2.0);
     // Resting on the plate's rest line means y - 0 = (d_i + d0)/2; a row of the largest disks.
     let bottom = (d_max + d0) / 2.0;
-    let (x, y) = match scene.initial.placement {
+    let (x, y) = match bed.placement {
         Placement::Regular => regular(n, width, d_max, d0, bottom, periodic),
         Placement::Random => random(
             n,
@@ -133,14 +137,14 @@ pub fn initial_particles(
             if periodic { 0.0 } else { d0 / 2.0 },
             bottom,
             &diameters,
-            scene.initial.height_factor,
+            bed.height_factor,
             &mut rng,
         )?,
     };
-    let (vx, vy) = match scene.initial.velocities {
+    let (vx, vy) = match bed.velocities {
         Velocities::Zero => (vec![0.0; n], vec![0.0; n]),
         Velocities::Random => {
-            let s = scene.initial.speed_m_s;
+            let s = bed.speed_m_s;
             let mut g = || gaussian(&mut rng) * s;
             let v: Vec<(f64, f64)> = (0..n).map(|_| (g(), g())).collect();
             v.into_iter().unzip()
