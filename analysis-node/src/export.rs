@@ -139,7 +139,7 @@ impl Exports {
         let dump = match args.dump_every {
             Some(0) => return Err(ExportError::Invalid("--dump-every must be at least 1")),
             Some(k) => {
-                std::fs::create_dir_all(out).map_err(|e| ExportError::file("create", &out, e))?;
+                std::fs::create_dir_all(out).map_err(|e| ExportError::file("create", out, e))?;
                 Some((k, LammpsDump::create(&out.join("dump.lammpstrj"), scene)?))
             }
             None => None,
@@ -230,7 +230,7 @@ pub struct LammpsDump {
 
 impl LammpsDump {
     pub fn create(path: &Path, scene: &Scene) -> Result<LammpsDump> {
-        let file = File::create(path).map_err(|e| ExportError::file("create", &path, e))?;
+        let file = File::create(path).map_err(|e| ExportError::file("create", path, e))?;
         Ok(LammpsDump {
             out: BufWriter::new(file),
             path: path.to_path_buf(),
@@ -314,7 +314,7 @@ pub struct VtkSeries {
 impl VtkSeries {
     /// Files go to `dir` (created): `STEM-STEP.vtp`, and `run.pvd` on [`VtkSeries::finish`].
     pub fn create(dir: &Path, stem: &str) -> Result<VtkSeries> {
-        std::fs::create_dir_all(dir).map_err(|e| ExportError::file("create", &dir, e))?;
+        std::fs::create_dir_all(dir).map_err(|e| ExportError::file("create", dir, e))?;
         Ok(VtkSeries {
             dir: dir.to_path_buf(),
             stem: stem.to_string(),
@@ -837,17 +837,17 @@ impl GifWriter {
         let bottom = -amplitude - 1.5 * d0;
         let scale = options.width as f64 / box_width;
         let height = (((top - bottom) * scale).ceil() as u32).clamp(8, 4096);
-        let file = File::create(path).map_err(|e| ExportError::file("create", &path, e))?;
+        let file = File::create(path).map_err(|e| ExportError::file("create", path, e))?;
         let mut encoder = gif::Encoder::new(
             BufWriter::new(file),
             options.width as u16,
             height as u16,
             &PALETTE,
         )
-        .map_err(|e| ExportError::file("write", &path, e))?;
+        .map_err(|e| ExportError::file("write", path, e))?;
         encoder
             .set_repeat(gif::Repeat::Infinite)
-            .map_err(|e| ExportError::file("write", &path, e))?;
+            .map_err(|e| ExportError::file("write", path, e))?;
         Ok(GifWriter {
             encoder,
             path: path.to_path_buf(),
