@@ -562,6 +562,33 @@ pub fn report_means(r: &bus::CycleReport) -> String {
     )
 }
 
+/// One report as `results --json` prints it: mm/s, absent values as null.
+fn results_json(r: &bus::CycleReport) -> serde_json::Value {
+    let mm = |v: Option<f64>| v.map(|v| v * 1e3);
+    let sig = r
+        .v1_minus_v2_mean()
+        .and_then(|d| analysis_node::stats::Significance::of(d, r.v1_minus_v2_stderr()))
+        .filter(|s| s.sigmas.is_finite());
+    serde_json::json!({
+        "source": r.source, "epoch": r.epoch, "drive_revision": r.drive_revision,
+        "cycle": r.cycle, "step": r.step, "samples": r.samples,
+        "samples_lost": r.samples_lost, "relaxation_samples_lost": r.relaxation_samples_lost,
+        "cycles_measured": r.cycles_measured, "measure_cycles": r.measure_cycles,
+        "ready": r.ready != 0,
+        "frequency_hz": r.frequency, "amplitude_m": r.amplitude, "modulation": r.modulation,
+        "v1_minus_v2_mm_s": mm(r.v1_minus_v2_mean()),
+        "v1_minus_v2_stderr_mm_s": mm(r.v1_minus_v2_stderr()),
+        "v1_minus_v2_block_cycles": r.v1_minus_v2_block_cycles,
+        "v1_minus_v2_sigmas": sig.map(|s| s.sigmas),
+        "v1_minus_v2_significant": sig.map(|s| s.significant),
+        "v1_mean_mm_s": mm(r.v1_mean()), "v1_stderr_mm_s": mm(r.v1_stderr()),
+        "v2_mean_mm_s": mm(r.v2_mean()), "v2_stderr_mm_s": mm(r.v2_stderr()),
+        "kinetic_energy_mean": r.energy_mean(), "kinetic_energy_stderr": r.energy_stderr(),
+        // This cycle's own values.
+        "v1_mm_s": mm(r.v1()), "v2_mm_s": mm(r.v2()), "kinetic_energy": r.energy_value(),
+    })
+}
+
 /// The drive revision in force, if a simulation answers on the prefix: reports of an
 /// earlier drive (the results service keeps a short history for late subscribers) are
 /// then not printed as if they were current.
@@ -615,7 +642,7 @@ fn results(count: Option<usize>, options: &BusOptions) -> Result<(), CliError> {
                 continue;
             }
             if options.json {
-                println!("{}", crate::topic::report_json(&r));
+                println!("{}", results_json(&r));
             } else {
                 let sig = r
                     .v1_minus_v2_mean()

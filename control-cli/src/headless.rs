@@ -343,10 +343,13 @@ fn print_summary(s: &RunSummary, out: &Path) {
         pm(s.kinetic_energy_mean, s.kinetic_energy_stderr)
     );
     println!(
-        "cycles measured  {} (errors from blocks of {} cycles)",
+        "cycles measured  {} (error of v1 - v2 from blocks of {})",
         s.cycles_measured,
-        s.v1_minus_v2_block_cycles
-            .map_or("-".to_string(), |b| b.to_string())
+        match s.v1_minus_v2_block_cycles {
+            Some(1) => "1 cycle".to_string(),
+            Some(b) => format!("{b} cycles"),
+            None => "-".to_string(),
+        }
     );
     println!(
         "steps            {} in {:.2} s ({:.3e} particle-steps/s)",

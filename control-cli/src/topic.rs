@@ -281,7 +281,8 @@ pub fn report_json(r: &bus::CycleReport) -> serde_json::Value {
         "v1_mean_m_s": r.v1_mean(), "v1_stderr_m_s": r.v1_stderr(),
         "v2_mean_m_s": r.v2_mean(), "v2_stderr_m_s": r.v2_stderr(),
         "kinetic_energy_mean": r.energy_mean(), "kinetic_energy_stderr": r.energy_stderr(),
-        "cycle_v1_m_s": r.v1(), "cycle_v2_m_s": r.v2(), "cycle_kinetic_energy": r.energy_value(),
+        // This cycle's own values.
+        "v1_m_s": r.v1(), "v2_m_s": r.v2(), "kinetic_energy": r.energy_value(),
     })
 }
 

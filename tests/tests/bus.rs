@@ -596,8 +596,12 @@ fn cycle_results_are_published() {
     for (p, r) in printed.iter().zip(&reports) {
         assert_eq!(p["cycle"], r.cycle);
         // serde_json's default parser may differ from the printed value in the last bit.
-        let v1 = p["cycle_v1_m_s"].as_f64().unwrap();
-        assert!((v1 - r.v1).abs() <= 1e-12 * v1.abs(), "{v1} vs {}", r.v1);
+        let v1 = p["v1_mm_s"].as_f64().unwrap();
+        assert!(
+            (v1 - r.v1 * 1e3).abs() <= 1e-12 * v1.abs(),
+            "{v1} vs {}",
+            r.v1 * 1e3
+        );
     }
     drop(subscriber);
     drop(results);

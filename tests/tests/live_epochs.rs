@@ -151,7 +151,7 @@ fn steered_epochs_follow_the_drive_and_their_errors_shrink() {
             .filter_map(|r| {
                 Some((
                     r["cycles_measured"].as_u64()?,
-                    r["v1_minus_v2_stderr_m_s"].as_f64()?,
+                    r["v1_minus_v2_stderr_mm_s"].as_f64()?,
                 ))
             })
             .collect();
