@@ -186,3 +186,34 @@ impl CycleReport {
         self.pick(report_valid::ENERGY_STDERR, self.energy_stderr)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::mem::{offset_of, size_of};
+
+    /// Subscribers in other languages mirror this layout; a change must change the type name.
+    #[test]
+    fn cycle_report_layout_is_fixed() {
+        assert_eq!(size_of::<CycleReport>(), 208);
+        assert_eq!(offset_of!(CycleReport, drive_revision), 16);
+        assert_eq!(offset_of!(CycleReport, v1_minus_v2_block_cycles), 80);
+        assert_eq!(offset_of!(CycleReport, valid), 88);
+        assert_eq!(offset_of!(CycleReport, ready), 92);
+        assert_eq!(offset_of!(CycleReport, frequency), 96);
+        assert_eq!(offset_of!(CycleReport, v1), 120);
+        assert_eq!(offset_of!(CycleReport, v1_minus_v2_mean), 144);
+        assert_eq!(offset_of!(CycleReport, energy_stderr), 200);
+    }
+
+    #[test]
+    fn absent_values_are_zero_with_their_bit_clear() {
+        let mut r = CycleReport::default();
+        r.set(report_valid::V1, |r| &mut r.v1, Some(f64::NAN));
+        assert_eq!((r.v1(), r.v1, r.valid), (None, 0.0, 0));
+        r.set(report_valid::V1, |r| &mut r.v1, Some(2e-3));
+        assert_eq!(r.v1(), Some(2e-3));
+        r.set(report_valid::V1, |r| &mut r.v1, None);
+        assert_eq!((r.v1(), r.valid), (None, 0));
+    }
+}

@@ -13,12 +13,14 @@ use tests::{read_json, scene, Harness};
 const DEADLINE: Duration = Duration::from_secs(300);
 const PATIENCE: Duration = Duration::from_secs(120);
 /// Relaxation of the first epoch (from the scene's resting start) and of every epoch that
-/// a drive change starts, and the cycles after which a result is ready.
+/// a drive change starts (the paper's 10-20: with 5 the flow after a change of B still
+/// drifts, and an honest error bar then does not shrink), and the cycles after which a
+/// result is ready.
 const FIRST_RELAX: u64 = 20;
-const RELAX: u64 = 5;
+const RELAX: u64 = 15;
 const MINIMUM: u64 = 5;
 /// Cycles each steered epoch measures before the next change: far beyond the minimum.
-const MEASURE: u64 = 40;
+const MEASURE: u64 = 80;
 const _: () = assert!(MEASURE > 4 * MINIMUM);
 
 /// The reports `control-cli results --json` printed so far.
@@ -156,17 +158,21 @@ fn steered_epochs_follow_the_drive_and_their_errors_shrink() {
             })
             .collect();
         assert!(errors.len() as u64 >= MEASURE - 2, "epoch {i}: {errors:?}");
-        // Robust to the noise of the first few estimates: the median over cycles 4-8
-        // against the last (1/sqrt(n) predicts a factor of about 2.5).
+        // Robust to the noise of the first few estimates: the median over cycles 4-10
+        // against the last (1/sqrt(n) predicts a factor of about 3.4).
         let mut early: Vec<f64> = errors
             .iter()
-            .filter(|(n, _)| (4..=8).contains(n))
+            .filter(|(n, _)| (4..=10).contains(n))
             .map(|(_, e)| *e)
             .collect();
         early.sort_by(f64::total_cmp);
         assert!(!early.is_empty(), "epoch {i}: {errors:?}");
         let early = early[early.len() / 2];
         let late = errors.last().unwrap().1;
+        eprintln!(
+            "epoch {i}: error of v1 - v2 {early:.3} mm/s over cycles 4-10, {late:.3} after {}",
+            errors.last().unwrap().0
+        );
         assert!(
             late < early / 1.5,
             "epoch {i}: the error of v1 - v2 did not shrink: {errors:?}"
