@@ -7,7 +7,7 @@
 //! of single cycles overstates the error of the mean several times, and a slow drift would
 //! understate it. [`Blocking`] therefore pair-averages the per-cycle series again and again
 //! (Flyvbjerg & Petersen, J. Chem. Phys. 91, 461 (1989)) and reports the standard error at
-//! the first block length where it stops changing within its own uncertainty
+//! the first block length from which on it stops changing within its own uncertainty
 //! (docs/model.md §5; the rule is [`Blocking::estimate`]).
 
 use serde::{Deserialize, Serialize};
@@ -24,8 +24,8 @@ pub struct MeanWithError {
     /// Values per block at which the error was taken (1: the scatter of single values).
     pub block_len: usize,
     /// Whether the blocking analysis found its plateau; `false`: too few values for the
-    /// error to settle, and the error is the largest of the levels with at least
-    /// [`FALLBACK_MIN_BLOCKS`] blocks (a conservative bound).
+    /// error to settle, and the error is that of the longest blocks of which there are
+    /// still [`FALLBACK_MIN_BLOCKS`].
     pub converged: bool,
 }
 
@@ -148,8 +148,11 @@ impl Level {
 /// Blocks a level must have for its error to be compared with the level below it: with
 /// fewer, the error's own uncertainty (≥ 41 %) is too large to show a plateau.
 pub const PLATEAU_MIN_BLOCKS: u64 = 4;
+/// How many of its own uncertainties a longer level may differ by and still agree: with
+/// one, some of the ten or so longer levels of a long run would disagree by chance alone.
+pub const PLATEAU_SIGMAS: f64 = 3.0;
 /// Blocks a level must have to serve as the fallback when no plateau is found.
-pub const FALLBACK_MIN_BLOCKS: u64 = 4;
+pub const FALLBACK_MIN_BLOCKS: u64 = 8;
 
 /// One level of a blocking analysis: the series averaged in blocks of `block_len`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -244,14 +247,18 @@ impl Blocking {
         })
     }
 
-    /// The mean and its error. The rule: the error is that of the first level k whose next
-    /// level (with at least [`PLATEAU_MIN_BLOCKS`] blocks) agrees with it within the next
-    /// level's own uncertainty, |s(k+1) − s(k)| ≤ δs(k+1), δs = s / sqrt(2 (blocks − 1)).
+    /// The mean and its error. The rule: the error is that of the first level k that agrees
+    /// with every longer level j of at least [`PLATEAU_MIN_BLOCKS`] blocks (there must be
+    /// one) within [`PLATEAU_SIGMAS`] of the spread that level would have if s(k) were the
+    /// plateau, |s(j) − s(k)| ≤ 3 s(k) / sqrt(2 (blocks(j) − 1)). Comparing with every longer level, not just the next,
+    /// keeps a pattern that only longer blocks cancel (flights alternating in pairs of
+    /// cycles) from passing for a plateau.
     /// Positive correlations make s grow with the block length and negative ones (the
     /// alternating flights) make it fall; either way it levels off once blocks are longer
-    /// than the correlation time. Without such a level (too few values), the error is the
-    /// largest s of the levels with at least [`FALLBACK_MIN_BLOCKS`] blocks (or of single
-    /// values if there are fewer), and `converged` is false.
+    /// than the correlation time. Without such a level (too few values), the error is s of
+    /// the longest blocks of which there are at least [`FALLBACK_MIN_BLOCKS`] (of single
+    /// values if there are fewer), the level closest to the plateau from either side, and
+    /// `converged` is false.
     pub fn estimate(&self) -> Option<MeanWithError> {
         let mean = self.mean()?;
         let blocks = self.len() as usize;
@@ -265,19 +272,27 @@ impl Blocking {
                 converged: false,
             });
         };
-        let plateau = levels
-            .windows(2)
-            .take_while(|w| w[1].blocks >= PLATEAU_MIN_BLOCKS)
-            .find(|w| (w[1].stderr - w[0].stderr).abs() <= w[1].stderr_uncertainty)
-            .map(|w| w[0]);
+        let comparable = levels
+            .iter()
+            .take_while(|l| l.blocks >= PLATEAU_MIN_BLOCKS)
+            .count();
+        let plateau = (0..comparable.saturating_sub(1))
+            .find(|&k| {
+                levels[k + 1..comparable].iter().all(|l| {
+                    // The spread level j would have if s(k) were the plateau.
+                    let spread = levels[k].stderr / (2.0 * (l.blocks - 1) as f64).sqrt();
+                    (l.stderr - levels[k].stderr).abs() <= PLATEAU_SIGMAS * spread
+                })
+            })
+            .map(|k| levels[k]);
         let (chosen, converged) = match plateau {
             Some(level) => (level, true),
             None => (
                 levels
                     .iter()
-                    .filter(|l| l.blocks >= FALLBACK_MIN_BLOCKS)
+                    .rev()
+                    .find(|l| l.blocks >= FALLBACK_MIN_BLOCKS)
                     .copied()
-                    .reduce(|a, b| if b.stderr > a.stderr { b } else { a })
                     .unwrap_or(first),
                 false,
             ),
@@ -355,7 +370,7 @@ mod tests {
         assert_eq!(levels.len(), 2);
         assert_eq!((levels[1].block_len, levels[1].blocks), (2, 2));
         assert!((levels[1].stderr - 2.0).abs() < 1e-12);
-        // Too few values for a plateau: the largest error of the levels with 4 blocks.
+        // Too few values for a plateau, and no level of 8 blocks: single values.
         let e = b.estimate().unwrap();
         assert!(!e.converged);
         assert_eq!(e.block_len, 1);
@@ -486,6 +501,42 @@ mod tests {
                 .map(|t| if t.is_multiple_of(2) { a } else { -a } + sigma * g.next())
                 .collect();
             check(&format!("period 2, seed {seed}"), &series, truth);
+        }
+    }
+
+    #[test]
+    fn a_pattern_that_only_longer_blocks_cancel_is_no_plateau() {
+        // +a, +a, −a, −a, ...: pairs do not cancel it, blocks of four do. Over a multiple of
+        // four values the pattern sums to zero: the error is that of the noise alone.
+        let (a, sigma) = (3.0, 1.0);
+        let n: usize = 1 << 12;
+        for seed in SEEDS {
+            let mut g = Normal(seed);
+            let series: Vec<f64> = (0..n)
+                .map(|t| if (t / 2).is_multiple_of(2) { a } else { -a } + sigma * g.next())
+                .collect();
+            let est = MeanWithError::blocking(series.iter().copied().map(Some)).unwrap();
+            let ratio = est.stderr.unwrap() * (n as f64).sqrt() / sigma;
+            assert!(est.block_len >= 4, "seed {seed}: {est:?}");
+            assert!((ratio - 1.0).abs() < TOLERANCE, "seed {seed}: {ratio}");
+        }
+    }
+
+    #[test]
+    fn a_short_anticorrelated_series_is_not_given_the_naive_error() {
+        // 200 cycles, as a run of scenes/fig2.toml: whether or not a plateau shows, the
+        // error must come from blocks, not from the alternating single values.
+        for seed in SEEDS {
+            let series = &ar1(-0.9, seed)[..200];
+            let est = MeanWithError::blocking(series.iter().copied().map(Some)).unwrap();
+            let naive = MeanWithError::of_blocks(series.iter().copied().map(Some)).unwrap();
+            let truth = ar1_true_stderr(-0.9, 200);
+            let ratio = est.stderr.unwrap() / truth;
+            assert!(est.block_len >= 2, "seed {seed}: {est:?}");
+            assert!(
+                est.stderr.unwrap() < naive.stderr.unwrap() / 2.0 && (0.5..2.0).contains(&ratio),
+                "seed {seed}: {est:?} against the exact {truth}"
+            );
         }
     }
 
