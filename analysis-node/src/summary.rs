@@ -133,7 +133,7 @@ pub(crate) struct EpochFacts {
 }
 
 /// Text of [`Summary::error_method`].
-pub const ERROR_METHOD: &str = "blocking analysis of per-cycle values (Flyvbjerg-Petersen; error at the first block length where it agrees with the next within that one's uncertainty)";
+pub const ERROR_METHOD: &str = "blocking analysis of per-cycle values (Flyvbjerg-Petersen; error at the first block length that agrees within 3 expected spreads with every longer one of at least 4 blocks)";
 
 /// The running means of an epoch: one blocking analysis per quantity, fed one closed cycle
 /// at a time (absent values, a region nobody visited, are skipped).

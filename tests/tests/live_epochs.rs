@@ -20,7 +20,7 @@ const FIRST_RELAX: u64 = 20;
 const RELAX: u64 = 15;
 const MINIMUM: u64 = 5;
 /// Cycles each steered epoch measures before the next change: far beyond the minimum.
-const MEASURE: u64 = 80;
+const MEASURE: u64 = 100;
 const _: () = assert!(MEASURE > 4 * MINIMUM);
 
 /// The reports `control-cli results --json` printed so far.
@@ -159,7 +159,7 @@ fn steered_epochs_follow_the_drive_and_their_errors_shrink() {
             .collect();
         assert!(errors.len() as u64 >= MEASURE - 2, "epoch {i}: {errors:?}");
         // Robust to the noise of the first few estimates: the median over cycles 4-10
-        // against the last (1/sqrt(n) predicts a factor of about 3.4).
+        // against the last (1/sqrt(n) predicts a factor of about 3.8).
         let mut early: Vec<f64> = errors
             .iter()
             .filter(|(n, _)| (4..=10).contains(n))
