@@ -1,4 +1,5 @@
 pub mod bus;
+pub mod checkpoint;
 pub mod control;
 pub mod scene;
 pub mod wire;

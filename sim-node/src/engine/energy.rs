@@ -93,6 +93,22 @@ impl EnergyLedger {
         self.last = now;
     }
 
+    /// The powers at the last step's end (plate, normal and shear dissipation, asymmetry):
+    /// the next step's trapezoid starts from them, so a checkpoint keeps them.
+    pub(crate) fn last_powers(&self) -> [f64; 4] {
+        let l = &self.last;
+        [l.plate, l.dissipated_normal, l.dissipated_shear, l.asymmetry]
+    }
+
+    pub(crate) fn set_last_powers(&mut self, p: [f64; 4]) {
+        self.last = Powers {
+            plate: p[0],
+            dissipated_normal: p[1],
+            dissipated_shear: p[2],
+            asymmetry: p[3],
+        };
+    }
+
     /// Δ(energy) − (plate work − dissipation + asymmetry work): zero for exact dynamics.
     pub fn residual(&self, now: &EnergyState) -> f64 {
         (now.total() - self.initial.total())

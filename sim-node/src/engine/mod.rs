@@ -5,6 +5,7 @@
 //! step then runs with no branch or memory for effects the scene does not call for.
 
 pub mod boundary;
+pub mod checkpoint;
 #[cfg(test)]
 mod candidates_tests;
 pub mod contact;
