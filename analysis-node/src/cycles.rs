@@ -27,7 +27,7 @@ use msgs::{ParticleState, Scene, StepHeader};
 use serde::{Deserialize, Serialize};
 
 /// What the analysis measures and for how long.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AnalysisConfig {
     /// Cycles skipped before measuring, counted from the cycle of the epoch's first sample
     /// (the paper: 10 or 20).
@@ -118,13 +118,15 @@ pub struct CycleBlock {
 }
 
 /// Particle positions and velocities at one sample (the end of the last measured cycle).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Snapshot {
+    #[serde(with = "crate::checkpoint::HeaderDef")]
     pub header: StepHeader,
+    #[serde(with = "crate::checkpoint::states")]
     pub particles: Vec<ParticleState>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 enum Stage {
     AwaitingFirstSample,
     Relaxing,
@@ -132,7 +134,7 @@ enum Stage {
 }
 
 /// Sums over the samples of the open block.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
 struct BlockSums {
     cycle: u64,
     first_step: u64,
@@ -148,7 +150,7 @@ struct BlockSums {
 }
 
 /// The drive of an epoch, as its first sample reported it.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub(crate) struct EpochDrive {
     pub(crate) frequency: f64,
     pub(crate) amplitude: f64,
@@ -161,7 +163,7 @@ const IN_CENTRE: u8 = 1;
 const IN_EDGE: u8 = 2;
 
 /// The measurement of one run, epoch by epoch. See the module docs for the cycle logic.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct CycleAnalysis {
     config: AnalysisConfig,
     regions: Regions,
@@ -255,6 +257,11 @@ impl CycleAnalysis {
             last_step: None,
             config,
         }
+    }
+
+    /// The id of the scene this analysis measures ([`Scene::id`]).
+    pub fn scene_id(&self) -> u64 {
+        self.scene_id
     }
 
     /// [`CycleAnalysis::new`] with [`AnalysisConfig::from_scene`].

@@ -32,7 +32,7 @@ pub struct DisplacementSet {
 }
 
 /// Remembers the start positions and fills in the displacements when the end sample comes.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub(crate) struct DisplacementTracker {
     start_x_unwrapped: Vec<f64>,
     start_cycle: u64,

@@ -71,6 +71,7 @@
 //! assert_eq!(summary.cycles_measured, 3);
 //! ```
 
+pub mod checkpoint;
 pub mod csv;
 pub mod cycles;
 pub mod displacement;

@@ -24,7 +24,7 @@ const WALL_STRIP_D0: f64 = 2.0;
 /// A particle is in the centre when `centre_from <= x < centre_to` and at the edge when
 /// `x < edge_below || x >= edge_from`. For wall scenes the paper's "x > L - 2 d0" is taken
 /// as `x >= L - 2 d0`; the two differ on a set of measure zero.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Regions {
     pub centre_from: f64,
     pub centre_to: f64,

@@ -120,7 +120,7 @@ impl std::fmt::Display for Significance {
 
 /// Welford's running mean and sum of squares of one blocking level: one pass and no
 /// cancellation when the scatter is small next to the mean (v1 in mm/s scattering by µm/s).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 struct Level {
     n: u64,
     mean: f64,
@@ -169,7 +169,7 @@ pub struct BlockLevel {
 /// Level 0 holds the values; every two consecutive values of level k, averaged, are one
 /// value of level k + 1. The mean is that of all values (level 0); the error is taken
 /// from the level [`Blocking::estimate`] picks.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Blocking {
     levels: Vec<Level>,
 }

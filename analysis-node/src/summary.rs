@@ -137,7 +137,7 @@ pub const ERROR_METHOD: &str = "blocking analysis of per-cycle values (Flyvbjerg
 
 /// The running means of an epoch: one blocking analysis per quantity, fed one closed cycle
 /// at a time (absent values, a region nobody visited, are skipped).
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct EpochStats {
     pub v1: Blocking,
     pub v2: Blocking,

@@ -1,9 +1,12 @@
 //! `control-cli run`: one process, no bus. The engine steps, the analysis sees every step,
 //! and the results land in `--out`: summary.json, CSV tables, figures and, on request, a
-//! LAMMPS dump that OVITO opens.
+//! LAMMPS dump that OVITO opens. With checkpoints, a run killed at any moment continues
+//! from the last one (`checkpoints`).
+
+mod checkpoints;
 
 use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::{BufWriter, Seek, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -49,6 +52,8 @@ pub struct RunArgs {
     /// the pairs per step.
     #[arg(long)]
     pub no_energy_ledger: bool,
+    #[command(flatten)]
+    pub checkpoints: checkpoints::CheckpointArgs,
 }
 
 /// summary.json of a headless run: the analysis' numbers, the cost, and the scene as run.
@@ -126,17 +131,40 @@ const RESULT_FILES: &[&str] = &[
     "dump.lammpstrj",
     "run.gif",
     "vtk/run.pvd",
+    checkpoints::FILE,
 ];
 
-pub fn run(args: RunArgs) -> Result<()> {
+pub fn run(mut args: RunArgs) -> Result<()> {
     let scene = Scene::load(&args.scene, &args.overrides)?;
+    let mut schedule = args.checkpoints.schedule()?;
+    if args.checkpoints.any() && args.exports.any() {
+        bail!("--vtk-every and --gif cannot be combined with checkpoints or --resume yet; drop one of them");
+    }
+    let resume = args.checkpoints.resume.clone();
+    if let Some(dir) = &resume {
+        if args.out != Path::new("out/run") && args.out != *dir {
+            bail!(
+                "--resume {} writes its results into {0}; drop --out {} (or make it the same folder)",
+                dir.display(),
+                args.out.display()
+            );
+        }
+        if !dir.join(checkpoints::FILE).is_file() {
+            bail!(
+                "{} does not exist: --resume DIR needs the --out of a run started with \
+                 --checkpoint-every-cycles or --checkpoint-every-minutes that wrote a checkpoint",
+                dir.join(checkpoints::FILE).display()
+            );
+        }
+        args.out = dir.clone();
+    }
     // A run killed before its summary still leaves a dump or tables: refuse on any of them.
     let earlier: Vec<&str> = RESULT_FILES
         .iter()
         .copied()
         .filter(|f| args.out.join(f).exists())
         .collect();
-    if !earlier.is_empty() && !args.force {
+    if !earlier.is_empty() && !args.force && resume.is_none() {
         bail!(
             "{} already holds results ({}); choose another --out or pass --force to replace them",
             args.out.display(),
@@ -153,7 +181,20 @@ pub fn run(args: RunArgs) -> Result<()> {
         threads: args.threads,
         ..SimOptions::default()
     };
-    let mut sim = Simulation::with_options(&scene, options)?;
+    if args.dump_every == Some(0) {
+        bail!("--dump-every must be at least 1");
+    }
+    let (mut sim, mut analysis, resumed) = match &resume {
+        Some(dir) => {
+            let (sim, analysis, run) = checkpoints::load(dir, &scene, options, args.dump_every)?;
+            (sim, analysis, Some(run))
+        }
+        None => (
+            Simulation::with_options(&scene, options)?,
+            CycleAnalysis::from_scene(&scene),
+            None,
+        ),
+    };
     let rates = scene.contact_rates();
     let contact = ContactEcho {
         stiffness_per_s2: rates.stiffness,
@@ -181,7 +222,6 @@ pub fn run(args: RunArgs) -> Result<()> {
         eprintln!("warning: {w}");
     }
 
-    let mut analysis = CycleAnalysis::from_scene(&scene);
     let cycles = scene.run.relax_cycles + scene.run.measure_cycles;
     // The analysis ends the run; the cap only guards against a drive that never completes cycles.
     let planned = cycles * scene.run.steps_per_cycle;
@@ -191,7 +231,10 @@ pub fn run(args: RunArgs) -> Result<()> {
         Some(0) => bail!("--dump-every must be at least 1"),
         Some(k) => Some((
             k,
-            LammpsDump::create(&args.out.join("dump.lammpstrj"), &scene)?,
+            LammpsDump::create(
+                &args.out.join("dump.lammpstrj"),
+                resumed.as_ref().map(|r| r.dump_len),
+            )?,
         )),
         None => None,
     };
@@ -203,7 +246,22 @@ pub fn run(args: RunArgs) -> Result<()> {
     let started = Instant::now();
     let mut stopped_early = None;
     sim.copy_states(&mut states);
-    analysis.push(&sim.header(), &states)?;
+    match &resumed {
+        // The checkpoint's sample is in the analysis already.
+        Some(_) => {
+            schedule.written(sim.header().cycle);
+            eprintln!(
+                "resumed at step {} (cycle {}) from {}",
+                sim.steps(),
+                sim.header().cycle,
+                args.out.join(checkpoints::FILE).display()
+            );
+        }
+        None => {
+            analysis.push(&sim.header(), &states)?;
+            schedule.written(sim.header().cycle);
+        }
+    }
     while !analysis.is_ready() && sim.steps() < cap {
         if let Err(e) = sim.step() {
             stopped_early = Some(e.to_string());
@@ -227,6 +285,17 @@ pub fn run(args: RunArgs) -> Result<()> {
         }
         if let Some((_, d)) = dump_frame {
             d.frame(header.step, &states, &scene)?;
+        }
+        if schedule.due(&header) {
+            let run = checkpoints::RunState {
+                dump_every: args.dump_every,
+                dump_len: match dump.as_mut() {
+                    Some((_, d)) => d.durable_len()?,
+                    None => 0,
+                },
+            };
+            checkpoints::save(&args.out, &scene, &sim, &analysis, &run)?;
+            schedule.written(header.cycle);
         }
         if header.step % 1024 == 0 {
             bar.set_position(header.step.min(planned));
@@ -362,9 +431,21 @@ struct LammpsDump {
 }
 
 impl LammpsDump {
-    fn create(path: &Path, _scene: &Scene) -> Result<LammpsDump> {
-        let file =
-            File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    /// A new dump, or with `keep` the first `keep` bytes of the one at `path` (what a
+    /// checkpoint recorded) to append to.
+    fn create(path: &Path, keep: Option<u64>) -> Result<LammpsDump> {
+        let file = match keep {
+            None => File::create(path),
+            Some(len) => std::fs::OpenOptions::new()
+                .write(true)
+                .open(path)
+                .and_then(|mut f| {
+                    f.set_len(len)?;
+                    f.seek(std::io::SeekFrom::End(0))?;
+                    Ok(f)
+                }),
+        }
+        .with_context(|| format!("cannot create {}", path.display()))?;
         Ok(LammpsDump {
             out: BufWriter::new(file),
             path: path.to_path_buf(),
@@ -409,6 +490,15 @@ impl LammpsDump {
             )?;
         }
         Ok(())
+    }
+
+    /// Bytes written so far, flushed and synced: a checkpoint records them.
+    fn durable_len(&mut self) -> Result<u64> {
+        let what = || format!("cannot write {}", self.path.display());
+        self.out.flush().with_context(what)?;
+        let f = self.out.get_mut();
+        f.sync_data().with_context(what)?;
+        f.stream_position().with_context(what)
     }
 
     fn finish(mut self) -> Result<()> {

@@ -57,7 +57,10 @@ pub struct Checkpoint {
 /// Why a checkpoint cannot be resumed.
 #[derive(Debug)]
 pub enum CheckpointError {
-    Io { path: PathBuf, error: std::io::Error },
+    Io {
+        path: PathBuf,
+        error: std::io::Error,
+    },
     /// Not a checkpoint, truncated, or a section that does not decode.
     Corrupt { path: PathBuf, reason: String },
     /// Written by another layout, build, kind of process or scene: `what` names it.
@@ -164,7 +167,9 @@ impl Checkpoint {
             reason,
         };
         if bytes.len() < 12 || &bytes[..8] != MAGIC {
-            return Err(corrupt("it does not start with the checkpoint magic".into()));
+            return Err(corrupt(
+                "it does not start with the checkpoint magic".into(),
+            ));
         }
         let layout = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
         if layout != LAYOUT {
@@ -274,8 +279,12 @@ fn diff(prefix: &str, a: &toml::Value, b: &toml::Value, out: &mut Vec<String>) {
                 };
                 match (ta.get(k), tb.get(k)) {
                     (Some(x), Some(y)) => diff(&key, x, y, out),
-                    (Some(x), None) => out.push(format!("{key} is {x} in the checkpoint, unset now")),
-                    (None, Some(y)) => out.push(format!("{key} is unset in the checkpoint, {y} now")),
+                    (Some(x), None) => {
+                        out.push(format!("{key} is {x} in the checkpoint, unset now"))
+                    }
+                    (None, Some(y)) => {
+                        out.push(format!("{key} is unset in the checkpoint, {y} now"))
+                    }
                     (None, None) => {}
                 }
             }
@@ -333,12 +342,16 @@ mod tests {
         assert_eq!(back, c);
         assert_eq!(back.section("x"), Some(&[1u8, 2, 3][..]));
 
-        let e = Checkpoint::read(&path, "sim-node", &s).unwrap_err().to_string();
+        let e = Checkpoint::read(&path, "sim-node", &s)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("written by run, not by sim-node"), "{e}");
 
         let mut other = s.clone();
         other.plate.frequency_hz += 1.0;
-        let e = Checkpoint::read(&path, "run", &other).unwrap_err().to_string();
+        let e = Checkpoint::read(&path, "run", &other)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("plate.frequency_hz"), "{e}");
 
         let mut foreign = c.clone();

@@ -93,7 +93,11 @@ fn a_checkpoint_of_another_scene_or_options_is_refused() {
     let e = Simulation::resume(&other, options(1), &bytes).unwrap_err();
     assert!(matches!(e, ResumeError::Mismatch(_)), "{e}");
     let e = Simulation::resume(&s, options(2), &bytes).unwrap_err();
-    assert!(e.to_string().contains("threads: 2"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("threads is 1 in the checkpoint, 2 now"),
+        "{e}"
+    );
     let e = Simulation::resume(&s, options(1), &bytes[..bytes.len() / 2]).unwrap_err();
     assert!(matches!(e, ResumeError::Decode(_)), "{e}");
 }

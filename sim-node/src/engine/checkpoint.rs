@@ -220,9 +220,35 @@ impl Simulation {
         }
         let now = OptionsEcho::of(&options);
         if s.options != now {
+            let (a, b) = (&s.options, &now);
+            let pairs = [
+                ("threads", a.threads.to_string(), b.threads.to_string()),
+                (
+                    "energy_ledger",
+                    a.energy_ledger.to_string(),
+                    b.energy_ledger.to_string(),
+                ),
+                ("skin_d0", a.skin_d0.to_string(), b.skin_d0.to_string()),
+                (
+                    "general_kernels",
+                    a.general_kernels.to_string(),
+                    b.general_kernels.to_string(),
+                ),
+                ("simd", a.simd.to_string(), b.simd.to_string()),
+                (
+                    "half_step_ring",
+                    a.half_step_ring.to_string(),
+                    b.half_step_ring.to_string(),
+                ),
+            ];
+            let diffs: Vec<String> = pairs
+                .iter()
+                .filter(|(_, x, y)| x != y)
+                .map(|(k, x, y)| format!("{k} is {x} in the checkpoint, {y} now"))
+                .collect();
             return mismatch(format!(
-                "it was written with options {:?}, this run has {:?} (resume with the same --threads and flags)",
-                s.options, now
+                "{} (resume with the same --threads and flags)",
+                diffs.join("; ")
             ));
         }
         let mut sim = Simulation::with_options(scene, options)?;

@@ -97,7 +97,12 @@ impl EnergyLedger {
     /// the next step's trapezoid starts from them, so a checkpoint keeps them.
     pub(crate) fn last_powers(&self) -> [f64; 4] {
         let l = &self.last;
-        [l.plate, l.dissipated_normal, l.dissipated_shear, l.asymmetry]
+        [
+            l.plate,
+            l.dissipated_normal,
+            l.dissipated_shear,
+            l.asymmetry,
+        ]
     }
 
     pub(crate) fn set_last_powers(&mut self, p: [f64; 4]) {

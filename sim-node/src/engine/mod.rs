@@ -5,9 +5,9 @@
 //! step then runs with no branch or memory for effects the scene does not call for.
 
 pub mod boundary;
-pub mod checkpoint;
 #[cfg(test)]
 mod candidates_tests;
+pub mod checkpoint;
 pub mod contact;
 pub mod energy;
 pub mod error;
