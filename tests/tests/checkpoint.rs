@@ -1,0 +1,203 @@
+//! `control-cli run` killed with SIGKILL after a checkpoint and resumed with `--resume`
+//! gives, bit for bit, the summary (timings aside), tables and dump of the run that was
+//! never killed: both integrators, periodic and walls, one and two threads. Real processes,
+//! a real kill -9.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use tests::{scene, Harness};
+
+/// Summary fields that measure the machine, not the run.
+const TIMINGS: &[&str] = &["wall_seconds", "particle_steps_per_second"];
+
+fn summary_without_timings(dir: &Path) -> serde_json::Value {
+    let mut v = tests::read_json(&dir.join("summary.json"));
+    for k in TIMINGS {
+        v.as_object_mut().expect("summary is an object").remove(*k);
+    }
+    v
+}
+
+fn case(file: &str, integrator: &str, threads: usize, dump: bool) {
+    let tag = format!("ckpt_{}_{integrator}_{threads}", &file[..5]);
+    let mut h = Harness::new(&tag, Duration::from_secs(240));
+    // N = 2100 in a box 210 d0 wide: enough for two threads to share the step.
+    let mut args: Vec<String> = vec!["run".into(), scene(file).display().to_string()];
+    for set in [
+        "particles.count=2100",
+        "container.width_d0=210",
+        "run.steps_per_cycle=1100",
+        "run.relax_cycles=1",
+        "run.measure_cycles=3",
+        &format!("run.integrator={integrator}"),
+    ] {
+        args.extend(["--set".into(), set.to_string()]);
+    }
+    args.extend([
+        "--no-figures".into(),
+        "--threads".into(),
+        threads.to_string(),
+        "--checkpoint-every-cycles".into(),
+        "1".into(),
+    ]);
+    if dump {
+        args.extend(["--dump-every".into(), "300".into()]);
+    }
+    let straight = h.dir.join("straight");
+    let killed = h.dir.join("killed");
+    let with_out = |out: &Path| {
+        let mut a = args.clone();
+        a.extend(["--out".into(), out.display().to_string()]);
+        a
+    };
+
+    let out = h.cli(
+        &with_out(&straight)
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    assert!(
+        out.status.success(),
+        "{tag}: the uninterrupted run failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    let mut cmd = h.command("control-cli");
+    cmd.args(with_out(&killed));
+    h.spawn("run", cmd);
+    let checkpoint = killed.join("checkpoint.bin");
+    let started = Instant::now();
+    while !checkpoint.exists() {
+        assert!(
+            h.running("run"),
+            "{tag}: the run ended before its first checkpoint: {}",
+            h.log("run")
+        );
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "{tag}: no checkpoint after 120 s"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(
+        h.running("run"),
+        "{tag}: the run finished before it could be killed; give it more cycles"
+    );
+    h.kill("run");
+    assert!(
+        !killed.join("summary.json").exists(),
+        "{tag}: the killed run must not have finished"
+    );
+
+    let mut resume = args.clone();
+    resume.extend(["--resume".into(), killed.display().to_string()]);
+    let out = h.cli(&resume.iter().map(String::as_str).collect::<Vec<_>>());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "{tag}: the resumed run failed: {stderr}"
+    );
+    assert!(
+        stderr.contains("resumed at step"),
+        "{tag}: the run did not say where it resumed: {stderr}"
+    );
+
+    assert_eq!(
+        summary_without_timings(&killed),
+        summary_without_timings(&straight),
+        "{tag}: summary.json differs"
+    );
+    let mut files = vec!["blocks.csv", "field.csv", "displacements.csv"];
+    if dump {
+        files.push("dump.lammpstrj");
+    }
+    for f in files {
+        let (a, b) = (
+            std::fs::read(straight.join(f)).unwrap_or_else(|e| panic!("{tag}: {f}: {e}")),
+            std::fs::read(killed.join(f)).unwrap_or_else(|e| panic!("{tag}: resumed {f}: {e}")),
+        );
+        assert!(a == b, "{tag}: {f} differs after the resume");
+    }
+    h.finish();
+}
+
+#[test]
+fn resume_after_kill_periodic_verlet_one_thread() {
+    case("fig1b.toml", "verlet", 1, true);
+}
+
+#[test]
+fn resume_after_kill_periodic_gear_one_thread() {
+    case("fig1b.toml", "gear5", 1, false);
+}
+
+#[test]
+fn resume_after_kill_walls_verlet_one_thread() {
+    case("fig3d.toml", "verlet", 1, false);
+}
+
+#[test]
+fn resume_after_kill_walls_gear_one_thread() {
+    case("fig3d.toml", "gear5", 1, true);
+}
+
+#[test]
+fn resume_after_kill_periodic_verlet_two_threads() {
+    case("fig1b.toml", "verlet", 2, false);
+}
+
+#[test]
+fn resume_after_kill_periodic_gear_two_threads() {
+    case("fig1b.toml", "gear5", 2, true);
+}
+
+#[test]
+fn resume_after_kill_walls_verlet_two_threads() {
+    case("fig3d.toml", "verlet", 2, true);
+}
+
+#[test]
+fn resume_after_kill_walls_gear_two_threads() {
+    case("fig3d.toml", "gear5", 2, false);
+}
+
+/// A checkpoint of another scene (an override changed) is refused, naming the key, before
+/// anything is written.
+#[test]
+fn a_checkpoint_of_another_scene_is_refused() {
+    let h = Harness::new("ckpt_refuse", Duration::from_secs(120));
+    let out_dir = h.dir.join("r");
+    let out_s = out_dir.display().to_string();
+    let s = scene("fig1b.toml").display().to_string();
+    let base = [
+        "run",
+        &s,
+        "--set",
+        "run.relax_cycles=1",
+        "--set",
+        "run.measure_cycles=2",
+        "--no-figures",
+        "--checkpoint-every-cycles",
+        "1",
+    ];
+    let mut first = base.to_vec();
+    first.extend(["--out", &out_s]);
+    assert!(h.cli(&first).status.success());
+    let summary = std::fs::read(out_dir.join("summary.json")).unwrap();
+    let mut other = base.to_vec();
+    other.extend(["--set", "plate.frequency_hz=40", "--resume", &out_s]);
+    let out = h.cli(&other);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("plate.frequency_hz is 50.0 in the checkpoint, 40.0 now"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read(out_dir.join("summary.json")).unwrap(),
+        summary
+    );
+    h.finish();
+}
