@@ -201,3 +201,96 @@ fn a_checkpoint_of_another_scene_is_refused() {
     );
     h.finish();
 }
+
+/// sim-node killed with SIGKILL after a checkpoint and resumed with `--resume` ends at the
+/// same step, with the same sample count and the same state bits as a sim-node never killed;
+/// the resumed node takes over the bus resources the killed one left.
+#[test]
+fn sim_node_resumes_after_kill() {
+    let mut h = Harness::new("ckpt_sim", Duration::from_secs(240));
+    let s = scene("fig1b.toml").display().to_string();
+    let base: Vec<String> = [
+        s.as_str(),
+        "--set",
+        "particles.count=2100",
+        "--set",
+        "container.width_d0=210",
+        "--set",
+        "run.steps_per_cycle=1100",
+        "--cycles",
+        "4",
+        "--checkpoint-every-cycles",
+        "1",
+        "--quiet",
+    ]
+    .iter()
+    .map(|a| a.to_string())
+    .collect();
+    let scratch = h.dir.clone();
+    let report = |name: &str| tests::read_json(&scratch.join(name));
+    let dir = |name: &str| scratch.join(name).display().to_string();
+
+    let mut cmd = h.command("sim-node");
+    cmd.args(&base).args([
+        "--checkpoint-dir",
+        &dir("straight"),
+        "--report",
+        &dir("straight.json"),
+    ]);
+    h.spawn("straight", cmd);
+    assert!(
+        h.wait("straight", Duration::from_secs(200)).success(),
+        "{}",
+        h.log("straight")
+    );
+
+    let mut cmd = h.command("sim-node");
+    cmd.args(&base).args(["--checkpoint-dir", &dir("killed")]);
+    h.spawn("killed", cmd);
+    let checkpoint = scratch.join("killed").join("sim-node.ckpt");
+    let started = Instant::now();
+    while !checkpoint.exists() {
+        assert!(
+            h.running("killed"),
+            "ended before its first checkpoint: {}",
+            h.log("killed")
+        );
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "no checkpoint after 120 s"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(
+        h.running("killed"),
+        "sim-node finished before it could be killed"
+    );
+    h.kill("killed");
+
+    let mut cmd = h.command("sim-node");
+    cmd.args(&base)
+        .args(["--resume", &dir("killed"), "--report", &dir("resumed.json")]);
+    h.spawn("resumed", cmd);
+    assert!(
+        h.wait("resumed", Duration::from_secs(200)).success(),
+        "{}",
+        h.log("resumed")
+    );
+
+    let (a, b) = (report("straight.json"), report("resumed.json"));
+    for key in [
+        "steps",
+        "samples_sent",
+        "state_checksum",
+        "ended_by",
+        "scene_id",
+    ] {
+        assert_eq!(a[key], b[key], "{key}: never killed {a}, resumed {b}");
+    }
+    assert_eq!(b["ended_by"], "cycles");
+    assert!(
+        b["steps_per_second"].as_f64().unwrap() > 0.0,
+        "the resumed node must have stepped"
+    );
+    h.finish();
+}

@@ -10,6 +10,8 @@
 //! once a millisecond of wall time: at N = 200 a step costs microseconds, and an event
 //! notification alone costs tens of them.
 
+mod checkpoint;
+
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -20,7 +22,14 @@ use msgs::control::{Command, ControlReply, ControlRequest, ReplyStatus, RunState
 use msgs::Scene;
 use serde::Serialize;
 
-use crate::engine::{DriveChange, DriveError, Simulation};
+use crate::engine::{DriveChange, DriveError, SimOptions, Simulation};
+
+/// Where and how often the node writes checkpoints.
+struct Checkpoints {
+    dir: PathBuf,
+    every: u64,
+    scene: Scene,
+}
 
 /// `sim-node SCENE [--set k=v]... [--stride K] [--lossless]`
 #[derive(Debug, Clone, Parser)]
@@ -67,6 +76,18 @@ pub struct SimArgs {
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Write DIR/sim-node.ckpt (atomically) at every K-th drive cycle boundary, DIR from
+    /// --checkpoint-dir or --resume.
+    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..))]
+    pub checkpoint_every_cycles: Option<u64>,
+    /// Folder of the checkpoints.
+    #[arg(long, value_name = "DIR")]
+    pub checkpoint_dir: Option<PathBuf>,
+    /// Continue from DIR/sim-node.ckpt (same scene, --set overrides and build): the state,
+    /// the drive as changed at run time, the step, cycle and sample counts carry on, and
+    /// the samples from the step after the checkpoint are those of the run never killed.
+    #[arg(long, value_name = "DIR")]
+    pub resume: Option<PathBuf>,
 }
 
 /// What a run did, for scripts and the bus benchmark.
@@ -85,6 +106,9 @@ pub struct SimReport {
     pub control_requests: u64,
     /// Why the run ended: `cycles`, `stop-request`, `signal`.
     pub ended_by: String,
+    /// [`Simulation::state_checksum`] of the last state: equal in two runs that computed the
+    /// same trajectory bit for bit (a resumed one and one never killed).
+    pub state_checksum: u64,
 }
 
 /// Parses `std::env::args` and runs; what `main` calls.
@@ -98,14 +122,47 @@ const HOUSEKEEPING_EVERY: Duration = Duration::from_millis(1);
 /// Runs the scene on the bus until its cycles are done, a stop request or a signal.
 pub fn run(args: SimArgs) -> anyhow::Result<SimReport> {
     let scene = Scene::load(&args.scene, &args.set)?;
-    let mut sim = Simulation::new(&scene)?;
+    let checkpoint_dir = args.resume.clone().or_else(|| args.checkpoint_dir.clone());
+    if args.checkpoint_every_cycles.is_some() && checkpoint_dir.is_none() {
+        bail!("--checkpoint-every-cycles needs --checkpoint-dir DIR (or --resume DIR) for the checkpoints");
+    }
+    if let (Some(dir), Some(_)) = (&checkpoint_dir, args.checkpoint_every_cycles) {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create the checkpoint folder {}", dir.display()))?;
+    }
+    let (mut sim, resumed) = match &args.resume {
+        Some(dir) => {
+            let (sim, node) = checkpoint::load(dir, &scene, SimOptions::default())?;
+            (sim, Some(node))
+        }
+        None => (Simulation::new(&scene)?, None),
+    };
     for w in sim.warnings() {
         if !args.quiet {
             eprintln!("sim-node: warning: {w}");
         }
     }
     let prefix = bus::resolve_prefix(args.prefix.as_deref());
-    let node = SimNode::open(&scene, &sim, &prefix, args.lossless)?;
+    let mut node = SimNode::open(&scene, &sim, &prefix, args.lossless)?;
+    if let Some(r) = resumed {
+        node.sequence = r.sequence;
+        if !args.quiet {
+            eprintln!(
+                "sim-node: resumed at step {} (cycle {}), next sample {}",
+                sim.steps(),
+                sim.plate().cycle(),
+                r.sequence
+            );
+        }
+    }
+    node.checkpoints = checkpoint_dir
+        .zip(args.checkpoint_every_cycles)
+        .map(|(dir, every)| Checkpoints {
+            dir,
+            every,
+            scene: scene.clone(),
+        });
+    node.resumed = resumed;
     let target_cycles = if args.forever || args.steps.is_some() {
         None
     } else {
@@ -164,6 +221,9 @@ struct SimNode {
     sequence: u64,
     /// A signal arrived while sending.
     signalled: bool,
+    checkpoints: Option<Checkpoints>,
+    /// The counters of the checkpoint this run resumed from.
+    resumed: Option<checkpoint::NodeState>,
 }
 
 use msgs::bus::iceoryx2;
@@ -235,6 +295,8 @@ impl SimNode {
             scene_id: scene.id(),
             sequence: 0,
             signalled: false,
+            checkpoints: None,
+            resumed: None,
             bus,
         })
     }
@@ -376,7 +438,9 @@ impl SimNode {
         let mut unannounced = 0u64;
         // The run is counted in cycles from the initial state, which is the first sample (as
         // in a headless run, so that both feed the analysis the same samples).
-        let first_cycle = sim.plate().cycle();
+        // A resumed run counts from where the run it continues started.
+        let first_cycle = self.resumed.map_or(sim.plate().cycle(), |r| r.first_cycle);
+        let mut last_cycle = sim.plate().cycle();
         let ended_by;
         {
             use iceoryx2::prelude::PortFactory;
@@ -397,7 +461,8 @@ impl SimNode {
                 return Ok(self.report(sim, args, Duration::ZERO, 0, served, ended_by));
             }
         }
-        if sim.steps().checked_rem(args.stride) == Some(0) {
+        // A resumed run published its checkpoint's sample before it was killed.
+        if self.resumed.is_none() && sim.steps().checked_rem(args.stride) == Some(0) {
             self.publish(sim)?;
             unannounced += 1;
         }
@@ -434,6 +499,21 @@ impl SimNode {
                     }
                 }
                 let cycle = sim.plate().cycle();
+                if cycle > last_cycle {
+                    last_cycle = cycle;
+                    if let Some(c) = self.checkpoints.as_ref().filter(|c| cycle % c.every == 0) {
+                        let node = checkpoint::NodeState {
+                            sequence: self.sequence,
+                            first_cycle,
+                        };
+                        if let Err(e) = checkpoint::save(&c.dir, &c.scene, sim, node) {
+                            let _ = self
+                                .notifier
+                                .notify_with_custom_event_id(events::END_OF_RUN);
+                            return Err(e);
+                        }
+                    }
+                }
                 let first = first_cycle;
                 if let Some(c) = target_cycles {
                     if cycle >= first + c {
@@ -499,6 +579,7 @@ impl SimNode {
             particle_steps_per_second: steps_run as f64 * sim.particle_count() as f64 / seconds,
             control_requests: served,
             ended_by: ended_by.to_string(),
+            state_checksum: sim.state_checksum(),
         }
     }
 }
