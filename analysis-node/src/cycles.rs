@@ -1144,7 +1144,7 @@ mod tests {
         for step in 0..=256 * STEPS_PER_CYCLE {
             let h = header(&s, step);
             let c = step / STEPS_PER_CYCLE;
-            let alternation = if c % 2 == 0 { 1e-3 } else { -1e-3 };
+            let alternation = if c.is_multiple_of(2) { 1e-3 } else { -1e-3 };
             let scatter = 1e-4 * ((c * 7919 % 13) as f64 - 6.0);
             ps[0].vy = 3e-3 + alternation + scatter;
             if let Progress::CycleClosed(_) = a.push(&h, &ps).unwrap() {

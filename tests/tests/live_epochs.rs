@@ -140,7 +140,7 @@ fn steered_epochs_follow_the_drive_and_their_errors_shrink() {
     for (i, e) in epochs.iter().enumerate().take(1 + steered.len()) {
         // Kept measuring past the scene's measure_cycles, and said it was ready.
         let cycles = e["cycles_measured"].as_u64().unwrap();
-        assert!(cycles >= MEASURE && cycles > MINIMUM, "epoch {i}: {e}");
+        assert!(cycles >= MEASURE.max(MINIMUM + 1), "epoch {i}: {e}");
         assert_eq!(e["done"], true);
         assert_eq!(e["samples_lost"], 0);
         // (cycles measured, error of v1 - v2) as published, cycle by cycle.

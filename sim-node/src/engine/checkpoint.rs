@@ -22,7 +22,7 @@ use msgs::Scene;
 #[derive(Debug, thiserror::Error)]
 pub enum ResumeError {
     #[error(transparent)]
-    Engine(#[from] EngineError),
+    Engine(#[from] Box<EngineError>),
     #[error("the engine checkpoint does not decode ({0}); it is damaged or of another layout")]
     Decode(String),
     #[error("the engine checkpoint does not fit this run: {0}")]
@@ -251,7 +251,7 @@ impl Simulation {
                 diffs.join("; ")
             ));
         }
-        let mut sim = Simulation::with_options(scene, options)?;
+        let mut sim = Simulation::with_options(scene, options).map_err(Box::new)?;
         let n = sim.particle_count();
         let lengths_ok = [&s.x, &s.y, &s.vx, &s.vy, &s.ax, &s.ay]
             .iter()

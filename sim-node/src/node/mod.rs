@@ -501,7 +501,11 @@ impl SimNode {
                 let cycle = sim.plate().cycle();
                 if cycle > last_cycle {
                     last_cycle = cycle;
-                    if let Some(c) = self.checkpoints.as_ref().filter(|c| cycle % c.every == 0) {
+                    if let Some(c) = self
+                        .checkpoints
+                        .as_ref()
+                        .filter(|c| cycle.is_multiple_of(c.every))
+                    {
                         let node = checkpoint::NodeState {
                             sequence: self.sequence,
                             first_cycle,
