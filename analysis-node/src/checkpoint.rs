@@ -97,3 +97,81 @@ pub(crate) mod states {
             .collect())
     }
 }
+
+/// Checkpoint kind of the analysis node.
+pub(crate) const NODE_KIND: &str = "analysis-node";
+/// Checkpoints the analysis node keeps.
+const NODE_KEEP: usize = 4;
+
+/// What the analysis node carries across a resume besides the analysis: the run's summary
+/// so far (epochs finished, samples received and lost), the drive revision and sequence
+/// number it expects next, and the epochs whose files it wrote.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(crate) struct NodeState {
+    pub analysis: Vec<u8>,
+    /// summary.json of the run so far.
+    pub summary: String,
+    pub revision: Option<u64>,
+    pub expected_sequence: Option<u64>,
+    pub written: Vec<u64>,
+}
+
+/// Writes the node's checkpoint at `cycle` into `dir` (atomically) and keeps the newest few.
+pub(crate) fn save_node(
+    dir: &std::path::Path,
+    scene: &Scene,
+    header: &StepHeader,
+    state: &NodeState,
+) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let c = msgs::checkpoint::Checkpoint::new(msgs::checkpoint::Stamp::now(
+        NODE_KIND,
+        scene,
+        header.step,
+        header.cycle,
+    ))
+    .with_section(
+        "node",
+        bincode::serde::encode_to_vec(state, bincode::config::standard())
+            .expect("node state encodes"),
+    );
+    let path = msgs::checkpoint::numbered(dir, NODE_KIND, header.cycle);
+    c.write(&path)
+        .with_context(|| format!("cannot write the checkpoint {}", path.display()))?;
+    msgs::checkpoint::prune(dir, NODE_KIND, NODE_KEEP);
+    Ok(())
+}
+
+/// The node's checkpoint at `cycle` in `dir`, or the newest one, checked for `scene`.
+pub(crate) fn load_node(
+    dir: &std::path::Path,
+    cycle: Option<u64>,
+    scene: &Scene,
+) -> anyhow::Result<(NodeState, CycleAnalysis)> {
+    use anyhow::{bail, Context};
+    let cycles = msgs::checkpoint::cycles_in(dir, NODE_KIND);
+    let Some(&newest) = cycles.last() else {
+        bail!(
+            "{} holds no analysis-node checkpoint: --resume DIR needs the --checkpoint-dir of an analysis-node that wrote one",
+            dir.display()
+        );
+    };
+    let cycle = cycle.unwrap_or(newest);
+    if !cycles.contains(&cycle) {
+        bail!(
+            "{} holds no analysis-node checkpoint of cycle {cycle} (it has cycles {cycles:?})",
+            dir.display()
+        );
+    }
+    let path = msgs::checkpoint::numbered(dir, NODE_KIND, cycle);
+    let c = msgs::checkpoint::Checkpoint::read(&path, NODE_KIND, scene)?;
+    let bytes = c
+        .section("node")
+        .with_context(|| format!("{} has no node section; it is damaged", path.display()))?;
+    let (state, _): (NodeState, usize) =
+        bincode::serde::decode_from_slice(bytes, bincode::config::standard())
+            .with_context(|| format!("{} has a damaged node section", path.display()))?;
+    let analysis = CycleAnalysis::resume(scene, &state.analysis)
+        .with_context(|| format!("cannot resume from {}", path.display()))?;
+    Ok((state, analysis))
+}

@@ -73,10 +73,25 @@ pub struct AnalysisArgs {
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Write a checkpoint of the accumulators into DIR at every K-th drive cycle boundary
+    /// (the sample that opens the cycle taken), as sim-node does at the same boundaries;
+    /// DIR from --checkpoint-dir or --resume.
+    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..))]
+    pub checkpoint_every_cycles: Option<u64>,
+    /// Folder of the checkpoints.
+    #[arg(long, value_name = "DIR")]
+    pub checkpoint_dir: Option<PathBuf>,
+    /// Continue the first run seen from the newest checkpoint in DIR (or that of
+    /// --resume-cycle): epochs, running means and sample counts carry on, and the
+    /// simulation must resume from the checkpoint of the same cycle.
+    #[arg(long, value_name = "DIR")]
+    pub resume: Option<PathBuf>,
+    #[arg(long, value_name = "C", requires = "resume")]
+    pub resume_cycle: Option<u64>,
 }
 
 /// How the simulation's run ended, as far as this node could tell.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum PublisherEnd {
     /// The simulation ended its run and said so.
@@ -92,7 +107,7 @@ pub enum PublisherEnd {
 }
 
 /// What summary.json holds: the run as a whole and every epoch's numbers.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct RunSummary {
     pub scene_id: u64,
     pub scene_name: String,
@@ -131,7 +146,16 @@ const LIVENESS_EVERY: Duration = Duration::from_millis(100);
 
 /// Runs until the simulation ends (`--once`) or a signal; returns the last run's summary.
 pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
-    if let Some(found) = existing_results(&args.out).filter(|_| !args.force) {
+    let checkpoint_dir = args.resume.clone().or_else(|| args.checkpoint_dir.clone());
+    if args.checkpoint_every_cycles.is_some() && checkpoint_dir.is_none() {
+        anyhow::bail!("--checkpoint-every-cycles needs --checkpoint-dir DIR (or --resume DIR) for the checkpoints");
+    }
+    if let (Some(dir), Some(_)) = (&checkpoint_dir, args.checkpoint_every_cycles) {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create the checkpoint folder {}", dir.display()))?;
+    }
+    let resuming = args.resume.is_some();
+    if let Some(found) = existing_results(&args.out).filter(|_| !args.force && !resuming) {
         anyhow::bail!(
             "{} already holds results ({found}); choose another --out or pass --force to replace them",
             args.out.display()
@@ -241,6 +265,24 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
         );
         session.no_figures = args.no_figures;
         session.run_end_sent = early_end;
+        if let (Some(dir), 0) = (&args.resume, run_index) {
+            let (state, analysis) = crate::checkpoint::load_node(dir, args.resume_cycle, &scene)?;
+            session.analysis = analysis;
+            session.summary = serde_json::from_str(&state.summary)
+                .context("the checkpoint's run summary does not decode")?;
+            session.summary.publisher = PublisherEnd::StillRunning;
+            session.revision = state.revision;
+            session.expected_sequence = state.expected_sequence;
+            session.written = state.written;
+            if !args.quiet {
+                eprintln!(
+                    "analysis-node: resumed from {} (next sample {:?})",
+                    dir.display(),
+                    state.expected_sequence
+                );
+            }
+        }
+        session.checkpoints = checkpoint_dir.clone().zip(args.checkpoint_every_cycles);
         let end = session.follow(
             &bus,
             &states,
@@ -349,6 +391,10 @@ struct Session {
     /// Samples sent, from the run's end message (read as soon as it comes: it cannot be
     /// read once the simulation has exited).
     run_end_sent: Option<u64>,
+    /// Folder and cycles between checkpoints.
+    checkpoints: Option<(PathBuf, u64)>,
+    /// Cycle of the last sample taken.
+    last_cycle: Option<u64>,
 }
 
 impl Session {
@@ -371,6 +417,8 @@ impl Session {
             written: Vec::new(),
             no_figures: false,
             run_end_sent: None,
+            checkpoints: None,
+            last_cycle: None,
         }
     }
 
@@ -567,7 +615,27 @@ impl Session {
                 self.analysis.start_epoch(self.relax_cycles);
             }
         }
-        Ok(())
+        self.checkpoint_at(header)
+    }
+
+    /// A checkpoint at the sample that opens every K-th cycle (sim-node saves at the same).
+    fn checkpoint_at(&mut self, header: &StepHeader) -> anyhow::Result<()> {
+        let opens = self.last_cycle.is_some_and(|c| header.cycle > c);
+        self.last_cycle = Some(header.cycle);
+        let Some((dir, every)) = &self.checkpoints else {
+            return Ok(());
+        };
+        if !opens || !header.cycle.is_multiple_of(*every) {
+            return Ok(());
+        }
+        let state = crate::checkpoint::NodeState {
+            analysis: self.analysis.checkpoint_bytes(),
+            summary: serde_json::to_string(&self.summary)?,
+            revision: self.revision,
+            expected_sequence: self.expected_sequence,
+            written: self.written.clone(),
+        };
+        crate::checkpoint::save_node(dir, &self.scene, header, &state)
     }
 
     /// The report of the block just closed (by `header`'s sample): its values and the

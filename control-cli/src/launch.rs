@@ -56,6 +56,15 @@ pub struct LaunchArgs {
     /// No figures (tables and summaries only).
     #[arg(long)]
     pub no_figures: bool,
+    /// Checkpoints of the simulation and the analysis in OUT/checkpoints at every K-th
+    /// drive cycle boundary (the newest few kept); `--resume OUT` continues from them.
+    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..))]
+    pub checkpoint_every_cycles: Option<u64>,
+    /// Continue the launch whose --out is DIR from the last cycle for which both the
+    /// simulation and the analysis saved a checkpoint (same scene, --set and flags): only
+    /// the cycles after it are computed again; cycle counts and epochs carry on.
+    #[arg(long, value_name = "DIR", conflicts_with = "out")]
+    pub resume: Option<PathBuf>,
 }
 
 /// Finds a sibling binary of this executable, else `$GRANULAR_BIN_DIR/name`, else `name` on PATH.
@@ -100,7 +109,7 @@ fn wait_timeout(child: &mut Child, timeout: Duration) -> std::io::Result<Option<
 
 pub fn launch(args: LaunchArgs) -> Result<i32, CliError> {
     let prefix = bus::resolve_prefix(args.prefix.as_deref());
-    let out = args.out.clone().unwrap_or_else(|| {
+    let out = args.resume.clone().or(args.out.clone()).unwrap_or_else(|| {
         let stem = args
             .scene
             .file_stem()
@@ -108,7 +117,37 @@ pub fn launch(args: LaunchArgs) -> Result<i32, CliError> {
             .unwrap_or_else(|| "run".into());
         PathBuf::from("out").join(stem)
     });
-    if out.join("summary.json").exists() && !args.force {
+    let checkpoints = out.join("checkpoints");
+    if (args.checkpoint_every_cycles.is_some() || args.resume.is_some()) && args.stride != 1 {
+        return Err(CliError::new(
+            EXIT_ERROR,
+            "checkpoints need --stride 1: the analysis saves at the sample that opens a cycle, \
+             which a stride may not publish"
+                .to_string(),
+        ));
+    }
+    // The cycle both nodes resume from: the newest that both saved.
+    let resume_cycle = match &args.resume {
+        None => None,
+        Some(dir) => {
+            let sim = msgs::checkpoint::cycles_in(&checkpoints, "sim-node");
+            let analysis = msgs::checkpoint::cycles_in(&checkpoints, "analysis-node");
+            match analysis.iter().rev().find(|c| sim.contains(c)) {
+                Some(&c) => Some(c),
+                None => {
+                    return Err(CliError::new(
+                        EXIT_ERROR,
+                        format!(
+                            "{} holds no cycle that both the simulation ({sim:?}) and the analysis \
+                             ({analysis:?}) saved; --resume needs a launch run with --checkpoint-every-cycles",
+                            dir.join("checkpoints").display()
+                        ),
+                    ))
+                }
+            }
+        }
+    };
+    if out.join("summary.json").exists() && !args.force && args.resume.is_none() {
         return Err(CliError::new(
             EXIT_ERROR,
             format!(
@@ -141,6 +180,25 @@ pub fn launch(args: LaunchArgs) -> Result<i32, CliError> {
     if args.force {
         analysis_cmd.arg("--force");
     }
+    let mut checkpoint_args = Vec::new();
+    if let Some(k) = args.checkpoint_every_cycles {
+        checkpoint_args.extend([
+            "--checkpoint-every-cycles".into(),
+            k.to_string().into(),
+            "--checkpoint-dir".into(),
+            checkpoints.clone().into_os_string(),
+        ]);
+    }
+    if let Some(c) = resume_cycle {
+        checkpoint_args.extend([
+            "--resume".into(),
+            checkpoints.clone().into_os_string(),
+            "--resume-cycle".into(),
+            c.to_string().into(),
+        ]);
+    }
+    let checkpoint_args: Vec<std::ffi::OsString> = checkpoint_args;
+    analysis_cmd.args(&checkpoint_args);
     if args.no_figures {
         analysis_cmd.arg("--no-figures");
     }
@@ -164,6 +222,7 @@ pub fn launch(args: LaunchArgs) -> Result<i32, CliError> {
     if let Some(c) = args.cycles {
         sim_cmd.arg("--cycles").arg(c.to_string());
     }
+    sim_cmd.args(&checkpoint_args);
     if args.forever {
         sim_cmd.arg("--forever");
     }

@@ -294,6 +294,42 @@ fn diff(prefix: &str, a: &toml::Value, b: &toml::Value, out: &mut Vec<String>) {
     }
 }
 
+/// The file of a `kind` checkpoint at `cycle` in a folder of numbered checkpoints (the bus
+/// nodes keep several: a lossless analysis lags the simulation, and both resume from the
+/// last cycle they both saved).
+pub fn numbered(dir: &Path, kind: &str, cycle: u64) -> PathBuf {
+    dir.join(format!("{kind}-c{cycle:010}.ckpt"))
+}
+
+/// The cycles of the `kind` checkpoints in `dir`, ascending.
+pub fn cycles_in(dir: &Path, kind: &str) -> Vec<u64> {
+    let head = format!("{kind}-c");
+    let mut cycles: Vec<u64> = fs::read_dir(dir)
+        .map(|entries| {
+            entries
+                .flatten()
+                .filter_map(|e| {
+                    let name = e.file_name().to_string_lossy().into_owned();
+                    name.strip_prefix(&head)?
+                        .strip_suffix(".ckpt")?
+                        .parse()
+                        .ok()
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    cycles.sort_unstable();
+    cycles
+}
+
+/// Removes all but the newest `keep` numbered `kind` checkpoints in `dir`.
+pub fn prune(dir: &Path, kind: &str, keep: usize) {
+    let cycles = cycles_in(dir, kind);
+    for &c in &cycles[..cycles.len().saturating_sub(keep)] {
+        let _ = fs::remove_file(numbered(dir, kind, c));
+    }
+}
+
 /// Writes `bytes` to `path` so that a reader (or a crash) sees the old file or the new one:
 /// a temporary file beside it, fsync, rename over it, fsync of the directory.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {

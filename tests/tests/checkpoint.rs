@@ -247,9 +247,9 @@ fn sim_node_resumes_after_kill() {
     let mut cmd = h.command("sim-node");
     cmd.args(&base).args(["--checkpoint-dir", &dir("killed")]);
     h.spawn("killed", cmd);
-    let checkpoint = scratch.join("killed").join("sim-node.ckpt");
+    let killed_dir = scratch.join("killed");
     let started = Instant::now();
-    while !checkpoint.exists() {
+    while msgs::checkpoint::cycles_in(&killed_dir, "sim-node").is_empty() {
         assert!(
             h.running("killed"),
             "ended before its first checkpoint: {}",
@@ -292,5 +292,192 @@ fn sim_node_resumes_after_kill() {
         b["steps_per_second"].as_f64().unwrap() > 0.0,
         "the resumed node must have stepped"
     );
+    h.finish();
+}
+
+/// Kills the whole process group of a launch (launch, sim-node, analysis-node) on drop, so
+/// that a failing test leaves no `--forever` simulation behind.
+struct Group(i32);
+
+impl Group {
+    fn kill(&self) {
+        // SAFETY: kill(2) on the process group of a launch this test started.
+        unsafe {
+            libc::kill(-self.0, libc::SIGKILL);
+        }
+    }
+}
+
+impl Drop for Group {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// The pids launch says it started ("sim-node pid X, analysis-node pid Y").
+fn launched_pids(log: &str) -> Vec<u32> {
+    let mut pids = Vec::new();
+    for what in ["sim-node pid ", "analysis-node pid "] {
+        if let Some(rest) = log.split(what).nth(1) {
+            let digits: String = rest.chars().take_while(char::is_ascii_digit).collect();
+            pids.extend(digits.parse::<u32>());
+        }
+    }
+    pids
+}
+
+/// Whether a process is gone (or a zombie).
+fn gone(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Err(_) => true,
+        Ok(stat) => stat
+            .rsplit(')')
+            .next()
+            .is_some_and(|rest| rest.trim_start().starts_with('Z')),
+    }
+}
+
+/// The newest cycle that both the simulation and the analysis saved.
+fn common_cycle(dir: &Path) -> Option<u64> {
+    let sim = msgs::checkpoint::cycles_in(dir, "sim-node");
+    let analysis = msgs::checkpoint::cycles_in(dir, "analysis-node");
+    analysis.into_iter().rev().find(|c| sim.contains(c))
+}
+
+/// A `launch --forever` with checkpoints killed with SIGKILL (launch and both nodes) at
+/// random moments, 20 times, and resumed each time; the last resume runs to a fixed cycle.
+/// Nothing is lost but the cycles after each last checkpoint: the common checkpoint cycle
+/// only grows, and the final results (every sample counted once, epoch 0's running means,
+/// tables) equal those of a launch that ran to the same cycle without a kill.
+#[test]
+fn launch_forever_killed_twenty_times_loses_nothing() {
+    const KILLS: usize = 20;
+    let mut h = Harness::new("ckpt_launch", Duration::from_secs(400));
+    let seed: u64 = std::env::var("GRANULAR_TEST_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(25);
+    eprintln!("kill moments from GRANULAR_TEST_SEED={seed}");
+    let mut state = seed;
+    let mut next = move || {
+        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    };
+    let s = scene("fig1b.toml").display().to_string();
+    let common: Vec<String> = [
+        "launch",
+        s.as_str(),
+        "--set",
+        "run.relax_cycles=2",
+        "--set",
+        "run.measure_cycles=3",
+        "--no-figures",
+        "--checkpoint-every-cycles",
+        "1",
+    ]
+    .iter()
+    .map(|a| a.to_string())
+    .collect();
+    let out = h.dir.join("killed");
+    let checkpoints = out.join("checkpoints");
+    let mut last = None;
+    for round in 0..KILLS {
+        let mut cmd = h.command("control-cli");
+        cmd.args(&common).arg("--forever");
+        if round == 0 {
+            cmd.arg("--out").arg(&out);
+        } else {
+            cmd.arg("--resume").arg(&out);
+        }
+        std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
+        let name = format!("launch-{round}");
+        let pid = h.spawn(&name, cmd);
+        let group = Group(pid as i32);
+        // Progress first: a checkpoint newer than the one this round resumed from.
+        let started = Instant::now();
+        while common_cycle(&checkpoints) <= last {
+            assert!(
+                h.running(&name),
+                "round {round}: launch ended: {}",
+                h.log(&name)
+            );
+            assert!(
+                started.elapsed() < Duration::from_secs(60),
+                "round {round}: no new checkpoint after 60 s: {}",
+                h.log(&name)
+            );
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        // Then a random moment within the next few cycles.
+        std::thread::sleep(Duration::from_millis(next() % 150));
+        let pids = launched_pids(&h.log(&name));
+        assert_eq!(pids.len(), 2, "round {round}: {}", h.log(&name));
+        group.kill();
+        let _ = h.wait(&name, Duration::from_secs(10));
+        h.wait_until(
+            "the killed nodes to be gone",
+            Duration::from_secs(10),
+            || pids.iter().all(|&p| gone(p)),
+        );
+        let now = common_cycle(&checkpoints);
+        assert!(
+            now > last,
+            "round {round}: the checkpoints went from {last:?} back to {now:?}"
+        );
+        last = now;
+        drop(group);
+    }
+    let end_cycle = last.expect("checkpoints were written") + 3;
+    let end = end_cycle.to_string();
+
+    // The last resume runs to a fixed cycle; so does the launch that is never killed.
+    let mut resume = common.clone();
+    resume.extend(["--cycles".into(), end.clone(), "--resume".into()]);
+    resume.push(out.display().to_string());
+    let r = h.cli(&resume.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(
+        r.status.success(),
+        "final resume: {}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    let straight = h.dir.join("straight");
+    let mut once = common.clone();
+    once.extend(["--cycles".into(), end, "--out".into()]);
+    once.push(straight.display().to_string());
+    let r = h.cli(&once.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(
+        r.status.success(),
+        "uninterrupted launch: {}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+
+    let strip = |dir: &Path| {
+        let mut v = tests::read_json(&dir.join("summary.json"));
+        let o = v.as_object_mut().expect("summary is an object");
+        for k in ["receiving_seconds", "prefix"] {
+            o.remove(k);
+        }
+        v
+    };
+    let (a, b) = (strip(&out), strip(&straight));
+    assert_eq!(a["samples_lost"], 0, "{a}");
+    assert_eq!(
+        a, b,
+        "the killed-and-resumed launch differs from the one never killed"
+    );
+    assert!(
+        a["epochs"][0]["cycles_measured"].as_u64().unwrap() >= end_cycle - 3,
+        "{a}"
+    );
+    for f in ["blocks.csv", "field.csv", "displacements.csv"] {
+        let p = Path::new("epoch-00").join(f);
+        assert!(
+            std::fs::read(out.join(&p)).unwrap() == std::fs::read(straight.join(&p)).unwrap(),
+            "{f} differs"
+        );
+    }
     h.finish();
 }

@@ -76,18 +76,22 @@ pub struct SimArgs {
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
-    /// Write DIR/sim-node.ckpt (atomically) at every K-th drive cycle boundary, DIR from
+    /// Write a checkpoint into DIR (atomically) at every K-th drive cycle boundary, DIR from
     /// --checkpoint-dir or --resume.
     #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..))]
     pub checkpoint_every_cycles: Option<u64>,
     /// Folder of the checkpoints.
     #[arg(long, value_name = "DIR")]
     pub checkpoint_dir: Option<PathBuf>,
-    /// Continue from DIR/sim-node.ckpt (same scene, --set overrides and build): the state,
+    /// Continue from the newest checkpoint in DIR (same scene, --set overrides and build): the state,
     /// the drive as changed at run time, the step, cycle and sample counts carry on, and
     /// the samples from the step after the checkpoint are those of the run never killed.
     #[arg(long, value_name = "DIR")]
     pub resume: Option<PathBuf>,
+    /// With --resume: the checkpoint of this cycle rather than the newest (launch picks the
+    /// last cycle that the simulation and the analysis both saved).
+    #[arg(long, value_name = "C", requires = "resume")]
+    pub resume_cycle: Option<u64>,
 }
 
 /// What a run did, for scripts and the bus benchmark.
@@ -132,7 +136,8 @@ pub fn run(args: SimArgs) -> anyhow::Result<SimReport> {
     }
     let (mut sim, resumed) = match &args.resume {
         Some(dir) => {
-            let (sim, node) = checkpoint::load(dir, &scene, SimOptions::default())?;
+            let (sim, node) =
+                checkpoint::load(dir, args.resume_cycle, &scene, SimOptions::default())?;
             (sim, Some(node))
         }
         None => (Simulation::new(&scene)?, None),
