@@ -166,6 +166,19 @@ pub struct Initial {
     /// The random region is this many times the dense-packing height (the paper: 7).
     #[serde(default = "seven")]
     pub height_factor: f64,
+    /// Start from the particles of a LAMMPS data file or of the last frame of a LAMMPS
+    /// dump (positions, velocities, radii; `run --dump-every` writes such dumps) instead of
+    /// `placement` and `velocities`; a relative path is taken from the scene file's folder.
+    #[serde(default)]
+    pub from_file: Option<String>,
+    /// The file's length unit in m (1e-3: the mm of `run --dump-every`); its velocities are
+    /// in that unit per second.
+    #[serde(default = "milli")]
+    pub from_file_length_m: f64,
+}
+
+fn milli() -> f64 {
+    1e-3
 }
 
 impl Default for Initial {
@@ -175,6 +188,8 @@ impl Default for Initial {
             velocities: Velocities::Zero,
             speed_m_s: 0.1,
             height_factor: 7.0,
+            from_file: None,
+            from_file_length_m: 1e-3,
         }
     }
 }
@@ -355,7 +370,14 @@ impl Scene {
             value: String::new(),
             allowed: format!("cannot read the scene file ({e}); give the path of a .toml scene, e.g. scenes/fig1b.toml"),
         })?;
-        Scene::parse(&text, &file, overrides)
+        let mut scene = Scene::parse(&text, &file, overrides)?;
+        // The initial file is found from the scene file's folder, as the scene names it.
+        if let (Some(f), Some(dir)) = (&scene.initial.from_file, path.parent()) {
+            if Path::new(f).is_relative() && !dir.as_os_str().is_empty() {
+                scene.initial.from_file = Some(dir.join(f).display().to_string());
+            }
+        }
+        Ok(scene)
     }
 
     /// Parses TOML text; `file` names the source in errors.
@@ -759,6 +781,15 @@ impl Scene {
             false,
             false,
             "",
+        )?;
+        range(
+            "initial.from_file_length_m",
+            i.from_file_length_m,
+            1e-12,
+            1e6,
+            false,
+            false,
+            " m",
         )?;
         let r = &self.run;
         if r.steps_per_cycle < 4 || r.steps_per_cycle > 100_000_000 {

@@ -481,3 +481,122 @@ fn launch_forever_killed_twenty_times_loses_nothing() {
     }
     h.finish();
 }
+
+/// `initial.from_file` continues from a dump that `run --dump-every` wrote: the state read
+/// from its last frame is the engine's state at that step (to the rounding of mm in text),
+/// and stepping on from it follows the run that wrote it. A malformed dump is refused with
+/// its line number before any step.
+#[test]
+fn a_run_continues_from_its_dump() {
+    use sim_node::engine::{SimOptions, Simulation};
+    let h = Harness::new("ckpt_from_file", Duration::from_secs(240));
+    let s = scene("fig1b.toml");
+    let sets: Vec<String> = [
+        "run.integrator=verlet",
+        "run.relax_cycles=1",
+        "run.measure_cycles=1",
+    ]
+    .iter()
+    .map(|x| x.to_string())
+    .collect();
+    let out = h.dir.join("a");
+    let mut args = vec!["run".to_string(), s.display().to_string()];
+    for x in &sets {
+        args.extend(["--set".into(), x.clone()]);
+    }
+    args.extend(
+        ["--dump-every", "1000", "--no-figures", "--out"]
+            .iter()
+            .map(|x| x.to_string()),
+    );
+    args.push(out.display().to_string());
+    let r = h.cli(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let dump = out.join("dump.lammpstrj");
+    let text = std::fs::read_to_string(&dump).unwrap();
+    let last_step: u64 = text
+        .split("ITEM: TIMESTEP\n")
+        .last()
+        .and_then(|f| f.lines().next())
+        .and_then(|l| l.trim().parse().ok())
+        .expect("a last frame");
+    assert!(last_step > 0);
+
+    let original = msgs::Scene::load(&s, &sets).unwrap();
+    let options = SimOptions {
+        energy_ledger: false,
+        ..SimOptions::default()
+    };
+    let mut a = Simulation::with_options(&original, options).unwrap();
+    a.run(last_step).unwrap();
+    // The plate's phase is the scene's, not the file's: continue at the run's phase.
+    let mut from = sets.clone();
+    from.push(format!("initial.from_file={}", dump.display()));
+    from.push(format!("plate.initial_phase_rad={:?}", a.plate().phase));
+    let continued = msgs::Scene::load(&s, &from).unwrap();
+    let mut b = Simulation::with_options(&continued, options).unwrap();
+    let differ = |a: &Simulation, b: &Simulation| {
+        a.states()
+            .iter()
+            .zip(b.states())
+            .map(|(p, q)| {
+                [
+                    (p.x - q.x).abs(),
+                    (p.y - q.y).abs(),
+                    (p.vx - q.vx).abs(),
+                    (p.vy - q.vy).abs(),
+                    (p.diameter - q.diameter).abs(),
+                ]
+                .into_iter()
+                .fold(0.0, f64::max)
+            })
+            .fold(0.0, f64::max)
+    };
+    let d = differ(&a, &b);
+    assert!(d < 1e-15, "the state read back differs by {d:e}");
+    // A dump holds no accelerations: the first step's forces are evaluated at the exact
+    // velocities rather than the integrator's predicted ones, so the runs agree closely,
+    // not bit for bit (that is what checkpoints are for).
+    a.run(500).unwrap();
+    b.run(500).unwrap();
+    let (mut dx, mut dv, mut vmax) = (0.0f64, 0.0f64, 0.0f64);
+    for (p, q) in a.states().iter().zip(b.states()) {
+        dx = dx.max((p.x - q.x).abs()).max((p.y - q.y).abs());
+        dv = dv.max((p.vx - q.vx).abs()).max((p.vy - q.vy).abs());
+        vmax = vmax.max(p.vx.hypot(p.vy));
+    }
+    let d0 = original.d0();
+    assert!(dx < 1e-5 * d0, "500 steps on, positions differ by {dx:e} m");
+    assert!(
+        dv < 1e-3 * vmax,
+        "500 steps on, velocities differ by {dv:e} m/s of {vmax:e}"
+    );
+    eprintln!(
+        "500 steps on: positions within {:.2e} d0, velocities within {:.2e} of the fastest",
+        dx / d0,
+        dv / vmax
+    );
+
+    // A row with a value that is not a number: named by file and line.
+    let lines: Vec<&str> = text.lines().collect();
+    let bad_line = lines.len() - 3;
+    let mut broken: Vec<String> = lines.iter().map(|l| l.to_string()).collect();
+    broken[bad_line] = broken[bad_line].replacen(' ', " x", 2);
+    let bad = h.dir.join("bad.lammpstrj");
+    std::fs::write(&bad, broken.join("\n") + "\n").unwrap();
+    let r = h.cli(&[
+        "run",
+        &s.display().to_string(),
+        "--set",
+        &format!("initial.from_file={}", bad.display()),
+        "--out",
+        &h.dir.join("b").display().to_string(),
+    ]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains(&format!("bad.lammpstrj:{}:", bad_line + 1)),
+        "{err}"
+    );
+    h.finish();
+}

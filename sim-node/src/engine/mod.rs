@@ -11,6 +11,7 @@ pub mod checkpoint;
 pub mod contact;
 pub mod energy;
 pub mod error;
+pub mod from_file;
 pub mod grid;
 pub mod integrate;
 #[cfg(target_arch = "x86_64")]
@@ -195,6 +196,10 @@ impl Simulation {
     }
 
     pub fn with_options(scene: &Scene, options: SimOptions) -> Result<Simulation, EngineError> {
+        if let Some(path) = &scene.initial.from_file {
+            let states = from_file::read(scene, path).map_err(EngineError::Initial)?;
+            return Simulation::with_particles(scene, options, &states);
+        }
         Simulation::build(scene, options, None)
     }
 
