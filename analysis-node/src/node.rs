@@ -155,6 +155,9 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
             .with_context(|| format!("cannot create the checkpoint folder {}", dir.display()))?;
     }
     let resuming = args.resume.is_some();
+    if let (Some(dir), false) = (&checkpoint_dir, resuming) {
+        msgs::checkpoint::remove_all(dir, crate::checkpoint::NODE_KIND);
+    }
     if let Some(found) = existing_results(&args.out).filter(|_| !args.force && !resuming) {
         anyhow::bail!(
             "{} already holds results ({found}); choose another --out or pass --force to replace them",

@@ -184,6 +184,14 @@ pub fn run(mut args: RunArgs) -> Result<()> {
     if args.dump_every == Some(0) {
         bail!("--dump-every must be at least 1");
     }
+    if resume.is_none() {
+        // An earlier run's checkpoint must not be resumed as this run's.
+        let stale = args.out.join(checkpoints::FILE);
+        if stale.exists() {
+            std::fs::remove_file(&stale)
+                .with_context(|| format!("cannot remove {}", stale.display()))?;
+        }
+    }
     let (mut sim, mut analysis, resumed) = match &resume {
         Some(dir) => {
             let (sim, analysis, run) = checkpoints::load(dir, &scene, options, args.dump_every)?;

@@ -322,6 +322,12 @@ pub fn cycles_in(dir: &Path, kind: &str) -> Vec<u64> {
     cycles
 }
 
+/// Removes every numbered `kind` checkpoint in `dir`: a new run must not leave an earlier
+/// run's checkpoints (of later cycles) to be resumed in place of its own.
+pub fn remove_all(dir: &Path, kind: &str) {
+    prune(dir, kind, 0);
+}
+
 /// Removes all but the newest `keep` numbered `kind` checkpoints in `dir`.
 pub fn prune(dir: &Path, kind: &str, keep: usize) {
     let cycles = cycles_in(dir, kind);

@@ -140,7 +140,12 @@ pub fn run(args: SimArgs) -> anyhow::Result<SimReport> {
                 checkpoint::load(dir, args.resume_cycle, &scene, SimOptions::default())?;
             (sim, Some(node))
         }
-        None => (Simulation::new(&scene)?, None),
+        None => {
+            if let Some(dir) = &checkpoint_dir {
+                msgs::checkpoint::remove_all(dir, "sim-node");
+            }
+            (Simulation::new(&scene)?, None)
+        }
     };
     for w in sim.warnings() {
         if !args.quiet {
