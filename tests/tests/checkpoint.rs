@@ -396,7 +396,7 @@ fn launch_forever_killed_twenty_times_loses_nothing() {
         let name = format!("launch-{round}");
         let pid = h.spawn(&name, cmd);
         let group = Group(pid as i32);
-        // Progress first: a checkpoint newer than the one this round resumed from.
+        // Progress first: a checkpoint newer than the one this launch resumed from.
         let started = Instant::now();
         while common_cycle(&checkpoints) <= last {
             assert!(
