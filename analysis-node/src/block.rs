@@ -30,7 +30,7 @@ pub struct CycleBlock {
 }
 
 /// The drive of an epoch, as the first measured sample reported it.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub(crate) struct EpochDrive {
     pub(crate) frequency: f64,
     pub(crate) amplitude: f64,

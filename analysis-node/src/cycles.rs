@@ -26,9 +26,10 @@ use crate::field::{FieldGrid, VelocityField};
 use crate::regions::Regions;
 use crate::summary::{EpochStats, Summary};
 use msgs::{ParticleState, Scene, StepHeader};
+use serde::{Deserialize, Serialize};
 
 /// What the analysis measures and for how long.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AnalysisConfig {
     /// Cycles skipped before measuring, counted from the cycle of the epoch's first sample
     /// (the paper: 10 or 20).
@@ -94,13 +95,15 @@ pub enum AnalysisError {
 }
 
 /// Particle positions and velocities at one sample (the end of the last measured cycle).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Snapshot {
+    #[serde(with = "crate::checkpoint::HeaderDef")]
     pub header: StepHeader,
+    #[serde(with = "crate::checkpoint::states")]
     pub particles: Vec<ParticleState>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 enum Stage {
     AwaitingFirstSample,
     Relaxing,
@@ -108,7 +111,7 @@ enum Stage {
 }
 
 /// Sums over the samples of the open block.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
 struct BlockSums {
     cycle: u64,
     first_step: u64,
@@ -128,7 +131,7 @@ const IN_CENTRE: u8 = 1;
 const IN_EDGE: u8 = 2;
 
 /// The measurement of one run, epoch by epoch. See the module docs for the cycle logic.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct CycleAnalysis {
     config: AnalysisConfig,
     regions: Regions,
@@ -222,6 +225,11 @@ impl CycleAnalysis {
             last_step: None,
             config,
         }
+    }
+
+    /// The id of the scene this analysis measures ([`Scene::id`]).
+    pub fn scene_id(&self) -> u64 {
+        self.scene_id
     }
 
     /// [`CycleAnalysis::new`] with [`AnalysisConfig::from_scene`].

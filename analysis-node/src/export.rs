@@ -136,11 +136,33 @@ impl std::fmt::Debug for Exports {
 impl Exports {
     /// Creates the exports `args` asks for under `out` (nothing when it asks for none).
     pub fn new(args: &ExportArgs, out: &Path, scene: &Scene) -> Result<Exports> {
+        Exports::open(args, out, scene, None)
+    }
+
+    /// [`Exports::new`] for a run resumed from a checkpoint: the dump keeps the first
+    /// `dump_len` bytes a checkpoint recorded ([`Exports::durable_dump_len`]) and goes on from
+    /// there. A VTK series or a GIF cannot be resumed (refused).
+    pub fn resume(args: &ExportArgs, out: &Path, scene: &Scene, dump_len: u64) -> Result<Exports> {
+        if args.vtk_every.is_some() || args.gif {
+            return Err(ExportError::Invalid(
+                "a VTK series or a GIF cannot be resumed from a checkpoint; drop --vtk-every and --gif",
+            ));
+        }
+        Exports::open(args, out, scene, Some(dump_len))
+    }
+
+    fn open(
+        args: &ExportArgs,
+        out: &Path,
+        scene: &Scene,
+        dump_len: Option<u64>,
+    ) -> Result<Exports> {
         let dump = match args.dump_every {
             Some(0) => return Err(ExportError::Invalid("--dump-every must be at least 1")),
             Some(k) => {
                 std::fs::create_dir_all(out).map_err(|e| ExportError::file("create", out, e))?;
-                Some((k, LammpsDump::create(&out.join("dump.lammpstrj"), scene)?))
+                let path = out.join("dump.lammpstrj");
+                Some((k, LammpsDump::open_at(&path, scene, dump_len)?))
             }
             None => None,
         };
@@ -172,6 +194,15 @@ impl Exports {
             None
         };
         Ok(Exports { dump, vtk, gif })
+    }
+
+    /// Bytes of the dump written so far, flushed and synced to the disk (0 without a dump):
+    /// what a checkpoint records, so that a resumed run cuts the dump back to it.
+    pub fn durable_dump_len(&mut self) -> Result<u64> {
+        match self.dump.as_mut() {
+            Some((_, d)) => d.durable_len(),
+            None => Ok(0),
+        }
     }
 
     /// Writes the sample to every export whose interval it falls on.
@@ -230,7 +261,25 @@ pub struct LammpsDump {
 
 impl LammpsDump {
     pub fn create(path: &Path, scene: &Scene) -> Result<LammpsDump> {
-        let file = File::create(path).map_err(|e| ExportError::file("create", path, e))?;
+        LammpsDump::open_at(path, scene, None)
+    }
+
+    /// A new dump, or with `keep` the first `keep` bytes of the one at `path` (what a
+    /// checkpoint recorded) to append to.
+    pub fn open_at(path: &Path, scene: &Scene, keep: Option<u64>) -> Result<LammpsDump> {
+        use std::io::Seek;
+        let file = match keep {
+            None => File::create(path),
+            Some(len) => std::fs::OpenOptions::new()
+                .write(true)
+                .open(path)
+                .and_then(|mut f| {
+                    f.set_len(len)?;
+                    f.seek(std::io::SeekFrom::End(0))?;
+                    Ok(f)
+                }),
+        }
+        .map_err(|e| ExportError::file("create", path, e))?;
         Ok(LammpsDump {
             out: BufWriter::new(file),
             path: path.to_path_buf(),
@@ -281,6 +330,17 @@ impl LammpsDump {
             )?;
         }
         Ok(())
+    }
+
+    /// Bytes written so far, flushed and synced.
+    pub fn durable_len(&mut self) -> Result<u64> {
+        use std::io::Seek;
+        let written = self.out.flush().and_then(|()| {
+            let f = self.out.get_mut();
+            f.sync_data()?;
+            f.stream_position()
+        });
+        written.map_err(|e| ExportError::file("write", &self.path, e))
     }
 
     /// Flushes the file; returns its path.

@@ -75,6 +75,7 @@
 
 mod atomic;
 mod block;
+pub mod checkpoint;
 pub mod csv;
 pub mod cycles;
 pub mod displacement;

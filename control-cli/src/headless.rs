@@ -1,6 +1,9 @@
 //! `control-cli run`: one process, no bus. The engine steps, the analysis sees every step,
 //! and the results land in `--out`: summary.json, CSV tables, figures and, on request, a
-//! LAMMPS dump that OVITO opens.
+//! LAMMPS dump that OVITO opens. With checkpoints, a run killed at any moment continues
+//! from the last one (`checkpoints`).
+
+mod checkpoints;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -44,6 +47,8 @@ pub struct RunArgs {
     /// the pairs per step.
     #[arg(long)]
     pub no_energy_ledger: bool,
+    #[command(flatten)]
+    pub checkpoints: checkpoints::CheckpointArgs,
 }
 
 /// summary.json of a headless run: the analysis' numbers, the cost, and the scene as run.
@@ -121,6 +126,7 @@ const RESULT_FILES: &[&str] = &[
     "dump.lammpstrj",
     "run.gif",
     "vtk/run.pvd",
+    checkpoints::FILE,
 ];
 
 /// The results folder a command writes to when not told: `out/<scene file stem>`.
@@ -132,19 +138,46 @@ pub fn default_out(scene: &Path) -> PathBuf {
 }
 
 pub fn run(mut args: RunArgs) -> Result<()> {
-    let out = args.out.take().unwrap_or_else(|| default_out(&args.scene));
+    // A resumed run writes into the folder it resumes from.
+    let out = match (args.checkpoints.resume.clone(), args.out.take()) {
+        (Some(dir), Some(o)) if o != dir => bail!(
+            "--resume {} writes its results into {0}; drop --out {} (or make it the same folder)",
+            dir.display(),
+            o.display()
+        ),
+        (Some(dir), _) => dir,
+        (None, Some(o)) => o,
+        (None, None) => default_out(&args.scene),
+    };
     run_to(args, out)
 }
 
 fn run_to(args: RunArgs, out: PathBuf) -> Result<()> {
     let scene = Scene::load(&args.scene, &args.overrides)?;
+    let schedule = args.checkpoints.schedule()?;
+    if args.checkpoints.any() && (args.exports.vtk_every.is_some() || args.exports.gif) {
+        bail!(
+            "--vtk-every and --gif cannot be combined with checkpoints or --resume (a dump can); \
+             drop one of them"
+        );
+    }
+    let resume = args.checkpoints.resume.clone();
+    if let Some(dir) = &resume {
+        if !dir.join(checkpoints::FILE).is_file() {
+            bail!(
+                "{} does not exist: --resume DIR needs the --out of a run started with \
+                 --checkpoint-every-cycles or --checkpoint-every-minutes that wrote a checkpoint",
+                dir.join(checkpoints::FILE).display()
+            );
+        }
+    }
     // A run killed before its summary still leaves a dump or tables: refuse on any of them.
     let earlier: Vec<&str> = RESULT_FILES
         .iter()
         .copied()
         .filter(|f| out.join(f).exists())
         .collect();
-    if !earlier.is_empty() && !args.force {
+    if !earlier.is_empty() && !args.force && resume.is_none() {
         bail!(
             "{} already holds results ({}); choose another --out or pass --force to replace them",
             out.display(),
@@ -167,11 +200,37 @@ fn run_to(args: RunArgs, out: PathBuf) -> Result<()> {
         ..SimOptions::default()
     };
     // The scene's checks (the stability bound among them) before anything touches --out.
-    let sim = Simulation::with_options(&scene, options)?;
+    let (sim, analysis, resumed) = match &resume {
+        Some(dir) => {
+            let (sim, analysis, run) =
+                checkpoints::load(dir, &scene, options, args.exports.dump_every)?;
+            (sim, analysis, Some(run))
+        }
+        None => (
+            Simulation::with_options(&scene, options)?,
+            CycleAnalysis::from_scene(&scene),
+            None,
+        ),
+    };
     // An unwritable folder is found now, not after the whole run; --force replaces the whole
-    // earlier result (epoch folders, figures a --no-figures run would not overwrite).
-    crate::outdir::prepare(&out, args.force)?;
-    simulate(&args, &out, &scene, sim).map_err(|e| {
+    // earlier result (epoch folders, figures a --no-figures run would not overwrite), never
+    // the run being resumed.
+    crate::outdir::prepare(&out, args.force && resume.is_none())?;
+    if resume.is_none() {
+        // An earlier run's checkpoint must not be resumed as this run's.
+        let stale = out.join(checkpoints::FILE);
+        if stale.exists() {
+            std::fs::remove_file(&stale)
+                .with_context(|| format!("cannot remove {}", stale.display()))?;
+        }
+    }
+    let started = Started {
+        sim,
+        analysis,
+        resumed,
+        schedule,
+    };
+    simulate(&args, &out, &scene, started).map_err(|e| {
         if crate::outdir::is_disk_full(&e) {
             // Partial tables and figures are of no use and keep the disk full.
             let removed = crate::outdir::clear_results(&out).unwrap_or(0);
@@ -186,8 +245,22 @@ fn run_to(args: RunArgs, out: PathBuf) -> Result<()> {
     })
 }
 
+/// What a run starts stepping from: new, or resumed from a checkpoint.
+struct Started {
+    sim: Simulation,
+    analysis: CycleAnalysis,
+    resumed: Option<checkpoints::RunState>,
+    schedule: checkpoints::Schedule,
+}
+
 /// Steps the scene to its end and writes the results into the prepared --out.
-fn simulate(args: &RunArgs, out: &Path, scene: &Scene, mut sim: Simulation) -> Result<()> {
+fn simulate(args: &RunArgs, out: &Path, scene: &Scene, started: Started) -> Result<()> {
+    let Started {
+        mut sim,
+        mut analysis,
+        resumed,
+        mut schedule,
+    } = started;
     let scene = scene.clone();
     let rates = scene.contact_rates();
     let contact = ContactEcho {
@@ -216,24 +289,40 @@ fn simulate(args: &RunArgs, out: &Path, scene: &Scene, mut sim: Simulation) -> R
         eprintln!("warning: {w}");
     }
 
-    let mut analysis = CycleAnalysis::from_scene(&scene);
     let cycles = scene.run.relax_cycles + scene.run.measure_cycles;
     // The analysis ends the run; the cap only guards against a drive that never completes cycles.
     let planned = cycles * scene.run.steps_per_cycle;
     let cap = planned + 2 * scene.run.steps_per_cycle;
     let bar = progress_bar(planned);
-    let mut exports = match args.exports.any() {
-        true => Some(Exports::new(&args.exports, out, &scene)?),
-        false => None,
+    let mut exports = match (&resumed, args.exports.any()) {
+        (Some(run), true) => Some(Exports::resume(&args.exports, out, &scene, run.dump_len)?),
+        (None, true) => Some(Exports::new(&args.exports, out, &scene)?),
+        (_, false) => None,
     };
     let mut states: Vec<ParticleState> = Vec::with_capacity(sim.particle_count());
     let started = Instant::now();
     let mut stopped_early = None;
     sim.copy_states(&mut states);
-    analysis.push(&sim.header(), &states)?;
-    // The initial state is a frame of every export, so that a viewer starts where the run did.
-    if let Some(x) = exports.as_mut() {
-        x.push(&sim.header(), &states)?;
+    match &resumed {
+        // The checkpoint's sample is in the analysis already.
+        Some(_) => {
+            schedule.written(sim.header().cycle);
+            eprintln!(
+                "resumed at step {} (cycle {}) from {}",
+                sim.steps(),
+                sim.header().cycle,
+                out.join(checkpoints::FILE).display()
+            );
+        }
+        None => {
+            analysis.push(&sim.header(), &states)?;
+            // The initial state is a frame of every export, so that a viewer starts where the
+            // run did.
+            if let Some(x) = exports.as_mut() {
+                x.push(&sim.header(), &states)?;
+            }
+            schedule.written(sim.header().cycle);
+        }
     }
     while !analysis.is_ready() && sim.steps() < cap {
         if let Err(e) = sim.step() {
@@ -253,6 +342,17 @@ fn simulate(args: &RunArgs, out: &Path, scene: &Scene, mut sim: Simulation) -> R
         analysis.push(&header, &states)?;
         if let Some(x) = exports.as_mut() {
             x.push(&header, &states)?;
+        }
+        if schedule.due(&header) {
+            let run = checkpoints::RunState {
+                dump_every: args.exports.dump_every,
+                dump_len: match exports.as_mut() {
+                    Some(x) => x.durable_dump_len()?,
+                    None => 0,
+                },
+            };
+            checkpoints::save(out, &scene, &sim, &analysis, &run)?;
+            schedule.written(header.cycle);
         }
         if header.step.is_multiple_of(1024) {
             bar.set_position(header.step.min(planned));

@@ -1,5 +1,6 @@
 #[cfg(feature = "bus")]
 pub mod bus;
+pub mod checkpoint;
 pub mod control;
 pub mod scene;
 pub mod wire;

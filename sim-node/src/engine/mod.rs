@@ -14,9 +14,12 @@
 pub(crate) mod boundary;
 #[cfg(test)]
 mod candidates_tests;
+pub(crate) mod checkpoint;
+pub use checkpoint::ResumeError;
 pub(crate) mod contact;
 pub(crate) mod energy;
 pub(crate) mod error;
+pub(crate) mod from_file;
 pub(crate) mod grid;
 pub(crate) mod integrate;
 mod lanes;
@@ -208,6 +211,10 @@ impl Simulation {
     }
 
     pub fn with_options(scene: &Scene, options: SimOptions) -> Result<Simulation, EngineError> {
+        if let Some(path) = &scene.initial.from_file {
+            let states = from_file::read(scene, path).map_err(EngineError::Initial)?;
+            return Simulation::with_particles(scene, options, &states);
+        }
         Simulation::from_parameters(&Parameters::from_scene(scene), options)
     }
 

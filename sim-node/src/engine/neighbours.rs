@@ -283,6 +283,47 @@ impl NeighbourList {
     }
 }
 
+impl NeighbourList {
+    /// Restores a list as a checkpoint recorded it (the next rebuild and the order of the
+    /// pair sums depend on it, so a resumed run must continue from this list, not a new
+    /// one). The kernels read particles by these indices unchecked: the same invariants a
+    /// build asserts are checked here, and a list that breaks one is refused.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn restore(
+        &mut self,
+        start: Vec<u32>,
+        partners: Vec<u32>,
+        owners: Vec<u32>,
+        x_build: Vec<f64>,
+        y_build: Vec<f64>,
+        moved: f64,
+        builds: u64,
+        n: usize,
+    ) -> Result<(), String> {
+        let below_n = |v: &[u32]| v.iter().copied().max().is_none_or(|m| (m as usize) < n);
+        let ordered = start.windows(2).all(|w| w[0] <= w[1])
+            && start.last().is_some_and(|&e| e as usize == partners.len());
+        if !(start.len() == n + 1
+            && ordered
+            && owners.len() == partners.len()
+            && below_n(&owners)
+            && below_n(&partners)
+            && x_build.len() == n
+            && y_build.len() == n
+            && moved.is_finite())
+        {
+            return Err(format!(
+                "its neighbour list does not fit {n} particles (an index out of range)"
+            ));
+        }
+        (self.start, self.partners, self.owners) = (start, partners, owners);
+        (self.x_build, self.y_build) = (x_build, y_build);
+        self.moved = moved;
+        self.builds = builds;
+        Ok(())
+    }
+}
+
 /// The periodic minimum image of a separation `dx` with |dx| < L (listed pairs, or pairs
 /// of adjacent cells): the same value as dx − L·round(dx/L), with two compares.
 #[inline(always)]

@@ -10,6 +10,8 @@
 //! once a millisecond of wall time: at N = 200 a step costs microseconds, and an event
 //! notification alone costs tens of them.
 
+mod checkpoint;
+
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -23,6 +25,13 @@ use serde::Serialize;
 use crate::engine::{DriveChange, DriveError, SimOptions, Simulation};
 
 pub mod scene_json;
+
+/// Where and how often the node writes checkpoints.
+struct Checkpoints {
+    dir: PathBuf,
+    every: u64,
+    scene: Scene,
+}
 
 /// `sim-node SCENE [--set k=v]... [--stride K] [--lossless]`
 #[derive(Debug, Clone, Parser)]
@@ -73,6 +82,22 @@ pub struct SimArgs {
     /// thread count are reproducible, but differ in the last bits from one thread).
     #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     pub threads: u64,
+    /// Write a checkpoint into DIR (atomically) at every K-th drive cycle boundary, DIR from
+    /// --checkpoint-dir or --resume.
+    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..))]
+    pub checkpoint_every_cycles: Option<u64>,
+    /// Folder of the checkpoints.
+    #[arg(long, value_name = "DIR")]
+    pub checkpoint_dir: Option<PathBuf>,
+    /// Continue from the newest checkpoint in DIR (same scene, --set overrides and build): the state,
+    /// the drive as changed at run time, the step, cycle and sample counts carry on, and
+    /// the samples from the step after the checkpoint are those of the run never killed.
+    #[arg(long, value_name = "DIR")]
+    pub resume: Option<PathBuf>,
+    /// With --resume: the checkpoint of this cycle rather than the newest (launch picks the
+    /// last cycle that the simulation and the analysis both saved).
+    #[arg(long, value_name = "C", requires = "resume")]
+    pub resume_cycle: Option<u64>,
 }
 
 /// What a run did, for scripts and the bus benchmark.
@@ -91,6 +116,9 @@ pub struct SimReport {
     pub control_requests: u64,
     /// Why the run ended: `cycles`, `stop-request`, `signal`.
     pub ended_by: String,
+    /// [`Simulation::state_checksum`] of the last state: equal in two runs that computed the
+    /// same trajectory bit for bit (a resumed one and one never killed).
+    pub state_checksum: u64,
 }
 
 /// Parses `std::env::args` and runs; what `main` calls.
@@ -124,14 +152,52 @@ pub fn run(args: SimArgs) -> anyhow::Result<SimReport> {
         threads: args.threads as usize,
         ..SimOptions::default()
     };
-    let mut sim = Simulation::with_options(&scene, options)?;
+    let checkpoint_dir = args.resume.clone().or_else(|| args.checkpoint_dir.clone());
+    if args.checkpoint_every_cycles.is_some() && checkpoint_dir.is_none() {
+        bail!("--checkpoint-every-cycles needs --checkpoint-dir DIR (or --resume DIR) for the checkpoints");
+    }
+    if let (Some(dir), Some(_)) = (&checkpoint_dir, args.checkpoint_every_cycles) {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create the checkpoint folder {}", dir.display()))?;
+    }
+    let (mut sim, resumed) = match &args.resume {
+        Some(dir) => {
+            let (sim, node) = checkpoint::load(dir, args.resume_cycle, &scene, options)?;
+            (sim, Some(node))
+        }
+        None => {
+            if let Some(dir) = &checkpoint_dir {
+                msgs::checkpoint::remove_all(dir, "sim-node");
+            }
+            (Simulation::with_options(&scene, options)?, None)
+        }
+    };
     for w in sim.warnings() {
         if !args.quiet {
             eprintln!("sim-node: warning: {w}");
         }
     }
     let prefix = bus::resolve_prefix(args.prefix.as_deref());
-    let node = SimNode::open(&scene, &sim, &prefix, args.lossless)?;
+    let mut node = SimNode::open(&scene, &sim, &prefix, args.lossless)?;
+    if let Some(r) = resumed {
+        node.sequence = r.sequence;
+        if !args.quiet {
+            eprintln!(
+                "sim-node: resumed at step {} (cycle {}), next sample {}",
+                sim.steps(),
+                sim.plate().cycle(),
+                r.sequence
+            );
+        }
+    }
+    node.checkpoints = checkpoint_dir
+        .zip(args.checkpoint_every_cycles)
+        .map(|(dir, every)| Checkpoints {
+            dir,
+            every,
+            scene: scene.clone(),
+        });
+    node.resumed = resumed;
     let target_cycles = if args.forever || args.steps.is_some() {
         None
     } else {
@@ -193,6 +259,9 @@ struct SimNode {
     sequence: u64,
     /// A signal arrived while sending.
     signalled: bool,
+    checkpoints: Option<Checkpoints>,
+    /// The counters of the checkpoint this run resumed from.
+    resumed: Option<checkpoint::NodeState>,
 }
 
 use msgs::bus::iceoryx2;
@@ -279,6 +348,8 @@ impl SimNode {
             scene_id: scene.id(),
             sequence: 0,
             signalled: false,
+            checkpoints: None,
+            resumed: None,
             bus,
         })
     }
@@ -422,7 +493,9 @@ impl SimNode {
         let mut unannounced = 0u64;
         // The run is counted in cycles from the initial state, which is the first sample (as
         // in a headless run, so that both feed the analysis the same samples).
-        let first_cycle = sim.plate().cycle();
+        // A resumed run counts from where the run it continues started.
+        let first_cycle = self.resumed.map_or(sim.plate().cycle(), |r| r.first_cycle);
+        let mut last_cycle = sim.plate().cycle();
         let ended_by;
         {
             use iceoryx2::prelude::PortFactory;
@@ -443,7 +516,8 @@ impl SimNode {
                 return Ok(self.report(sim, args, Duration::ZERO, 0, served, ended_by));
             }
         }
-        if sim.steps().checked_rem(args.stride) == Some(0) {
+        // A resumed run published its checkpoint's sample before it was killed.
+        if self.resumed.is_none() && sim.steps().checked_rem(args.stride) == Some(0) {
             self.publish(sim)?;
             unannounced += 1;
         }
@@ -480,6 +554,25 @@ impl SimNode {
                     }
                 }
                 let cycle = sim.plate().cycle();
+                if cycle > last_cycle {
+                    last_cycle = cycle;
+                    if let Some(c) = self
+                        .checkpoints
+                        .as_ref()
+                        .filter(|c| cycle.is_multiple_of(c.every))
+                    {
+                        let node = checkpoint::NodeState {
+                            sequence: self.sequence,
+                            first_cycle,
+                        };
+                        if let Err(e) = checkpoint::save(&c.dir, &c.scene, sim, node) {
+                            let _ = self
+                                .notifier
+                                .notify_with_custom_event_id(events::END_OF_RUN);
+                            return Err(e);
+                        }
+                    }
+                }
                 let first = first_cycle;
                 if let Some(c) = target_cycles {
                     if cycle >= first + c {
@@ -545,6 +638,7 @@ impl SimNode {
             particle_steps_per_second: steps_run as f64 * sim.particle_count() as f64 / seconds,
             control_requests: served,
             ended_by: ended_by.to_string(),
+            state_checksum: sim.state_checksum(),
         }
     }
 }
