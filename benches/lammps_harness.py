@@ -275,8 +275,10 @@ BASE = {"skin": 0.4, "every": 10, "newton": "on", "sort": 1000, "integ": "nve/sp
 
 def sweep(args, lmp, n, ranks, data, ref_run, start):
     """Greedy search: each group's candidates against the best so far, `passes` times
-    interleaved; a candidate's figure is its fastest pass in CPU ns per particle-step (on a
-    shared host the wall time of one short run says more about the neighbours' jobs)."""
+    interleaved; a candidate's figure is its fastest pass, in CPU ns per particle-step on
+    one rank (on a shared host the wall time of one short run says more about the
+    neighbours' jobs), in wall ns on two (a rank waiting for the other polls, so its CPU
+    time hides the wait)."""
     y, gamma = READINGS[args.reading]
     steps = min(window_steps(n), 4 * STEPS_PER_CYCLE if n <= 1000 else STEPS_PER_CYCLE if n <= 20000
                 else STEPS_PER_CYCLE // 2)
@@ -291,7 +293,7 @@ def sweep(args, lmp, n, ranks, data, ref_run, start):
                 r = lmp.go("in.bed", ranks, c, variables)
                 ok = "error" not in r and r.get("dangerous", 1) == 0
                 if ok:
-                    times[i].append(cpu_ns(r))
+                    times[i].append(cpu_ns(r) if ranks == 1 else ns_per_particle_step(r))
                 rows.append((dict(c), r))
         scored = [(min(t), i) for i, t in enumerate(times) if t]
         if not scored:
@@ -308,7 +310,7 @@ def sweep(args, lmp, n, ranks, data, ref_run, start):
         else:
             print("  %-75s %7.2f %7.2f  %5d %3d %6.3f" % (desc, ns_per_particle_step(r), cpu_ns(r), r.get("builds", -1),
                                                        r.get("dangerous", -1), r.get("neighs_per_atom", 0)))
-    print("  best: %s (%.2f CPU ns)" % (" ".join("%s=%s" % (k, best[k]) for k in sorted(best)), best_ns or float("nan")))
+    print("  best: %s (%.2f %s ns)" % (" ".join("%s=%s" % (k, best[k]) for k in sorted(best)), best_ns or float("nan"), "CPU" if ranks == 1 else "wall"))
     return best, [{"settings": c, "result": r} for c, r in rows]
 
 
@@ -403,11 +405,12 @@ def main():
                     row[(who, t)] = r
             rounds.append(row)
         report["sizes"][n] = summarise(n, steps, ref, rounds, configs, best, sweeps)
-    report["load_end"] = load()
+        # Written after every size, so that a long run stopped later keeps what it measured.
+        report["load_end"] = load()
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump(report, f, indent=1, default=str)
     print("\nload average at the end: %s" % report["load_end"])
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(report, f, indent=1, default=str)
     if failures:
         print("\n%d check(s) failed:\n  %s" % (len(failures), "\n  ".join(failures)), file=sys.stderr)
         sys.exit(1)

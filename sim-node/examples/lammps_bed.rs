@@ -7,21 +7,20 @@
 //! so they time the same steady, fluidised bed:
 //!
 //! ```text
-//! lammps_bed settle n=N reading=C|A cycles=K average=M warmup=W sample=K out=FILE
-//! lammps_bed run data=FILE reading=C|A warmup=W steps=S sample=K threads=T
+//! lammps_bed settle n=N reading=C|A cycles=C average=M warmup=W sample=P out=FILE
+//! lammps_bed run data=FILE reading=C|A warmup=W steps=S sample=P threads=T
 //! lammps_bed restitution reading=C|A out=FILE
 //! ```
 //!
-//! `settle` runs K cycles from the scene's rows and writes the state at the bottom of the
+//! `settle` runs C cycles from the scene's rows and writes the state at the bottom of the
 //! stroke (φ = 3π/2: where `fix wall/gran ... wiggle` starts its plate) to FILE; it prints
-//! the kinetic energy per grain and the centre-of-mass height of every cycle, and of M
-//! cycles after W more steps: what a run from FILE should find. `run` starts from FILE,
-//! steps W steps, then times S steps and samples the same two averages every K steps
-//! (LAMMPS samples the same steps). `restitution` writes three disks
-//! (a head-on pair and one disk flying at a side wall) to FILE and measures both
-//! restitution coefficients. Each mode prints
-//! one JSON object. Energies are per grain in m0·m²/s² (m0: the mass of a d0 disk), heights
-//! in d0 above the plate's mean line.
+//! the kinetic energy per grain and the centre-of-mass height of every cycle, and their
+//! means over M cycles after W more steps: what a run from FILE should find. `run` starts
+//! from FILE, steps W steps, then times S steps and samples the same two quantities after
+//! every P steps (LAMMPS samples the same steps). `restitution` writes three disks (a
+//! head-on pair and one disk flying at a side wall) to FILE and measures both restitution
+//! coefficients. Each mode prints one JSON object. Energies are per grain in m0·m²/s² (m0:
+//! the mass of a d0 disk), heights in d0 above the plate's mean line.
 
 use std::f64::consts::PI;
 use std::fmt::Write as _;
@@ -177,7 +176,13 @@ fn settle(n: u64, reading: &str, cycles: u64, average: u64, warmup: u64, sample:
         fail(&format!("the plate's phase is {phase} rad, not 3π/2"));
     }
     let written_at = sim.steps();
-    write_data(out, &sim.states(), &scene, written_at);
+    write_data(
+        out,
+        &sim.states(),
+        &scene,
+        &format!("reading {reading}"),
+        written_at,
+    );
     run(&mut sim, warmup);
     let reference = sampled_run(&mut sim, average * per_cycle, sample, per_cycle);
     let (ke, com) = mean(&reference);
@@ -197,13 +202,13 @@ fn settle(n: u64, reading: &str, cycles: u64, average: u64, warmup: u64, sample:
 
 /// LAMMPS `read_data` text for `atom_style sphere`: SI units, z = 0, density 1 (the mass is
 /// set per atom by the input), and the velocities with zero spin.
-fn write_data(path: &str, states: &[ParticleState], scene: &Scene, step: u64) {
+fn write_data(path: &str, states: &[ParticleState], scene: &Scene, reading: &str, step: u64) {
     let d0 = scene.d0();
     let top = states.iter().map(|s| s.y).fold(0.0, f64::max);
     let mut t = String::new();
     let _ = writeln!(
         t,
-        "LAMMPS data file: {} disks of the Fig. 3d wall scene after {step} steps, plate at the bottom of its stroke\n",
+        "LAMMPS data file: {} disks of the Fig. 3d wall scene, {reading}, after {step} steps, plate at the bottom of its stroke\n",
         states.len()
     );
     let _ = writeln!(t, "{} atoms\n1 atom types\n", states.len());
@@ -229,10 +234,16 @@ fn write_data(path: &str, states: &[ParticleState], scene: &Scene, step: u64) {
 }
 
 /// The states of a data file written by [`write_data`].
-fn read_data(path: &str) -> Vec<ParticleState> {
+fn read_data(path: &str, reading: &str) -> Vec<ParticleState> {
     let text = std::fs::read_to_string(path)
         .unwrap_or_else(|e| fail(&format!("cannot read {path}: {e}; write it with settle")));
     let lines: Vec<&str> = text.lines().collect();
+    let tag = format!("reading {reading},");
+    if !lines.first().is_some_and(|l| l.contains(&tag)) {
+        fail(&format!(
+            "{path} was not settled with reading={reading}: settle it again with that reading"
+        ));
+    }
     let section = |name: &str| -> Vec<Vec<f64>> {
         let head = lines
             .iter()
@@ -277,7 +288,7 @@ fn run(data: &str, reading: &str, warmup: u64, steps: u64, sample: u64, threads:
     if sample == 0 || !steps.is_multiple_of(sample) {
         fail("steps=S must be a positive multiple of sample=K");
     }
-    let states = read_data(data);
+    let states = read_data(data, reading);
     let n = states.len() as u64;
     let scene = scene(n, reading, &[format!("plate.initial_phase_rad={BOTTOM}")]);
     let options = SimOptions {
@@ -337,7 +348,7 @@ fn restitution(reading: &str, out: &str) {
     };
     // The pair 0.1 d0 apart, the third disk 0.1 d0 from the wall's virtual disk.
     let states = [at(1.1, -v), at(10.0, v), at(11.1, -v)];
-    write_data(out, &states, &scene, 0);
+    write_data(out, &states, &scene, &format!("reading {reading}"), 0);
     let mut sim = Simulation::with_particles(&scene, SimOptions::default(), &states)
         .unwrap_or_else(|e| fail(&e.to_string()));
     // 4 ms: the gaps close in 0.5 ms, a contact lasts at most 1.41 ms.
