@@ -359,6 +359,9 @@ def main():
     lmp_path = shutil.which(args.lmp)
     if not lmp_path:
         die("LAMMPS (%s) is not installed: apt-get install -y lammps" % args.lmp)
+    styles = subprocess.run([lmp_path, "-h"], capture_output=True, text=True).stdout
+    if "gran/hooke" not in styles or "wall/gran" not in styles:
+        die("%s has no GRANULAR package (pair gran/hooke, fix wall/gran): install Debian's lammps" % lmp_path)
     mpirun = shutil.which("mpirun")
     if any(n in two for n in sizes) and not mpirun:
         die("mpirun is missing for two ranks: apt-get install -y openmpi-bin, or --two-ranks ''")
