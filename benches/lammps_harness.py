@@ -341,6 +341,7 @@ def main():
     ap.add_argument("--mass", default="mass", choices=["mass", "density"],
                     help="how LAMMPS's input sets the grains' mass; density is the broken 2D input, which must fail")
     ap.add_argument("--settings", default="", help="skip the sweep: KEY=VALUE,... for one rank (e.g. skin=0.4,every=10)")
+    ap.add_argument("--settings-two-ranks", default="", help="skip the two-rank sweep: KEY=VALUE,... (e.g. newton=off,bind=none)")
     ap.add_argument("--quick", action="store_true", help="short windows and a two-point sweep, for the test")
     ap.add_argument("--json", help="write every run, check and figure here")
     ap.add_argument("--work", help="folder for data files and LAMMPS logs (default: a temporary one)")
@@ -354,6 +355,16 @@ def main():
         die("--sizes and --two-ranks take whole numbers, e.g. --sizes 200,10000")
     if any(n < 40 for n in sizes):
         die("--sizes: N must be at least 40 (a box N/10 d0 wide)")
+    fixed = []
+    for given in (args.settings, args.settings_two_ranks):
+        try:
+            d = dict(kv.split("=", 1) for kv in given.split(",")) if given else {}
+        except ValueError:
+            die("--settings and --settings-two-ranks take KEY=VALUE,..., e.g. skin=0.4,every=10")
+        unknown = set(d) - set(BASE) - {"bind"}
+        if unknown:
+            die("unknown setting(s) %s; known: %s" % (", ".join(sorted(unknown)), ", ".join(sorted(BASE) + ["bind"])))
+        fixed.append(d)
     if not os.access(args.bin, os.X_OK):
         die("%s is missing: cargo build --release -p sim-node --example lammps_bed" % args.bin)
     lmp_path = shutil.which(args.lmp)
@@ -385,8 +396,9 @@ def main():
         best = {}
         sweeps = {}
         for ranks in sorted({r for w, r in configs if w == "lammps"}):
-            if args.settings and ranks == 1:
-                best[1] = dict(BASE, **dict(kv.split("=", 1) for kv in args.settings.split(",")))
+            given = fixed[0] if ranks == 1 else fixed[1]
+            if given:
+                best[ranks] = dict(best.get(1, BASE), **given)
             else:
                 best[ranks], sweeps[ranks] = sweep(args, lmp, n, ranks, data, probe, best.get(1, BASE))
         variables = {"data": data, "Y": y, "gam": gamma, "warmup": 200, "steps": steps, "sample": SAMPLE, "mass": args.mass}
