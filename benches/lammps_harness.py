@@ -86,9 +86,10 @@ def window_steps(n):
 
 
 def cpu_ns(r):
-    """LAMMPS's ns per particle-step on the CPU: wall time times its "% CPU use" (the share
-    of the loop its ranks ran), what a quiet host would give; the sweep ranks by it."""
-    return ns_per_particle_step(r) * r.get("cpu_percent", 100.0) / 100.0
+    """LAMMPS's CPU ns per particle-step, all ranks together (as the engine's counts all its
+    threads): wall time times its "% CPU use" (the share of the loop each rank ran) times
+    the ranks; on one rank what a quiet host would give, and what the sweep ranks by."""
+    return ns_per_particle_step(r) * r.get("cpu_percent", 100.0) / 100.0 * r.get("ranks", 1)
 
 
 def run(cmd, what):
