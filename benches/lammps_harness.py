@@ -81,8 +81,9 @@ QUICK = False
 def window_steps(n):
     """Timed steps per round: ten cycles, about one flight of the bed (at Γ = 19.7 the bed
     leaves the plate for several cycles, so a shorter window times one phase of its flight);
-    two with --quick."""
-    return (2 if QUICK else 10) * STEPS_PER_CYCLE
+    fifty up to 1000 grains, where ten cost the engine a few scheduler time slices; two with
+    --quick."""
+    return (2 if QUICK else 50 if n <= 1000 else 10) * STEPS_PER_CYCLE
 
 
 def cpu_ns(r):
@@ -211,9 +212,10 @@ def check_lammps(r, n, ours_run, label):
 def check_state(ke, com, ref, args, label):
     """A timed window in the reference's steady state."""
     ok = True
-    if not abs(ke - ref["ke_per_grain"]) <= args.ke_tolerance * ref["ke_per_grain"]:
+    tol = args.ke_tolerance_small if ref["n"] <= 1000 else args.ke_tolerance
+    if not abs(ke - ref["ke_per_grain"]) <= tol * ref["ke_per_grain"]:
         fail("%s: kinetic energy per grain %.4g m0·m²/s², the reference %.4g (tolerance %.0f %%)"
-             % (label, ke, ref["ke_per_grain"], 100 * args.ke_tolerance))
+             % (label, ke, ref["ke_per_grain"], 100 * tol))
         ok = False
     if not abs(com - ref["com_height_d0"]) <= args.com_tolerance:
         fail("%s: centre of mass %.3f d0 above the plate's line, the reference %.3f (tolerance %.2f d0)"
@@ -336,6 +338,9 @@ def main():
     ap.add_argument("--rounds-large", type=int, default=3, help="rounds for N > 20000 (a LAMMPS round of 10^5 grains takes about a minute)")
     ap.add_argument("--settle-cycles", type=int, default=20)
     ap.add_argument("--ke-tolerance", type=float, default=0.10, help="relative, per timed window")
+    ap.add_argument("--ke-tolerance-small", type=float, default=0.15,
+                    help="the same up to 1000 grains: their fifty-cycle windows outlast the trajectories' "
+                         "agreement, and the mean of 200 grains fluctuates by about 10 %%")
     ap.add_argument("--com-tolerance", type=float, default=0.25, help="d0, per timed window")
     ap.add_argument("--bin", default=os.path.join(ROOT, "target/release/examples/lammps_bed"))
     ap.add_argument("--lmp", default="lmp")
