@@ -81,14 +81,16 @@ QUICK = False
 def window_steps(n):
     """Timed steps per round: ten cycles, about one flight of the bed (at Γ = 19.7 the bed
     leaves the plate for several cycles, so a shorter window times one phase of its flight);
-    two with --quick."""
-    return (2 if QUICK else 10) * STEPS_PER_CYCLE
+    fifty up to 1000 grains, where ten cost the engine a few scheduler time slices; two with
+    --quick."""
+    return (2 if QUICK else 50 if n <= 1000 else 10) * STEPS_PER_CYCLE
 
 
 def cpu_ns(r):
-    """LAMMPS's ns per particle-step on the CPU: wall time times its "% CPU use" (the share
-    of the loop its ranks ran), what a quiet host would give; the sweep ranks by it."""
-    return ns_per_particle_step(r) * r.get("cpu_percent", 100.0) / 100.0
+    """LAMMPS's CPU ns per particle-step, all ranks together (as the engine's counts all its
+    threads): wall time times its "% CPU use" (the share of the loop each rank ran) times
+    the ranks; on one rank what a quiet host would give, and what the sweep ranks by."""
+    return ns_per_particle_step(r) * r.get("cpu_percent", 100.0) / 100.0 * r.get("ranks", 1)
 
 
 def run(cmd, what):
@@ -210,9 +212,10 @@ def check_lammps(r, n, ours_run, label):
 def check_state(ke, com, ref, args, label):
     """A timed window in the reference's steady state."""
     ok = True
-    if not abs(ke - ref["ke_per_grain"]) <= args.ke_tolerance * ref["ke_per_grain"]:
+    tol = args.ke_tolerance_small if ref["n"] <= 1000 else args.ke_tolerance
+    if not abs(ke - ref["ke_per_grain"]) <= tol * ref["ke_per_grain"]:
         fail("%s: kinetic energy per grain %.4g m0·m²/s², the reference %.4g (tolerance %.0f %%)"
-             % (label, ke, ref["ke_per_grain"], 100 * args.ke_tolerance))
+             % (label, ke, ref["ke_per_grain"], 100 * tol))
         ok = False
     if not abs(com - ref["com_height_d0"]) <= args.com_tolerance:
         fail("%s: centre of mass %.3f d0 above the plate's line, the reference %.3f (tolerance %.2f d0)"
@@ -275,8 +278,10 @@ BASE = {"skin": 0.4, "every": 10, "newton": "on", "sort": 1000, "integ": "nve/sp
 
 def sweep(args, lmp, n, ranks, data, ref_run, start):
     """Greedy search: each group's candidates against the best so far, `passes` times
-    interleaved; a candidate's figure is its fastest pass in CPU ns per particle-step (on a
-    shared host the wall time of one short run says more about the neighbours' jobs)."""
+    interleaved; a candidate's figure is its fastest pass, in CPU ns per particle-step on
+    one rank (on a shared host the wall time of one short run says more about the
+    neighbours' jobs), in wall ns on two (a rank waiting for the other polls, so its CPU
+    time hides the wait)."""
     y, gamma = READINGS[args.reading]
     steps = min(window_steps(n), 4 * STEPS_PER_CYCLE if n <= 1000 else STEPS_PER_CYCLE if n <= 20000
                 else STEPS_PER_CYCLE // 2)
@@ -291,7 +296,7 @@ def sweep(args, lmp, n, ranks, data, ref_run, start):
                 r = lmp.go("in.bed", ranks, c, variables)
                 ok = "error" not in r and r.get("dangerous", 1) == 0
                 if ok:
-                    times[i].append(cpu_ns(r))
+                    times[i].append(cpu_ns(r) if ranks == 1 else ns_per_particle_step(r))
                 rows.append((dict(c), r))
         scored = [(min(t), i) for i, t in enumerate(times) if t]
         if not scored:
@@ -308,7 +313,7 @@ def sweep(args, lmp, n, ranks, data, ref_run, start):
         else:
             print("  %-75s %7.2f %7.2f  %5d %3d %6.3f" % (desc, ns_per_particle_step(r), cpu_ns(r), r.get("builds", -1),
                                                        r.get("dangerous", -1), r.get("neighs_per_atom", 0)))
-    print("  best: %s (%.2f CPU ns)" % (" ".join("%s=%s" % (k, best[k]) for k in sorted(best)), best_ns or float("nan")))
+    print("  best: %s (%.2f %s ns)" % (" ".join("%s=%s" % (k, best[k]) for k in sorted(best)), best_ns or float("nan"), "CPU" if ranks == 1 else "wall"))
     return best, [{"settings": c, "result": r} for c, r in rows]
 
 
@@ -333,12 +338,16 @@ def main():
     ap.add_argument("--rounds-large", type=int, default=3, help="rounds for N > 20000 (a LAMMPS round of 10^5 grains takes about a minute)")
     ap.add_argument("--settle-cycles", type=int, default=20)
     ap.add_argument("--ke-tolerance", type=float, default=0.10, help="relative, per timed window")
+    ap.add_argument("--ke-tolerance-small", type=float, default=0.15,
+                    help="the same up to 1000 grains: their fifty-cycle windows outlast the trajectories' "
+                         "agreement, and the mean of 200 grains fluctuates by about 10 %%")
     ap.add_argument("--com-tolerance", type=float, default=0.25, help="d0, per timed window")
     ap.add_argument("--bin", default=os.path.join(ROOT, "target/release/examples/lammps_bed"))
     ap.add_argument("--lmp", default="lmp")
     ap.add_argument("--mass", default="mass", choices=["mass", "density"],
                     help="how LAMMPS's input sets the grains' mass; density is the broken 2D input, which must fail")
     ap.add_argument("--settings", default="", help="skip the sweep: KEY=VALUE,... for one rank (e.g. skin=0.4,every=10)")
+    ap.add_argument("--settings-two-ranks", default="", help="skip the two-rank sweep: KEY=VALUE,... (e.g. newton=off,bind=none)")
     ap.add_argument("--quick", action="store_true", help="short windows and a two-point sweep, for the test")
     ap.add_argument("--json", help="write every run, check and figure here")
     ap.add_argument("--work", help="folder for data files and LAMMPS logs (default: a temporary one)")
@@ -352,11 +361,24 @@ def main():
         die("--sizes and --two-ranks take whole numbers, e.g. --sizes 200,10000")
     if any(n < 40 for n in sizes):
         die("--sizes: N must be at least 40 (a box N/10 d0 wide)")
+    fixed = []
+    for given in (args.settings, args.settings_two_ranks):
+        try:
+            d = dict(kv.split("=", 1) for kv in given.split(",")) if given else {}
+        except ValueError:
+            die("--settings and --settings-two-ranks take KEY=VALUE,..., e.g. skin=0.4,every=10")
+        unknown = set(d) - set(BASE) - {"bind"}
+        if unknown:
+            die("unknown setting(s) %s; known: %s" % (", ".join(sorted(unknown)), ", ".join(sorted(BASE) + ["bind"])))
+        fixed.append(d)
     if not os.access(args.bin, os.X_OK):
         die("%s is missing: cargo build --release -p sim-node --example lammps_bed" % args.bin)
     lmp_path = shutil.which(args.lmp)
     if not lmp_path:
         die("LAMMPS (%s) is not installed: apt-get install -y lammps" % args.lmp)
+    styles = subprocess.run([lmp_path, "-h"], capture_output=True, text=True).stdout
+    if "gran/hooke" not in styles or "wall/gran" not in styles:
+        die("%s has no GRANULAR package (pair gran/hooke, fix wall/gran): install Debian's lammps" % lmp_path)
     mpirun = shutil.which("mpirun")
     if any(n in two for n in sizes) and not mpirun:
         die("mpirun is missing for two ranks: apt-get install -y openmpi-bin, or --two-ranks ''")
@@ -380,8 +402,9 @@ def main():
         best = {}
         sweeps = {}
         for ranks in sorted({r for w, r in configs if w == "lammps"}):
-            if args.settings and ranks == 1:
-                best[1] = dict(BASE, **dict(kv.split("=", 1) for kv in args.settings.split(",")))
+            given = fixed[0] if ranks == 1 else fixed[1]
+            if given:
+                best[ranks] = dict(best.get(1, BASE), **given)
             else:
                 best[ranks], sweeps[ranks] = sweep(args, lmp, n, ranks, data, probe, best.get(1, BASE))
         variables = {"data": data, "Y": y, "gam": gamma, "warmup": 200, "steps": steps, "sample": SAMPLE, "mass": args.mass}
@@ -403,11 +426,12 @@ def main():
                     row[(who, t)] = r
             rounds.append(row)
         report["sizes"][n] = summarise(n, steps, ref, rounds, configs, best, sweeps)
-    report["load_end"] = load()
+        # Written after every size, so that a long run stopped later keeps what it measured.
+        report["load_end"] = load()
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump(report, f, indent=1, default=str)
     print("\nload average at the end: %s" % report["load_end"])
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(report, f, indent=1, default=str)
     if failures:
         print("\n%d check(s) failed:\n  %s" % (len(failures), "\n  ".join(failures)), file=sys.stderr)
         sys.exit(1)
