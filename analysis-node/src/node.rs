@@ -264,26 +264,26 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
                 early_end = Some(r.samples_sent);
             }
         }
-        let mut session = Session::new(
+        let mut followed = FollowedRun::new(
             &scene,
             &prefix,
             &out,
             args.relax_cycles.unwrap_or(scene.run.relax_cycles),
         );
-        session.no_figures = args.no_figures;
-        session.run_end_sent = early_end;
+        followed.no_figures = args.no_figures;
+        followed.run_end_sent = early_end;
         if args.exports.any() {
-            session.exports = Some(Exports::new(&args.exports, &out, &scene)?);
+            followed.exports = Some(Exports::new(&args.exports, &out, &scene)?);
         }
         if let (Some(dir), 0) = (&args.resume, run_index) {
             let (state, analysis) = crate::checkpoint::load_node(dir, args.resume_cycle, &scene)?;
-            session.analysis = analysis;
-            session.summary = serde_json::from_str(&state.summary)
+            followed.analysis = analysis;
+            followed.summary = serde_json::from_str(&state.summary)
                 .context("the checkpoint's run summary does not decode")?;
-            session.summary.publisher = PublisherEnd::StillRunning;
-            session.revision = state.revision;
-            session.expected_sequence = state.expected_sequence;
-            session.written = state.written;
+            followed.summary.publisher = PublisherEnd::StillRunning;
+            followed.revision = state.revision;
+            followed.expected_sequence = state.expected_sequence;
+            followed.written = state.written;
             if !args.quiet {
                 eprintln!(
                     "analysis-node: resumed from {} (next sample {:?})",
@@ -292,8 +292,8 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
                 );
             }
         }
-        session.checkpoints = checkpoint_dir.clone().zip(args.checkpoint_every_cycles);
-        let end = session.follow(
+        followed.checkpoints = checkpoint_dir.clone().zip(args.checkpoint_every_cycles);
+        let end = followed.follow(
             &bus,
             &states,
             &subscriber,
@@ -302,16 +302,16 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
             &results_publisher,
             trace.as_mut(),
         )?;
-        session.summary.publisher = end;
+        followed.summary.publisher = end;
         // Samples dropped for us after the last one we received leave no sequence gap; the
         // simulation's count at its end reveals them.
         if end == PublisherEnd::Ended {
-            session.take_run_end(&run_end);
+            followed.take_run_end(&run_end);
         }
         // The first sequence number received says how many were sent before; with nothing
         // received only the run's own count can tell (unknown if it went away first).
-        let s = &mut session.summary;
-        match (s.first_sequence, s.last_sequence, session.run_end_sent) {
+        let s = &mut followed.summary;
+        match (s.first_sequence, s.last_sequence, followed.run_end_sent) {
             (Some(first), Some(last), sent) => {
                 s.samples_before_attach = Some(first);
                 if let Some(sent) = sent.filter(|_| end == PublisherEnd::Ended) {
@@ -320,18 +320,18 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
             }
             (_, _, sent) => s.samples_before_attach = sent,
         }
-        session.write_all()?;
-        if let Some(x) = session.exports.take() {
+        followed.write_all()?;
+        if let Some(x) = followed.exports.take() {
             x.finish()?;
         }
         if !args.quiet {
-            session.print();
+            followed.print();
         }
         if let Some(t) = trace.as_mut() {
             t.flush()?;
         }
         if args.once || end == PublisherEnd::StillRunning {
-            return Ok(session.summary);
+            return Ok(followed.summary);
         }
         run_index += 1;
     }
@@ -396,7 +396,7 @@ impl RunSummary {
 }
 
 /// One simulation run as seen by this node.
-struct Session {
+struct FollowedRun {
     scene: Scene,
     analysis: CycleAnalysis,
     relax_cycles: u64,
@@ -420,14 +420,14 @@ struct Session {
     last_cycle: Option<u64>,
 }
 
-impl Session {
-    fn new(scene: &Scene, prefix: &str, out: &Path, relax_cycles: u64) -> Session {
+impl FollowedRun {
+    fn new(scene: &Scene, prefix: &str, out: &Path, relax_cycles: u64) -> FollowedRun {
         let mut summary = RunSummary::empty(prefix);
         summary.scene_id = scene.id();
         summary.scene_name = scene.scene.name.clone();
         summary.particle_count = scene.particles.count;
         summary.publisher = PublisherEnd::StillRunning;
-        Session {
+        FollowedRun {
             scene: scene.clone(),
             analysis: CycleAnalysis::from_scene(scene),
             relax_cycles,

@@ -162,7 +162,7 @@ pub fn quiet_logging() {
     iceoryx2::prelude::set_log_level_from_env_or(LogLevel::Error);
 }
 
-/// Makes SIGHUP (the terminal closed, an ssh session dropped) end a node the way SIGTERM
+/// Makes SIGHUP (the terminal closed, an ssh connection dropped) end a node the way SIGTERM
 /// does: cleanly, with its results written and its shared memory removed. The handler sends
 /// SIGTERM to this process, which iceoryx2's own handler turns into a termination request
 /// (by default SIGHUP kills at once and leaves every file of the run behind). Call it first
