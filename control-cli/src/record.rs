@@ -798,21 +798,22 @@ pub fn replay(mut args: ReplayArgs) -> Result<i32, CliError> {
             format!("{e} (a simulation or another replay publishes on this prefix?)"),
         )
     })?;
+    // The scene in both forms, as a simulation publishes it: bincode for the Rust nodes,
+    // JSON for subscribers without bincode (Python).
     let scene_service = bus.scene()?;
-    let bytes = &reader.scene_bytes;
-    let scene_publisher = scene_service
-        .publisher_builder()
-        .initial_max_slice_len(bytes.len())
-        .allocation_strategy(iceoryx2::prelude::AllocationStrategy::PowerOfTwo)
-        .create()
-        .map_err(|e| CliError::new(EXIT_ERROR, bus.port_err(bus::names::SCENE, e).to_string()))?;
-    let sample = scene_publisher
-        .loan_slice_uninit(bytes.len())
-        .map_err(|e| CliError::new(EXIT_ERROR, bus.port_err(bus::names::SCENE, e).to_string()))?;
-    sample
-        .write_from_slice(bytes)
-        .send()
-        .map_err(|e| CliError::new(EXIT_ERROR, bus.port_err(bus::names::SCENE, e).to_string()))?;
+    let scene_publisher = sim_node::node::publish_bytes(
+        &bus,
+        &scene_service,
+        bus::names::SCENE,
+        &reader.scene_bytes,
+    )?;
+    let scene_json_service = bus.scene_json()?;
+    let scene_json_publisher = sim_node::node::publish_bytes(
+        &bus,
+        &scene_json_service,
+        bus::names::SCENE_JSON,
+        &sim_node::node::scene_json::scene_json(&reader.scene),
+    )?;
     let wake = bus.wake()?;
     let notifier = wake
         .notifier_builder()
@@ -832,6 +833,7 @@ pub fn replay(mut args: ReplayArgs) -> Result<i32, CliError> {
     let update = || {
         use iceoryx2::port::update_connections::UpdateConnections;
         let _ = scene_publisher.update_connections();
+        let _ = scene_json_publisher.update_connections();
     };
     let mut current = if first < last {
         reader.frame(first).map_err(io)?.header()

@@ -211,7 +211,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<SimReport> {
             "sim-node: {} particles, dt = {:.3e} s, prefix `{prefix}`, {}, publishing every {} step(s)",
             sim.particle_count(),
             sim.time_step(),
-            if args.lossless { "lossless" } else { "never waits for subscribers" },
+            if args.lossless { "lossless" } else { "waits only for subscribers that ask to be lossless" },
             args.stride
         );
     }
@@ -643,8 +643,9 @@ impl SimNode {
     }
 }
 
-/// A publisher on a byte-slice service (history 1) that has sent `bytes` once.
-fn publish_bytes(
+/// A publisher on a byte-slice service (history 1) that has sent `bytes` once (the scene,
+/// bincode or JSON, for subscribers that attach late; a replay publishes them the same way).
+pub fn publish_bytes(
     bus: &Bus,
     service: &bus::SceneService,
     name: &str,
