@@ -98,11 +98,14 @@ pub(crate) mod states {
     }
 }
 
+#[cfg(feature = "node")]
 /// Checkpoint kind of the analysis node.
 pub(crate) const NODE_KIND: &str = "analysis-node";
+#[cfg(feature = "node")]
 /// Checkpoints the analysis node keeps.
 const NODE_KEEP: usize = 4;
 
+#[cfg(feature = "node")]
 /// What the analysis node carries across a resume besides the analysis: the run's summary
 /// so far (epochs finished, samples received and lost), the drive revision and sequence
 /// number it expects next, and the epochs whose files it wrote.
@@ -116,6 +119,7 @@ pub(crate) struct NodeState {
     pub written: Vec<u64>,
 }
 
+#[cfg(feature = "node")]
 /// Writes the node's checkpoint at `cycle` into `dir` (atomically) and keeps the newest few.
 pub(crate) fn save_node(
     dir: &std::path::Path,
@@ -142,6 +146,7 @@ pub(crate) fn save_node(
     Ok(())
 }
 
+#[cfg(feature = "node")]
 /// The node's checkpoint at `cycle` in `dir`, or the newest one, checked for `scene`.
 pub(crate) fn load_node(
     dir: &std::path::Path,

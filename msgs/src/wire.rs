@@ -87,8 +87,9 @@ pub mod report_valid {
 /// results service: that cycle's values and the epoch's running means with their blocking
 /// error bars (docs/model.md §5), which shrink for as long as the drive holds.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("granular.CycleReport.v2")]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "bus", derive(ZeroCopySend))]
+#[cfg_attr(feature = "bus", type_name("granular.CycleReport.v2"))]
 pub struct CycleReport {
     /// Process id of the analysis node (several may publish).
     pub source: u64,
