@@ -16,96 +16,17 @@
 
 use std::time::{Duration, Instant};
 
-use clap::{Args, Subcommand};
+use clap::Subcommand;
 use msgs::bus::{self, Bus, ControlService};
 use msgs::control::{Command, ControlReply, ControlRequest, Param, ReplyStatus, RunState};
 
 use crate::launch::{self, LaunchArgs};
 
-pub const EXIT_ERROR: i32 = 1;
-pub const EXIT_NO_SIMULATION: i32 = 3;
-pub const EXIT_REFUSED: i32 = 4;
-pub const EXIT_TIMEOUT: i32 = 5;
-pub const EXIT_INTERRUPTED: i32 = 130;
-/// 128 + SIGPIPE: stdout was closed (`| head -1`); what a shell reports for a tool that
-/// SIGPIPE ended. Nothing is printed.
-pub const EXIT_BROKEN_PIPE: i32 = 141;
-
-/// Options every bus subcommand takes.
-#[derive(Debug, Clone, Args)]
-pub struct BusOptions {
-    /// iceoryx2 prefix of the run (default: $GRANULAR_IOX2_PREFIX, else `granular_`).
-    #[arg(long, global = true)]
-    pub prefix: Option<String>,
-    /// Seconds to wait for the simulation's answer.
-    #[arg(long, global = true, default_value_t = 5.0, value_parser = crate::args::seconds)]
-    pub timeout: f64,
-    /// Print JSON instead of text (the same as --format json).
-    #[arg(long, global = true)]
-    pub json: bool,
-    /// Output format: a table for people, JSON (one value per line) for scripts.
-    #[arg(long, global = true, value_enum, value_name = "FORMAT")]
-    pub format: Option<Format>,
-}
-
-/// The options of a command that reads the bus and prints results but asks the simulation
-/// nothing, so it has no answer to wait for (`record`, `replay`).
-#[derive(Debug, Clone, Args)]
-pub struct ReaderOptions {
-    /// iceoryx2 prefix of the run (default: $GRANULAR_IOX2_PREFIX, else `granular_`).
-    #[arg(long)]
-    pub prefix: Option<String>,
-    /// Print JSON instead of text (the same as --format json).
-    #[arg(long)]
-    pub json: bool,
-    /// Output format: a table for people, JSON (one value per line) for scripts.
-    #[arg(long, value_enum, value_name = "FORMAT")]
-    pub format: Option<Format>,
-}
-
-impl ReaderOptions {
-    /// Folds `--format json` into `json`, which every command reads.
-    pub fn normalize(&mut self) {
-        if self.format == Some(Format::Json) {
-            self.json = true;
-        }
-    }
-}
-
-/// The options of a command that asks the simulation but prints no table (`view`).
-#[derive(Debug, Clone, Args)]
-pub struct SteerOptions {
-    /// iceoryx2 prefix of the run (default: $GRANULAR_IOX2_PREFIX, else `granular_`).
-    #[arg(long)]
-    pub prefix: Option<String>,
-    /// Seconds to wait for a simulation to appear and for its answers.
-    #[arg(long, default_value_t = 5.0, value_name = "S")]
-    pub timeout: f64,
-}
-
-/// The `--prefix` of a command that only looks at the prefix's files (`clean`).
-#[derive(Debug, Clone, Args)]
-pub struct PrefixOption {
-    /// iceoryx2 prefix whose files to remove (default: $GRANULAR_IOX2_PREFIX, else `granular_`).
-    #[arg(long)]
-    pub prefix: Option<String>,
-}
-
-/// `--format table|json`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Format {
-    Table,
-    Json,
-}
-
-impl BusOptions {
-    /// Folds `--format json` into `json`, which every command reads.
-    pub fn normalize(&mut self) {
-        if self.format == Some(Format::Json) {
-            self.json = true;
-        }
-    }
-}
+pub use crate::error::{
+    EXIT_BROKEN_PIPE, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_NO_SIMULATION, EXIT_REFUSED, EXIT_TIMEOUT,
+};
+pub use crate::options::{BusOptions, Format, PrefixOption, ReaderOptions, SteerOptions};
+use crate::topic::mm_with_error;
 
 impl BusCommand {
     fn options_mut(&mut self) -> Option<&mut BusOptions> {
@@ -571,27 +492,6 @@ fn topic_list(options: &BusOptions) -> Result<(), CliError> {
         );
     }
     Ok(())
-}
-
-/// `mean ± stderr` in mm/s from a report's m/s values.
-fn mm_with_error(mean: Option<f64>, stderr: Option<f64>) -> String {
-    analysis_node::node::with_error(mean.map(|v| v * 1e3), stderr.map(|e| e * 1e3))
-}
-
-/// A report's running means, v1 − v2 first with its significance.
-pub fn report_means(r: &bus::CycleReport) -> String {
-    let sig = r
-        .v1_minus_v2_mean()
-        .and_then(|d| analysis_node::stats::Significance::of(d, r.v1_minus_v2_stderr()))
-        .map(|s| format!(" {s}"))
-        .unwrap_or_default();
-    format!(
-        "v1-v2 {} mm/s{sig} v1 {} mm/s v2 {} mm/s <E> {}",
-        mm_with_error(r.v1_minus_v2_mean(), r.v1_minus_v2_stderr()),
-        mm_with_error(r.v1_mean(), r.v1_stderr()),
-        mm_with_error(r.v2_mean(), r.v2_stderr()),
-        analysis_node::node::with_error(r.energy_mean(), r.energy_stderr()),
-    )
 }
 
 /// One report as `results --json` prints it: mm/s, absent values as null.

@@ -3,9 +3,15 @@
 
 use msgs::bus::BusError;
 
-use crate::commands::{
-    EXIT_BROKEN_PIPE, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_NO_SIMULATION, EXIT_REFUSED, EXIT_TIMEOUT,
-};
+/// Exit codes a script can rely on (the table in `commands.rs`).
+pub const EXIT_ERROR: i32 = 1;
+pub const EXIT_NO_SIMULATION: i32 = 3;
+pub const EXIT_REFUSED: i32 = 4;
+pub const EXIT_TIMEOUT: i32 = 5;
+pub const EXIT_INTERRUPTED: i32 = 130;
+/// 128 + SIGPIPE: stdout was closed (`| head -1`); what a shell reports for a tool that
+/// SIGPIPE ended. Nothing is printed.
+pub const EXIT_BROKEN_PIPE: i32 = 141;
 
 /// Why a command failed; the message says what is wrong and how to get on.
 #[derive(Debug, thiserror::Error)]

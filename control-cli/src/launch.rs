@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use clap::Args;
 use msgs::bus::{self, Bus};
 
-use crate::commands::{CliError, EXIT_ERROR, EXIT_INTERRUPTED};
+use crate::error::{CliError, EXIT_ERROR, EXIT_INTERRUPTED};
 
 #[derive(Debug, Clone, Args)]
 pub struct LaunchArgs {

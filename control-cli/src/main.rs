@@ -11,6 +11,7 @@ mod error;
 mod figures;
 mod headless;
 mod launch;
+mod options;
 mod outdir;
 mod record;
 mod study;

@@ -18,7 +18,8 @@ use clap::Subcommand;
 use msgs::bus::{self, events, iceoryx2, Bus, StatesService, StatesSubscriber, WakeService};
 use msgs::{ParticleState, Scene, StepHeader};
 
-use crate::commands::{BusOptions, CliError, EXIT_ERROR, EXIT_NO_SIMULATION};
+use crate::error::{CliError, EXIT_ERROR, EXIT_NO_SIMULATION};
+use crate::options::BusOptions;
 
 #[derive(Debug, Subcommand)]
 pub enum TopicAction {
@@ -301,7 +302,7 @@ fn echo(
     let io = |e: std::io::Error| {
         if e.kind() == std::io::ErrorKind::BrokenPipe {
             // `topic echo states | head -1`: the reader had enough; end quietly.
-            CliError::new(crate::commands::EXIT_BROKEN_PIPE, "")
+            CliError::new(crate::error::EXIT_BROKEN_PIPE, "")
         } else {
             CliError::new(EXIT_ERROR, format!("cannot write: {e}"))
         }
@@ -395,7 +396,7 @@ fn echo(
                             out,
                             "source {} epoch {} cycle {} step {} f {} Hz A0 {:.4e} m B {} {} lost {}",
                             r.source, r.epoch, r.cycle, r.step, r.frequency, r.amplitude,
-                            r.modulation, crate::commands::report_means(r), r.samples_lost
+                            r.modulation, report_means(r), r.samples_lost
                         )
                         .map_err(io)?;
                     }
@@ -773,4 +774,25 @@ mod tests {
         let sd = (((0.01f64 - mean).powi(2) * 2.0 + (0.02 - mean).powi(2)) / 3.0).sqrt();
         assert!((r.std_dev - sd).abs() < 1e-9);
     }
+}
+
+/// `mean ± stderr` in mm/s from a report's m/s values.
+pub fn mm_with_error(mean: Option<f64>, stderr: Option<f64>) -> String {
+    analysis_node::node::with_error(mean.map(|v| v * 1e3), stderr.map(|e| e * 1e3))
+}
+
+/// A report's running means, v1 − v2 first with its significance.
+pub fn report_means(r: &bus::CycleReport) -> String {
+    let sig = r
+        .v1_minus_v2_mean()
+        .and_then(|d| analysis_node::stats::Significance::of(d, r.v1_minus_v2_stderr()))
+        .map(|s| format!(" {s}"))
+        .unwrap_or_default();
+    format!(
+        "v1-v2 {} mm/s{sig} v1 {} mm/s v2 {} mm/s <E> {}",
+        mm_with_error(r.v1_minus_v2_mean(), r.v1_minus_v2_stderr()),
+        mm_with_error(r.v1_mean(), r.v1_stderr()),
+        mm_with_error(r.v2_mean(), r.v2_stderr()),
+        analysis_node::node::with_error(r.energy_mean(), r.energy_stderr()),
+    )
 }

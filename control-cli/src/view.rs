@@ -241,7 +241,7 @@ impl ViewState {
                 r.cycles_measured,
                 r.measure_cycles,
                 if r.ready != 0 { "" } else { ", not ready" },
-                crate::commands::report_means(r)
+                crate::topic::report_means(r)
             ),
             _ => "analysis: no result for this drive yet (relaxing, or no analysis-node)".into(),
         };
