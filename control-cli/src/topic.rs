@@ -741,6 +741,27 @@ fn info(topic: &str, options: &BusOptions) -> Result<i32, CliError> {
     Ok(0)
 }
 
+/// `mean ± stderr` in mm/s from a report's m/s values.
+pub fn mm_with_error(mean: Option<f64>, stderr: Option<f64>) -> String {
+    analysis_node::node::with_error(mean.map(|v| v * 1e3), stderr.map(|e| e * 1e3))
+}
+
+/// A report's running means, v1 − v2 first with its significance.
+pub fn report_means(r: &bus::CycleReport) -> String {
+    let sig = r
+        .v1_minus_v2_mean()
+        .and_then(|d| analysis_node::stats::Significance::of(d, r.v1_minus_v2_stderr()))
+        .map(|s| format!(" {s}"))
+        .unwrap_or_default();
+    format!(
+        "v1-v2 {} mm/s{sig} v1 {} mm/s v2 {} mm/s <E> {}",
+        mm_with_error(r.v1_minus_v2_mean(), r.v1_minus_v2_stderr()),
+        mm_with_error(r.v1_mean(), r.v1_stderr()),
+        mm_with_error(r.v2_mean(), r.v2_stderr()),
+        analysis_node::node::with_error(r.energy_mean(), r.energy_stderr()),
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -774,25 +795,4 @@ mod tests {
         let sd = (((0.01f64 - mean).powi(2) * 2.0 + (0.02 - mean).powi(2)) / 3.0).sqrt();
         assert!((r.std_dev - sd).abs() < 1e-9);
     }
-}
-
-/// `mean ± stderr` in mm/s from a report's m/s values.
-pub fn mm_with_error(mean: Option<f64>, stderr: Option<f64>) -> String {
-    analysis_node::node::with_error(mean.map(|v| v * 1e3), stderr.map(|e| e * 1e3))
-}
-
-/// A report's running means, v1 − v2 first with its significance.
-pub fn report_means(r: &bus::CycleReport) -> String {
-    let sig = r
-        .v1_minus_v2_mean()
-        .and_then(|d| analysis_node::stats::Significance::of(d, r.v1_minus_v2_stderr()))
-        .map(|s| format!(" {s}"))
-        .unwrap_or_default();
-    format!(
-        "v1-v2 {} mm/s{sig} v1 {} mm/s v2 {} mm/s <E> {}",
-        mm_with_error(r.v1_minus_v2_mean(), r.v1_minus_v2_stderr()),
-        mm_with_error(r.v1_mean(), r.v1_stderr()),
-        mm_with_error(r.v2_mean(), r.v2_stderr()),
-        analysis_node::node::with_error(r.energy_mean(), r.energy_stderr()),
-    )
 }
