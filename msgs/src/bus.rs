@@ -1075,42 +1075,6 @@ mod tests {
         }
     }
 
-    /// What one wake-up costs the publisher (`cargo test -p msgs --release -- --ignored
-    /// --nocapture notify_cost`): why the simulation notifies at most once a millisecond.
-    #[test]
-    #[ignore]
-    fn notify_cost() {
-        let _clean = Clean(prefix("notify"));
-        let bus = Bus::new("unit", &prefix("notify")).unwrap();
-        let wake = bus.wake().unwrap();
-        let notifier = wake.notifier_builder().create().unwrap();
-        let listener = wake.listener_builder().create().unwrap();
-        for listening in [false, true] {
-            let n = 20_000;
-            let started = std::time::Instant::now();
-            for _ in 0..n {
-                notifier.notify().unwrap();
-                if listening {
-                    listener.try_wait(|_| {}).unwrap();
-                }
-            }
-            let each = started.elapsed().as_secs_f64() / n as f64;
-            println!(
-                "notify{}: {:.2} µs",
-                if listening { " + try_wait" } else { "" },
-                each * 1e6
-            );
-        }
-        let started = std::time::Instant::now();
-        for _ in 0..20_000 {
-            let _ = bus.termination_requested();
-        }
-        println!(
-            "termination check: {:.2} µs",
-            started.elapsed().as_secs_f64() / 20_000.0 * 1e6
-        );
-    }
-
     /// Another layout on the same name is refused at open, with a message that says so.
     #[test]
     fn another_layout_is_refused_at_open() {

@@ -9,6 +9,12 @@
 
 use serde::{Deserialize, Serialize};
 use std::fmt;
+
+/// Bytes that are not a bincode [`Scene`] of this build's layout (a damaged sample, a
+/// recording or checkpoint of another version).
+#[derive(Debug, thiserror::Error)]
+#[error("scene bytes do not decode: {0}")]
+pub struct SceneDecodeError(#[source] bincode::error::DecodeError);
 use std::path::Path;
 
 /// Standard gravity of the paper, m/s².
@@ -514,10 +520,10 @@ impl Scene {
         bincode::serde::encode_to_vec(self, bincode::config::standard()).expect("scene encodes")
     }
 
-    pub fn from_bytes(bytes: &[u8]) -> Result<Scene, String> {
+    pub fn from_bytes(bytes: &[u8]) -> Result<Scene, SceneDecodeError> {
         bincode::serde::decode_from_slice(bytes, bincode::config::standard())
             .map(|(s, _)| s)
-            .map_err(|e| format!("scene bytes do not decode: {e}"))
+            .map_err(SceneDecodeError)
     }
 
     /// TOML text of the scene as run (after overrides), for summaries.

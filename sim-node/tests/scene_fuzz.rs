@@ -66,7 +66,7 @@ proptest! {
                     prop_assert!(!matches!(Simulation::new(&fixed), Err(EngineError::Unstable { .. })), "the advised step count is refused too");
                 }
             }
-            Err(EngineError::Initial(reason)) => prop_assert!(reason.contains("initial"), "{}", reason),
+            Err(EngineError::Initial(reason)) => prop_assert!(reason.to_string().contains("initial"), "{}", reason),
             Err(e) => prop_assert!(false, "unexpected refusal: {}", e),
         }
     }

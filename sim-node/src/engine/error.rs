@@ -21,9 +21,9 @@ pub enum EngineError {
         steps_per_cycle: u64,
         min_steps_per_cycle: u64,
     },
-    /// The initial condition could not be built (e.g. random placement found no room).
+    /// The initial condition could not be built.
     #[error("cannot build the initial condition: {0}")]
-    Initial(String),
+    Initial(#[from] InitialError),
     /// A NaN or infinity appeared; the simulation has been rolled back to `last_finite`.
     #[error(
         "non-finite state at step {step}: particle {particle} became {bad:?}; its last finite \
@@ -55,4 +55,22 @@ pub enum DriveError {
         value: f64,
         reason: String,
     },
+}
+
+/// Why the initial condition could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InitialError {
+    /// Random placement found no room, or the scene's rows do not fit (the reason says which
+    /// key to change).
+    #[error("{0}")]
+    Placement(String),
+    /// `initial.from_file` could not be read (the reason names the file and line).
+    #[error("{0}")]
+    File(String),
+    /// Given states of another count than the scene's.
+    #[error("{given} states given for particles.count = {count}")]
+    Count { given: usize, count: usize },
+    /// A given state with a non-finite value or a diameter ≤ 0.
+    #[error("state of particle {particle} is not finite or has diameter ≤ 0")]
+    State { particle: usize },
 }

@@ -43,7 +43,7 @@ use std::mem::MaybeUninit;
 use boundary::{BoundaryCandidates, BoundaryLaw};
 use contact::{select_pair_kernel, PairKernel, PairLaw};
 pub use energy::{EnergyLedger, EnergyState};
-pub use error::{DriveError, EngineError};
+pub use error::{DriveError, EngineError, InitialError};
 use grid::CellGrid;
 use integrate::{
     select_passes, Gear, GearCorrect, GearPredict, HalfStepRing, RingRaw, StepConsts, Verlet,
@@ -212,7 +212,7 @@ impl Simulation {
 
     pub fn with_options(scene: &Scene, options: SimOptions) -> Result<Simulation, EngineError> {
         if let Some(path) = &scene.initial.from_file {
-            let states = from_file::read(scene, path).map_err(EngineError::Initial)?;
+            let states = from_file::read(scene, path).map_err(InitialError::File)?;
             return Simulation::with_particles(scene, options, &states);
         }
         Simulation::from_parameters(&Parameters::from_scene(scene), options)
@@ -245,11 +245,11 @@ impl Simulation {
         states: &[ParticleState],
     ) -> Result<Simulation, EngineError> {
         if states.len() != parameters.bed.count {
-            return Err(EngineError::Initial(format!(
-                "{} states given for particles.count = {}",
-                states.len(),
-                parameters.bed.count
-            )));
+            return Err(InitialError::Count {
+                given: states.len(),
+                count: parameters.bed.count,
+            }
+            .into());
         }
         if let Some((i, _)) = states.iter().enumerate().find(|(_, s)| {
             ![s.x, s.y, s.vx, s.vy, s.diameter, s.x_unwrapped]
@@ -257,9 +257,7 @@ impl Simulation {
                 .all(|v| v.is_finite())
                 || s.diameter <= 0.0
         }) {
-            return Err(EngineError::Initial(format!(
-                "state of particle {i} is not finite or has diameter ≤ 0"
-            )));
+            return Err(InitialError::State { particle: i }.into());
         }
         Simulation::build(parameters, options, Some(states))
     }
@@ -302,7 +300,7 @@ impl Simulation {
             effects.polydisperse,
             effects.periodic,
         )
-        .map_err(EngineError::Initial)?;
+        .map_err(InitialError::Placement)?;
         if effects.polydisperse && particles.radius.is_empty() {
             particles.radius = vec![particles.radius0; n];
         }
