@@ -23,6 +23,10 @@ pub(crate) trait Lanes:
     fn sqrt(self) -> Self;
     /// Where `self > 0` (false for NaN).
     fn positive(self) -> Self::Mask;
+    /// Where `self < o` (false for NaN).
+    fn less(self, o: Self) -> Self::Mask;
+    /// `neighbours::min_image` of a separation, lane by lane (period `width`).
+    fn min_image(self, width: f64) -> Self;
     /// `if mask { a } else { b }`, lane by lane.
     fn select(mask: Self::Mask, a: Self, b: Self) -> Self;
     /// 0 where positive, itself elsewhere (NaN included).
@@ -45,6 +49,14 @@ impl Lanes for f64 {
     #[inline(always)]
     fn positive(self) -> bool {
         self > 0.0
+    }
+    #[inline(always)]
+    fn less(self, o: f64) -> bool {
+        self < o
+    }
+    #[inline(always)]
+    fn min_image(self, width: f64) -> f64 {
+        super::neighbours::min_image(self, width, 0.5 * width)
     }
     #[inline(always)]
     fn select(mask: bool, a: f64, b: f64) -> f64 {
@@ -132,6 +144,16 @@ mod avx2 {
             let zero = unsafe { _mm256_setzero_pd() };
             // SAFETY: as above.
             unsafe { _mm256_cmp_pd::<_CMP_GT_OQ>(self.0, zero) }
+        }
+        #[inline(always)]
+        fn less(self, o: F4) -> __m256d {
+            // SAFETY: as above.
+            unsafe { _mm256_cmp_pd::<_CMP_LT_OQ>(self.0, o.0) }
+        }
+        #[inline(always)]
+        fn min_image(self, width: f64) -> F4 {
+            // SAFETY: as above.
+            F4(unsafe { min_image(self.0, width) })
         }
         #[inline(always)]
         fn select(mask: __m256d, a: F4, b: F4) -> F4 {

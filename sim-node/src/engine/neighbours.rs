@@ -11,6 +11,7 @@ use std::sync::Mutex;
 use crossbeam::utils::CachePadded;
 
 use super::grid::CellGrid;
+use super::lanes::Lanes;
 use super::par::{Pool, Raw};
 use super::particles::Particles;
 
@@ -337,6 +338,28 @@ pub(crate) fn min_image(dx: f64, width: f64, half_width: f64) -> f64 {
     }
 }
 
+/// The candidate test, written once for one candidate (`f64`, the scalar build) and for
+/// four (`F4`, the AVX2 build), so that both builds run the same IEEE operations in the
+/// same order and list the same pairs: whether particle j at (`xj`, `yj`) is closer to
+/// particle i at (`xi`, `yi`) than r_i + r_j + skin, with the minimum image when
+/// `PERIODIC`. `ri` is r_i when `POLY` and the whole reach 2 r0 + skin otherwise (then `rj`
+/// and `skin` are not read).
+#[inline(always)]
+fn near<T: Lanes, const POLY: bool, const PERIODIC: bool>(
+    (xi, yi, ri): (T, T, T),
+    (xj, yj, rj): (T, T, T),
+    skin: T,
+    width: f64,
+) -> T::Mask {
+    let mut dx = xj - xi;
+    if PERIODIC {
+        dx = dx.min_image(width);
+    }
+    let dy = yj - yi;
+    let reach = if POLY { ri + rj + skin } else { ri };
+    (dx * dx + dy * dy).less(reach * reach)
+}
+
 /// What one list build reads: the particles `p` as binned in `grid` (with `width` for
 /// the minimum image and the `skin`), and which columns of the grid it lists.
 #[derive(Debug, Clone, Copy)]
@@ -391,7 +414,6 @@ fn list_columns_scalar<const POLY: bool, const PERIODIC: bool>(
     let n = p.len();
     let (x, y, r0) = (&p.x[..n], &p.y[..n], p.radius0);
     let radius = if POLY { &p.radius[..n] } else { &[][..] };
-    let half_width = 0.5 * width;
     for cx in col_lo..col_hi {
         for cy in 0..grid.rows {
             let c = cx * grid.rows + cy;
@@ -431,34 +453,31 @@ fn list_columns_scalar<const POLY: bool, const PERIODIC: bool>(
                     (pp, op) = (partners.as_mut_ptr(), owners.as_mut_ptr());
                 }
                 start.push(len as u32);
-                let (xi, yi) = (x[i], y[i]);
-                let ri = if POLY { radius[i] } else { r0 };
+                // r_i, or the whole reach when monodisperse (see [`near`]).
+                let ri = if POLY { radius[i] } else { 2.0 * r0 + skin };
+                let probe = (x[i], y[i], ri);
                 // Every candidate is written and the length advanced by whether it is
                 // near: a branch on it would mispredict often (in a dense bed about half
                 // the candidates are near).
                 let mut candidate = |j: usize| {
-                    #[expect(
-                        clippy::multiple_unsafe_ops_per_block,
-                        reason = "one candidate's loads and stores, under the one reason above"
-                    )]
-                    // SAFETY: the grid's ranges hold particle indices (< n), and room
-                    // was reserved for every candidate visited: for the cell's `most`
-                    // past the length at its start, or for this particle's past `len`.
-                    unsafe {
-                        let mut dx = *x.get_unchecked(j) - xi;
-                        if PERIODIC {
-                            dx = min_image(dx, width, half_width);
-                        }
-                        let dy = *y.get_unchecked(j) - yi;
-                        let reach = if POLY {
-                            ri + *radius.get_unchecked(j)
-                        } else {
-                            2.0 * r0
-                        } + skin;
-                        pp.add(len).write(j as u32);
-                        op.add(len).write(i as u32);
-                        len += (dx * dx + dy * dy < reach * reach) as usize;
-                    }
+                    // SAFETY: the grid's ranges hold particle indices (< n).
+                    let xj = unsafe { *x.get_unchecked(j) };
+                    // SAFETY: likewise.
+                    let yj = unsafe { *y.get_unchecked(j) };
+                    let rj = if POLY {
+                        // SAFETY: likewise (`radius` has n entries when POLY).
+                        unsafe { *radius.get_unchecked(j) }
+                    } else {
+                        0.0
+                    };
+                    let listed = near::<f64, POLY, PERIODIC>(probe, (xj, yj, rj), skin, width);
+                    // SAFETY: room was reserved for every candidate visited: for the
+                    // cell's `most` past the length at its start, or for this particle's
+                    // past `len`.
+                    unsafe { pp.wrapping_add(len).write(j as u32) };
+                    // SAFETY: likewise.
+                    unsafe { op.wrapping_add(len).write(i as u32) };
+                    len += listed as usize;
                 };
                 for j in i + 1..up_end {
                     candidate(j);
@@ -479,7 +498,7 @@ fn list_columns_scalar<const POLY: bool, const PERIODIC: bool>(
 /// [`CellGrid::cell_sorted`], so empty cells cost nothing), four candidates per
 /// comparison: the first four of the up range `k + 1..up_end`, then the right range in
 /// fours, each group loaded contiguously with masked loads (the ranges are runs of
-/// indices), tested with the scalar code's operations and packed to the front of the
+/// indices), tested by the scalar build's own [`near`] and packed to the front of the
 /// output in lane order by one byte shuffle. The list is the scalar one, pair for pair,
 /// for about a quarter fewer instructions: the walk over empty cells and the per-cell
 /// bookkeeping go, and each particle's candidates take three fixed groups instead of two
@@ -490,8 +509,8 @@ fn list_columns_scalar<const POLY: bool, const PERIODIC: bool>(
 mod avx2 {
     use std::arch::x86_64::*;
 
-    use super::super::lanes::min_image;
-    use super::{CellGrid, Job};
+    use super::super::lanes::F4;
+    use super::{near, CellGrid, Job};
 
     /// For each 4-bit mask, the `pshufb` control that moves the u32 lanes whose bit is set
     /// to the front, in lane order (the rest zeroed).
@@ -535,13 +554,15 @@ mod avx2 {
         width: f64,
     }
 
-    /// Tests candidates `j0..j0 + count` (`count` ≤ 4) of one particle and appends the near
-    /// ones at `*len`; writes four entries of `pp` and `op` from `*len` whatever the count.
+    /// Tests candidates `j0..j0 + count` (`count` ≤ 4) of one particle by [`near`] and
+    /// appends the near ones at `*len`; writes four entries of `pp` and `op` from `*len`
+    /// whatever the count.
     ///
     /// # Safety
-    /// AVX2; `j0..j0 + count` are particle indices; `pp`, `op` have room for four entries
-    /// from `*len`.
-    #[inline(always)]
+    /// `j0..j0 + count` are particle indices; `pp`, `op` have room for four entries from
+    /// `*len`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
     unsafe fn group<const POLY: bool, const PERIODIC: bool>(
         probe: &Probe,
         j0: usize,
@@ -550,42 +571,35 @@ mod avx2 {
         op: *mut u32,
         len: &mut usize,
     ) {
-        #[expect(
-            clippy::multiple_unsafe_ops_per_block,
-            reason = "inlined into AVX2 code without being AVX2 code itself (an \
-                      `inline(always)` function cannot carry `target_feature`), every \
-                      intrinsic here is an unsafe call; the masked loads and the stores \
-                      stand on the promise above"
-        )]
-        // SAFETY: the caller's promise: AVX2, particle indices, room for four entries.
-        unsafe {
-            let valid = _mm256_cmpgt_epi64(
-                _mm256_set1_epi64x(count as i64),
-                _mm256_set_epi64x(3, 2, 1, 0),
-            );
-            // Masked lanes are not read (no fault past the end) and load 0.
-            let xj = _mm256_maskload_pd(probe.x.wrapping_add(j0), valid);
-            let yj = _mm256_maskload_pd(probe.y.wrapping_add(j0), valid);
-            let mut dx = _mm256_sub_pd(xj, probe.xi);
-            if PERIODIC {
-                dx = min_image(dx, probe.width);
-            }
-            let dy = _mm256_sub_pd(yj, probe.yi);
-            let reach = if POLY {
-                let rj = _mm256_maskload_pd(probe.radius.wrapping_add(j0), valid);
-                _mm256_add_pd(_mm256_add_pd(probe.reach, rj), probe.skin)
-            } else {
-                probe.reach
-            };
-            let d2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
-            let near = _mm256_cmp_pd::<_CMP_LT_OQ>(d2, _mm256_mul_pd(reach, reach));
-            let m = _mm256_movemask_pd(_mm256_and_pd(near, _mm256_castsi256_pd(valid))) as usize;
-            let j = _mm_add_epi32(_mm_set1_epi32(j0 as i32), _mm_set_epi32(3, 2, 1, 0));
-            let control = _mm_loadu_si128(PACK.as_ptr().add(m).cast());
-            _mm_storeu_si128(pp.add(*len).cast(), _mm_shuffle_epi8(j, control));
-            _mm_storeu_si128(op.add(*len).cast(), probe.owner);
-            *len += *ONES.as_ptr().add(m) as usize;
-        }
+        let valid = _mm256_cmpgt_epi64(
+            _mm256_set1_epi64x(count as i64),
+            _mm256_set_epi64x(3, 2, 1, 0),
+        );
+        // Masked lanes are not read (no fault past the end) and load 0.
+        // SAFETY: the lanes below `count` are particle indices (the caller's promise).
+        let xj = unsafe { _mm256_maskload_pd(probe.x.wrapping_add(j0), valid) };
+        // SAFETY: likewise.
+        let yj = unsafe { _mm256_maskload_pd(probe.y.wrapping_add(j0), valid) };
+        let rj = if POLY {
+            // SAFETY: likewise (`radius` has n entries when POLY).
+            unsafe { _mm256_maskload_pd(probe.radius.wrapping_add(j0), valid) }
+        } else {
+            _mm256_setzero_pd()
+        };
+        let i = (F4::new(probe.xi), F4::new(probe.yi), F4::new(probe.reach));
+        let j = (F4::new(xj), F4::new(yj), F4::new(rj));
+        let near = near::<F4, POLY, PERIODIC>(i, j, F4::new(probe.skin), probe.width);
+        let m = _mm256_movemask_pd(_mm256_and_pd(near, _mm256_castsi256_pd(valid))) as usize;
+        let j = _mm_add_epi32(_mm_set1_epi32(j0 as i32), _mm_set_epi32(3, 2, 1, 0));
+        // SAFETY: m < 16, the table's length.
+        let control = unsafe { _mm_loadu_si128(PACK.as_ptr().wrapping_add(m).cast()) };
+        let packed = _mm_shuffle_epi8(j, control);
+        // SAFETY: room for four entries from `*len` (the caller's promise).
+        unsafe { _mm_storeu_si128(pp.wrapping_add(*len).cast(), packed) };
+        // SAFETY: likewise.
+        unsafe { _mm_storeu_si128(op.wrapping_add(*len).cast(), probe.owner) };
+        // SAFETY: m < 16, the table's length.
+        *len += unsafe { *ONES.get_unchecked(m) } as usize;
     }
 
     /// [`super::list_columns`] with AVX2.
