@@ -311,7 +311,11 @@ fn every_node_stops_cleanly_on_sigint_and_sigterm() {
         assert!(h.wait(name, PATIENCE).success(), "{}", h.log(name));
         let s = read_json(&h.dir.join(name).join("summary.json"));
         assert_eq!(s["publisher"], "still-running", "{s}");
-        assert!(s["samples_received"].as_u64().unwrap() > 4000, "{s}");
+        // These subscribers are lossy (the default for an analysis that is not launch's own),
+        // so on a loaded machine some samples are dropped: what shows that the node followed
+        // the run into its second cycle is the last step it saw.
+        assert!(s["last_step"].as_u64().unwrap() > 4000, "{s}");
+        assert!(s["samples_received"].as_u64().unwrap() > 0, "{s}");
         assert!(
             s["epochs"][0]["cycles_measured"].as_u64().unwrap() >= 1,
             "{s}"
