@@ -745,10 +745,12 @@ fn lossless_run_survives_a_killed_subscriber() {
     let b = analysis(&h, "b");
     h.spawn("b", b);
     h.wait_for_state_subscribers(200, 2, PATIENCE);
-    // The run is stepping now and stalls once the stopped subscriber's queue is full (its
-    // control service is not served meanwhile, so the test looks at the process): 6000 steps
-    // take a few tenths of a second when nothing holds them back.
-    std::thread::sleep(Duration::from_millis(700));
+    // The run is stepping now and stalls once the stopped subscriber's queue is full; it
+    // then serves no control request, which is the event waited for (6000 steps would take
+    // a few tenths of a second if nothing held them back).
+    h.wait_until("the simulation to stall in send", PATIENCE, || {
+        h.cli(&["status", "--timeout", "0.3"]).status.code() == Some(5)
+    });
     assert!(
         h.running("sim"),
         "the run should wait for the stopped subscriber"
@@ -783,8 +785,11 @@ fn sigterm_ends_a_lossless_run_stalled_by_a_subscriber() {
         h.sim_step().is_some_and(|s| s > 500)
     });
     h.signal("a", libc::SIGSTOP);
-    // Past the subscriber's queue (1024 samples): the simulation now waits in `send`.
-    std::thread::sleep(Duration::from_millis(500));
+    // Past the subscriber's queue (1024 samples) the simulation waits in `send` and no
+    // longer answers: wait for that.
+    h.wait_until("the simulation to stall in send", PATIENCE, || {
+        h.cli(&["status", "--timeout", "0.3"]).status.code() == Some(5)
+    });
     h.signal("sim", libc::SIGTERM);
     assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
     h.signal("a", libc::SIGCONT);

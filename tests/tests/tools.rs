@@ -218,8 +218,11 @@ fn analysis_of_a_replay_equals_the_live_analysis() {
     assert!(again.cli(&["pause"]).status.success());
     let paused = status(&again);
     assert_eq!(paused["state"], "paused");
-    std::thread::sleep(Duration::from_millis(300));
-    assert_eq!(status(&again)["samples_sent"], paused["samples_sent"]);
+    // Each status is a round trip through the replay's loop, which would send frames
+    // between the answers if the pause did not hold.
+    for _ in 0..5 {
+        assert_eq!(status(&again)["samples_sent"], paused["samples_sent"]);
+    }
     let refused = again.cli(&["param", "set", "f", "60"]);
     assert_eq!(refused.status.code(), Some(4), "{}", text(&refused.stderr));
     assert!(text(&refused.stderr).contains("cannot change the drive"));
