@@ -554,25 +554,17 @@ impl Bus {
     }
 
     pub fn scene(&self) -> Result<SceneService, BusError> {
-        let name = Self::name(names::SCENE);
-        retry_transient(|| {
-            self.node
-                .service_builder(&name)
-                .publish_subscribe::<[u8]>()
-                .enable_safe_overflow(true)
-                .history_size(1)
-                .subscriber_max_buffer_size(1)
-                .max_publishers(1)
-                .max_subscribers(16)
-                .max_nodes(MAX_NODES)
-                .open_or_create()
-        })
-        .map_err(|e| self.open_err(names::SCENE, e))
+        self.scene_bytes(names::SCENE)
     }
 
     /// The JSON twin of [`Bus::scene`], with the same settings (a byte slice, newest only).
     pub fn scene_json(&self) -> Result<SceneService, BusError> {
-        let name = Self::name(names::SCENE_JSON);
+        self.scene_bytes(names::SCENE_JSON)
+    }
+
+    /// A byte-slice service that keeps only its newest sample for late subscribers.
+    fn scene_bytes(&self, service: &str) -> Result<SceneService, BusError> {
+        let name = Self::name(service);
         retry_transient(|| {
             self.node
                 .service_builder(&name)
@@ -585,7 +577,7 @@ impl Bus {
                 .max_nodes(MAX_NODES)
                 .open_or_create()
         })
-        .map_err(|e| self.open_err(names::SCENE_JSON, e))
+        .map_err(|e| self.open_err(service, e))
     }
 
     pub fn results(&self) -> Result<ResultsService, BusError> {
