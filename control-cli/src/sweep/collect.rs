@@ -135,12 +135,16 @@ pub(super) fn csv_text(s: &str) -> String {
     }
 }
 
+/// The varied keys, in the order of the first row's parameters (every row has the same).
+fn param_keys(params: Option<&[(String, String)]>) -> Vec<String> {
+    params
+        .map(|p| p.iter().map(|(k, _)| k.clone()).collect())
+        .unwrap_or_default()
+}
+
 /// points.csv: one row per point.
 pub fn points_csv(rows: &[Row]) -> String {
-    let keys: Vec<String> = rows
-        .first()
-        .map(|r| r.params.iter().map(|(k, _)| k.clone()).collect())
-        .unwrap_or_default();
+    let keys = param_keys(rows.first().map(|r| r.params.as_slice()));
     let mut t = String::new();
     for k in &keys {
         let _ = write!(t, "{k},");
@@ -293,10 +297,7 @@ pub fn average_over_seeds(rows: &[Row]) -> Vec<AveragedRow> {
 
 /// averaged.csv: one row per parameter set.
 pub fn averaged_csv(rows: &[AveragedRow]) -> String {
-    let keys: Vec<String> = rows
-        .first()
-        .map(|r| r.params.iter().map(|(k, _)| k.clone()).collect())
-        .unwrap_or_default();
+    let keys = param_keys(rows.first().map(|r| r.params.as_slice()));
     let mut t = String::new();
     for k in &keys {
         let _ = write!(t, "{k},");
