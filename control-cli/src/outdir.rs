@@ -10,8 +10,13 @@ const PROBE_BYTES: usize = 64 << 10;
 /// Whether an entry of a results folder is part of a result: the tables, figures, summaries
 /// and exports a run writes, the `epoch-NN` and `run-N` folders of the bus analysis, the
 /// VTK series and the hidden temporaries of atomic writes. Anything else (a user's notes,
-/// a scene file) is not touched by `--force`.
+/// a scene file) is not touched by `--force`, and neither are the records a sweep keeps in
+/// each point's folder (`point.json`, `refused.json`): the sweep runs the point with
+/// `--force` and reads its record back afterwards.
 pub fn is_result_entry(name: &str, is_dir: bool) -> bool {
+    if !is_dir && [crate::sweep::POINT, crate::sweep::REFUSED].contains(&name) {
+        return false;
+    }
     let numbered = |stem: &str| {
         name.strip_prefix(stem)
             .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
@@ -125,6 +130,8 @@ mod tests {
         for (name, dir) in [
             ("notes.txt", false),
             ("scene.toml", false),
+            ("point.json", false),
+            ("refused.json", false),
             ("epoch-", true),
             ("run-x", true),
             ("data", true),
