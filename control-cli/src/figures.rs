@@ -161,6 +161,7 @@ impl Context_ {
             jobs: self.jobs,
             shard: None,
             figures: job.figures,
+            checkpoints: sweep::Checkpointing::default(),
             exe: None,
         };
         eprintln!("{figure}/{}: {} points", job.name, spec.points().len());

@@ -91,6 +91,24 @@ pub struct ExecArgs {
     /// Let the children draw their figures (snapshot, displacements); off by default for speed.
     #[arg(long)]
     pub figures: bool,
+    #[command(flatten)]
+    pub checkpoints: PointCheckpointArgs,
+}
+
+/// How often every point writes its checkpoint: shared by `sweep` and `sweep plan`.
+#[derive(Debug, Args, Clone, Default)]
+pub struct PointCheckpointArgs {
+    /// Every point writes POINT/checkpoint.bin at every K-th drive cycle boundary (besides
+    /// the --checkpoint-every-minutes schedule); a killed point resumes from it.
+    #[arg(long, value_name = "K")]
+    pub checkpoint_every_cycles: Option<u64>,
+    /// Every point writes POINT/checkpoint.bin at the first cycle boundary after every T
+    /// minutes of wall time [default: 5].
+    #[arg(long, value_name = "T")]
+    pub checkpoint_every_minutes: Option<f64>,
+    /// No checkpoints: a point killed before its summary starts again from zero.
+    #[arg(long, conflicts_with_all = ["checkpoint_every_cycles", "checkpoint_every_minutes"])]
+    pub no_checkpoints: bool,
 }
 
 #[derive(Debug, Args)]
@@ -105,6 +123,8 @@ pub struct PlanArgs {
     /// Number of array tasks / lines (default: one per point).
     #[arg(long)]
     pub shards: Option<usize>,
+    #[command(flatten)]
+    pub checkpoints: PointCheckpointArgs,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -125,7 +145,11 @@ pub fn run(args: SweepArgs) -> Result<()> {
     match args.action {
         Some(SweepAction::Plan(p)) => {
             let spec = SweepSpec::from_args(&p.scene, &p.def)?;
-            print!("{}", plan_text(&spec, &p.def, p.emit, p.shards)?);
+            let checkpoints = Checkpointing::from_args(&p.checkpoints)?;
+            print!(
+                "{}",
+                plan_text(&spec, &p.def, &checkpoints, p.emit, p.shards)?
+            );
             Ok(())
         }
         Some(SweepAction::Collect(c)) => {
@@ -382,6 +406,7 @@ measure_cycles = 2
             jobs: 2,
             shard: None,
             figures: false,
+            checkpoints: Checkpointing::default(),
             exe: Some(PathBuf::from("/nonexistent/control-cli")),
         };
         let report = execute(&s, &opts).unwrap();
@@ -481,19 +506,40 @@ measure_cycles = 2
             first_seed: 1,
             ..Default::default()
         };
-        let list = plan_text(&s, &def, Emit::List, None).unwrap();
+        let every = Checkpointing::default();
+        let list = plan_text(&s, &def, &every, Emit::List, None).unwrap();
         let lines: Vec<&str> = list.lines().collect();
         assert_eq!(lines.len(), 6);
         assert!(
             lines[0].contains("sweep") && lines[0].contains("--vary plate.frequency_hz=20:40:10")
         );
-        assert!(lines[5].ends_with("--jobs 1 --shard 5/6"), "{}", lines[5]);
-        let slurm = plan_text(&s, &def, Emit::Slurm, Some(3)).unwrap();
+        assert!(
+            lines[5].ends_with("--checkpoint-every-minutes 5 --jobs 1 --shard 5/6"),
+            "{}",
+            lines[5]
+        );
+        let slurm = plan_text(&s, &def, &every, Emit::Slurm, Some(3)).unwrap();
         assert!(slurm.starts_with("#!/bin/bash"));
-        assert!(slurm.contains("#SBATCH --array=0-2"));
-        assert!(slurm.contains(
-            "--shard $((SLURM_ARRAY_TASK_ID - SLURM_ARRAY_TASK_MIN))/$SLURM_ARRAY_TASK_COUNT"
-        ));
+        assert!(slurm.contains("#SBATCH --array=0-2\n"));
+        assert!(slurm.contains("#SBATCH --requeue\n"));
+        assert!(slurm.contains("#SBATCH --open-mode=append\n"));
+        assert!(slurm.contains("#SBATCH --signal=B:USR1@120\n"));
+        // The count is the script's, not the array's: `sbatch --array=2` runs shard 2 of 3.
+        assert!(slurm.contains("\nshards=3\n"));
+        assert!(
+            slurm.contains("--checkpoint-every-minutes 5 --jobs 1 --shard \"$task/$shards\" &\n")
+        );
+        assert!(
+            !slurm.contains("SLURM_ARRAY_TASK_COUNT") && !slurm.contains("SLURM_ARRAY_TASK_MIN")
+        );
+        let none = Checkpointing {
+            every_cycles: None,
+            every_minutes: None,
+        };
+        let list = plan_text(&s, &def, &none, Emit::List, Some(2)).unwrap();
+        assert!(list
+            .lines()
+            .all(|l| l.contains(" --no-checkpoints --jobs 1 --shard ")));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -509,7 +555,15 @@ measure_cycles = 2
             4000,
             Some(3000),
         );
-        let args = child_args(&rec, &s.out, false);
+        let fresh = PointRun {
+            figures: false,
+            checkpoints: Checkpointing {
+                every_cycles: Some(10),
+                every_minutes: Some(2.5),
+            },
+            resume: false,
+        };
+        let args = child_args(&rec, &s.out, &fresh);
         assert_eq!(args[0], "run");
         assert!(args
             .windows(2)
@@ -518,12 +572,68 @@ measure_cycles = 2
         assert!(args
             .windows(2)
             .any(|w| w == ["--set", "run.steps_per_cycle=4000"]));
-        assert!(args.ends_with(&[
-            "--out".into(),
-            s.out.join("f=20_seed=1").display().to_string(),
-            "--force".into(),
-            "--no-figures".into()
-        ]));
+        let point_dir = s.out.join("f=20_seed=1").display().to_string();
+        let schedule = [
+            "--checkpoint-every-cycles".to_string(),
+            "10".into(),
+            "--checkpoint-every-minutes".into(),
+            "2.5".into(),
+        ];
+        let tail = |head: &[&str]| -> Vec<String> {
+            head.iter()
+                .map(|s| s.to_string())
+                .chain(schedule.iter().cloned())
+                .collect()
+        };
+        assert!(args.ends_with(&tail(&["--out", &point_dir, "--no-figures"])));
+        // A point with a checkpoint continues from it, into the same folder.
+        let resumed = child_args(
+            &rec,
+            &s.out,
+            &PointRun {
+                resume: true,
+                ..fresh
+            },
+        );
+        assert!(resumed.ends_with(&tail(&["--resume", &point_dir, "--no-figures"])));
+        assert!(!resumed.iter().any(|a| a == "--force" || a == "--out"));
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn checkpoint_flags_default_to_five_minutes_and_are_checked() {
+        let args = |cycles: Option<u64>, minutes: Option<f64>, none: bool| PointCheckpointArgs {
+            checkpoint_every_cycles: cycles,
+            checkpoint_every_minutes: minutes,
+            no_checkpoints: none,
+        };
+        let d = Checkpointing::from_args(&args(None, None, false)).unwrap();
+        assert_eq!(d, Checkpointing::default());
+        assert_eq!(d.flags(), ["--checkpoint-every-minutes", "5"]);
+        let k = Checkpointing::from_args(&args(Some(3), None, false)).unwrap();
+        assert_eq!(
+            k.flags(),
+            [
+                "--checkpoint-every-cycles",
+                "3",
+                "--checkpoint-every-minutes",
+                "5"
+            ]
+        );
+        let off = Checkpointing::from_args(&args(None, None, true)).unwrap();
+        assert!(off.flags().is_empty());
+        assert_eq!(off.sweep_flags(), ["--no-checkpoints"]);
+        for bad in [
+            args(Some(0), None, false),
+            args(None, Some(0.0), false),
+            args(None, Some(-1.0), false),
+            args(None, Some(f64::NAN), false),
+        ] {
+            let e = Checkpointing::from_args(&bad).unwrap_err().to_string();
+            assert!(
+                e.contains("--checkpoint-every") && e.contains("--no-checkpoints"),
+                "{e}"
+            );
+        }
     }
 }

@@ -298,8 +298,13 @@ pub(super) fn shell_quote(s: &str) -> String {
     }
 }
 
-/// `sweep SCENE --vary ... --out DIR` as text, for the plan's commands.
-pub(super) fn sweep_command(spec: &SweepSpec, def: &SweepDefArgs) -> String {
+/// `sweep SCENE --vary ... --out DIR` and its checkpoint flags as text, for the plan's
+/// commands.
+pub(super) fn sweep_command(
+    spec: &SweepSpec,
+    def: &SweepDefArgs,
+    checkpoints: &Checkpointing,
+) -> String {
     let mut parts = vec![
         "control-cli".to_string(),
         "sweep".into(),
@@ -324,19 +329,26 @@ pub(super) fn sweep_command(spec: &SweepSpec, def: &SweepDefArgs) -> String {
         "--out {}",
         shell_quote(&spec.out.display().to_string())
     ));
+    parts.extend(checkpoints.sweep_flags());
     parts.join(" ")
 }
 
-/// A Slurm array script or one command per shard.
+/// Seconds before its time limit at which Slurm tells a task (USR1) to requeue itself.
+pub const REQUEUE_LEAD_S: u64 = 120;
+
+/// A Slurm array script or one command per shard. Both fix the shard count, so that one
+/// task or line run again (`sbatch --array=K`, a requeue, the same line) does exactly its own
+/// points: the finished ones are skipped, the others resume from their checkpoints.
 pub fn plan_text(
     spec: &SweepSpec,
     def: &SweepDefArgs,
+    checkpoints: &Checkpointing,
     emit: Emit,
     shards: Option<usize>,
 ) -> Result<String> {
     let points = spec.points();
     let n = shards.unwrap_or(points.len()).clamp(1, points.len().max(1));
-    let base = sweep_command(spec, def);
+    let base = sweep_command(spec, def, checkpoints);
     let mut text = String::new();
     match emit {
         Emit::List => {
@@ -364,6 +376,8 @@ pub fn plan_text(
                 .file_stem()
                 .map(|s| s.to_string_lossy().to_string())
                 .unwrap_or_else(|| "sweep".into());
+            let out = shell_quote(&spec.out.display().to_string());
+            let last = n - 1;
             let _ = writeln!(text, "#!/bin/bash");
             let _ = writeln!(
                 text,
@@ -375,17 +389,26 @@ pub fn plan_text(
             );
             let _ = writeln!(
                 text,
-                "# Submit with `sbatch THIS`; afterwards: control-cli sweep collect {}",
-                shell_quote(&spec.out.display().to_string())
+                "# Submit with `sbatch THIS`; afterwards: control-cli sweep collect {out}"
             );
             let _ = writeln!(
                 text,
-                "# Create {} first (Slurm opens --output before the script runs); \
-                 control-cli must be on PATH.",
-                shell_quote(&spec.out.display().to_string())
+                "# Task K (0 to {last}) runs the points k with k mod {n} = K. Run task K alone \
+                 again with `sbatch --array=K THIS`."
+            );
+            let _ = writeln!(
+                text,
+                "# A task run again (resubmitted, `scontrol requeue`d, requeued after a node \
+                 failure) skips its finished points and resumes the others from their \
+                 checkpoints; near its time limit a task requeues itself."
+            );
+            let _ = writeln!(
+                text,
+                "# Create {out} first (Slurm opens --output before the script runs); \
+                 control-cli must be on PATH."
             );
             let _ = writeln!(text, "#SBATCH --job-name=sweep-{name}");
-            let _ = writeln!(text, "#SBATCH --array=0-{}", n - 1);
+            let _ = writeln!(text, "#SBATCH --array=0-{last}");
             let _ = writeln!(text, "#SBATCH --ntasks=1");
             let _ = writeln!(text, "#SBATCH --cpus-per-task=1");
             let _ = writeln!(
@@ -399,20 +422,38 @@ pub fn plan_text(
                 "#SBATCH --output={}/slurm-%A_%a.log",
                 spec.out.display()
             );
+            let _ = writeln!(text, "#SBATCH --open-mode=append");
+            let _ = writeln!(text, "#SBATCH --requeue");
+            let _ = writeln!(text, "#SBATCH --signal=B:USR1@{REQUEUE_LEAD_S}");
             let _ = writeln!(text, "set -euo pipefail");
+            let _ = writeln!(text, "shards={n}");
             let _ = writeln!(
                 text,
-                "mkdir -p {}",
-                shell_quote(&spec.out.display().to_string())
+                "task=${{SLURM_ARRAY_TASK_ID:?this is a Slurm array job: sbatch it (sbatch --array=K reruns task K alone)}}"
             );
             let _ = writeln!(
                 text,
-                "# The shard is the task id minus the array's first id, so --array=1-{n} works too.",
+                "if [ \"$task\" -ge \"$shards\" ]; then echo \"task $task: this sweep has tasks 0 to {last}\" >&2; exit 2; fi"
+            );
+            let _ = writeln!(text, "mkdir -p {out}");
+            let _ = writeln!(
+                text,
+                "# USR1 comes {REQUEUE_LEAD_S} s before the time limit (--signal above): back into \
+                 the queue, to resume from the last checkpoint."
             );
             let _ = writeln!(
                 text,
-                "{base} --jobs 1 --shard $((SLURM_ARRAY_TASK_ID - SLURM_ARRAY_TASK_MIN))/$SLURM_ARRAY_TASK_COUNT"
+                "requeue() {{ echo \"sweep: the time limit is near; requeueing task $task\"; \
+                 scontrol requeue \"${{SLURM_ARRAY_JOB_ID}}_$task\"; }}"
             );
+            let _ = writeln!(text, "trap requeue USR1");
+            let _ = writeln!(
+                text,
+                "echo \"sweep: task $task of {n}, attempt $((${{SLURM_RESTART_COUNT:-0}} + 1))\""
+            );
+            // In the background, so that the trap runs as soon as the signal comes.
+            let _ = writeln!(text, "{base} --jobs 1 --shard \"$task/$shards\" &");
+            let _ = writeln!(text, "wait $!");
         }
     }
     Ok(text)

@@ -5,6 +5,7 @@ use anyhow::{bail, Context, Result};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use sim_node::engine::{Physics, StepBound};
+use std::fmt::Write as _;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -19,8 +20,81 @@ pub struct ExecOptions {
     pub jobs: usize,
     pub shard: Option<Shard>,
     pub figures: bool,
+    pub checkpoints: Checkpointing,
     /// The binary whose `run` the children call (default: this one).
     pub exe: Option<PathBuf>,
+}
+
+/// Minutes of wall time between two checkpoints of a point unless told otherwise: a killed
+/// point loses at most this much, and a small point (seconds) writes none.
+pub const DEFAULT_CHECKPOINT_MINUTES: f64 = 5.0;
+
+/// The checkpoint file of a point, as `control-cli run` writes it.
+pub const CHECKPOINT: &str = "checkpoint.bin";
+
+/// When every point writes its checkpoint; both `None`: never.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Checkpointing {
+    pub every_cycles: Option<u64>,
+    pub every_minutes: Option<f64>,
+}
+
+impl Default for Checkpointing {
+    fn default() -> Checkpointing {
+        Checkpointing {
+            every_cycles: None,
+            every_minutes: Some(DEFAULT_CHECKPOINT_MINUTES),
+        }
+    }
+}
+
+impl Checkpointing {
+    /// The schedule of the flags, checked before any point runs.
+    pub fn from_args(a: &PointCheckpointArgs) -> Result<Checkpointing> {
+        if a.no_checkpoints {
+            return Ok(Checkpointing {
+                every_cycles: None,
+                every_minutes: None,
+            });
+        }
+        if a.checkpoint_every_cycles == Some(0) {
+            bail!("--checkpoint-every-cycles must be at least 1 (or pass --no-checkpoints)");
+        }
+        if let Some(t) = a.checkpoint_every_minutes {
+            if !(t.is_finite() && t > 0.0) {
+                bail!(
+                    "--checkpoint-every-minutes must be a positive number of minutes, got {t} \
+                     (or pass --no-checkpoints)"
+                );
+            }
+        }
+        Ok(Checkpointing {
+            every_cycles: a.checkpoint_every_cycles,
+            every_minutes: a
+                .checkpoint_every_minutes
+                .or(Some(DEFAULT_CHECKPOINT_MINUTES)),
+        })
+    }
+
+    /// The flags that give this schedule, to `run` and to `sweep` alike.
+    pub fn flags(&self) -> Vec<String> {
+        let mut f = vec![];
+        if let Some(k) = self.every_cycles {
+            f.extend(["--checkpoint-every-cycles".to_string(), k.to_string()]);
+        }
+        if let Some(t) = self.every_minutes {
+            f.extend(["--checkpoint-every-minutes".to_string(), t.to_string()]);
+        }
+        f
+    }
+
+    /// `sweep`'s flags for this schedule (`--no-checkpoints` when there is none).
+    pub fn sweep_flags(&self) -> Vec<String> {
+        match self.flags() {
+            f if f.is_empty() => vec!["--no-checkpoints".into()],
+            f => f,
+        }
+    }
 }
 
 impl ExecOptions {
@@ -38,6 +112,7 @@ impl ExecOptions {
                 .map(|s| Shard::parse(s, a.shard_base))
                 .transpose()?,
             figures: a.figures,
+            checkpoints: Checkpointing::from_args(&a.checkpoints)?,
             exe: None,
         })
     }
@@ -150,6 +225,8 @@ pub struct Report {
     pub total: usize,
     pub in_shard: usize,
     pub ran: Vec<String>,
+    /// Points (run or failed) that continued from their checkpoint.
+    pub resumed: Vec<String>,
     pub skipped: Vec<String>,
     /// (point, reason)
     pub refused: Vec<(String, String)>,
@@ -161,10 +238,11 @@ pub struct Report {
 impl Report {
     pub fn print(&self) {
         eprintln!(
-            "sweep: {} points, {} in this shard: {} run, {} already done, {} refused, {} failed ({:.1} s wall on {} jobs)",
+            "sweep: {} points, {} in this shard: {} run ({} resumed from a checkpoint), {} already done, {} refused, {} failed ({:.1} s wall on {} jobs)",
             self.total,
             self.in_shard,
             self.ran.len(),
+            self.resumed.len(),
             self.skipped.len(),
             self.refused.len(),
             self.failed.len(),
@@ -234,9 +312,17 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
                 std::fs::create_dir_all(&dir)?;
                 let _ = std::fs::remove_file(dir.join(REFUSED));
                 let _ = std::fs::remove_file(dir.join(FAILED));
+                let resume = dir.join(CHECKPOINT).is_file();
+                if !resume {
+                    // What a killed attempt without a checkpoint left is of no use; the sweep
+                    // clears it (the child's --force would take point.json with it).
+                    crate::outdir::clear_results(&dir).with_context(|| {
+                        format!("cannot clear the earlier attempt in {}", dir.display())
+                    })?;
+                }
                 let rec = record(spec, &point, &extra, steps_per_cycle, raised_from);
                 write_json(&dir.join(POINT), &rec)?;
-                todo.push((rec, cost));
+                todo.push((rec, cost, resume));
             }
         }
     }
@@ -248,7 +334,7 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
         Some(e) => e.clone(),
         None => std::env::current_exe().context("cannot find this binary to run the points")?,
     };
-    let total_cost: f64 = todo.iter().map(|(_, c)| c).sum();
+    let total_cost: f64 = todo.iter().map(|(_, c, _)| c).sum();
     let multi = MultiProgress::new();
     if !std::io::stderr().is_terminal() {
         multi.set_draw_target(ProgressDrawTarget::hidden());
@@ -265,7 +351,7 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
     bar.enable_steady_tick(Duration::from_millis(500));
     let next = AtomicUsize::new(0);
     let finished = AtomicUsize::new(0);
-    let results: Mutex<Vec<(String, Result<(), String>)>> = Mutex::new(vec![]);
+    let results: Mutex<Vec<(String, bool, Result<(), String>)>> = Mutex::new(vec![]);
     let say = |msg: String| {
         if multi.is_hidden() {
             eprintln!("{msg}");
@@ -283,34 +369,47 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
                 );
                 loop {
                     let k = next.fetch_add(1, Ordering::SeqCst);
-                    let Some((rec, cost)) = todo.get(k) else {
+                    let Some((rec, cost, resume)) = todo.get(k) else {
                         break;
                     };
                     line.reset_elapsed();
                     line.set_message(rec.point.name.clone());
                     line.enable_steady_tick(Duration::from_millis(250));
                     let t0 = Instant::now();
-                    let outcome = run_point(&exe, spec, rec, opts.figures);
+                    let child = PointRun {
+                        figures: opts.figures,
+                        checkpoints: opts.checkpoints,
+                        resume: *resume,
+                    };
+                    let outcome = run_point(&exe, spec, rec, &child);
                     let done = finished.fetch_add(1, Ordering::SeqCst) + 1;
                     bar.inc((cost / 1e6).round() as u64);
                     bar.set_message(format!("{done}/{n_todo} points"));
                     say(format!(
-                        "[{done}/{n_todo}] {} {} in {:.1} s",
+                        "[{done}/{n_todo}] {} {}{} in {:.1} s",
                         rec.point.name,
                         if outcome.is_ok() { "done" } else { "FAILED" },
+                        if *resume {
+                            " (resumed from its checkpoint)"
+                        } else {
+                            ""
+                        },
                         t0.elapsed().as_secs_f64()
                     ));
                     results
                         .lock()
                         .expect("no panics while holding the lock")
-                        .push((rec.point.name.clone(), outcome));
+                        .push((rec.point.name.clone(), *resume, outcome));
                 }
                 line.finish_and_clear();
             });
         }
     });
     bar.finish_and_clear();
-    for (name, outcome) in results.into_inner().expect("threads joined") {
+    for (name, resumed, outcome) in results.into_inner().expect("threads joined") {
+        if resumed {
+            report.resumed.push(name.clone());
+        }
         match outcome {
             Ok(()) => report.ran.push(name),
             Err(e) => report.failed.push((name, e)),
@@ -342,56 +441,100 @@ pub(super) fn record(
     }
 }
 
+/// How one child runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointRun {
+    pub figures: bool,
+    pub checkpoints: Checkpointing,
+    /// Continue from the point's checkpoint.bin (`run --resume`) instead of from zero.
+    pub resume: bool,
+}
+
 /// The child's command line (without the binary).
-pub fn child_args(rec: &PointRecord, out: &Path, figures: bool) -> Vec<String> {
+pub fn child_args(rec: &PointRecord, out: &Path, child: &PointRun) -> Vec<String> {
     let mut args = vec!["run".to_string(), rec.scene.display().to_string()];
     for o in &rec.overrides {
         args.push("--set".into());
         args.push(o.clone());
     }
-    args.push("--out".into());
-    args.push(out.join(&rec.point.name).display().to_string());
-    // The sweep already skips finished points (summary.json); what is left of a killed
-    // attempt is replaced, which `run` only does when told.
-    args.push("--force".into());
-    if !figures {
+    let dir = out.join(&rec.point.name).display().to_string();
+    if child.resume {
+        // `run` checks that the checkpoint is of this scene and build, and refuses otherwise.
+        args.push("--resume".into());
+        args.push(dir);
+    } else {
+        // The sweep skips finished points (summary.json) and cleared what a killed attempt
+        // left, so `run` finds no earlier result here.
+        args.push("--out".into());
+        args.push(dir);
+    }
+    if !child.figures {
         args.push("--no-figures".into());
     }
+    args.extend(child.checkpoints.flags());
     args
 }
 
-/// One child, its output in run.log; a failure leaves failed.txt with the log's last lines.
+/// One child, its output appended to run.log (a resumed point keeps the log of its earlier
+/// attempts); a failure leaves failed.txt with this attempt's last lines.
 pub(super) fn run_point(
     exe: &Path,
     spec: &SweepSpec,
     rec: &PointRecord,
-    figures: bool,
+    child: &PointRun,
 ) -> Result<(), String> {
     let dir = spec.out.join(&rec.point.name);
     let log_path = dir.join("run.log");
-    let log = std::fs::File::create(&log_path)
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
         .map_err(|e| format!("cannot create {}: {e}", log_path.display()))?;
+    let attempt_start = log.metadata().map(|m| m.len()).unwrap_or(0);
+    let checkpoint = dir.join(CHECKPOINT);
+    {
+        use std::io::Write as _;
+        let line = if child.resume {
+            format!("sweep: resuming from {}\n", checkpoint.display())
+        } else {
+            "sweep: starting from step 0\n".to_string()
+        };
+        log.write_all(line.as_bytes())
+            .map_err(|e| format!("cannot write {}: {e}", log_path.display()))?;
+    }
     let err_log = log
         .try_clone()
         .map_err(|e| format!("cannot share {}: {e}", log_path.display()))?;
     let status = Command::new(exe)
-        .args(child_args(rec, &spec.out, figures))
+        .args(child_args(rec, &spec.out, child))
         .stdin(Stdio::null())
         .stdout(log)
         .stderr(err_log)
         .status()
         .map_err(|e| format!("cannot start {}: {e}", exe.display()))?;
     if status.success() && dir.join(SUMMARY).exists() {
+        // The summary is the point's result; its checkpoint is of no further use.
+        let _ = std::fs::remove_file(&checkpoint);
         return Ok(());
     }
-    let text = std::fs::read_to_string(&log_path).unwrap_or_default();
+    let text = std::fs::read(&log_path)
+        .map(|b| String::from_utf8_lossy(&b[(attempt_start as usize).min(b.len())..]).into_owned())
+        .unwrap_or_default();
     let reason = text
         .lines()
         .rev()
         .find(|l| l.starts_with("Error:"))
         .unwrap_or_else(|| text.lines().last().unwrap_or("no output"))
         .to_string();
-    let reason = format!("{status}: {reason} (see {})", log_path.display());
+    let mut reason = format!("{status}: {reason} (see {})", log_path.display());
+    if child.resume {
+        let _ = write!(
+            reason,
+            "; the point resumed from {}: if its scene or the build changed on purpose, \
+             delete that file and the point starts again from zero",
+            checkpoint.display()
+        );
+    }
     let _ = std::fs::write(dir.join(FAILED), &reason);
     Err(reason)
 }
