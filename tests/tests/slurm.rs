@@ -225,6 +225,17 @@ fn a_killed_sweep_resumes_its_points_bit_for_bit() {
     );
     assert_same_sweep(&straight, &killed, "resumed sweep");
     assert!(!killed.join("f=40_seed=1/failed.txt").exists());
+    // Finished points of another scene are not taken as this sweep's.
+    let mut other = args.clone();
+    other.extend(["--set".into(), "plate.modulation=0.4".into()]);
+    let out = h.cli(&other.iter().map(String::as_str).collect::<Vec<_>>());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("holds the result of another scene (plate.modulation is 0.5 there, 0.4 now)"),
+        "{err}"
+    );
+    assert_same_sweep(&straight, &killed, "refused sweep");
     h.finish();
 }
 

@@ -168,11 +168,68 @@ pub const REFUSED: &str = "refused.json";
 pub const FAILED: &str = "failed.txt";
 
 /// Whether a point is done, runnable (and how) or refused; a scene that does not load at
-/// all (a typo in a key) is an error for the whole sweep.
+/// all (a typo in a key), or a finished point of another scene in the folder, is an error for
+/// the whole sweep.
 pub fn assess(spec: &SweepSpec, point: &Point) -> Result<Readiness> {
-    if spec.out.join(&point.name).join(SUMMARY).exists() {
-        return Ok(Readiness::Done);
+    let readiness = assess_run(spec, point)?;
+    let summary = spec.out.join(&point.name).join(SUMMARY);
+    if !summary.exists() {
+        return Ok(readiness);
     }
+    let extra = match &readiness {
+        Readiness::Runnable { extra, .. } => extra.clone(),
+        _ => vec![],
+    };
+    let differences = scene_differences(&summary, &spec.scene_of(point, &extra)?)?;
+    if !differences.is_empty() {
+        bail!(
+            "{} holds the result of another scene ({}); this sweep would mix it with its own \
+             points: choose another --out, or delete that folder to run the point again",
+            summary.parent().unwrap_or(&summary).display(),
+            differences.join(", ")
+        );
+    }
+    Ok(Readiness::Done)
+}
+
+/// The keys whose values differ between the scene a finished point ran (its summary.json)
+/// and `scene`, as `section.key is X there, Y now`. Keys only one side knows (a summary of an
+/// older build) are not compared.
+fn scene_differences(summary: &Path, scene: &msgs::Scene) -> Result<Vec<String>> {
+    let text = std::fs::read_to_string(summary)
+        .with_context(|| format!("cannot read {}", summary.display()))?;
+    let done: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{} does not parse", summary.display()))?;
+    // Through the same text as the summary's, so that equal numbers compare equal.
+    let now: serde_json::Value = serde_json::from_str(&serde_json::to_string(scene)?)?;
+    let (Some(done), Some(now)) = (
+        done.get("scene").and_then(|s| s.as_object()),
+        now.as_object(),
+    ) else {
+        return Ok(vec![]);
+    };
+    let mut out = vec![];
+    for (section, was) in done {
+        let Some(is) = now.get(section) else {
+            continue;
+        };
+        match (was.as_object(), is.as_object()) {
+            (Some(was), Some(is)) => {
+                for (key, a) in was {
+                    if let Some(b) = is.get(key).filter(|b| *b != a) {
+                        out.push(format!("{section}.{key} is {a} there, {b} now"));
+                    }
+                }
+            }
+            _ if was != is => out.push(format!("{section} is {was} there, {is} now")),
+            _ => {}
+        }
+    }
+    Ok(out)
+}
+
+/// How a point would run: with which steps per cycle, or refused by the stability bound.
+fn assess_run(spec: &SweepSpec, point: &Point) -> Result<Readiness> {
     let scene = spec.scene_of(point, &[])?;
     let physics = Physics::from_scene(&scene);
     let bound = StepBound::of(
@@ -281,14 +338,17 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
         jobs: opts.jobs,
         ..Default::default()
     };
-    let mut todo = vec![];
-    for point in all
+    // Every point first: a point that cannot be part of this sweep stops it before any runs.
+    let assessed = all
         .into_iter()
         .filter(|p| opts.shard.is_none_or(|s| s.contains(p)))
-    {
+        .map(|p| assess(spec, &p).map(|r| (p, r)))
+        .collect::<Result<Vec<_>>>()?;
+    let mut todo = vec![];
+    for (point, readiness) in assessed {
         report.in_shard += 1;
         let dir = spec.out.join(&point.name);
-        match assess(spec, &point)? {
+        match readiness {
             Readiness::Done => report.skipped.push(point.name.clone()),
             Readiness::Refused(reason, steps, min) => {
                 std::fs::create_dir_all(&dir)?;
