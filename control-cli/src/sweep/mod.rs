@@ -2,10 +2,14 @@
 //!
 //! A sweep is the cartesian product of the `--vary` keys times the seeds. Every point gets a
 //! folder named after its parameters (`f=20_A0=0.3_seed=1`), holding `point.json` (what the
-//! point is), `run.log` (the child's output) and, once done, the child's `summary.json`. A
-//! point whose `summary.json` exists is skipped, so an interrupted sweep resumes where it
-//! stopped, and `--shard i/n` lets a Slurm array, GNU parallel or HTCondor share the points
-//! with no daemon of ours: shard i runs the points k with k mod n = i.
+//! point is), `run.log` (the child's output, every attempt's), while it runs the child's
+//! `checkpoint.bin` (`run --checkpoint-every-minutes`, every 5 minutes unless told) and, once
+//! done, the child's `summary.json`. Run again, a sweep skips the points whose `summary.json`
+//! exists and continues the others from their checkpoints (`run --resume`), so that a sweep
+//! killed at any moment ends with the bits of one never killed; `--shard i/n` lets a Slurm
+//! array, GNU parallel or HTCondor share the points with no daemon of ours: shard i runs the
+//! points k with k mod n = i. A finished point of another scene stops the sweep before any
+//! point runs; a checkpoint of another scene or build fails its point with `run`'s reason.
 //!
 //! Points whose step is past the integrator's stability bound (low f with few steps per
 //! cycle, large γ) are not run: they get `refused.json` with the bound's message and the
@@ -32,7 +36,17 @@ pub use run::*;
 // ---------------------------------------------------------------------------------------
 
 #[derive(Debug, Args)]
-#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+#[command(
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true,
+    after_help = "Resuming: every point writes POINT/checkpoint.bin while it runs (every 5 minutes \
+of wall time unless told). After a kill, a reboot or a time limit, run the same command again: \
+finished points (summary.json) are skipped and the others continue from their checkpoints, \
+with the same bits as a sweep never interrupted. A checkpoint of another scene or build fails \
+its point with the reason (in failed.txt and points.csv): delete that checkpoint.bin to start \
+the point from zero. A finished point of another scene in --out stops the sweep before \
+anything runs."
+)]
 pub struct SweepArgs {
     #[command(subcommand)]
     pub action: Option<SweepAction>,
@@ -112,6 +126,14 @@ pub struct PointCheckpointArgs {
 }
 
 #[derive(Debug, Args)]
+#[command(
+    after_help = "The Slurm script fixes its number of tasks N: `sbatch SCRIPT` runs the tasks \
+0 to N-1, `sbatch --array=K SCRIPT` runs task K again alone (its finished points are skipped). \
+A task requeued (`scontrol requeue JOB_K`, a node failure, a preemption) resumes its points \
+from their checkpoints, and 120 s before its time limit a task requeues itself \
+(`--signal=B:USR1@120`); its log (--output, appended) says which attempt it is. `--emit list` \
+prints the same N shards as commands: run any line again to resume it."
+)]
 pub struct PlanArgs {
     /// Scene file (TOML), e.g. scenes/fig2.toml.
     pub scene: PathBuf,
@@ -129,7 +151,7 @@ pub struct PlanArgs {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Emit {
-    /// A Slurm job-array script (`sbatch` it).
+    /// A Slurm job-array script (`sbatch` it; `sbatch --array=K` reruns task K alone).
     Slurm,
     /// One `control-cli sweep ... --shard k/N` per line (`| parallel -j 8`).
     List,
