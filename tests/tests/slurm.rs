@@ -304,6 +304,14 @@ impl Cluster {
                 }
             }
         }
+        // SAFETY: geteuid(2) has no preconditions.
+        if unsafe { libc::geteuid() } != 0 {
+            eprintln!(
+                "SKIPPED: the one-node Slurm cluster runs its daemons as root (SlurmUser=root); \
+                 run this test as root"
+            );
+            return None;
+        }
         let dir = h.dir.join("cluster");
         for d in ["munge", "state", "spool", "log"] {
             std::fs::create_dir_all(dir.join(d)).expect("cluster folders");
@@ -499,7 +507,7 @@ impl Cluster {
 
     /// Waits until every task of `job` has ended and checks that all completed. `on_poll` sees
     /// the records at every poll; a task requeued (pending on its BeginTime, which Slurm puts
-    /// two minutes ahead) is made eligible at once.
+    /// two minutes ahead) is made eligible two seconds after the requeue.
     fn wait_done(
         &self,
         job: &str,
@@ -508,6 +516,7 @@ impl Cluster {
         mut on_poll: impl FnMut(&[Vec<(String, String)>]),
     ) {
         let started = Instant::now();
+        let mut requeued_at = std::collections::HashMap::new();
         loop {
             let records = self.tasks(job);
             on_poll(&records);
@@ -520,11 +529,17 @@ impl Cluster {
             for r in &records {
                 if field(r, "JobState") == "PENDING" && field(r, "Reason") == "BeginTime" {
                     let id = format!("{}_{}", field(r, "ArrayJobId"), field(r, "ArrayTaskId"));
-                    let _ = self.output(Command::new("scontrol").args([
-                        "update",
-                        &format!("jobid={id}"),
-                        "StartTime=now",
-                    ]));
+                    // slurmd refuses a credential made in the second (or before) the killed
+                    // run's was revoked ("Job credential revoked"), hence Slurm's delay; two
+                    // seconds after the requeue is past it.
+                    let since = *requeued_at.entry(id.clone()).or_insert_with(Instant::now);
+                    if since.elapsed() >= Duration::from_secs(2) {
+                        let _ = self.output(Command::new("scontrol").args([
+                            "update",
+                            &format!("jobid={id}"),
+                            "StartTime=now",
+                        ]));
+                    }
                 }
             }
             let states: Vec<String> = records.iter().map(|r| field(r, "JobState")).collect();

@@ -451,9 +451,19 @@ pub fn plan_text(
                 text,
                 "echo \"sweep: task $task of {n}, attempt $((${{SLURM_RESTART_COUNT:-0}} + 1))\""
             );
-            // In the background, so that the trap runs as soon as the signal comes.
+            // In the background, so that the trap runs as soon as the signal comes; the shell
+            // then waits on, so that the sweep stays its child until Slurm ends them together
+            // (a shell that left first would orphan the sweep out of the task's reach).
             let _ = writeln!(text, "{base} --jobs 1 --shard \"$task/$shards\" &");
-            let _ = writeln!(text, "wait $!");
+            let _ = writeln!(text, "sweep=$!");
+            let _ = writeln!(
+                text,
+                "# `wait` returns early when the trap ran; the sweep goes on until Slurm ends the task."
+            );
+            let _ = writeln!(text, "until wait \"$sweep\"; do");
+            let _ = writeln!(text, "  status=$?");
+            let _ = writeln!(text, "  kill -0 \"$sweep\" 2>/dev/null || exit \"$status\"");
+            let _ = writeln!(text, "done");
         }
     }
     Ok(text)

@@ -411,7 +411,9 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
     bar.enable_steady_tick(Duration::from_millis(500));
     let next = AtomicUsize::new(0);
     let finished = AtomicUsize::new(0);
-    let results: Mutex<Vec<(String, bool, Result<(), String>)>> = Mutex::new(vec![]);
+    // (point, resumed, outcome)
+    type Outcome = (String, bool, Result<(), String>);
+    let results: Mutex<Vec<Outcome>> = Mutex::new(vec![]);
     let say = |msg: String| {
         if multi.is_hidden() {
             eprintln!("{msg}");
