@@ -151,6 +151,13 @@ fn local_sweep(h: &Harness, out: &Path) {
     cli_ok(h, &args, "the local sweep");
 }
 
+/// The cycle the run of a point resumed at, from its run.log (`resumed at step N (cycle K)`).
+fn resumed_cycle(log: &str) -> Option<u64> {
+    let rest = log.split("resumed at step ").nth(1)?;
+    let cycle = rest.split("(cycle ").nth(1)?;
+    cycle.split(')').next()?.trim().parse().ok()
+}
+
 fn wait_for_file(h: &Harness, path: &Path, patience: Duration) {
     h.wait_until(&format!("{}", path.display()), patience, || path.exists());
 }
@@ -220,7 +227,7 @@ fn a_killed_sweep_resumes_its_points_bit_for_bit() {
     assert!(err.contains("resumed from a checkpoint"), "{err}");
     let log = std::fs::read_to_string(killed.join("f=40_seed=1/run.log")).unwrap();
     assert!(
-        log.contains("sweep: resuming from") && log.contains("resumed at step"),
+        log.contains("sweep: resuming from") && resumed_cycle(&log).is_some_and(|c| c >= 1),
         "{log}"
     );
     assert_same_sweep(&straight, &killed, "resumed sweep");
@@ -669,7 +676,7 @@ fn a_slurm_array_gives_the_bits_of_a_local_sweep_and_resumes_requeued_tasks() {
         let log = std::fs::read_to_string(out.join(point).join("run.log")).unwrap();
         let slurm = slurm_log(&out, &job, task);
         assert!(
-            log.contains("sweep: resuming from") && log.contains("resumed at step"),
+            log.contains("sweep: resuming from") && resumed_cycle(&log).is_some_and(|c| c >= 1),
             "task {task}: {point} did not resume from its checkpoint:\n{log}\n{slurm}"
         );
         assert!(
