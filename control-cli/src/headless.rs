@@ -155,6 +155,9 @@ pub fn run(mut args: RunArgs) -> Result<()> {
 fn run_to(args: RunArgs, out: PathBuf) -> Result<()> {
     let scene = Scene::load(&args.scene, &args.overrides)?;
     let schedule = args.checkpoints.schedule()?;
+    if args.checkpoints.any() {
+        checkpoints::catch_stop_signal();
+    }
     if args.checkpoints.any() && (args.exports.vtk_every.is_some() || args.exports.gif) {
         bail!(
             "--vtk-every and --gif cannot be combined with checkpoints or --resume (a dump can); \
@@ -353,6 +356,16 @@ fn simulate(args: &RunArgs, out: &Path, scene: &Scene, started: Started) -> Resu
             };
             checkpoints::save(out, &scene, &sim, &analysis, &run)?;
             schedule.written(header.cycle);
+            if checkpoints::stop_requested() {
+                bar.finish_and_clear();
+                bail!(
+                    "stopped on SIGUSR1 at step {} (cycle {}) after writing {}; continue with --resume {}",
+                    header.step,
+                    header.cycle,
+                    out.join(checkpoints::FILE).display(),
+                    out.display()
+                );
+            }
         }
         if header.step.is_multiple_of(1024) {
             bar.set_position(header.step.min(planned));

@@ -151,11 +151,21 @@ fn local_sweep(h: &Harness, out: &Path) {
     cli_ok(h, &args, "the local sweep");
 }
 
-/// The cycle the run of a point resumed at, from its run.log (`resumed at step N (cycle K)`).
-fn resumed_cycle(log: &str) -> Option<u64> {
-    let rest = log.split("resumed at step ").nth(1)?;
+/// The cycle K of the first `{what} N (cycle K)` in a point's run.log.
+fn cycle_after(log: &str, what: &str) -> Option<u64> {
+    let rest = log.split(what).nth(1)?;
     let cycle = rest.split("(cycle ").nth(1)?;
     cycle.split(')').next()?.trim().parse().ok()
+}
+
+/// The cycle the run of a point resumed at (`resumed at step N (cycle K)`).
+fn resumed_cycle(log: &str) -> Option<u64> {
+    cycle_after(log, "resumed at step ")
+}
+
+/// The cycle at which SIGUSR1 stopped the run of a point, after its checkpoint.
+fn stopped_cycle(log: &str) -> Option<u64> {
+    cycle_after(log, "stopped on SIGUSR1 at step ")
 }
 
 fn wait_for_file(h: &Harness, path: &Path, patience: Duration) {
@@ -243,6 +253,51 @@ fn a_killed_sweep_resumes_its_points_bit_for_bit() {
         "{err}"
     );
     assert_same_sweep(&straight, &killed, "refused sweep");
+    h.finish();
+}
+
+/// SIGUSR1 (a batch system's warning before its time limit) to a sweep whose points write a
+/// checkpoint only every five minutes: the running points write one at once and stop, the
+/// sweep starts no more and says how to continue; run again, it ends with the bits of a
+/// sweep never stopped.
+#[test]
+fn a_sweep_told_its_time_is_up_checkpoints_and_continues_bit_for_bit() {
+    let mut h = Harness::new("sweep_usr1", Duration::from_secs(240));
+    let straight = h.dir.join("straight");
+    let stopped = h.dir.join("stopped");
+    local_sweep(&h, &straight);
+
+    let mut args = vec!["sweep".to_string()];
+    args.extend(sweep_def(&stopped));
+    args.extend(["--jobs".into(), "1".into()]);
+    let mut cmd = h.command("control-cli");
+    cmd.args(&args);
+    h.spawn("sweep", cmd);
+    // The first point's run has started stepping once it printed its scene line.
+    let log = stopped.join("f=40_seed=1/run.log");
+    h.wait_until("the first point to start", Duration::from_secs(120), || {
+        std::fs::read_to_string(&log).is_ok_and(|l| l.contains("fig1b: N = 200"))
+    });
+    h.signal("sweep", libc::SIGUSR1);
+    let status = h.wait("sweep", Duration::from_secs(120));
+    let err = h.log("sweep");
+    assert_eq!(status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("stopped on SIGUSR1: 1 points wrote a checkpoint and stopped (f=40_seed=1)")
+            && err.contains("run the same command again"),
+        "{err}"
+    );
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(stopped_cycle(&text).is_some(), "{text}");
+    assert!(stopped.join("f=40_seed=1/checkpoint.bin").exists());
+    assert!(!stopped.join("f=40_seed=1/failed.txt").exists());
+    // No other point was started.
+    assert!(!stopped.join("f=40_seed=2/run.log").exists());
+
+    cli_ok(&h, &args, "the continued sweep");
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert_eq!(resumed_cycle(&text), stopped_cycle(&text), "{text}");
+    assert_same_sweep(&straight, &stopped, "the sweep stopped by SIGUSR1");
     h.finish();
 }
 
@@ -684,9 +739,14 @@ fn a_slurm_array_gives_the_bits_of_a_local_sweep_and_resumes_requeued_tasks() {
             "task {task} ran once:\n{slurm}"
         );
     }
+    // Task 1's point wrote its checkpoint when told, stopped, and resumed there.
+    let log = std::fs::read_to_string(out.join("f=40_seed=2/run.log")).unwrap();
     assert!(
-        slurm_log(&out, &job, 1).contains("the time limit is near; requeueing task 1"),
-        "{}",
+        slurm_log(&out, &job, 1)
+            .contains("the time limit is near; checkpointing and requeueing task 1")
+            && stopped_cycle(&log).is_some()
+            && stopped_cycle(&log) == resumed_cycle(&log),
+        "{}\n{log}",
         slurm_log(&out, &job, 1)
     );
     assert_same_sweep(&local, &out, "the Slurm array");

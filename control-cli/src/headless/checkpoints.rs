@@ -8,6 +8,7 @@
 //! interrupted, bit for bit (timings aside).
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use analysis_node::CycleAnalysis;
@@ -25,7 +26,9 @@ const KIND: &str = "run";
 #[derive(Debug, Args)]
 pub struct CheckpointArgs {
     /// Write OUT/checkpoint.bin (atomically: temporary file, fsync, rename) at every K-th
-    /// drive cycle boundary; `--resume OUT` continues from the last one.
+    /// drive cycle boundary; `--resume OUT` continues from the last one. With checkpoints,
+    /// SIGUSR1 (a batch system's warning before its time limit) writes one at the next cycle
+    /// boundary and stops the run.
     #[arg(long, value_name = "K")]
     pub checkpoint_every_cycles: Option<u64>,
     /// Write a checkpoint at the first cycle boundary after every T minutes of wall time
@@ -69,6 +72,32 @@ impl CheckpointArgs {
     }
 }
 
+/// Set by SIGUSR1: a batch system's warning before its time limit (`sbatch
+/// --signal=USR1@T`, or `control-cli sweep` passing it on) asks a run that writes checkpoints
+/// to write one at the next cycle boundary and stop, so that `--resume` loses nothing.
+static STOP_REQUESTED: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_stop_signal(_: libc::c_int) {
+    STOP_REQUESTED.store(true, Ordering::SeqCst);
+}
+
+/// Catches SIGUSR1 (see [`STOP_REQUESTED`]); a run without checkpoints keeps the default,
+/// which ends it.
+pub fn catch_stop_signal() {
+    // SAFETY: the handler only stores to a lock-free atomic, which is async-signal-safe.
+    unsafe {
+        libc::signal(
+            libc::SIGUSR1,
+            on_stop_signal as extern "C" fn(libc::c_int) as libc::sighandler_t,
+        );
+    }
+}
+
+/// Whether SIGUSR1 asked for a checkpoint and a stop.
+pub fn stop_requested() -> bool {
+    STOP_REQUESTED.load(Ordering::SeqCst)
+}
+
 /// When the next checkpoint is due.
 #[derive(Debug)]
 pub struct Schedule {
@@ -81,7 +110,7 @@ pub struct Schedule {
 
 impl Schedule {
     /// Whether a checkpoint is due after the sample with `header`: at the first sample of a
-    /// cycle that is a multiple of K, or of any cycle once T has passed.
+    /// cycle that is a multiple of K, or of any cycle once T has passed or a stop was asked.
     pub fn due(&mut self, header: &StepHeader) -> bool {
         let new_cycle = self.last_cycle.is_some_and(|c| header.cycle > c);
         self.last_cycle = Some(header.cycle);
@@ -92,7 +121,7 @@ impl Schedule {
             .every_cycles
             .is_some_and(|k| header.cycle.is_multiple_of(k));
         let by_time = self.every.is_some_and(|t| self.last_time.elapsed() >= t);
-        by_cycles || by_time
+        by_cycles || by_time || stop_requested()
     }
 
     /// A checkpoint was written (or the run resumed from one) at `cycle`.

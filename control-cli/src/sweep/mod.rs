@@ -26,6 +26,7 @@ use clap::{Args, Subcommand, ValueEnum};
 mod collect;
 mod plan;
 mod run;
+mod stop;
 
 pub use collect::*;
 pub use plan::*;
@@ -42,7 +43,9 @@ pub use run::*;
     after_help = "Resuming: every point writes POINT/checkpoint.bin while it runs (every 5 minutes \
 of wall time unless told). After a kill, a reboot or a time limit, run the same command again: \
 finished points (summary.json) are skipped and the others continue from their checkpoints, \
-with the same bits as a sweep never interrupted. A checkpoint of another scene or build fails \
+with the same bits as a sweep never interrupted. SIGUSR1 (a batch system's warning before its \
+time limit) makes the running points write a checkpoint at their next cycle boundary and \
+stop, and the sweep start no more. A checkpoint of another scene or build fails \
 its point with the reason (in failed.txt and points.csv): delete that checkpoint.bin to start \
 the point from zero. A finished point of another scene in --out stops the sweep before \
 anything runs."
@@ -130,8 +133,9 @@ pub struct PointCheckpointArgs {
     after_help = "The Slurm script fixes its number of tasks N: `sbatch SCRIPT` runs the tasks \
 0 to N-1, `sbatch --array=K SCRIPT` runs task K again alone (its finished points are skipped). \
 A task requeued (`scontrol requeue JOB_K`, a node failure, a preemption) resumes its points \
-from their checkpoints, and 120 s before its time limit a task requeues itself \
-(`--signal=B:USR1@120`); its log (--output, appended) says which attempt it is. `--emit list` \
+from their checkpoints, and 120 s before its time limit a task checkpoints its running point \
+and requeues itself (`--signal=B:USR1@120`); its log (--output, appended) says which attempt \
+it is. `--emit list` \
 prints the same N shards as commands: run any line again to resume it."
 )]
 pub struct PlanArgs {

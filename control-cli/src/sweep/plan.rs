@@ -333,7 +333,8 @@ pub(super) fn sweep_command(
     parts.join(" ")
 }
 
-/// Seconds before its time limit at which Slurm tells a task (USR1) to requeue itself.
+/// Seconds before its time limit at which Slurm tells a task (USR1) to checkpoint its running
+/// point and requeue itself: time for the point to reach its next cycle boundary.
 pub const REQUEUE_LEAD_S: u64 = 120;
 
 /// A Slurm array script or one command per shard. Both fix the shard count, so that one
@@ -400,7 +401,7 @@ pub fn plan_text(
                 text,
                 "# A task run again (resubmitted, `scontrol requeue`d, requeued after a node \
                  failure) skips its finished points and resumes the others from their \
-                 checkpoints; near its time limit a task requeues itself."
+                 checkpoints; near its time limit a task checkpoints and requeues itself."
             );
             let _ = writeln!(
                 text,
@@ -438,14 +439,19 @@ pub fn plan_text(
             let _ = writeln!(text, "mkdir -p {out}");
             let _ = writeln!(
                 text,
-                "# USR1 comes {REQUEUE_LEAD_S} s before the time limit (--signal above): back into \
-                 the queue, to resume from the last checkpoint."
+                "# USR1 comes {REQUEUE_LEAD_S} s before the time limit (--signal above): the sweep \
+                 passes it on to its running point, which writes a checkpoint at its next cycle \
+                 boundary and stops; then back into the queue, to resume from there."
             );
+            let _ = writeln!(text, "requeue() {{");
             let _ = writeln!(
                 text,
-                "requeue() {{ echo \"sweep: the time limit is near; requeueing task $task\"; \
-                 scontrol requeue \"${{SLURM_ARRAY_JOB_ID}}_$task\"; }}"
+                "  echo \"sweep: the time limit is near; checkpointing and requeueing task $task\""
             );
+            let _ = writeln!(text, "  kill -USR1 \"$sweep\" 2>/dev/null || true");
+            let _ = writeln!(text, "  wait \"$sweep\" || true");
+            let _ = writeln!(text, "  scontrol requeue \"${{SLURM_ARRAY_JOB_ID}}_$task\"");
+            let _ = writeln!(text, "}}");
             let _ = writeln!(text, "trap requeue USR1");
             let _ = writeln!(
                 text,
@@ -458,7 +464,7 @@ pub fn plan_text(
             let _ = writeln!(text, "sweep=$!");
             let _ = writeln!(
                 text,
-                "# `wait` returns early when the trap ran; the sweep goes on until Slurm ends the task."
+                "# `wait` returns early when a trap ran; wait on while the sweep runs, so that it never outlives this shell."
             );
             let _ = writeln!(text, "until wait \"$sweep\"; do");
             let _ = writeln!(text, "  status=$?");

@@ -284,6 +284,9 @@ pub struct Report {
     pub ran: Vec<String>,
     /// Points (run or failed) that continued from their checkpoint.
     pub resumed: Vec<String>,
+    /// Points that wrote a checkpoint and stopped on SIGUSR1, and whether one came.
+    pub stopped: Vec<String>,
+    pub stop_requested: bool,
     pub skipped: Vec<String>,
     /// (point, reason)
     pub refused: Vec<(String, String)>,
@@ -312,9 +315,23 @@ impl Report {
         for (p, r) in &self.failed {
             eprintln!("failed  {p}: {r}");
         }
+        if self.stop_requested {
+            eprintln!(
+                "stopped on SIGUSR1: {} points wrote a checkpoint and stopped ({}); run the same \
+                 command again to continue them",
+                self.stopped.len(),
+                self.stopped.join(", ")
+            );
+        }
     }
 
     pub fn into_result(self) -> Result<()> {
+        if self.stop_requested {
+            bail!(
+                "stopped on SIGUSR1 before every point was done; run the same command again to \
+                 continue from the checkpoints"
+            );
+        }
         if self.refused.is_empty() && self.failed.is_empty() {
             Ok(())
         } else {
@@ -411,8 +428,12 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
     bar.enable_steady_tick(Duration::from_millis(500));
     let next = AtomicUsize::new(0);
     let finished = AtomicUsize::new(0);
+    stop::catch();
+    let children = stop::Children::default();
+    let workers = opts.jobs.min(n_todo);
+    let working = AtomicUsize::new(workers);
     // (point, resumed, outcome)
-    type Outcome = (String, bool, Result<(), String>);
+    type Outcome = (String, bool, Result<(), PointError>);
     let results: Mutex<Vec<Outcome>> = Mutex::new(vec![]);
     let say = |msg: String| {
         if multi.is_hidden() {
@@ -422,7 +443,14 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
         }
     };
     std::thread::scope(|s| {
-        for _ in 0..opts.jobs.min(n_todo) {
+        // Passes a SIGUSR1 on to the children until the last worker is done.
+        s.spawn(|| {
+            while working.load(Ordering::SeqCst) > 0 {
+                children.pass_on();
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        });
+        for _ in 0..workers {
             s.spawn(|| {
                 let line = multi.add(ProgressBar::new_spinner());
                 line.set_style(
@@ -430,6 +458,9 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
                         .expect("valid template"),
                 );
                 loop {
+                    if stop::requested() {
+                        break;
+                    }
                     let k = next.fetch_add(1, Ordering::SeqCst);
                     let Some((rec, cost, resume)) = todo.get(k) else {
                         break;
@@ -443,14 +474,18 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
                         checkpoints: opts.checkpoints,
                         resume: *resume,
                     };
-                    let outcome = run_point(&exe, spec, rec, &child);
+                    let outcome = run_point(&exe, spec, rec, &child, &children);
                     let done = finished.fetch_add(1, Ordering::SeqCst) + 1;
                     bar.inc((cost / 1e6).round() as u64);
                     bar.set_message(format!("{done}/{n_todo} points"));
                     say(format!(
                         "[{done}/{n_todo}] {} {}{} in {:.1} s",
                         rec.point.name,
-                        if outcome.is_ok() { "done" } else { "FAILED" },
+                        match outcome {
+                            Ok(()) => "done",
+                            Err(PointError::Stopped(_)) => "stopped at its checkpoint",
+                            Err(PointError::Failed(_)) => "FAILED",
+                        },
                         if *resume {
                             " (resumed from its checkpoint)"
                         } else {
@@ -464,6 +499,7 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
                         .push((rec.point.name.clone(), *resume, outcome));
                 }
                 line.finish_and_clear();
+                working.fetch_sub(1, Ordering::SeqCst);
             });
         }
     });
@@ -474,11 +510,21 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
         }
         match outcome {
             Ok(()) => report.ran.push(name),
-            Err(e) => report.failed.push((name, e)),
+            Err(PointError::Stopped(_)) => report.stopped.push(name),
+            Err(PointError::Failed(e)) => report.failed.push((name, e)),
         }
     }
+    report.stop_requested = stop::requested();
     report.wall_seconds = started.elapsed().as_secs_f64();
     Ok(report)
+}
+
+/// Why a point did not finish.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PointError {
+    /// SIGUSR1 asked it to stop (at a checkpoint, when it writes them).
+    Stopped(String),
+    Failed(String),
 }
 
 pub(super) fn record(
@@ -544,14 +590,16 @@ pub(super) fn run_point(
     spec: &SweepSpec,
     rec: &PointRecord,
     child: &PointRun,
-) -> Result<(), String> {
+    children: &stop::Children,
+) -> Result<(), PointError> {
+    let failed = PointError::Failed;
     let dir = spec.out.join(&rec.point.name);
     let log_path = dir.join("run.log");
     let mut log = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
         .open(&log_path)
-        .map_err(|e| format!("cannot create {}: {e}", log_path.display()))?;
+        .map_err(|e| failed(format!("cannot create {}: {e}", log_path.display())))?;
     let attempt_start = log.metadata().map(|m| m.len()).unwrap_or(0);
     let checkpoint = dir.join(CHECKPOINT);
     {
@@ -562,18 +610,25 @@ pub(super) fn run_point(
             "sweep: starting from step 0\n".to_string()
         };
         log.write_all(line.as_bytes())
-            .map_err(|e| format!("cannot write {}: {e}", log_path.display()))?;
+            .map_err(|e| failed(format!("cannot write {}: {e}", log_path.display())))?;
     }
     let err_log = log
         .try_clone()
-        .map_err(|e| format!("cannot share {}: {e}", log_path.display()))?;
-    let status = Command::new(exe)
+        .map_err(|e| failed(format!("cannot share {}: {e}", log_path.display())))?;
+    let mut process = Command::new(exe)
         .args(child_args(rec, &spec.out, child))
         .stdin(Stdio::null())
         .stdout(log)
         .stderr(err_log)
-        .status()
-        .map_err(|e| format!("cannot start {}: {e}", exe.display()))?;
+        .spawn()
+        .map_err(|e| failed(format!("cannot start {}: {e}", exe.display())))?;
+    children.add(process.id());
+    children.pass_on();
+    stop::wait_unreaped(process.id());
+    children.remove(process.id());
+    let status = process
+        .wait()
+        .map_err(|e| failed(format!("cannot wait for {}: {e}", exe.display())))?;
     if status.success() && dir.join(SUMMARY).exists() {
         // The summary is the point's result; its checkpoint is of no further use.
         let _ = std::fs::remove_file(&checkpoint);
@@ -589,6 +644,10 @@ pub(super) fn run_point(
         .unwrap_or_else(|| text.lines().last().unwrap_or("no output"))
         .to_string();
     let mut reason = format!("{status}: {reason} (see {})", log_path.display());
+    if stop::requested() {
+        // Not a failure: the point continues from its checkpoint when the sweep runs again.
+        return Err(PointError::Stopped(reason));
+    }
     if child.resume {
         let _ = write!(
             reason,
@@ -598,7 +657,7 @@ pub(super) fn run_point(
         );
     }
     let _ = std::fs::write(dir.join(FAILED), &reason);
-    Err(reason)
+    Err(failed(reason))
 }
 
 pub(super) fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
