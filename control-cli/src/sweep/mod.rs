@@ -23,11 +23,13 @@ use std::path::PathBuf;
 use anyhow::{anyhow, Result};
 use clap::{Args, Subcommand, ValueEnum};
 
+mod checkpoints;
 mod collect;
 mod plan;
 mod run;
 mod stop;
 
+pub use checkpoints::*;
 pub use collect::*;
 pub use plan::*;
 pub use run::*;
