@@ -1,10 +1,13 @@
-//! `control-cli sweep` killed mid-point resumes every point from its checkpoint, bit for bit;
-//! and the script of `sweep plan --emit slurm` on a real one-node Slurm cluster (munged,
+//! `control-cli sweep` killed mid-point resumes every point from its checkpoint, bit for bit,
+//! and refuses a checkpoint or a finished point of another scene; told by SIGUSR1 that its
+//! time is up, it checkpoints its running points at once and stops, and continues them, bit
+//! for bit. The script of `sweep plan --emit slurm` on a real one-node Slurm cluster (munged,
 //! slurmctld and slurmd started here, in the foreground, on free ports, with their state in
 //! the test's folder) gives, collected, the bits of a local sweep of the same plan: with one
-//! task requeued by `scontrol requeue` and one requeued by its own time-limit trap, both
-//! after their first checkpoint, and with one task submitted again alone
-//! (`sbatch --array=1`), which runs exactly its own shard.
+//! task requeued by `scontrol requeue` and one told its time limit is near (USR1 to the
+//! batch shell, as `--signal` does), which checkpoints and requeues itself, both after their
+//! first checkpoint; and one task submitted again alone (`sbatch --array=1`) runs exactly its
+//! own shard.
 
 use std::io::Read as _;
 use std::os::unix::process::CommandExt as _;
