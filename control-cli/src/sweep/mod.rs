@@ -443,9 +443,12 @@ measure_cycles = 2
         assert!(report.ran.is_empty() && report.failed.is_empty());
         assert!(report.clone().into_result().is_err());
         let rows = collect(&s.out).unwrap();
-        // Only points touched by the sweep have point.json: the refused ones.
-        assert_eq!(rows.len(), 2);
-        assert!(rows
+        // The finished points had no point.json: the sweep wrote it, so they are collected.
+        assert_eq!(rows.len(), 4);
+        assert!(rows[..2]
+            .iter()
+            .all(|r| r.status == "done" && r.steps_per_cycle == 3000));
+        assert!(rows[2..]
             .iter()
             .all(|r| r.status == "refused" && r.message.contains("steps_per_cycle")));
         // --raise-steps makes them runnable with the bound's steps, rounded up to 100.

@@ -294,7 +294,30 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
         report.in_shard += 1;
         let dir = spec.out.join(&point.name);
         match readiness {
-            Readiness::Done => report.skipped.push(point.name.clone()),
+            Readiness::Done => {
+                // A finished point without point.json (a child's --force used to remove it)
+                // is still collected.
+                if !dir.join(POINT).exists() {
+                    let (extra, steps, raised_from) = match assess_run(spec, &point)? {
+                        Readiness::Runnable {
+                            extra,
+                            steps_per_cycle,
+                            raised_from,
+                            ..
+                        } => (extra, steps_per_cycle, raised_from),
+                        _ => (
+                            vec![],
+                            spec.scene_of(&point, &[])?.run.steps_per_cycle,
+                            None,
+                        ),
+                    };
+                    write_json(
+                        &dir.join(POINT),
+                        &record(spec, &point, &extra, steps, raised_from),
+                    )?;
+                }
+                report.skipped.push(point.name.clone());
+            }
             Readiness::Refused(reason, steps, min) => {
                 std::fs::create_dir_all(&dir)?;
                 write_json(&dir.join(POINT), &record(spec, &point, &[], steps, None))?;
