@@ -112,9 +112,9 @@ fn assert_same_sweep(expected: &Path, got: &Path, what: &str) {
     }
 }
 
-/// The sweep of these tests: four points of Fig. 1(b)'s scene, 62 cycles each (a second or
-/// two), a checkpoint at every cycle so that one exists long before a point ends.
-fn sweep_def(out: &Path) -> Vec<String> {
+/// The sweep of these tests: four points of Fig. 1(b)'s scene (f = 40 and 50 Hz, two seeds),
+/// 2 + `measure` cycles each.
+fn sweep_def(out: &Path, measure: u64) -> Vec<String> {
     let mut a: Vec<String> = vec![scene("fig1b.toml").display().to_string()];
     for x in [
         "--vary",
@@ -123,16 +123,24 @@ fn sweep_def(out: &Path) -> Vec<String> {
         "2",
         "--set",
         "run.relax_cycles=2",
-        "--set",
-        "run.measure_cycles=60",
     ] {
         a.push(x.into());
     }
+    a.extend(["--set".into(), format!("run.measure_cycles={measure}")]);
     a.extend(["--out".into(), out.display().to_string()]);
     a
 }
 
+/// A checkpoint at every cycle, so that one exists long before a point ends.
 const EVERY_CYCLE: [&str; 2] = ["--checkpoint-every-cycles", "1"];
+
+/// Measured cycles of the sweeps killed or signalled here: a point ends some 0.3 s after its
+/// first checkpoint, and the test acts within milliseconds of seeing it.
+const LOCAL_CYCLES: u64 = 30;
+
+/// Measured cycles on the cluster, where a requeue passes through slurmctld and slurmd: a
+/// point ends some 0.7 s after its first checkpoint.
+const SLURM_CYCLES: u64 = 60;
 
 fn cli_ok(h: &Harness, args: &[String], what: &str) -> Output {
     let out = h.cli(&args.iter().map(String::as_str).collect::<Vec<_>>());
@@ -146,9 +154,9 @@ fn cli_ok(h: &Harness, args: &[String], what: &str) -> Output {
     out
 }
 
-fn local_sweep(h: &Harness, out: &Path) {
+fn local_sweep(h: &Harness, out: &Path, measure: u64) {
     let mut args = vec!["sweep".to_string()];
-    args.extend(sweep_def(out));
+    args.extend(sweep_def(out, measure));
     args.extend(EVERY_CYCLE.map(String::from));
     args.extend(["--jobs".into(), "2".into()]);
     cli_ok(h, &args, "the local sweep");
@@ -185,10 +193,10 @@ fn a_killed_sweep_resumes_its_points_bit_for_bit() {
     let mut h = Harness::new("sweep_resume", Duration::from_secs(240));
     let straight = h.dir.join("straight");
     let killed = h.dir.join("killed");
-    local_sweep(&h, &straight);
+    local_sweep(&h, &straight, LOCAL_CYCLES);
 
     let mut args = vec!["sweep".to_string()];
-    args.extend(sweep_def(&killed));
+    args.extend(sweep_def(&killed, LOCAL_CYCLES));
     args.extend(EVERY_CYCLE.map(String::from));
     args.extend(["--jobs".into(), "2".into()]);
     let mut cmd = h.command("control-cli");
@@ -268,10 +276,10 @@ fn a_sweep_told_its_time_is_up_checkpoints_and_continues_bit_for_bit() {
     let mut h = Harness::new("sweep_usr1", Duration::from_secs(240));
     let straight = h.dir.join("straight");
     let stopped = h.dir.join("stopped");
-    local_sweep(&h, &straight);
+    local_sweep(&h, &straight, LOCAL_CYCLES);
 
     let mut args = vec!["sweep".to_string()];
-    args.extend(sweep_def(&stopped));
+    args.extend(sweep_def(&stopped, LOCAL_CYCLES));
     args.extend(["--jobs".into(), "1".into()]);
     let mut cmd = h.command("control-cli");
     cmd.args(&args);
@@ -680,10 +688,10 @@ fn a_slurm_array_gives_the_bits_of_a_local_sweep_and_resumes_requeued_tasks() {
     };
     let local = h.dir.join("local");
     let out = h.dir.join("array");
-    local_sweep(&h, &local);
+    local_sweep(&h, &local, SLURM_CYCLES);
 
     let mut plan = vec!["sweep".to_string(), "plan".into()];
-    plan.extend(sweep_def(&out));
+    plan.extend(sweep_def(&out, SLURM_CYCLES));
     plan.extend(EVERY_CYCLE.map(String::from));
     plan.extend(["--emit", "slurm", "--shards", "2"].map(String::from));
     let text = String::from_utf8(cli_ok(&h, &plan, "sweep plan").stdout).unwrap();
