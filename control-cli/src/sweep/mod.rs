@@ -2,10 +2,14 @@
 //!
 //! A sweep is the cartesian product of the `--vary` keys times the seeds. Every point gets a
 //! folder named after its parameters (`f=20_A0=0.3_seed=1`), holding `point.json` (what the
-//! point is), `run.log` (the child's output) and, once done, the child's `summary.json`. A
-//! point whose `summary.json` exists is skipped, so an interrupted sweep resumes where it
-//! stopped, and `--shard i/n` lets a Slurm array, GNU parallel or HTCondor share the points
-//! with no daemon of ours: shard i runs the points k with k mod n = i.
+//! point is), `run.log` (the child's output, every attempt's), while it runs the child's
+//! `checkpoint.bin` (`run --checkpoint-every-minutes`, every 5 minutes unless told) and, once
+//! done, the child's `summary.json`. Run again, a sweep skips the points whose `summary.json`
+//! exists and continues the others from their checkpoints (`run --resume`), so that a sweep
+//! killed at any moment ends with the bits of one never killed; `--shard i/n` lets a Slurm
+//! array, GNU parallel or HTCondor share the points with no daemon of ours: shard i runs the
+//! points k with k mod n = i. A finished point of another scene stops the sweep before any
+//! point runs; a checkpoint of another scene or build fails its point with `run`'s reason.
 //!
 //! Points whose step is past the integrator's stability bound (low f with few steps per
 //! cycle, large γ) are not run: they get `refused.json` with the bound's message and the
@@ -19,10 +23,13 @@ use std::path::PathBuf;
 use anyhow::{anyhow, Result};
 use clap::{Args, Subcommand, ValueEnum};
 
+mod checkpoints;
 mod collect;
 mod plan;
 mod run;
+mod stop;
 
+pub use checkpoints::*;
 pub use collect::*;
 pub use plan::*;
 pub use run::*;
@@ -32,7 +39,19 @@ pub use run::*;
 // ---------------------------------------------------------------------------------------
 
 #[derive(Debug, Args)]
-#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+#[command(
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true,
+    after_help = "Resuming: every point writes POINT/checkpoint.bin while it runs (every 5 minutes \
+of wall time unless told). After a kill, a reboot or a time limit, run the same command again: \
+finished points (summary.json) are skipped and the others continue from their checkpoints, \
+with the same bits as a sweep never interrupted. SIGUSR1 (a batch system's warning before its \
+time limit) makes the running points write a checkpoint at their next cycle boundary and \
+stop, and the sweep start no more. A checkpoint of another scene or build fails \
+its point with the reason (in failed.txt and points.csv): delete that checkpoint.bin to start \
+the point from zero. A finished point of another scene in --out stops the sweep before \
+anything runs."
+)]
 pub struct SweepArgs {
     #[command(subcommand)]
     pub action: Option<SweepAction>,
@@ -91,9 +110,36 @@ pub struct ExecArgs {
     /// Let the children draw their figures (snapshot, displacements); off by default for speed.
     #[arg(long)]
     pub figures: bool,
+    #[command(flatten)]
+    pub checkpoints: PointCheckpointArgs,
+}
+
+/// How often every point writes its checkpoint: shared by `sweep` and `sweep plan`.
+#[derive(Debug, Args, Clone, Default)]
+pub struct PointCheckpointArgs {
+    /// Every point writes POINT/checkpoint.bin at every K-th drive cycle boundary (besides
+    /// the --checkpoint-every-minutes schedule); a killed point resumes from it.
+    #[arg(long, value_name = "K")]
+    pub checkpoint_every_cycles: Option<u64>,
+    /// Every point writes POINT/checkpoint.bin at the first cycle boundary after every T
+    /// minutes of wall time [default: 5].
+    #[arg(long, value_name = "T")]
+    pub checkpoint_every_minutes: Option<f64>,
+    /// No checkpoints: a point killed before its summary starts again from zero.
+    #[arg(long, conflicts_with_all = ["checkpoint_every_cycles", "checkpoint_every_minutes"])]
+    pub no_checkpoints: bool,
 }
 
 #[derive(Debug, Args)]
+#[command(
+    after_help = "The Slurm script fixes its number of tasks N: `sbatch SCRIPT` runs the tasks \
+0 to N-1, `sbatch --array=K SCRIPT` runs task K again alone (its finished points are skipped). \
+A task requeued (`scontrol requeue JOB_K`, a node failure, a preemption) resumes its points \
+from their checkpoints, and 120 s before its time limit a task checkpoints its running point \
+and requeues itself (`--signal=B:USR1@120`); its log (--output, appended) says which attempt \
+it is. `--emit list` \
+prints the same N shards as commands: run any line again to resume it."
+)]
 pub struct PlanArgs {
     /// Scene file (TOML), e.g. scenes/fig2.toml.
     pub scene: PathBuf,
@@ -105,11 +151,13 @@ pub struct PlanArgs {
     /// Number of array tasks / lines (default: one per point).
     #[arg(long)]
     pub shards: Option<usize>,
+    #[command(flatten)]
+    pub checkpoints: PointCheckpointArgs,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Emit {
-    /// A Slurm job-array script (`sbatch` it).
+    /// A Slurm job-array script (`sbatch` it; `sbatch --array=K` reruns task K alone).
     Slurm,
     /// One `control-cli sweep ... --shard k/N` per line (`| parallel -j 8`).
     List,
@@ -125,7 +173,11 @@ pub fn run(args: SweepArgs) -> Result<()> {
     match args.action {
         Some(SweepAction::Plan(p)) => {
             let spec = SweepSpec::from_args(&p.scene, &p.def)?;
-            print!("{}", plan_text(&spec, &p.def, p.emit, p.shards)?);
+            let checkpoints = Checkpointing::from_args(&p.checkpoints)?;
+            print!(
+                "{}",
+                plan_text(&spec, &p.def, &checkpoints, p.emit, p.shards)?
+            );
             Ok(())
         }
         Some(SweepAction::Collect(c)) => {
@@ -382,6 +434,7 @@ measure_cycles = 2
             jobs: 2,
             shard: None,
             figures: false,
+            checkpoints: Checkpointing::default(),
             exe: Some(PathBuf::from("/nonexistent/control-cli")),
         };
         let report = execute(&s, &opts).unwrap();
@@ -390,9 +443,12 @@ measure_cycles = 2
         assert!(report.ran.is_empty() && report.failed.is_empty());
         assert!(report.clone().into_result().is_err());
         let rows = collect(&s.out).unwrap();
-        // Only points touched by the sweep have point.json: the refused ones.
-        assert_eq!(rows.len(), 2);
-        assert!(rows
+        // The finished points had no point.json: the sweep wrote it, so they are collected.
+        assert_eq!(rows.len(), 4);
+        assert!(rows[..2]
+            .iter()
+            .all(|r| r.status == "done" && r.steps_per_cycle == 3000));
+        assert!(rows[2..]
             .iter()
             .all(|r| r.status == "refused" && r.message.contains("steps_per_cycle")));
         // --raise-steps makes them runnable with the bound's steps, rounded up to 100.
@@ -481,19 +537,40 @@ measure_cycles = 2
             first_seed: 1,
             ..Default::default()
         };
-        let list = plan_text(&s, &def, Emit::List, None).unwrap();
+        let every = Checkpointing::default();
+        let list = plan_text(&s, &def, &every, Emit::List, None).unwrap();
         let lines: Vec<&str> = list.lines().collect();
         assert_eq!(lines.len(), 6);
         assert!(
             lines[0].contains("sweep") && lines[0].contains("--vary plate.frequency_hz=20:40:10")
         );
-        assert!(lines[5].ends_with("--jobs 1 --shard 5/6"), "{}", lines[5]);
-        let slurm = plan_text(&s, &def, Emit::Slurm, Some(3)).unwrap();
+        assert!(
+            lines[5].ends_with("--checkpoint-every-minutes 5 --jobs 1 --shard 5/6"),
+            "{}",
+            lines[5]
+        );
+        let slurm = plan_text(&s, &def, &every, Emit::Slurm, Some(3)).unwrap();
         assert!(slurm.starts_with("#!/bin/bash"));
-        assert!(slurm.contains("#SBATCH --array=0-2"));
-        assert!(slurm.contains(
-            "--shard $((SLURM_ARRAY_TASK_ID - SLURM_ARRAY_TASK_MIN))/$SLURM_ARRAY_TASK_COUNT"
-        ));
+        assert!(slurm.contains("#SBATCH --array=0-2\n"));
+        assert!(slurm.contains("#SBATCH --requeue\n"));
+        assert!(slurm.contains("#SBATCH --open-mode=append\n"));
+        assert!(slurm.contains("#SBATCH --signal=B:USR1@120\n"));
+        // The count is the script's, not the array's: `sbatch --array=2` runs shard 2 of 3.
+        assert!(slurm.contains("\nshards=3\n"));
+        assert!(
+            slurm.contains("--checkpoint-every-minutes 5 --jobs 1 --shard \"$task/$shards\" &\n")
+        );
+        assert!(
+            !slurm.contains("SLURM_ARRAY_TASK_COUNT") && !slurm.contains("SLURM_ARRAY_TASK_MIN")
+        );
+        let none = Checkpointing {
+            every_cycles: None,
+            every_minutes: None,
+        };
+        let list = plan_text(&s, &def, &none, Emit::List, Some(2)).unwrap();
+        assert!(list
+            .lines()
+            .all(|l| l.contains(" --no-checkpoints --jobs 1 --shard ")));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -509,7 +586,15 @@ measure_cycles = 2
             4000,
             Some(3000),
         );
-        let args = child_args(&rec, &s.out, false);
+        let fresh = PointRun {
+            figures: false,
+            checkpoints: Checkpointing {
+                every_cycles: Some(10),
+                every_minutes: Some(2.5),
+            },
+            resume: false,
+        };
+        let args = child_args(&rec, &s.out, &fresh);
         assert_eq!(args[0], "run");
         assert!(args
             .windows(2)
@@ -518,12 +603,68 @@ measure_cycles = 2
         assert!(args
             .windows(2)
             .any(|w| w == ["--set", "run.steps_per_cycle=4000"]));
-        assert!(args.ends_with(&[
-            "--out".into(),
-            s.out.join("f=20_seed=1").display().to_string(),
-            "--force".into(),
-            "--no-figures".into()
-        ]));
+        let point_dir = s.out.join("f=20_seed=1").display().to_string();
+        let schedule = [
+            "--checkpoint-every-cycles".to_string(),
+            "10".into(),
+            "--checkpoint-every-minutes".into(),
+            "2.5".into(),
+        ];
+        let tail = |head: &[&str]| -> Vec<String> {
+            head.iter()
+                .map(|s| s.to_string())
+                .chain(schedule.iter().cloned())
+                .collect()
+        };
+        assert!(args.ends_with(&tail(&["--out", &point_dir, "--no-figures"])));
+        // A point with a checkpoint continues from it, into the same folder.
+        let resumed = child_args(
+            &rec,
+            &s.out,
+            &PointRun {
+                resume: true,
+                ..fresh
+            },
+        );
+        assert!(resumed.ends_with(&tail(&["--resume", &point_dir, "--no-figures"])));
+        assert!(!resumed.iter().any(|a| a == "--force" || a == "--out"));
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn checkpoint_flags_default_to_five_minutes_and_are_checked() {
+        let args = |cycles: Option<u64>, minutes: Option<f64>, none: bool| PointCheckpointArgs {
+            checkpoint_every_cycles: cycles,
+            checkpoint_every_minutes: minutes,
+            no_checkpoints: none,
+        };
+        let d = Checkpointing::from_args(&args(None, None, false)).unwrap();
+        assert_eq!(d, Checkpointing::default());
+        assert_eq!(d.flags(), ["--checkpoint-every-minutes", "5"]);
+        let k = Checkpointing::from_args(&args(Some(3), None, false)).unwrap();
+        assert_eq!(
+            k.flags(),
+            [
+                "--checkpoint-every-cycles",
+                "3",
+                "--checkpoint-every-minutes",
+                "5"
+            ]
+        );
+        let off = Checkpointing::from_args(&args(None, None, true)).unwrap();
+        assert!(off.flags().is_empty());
+        assert_eq!(off.sweep_flags(), ["--no-checkpoints"]);
+        for bad in [
+            args(Some(0), None, false),
+            args(None, Some(0.0), false),
+            args(None, Some(-1.0), false),
+            args(None, Some(f64::NAN), false),
+        ] {
+            let e = Checkpointing::from_args(&bad).unwrap_err().to_string();
+            assert!(
+                e.contains("--checkpoint-every") && e.contains("--no-checkpoints"),
+                "{e}"
+            );
+        }
     }
 }

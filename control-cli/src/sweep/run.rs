@@ -5,6 +5,7 @@ use anyhow::{bail, Context, Result};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use sim_node::engine::{Physics, StepBound};
+use std::fmt::Write as _;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -19,6 +20,7 @@ pub struct ExecOptions {
     pub jobs: usize,
     pub shard: Option<Shard>,
     pub figures: bool,
+    pub checkpoints: Checkpointing,
     /// The binary whose `run` the children call (default: this one).
     pub exe: Option<PathBuf>,
 }
@@ -38,6 +40,7 @@ impl ExecOptions {
                 .map(|s| Shard::parse(s, a.shard_base))
                 .transpose()?,
             figures: a.figures,
+            checkpoints: Checkpointing::from_args(&a.checkpoints)?,
             exe: None,
         })
     }
@@ -93,11 +96,68 @@ pub const REFUSED: &str = "refused.json";
 pub const FAILED: &str = "failed.txt";
 
 /// Whether a point is done, runnable (and how) or refused; a scene that does not load at
-/// all (a typo in a key) is an error for the whole sweep.
+/// all (a typo in a key), or a finished point of another scene in the folder, is an error for
+/// the whole sweep.
 pub fn assess(spec: &SweepSpec, point: &Point) -> Result<Readiness> {
-    if spec.out.join(&point.name).join(SUMMARY).exists() {
-        return Ok(Readiness::Done);
+    let readiness = assess_run(spec, point)?;
+    let summary = spec.out.join(&point.name).join(SUMMARY);
+    if !summary.exists() {
+        return Ok(readiness);
     }
+    let extra = match &readiness {
+        Readiness::Runnable { extra, .. } => extra.clone(),
+        _ => vec![],
+    };
+    let differences = scene_differences(&summary, &spec.scene_of(point, &extra)?)?;
+    if !differences.is_empty() {
+        bail!(
+            "{} holds the result of another scene ({}); this sweep would mix it with its own \
+             points: choose another --out, or delete that folder to run the point again",
+            summary.parent().unwrap_or(&summary).display(),
+            differences.join(", ")
+        );
+    }
+    Ok(Readiness::Done)
+}
+
+/// The keys whose values differ between the scene a finished point ran (its summary.json)
+/// and `scene`, as `section.key is X there, Y now`. Keys only one side knows (a summary of an
+/// older build) are not compared.
+fn scene_differences(summary: &Path, scene: &msgs::Scene) -> Result<Vec<String>> {
+    let text = std::fs::read_to_string(summary)
+        .with_context(|| format!("cannot read {}", summary.display()))?;
+    let done: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{} does not parse", summary.display()))?;
+    // Through the same text as the summary's, so that equal numbers compare equal.
+    let now: serde_json::Value = serde_json::from_str(&serde_json::to_string(scene)?)?;
+    let (Some(done), Some(now)) = (
+        done.get("scene").and_then(|s| s.as_object()),
+        now.as_object(),
+    ) else {
+        return Ok(vec![]);
+    };
+    let mut out = vec![];
+    for (section, was) in done {
+        let Some(is) = now.get(section) else {
+            continue;
+        };
+        match (was.as_object(), is.as_object()) {
+            (Some(was), Some(is)) => {
+                for (key, a) in was {
+                    if let Some(b) = is.get(key).filter(|b| *b != a) {
+                        out.push(format!("{section}.{key} is {a} there, {b} now"));
+                    }
+                }
+            }
+            _ if was != is => out.push(format!("{section} is {was} there, {is} now")),
+            _ => {}
+        }
+    }
+    Ok(out)
+}
+
+/// How a point would run: with which steps per cycle, or refused by the stability bound.
+fn assess_run(spec: &SweepSpec, point: &Point) -> Result<Readiness> {
     let scene = spec.scene_of(point, &[])?;
     let physics = Physics::from_scene(&scene);
     let bound = StepBound::of(
@@ -150,6 +210,11 @@ pub struct Report {
     pub total: usize,
     pub in_shard: usize,
     pub ran: Vec<String>,
+    /// Points (run or failed) that continued from their checkpoint.
+    pub resumed: Vec<String>,
+    /// Points that wrote a checkpoint and stopped on SIGUSR1, and whether one came.
+    pub stopped: Vec<String>,
+    pub stop_requested: bool,
     pub skipped: Vec<String>,
     /// (point, reason)
     pub refused: Vec<(String, String)>,
@@ -161,10 +226,11 @@ pub struct Report {
 impl Report {
     pub fn print(&self) {
         eprintln!(
-            "sweep: {} points, {} in this shard: {} run, {} already done, {} refused, {} failed ({:.1} s wall on {} jobs)",
+            "sweep: {} points, {} in this shard: {} run ({} resumed from a checkpoint), {} already done, {} refused, {} failed ({:.1} s wall on {} jobs)",
             self.total,
             self.in_shard,
             self.ran.len(),
+            self.resumed.len(),
             self.skipped.len(),
             self.refused.len(),
             self.failed.len(),
@@ -177,9 +243,23 @@ impl Report {
         for (p, r) in &self.failed {
             eprintln!("failed  {p}: {r}");
         }
+        if self.stop_requested {
+            eprintln!(
+                "stopped on SIGUSR1: {} points wrote a checkpoint and stopped ({}); run the same \
+                 command again to continue them",
+                self.stopped.len(),
+                self.stopped.join(", ")
+            );
+        }
     }
 
     pub fn into_result(self) -> Result<()> {
+        if self.stop_requested {
+            bail!(
+                "stopped on SIGUSR1 before every point was done; run the same command again to \
+                 continue from the checkpoints"
+            );
+        }
         if self.refused.is_empty() && self.failed.is_empty() {
             Ok(())
         } else {
@@ -203,15 +283,41 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
         jobs: opts.jobs,
         ..Default::default()
     };
-    let mut todo = vec![];
-    for point in all
+    // Every point first: a point that cannot be part of this sweep stops it before any runs.
+    let assessed = all
         .into_iter()
         .filter(|p| opts.shard.is_none_or(|s| s.contains(p)))
-    {
+        .map(|p| assess(spec, &p).map(|r| (p, r)))
+        .collect::<Result<Vec<_>>>()?;
+    let mut todo = vec![];
+    for (point, readiness) in assessed {
         report.in_shard += 1;
         let dir = spec.out.join(&point.name);
-        match assess(spec, &point)? {
-            Readiness::Done => report.skipped.push(point.name.clone()),
+        match readiness {
+            Readiness::Done => {
+                // A finished point without point.json (a child's --force used to remove it)
+                // is still collected.
+                if !dir.join(POINT).exists() {
+                    let (extra, steps, raised_from) = match assess_run(spec, &point)? {
+                        Readiness::Runnable {
+                            extra,
+                            steps_per_cycle,
+                            raised_from,
+                            ..
+                        } => (extra, steps_per_cycle, raised_from),
+                        _ => (
+                            vec![],
+                            spec.scene_of(&point, &[])?.run.steps_per_cycle,
+                            None,
+                        ),
+                    };
+                    write_json(
+                        &dir.join(POINT),
+                        &record(spec, &point, &extra, steps, raised_from),
+                    )?;
+                }
+                report.skipped.push(point.name.clone());
+            }
             Readiness::Refused(reason, steps, min) => {
                 std::fs::create_dir_all(&dir)?;
                 write_json(&dir.join(POINT), &record(spec, &point, &[], steps, None))?;
@@ -234,9 +340,17 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
                 std::fs::create_dir_all(&dir)?;
                 let _ = std::fs::remove_file(dir.join(REFUSED));
                 let _ = std::fs::remove_file(dir.join(FAILED));
+                let resume = dir.join(CHECKPOINT).is_file();
+                if !resume {
+                    // What a killed attempt without a checkpoint left is of no use; the sweep
+                    // clears it (the child's --force would take point.json with it).
+                    crate::outdir::clear_results(&dir).with_context(|| {
+                        format!("cannot clear the earlier attempt in {}", dir.display())
+                    })?;
+                }
                 let rec = record(spec, &point, &extra, steps_per_cycle, raised_from);
                 write_json(&dir.join(POINT), &rec)?;
-                todo.push((rec, cost));
+                todo.push((rec, cost, resume));
             }
         }
     }
@@ -248,7 +362,7 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
         Some(e) => e.clone(),
         None => std::env::current_exe().context("cannot find this binary to run the points")?,
     };
-    let total_cost: f64 = todo.iter().map(|(_, c)| c).sum();
+    let total_cost: f64 = todo.iter().map(|(_, c, _)| c).sum();
     let multi = MultiProgress::new();
     if !std::io::stderr().is_terminal() {
         multi.set_draw_target(ProgressDrawTarget::hidden());
@@ -265,7 +379,13 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
     bar.enable_steady_tick(Duration::from_millis(500));
     let next = AtomicUsize::new(0);
     let finished = AtomicUsize::new(0);
-    let results: Mutex<Vec<(String, Result<(), String>)>> = Mutex::new(vec![]);
+    stop::catch();
+    let children = stop::Children::default();
+    let workers = opts.jobs.min(n_todo);
+    let working = AtomicUsize::new(workers);
+    // (point, resumed, outcome)
+    type Outcome = (String, bool, Result<(), PointError>);
+    let results: Mutex<Vec<Outcome>> = Mutex::new(vec![]);
     let say = |msg: String| {
         if multi.is_hidden() {
             eprintln!("{msg}");
@@ -274,7 +394,14 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
         }
     };
     std::thread::scope(|s| {
-        for _ in 0..opts.jobs.min(n_todo) {
+        // Passes a SIGUSR1 on to the children until the last worker is done.
+        s.spawn(|| {
+            while working.load(Ordering::SeqCst) > 0 {
+                children.pass_on();
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        });
+        for _ in 0..workers {
             s.spawn(|| {
                 let line = multi.add(ProgressBar::new_spinner());
                 line.set_style(
@@ -282,42 +409,73 @@ pub fn execute(spec: &SweepSpec, opts: &ExecOptions) -> Result<Report> {
                         .expect("valid template"),
                 );
                 loop {
+                    if stop::requested() {
+                        break;
+                    }
                     let k = next.fetch_add(1, Ordering::SeqCst);
-                    let Some((rec, cost)) = todo.get(k) else {
+                    let Some((rec, cost, resume)) = todo.get(k) else {
                         break;
                     };
                     line.reset_elapsed();
                     line.set_message(rec.point.name.clone());
                     line.enable_steady_tick(Duration::from_millis(250));
                     let t0 = Instant::now();
-                    let outcome = run_point(&exe, spec, rec, opts.figures);
+                    let child = PointRun {
+                        figures: opts.figures,
+                        checkpoints: opts.checkpoints,
+                        resume: *resume,
+                    };
+                    let outcome = run_point(&exe, spec, rec, &child, &children);
                     let done = finished.fetch_add(1, Ordering::SeqCst) + 1;
                     bar.inc((cost / 1e6).round() as u64);
                     bar.set_message(format!("{done}/{n_todo} points"));
                     say(format!(
-                        "[{done}/{n_todo}] {} {} in {:.1} s",
+                        "[{done}/{n_todo}] {} {}{} in {:.1} s",
                         rec.point.name,
-                        if outcome.is_ok() { "done" } else { "FAILED" },
+                        match outcome {
+                            Ok(()) => "done",
+                            Err(PointError::Stopped(_)) => "stopped at its checkpoint",
+                            Err(PointError::Failed(_)) => "FAILED",
+                        },
+                        if *resume {
+                            " (resumed from its checkpoint)"
+                        } else {
+                            ""
+                        },
                         t0.elapsed().as_secs_f64()
                     ));
                     results
                         .lock()
                         .expect("no panics while holding the lock")
-                        .push((rec.point.name.clone(), outcome));
+                        .push((rec.point.name.clone(), *resume, outcome));
                 }
                 line.finish_and_clear();
+                working.fetch_sub(1, Ordering::SeqCst);
             });
         }
     });
     bar.finish_and_clear();
-    for (name, outcome) in results.into_inner().expect("threads joined") {
+    for (name, resumed, outcome) in results.into_inner().expect("threads joined") {
+        if resumed {
+            report.resumed.push(name.clone());
+        }
         match outcome {
             Ok(()) => report.ran.push(name),
-            Err(e) => report.failed.push((name, e)),
+            Err(PointError::Stopped(_)) => report.stopped.push(name),
+            Err(PointError::Failed(e)) => report.failed.push((name, e)),
         }
     }
+    report.stop_requested = stop::requested();
     report.wall_seconds = started.elapsed().as_secs_f64();
     Ok(report)
+}
+
+/// Why a point did not finish.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PointError {
+    /// SIGUSR1 asked it to stop (at a checkpoint, when it writes them).
+    Stopped(String),
+    Failed(String),
 }
 
 pub(super) fn record(
@@ -342,58 +500,115 @@ pub(super) fn record(
     }
 }
 
+/// How one child runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointRun {
+    pub figures: bool,
+    pub checkpoints: Checkpointing,
+    /// Continue from the point's checkpoint.bin (`run --resume`) instead of from zero.
+    pub resume: bool,
+}
+
 /// The child's command line (without the binary).
-pub fn child_args(rec: &PointRecord, out: &Path, figures: bool) -> Vec<String> {
+pub fn child_args(rec: &PointRecord, out: &Path, child: &PointRun) -> Vec<String> {
     let mut args = vec!["run".to_string(), rec.scene.display().to_string()];
     for o in &rec.overrides {
         args.push("--set".into());
         args.push(o.clone());
     }
-    args.push("--out".into());
-    args.push(out.join(&rec.point.name).display().to_string());
-    // The sweep already skips finished points (summary.json); what is left of a killed
-    // attempt is replaced, which `run` only does when told.
-    args.push("--force".into());
-    if !figures {
+    let dir = out.join(&rec.point.name).display().to_string();
+    if child.resume {
+        // `run` checks that the checkpoint is of this scene and build, and refuses otherwise.
+        args.push("--resume".into());
+        args.push(dir);
+    } else {
+        // The sweep skips finished points (summary.json) and cleared what a killed attempt
+        // left, so `run` finds no earlier result here.
+        args.push("--out".into());
+        args.push(dir);
+    }
+    if !child.figures {
         args.push("--no-figures".into());
     }
+    args.extend(child.checkpoints.flags());
     args
 }
 
-/// One child, its output in run.log; a failure leaves failed.txt with the log's last lines.
+/// One child, its output appended to run.log (a resumed point keeps the log of its earlier
+/// attempts); a failure leaves failed.txt with this attempt's last lines.
 pub(super) fn run_point(
     exe: &Path,
     spec: &SweepSpec,
     rec: &PointRecord,
-    figures: bool,
-) -> Result<(), String> {
+    child: &PointRun,
+    children: &stop::Children,
+) -> Result<(), PointError> {
+    let failed = PointError::Failed;
     let dir = spec.out.join(&rec.point.name);
     let log_path = dir.join("run.log");
-    let log = std::fs::File::create(&log_path)
-        .map_err(|e| format!("cannot create {}: {e}", log_path.display()))?;
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .map_err(|e| failed(format!("cannot create {}: {e}", log_path.display())))?;
+    let attempt_start = log.metadata().map(|m| m.len()).unwrap_or(0);
+    let checkpoint = dir.join(CHECKPOINT);
+    {
+        use std::io::Write as _;
+        let line = if child.resume {
+            format!("sweep: resuming from {}\n", checkpoint.display())
+        } else {
+            "sweep: starting from step 0\n".to_string()
+        };
+        log.write_all(line.as_bytes())
+            .map_err(|e| failed(format!("cannot write {}: {e}", log_path.display())))?;
+    }
     let err_log = log
         .try_clone()
-        .map_err(|e| format!("cannot share {}: {e}", log_path.display()))?;
-    let status = Command::new(exe)
-        .args(child_args(rec, &spec.out, figures))
+        .map_err(|e| failed(format!("cannot share {}: {e}", log_path.display())))?;
+    let mut process = Command::new(exe)
+        .args(child_args(rec, &spec.out, child))
         .stdin(Stdio::null())
         .stdout(log)
         .stderr(err_log)
-        .status()
-        .map_err(|e| format!("cannot start {}: {e}", exe.display()))?;
+        .spawn()
+        .map_err(|e| failed(format!("cannot start {}: {e}", exe.display())))?;
+    children.add(process.id());
+    children.pass_on();
+    stop::wait_unreaped(process.id());
+    children.remove(process.id());
+    let status = process
+        .wait()
+        .map_err(|e| failed(format!("cannot wait for {}: {e}", exe.display())))?;
     if status.success() && dir.join(SUMMARY).exists() {
+        // The summary is the point's result; its checkpoint is of no further use.
+        let _ = std::fs::remove_file(&checkpoint);
         return Ok(());
     }
-    let text = std::fs::read_to_string(&log_path).unwrap_or_default();
+    let text = std::fs::read(&log_path)
+        .map(|b| String::from_utf8_lossy(&b[(attempt_start as usize).min(b.len())..]).into_owned())
+        .unwrap_or_default();
     let reason = text
         .lines()
         .rev()
         .find(|l| l.starts_with("Error:"))
         .unwrap_or_else(|| text.lines().last().unwrap_or("no output"))
         .to_string();
-    let reason = format!("{status}: {reason} (see {})", log_path.display());
+    let mut reason = format!("{status}: {reason} (see {})", log_path.display());
+    if stop::requested() {
+        // Not a failure: the point continues from its checkpoint when the sweep runs again.
+        return Err(PointError::Stopped(reason));
+    }
+    if child.resume {
+        let _ = write!(
+            reason,
+            "; the point resumed from {}: if its scene or the build changed on purpose, \
+             delete that file and the point starts again from zero",
+            checkpoint.display()
+        );
+    }
     let _ = std::fs::write(dir.join(FAILED), &reason);
-    Err(reason)
+    Err(failed(reason))
 }
 
 pub(super) fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
