@@ -104,7 +104,7 @@ fn a_sweep_collects_every_point_and_a_second_call_runs_none() {
         let said = String::from_utf8_lossy(&again.stdout).into_owned()
             + &String::from_utf8_lossy(&again.stderr);
         assert!(
-            said.contains(&format!("0 run, {expected} already done")),
+            said.contains(&format!("{expected} already done")) && said.contains(": 0 run"),
             "{name}: {said}"
         );
         assert_eq!(
