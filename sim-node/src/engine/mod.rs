@@ -710,7 +710,10 @@ impl Simulation {
                 + p.vy.len()
                 + p.ax.len()
                 + p.ay.len()
-                + p.radius.len());
+                + p.radius.len()
+                + p.omega.len()
+                + p.theta.len()
+                + p.alpha.len());
         bytes +=
             std::mem::size_of::<i32>() * p.wraps.len() + std::mem::size_of::<u32>() * p.id.len();
         bytes += match &self.now.stepper {
@@ -783,6 +786,23 @@ impl Simulation {
             x_unwrapped: p.x[i] + wraps * self.physics.width,
             diameter: 2.0 * p.radius_of(i),
         }
+    }
+
+    /// Every particle's angular velocity ω (rad/s, counter-clockwise) and angle θ turned
+    /// since the start (rad), in id order, when the scene turns rotation on (docs/model.md
+    /// §9); `None` for a scene without rotation.
+    pub fn rotation_states(&self) -> Option<(Vec<f64>, Vec<f64>)> {
+        let p = &self.now.particles;
+        if p.omega.is_empty() {
+            return None;
+        }
+        let n = p.len();
+        let (mut omega, mut theta) = (vec![0.0; n], vec![0.0; n]);
+        for (i, &id) in p.id.iter().enumerate() {
+            omega[id as usize] = p.omega[i];
+            theta[id as usize] = p.theta[i];
+        }
+        Some((omega, theta))
     }
 
     /// Writes every particle's state in id order (`out.len()` must be N).

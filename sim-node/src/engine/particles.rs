@@ -26,6 +26,13 @@ pub struct Particles {
     pub wraps: Vec<i32>,
     /// Identity of the particle stored at each index (arrays are reordered for locality).
     pub id: Vec<u32>,
+    /// Angular velocity ω, rad/s, counter-clockwise (empty unless the scene turns rotation
+    /// on: docs/model.md §9).
+    pub omega: Vec<f64>,
+    /// Angle θ turned since the start, rad (empty unless rotating).
+    pub theta: Vec<f64>,
+    /// Angular acceleration α, rad/s² (empty unless rotating).
+    pub alpha: Vec<f64>,
     /// Radius of every particle when monodisperse, m.
     pub radius0: f64,
 }
@@ -77,6 +84,9 @@ impl Particles {
             &mut self.vx,
             &mut self.vy,
             &mut self.radius,
+            &mut self.omega,
+            &mut self.theta,
+            &mut self.alpha,
         ] {
             plan.apply(v);
         }
@@ -164,6 +174,9 @@ pub fn initial_particles(
         },
         wraps: if periodic { vec![0; n] } else { Vec::new() },
         id: (0..n as u32).collect(),
+        omega: Vec::new(),
+        theta: Vec::new(),
+        alpha: Vec::new(),
         radius0: d0 / 2.0,
     })
 }

@@ -211,6 +211,7 @@ mod tests {
             },
             id,
             radius0: 5e-4,
+            ..Default::default()
         }
     }
 
