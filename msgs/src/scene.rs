@@ -31,6 +31,10 @@ pub struct Scene {
     pub contact: Contact,
     #[serde(default)]
     pub gravity: Gravity,
+    /// Coulomb friction with a tangential spring, and rotation (beyond the paper,
+    /// docs/model.md §9); absent: none.
+    #[serde(default)]
+    pub friction: Friction,
     #[serde(default)]
     pub initial: Initial,
     pub run: Run,
@@ -125,6 +129,78 @@ pub struct Contact {
     /// Clip the dashpot so that the normal force never pulls (not the paper's law).
     #[serde(default)]
     pub clip_attraction: bool,
+    /// The elastic normal law: the paper's linear spring, or Hertz's δ^{3/2} (beyond the
+    /// paper, docs/model.md §9).
+    #[serde(default)]
+    pub normal_law: NormalLaw,
+    /// Y_H of the Hertz law a = Y_H |δ|^{3/2}, in m^{-1/2} s⁻² (with `normal_law = "hertz"`,
+    /// in place of Y).
+    pub hertz_stiffness_per_s2_per_sqrt_m: Option<f64>,
+    /// The largest overlap at which the stability check takes Hertz's stiffness
+    /// dF/dδ = 1.5 Y_H √δ, in d0.
+    #[serde(default = "hertz_max_overlap")]
+    pub hertz_max_overlap_d0: f64,
+}
+
+/// The elastic normal law (docs/model.md §1, §9).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NormalLaw {
+    /// a = Y δ, the paper's eq. 1a.
+    #[default]
+    Linear,
+    /// a = Y_H |δ|^{3/2}, beyond the paper.
+    Hertz,
+}
+
+/// Coulomb friction with a tangential spring (Cundall-Strack), separately for pairs, the
+/// side walls and the plate (docs/model.md §9). Each contact type's law is on when its μ
+/// is above 0; it then needs a tangential stiffness or damping. Any law on turns rotation on.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Friction {
+    /// μ between particles (0: no Coulomb law).
+    #[serde(default)]
+    pub pair_mu: f64,
+    /// k_t / Y between particles (the linear law only), dimensionless.
+    pub pair_stiffness_ratio: Option<f64>,
+    /// k_t between particles, s⁻² (an alternative to the ratio).
+    pub pair_stiffness_per_s2: Option<f64>,
+    /// γ_t, the tangential damping inside the Coulomb limit between particles, s⁻¹.
+    #[serde(default)]
+    pub pair_damping_per_s: f64,
+    /// μ with the side walls.
+    #[serde(default)]
+    pub wall_mu: f64,
+    pub wall_stiffness_ratio: Option<f64>,
+    pub wall_stiffness_per_s2: Option<f64>,
+    #[serde(default)]
+    pub wall_damping_per_s: f64,
+    /// μ with the plate.
+    #[serde(default)]
+    pub plate_mu: f64,
+    pub plate_stiffness_ratio: Option<f64>,
+    pub plate_stiffness_per_s2: Option<f64>,
+    #[serde(default)]
+    pub plate_damping_per_s: f64,
+}
+
+/// One contact type's tangential law, resolved to rates (docs/model.md §9).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TangentialRates {
+    /// μ (0: off).
+    pub mu: f64,
+    /// k_t, s⁻².
+    pub stiffness: f64,
+    /// γ_t, s⁻¹.
+    pub damping: f64,
+}
+
+impl TangentialRates {
+    /// Whether this law acts at all.
+    pub fn on(&self) -> bool {
+        self.mu > 0.0 && (self.stiffness > 0.0 || self.damping > 0.0)
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -133,12 +209,17 @@ pub struct Gravity {
     /// g, m/s² downwards; 0 switches gravity off.
     #[serde(default = "paper_g")]
     pub g_m_s2: f64,
+    /// A component of gravity along +x, m/s², so that the plate is an incline (beyond the
+    /// paper; only with friction or the Hertz law, docs/model.md §9).
+    #[serde(default)]
+    pub x_m_s2: f64,
 }
 
 impl Default for Gravity {
     fn default() -> Self {
         Gravity {
             g_m_s2: PAPER_GRAVITY,
+            x_m_s2: 0.0,
         }
     }
 }
@@ -244,6 +325,9 @@ fn one_u64() -> u64 {
 }
 fn yes() -> bool {
     true
+}
+fn hertz_max_overlap() -> f64 {
+    0.05
 }
 fn paper_g() -> f64 {
     PAPER_GRAVITY
@@ -470,6 +554,13 @@ impl Scene {
     /// Y and γ from whichever form the scene gives (validated to be exactly one).
     pub fn contact_rates(&self) -> ContactRates {
         let c = &self.contact;
+        if c.normal_law == NormalLaw::Hertz {
+            // The linear Y is not used: the Hertz law has Y_H instead.
+            return ContactRates {
+                stiffness: 0.0,
+                normal_damping: c.normal_damping_per_s.unwrap_or(0.0),
+            };
+        }
         if let (Some(y), Some(g)) = (c.stiffness_per_s2, c.normal_damping_per_s) {
             ContactRates {
                 stiffness: y,
@@ -533,32 +624,6 @@ impl Scene {
 
     /// Range checks; returns (key, value, allowed range and fix).
     fn validate(&self) -> Result<(), (String, String, String)> {
-        fn bad(
-            key: &str,
-            v: impl fmt::Display,
-            allowed: &str,
-        ) -> Result<(), (String, String, String)> {
-            Err((key.to_string(), v.to_string(), allowed.to_string()))
-        }
-        fn range(
-            key: &str,
-            v: f64,
-            lo: f64,
-            hi: f64,
-            lo_open: bool,
-            hi_open: bool,
-            unit: &str,
-        ) -> Result<(), (String, String, String)> {
-            let ok_lo = if lo_open { v > lo } else { v >= lo };
-            let ok_hi = if hi_open { v < hi } else { v <= hi };
-            if v.is_finite() && ok_lo && ok_hi {
-                Ok(())
-            } else {
-                let l = if lo_open { "(" } else { "[" };
-                let h = if hi_open { ")" } else { "]" };
-                bad(key, v, &format!("allowed range is {l}{lo}, {hi}{h}{unit}"))
-            }
-        }
         let p = &self.particles;
         if p.count == 0 || p.count > 10_000_000 {
             bad("particles.count", p.count, "allowed range is [1, 10000000]")?;
@@ -677,6 +742,16 @@ impl Scene {
                 "wall_restitution + wall_contact_time_ms",
             ),
         ];
+        if ct.normal_law == NormalLaw::Hertz {
+            return self.validate_hertz().and_then(|()| self.validate_rest());
+        }
+        if let Some(y) = ct.hertz_stiffness_per_s2_per_sqrt_m {
+            bad(
+                "contact.hertz_stiffness_per_s2_per_sqrt_m",
+                y,
+                "Y_H is the stiffness of the Hertz law: set contact.normal_law = \"hertz\" too, or remove the key",
+            )?;
+        }
         let complete = forms.iter().filter(|f| f.0 && f.1).count();
         if let Some(half) = forms.iter().find(|f| f.0 != f.1) {
             bad(
@@ -692,6 +767,12 @@ impl Scene {
                 "give exactly one of: stiffness_per_s2 + normal_damping_per_s, pair_restitution + pair_contact_time_ms, wall_restitution + wall_contact_time_ms",
             )?;
         }
+        self.validate_rest()
+    }
+
+    /// The checks of [`Scene::validate`] after the normal law's form.
+    fn validate_rest(&self) -> Result<(), (String, String, String)> {
+        let ct = &self.contact;
         if let Some(y) = ct.stiffness_per_s2 {
             range(
                 "contact.stiffness_per_s2",
@@ -802,6 +883,7 @@ impl Scene {
             false,
             " m",
         )?;
+        self.validate_friction()?;
         let r = &self.run;
         if !STEPS_PER_CYCLE.contains(&r.steps_per_cycle) {
             bad(
@@ -829,6 +911,258 @@ impl Scene {
             )?;
         }
         Ok(())
+    }
+}
+
+/// A refused key: (key, value, allowed range and fix).
+fn bad(key: &str, v: impl fmt::Display, allowed: &str) -> Result<(), (String, String, String)> {
+    Err((key.to_string(), v.to_string(), allowed.to_string()))
+}
+/// `v` within the range, or a refusal naming it.
+fn range(
+    key: &str,
+    v: f64,
+    lo: f64,
+    hi: f64,
+    lo_open: bool,
+    hi_open: bool,
+    unit: &str,
+) -> Result<(), (String, String, String)> {
+    let ok_lo = if lo_open { v > lo } else { v >= lo };
+    let ok_hi = if hi_open { v < hi } else { v <= hi };
+    if v.is_finite() && ok_lo && ok_hi {
+        Ok(())
+    } else {
+        let l = if lo_open { "(" } else { "[" };
+        let h = if hi_open { ")" } else { "]" };
+        bad(key, v, &format!("allowed range is {l}{lo}, {hi}{h}{unit}"))
+    }
+}
+
+impl Scene {
+    /// The Hertz form of the normal law: Y_H and γ, and no linear or restitution form
+    /// (a Hertz contact's restitution depends on the impact speed).
+    fn validate_hertz(&self) -> Result<(), (String, String, String)> {
+        let ct = &self.contact;
+        let Some(y) = ct.hertz_stiffness_per_s2_per_sqrt_m else {
+            return bad(
+                "contact.hertz_stiffness_per_s2_per_sqrt_m",
+                "missing",
+                "contact.normal_law = \"hertz\" needs Y_H (m^-1/2 s^-2) in a = Y_H |δ|^{3/2}",
+            );
+        };
+        range(
+            "contact.hertz_stiffness_per_s2_per_sqrt_m",
+            y,
+            0.0,
+            1e20,
+            true,
+            false,
+            " m^-1/2 s⁻²",
+        )?;
+        if ct.normal_damping_per_s.is_none() {
+            bad(
+                "contact.normal_damping_per_s",
+                "missing",
+                "contact.normal_law = \"hertz\" needs γ, the dashpot's rate (0 for none)",
+            )?;
+        }
+        for (key, given) in [
+            ("contact.stiffness_per_s2", ct.stiffness_per_s2.is_some()),
+            ("contact.pair_restitution", ct.pair_restitution.is_some()),
+            (
+                "contact.pair_contact_time_ms",
+                ct.pair_contact_time_ms.is_some(),
+            ),
+            ("contact.wall_restitution", ct.wall_restitution.is_some()),
+            (
+                "contact.wall_contact_time_ms",
+                ct.wall_contact_time_ms.is_some(),
+            ),
+        ] {
+            if given {
+                bad(
+                    key,
+                    "set",
+                    "the Hertz law takes Y_H (contact.hertz_stiffness_per_s2_per_sqrt_m) and γ (contact.normal_damping_per_s) only; its restitution depends on the impact speed",
+                )?;
+            }
+        }
+        range(
+            "contact.hertz_max_overlap_d0",
+            ct.hertz_max_overlap_d0,
+            0.0,
+            1.0,
+            true,
+            false,
+            " d0",
+        )
+    }
+
+    /// The `[friction]` keys, the tilted gravity that needs them, and the integrator.
+    fn validate_friction(&self) -> Result<(), (String, String, String)> {
+        let f = &self.friction;
+        let hertz = self.contact.normal_law == NormalLaw::Hertz;
+        for (kind, mu, ratio, stiffness, damping) in [
+            (
+                "pair",
+                f.pair_mu,
+                f.pair_stiffness_ratio,
+                f.pair_stiffness_per_s2,
+                f.pair_damping_per_s,
+            ),
+            (
+                "wall",
+                f.wall_mu,
+                f.wall_stiffness_ratio,
+                f.wall_stiffness_per_s2,
+                f.wall_damping_per_s,
+            ),
+            (
+                "plate",
+                f.plate_mu,
+                f.plate_stiffness_ratio,
+                f.plate_stiffness_per_s2,
+                f.plate_damping_per_s,
+            ),
+        ] {
+            range(
+                &format!("friction.{kind}_mu"),
+                mu,
+                0.0,
+                1e3,
+                false,
+                false,
+                " (μ)",
+            )?;
+            if let Some(k) = ratio {
+                range(
+                    &format!("friction.{kind}_stiffness_ratio"),
+                    k,
+                    0.0,
+                    1e3,
+                    false,
+                    false,
+                    " (k_t/Y)",
+                )?;
+                if hertz {
+                    bad(
+                        &format!("friction.{kind}_stiffness_ratio"),
+                        k,
+                        &format!("k_t/Y needs the linear law's Y; with contact.normal_law = \"hertz\" give friction.{kind}_stiffness_per_s2"),
+                    )?;
+                }
+                if stiffness.is_some() {
+                    bad(
+                        &format!("friction.{kind}_stiffness_per_s2"),
+                        "set",
+                        &format!("give either friction.{kind}_stiffness_ratio or friction.{kind}_stiffness_per_s2, not both"),
+                    )?;
+                }
+            }
+            if let Some(k) = stiffness {
+                range(
+                    &format!("friction.{kind}_stiffness_per_s2"),
+                    k,
+                    0.0,
+                    1e15,
+                    false,
+                    false,
+                    " s⁻²",
+                )?;
+            }
+            range(
+                &format!("friction.{kind}_damping_per_s"),
+                damping,
+                0.0,
+                1e12,
+                false,
+                false,
+                " s⁻¹",
+            )?;
+            if mu > 0.0
+                && ratio.unwrap_or(0.0) == 0.0
+                && stiffness.unwrap_or(0.0) == 0.0
+                && damping == 0.0
+            {
+                bad(
+                    &format!("friction.{kind}_mu"),
+                    mu,
+                    &format!("a Coulomb law needs a tangential stiffness or damping: set friction.{kind}_stiffness_ratio, friction.{kind}_stiffness_per_s2 or friction.{kind}_damping_per_s above 0, or μ = 0"),
+                )?;
+            }
+        }
+        if f.wall_mu > 0.0 && self.container.sides == Sides::Periodic {
+            bad(
+                "friction.wall_mu",
+                f.wall_mu,
+                "periodic sides have no walls: set container.sides = \"walls\" or friction.wall_mu = 0",
+            )?;
+        }
+        range(
+            "gravity.x_m_s2",
+            self.gravity.x_m_s2,
+            -1e6,
+            1e6,
+            false,
+            false,
+            " m/s²",
+        )?;
+        let frictional = self.frictional();
+        if self.gravity.x_m_s2 != 0.0 && !frictional {
+            bad(
+                "gravity.x_m_s2",
+                self.gravity.x_m_s2,
+                "a tilted gravity runs on the frictional path only: set a [friction] μ above 0 or contact.normal_law = \"hertz\", or gravity.x_m_s2 = 0",
+            )?;
+        }
+        if frictional && self.run.integrator == IntegratorKind::Gear5 {
+            bad(
+                "run.integrator",
+                self.run.integrator,
+                "rotation, Coulomb friction and the Hertz law (docs/model.md §9) are integrated by velocity Verlet only: set run.integrator = \"verlet\"",
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Whether the scene calls for an effect beyond the paper's laws that runs on the
+    /// frictional step (docs/model.md §9): a Coulomb law with μ above 0, or the Hertz law.
+    pub fn frictional(&self) -> bool {
+        self.contact.normal_law == NormalLaw::Hertz
+            || self.tangential_rates().iter().any(TangentialRates::on)
+    }
+
+    /// The tangential laws of pairs, side walls and plate, in that order (k_t from k_t/Y
+    /// where the ratio is given; off where μ = 0).
+    pub fn tangential_rates(&self) -> [TangentialRates; 3] {
+        let f = &self.friction;
+        let y = self.contact_rates().stiffness;
+        let law = |mu: f64, ratio: Option<f64>, k: Option<f64>, damping: f64| TangentialRates {
+            mu,
+            stiffness: ratio.map(|r| r * y).or(k).unwrap_or(0.0),
+            damping,
+        };
+        [
+            law(
+                f.pair_mu,
+                f.pair_stiffness_ratio,
+                f.pair_stiffness_per_s2,
+                f.pair_damping_per_s,
+            ),
+            law(
+                f.wall_mu,
+                f.wall_stiffness_ratio,
+                f.wall_stiffness_per_s2,
+                f.wall_damping_per_s,
+            ),
+            law(
+                f.plate_mu,
+                f.plate_stiffness_ratio,
+                f.plate_stiffness_per_s2,
+                f.plate_damping_per_s,
+            ),
+        ]
     }
 }
 

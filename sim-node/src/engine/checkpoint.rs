@@ -201,6 +201,12 @@ impl Simulation {
         options: SimOptions,
         bytes: &[u8],
     ) -> Result<Simulation, ResumeError> {
+        if scene.frictional() {
+            return Err(ResumeError::Mismatch(
+                "an engine checkpoint does not carry ω, θ and the tangential springs of the                  frictional step (docs/model.md §9): run a scene with [friction] or                  contact.normal_law = \"hertz\" from its start"
+                    .into(),
+            ));
+        }
         let (s, used): (EngineState, usize) =
             bincode::serde::decode_from_slice(bytes, bincode::config::standard())
                 .map_err(|e| ResumeError::Decode(e.to_string()))?;

@@ -21,6 +21,10 @@ pub enum EngineError {
         steps_per_cycle: u64,
         min_steps_per_cycle: u64,
     },
+    /// A combination of effects the engine does not integrate (the reason names the key
+    /// and the fix).
+    #[error("{key} is not supported here: {reason}")]
+    Unsupported { key: &'static str, reason: String },
     /// The initial condition could not be built.
     #[error("cannot build the initial condition: {0}")]
     Initial(#[from] InitialError),

@@ -19,6 +19,7 @@ pub use checkpoint::ResumeError;
 pub(crate) mod contact;
 pub(crate) mod energy;
 pub(crate) mod error;
+pub(crate) mod friction;
 pub(crate) mod from_file;
 pub(crate) mod grid;
 pub(crate) mod integrate;
@@ -169,6 +170,9 @@ struct Dynamic {
     rebuild_due: bool,
     /// The particles that can touch a boundary before the next rebuild (made with the list).
     near: BoundaryCandidates,
+    /// The frictional path's laws and springs, for a scene that asks for rotation,
+    /// Coulomb friction or the Hertz law (docs/model.md §9); `None` runs the paper's kernels.
+    friction: Option<Box<friction::Frictional>>,
 }
 
 /// One run of the paper's model.
@@ -273,6 +277,8 @@ impl Simulation {
             physics.d_max = g.iter().map(|s| s.diameter).fold(physics.d_max, f64::max);
         }
         let n = parameters.bed.count;
+        let mut warnings = Vec::new();
+        friction::refusals(&physics, &options, &mut warnings)?;
         let bound = StepBound::of(&physics, n, physics.shear_damping);
         if !bound.admits(physics.dt) && !parameters.skip_stability_check {
             return Err(unstable(
@@ -282,7 +288,6 @@ impl Simulation {
                 parameters.drive.frequency_hz,
             ));
         }
-        let mut warnings = Vec::new();
         warnings.extend(stability::accuracy_warning(&physics));
         let scene_effects = Effects::of(&parameters.bed, &physics);
         let mut effects = if options.general_kernels {
@@ -303,6 +308,11 @@ impl Simulation {
         .map_err(InitialError::Placement)?;
         if effects.polydisperse && particles.radius.is_empty() {
             particles.radius = vec![particles.radius0; n];
+        }
+        if effects.rotation {
+            particles.omega = vec![0.0; n];
+            particles.theta = vec![0.0; n];
+            particles.alpha = vec![0.0; n];
         }
         if let Some(states) = given {
             for (i, s) in states.iter().enumerate() {
@@ -392,6 +402,7 @@ impl Simulation {
                 strips: Strips::default(),
                 rebuild_due: true,
                 near: BoundaryCandidates::default(),
+                friction: None,
             },
             checkpoint: None,
             warnings,
@@ -403,6 +414,11 @@ impl Simulation {
         };
         sim.rebuild_neighbours();
         sim.mark_boundary_candidates();
+        if effects.frictional {
+            sim.now.friction = Some(Box::new(friction::Frictional::new(&sim.physics, n)));
+            sim.start_frictional();
+            return Ok(sim);
+        }
         // a(0): the Verlet pass with h = 0 adds boundaries to the pair accelerations and
         // leaves velocities as they are.
         let consts = StepConsts {
@@ -521,6 +537,9 @@ impl Simulation {
     /// next strip's phase A is done, then the even chunk's head once the previous strip's
     /// phase B is (waits between neighbours, not barriers of all threads).
     fn advance(&mut self) -> bool {
+        if self.now.friction.is_some() {
+            return self.advance_frictional();
+        }
         let h = self.physics.dt;
         if let Stepper::Gear(g, ..) = &mut self.now.stepper {
             g.take_prediction(&mut self.now.particles);
@@ -657,6 +676,9 @@ impl Simulation {
                 apply(&mut v.vhx);
                 apply(&mut v.vhy);
             }
+        }
+        if let Some(f) = &mut d.friction {
+            apply(&mut f.omega_half);
         }
         clock.lap(Phase::Permute);
         self.split_strips(false);
@@ -911,6 +933,9 @@ impl Simulation {
         }
         if self.physics.wall_shear {
             d.boundary_law.wall_shear = shear;
+        }
+        if let Some(f) = &mut d.friction {
+            f.set_shear(shear, &self.physics);
         }
         d.plate.frequency = hz;
         d.plate.revision += 1;

@@ -5,7 +5,9 @@
 //! each field with its unit and, where the scene format has one, its default (docs/model.md
 //! §2-§4 for the symbols).
 
-use msgs::scene::{IntegratorKind, Placement, Scene, Sides, Velocities};
+use msgs::scene::{
+    IntegratorKind, NormalLaw, Placement, Scene, Sides, TangentialRates, Velocities,
+};
 
 /// Everything a [`Simulation`](super::Simulation) needs, in SI: the contact law, geometry
 /// and step ([`Physics`]), the drive at t = 0 ([`Drive`]) and the bed at t = 0 ([`Bed`]).
@@ -168,11 +170,30 @@ pub struct Physics {
     pub integrator: IntegratorKind,
     /// dt, s, fixed for the run (1/(f · `[run] steps_per_cycle`)).
     pub dt: f64,
+    /// The elastic normal law (`[contact] normal_law`, default the paper's linear one).
+    pub normal_law: NormalLaw,
+    /// Y_H of the Hertz law a = Y_H |δ|^{3/2}, m^{-1/2} s⁻² (`[contact]
+    /// hertz_stiffness_per_s2_per_sqrt_m`; 0 with the linear law).
+    pub hertz_stiffness: f64,
+    /// The overlap, m, at which the stability check takes the Hertz law's stiffness
+    /// (`[contact] hertz_max_overlap_d0` × d0, default 0.05 d0).
+    pub hertz_max_overlap: f64,
+    /// Coulomb friction with a tangential spring between particles (`[friction] pair_*`;
+    /// off by default), docs/model.md §9.
+    pub pair_friction: TangentialRates,
+    /// The same with the side walls (`[friction] wall_*`).
+    pub wall_friction: TangentialRates,
+    /// The same with the plate (`[friction] plate_*`).
+    pub plate_friction: TangentialRates,
+    /// Gravity along +x, m/s² (`[gravity] x_m_s2`, default 0; an incline, on the
+    /// frictional step only).
+    pub gravity_x: f64,
 }
 
 impl Physics {
     pub fn from_scene(scene: &Scene) -> Physics {
         let rates = scene.contact_rates();
+        let friction = scene.tangential_rates();
         let d0 = scene.d0();
         Physics {
             stiffness: rates.stiffness,
@@ -194,7 +215,30 @@ impl Physics {
             clip_attraction: scene.contact.clip_attraction,
             integrator: scene.run.integrator,
             dt: scene.time_step(),
+            normal_law: scene.contact.normal_law,
+            hertz_stiffness: scene
+                .contact
+                .hertz_stiffness_per_s2_per_sqrt_m
+                .unwrap_or(0.0),
+            hertz_max_overlap: scene.contact.hertz_max_overlap_d0 * d0,
+            pair_friction: friction[0],
+            wall_friction: friction[1],
+            plate_friction: friction[2],
+            gravity_x: scene.gravity.x_m_s2,
         }
+    }
+
+    /// Whether a Coulomb law acts anywhere: then disks rotate (docs/model.md §9).
+    pub fn rotation(&self) -> bool {
+        self.pair_friction.on()
+            || self.plate_friction.on()
+            || (self.wall_friction.on() && self.sides == Sides::Walls)
+    }
+
+    /// Whether the run needs the frictional step (rotation, or the Hertz law): the paper's
+    /// fused kernels have neither (docs/model.md §9).
+    pub fn frictional(&self) -> bool {
+        self.rotation() || self.normal_law == NormalLaw::Hertz
     }
 }
 
@@ -218,6 +262,11 @@ pub struct Effects {
     pub gravity: bool,
     /// A lid closes the top.
     pub lid: bool,
+    /// A Coulomb law acts somewhere, so disks rotate (docs/model.md §9).
+    pub rotation: bool,
+    /// Rotation or the Hertz law: the run takes the frictional step, not the paper's fused
+    /// kernels (docs/model.md §9).
+    pub frictional: bool,
 }
 
 impl Effects {
@@ -234,6 +283,8 @@ impl Effects {
             plate_shear: shear && physics.plate_shear,
             gravity: physics.gravity > 0.0,
             lid: physics.lid.is_some(),
+            rotation: physics.rotation(),
+            frictional: physics.frictional(),
         }
     }
 
@@ -249,6 +300,8 @@ impl Effects {
             plate_shear: true,
             gravity: true,
             lid: self.lid,
+            rotation: self.rotation,
+            frictional: self.frictional,
         }
     }
 }

@@ -31,6 +31,9 @@ pub const VERLET_SAFE_PRODUCT: f64 = 0.8;
 impl StepBound {
     /// Bound for `physics` with `n` particles and shear rate `shear` (γ_s may follow f).
     pub fn of(physics: &Physics, n: usize, shear: f64) -> StepBound {
+        if physics.frictional() {
+            return super::friction::bound::step_bound(physics, n, shear);
+        }
         let boundaries =
             1.0 + if physics.sides == Sides::Walls {
                 1.0

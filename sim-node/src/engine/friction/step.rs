@@ -1,0 +1,295 @@
+//! Velocity Verlet on the frictional path, with the engine's convention (docs/model.md
+//! §4): kick half a step, drift a whole one, evaluate the forces at the new positions and
+//! at the predicted velocities v + h a and ω + h α, then kick again.
+
+use super::history::{boundary_slot, pair_key, BOUNDARIES};
+use super::law::{spin_up, ContactLaw, Touch};
+use super::Frictional;
+use crate::engine::boundary::{for_each_boundary_contact, BoundaryEffects, BoundaryLaw, Fx};
+use crate::engine::integrate::wrapped;
+use crate::engine::neighbours::{min_image, NeighbourList};
+use crate::engine::particles::Particles;
+use crate::engine::plate::PlateNow;
+use crate::engine::{Dynamic, Simulation, Stepper};
+
+impl Simulation {
+    /// a(0) and α(0) at the initial state: the forces with ξ = 0 and no step.
+    pub(in crate::engine) fn start_frictional(&mut self) {
+        let p = &mut self.now.particles;
+        p.ax.fill(0.0);
+        p.ay.fill(0.0);
+        p.alpha.fill(0.0);
+        self.frictional_forces(0.0, false);
+    }
+
+    /// One step of the frictional path; says whether every position, velocity and ω is
+    /// finite after it.
+    pub(in crate::engine) fn advance_frictional(&mut self) -> bool {
+        let h = self.physics.dt;
+        let (width, periodic) = (self.physics.width, self.effects.periodic);
+        self.now.plate.advance(h);
+        let d = &mut self.now;
+        let Stepper::Verlet(v, ..) = &mut d.stepper else {
+            unreachable!("the frictional path is built with velocity Verlet only")
+        };
+        let f = d
+            .friction
+            .as_mut()
+            .expect("the frictional path has its state");
+        drift(
+            &mut d.particles,
+            &mut v.vhx,
+            &mut v.vhy,
+            f,
+            h,
+            width,
+            periodic,
+        );
+        let far = moved_far(&d.particles, &d.neighbours, width, periodic);
+        if far || d.plate.top() > d.near.plate_top {
+            self.rebuild_neighbours();
+            self.mark_boundary_candidates();
+        }
+        self.frictional_forces(h, true);
+        let d = &mut self.now;
+        let Stepper::Verlet(v, ..) = &d.stepper else {
+            unreachable!("the frictional path is built with velocity Verlet only")
+        };
+        let f = d
+            .friction
+            .as_ref()
+            .expect("the frictional path has its state");
+        let finite = kick(&mut d.particles, &v.vhx, &v.vhy, f, h);
+        d.step += 1;
+        finite
+    }
+
+    /// The accelerations and angular accelerations at the current positions and
+    /// velocities, into `ax, ay, alpha` (cleared by the drift); advances every spring by
+    /// `h` and keeps the touching ones if `commit`.
+    fn frictional_forces(&mut self, h: f64, commit: bool) {
+        let (width, periodic) = (self.physics.width, self.effects.periodic);
+        let plate = self.now.plate.now(width);
+        let d: &mut Dynamic = &mut self.now;
+        let f = d
+            .friction
+            .as_mut()
+            .expect("the frictional path has its state");
+        pairs(&mut d.particles, &d.neighbours, f, h, width, periodic);
+        let walls = !periodic;
+        let lid = self.effects.lid;
+        let (p, law) = (&mut d.particles, &d.boundary_law);
+        match (walls, lid) {
+            (true, true) => {
+                boundaries::<Fx<true, true, true, true, true, true>>(p, law, &plate, f, h)
+            }
+            (true, false) => {
+                boundaries::<Fx<true, true, true, true, true, false>>(p, law, &plate, f, h)
+            }
+            (false, true) => {
+                boundaries::<Fx<false, false, true, true, true, true>>(p, law, &plate, f, h)
+            }
+            (false, false) => {
+                boundaries::<Fx<false, false, true, true, true, false>>(p, law, &plate, f, h)
+            }
+        }
+        let (g, gx) = (d.boundary_law.gravity, f.gravity_x);
+        for (ax, ay) in p.ax.iter_mut().zip(p.ay.iter_mut()) {
+            *ax += gx;
+            *ay -= g;
+        }
+        if commit {
+            f.history.commit();
+        } else {
+            f.history.discard();
+        }
+    }
+}
+
+/// Half a kick and a whole drift, for positions and angles; leaves the predicted velocity
+/// v + h a (and ω + h α) for the force evaluation and clears the accelerations.
+fn drift(
+    p: &mut Particles,
+    vhx: &mut [f64],
+    vhy: &mut [f64],
+    f: &mut Frictional,
+    h: f64,
+    width: f64,
+    periodic: bool,
+) {
+    let half = 0.5 * h;
+    for i in 0..p.len() {
+        let (vx, vy) = (p.vx[i] + half * p.ax[i], p.vy[i] + half * p.ay[i]);
+        vhx[i] = vx;
+        vhy[i] = vy;
+        let x = p.x[i] + h * vx;
+        p.y[i] += h * vy;
+        p.vx[i] = vx + half * p.ax[i];
+        p.vy[i] = vy + half * p.ay[i];
+        p.ax[i] = 0.0;
+        p.ay[i] = 0.0;
+        if periodic {
+            let w = wrapped(x, width);
+            p.wraps[i] += (x >= width) as i32 - (x < 0.0) as i32;
+            p.x[i] = w;
+        } else {
+            p.x[i] = x;
+        }
+        if f.rotation {
+            let w = p.omega[i] + half * p.alpha[i];
+            f.omega_half[i] = w;
+            p.theta[i] += h * w;
+            p.omega[i] = w + half * p.alpha[i];
+            p.alpha[i] = 0.0;
+        }
+    }
+}
+
+/// Whether a particle is more than half the skin from where the list was built (minimum
+/// image across the seam): the list would miss a contact, so it is rebuilt first.
+fn moved_far(p: &Particles, list: &NeighbourList, width: f64, periodic: bool) -> bool {
+    let trigger = list.trigger();
+    let (xb, yb) = (list.x_build(), list.y_build());
+    (0..p.len()).any(|i| {
+        let mut dx = p.x[i] - xb[i];
+        if periodic {
+            dx = min_image(dx, width, 0.5 * width);
+        }
+        let dy = p.y[i] - yb[i];
+        dx * dx + dy * dy > trigger
+    })
+}
+
+/// The second half kick; whether every position, velocity and ω is finite.
+fn kick(p: &mut Particles, vhx: &[f64], vhy: &[f64], f: &Frictional, h: f64) -> bool {
+    let half = 0.5 * h;
+    let mut finite = true;
+    for i in 0..p.len() {
+        p.vx[i] = vhx[i] + half * p.ax[i];
+        p.vy[i] = vhy[i] + half * p.ay[i];
+        finite &= [p.x[i], p.y[i], p.vx[i], p.vy[i]]
+            .iter()
+            .all(|v| v.is_finite());
+        if f.rotation {
+            p.omega[i] = f.omega_half[i] + half * p.alpha[i];
+            finite &= p.omega[i].is_finite() && p.theta[i].is_finite();
+        }
+    }
+    finite
+}
+
+/// Every touching listed pair. The lever arm of each disk reaches the middle of the
+/// overlap, l = r + δ/2, so that l_i + l_j is the distance of the centres and the torques
+/// of a pair of equal disks cancel the moment of their forces exactly (docs/model.md §9).
+fn pairs(
+    p: &mut Particles,
+    list: &NeighbourList,
+    f: &mut Frictional,
+    h: f64,
+    width: f64,
+    periodic: bool,
+) {
+    let half_width = 0.5 * width;
+    let law = f.pairs;
+    let spring = law.tangential.mu > 0.0 && law.tangential.stiffness > 0.0;
+    for (&i, &j) in list.owners().iter().zip(list.partners()) {
+        let (i, j) = (i as usize, j as usize);
+        let mut dx = p.x[j] - p.x[i];
+        if periodic {
+            dx = min_image(dx, width, half_width);
+        }
+        let dy = p.y[j] - p.y[i];
+        let (ri, rj) = (p.radius_of(i), p.radius_of(j));
+        let reach = ri + rj;
+        let r2 = dx * dx + dy * dy;
+        if r2 >= reach * reach {
+            continue;
+        }
+        let r = r2.sqrt();
+        // Coincident centres: a defined direction instead of 0/0, as on the paper's path.
+        let (nx, ny) = if r > 0.0 {
+            (dx / r, dy / r)
+        } else {
+            (0.0, 1.0)
+        };
+        let overlap = r - reach;
+        let (li, lj) = (ri + 0.5 * overlap, rj + 0.5 * overlap);
+        let spin = if f.rotation {
+            p.omega[i] * li + p.omega[j] * lj
+        } else {
+            0.0
+        };
+        let touch = Touch {
+            overlap,
+            nx,
+            ny,
+            dvx: p.vx[i] - p.vx[j],
+            dvy: p.vy[i] - p.vy[j],
+            spin,
+        };
+        let key = pair_key(p.id[i], p.id[j]);
+        let mut xi = if spring { f.history.pair(key) } else { 0.0 };
+        let c = law.force(&touch, &mut xi, h);
+        p.ax[i] += c.ax;
+        p.ay[i] += c.ay;
+        p.ax[j] -= c.ax;
+        p.ay[j] -= c.ay;
+        if f.rotation {
+            p.alpha[i] += spin_up(c.tangential, li, ri);
+            p.alpha[j] += spin_up(c.tangential, lj, rj);
+        }
+        if spring {
+            f.history.keep(key, xi);
+        }
+    }
+}
+
+/// Plate, side walls and lid, each as a virtual particle of diameter d0 at the contact
+/// (docs/model.md §2) that does not rotate; a boundary's spring is kept per particle
+/// identity and reset when the contact opens.
+fn boundaries<E: BoundaryEffects>(
+    p: &mut Particles,
+    law: &BoundaryLaw,
+    plate: &PlateNow,
+    f: &mut Frictional,
+    h: f64,
+) {
+    let laws: [ContactLaw; BOUNDARIES] = [f.plate, f.walls, f.walls];
+    for i in 0..p.len() {
+        let id = p.id[i] as usize;
+        let r = p.radius_of(i);
+        let omega = if f.rotation { p.omega[i] } else { 0.0 };
+        let (mut ax, mut ay, mut alpha) = (0.0, 0.0, 0.0);
+        let mut next = [0.0; BOUNDARIES];
+        let history = &f.history.boundary;
+        for_each_boundary_contact::<E>(law, plate, p.x[i], p.y[i], r, |c| {
+            let slot = boundary_slot(c.nx, c.ny);
+            let contact = slot.map_or(f.lid, |s| laws[s]);
+            let lever = r + 0.5 * c.overlap;
+            let touch = Touch {
+                overlap: c.overlap,
+                nx: c.nx,
+                ny: c.ny,
+                dvx: p.vx[i] - c.vx,
+                dvy: p.vy[i] - c.vy,
+                spin: omega * lever,
+            };
+            let mut xi = slot.map_or(0.0, |s| history[s][id]);
+            let force = contact.force(&touch, &mut xi, h);
+            ax += force.ax;
+            ay += force.ay;
+            alpha += spin_up(force.tangential, lever, r);
+            if let Some(s) = slot {
+                next[s] = xi;
+            }
+        });
+        p.ax[i] += ax;
+        p.ay[i] += ay;
+        if f.rotation {
+            p.alpha[i] += alpha;
+        }
+        for (s, xi) in next.into_iter().enumerate() {
+            f.history.boundary[s][id] = xi;
+        }
+    }
+}
