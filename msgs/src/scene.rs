@@ -1116,13 +1116,6 @@ impl Scene {
                 "a tilted gravity runs on the frictional path only: set a [friction] μ above 0 or contact.normal_law = \"hertz\", or gravity.x_m_s2 = 0",
             )?;
         }
-        if frictional && self.run.integrator == IntegratorKind::Gear5 {
-            bad(
-                "run.integrator",
-                self.run.integrator,
-                "rotation, Coulomb friction and the Hertz law (docs/model.md §9) are integrated by velocity Verlet only: set run.integrator = \"verlet\"",
-            )?;
-        }
         Ok(())
     }
 

@@ -1,8 +1,7 @@
 //! docs/model.md §9: rotation, Coulomb friction with a tangential spring, and the Hertz law,
 //! tested against analytic results of rigid-body mechanics and of the one-body contact ODE.
 //!
-//! The frictional path is integrated by velocity Verlet only (a scene asking for it with
-//! Gear is refused, which is tested here too), so every dynamic test runs Verlet. The lever
+//! Every dynamic test runs both integrators of the frictional path. The lever
 //! arm of a contact reaches the middle of the overlap, l = r + δ/2 (§9); where a rigid-disk
 //! result assumes l = r, the test allows the model's δ/r, which it computes, and no more.
 //! Touch times fall at fractions of a step (the initial gaps are not multiples of v h).
@@ -16,9 +15,20 @@ use sim_node::engine::{EngineError, Parameters, SimOptions, Simulation};
 
 const R: f64 = D0 / 2.0;
 
+/// The integrators, as the scene names them.
+const INTEGRATORS: [&str; 2] = ["verlet", "gear5"];
+
 /// A scene of `count` disks with a still plate (f = 10 Hz, A0 = 0), no gravity unless the
 /// overrides give one, the linear law (Y, γ), and dt = 1/(10 · `steps`) s.
-fn scene(count: u64, sides: &str, y: f64, gamma: f64, steps: u64, overrides: &[&str]) -> Scene {
+fn scene(
+    integrator: &str,
+    count: u64,
+    sides: &str,
+    y: f64,
+    gamma: f64,
+    steps: u64,
+    overrides: &[&str],
+) -> Scene {
     let text = format!(
         r#"
         [particles]
@@ -35,7 +45,7 @@ fn scene(count: u64, sides: &str, y: f64, gamma: f64, steps: u64, overrides: &[&
         [gravity]
         g_m_s2 = 0
         [run]
-        integrator = "verlet"
+        integrator = "{integrator}"
         steps_per_cycle = {steps}
         "#
     );
@@ -43,7 +53,7 @@ fn scene(count: u64, sides: &str, y: f64, gamma: f64, steps: u64, overrides: &[&
 }
 
 /// A Hertz scene: Y_H (m^-1/2 s⁻²), γ, a disk against the side walls.
-fn hertz_scene(y_h: f64, gamma: f64, steps: u64) -> Scene {
+fn hertz_scene(integrator: &str, y_h: f64, gamma: f64, steps: u64) -> Scene {
     let text = format!(
         r#"
         [particles]
@@ -62,7 +72,7 @@ fn hertz_scene(y_h: f64, gamma: f64, steps: u64) -> Scene {
         [gravity]
         g_m_s2 = 0
         [run]
-        integrator = "verlet"
+        integrator = "{integrator}"
         steps_per_cycle = {steps}
         "#
     );
@@ -110,47 +120,50 @@ fn wall_impact(scene: &Scene, vn: f64, vt: f64) -> (ParticleState, ParticleState
 /// δ_max/(2r), δ_max ≤ v_n/√Y.
 #[test]
 fn oblique_wall_impact_in_gross_sliding_changes_v_t_by_mu_one_plus_e_v_n() {
-    let (y, gamma, mu) = (5e6, 150.0, 0.1);
-    let scene = scene(
-        1,
-        "walls",
-        y,
-        gamma,
-        47_000,
-        &[
-            "contact.clip_attraction=true",
-            &format!("friction.wall_mu={mu}"),
-            "friction.wall_stiffness_ratio=1",
-        ],
-    );
-    // k_t v_t h (the spring after one step) exceeds μ γ v_n (the limit at touch, where the
-    // dashpot dominates), so the contact slides from the first step to the last.
-    let (vn, vt) = (0.01, 0.05);
-    let (before, after, w) = wall_impact(&scene, vn, vt);
-    let e = after.vx / vn;
-    assert!(e > 0.5 && e < 1.0, "e = {e}");
-    let dvt = before.vy - after.vy;
-    let predicted = mu * (1.0 + e) * vn;
-    assert!(
-        (dvt - predicted).abs() <= 1e-9 * predicted,
-        "Δv_t = {dvt:.12e}, μ(1 + e)v_n = {predicted:.12e}"
-    );
-    // At the left wall t = (0, −1): v_t = −v_y + ω l, which friction drives towards 0.
-    let spin_ratio = w * R / (2.0 * dvt);
-    let delta_max = vn / y.sqrt();
-    assert!(
-        spin_ratio <= 1.0 && spin_ratio >= 1.0 - delta_max / (2.0 * R),
-        "Δω r/(2Δv_t) = {spin_ratio}, allowed [1 − {:.2e}, 1]",
-        delta_max / (2.0 * R)
-    );
-    let contact_point = (-after.vy + w * R) - (-before.vy);
-    let rigid = 3.0 * predicted;
-    assert!(
-        (contact_point - rigid).abs() <= rigid * delta_max / R,
-        "contact point: Δv_t = {contact_point:.6e}, μ(1 + e)v_n(1 + m r²/I) = {rigid:.6e}"
-    );
-    // Still sliding at the end: the contact point kept moving the same way.
-    assert!(-after.vy + w * R < 0.0);
+    for integrator in INTEGRATORS {
+        let (y, gamma, mu) = (5e6, 150.0, 0.1);
+        let scene = scene(
+            integrator,
+            1,
+            "walls",
+            y,
+            gamma,
+            47_000,
+            &[
+                "contact.clip_attraction=true",
+                &format!("friction.wall_mu={mu}"),
+                "friction.wall_stiffness_ratio=1",
+            ],
+        );
+        // k_t v_t h (the spring after one step) exceeds μ γ v_n (the limit at touch, where the
+        // dashpot dominates), so the contact slides from the first step to the last.
+        let (vn, vt) = (0.01, 0.05);
+        let (before, after, w) = wall_impact(&scene, vn, vt);
+        let e = after.vx / vn;
+        assert!(e > 0.5 && e < 1.0, "e = {e}");
+        let dvt = before.vy - after.vy;
+        let predicted = mu * (1.0 + e) * vn;
+        assert!(
+            (dvt - predicted).abs() <= 1e-9 * predicted,
+            "{integrator}: Δv_t = {dvt:.12e}, μ(1 + e)v_n = {predicted:.12e}"
+        );
+        // At the left wall t = (0, −1): v_t = −v_y + ω l, which friction drives towards 0.
+        let spin_ratio = w * R / (2.0 * dvt);
+        let delta_max = vn / y.sqrt();
+        assert!(
+            spin_ratio <= 1.0 && spin_ratio >= 1.0 - delta_max / (2.0 * R),
+            "{integrator}: Δω r/(2Δv_t) = {spin_ratio}, allowed [1 − {:.2e}, 1]",
+            delta_max / (2.0 * R)
+        );
+        let contact_point = (-after.vy + w * R) - (-before.vy);
+        let rigid = 3.0 * predicted;
+        assert!(
+            (contact_point - rigid).abs() <= rigid * delta_max / R,
+            "contact point: Δv_t = {contact_point:.6e}, μ(1 + e)v_n(1 + m r²/I) = {rigid:.6e}"
+        );
+        // Still sliding at the end: the contact point kept moving the same way.
+        assert!(-after.vy + w * R < 0.0);
+    }
 }
 
 /// Sticking: with a large μ and no damping the contact point's tangential velocity
@@ -159,29 +172,32 @@ fn oblique_wall_impact_in_gross_sliding_changes_v_t_by_mu_one_plus_e_v_n() {
 /// −cos(...) < 0 (the contact point keeps its direction) to nearly +1 at k_t/Y = 2/7.
 #[test]
 fn sticking_impact_has_the_tangential_restitution_of_k_t_over_k_n() {
-    let y = 5e6;
-    for kappa in [0.05_f64, 1.0 / 12.0, 0.2, 2.0 / 7.0] {
-        let scene = scene(
-            1,
-            "walls",
-            y,
-            0.0,
-            45_000,
-            &[
-                "friction.wall_mu=500",
-                &format!("friction.wall_stiffness_ratio={kappa}"),
-            ],
-        );
-        let (vn, vt) = (0.002, 0.002);
-        let (before, after, w) = wall_impact(&scene, vn, vt);
-        let (t_in, t_out) = (-before.vy, -after.vy + w * R);
-        let beta = -t_out / t_in;
-        let expected = -(std::f64::consts::PI * (3.0 * kappa).sqrt()).cos();
-        assert!(
-            (beta - expected).abs() < 5e-3,
-            "k_t/Y = {kappa}: β = {beta:.5}, −cos(π√(3k_t/Y)) = {expected:.5}"
-        );
-        assert!((after.vx / vn - 1.0).abs() < 1e-3, "elastic normal law");
+    for integrator in INTEGRATORS {
+        let y = 5e6;
+        for kappa in [0.05_f64, 1.0 / 12.0, 0.2, 2.0 / 7.0] {
+            let scene = scene(
+                integrator,
+                1,
+                "walls",
+                y,
+                0.0,
+                45_000,
+                &[
+                    "friction.wall_mu=500",
+                    &format!("friction.wall_stiffness_ratio={kappa}"),
+                ],
+            );
+            let (vn, vt) = (0.002, 0.002);
+            let (before, after, w) = wall_impact(&scene, vn, vt);
+            let (t_in, t_out) = (-before.vy, -after.vy + w * R);
+            let beta = -t_out / t_in;
+            let expected = -(std::f64::consts::PI * (3.0 * kappa).sqrt()).cos();
+            assert!(
+                (beta - expected).abs() < 5e-3,
+                "{integrator}: k_t/Y = {kappa}: β = {beta:.5}, −cos(π√(3k_t/Y)) = {expected:.5}"
+            );
+            assert!((after.vx / vn - 1.0).abs() < 1e-3, "elastic normal law");
+        }
     }
 }
 
@@ -191,123 +207,131 @@ fn sticking_impact_has_the_tangential_restitution_of_k_t_over_k_n() {
 /// a = g sin θ · 2λ²/(1 + 2λ²), λ = l/r, which the test meets to 1e-4 and ⅔ g sin θ to 1e-3.
 #[test]
 fn disk_on_an_incline_rolls_at_two_thirds_g_sin_theta_or_slides() {
-    let (g, theta) = (10.0_f64, 20.0_f64.to_radians());
-    let (y, gamma) = (5e7, 2000.0);
-    let critical = theta.tan() / 3.0;
-    for (mu, rolls) in [
-        (2.0 * critical, true),
-        (1.1 * critical, true),
-        (0.9 * critical, false),
-        (0.4 * critical, false),
-    ] {
-        let scene = scene(
-            1,
-            "periodic",
-            y,
-            gamma,
-            10_000,
-            &[
-                &format!("gravity.g_m_s2={}", g * theta.cos()),
-                &format!("gravity.x_m_s2={}", g * theta.sin()),
-                &format!("friction.plate_mu={mu}"),
-                "friction.plate_stiffness_ratio=0.2857",
-                "friction.plate_damping_per_s=3000",
-            ],
-        );
-        let overlap = g * theta.cos() / y;
-        let y0 = R + D0 / 2.0 - overlap;
-        let mut sim = start(&scene, &[state(3.3 * D0, y0, 0.0, 0.0, D0)]);
-        let dt = sim.time_step();
-        let settle = 2000;
-        sim.run(settle).unwrap();
-        let (v1, w1) = (sim.states()[0].vx, omega(&sim, 0));
-        let more = 3000;
-        sim.run(more).unwrap();
-        let (v2, w2) = (sim.states()[0].vx, omega(&sim, 0));
-        let a = (v2 - v1) / (more as f64 * dt);
-        let lambda = (R - overlap / 2.0) / R;
-        if rolls {
-            let model = g * theta.sin() * 2.0 * lambda * lambda / (1.0 + 2.0 * lambda * lambda);
-            let rigid = 2.0 / 3.0 * g * theta.sin();
-            assert!(
-                (a - model).abs() < 1e-4 * model,
-                "μ = {mu}: a = {a}, model {model}"
+    for integrator in INTEGRATORS {
+        let (g, theta) = (10.0_f64, 20.0_f64.to_radians());
+        let (y, gamma) = (5e7, 2000.0);
+        let critical = theta.tan() / 3.0;
+        for (mu, rolls) in [
+            (2.0 * critical, true),
+            (1.1 * critical, true),
+            (0.9 * critical, false),
+            (0.4 * critical, false),
+        ] {
+            let scene = scene(
+                integrator,
+                1,
+                "periodic",
+                y,
+                gamma,
+                10_000,
+                &[
+                    &format!("gravity.g_m_s2={}", g * theta.cos()),
+                    &format!("gravity.x_m_s2={}", g * theta.sin()),
+                    &format!("friction.plate_mu={mu}"),
+                    "friction.plate_stiffness_ratio=0.2857",
+                    "friction.plate_damping_per_s=3000",
+                ],
             );
-            assert!(
-                (a - rigid).abs() < 1e-3 * rigid,
-                "μ = {mu}: a = {a}, ⅔ g sin θ = {rigid}"
-            );
-            let slip = v2 + w2 * R * lambda;
-            assert!(
-                slip.abs() < 1e-4 * v2,
-                "μ = {mu}: contact point moves at {slip}"
-            );
-        } else {
-            let sliding = g * (theta.sin() - mu * theta.cos());
-            assert!(
-                (a - sliding).abs() < 1e-4 * sliding,
-                "μ = {mu}: a = {a}, g(sin θ − μ cos θ) = {sliding}"
-            );
-            let alpha = (w2 - w1) / (more as f64 * dt);
-            let expected = -2.0 * mu * g * theta.cos() * lambda / R;
-            assert!(
-                (alpha - expected).abs() < 1e-4 * expected.abs(),
-                "μ = {mu}: α = {alpha}, −2μ g cos θ l/r² = {expected}"
-            );
+            let overlap = g * theta.cos() / y;
+            let y0 = R + D0 / 2.0 - overlap;
+            let mut sim = start(&scene, &[state(3.3 * D0, y0, 0.0, 0.0, D0)]);
+            let dt = sim.time_step();
+            let settle = 2000;
+            sim.run(settle).unwrap();
+            let (v1, w1) = (sim.states()[0].vx, omega(&sim, 0));
+            let more = 3000;
+            sim.run(more).unwrap();
+            let (v2, w2) = (sim.states()[0].vx, omega(&sim, 0));
+            let a = (v2 - v1) / (more as f64 * dt);
+            let lambda = (R - overlap / 2.0) / R;
+            if rolls {
+                let model = g * theta.sin() * 2.0 * lambda * lambda / (1.0 + 2.0 * lambda * lambda);
+                let rigid = 2.0 / 3.0 * g * theta.sin();
+                assert!(
+                    (a - model).abs() < 1e-4 * model,
+                    "{integrator}: μ = {mu}: a = {a}, model {model}"
+                );
+                assert!(
+                    (a - rigid).abs() < 1e-3 * rigid,
+                    "{integrator}: μ = {mu}: a = {a}, ⅔ g sin θ = {rigid}"
+                );
+                let slip = v2 + w2 * R * lambda;
+                assert!(
+                    slip.abs() < 1e-4 * v2,
+                    "{integrator}: μ = {mu}: contact point moves at {slip}"
+                );
+            } else {
+                let sliding = g * (theta.sin() - mu * theta.cos());
+                assert!(
+                    (a - sliding).abs() < 1e-4 * sliding,
+                    "{integrator}: μ = {mu}: a = {a}, g(sin θ − μ cos θ) = {sliding}"
+                );
+                let alpha = (w2 - w1) / (more as f64 * dt);
+                let expected = -2.0 * mu * g * theta.cos() * lambda / R;
+                assert!(
+                    (alpha - expected).abs() < 1e-4 * expected.abs(),
+                    "{integrator}: μ = {mu}: α = {alpha}, −2μ g cos θ l/r² = {expected}"
+                );
+            }
         }
     }
 }
 
 /// Two equal disks collide obliquely with spins, every law on (dashpot, γ_s, the Coulomb
 /// spring with its damping): the angular momentum Σ m (x v_y − y v_x) + ½ m r² ω and the
-/// momentum are conserved to round-off, because the levers l_i + l_j equal the distance of
-/// the centres and velocity Verlet conserves both for forces that do.
+/// momentum are conserved to round-off (one rounding of the terms per step at most: a
+/// disk in free flight changes its x v_y by that much), because the levers l_i + l_j equal
+/// the distance of the centres, so that the torques cancel the moment of the forces.
 #[test]
 fn angular_momentum_of_a_free_collision_is_conserved_to_round_off() {
-    let scene = scene(
-        2,
-        "periodic",
-        5e6,
-        300.0,
-        43_000,
-        &[
-            "contact.shear_damping_per_s=200",
-            "friction.pair_mu=0.3",
-            "friction.pair_stiffness_ratio=0.2857",
-            "friction.pair_damping_per_s=100",
-        ],
-    );
-    let states = [
-        state(18.0 * D0, 20.0 * D0, 0.05, 0.012, D0),
-        state(19.3 * D0, 20.4 * D0, -0.04, -0.02, D0),
-    ];
-    let mut sim = start(&scene, &states);
-    let momenta = |sim: &Simulation| {
-        let s = sim.states();
-        let (w, _) = sim.rotation_states().unwrap();
-        let mut l = 0.0;
-        let mut scale = 0.0;
-        let (mut px, mut py) = (0.0, 0.0);
-        for (p, w) in s.iter().zip(&w) {
-            let terms = [p.x * p.vy, -p.y * p.vx, 0.5 * R * R * w];
-            l += terms.iter().sum::<f64>();
-            scale += terms.iter().map(|t| t.abs()).sum::<f64>();
-            px += p.vx;
-            py += p.vy;
-        }
-        (l, scale, px, py)
-    };
-    let (l0, scale, px0, py0) = momenta(&sim);
-    let w0 = omega(&sim, 0);
-    sim.run(4000).unwrap();
-    let (l1, _, px1, py1) = momenta(&sim);
-    assert!(omega(&sim, 0) != w0, "the disks collided and spun up");
-    assert!(
-        (l1 - l0).abs() <= 1e-13 * scale,
-        "L changed by {:.3e} of {scale:.3e}",
-        l1 - l0
-    );
-    assert!((px1 - px0).abs() < 1e-15 && (py1 - py0).abs() < 1e-15);
+    for integrator in INTEGRATORS {
+        let scene = scene(
+            integrator,
+            2,
+            "periodic",
+            5e6,
+            300.0,
+            43_000,
+            &[
+                "contact.shear_damping_per_s=200",
+                "friction.pair_mu=0.3",
+                "friction.pair_stiffness_ratio=0.2857",
+                "friction.pair_damping_per_s=100",
+            ],
+        );
+        let states = [
+            state(18.0 * D0, 20.0 * D0, 0.05, 0.012, D0),
+            state(19.3 * D0, 20.4 * D0, -0.04, -0.02, D0),
+        ];
+        let mut sim = start(&scene, &states);
+        let momenta = |sim: &Simulation| {
+            let s = sim.states();
+            let (w, _) = sim.rotation_states().unwrap();
+            let mut l = 0.0;
+            let mut scale = 0.0;
+            let (mut px, mut py) = (0.0, 0.0);
+            for (p, w) in s.iter().zip(&w) {
+                let terms = [p.x * p.vy, -p.y * p.vx, 0.5 * R * R * w];
+                l += terms.iter().sum::<f64>();
+                scale += terms.iter().map(|t| t.abs()).sum::<f64>();
+                px += p.vx;
+                py += p.vy;
+            }
+            (l, scale, px, py)
+        };
+        let (l0, scale, px0, py0) = momenta(&sim);
+        let w0 = omega(&sim, 0);
+        let steps = 4000;
+        sim.run(steps).unwrap();
+        let (l1, _, px1, py1) = momenta(&sim);
+        assert!(omega(&sim, 0) != w0, "the disks collided and spun up");
+        assert!(
+            (l1 - l0).abs() <= steps as f64 * f64::EPSILON * scale,
+            "{integrator}: L changed by {:.3e} of {scale:.3e}",
+            l1 - l0
+        );
+        assert!((px1 - px0).abs() < 1e-15 && (py1 - py0).abs() < 1e-15);
+    }
 }
 
 /// ∫₀¹ du/√(1 − u^{5/2}) = (2/5) B(2/5, 1/2) = (2/5) Γ(2/5) Γ(1/2)/Γ(9/10).
@@ -349,24 +373,26 @@ fn hertz_impact(scene: &Scene, v: f64) -> (f64, f64) {
 /// t_c ∝ v^{−1/5}; and the disk leaves at the speed it came.
 #[test]
 fn hertz_contact_time_falls_as_v_to_the_minus_one_fifth() {
-    let y_h = 2e9;
-    let scene = hertz_scene(y_h, 0.0, 97_000);
-    let mut times = Vec::new();
-    for v in [0.03, 0.1, 0.3] {
-        let (tc, e) = hertz_impact(&scene, v);
-        let delta_max = (5.0 * v * v / (4.0 * y_h)).powf(0.4);
-        let expected = 2.0 * hertz_integral() * delta_max / v;
-        assert!(
-            (tc - expected).abs() < 1e-3 * expected,
-            "v = {v}: t_c = {tc:.6e}, 2Iδ_max/v = {expected:.6e}"
-        );
-        assert!((e - 1.0).abs() < 1e-4, "v = {v}: e = {e}");
-        times.push((v, tc));
-    }
-    let (v0, t0) = times[0];
-    for &(v, t) in &times[1..] {
-        let slope = (t / t0).ln() / (v / v0).ln();
-        assert!((slope + 0.2).abs() < 2e-3, "d ln t_c / d ln v = {slope}");
+    for integrator in INTEGRATORS {
+        let y_h = 2e9;
+        let scene = hertz_scene(integrator, y_h, 0.0, 97_000);
+        let mut times = Vec::new();
+        for v in [0.03, 0.1, 0.3] {
+            let (tc, e) = hertz_impact(&scene, v);
+            let delta_max = (5.0 * v * v / (4.0 * y_h)).powf(0.4);
+            let expected = 2.0 * hertz_integral() * delta_max / v;
+            assert!(
+                (tc - expected).abs() < 1e-3 * expected,
+                "{integrator}: v = {v}: t_c = {tc:.6e}, 2Iδ_max/v = {expected:.6e}"
+            );
+            assert!((e - 1.0).abs() < 1e-4, "v = {v}: e = {e}");
+            times.push((v, tc));
+        }
+        let (v0, t0) = times[0];
+        for &(v, t) in &times[1..] {
+            let slope = (t / t0).ln() / (v / v0).ln();
+            assert!((slope + 0.2).abs() < 2e-3, "d ln t_c / d ln v = {slope}");
+        }
     }
 }
 
@@ -400,49 +426,52 @@ fn reference_restitution(a_n: impl Fn(f64) -> f64, gamma: f64, v: f64) -> f64 {
 /// a high-accuracy integration of the one-body ODE.
 #[test]
 fn restitution_is_constant_for_linear_and_rises_with_speed_for_hertz() {
-    let gamma = 150.0;
-    let slop = 2.5 * gamma * 1e-6;
-    let y = 5e6;
-    // The linear law on the frictional path (a Coulomb law between pairs selects it; a lone
-    // disk has no pair).
-    let linear = scene(
-        1,
-        "walls",
-        y,
-        gamma,
-        100_000,
-        &["friction.pair_mu=0.5", "friction.pair_stiffness_ratio=0.3"],
-    );
-    let mut es = Vec::new();
-    for v in [0.03, 0.3] {
-        let (_, e) = hertz_impact_linear(&linear, v);
-        let reference = reference_restitution(|d| y * d, gamma, v);
-        assert!(
-            (e - reference).abs() < slop,
-            "linear, v = {v}: e = {e}, ODE {reference}"
+    for integrator in INTEGRATORS {
+        let gamma = 150.0;
+        let slop = 2.5 * gamma * 1e-6;
+        let y = 5e6;
+        // The linear law on the frictional path (a Coulomb law between pairs selects it; a lone
+        // disk has no pair).
+        let linear = scene(
+            integrator,
+            1,
+            "walls",
+            y,
+            gamma,
+            100_000,
+            &["friction.pair_mu=0.5", "friction.pair_stiffness_ratio=0.3"],
         );
-        es.push(e);
-    }
-    assert!(
-        (es[0] - es[1]).abs() < 2.0 * slop,
-        "linear e at two speeds: {es:?}"
-    );
-    let y_h = 2e9;
-    let hertz = hertz_scene(y_h, gamma, 100_000);
-    let mut es = Vec::new();
-    for v in [0.03, 0.3] {
-        let (_, e) = hertz_impact(&hertz, v);
-        let reference = reference_restitution(|d| y_h * d * d.sqrt(), gamma, v);
+        let mut es = Vec::new();
+        for v in [0.03, 0.3] {
+            let (_, e) = hertz_impact_linear(&linear, v);
+            let reference = reference_restitution(|d| y * d, gamma, v);
+            assert!(
+                (e - reference).abs() < slop,
+                "{integrator}: linear, v = {v}: e = {e}, ODE {reference}"
+            );
+            es.push(e);
+        }
         assert!(
-            (e - reference).abs() < slop,
-            "Hertz, v = {v}: e = {e}, ODE {reference}"
+            (es[0] - es[1]).abs() < 2.0 * slop,
+            "{integrator}: linear e at two speeds: {es:?}"
         );
-        es.push(e);
+        let y_h = 2e9;
+        let hertz = hertz_scene(integrator, y_h, gamma, 100_000);
+        let mut es = Vec::new();
+        for v in [0.03, 0.3] {
+            let (_, e) = hertz_impact(&hertz, v);
+            let reference = reference_restitution(|d| y_h * d * d.sqrt(), gamma, v);
+            assert!(
+                (e - reference).abs() < slop,
+                "{integrator}: Hertz, v = {v}: e = {e}, ODE {reference}"
+            );
+            es.push(e);
+        }
+        assert!(
+            es[1] - es[0] > 20.0 * slop,
+            "{integrator}: Hertz e at 0.03 and 0.3 m/s: {es:?}"
+        );
     }
-    assert!(
-        es[1] - es[0] > 20.0 * slop,
-        "Hertz e at 0.03 and 0.3 m/s: {es:?}"
-    );
 }
 
 /// [`hertz_impact`] for a rotating scene (the linear law on the frictional path).
@@ -467,63 +496,67 @@ fn hertz_impact_linear(scene: &Scene, v: f64) -> (f64, f64) {
 /// path.
 #[test]
 fn zero_friction_selects_the_papers_path_bit_for_bit() {
-    let base = r#"
-        [particles]
-        count = 60
-        [container]
-        width_d0 = 12
-        sides = "walls"
-        [plate]
-        frequency_hz = 50
-        amplitude_d0 = 0.5
-        [contact]
-        stiffness_per_s2 = 5e6
-        normal_damping_per_s = 500
-        shear_damping_per_s = 40
-        [run]
-        integrator = "verlet"
-        steps_per_cycle = 1000
-    "#;
-    let plain = parse(base, &[]).unwrap();
-    let zero = parse(
-        base,
-        &[
-            "friction.pair_mu=0",
-            "friction.pair_stiffness_ratio=0",
-            "friction.wall_mu=0",
-            "friction.wall_stiffness_per_s2=0",
-            "friction.plate_mu=0",
-        ],
-    )
-    .unwrap();
-    let mut a = Simulation::new(&plain).unwrap();
-    let mut b = Simulation::new(&zero).unwrap();
-    assert!(!b.effects().frictional && !b.effects().rotation);
-    assert!(b.rotation_states().is_none());
-    a.run(500).unwrap();
-    b.run(500).unwrap();
-    assert_eq!(common::state_bits(&a), common::state_bits(&b));
-    for friction in [
-        "friction.pair_mu=0.2",
-        "friction.wall_mu=0.2",
-        "friction.plate_mu=0.2",
-    ] {
-        let on = parse(
+    for integrator in INTEGRATORS {
+        let base = &format!(
+            r#"
+            [particles]
+            count = 60
+            [container]
+            width_d0 = 12
+            sides = "walls"
+            [plate]
+            frequency_hz = 50
+            amplitude_d0 = 0.5
+            [contact]
+            stiffness_per_s2 = 5e6
+            normal_damping_per_s = 500
+            shear_damping_per_s = 40
+            [run]
+            integrator = "{integrator}"
+            steps_per_cycle = 2000
+            "#
+        );
+        let plain = parse(base, &[]).unwrap();
+        let zero = parse(
             base,
             &[
-                friction,
-                "friction.pair_stiffness_ratio=0.3",
-                "friction.wall_stiffness_ratio=0.3",
-                "friction.plate_stiffness_ratio=0.3",
+                "friction.pair_mu=0",
+                "friction.pair_stiffness_ratio=0",
+                "friction.wall_mu=0",
+                "friction.wall_stiffness_per_s2=0",
+                "friction.plate_mu=0",
             ],
         )
         .unwrap();
-        let sim = Simulation::new(&on).unwrap();
-        assert!(
-            sim.effects().frictional && sim.effects().rotation,
-            "{friction}"
-        );
-        assert!(sim.rotation_states().is_some());
+        let mut a = Simulation::new(&plain).unwrap();
+        let mut b = Simulation::new(&zero).unwrap();
+        assert!(!b.effects().frictional && !b.effects().rotation);
+        assert!(b.rotation_states().is_none());
+        a.run(500).unwrap();
+        b.run(500).unwrap();
+        assert_eq!(common::state_bits(&a), common::state_bits(&b));
+        for friction in [
+            "friction.pair_mu=0.2",
+            "friction.wall_mu=0.2",
+            "friction.plate_mu=0.2",
+        ] {
+            let on = parse(
+                base,
+                &[
+                    friction,
+                    "friction.pair_stiffness_ratio=0.3",
+                    "friction.wall_stiffness_ratio=0.3",
+                    "friction.plate_stiffness_ratio=0.3",
+                ],
+            )
+            .unwrap();
+            let sim = Simulation::new(&on).unwrap();
+            assert!(
+                sim.effects().frictional && sim.effects().rotation,
+                "{integrator}: {friction}"
+            );
+            assert!(sim.rotation_states().is_some());
+        }
     }
 }
 
@@ -533,83 +566,86 @@ fn zero_friction_selects_the_papers_path_bit_for_bit() {
 /// steps once the bed moves) and with one so wide that the list is never rebuilt.
 #[test]
 fn springs_survive_list_builds_and_reorders() {
-    let theta = 15.0_f64.to_radians();
-    let scene = scene(
-        12,
-        "periodic",
-        5e6,
-        400.0,
-        5_000,
-        &[
-            &format!("gravity.g_m_s2={}", 10.0 * theta.cos()),
-            &format!("gravity.x_m_s2={}", 10.0 * theta.sin()),
-            "friction.plate_mu=0.3",
-            "friction.plate_stiffness_ratio=0.2857",
-            "friction.pair_mu=0.4",
-            "friction.pair_stiffness_ratio=0.2857",
-            "friction.pair_damping_per_s=200",
-        ],
-    );
-    // Two rows, the upper in the hollows of the lower, at rest.
-    let bottom = R + D0 / 2.0;
-    let mut states = Vec::new();
-    for k in 0..8 {
-        states.push(state((5.0 + k as f64) * D0 * 1.0001, bottom, 0.0, 0.0, D0));
-    }
-    for k in 0..4 {
-        states.push(state(
-            (5.5 + 2.0 * k as f64) * D0,
-            bottom + 0.8661 * D0,
-            0.0,
-            0.0,
-            D0,
-        ));
-    }
-    let run = |skin_d0: f64| {
-        let options = SimOptions {
-            skin_d0,
-            ..SimOptions::default()
+    for integrator in INTEGRATORS {
+        let theta = 15.0_f64.to_radians();
+        let scene = scene(
+            integrator,
+            12,
+            "periodic",
+            5e6,
+            400.0,
+            20_000,
+            &[
+                &format!("gravity.g_m_s2={}", 10.0 * theta.cos()),
+                &format!("gravity.x_m_s2={}", 10.0 * theta.sin()),
+                "friction.plate_mu=0.3",
+                "friction.plate_stiffness_ratio=0.2857",
+                "friction.pair_mu=0.4",
+                "friction.pair_stiffness_ratio=0.2857",
+                "friction.pair_damping_per_s=200",
+            ],
+        );
+        // Two rows, the upper in the hollows of the lower, at rest.
+        let bottom = R + D0 / 2.0;
+        let mut states = Vec::new();
+        for k in 0..8 {
+            states.push(state((5.0 + k as f64) * D0 * 1.0001, bottom, 0.0, 0.0, D0));
+        }
+        for k in 0..4 {
+            states.push(state(
+                (5.5 + 2.0 * k as f64) * D0,
+                bottom + 0.8661 * D0,
+                0.0,
+                0.0,
+                D0,
+            ));
+        }
+        let run = |skin_d0: f64| {
+            let options = SimOptions {
+                skin_d0,
+                ..SimOptions::default()
+            };
+            let mut sim = Simulation::with_particles(&scene, options, &states).unwrap();
+            sim.run(16_000).unwrap();
+            (
+                sim.states(),
+                sim.rotation_states().unwrap().0,
+                sim.neighbour_builds(),
+            )
         };
-        let mut sim = Simulation::with_particles(&scene, options, &states).unwrap();
-        sim.run(4000).unwrap();
-        (
-            sim.states(),
-            sim.rotation_states().unwrap().0,
-            sim.neighbour_builds(),
-        )
-    };
-    let (a, wa, builds_a) = run(0.1);
-    let (b, wb, builds_b) = run(15.0);
-    assert!(
-        builds_a > 20 && builds_b == 1,
-        "builds: {builds_a}, {builds_b}"
-    );
-    let moved = a[0].x_unwrapped - states[0].x;
-    assert!(moved > 2.0 * D0, "the bed moved {moved} m");
-    for (k, (p, q)) in a.iter().zip(&b).enumerate() {
+        let (a, wa, builds_a) = run(0.1);
+        let (b, wb, builds_b) = run(15.0);
         assert!(
-            (p.x_unwrapped - q.x_unwrapped).abs() < 1e-9 * D0,
-            "particle {k}: x {} vs {}",
-            p.x_unwrapped,
-            q.x_unwrapped
+            builds_a > 20 && builds_b == 1,
+            "{integrator}: builds: {builds_a}, {builds_b}"
         );
-        assert!(
-            (p.vx - q.vx).abs() < 1e-9,
-            "particle {k}: vx {} vs {}",
-            p.vx,
-            q.vx
-        );
-        assert!(
-            (wa[k] - wb[k]).abs() < 1e-6,
-            "particle {k}: ω {} vs {}",
-            wa[k],
-            wb[k]
-        );
+        let moved = a[0].x_unwrapped - states[0].x;
+        assert!(moved > 2.0 * D0, "{integrator}: the bed moved {moved} m");
+        for (k, (p, q)) in a.iter().zip(&b).enumerate() {
+            assert!(
+                (p.x_unwrapped - q.x_unwrapped).abs() < 1e-9 * D0,
+                "{integrator}: particle {k}: x {} vs {}",
+                p.x_unwrapped,
+                q.x_unwrapped
+            );
+            assert!(
+                (p.vx - q.vx).abs() < 1e-9,
+                "{integrator}: particle {k}: vx {} vs {}",
+                p.vx,
+                q.vx
+            );
+            assert!(
+                (wa[k] - wb[k]).abs() < 1e-6,
+                "{integrator}: particle {k}: ω {} vs {}",
+                wa[k],
+                wb[k]
+            );
+        }
     }
 }
 
-/// Gear is refused for the frictional path, naming the key, from a scene and from
-/// parameters set by hand; so are the keys that make no sense together.
+/// Keys that make no sense together are refused, naming the key; so is a tilted gravity in
+/// parameters set by hand for the paper's path.
 #[test]
 fn what_the_frictional_path_refuses_is_named() {
     let base = r#"
@@ -628,15 +664,7 @@ fn what_the_frictional_path_refuses_is_named() {
         integrator = "verlet"
         steps_per_cycle = 10000
     "#;
-    let cases: [(&[&str], &str); 7] = [
-        (
-            &[
-                "friction.pair_mu=0.2",
-                "friction.pair_damping_per_s=10",
-                "run.integrator=\"gear5\"",
-            ],
-            "run.integrator",
-        ),
+    let cases: [(&[&str], &str); 6] = [
         (&["friction.pair_mu=0.2"], "friction.pair_mu"),
         (
             &["friction.wall_mu=0.2", "friction.wall_damping_per_s=10"],
@@ -664,25 +692,25 @@ fn what_the_frictional_path_refuses_is_named() {
         let e = parse(base, overrides).expect_err(&format!("{overrides:?} is refused"));
         assert_eq!(e.key, key, "{overrides:?}: {e}");
     }
-    let scene = parse(
-        base,
-        &["friction.pair_mu=0.2", "friction.pair_damping_per_s=10"],
-    )
-    .unwrap();
+    let scene = parse(base, &[]).unwrap();
     let mut parameters = Parameters::from_scene(&scene);
-    parameters.physics.integrator = msgs::scene::IntegratorKind::Gear5;
+    parameters.physics.gravity_x = 1.0;
     match Simulation::from_parameters(&parameters, SimOptions::default()) {
-        Err(EngineError::Unsupported { key, .. }) => assert_eq!(key, "run.integrator"),
-        other => panic!("Gear on the frictional path: {other:?}"),
+        Err(EngineError::Unsupported { key, .. }) => assert_eq!(key, "gravity.x_m_s2"),
+        other => panic!("a tilted gravity on the paper's path: {other:?}"),
     }
 }
 
 /// The stability check counts the tangential spring through rotation (3 k_t per contact
 /// unit) and Hertz's stiffness at the stated overlap: a step the paper's bound admits is
-/// refused once they are large, with the step count that passes, which then starts.
+/// refused once they are large, with the step count that passes, which then starts; for
+/// both integrators, each at its own bound.
 #[test]
 fn the_step_bound_covers_the_tangential_spring_and_hertz() {
-    let base = r#"
+    for integrator in INTEGRATORS {
+        let steps = if integrator == "verlet" { 400 } else { 4000 };
+        let base = &format!(
+            r#"
         [particles]
         count = 1
         [container]
@@ -695,40 +723,43 @@ fn the_step_bound_covers_the_tangential_spring_and_hertz() {
         stiffness_per_s2 = 5e6
         normal_damping_per_s = 100
         [run]
-        integrator = "verlet"
-        steps_per_cycle = 400
-    "#;
-    let plain = parse(base, &[]).unwrap();
-    Simulation::new(&plain).expect("the paper's bound admits dt = 2.5e-4 s");
-    for overrides in [
-        &["friction.plate_mu=0.5", "friction.plate_stiffness_ratio=2"][..],
-        &[
-            "contact.normal_law=\"hertz\"",
-            "contact.stiffness_per_s2=",
-            "contact.hertz_stiffness_per_s2_per_sqrt_m=1e10",
-        ][..],
-    ] {
-        let text = if overrides[0].contains("hertz") {
-            base.replace("stiffness_per_s2 = 5e6", "")
-        } else {
-            base.to_string()
-        };
-        let o: Vec<&str> = overrides
-            .iter()
-            .copied()
-            .filter(|o| !o.ends_with('='))
-            .collect();
-        let scene = parse(&text, &o).unwrap_or_else(|e| panic!("{e}"));
-        let Err(EngineError::Unstable {
-            min_steps_per_cycle,
-            ..
-        }) = Simulation::new(&scene)
-        else {
-            panic!("{overrides:?} is refused at 400 steps per cycle");
-        };
-        let fixed = format!("run.steps_per_cycle={min_steps_per_cycle}");
-        let scene = parse(&text, &[o, vec![fixed.as_str()]].concat()).unwrap();
-        Simulation::new(&scene)
-            .unwrap_or_else(|e| panic!("{overrides:?} at the advised step: {e}"));
+        integrator = "{integrator}"
+        steps_per_cycle = {steps}
+    "#
+        );
+        let plain = parse(base, &[]).unwrap();
+        Simulation::new(&plain)
+            .unwrap_or_else(|e| panic!("{integrator}: the paper's bound admits the step: {e}"));
+        for overrides in [
+            &["friction.plate_mu=0.5", "friction.plate_stiffness_ratio=20"][..],
+            &[
+                "contact.normal_law=\"hertz\"",
+                "contact.stiffness_per_s2=",
+                "contact.hertz_stiffness_per_s2_per_sqrt_m=1e10",
+            ][..],
+        ] {
+            let text = if overrides[0].contains("hertz") {
+                base.replace("stiffness_per_s2 = 5e6", "")
+            } else {
+                base.to_string()
+            };
+            let o: Vec<&str> = overrides
+                .iter()
+                .copied()
+                .filter(|o| !o.ends_with('='))
+                .collect();
+            let scene = parse(&text, &o).unwrap_or_else(|e| panic!("{e}"));
+            let Err(EngineError::Unstable {
+                min_steps_per_cycle,
+                ..
+            }) = Simulation::new(&scene)
+            else {
+                panic!("{integrator}: {overrides:?} is refused at {steps} steps per cycle");
+            };
+            let fixed = format!("run.steps_per_cycle={min_steps_per_cycle}");
+            let scene = parse(&text, &[o, vec![fixed.as_str()]].concat()).unwrap();
+            Simulation::new(&scene)
+                .unwrap_or_else(|e| panic!("{integrator}: {overrides:?} at the advised step: {e}"));
+        }
     }
 }

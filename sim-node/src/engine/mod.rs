@@ -678,7 +678,7 @@ impl Simulation {
             }
         }
         if let Some(f) = &mut d.friction {
-            apply(&mut f.omega_half);
+            f.permute(&mut apply);
         }
         clock.lap(Phase::Permute);
         self.split_strips(false);

@@ -1,7 +1,7 @@
 //! The frictional step: rotation, Coulomb friction with a tangential spring and the Hertz
 //! normal law, beyond the paper (docs/model.md §9).
 //!
-//! A separate, plain stepping path: one thread, scalar, velocity Verlet. It is chosen when
+//! A separate, plain stepping path: one thread, scalar, velocity Verlet or Gear. It is chosen when
 //! the simulation is built, only for a scene that asks for one of these effects
 //! ([`Physics::frictional`]); every other scene runs the paper's fused kernels, untouched,
 //! and pays one branch per step for this path's existence.
@@ -11,7 +11,7 @@ pub(crate) mod history;
 pub(crate) mod law;
 mod step;
 
-use msgs::scene::{IntegratorKind, NormalLaw};
+use msgs::scene::NormalLaw;
 
 use super::params::Physics;
 use super::{EngineError, SimOptions};
@@ -35,6 +35,43 @@ pub(crate) struct Frictional {
     pub rotation: bool,
     /// Gravity along +x, m/s².
     pub gravity_x: f64,
+    /// Gear's scaled derivatives when the scene integrates with Gear (`None`: Verlet).
+    pub gear: Option<GearDerivatives>,
+}
+
+/// Gear's scaled derivatives r2..r5 (docs/model.md §4) of x, y and, when disks rotate, θ;
+/// r0 and r1/h are the particles' positions and velocities (θ and ω).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub(crate) struct GearDerivatives {
+    pub x: [Vec<f64>; 4],
+    pub y: [Vec<f64>; 4],
+    /// Empty without rotation.
+    pub theta: [Vec<f64>; 4],
+}
+
+impl GearDerivatives {
+    /// r2 = h²/2 a(0), r3 = r4 = r5 = 0 (docs/model.md §4), from the particles' a(0), α(0).
+    pub fn start(p: &super::particles::Particles, h: f64) -> GearDerivatives {
+        let s = 0.5 * h * h;
+        let of = |a: &[f64]| -> [Vec<f64>; 4] {
+            let n = a.len();
+            [
+                a.iter().map(|a| s * a).collect(),
+                vec![0.0; n],
+                vec![0.0; n],
+                vec![0.0; n],
+            ]
+        };
+        GearDerivatives {
+            x: of(&p.ax),
+            y: of(&p.ay),
+            theta: if p.alpha.is_empty() {
+                Default::default()
+            } else {
+                of(&p.alpha)
+            },
+        }
+    }
 }
 
 impl Frictional {
@@ -61,6 +98,17 @@ impl Frictional {
             omega_half: if rotation { vec![0.0; n] } else { Vec::new() },
             rotation,
             gravity_x: physics.gravity_x,
+            gear: None,
+        }
+    }
+
+    /// Reorders the per-particle arrays this path keeps by a list build's permutation.
+    pub fn permute(&mut self, apply: &mut impl FnMut(&mut Vec<f64>)) {
+        apply(&mut self.omega_half);
+        if let Some(g) = &mut self.gear {
+            for v in g.x.iter_mut().chain(&mut g.y).chain(&mut g.theta) {
+                apply(v);
+            }
         }
     }
 
@@ -93,14 +141,6 @@ pub(crate) fn refusals(
             });
         }
         return Ok(());
-    }
-    if physics.integrator == IntegratorKind::Gear5 {
-        return Err(EngineError::Unsupported {
-            key: "run.integrator",
-            reason: "rotation, Coulomb friction and the Hertz law (docs/model.md §9) are \
-                     integrated by velocity Verlet only: set run.integrator = \"verlet\""
-                .into(),
-        });
     }
     if options.threads > 1 {
         warnings.push(format!(

@@ -1,30 +1,86 @@
-//! Velocity Verlet on the frictional path, with the engine's convention (docs/model.md
-//! §4): kick half a step, drift a whole one, evaluate the forces at the new positions and
-//! at the predicted velocities v + h a and ω + h α, then kick again.
+//! The two integrators on the frictional path, with the engine's conventions
+//! (docs/model.md §4). Velocity Verlet: kick half a step, drift a whole one, evaluate the
+//! forces at the new positions and at the predicted velocities v + h a and ω + h α, then
+//! kick again. Gear 5th order: predict x, y and θ with their scaled derivatives, evaluate
+//! at the predicted positions and velocities, correct with the coefficients of §4.
 
 use super::history::{boundary_slot, pair_key, BOUNDARIES};
 use super::law::{spin_up, ContactLaw, Touch};
-use super::Frictional;
+use super::{Frictional, GearDerivatives};
 use crate::engine::boundary::{for_each_boundary_contact, BoundaryEffects, BoundaryLaw, Fx};
 use crate::engine::integrate::wrapped;
 use crate::engine::neighbours::{min_image, NeighbourList};
 use crate::engine::particles::Particles;
 use crate::engine::plate::PlateNow;
 use crate::engine::{Dynamic, Simulation, Stepper};
+use msgs::scene::IntegratorKind;
 
 impl Simulation {
-    /// a(0) and α(0) at the initial state: the forces with ξ = 0 and no step.
+    /// a(0) and α(0) at the initial state: the forces with ξ = 0 and no step; Gear's
+    /// derivatives from them when the scene integrates with Gear.
     pub(in crate::engine) fn start_frictional(&mut self) {
         let p = &mut self.now.particles;
         p.ax.fill(0.0);
         p.ay.fill(0.0);
         p.alpha.fill(0.0);
         self.frictional_forces(0.0, false);
+        if self.physics.integrator == IntegratorKind::Gear5 {
+            let d = &mut self.now;
+            let f = d
+                .friction
+                .as_mut()
+                .expect("the frictional path has its state");
+            f.gear = Some(GearDerivatives::start(&d.particles, self.physics.dt));
+            // Cleared for the first evaluation, as every corrector leaves them.
+            d.particles.ax.fill(0.0);
+            d.particles.ay.fill(0.0);
+            d.particles.alpha.fill(0.0);
+        }
     }
 
     /// One step of the frictional path; says whether every position, velocity and ω is
     /// finite after it.
     pub(in crate::engine) fn advance_frictional(&mut self) -> bool {
+        let gear = self.now.friction.as_ref().is_some_and(|f| f.gear.is_some());
+        if gear {
+            self.advance_frictional_gear()
+        } else {
+            self.advance_frictional_verlet()
+        }
+    }
+
+    /// Gear's step: predict, rebuild if a particle went too far, evaluate, correct.
+    fn advance_frictional_gear(&mut self) -> bool {
+        let h = self.physics.dt;
+        let (width, periodic) = (self.physics.width, self.effects.periodic);
+        self.now.plate.advance(h);
+        let d = &mut self.now;
+        let f = d
+            .friction
+            .as_mut()
+            .expect("the frictional path has its state");
+        let g = f.gear.as_mut().expect("a Gear run");
+        predict(&mut d.particles, g, h, width, periodic);
+        let far = moved_far(&d.particles, &d.neighbours, width, periodic);
+        if far || d.plate.top() > d.near.plate_top {
+            self.rebuild_neighbours();
+            self.mark_boundary_candidates();
+        }
+        self.frictional_forces(h, true);
+        let d = &mut self.now;
+        let f = d
+            .friction
+            .as_mut()
+            .expect("the frictional path has its state");
+        let g = f.gear.as_mut().expect("a Gear run");
+        let finite = correct(&mut d.particles, g, h, width, periodic);
+        d.step += 1;
+        finite
+    }
+
+    /// Verlet's step: half a kick and a drift, rebuild if a particle went too far,
+    /// evaluate, the second half kick.
+    fn advance_frictional_verlet(&mut self) -> bool {
         let h = self.physics.dt;
         let (width, periodic) = (self.physics.width, self.effects.periodic);
         self.now.plate.advance(h);
@@ -106,6 +162,101 @@ impl Simulation {
     }
 }
 
+/// Gear's corrector coefficients for forces that depend on velocity (docs/model.md §4),
+/// as on the paper's path.
+const GEAR_C: [f64; 6] = [
+    3.0 / 16.0,
+    251.0 / 360.0,
+    1.0,
+    11.0 / 18.0,
+    1.0 / 6.0,
+    1.0 / 60.0,
+];
+
+/// Gear's predictor (the Pascal triangle) of one coordinate `x` with velocity `v`.
+#[inline]
+fn predict_one(x: &mut f64, v: &mut f64, [r2, r3, r4, r5]: [&mut f64; 4], h: f64) {
+    *x += h * *v + *r2 + *r3 + *r4 + *r5;
+    *v += (2.0 * *r2 + 3.0 * *r3 + 4.0 * *r4 + 5.0 * *r5) / h;
+    *r2 += 3.0 * *r3 + 6.0 * *r4 + 10.0 * *r5;
+    *r3 += 4.0 * *r4 + 10.0 * *r5;
+    *r4 += 5.0 * *r5;
+}
+
+/// Gear's corrector of one coordinate from its acceleration `a` at the prediction.
+#[inline]
+fn correct_one(x: &mut f64, v: &mut f64, a: f64, [r2, r3, r4, r5]: [&mut f64; 4], h: f64) {
+    let [c0, c1, _, c3, c4, c5] = GEAR_C;
+    let delta = 0.5 * h * h * a - *r2;
+    *x += c0 * delta;
+    *v += c1 * delta / h;
+    *r2 += delta;
+    *r3 += c3 * delta;
+    *r4 += c4 * delta;
+    *r5 += c5 * delta;
+}
+
+/// The `i`-th entries of four derivative arrays.
+#[inline]
+fn at(r: &mut [Vec<f64>; 4], i: usize) -> [&mut f64; 4] {
+    let [r2, r3, r4, r5] = r;
+    [&mut r2[i], &mut r3[i], &mut r4[i], &mut r5[i]]
+}
+
+/// Wraps x into [0, L) across the seam, counting the crossing.
+#[inline]
+fn wrap(p: &mut Particles, i: usize, width: f64) {
+    let x = p.x[i];
+    p.wraps[i] += (x >= width) as i32 - (x < 0.0) as i32;
+    p.x[i] = wrapped(x, width);
+}
+
+/// Gear's prediction of every particle (positions, velocities, θ, ω).
+fn predict(p: &mut Particles, g: &mut GearDerivatives, h: f64, width: f64, periodic: bool) {
+    let rotation = !p.omega.is_empty();
+    for i in 0..p.len() {
+        predict_one(&mut p.x[i], &mut p.vx[i], at(&mut g.x, i), h);
+        predict_one(&mut p.y[i], &mut p.vy[i], at(&mut g.y, i), h);
+        if rotation {
+            predict_one(&mut p.theta[i], &mut p.omega[i], at(&mut g.theta, i), h);
+        }
+        if periodic {
+            wrap(p, i, width);
+        }
+    }
+}
+
+/// Gear's correction of every particle from the accelerations at the prediction, which it
+/// clears; whether every position, velocity and ω is finite.
+fn correct(p: &mut Particles, g: &mut GearDerivatives, h: f64, width: f64, periodic: bool) -> bool {
+    let rotation = !p.omega.is_empty();
+    let mut finite = true;
+    for i in 0..p.len() {
+        correct_one(&mut p.x[i], &mut p.vx[i], p.ax[i], at(&mut g.x, i), h);
+        correct_one(&mut p.y[i], &mut p.vy[i], p.ay[i], at(&mut g.y, i), h);
+        p.ax[i] = 0.0;
+        p.ay[i] = 0.0;
+        if rotation {
+            correct_one(
+                &mut p.theta[i],
+                &mut p.omega[i],
+                p.alpha[i],
+                at(&mut g.theta, i),
+                h,
+            );
+            p.alpha[i] = 0.0;
+            finite &= p.omega[i].is_finite() && p.theta[i].is_finite();
+        }
+        if periodic {
+            wrap(p, i, width);
+        }
+        finite &= [p.x[i], p.y[i], p.vx[i], p.vy[i]]
+            .iter()
+            .all(|v| v.is_finite());
+    }
+    finite
+}
+
 /// Half a kick and a whole drift, for positions and angles; leaves the predicted velocity
 /// v + h a (and ω + h α) for the force evaluation and clears the accelerations.
 fn drift(
@@ -128,12 +279,9 @@ fn drift(
         p.vy[i] = vy + half * p.ay[i];
         p.ax[i] = 0.0;
         p.ay[i] = 0.0;
+        p.x[i] = x;
         if periodic {
-            let w = wrapped(x, width);
-            p.wraps[i] += (x >= width) as i32 - (x < 0.0) as i32;
-            p.x[i] = w;
-        } else {
-            p.x[i] = x;
+            wrap(p, i, width);
         }
         if f.rotation {
             let w = p.omega[i] + half * p.alpha[i];
