@@ -763,3 +763,96 @@ fn the_step_bound_covers_the_tangential_spring_and_hertz() {
         }
     }
 }
+
+/// The books of the frictional path close: over a driven polydisperse bed with every law
+/// on (B = 0, where the plate's slope the model ignores vanishes), Δ(energy) = plate work −
+/// dissipation + asymmetry work up to a residual, the integration error, below 10⁻³ of the
+/// plate work and falling when the step is halved, at least as h (the kinks of the dashpot
+/// at touch are first order, docs/model.md §4; measured: Verlet about 4× per halving, Gear
+/// about 2× from 10⁻⁶). The friction, springs and rotation it books are not negligible.
+#[test]
+fn the_energy_ledger_closes_on_the_frictional_path() {
+    for integrator in INTEGRATORS {
+        for hertz in [false, true] {
+            let mut residuals = Vec::new();
+            for steps in [5000, 10_000] {
+                let law = if hertz {
+                    "normal_law = \"hertz\"\nhertz_stiffness_per_s2_per_sqrt_m = 2e9"
+                } else {
+                    "stiffness_per_s2 = 5e6"
+                };
+                let stiffness = |k: &str| {
+                    if hertz {
+                        format!("friction.{k}_stiffness_per_s2=1.4e6")
+                    } else {
+                        format!("friction.{k}_stiffness_ratio=0.2857")
+                    }
+                };
+                let text = format!(
+                    r#"
+                    [particles]
+                    count = 40
+                    polydispersity = 0.3
+                    [container]
+                    width_d0 = 8
+                    sides = "walls"
+                    [plate]
+                    frequency_hz = 30
+                    amplitude_d0 = 0.5
+                    [contact]
+                    {law}
+                    normal_damping_per_s = 300
+                    shear_damping_per_s = 100
+                    [run]
+                    integrator = "{integrator}"
+                    steps_per_cycle = {steps}
+                    "#
+                );
+                let scene = parse(
+                    &text,
+                    &[
+                        "friction.pair_mu=0.5",
+                        &stiffness("pair"),
+                        "friction.pair_damping_per_s=50",
+                        "friction.wall_mu=0.3",
+                        &stiffness("wall"),
+                        "friction.plate_mu=0.4",
+                        &stiffness("plate"),
+                    ],
+                )
+                .unwrap_or_else(|e| panic!("{e}"));
+                let options = SimOptions {
+                    energy_ledger: true,
+                    ..SimOptions::default()
+                };
+                let mut sim =
+                    Simulation::with_options(&scene, options).unwrap_or_else(|e| panic!("{e}"));
+                sim.run(3 * steps).unwrap();
+                let ledger = sim.friction_ledger().expect("books kept");
+                let now = sim.friction_energy().unwrap();
+                let residual = ledger.residual(&now) / ledger.plate_work;
+                let what = format!("{integrator}, Hertz {hertz}, {steps} steps per cycle");
+                assert!(
+                    residual.abs() < 1e-3,
+                    "{what}: residual {residual:.3e} of the plate work"
+                );
+                assert!(
+                    ledger.dissipated_friction > 0.1 * ledger.plate_work,
+                    "{what}: friction took {:.3e} of {:.3e}",
+                    ledger.dissipated_friction,
+                    ledger.plate_work
+                );
+                assert!(now.rotational > 0.0 && now.springs > 0.0, "{what}: {now:?}");
+                assert!(
+                    sim.energy_ledger().is_none(),
+                    "the paper's books are not kept here"
+                );
+                residuals.push(residual.abs());
+            }
+            assert!(
+                residuals[1] < 0.7 * residuals[0],
+                "{integrator}, Hertz {hertz}: residuals {residuals:?} for dt and dt/2"
+            );
+        }
+    }
+}

@@ -45,6 +45,7 @@ use boundary::{BoundaryCandidates, BoundaryLaw};
 use contact::{select_pair_kernel, PairKernel, PairLaw};
 pub use energy::{EnergyLedger, EnergyState};
 pub use error::{DriveError, EngineError, InitialError};
+pub use friction::energy::{FrictionEnergy, FrictionLedger};
 use grid::CellGrid;
 use integrate::{
     select_passes, Gear, GearCorrect, GearPredict, HalfStepRing, RingRaw, StepConsts, Verlet,
@@ -638,8 +639,17 @@ impl Simulation {
         }
     }
 
-    /// Kinetic, gravitational and elastic energy of the current state, m0·m²/s².
+    /// Kinetic, gravitational and elastic energy of the current state, m0·m²/s². On the
+    /// frictional path (docs/model.md §9) the kinetic energy includes the rotational one and
+    /// the elastic one the tangential springs (`friction_energy` has them apart).
     pub fn energy(&self) -> EnergyState {
+        if let Some(e) = self.friction_energy() {
+            return EnergyState {
+                kinetic: e.translational + e.rotational,
+                gravity: e.gravity,
+                elastic: e.elastic + e.springs,
+            };
+        }
         self.energy_view().state()
     }
 

@@ -28,6 +28,11 @@ pub struct ContactLaw {
 /// What one touching contact does to particle i (and, negated, to its partner).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ContactForce {
+    /// The coefficient of n in a_i (elastic and dashpot), m/s².
+    pub normal: f64,
+    /// v_n = (v_i − v_j)·n and the contact point's v_t, m/s.
+    pub vn: f64,
+    pub vt: f64,
     /// Acceleration of i, m/s².
     pub ax: f64,
     pub ay: f64,
@@ -54,18 +59,35 @@ pub struct Touch {
 }
 
 impl ContactLaw {
-    /// The coefficient of n in a_i: elastic (Y δ, or −Y_H |δ|^{3/2}) minus the dashpot
-    /// γ v_n, clipped where the scene asks for it.
+    /// The elastic part of the coefficient of n in a_i: Y δ, or −Y_H |δ|^{3/2}.
     #[inline]
-    pub fn normal(&self, overlap: f64, vn: f64) -> f64 {
-        let elastic = match self.normal_law {
+    pub fn elastic(&self, overlap: f64) -> f64 {
+        match self.normal_law {
             NormalLaw::Linear => self.stiffness * overlap,
             NormalLaw::Hertz => {
                 let depth = -overlap;
                 -self.stiffness * depth * depth.sqrt()
             }
-        };
-        let normal = elastic - self.normal_damping * vn;
+        }
+    }
+
+    /// The elastic energy per unit mass at overlap δ, m²/s²: Y δ²/2, or (2/5) Y_H |δ|^{5/2}.
+    #[inline]
+    pub fn elastic_energy(&self, overlap: f64) -> f64 {
+        match self.normal_law {
+            NormalLaw::Linear => 0.5 * self.stiffness * overlap * overlap,
+            NormalLaw::Hertz => {
+                let depth = -overlap;
+                0.4 * self.stiffness * depth * depth * depth.sqrt()
+            }
+        }
+    }
+
+    /// The coefficient of n in a_i: elastic (Y δ, or −Y_H |δ|^{3/2}) minus the dashpot
+    /// γ v_n, clipped where the scene asks for it.
+    #[inline]
+    pub fn normal(&self, overlap: f64, vn: f64) -> f64 {
+        let normal = self.elastic(overlap) - self.normal_damping * vn;
         if self.clip_attraction && normal > 0.0 {
             0.0
         } else {
@@ -108,6 +130,9 @@ impl ContactLaw {
         }
         let tangential = coulomb - self.shear_damping * vt;
         ContactForce {
+            normal,
+            vn,
+            vt,
             ax: normal * c.nx + tangential * tx,
             ay: normal * c.ny + tangential * ty,
             tangential,

@@ -7,6 +7,8 @@
 //! and pays one branch per step for this path's existence.
 
 pub(crate) mod bound;
+mod contacts;
+pub(crate) mod energy;
 pub(crate) mod history;
 pub(crate) mod law;
 mod step;
@@ -37,6 +39,8 @@ pub(crate) struct Frictional {
     pub gravity_x: f64,
     /// Gear's scaled derivatives when the scene integrates with Gear (`None`: Verlet).
     pub gear: Option<GearDerivatives>,
+    /// The energy books, when [`SimOptions::energy_ledger`] is on.
+    pub ledger: Option<energy::FrictionLedger>,
 }
 
 /// Gear's scaled derivatives r2..r5 (docs/model.md §4) of x, y and, when disks rotate, θ;
@@ -99,6 +103,7 @@ impl Frictional {
             rotation,
             gravity_x: physics.gravity_x,
             gear: None,
+            ledger: None,
         }
     }
 

@@ -4,10 +4,15 @@
 //! kick again. Gear 5th order: predict x, y and θ with their scaled derivatives, evaluate
 //! at the predicted positions and velocities, correct with the coefficients of §4.
 
-use super::history::{boundary_slot, pair_key, BOUNDARIES};
-use super::law::{spin_up, ContactLaw, Touch};
+use super::history::{pair_key, BOUNDARIES};
+use super::law::{spin_up, ContactLaw};
+
+/// Every boundary the geometry has (walls `W`, lid `L`): the shear flags of the paper's
+/// path do not matter here, where each boundary's law carries its own coefficients.
+pub(super) type Every<const W: bool, const L: bool> = Fx<W, W, true, true, true, L>;
+use super::contacts::{touching_boundaries, touching_pairs, Kinematics};
 use super::{Frictional, GearDerivatives};
-use crate::engine::boundary::{for_each_boundary_contact, BoundaryEffects, BoundaryLaw, Fx};
+use crate::engine::boundary::{BoundaryEffects, BoundaryLaw, Fx};
 use crate::engine::integrate::wrapped;
 use crate::engine::neighbours::{min_image, NeighbourList};
 use crate::engine::particles::Particles;
@@ -36,17 +41,20 @@ impl Simulation {
             d.particles.ay.fill(0.0);
             d.particles.alpha.fill(0.0);
         }
+        self.open_friction_ledger();
     }
 
     /// One step of the frictional path; says whether every position, velocity and ω is
     /// finite after it.
     pub(in crate::engine) fn advance_frictional(&mut self) -> bool {
         let gear = self.now.friction.as_ref().is_some_and(|f| f.gear.is_some());
-        if gear {
+        let finite = if gear {
             self.advance_frictional_gear()
         } else {
             self.advance_frictional_verlet()
-        }
+        };
+        self.record_friction_ledger(self.physics.dt);
+        finite
     }
 
     /// Gear's step: predict, rebuild if a particle went too far, evaluate, correct.
@@ -135,19 +143,12 @@ impl Simulation {
         let walls = !periodic;
         let lid = self.effects.lid;
         let (p, law) = (&mut d.particles, &d.boundary_law);
+        let w = (width, periodic);
         match (walls, lid) {
-            (true, true) => {
-                boundaries::<Fx<true, true, true, true, true, true>>(p, law, &plate, f, h)
-            }
-            (true, false) => {
-                boundaries::<Fx<true, true, true, true, true, false>>(p, law, &plate, f, h)
-            }
-            (false, true) => {
-                boundaries::<Fx<false, false, true, true, true, true>>(p, law, &plate, f, h)
-            }
-            (false, false) => {
-                boundaries::<Fx<false, false, true, true, true, false>>(p, law, &plate, f, h)
-            }
+            (true, true) => boundaries::<Every<true, true>>(p, law, &plate, f, h, w.0, w.1),
+            (true, false) => boundaries::<Every<true, false>>(p, law, &plate, f, h, w.0, w.1),
+            (false, true) => boundaries::<Every<false, true>>(p, law, &plate, f, h, w.0, w.1),
+            (false, false) => boundaries::<Every<false, false>>(p, law, &plate, f, h, w.0, w.1),
         }
         let (g, gx) = (d.boundary_law.gravity, f.gravity_x);
         for (ax, ay) in p.ax.iter_mut().zip(p.ay.iter_mut()) {
@@ -326,9 +327,7 @@ fn kick(p: &mut Particles, vhx: &[f64], vhy: &[f64], f: &Frictional, h: f64) -> 
     finite
 }
 
-/// Every touching listed pair. The lever arm of each disk reaches the middle of the
-/// overlap, l = r + δ/2, so that l_i + l_j is the distance of the centres and the torques
-/// of a pair of equal disks cancel the moment of their forces exactly (docs/model.md §9).
+/// Every touching listed pair's accelerations and torques, and its spring.
 fn pairs(
     p: &mut Particles,
     list: &NeighbourList,
@@ -337,107 +336,117 @@ fn pairs(
     width: f64,
     periodic: bool,
 ) {
-    let half_width = 0.5 * width;
     let law = f.pairs;
     let spring = law.tangential.mu > 0.0 && law.tangential.stiffness > 0.0;
-    for (&i, &j) in list.owners().iter().zip(list.partners()) {
-        let (i, j) = (i as usize, j as usize);
-        let mut dx = p.x[j] - p.x[i];
-        if periodic {
-            dx = min_image(dx, width, half_width);
-        }
-        let dy = p.y[j] - p.y[i];
-        let (ri, rj) = (p.radius_of(i), p.radius_of(j));
-        let reach = ri + rj;
-        let r2 = dx * dx + dy * dy;
-        if r2 >= reach * reach {
-            continue;
-        }
-        let r = r2.sqrt();
-        // Coincident centres: a defined direction instead of 0/0, as on the paper's path.
-        let (nx, ny) = if r > 0.0 {
-            (dx / r, dy / r)
-        } else {
-            (0.0, 1.0)
-        };
-        let overlap = r - reach;
-        let (li, lj) = (ri + 0.5 * overlap, rj + 0.5 * overlap);
-        let spin = if f.rotation {
-            p.omega[i] * li + p.omega[j] * lj
-        } else {
-            0.0
-        };
-        let touch = Touch {
-            overlap,
-            nx,
-            ny,
-            dvx: p.vx[i] - p.vx[j],
-            dvy: p.vy[i] - p.vy[j],
-            spin,
-        };
-        let key = pair_key(p.id[i], p.id[j]);
-        let mut xi = if spring { f.history.pair(key) } else { 0.0 };
-        let c = law.force(&touch, &mut xi, h);
-        p.ax[i] += c.ax;
-        p.ay[i] += c.ay;
-        p.ax[j] -= c.ax;
-        p.ay[j] -= c.ay;
-        if f.rotation {
-            p.alpha[i] += spin_up(c.tangential, li, ri);
-            p.alpha[j] += spin_up(c.tangential, lj, rj);
+    let Particles {
+        x,
+        y,
+        vx,
+        vy,
+        ax,
+        ay,
+        radius,
+        id,
+        omega,
+        alpha,
+        radius0,
+        ..
+    } = p;
+    let k = Kinematics {
+        x,
+        y,
+        vx,
+        vy,
+        omega,
+        radius,
+        radius0: *radius0,
+        id,
+        width,
+        periodic,
+    };
+    let rotation = f.rotation;
+    let history = &mut f.history;
+    touching_pairs(&k, list, |c| {
+        let (i, j) = (c.i, c.j);
+        let key = pair_key(id[i], id[j]);
+        let mut xi = if spring { history.pair(key) } else { 0.0 };
+        let force = law.force(&c.touch, &mut xi, h);
+        ax[i] += force.ax;
+        ay[i] += force.ay;
+        ax[j] -= force.ax;
+        ay[j] -= force.ay;
+        if rotation {
+            alpha[i] += spin_up(force.tangential, c.li, c.ri);
+            alpha[j] += spin_up(force.tangential, c.lj, c.rj);
         }
         if spring {
-            f.history.keep(key, xi);
+            history.keep(key, xi);
         }
-    }
+    });
 }
 
-/// Plate, side walls and lid, each as a virtual particle of diameter d0 at the contact
-/// (docs/model.md §2) that does not rotate; a boundary's spring is kept per particle
-/// identity and reset when the contact opens.
+/// Every boundary contact's accelerations and torques; a boundary's spring is kept per
+/// particle identity and reset when the contact opens.
 fn boundaries<E: BoundaryEffects>(
     p: &mut Particles,
     law: &BoundaryLaw,
     plate: &PlateNow,
     f: &mut Frictional,
     h: f64,
+    width: f64,
+    periodic: bool,
 ) {
     let laws: [ContactLaw; BOUNDARIES] = [f.plate, f.walls, f.walls];
-    for i in 0..p.len() {
-        let id = p.id[i] as usize;
-        let r = p.radius_of(i);
-        let omega = if f.rotation { p.omega[i] } else { 0.0 };
-        let (mut ax, mut ay, mut alpha) = (0.0, 0.0, 0.0);
+    let Particles {
+        x,
+        y,
+        vx,
+        vy,
+        ax,
+        ay,
+        radius,
+        id,
+        omega,
+        alpha,
+        radius0,
+        ..
+    } = p;
+    let k = Kinematics {
+        x,
+        y,
+        vx,
+        vy,
+        omega,
+        radius,
+        radius0: *radius0,
+        id,
+        width,
+        periodic,
+    };
+    for i in 0..k.x.len() {
+        let n = id[i] as usize;
+        let r = k.radius_of(i);
+        let (mut bx, mut by, mut spin) = (0.0, 0.0, 0.0);
         let mut next = [0.0; BOUNDARIES];
         let history = &f.history.boundary;
-        for_each_boundary_contact::<E>(law, plate, p.x[i], p.y[i], r, |c| {
-            let slot = boundary_slot(c.nx, c.ny);
-            let contact = slot.map_or(f.lid, |s| laws[s]);
-            let lever = r + 0.5 * c.overlap;
-            let touch = Touch {
-                overlap: c.overlap,
-                nx: c.nx,
-                ny: c.ny,
-                dvx: p.vx[i] - c.vx,
-                dvy: p.vy[i] - c.vy,
-                spin: omega * lever,
-            };
-            let mut xi = slot.map_or(0.0, |s| history[s][id]);
-            let force = contact.force(&touch, &mut xi, h);
-            ax += force.ax;
-            ay += force.ay;
-            alpha += spin_up(force.tangential, lever, r);
-            if let Some(s) = slot {
+        touching_boundaries::<E>(&k, law, plate, i, |c| {
+            let contact = c.slot.map_or(f.lid, |s| laws[s]);
+            let mut xi = c.slot.map_or(0.0, |s| history[s][n]);
+            let force = contact.force(&c.touch, &mut xi, h);
+            bx += force.ax;
+            by += force.ay;
+            spin += spin_up(force.tangential, c.lever, r);
+            if let Some(s) = c.slot {
                 next[s] = xi;
             }
         });
-        p.ax[i] += ax;
-        p.ay[i] += ay;
+        ax[i] += bx;
+        ay[i] += by;
         if f.rotation {
-            p.alpha[i] += alpha;
+            alpha[i] += spin;
         }
         for (s, xi) in next.into_iter().enumerate() {
-            f.history.boundary[s][id] = xi;
+            f.history.boundary[s][n] = xi;
         }
     }
 }
