@@ -856,3 +856,61 @@ fn the_energy_ledger_closes_on_the_frictional_path() {
         }
     }
 }
+
+/// A checkpoint of the frictional path carries ω, θ, the springs, Gear's derivatives and
+/// the books: the resumed run gives the bits of the run that wrote it.
+#[test]
+fn a_resumed_frictional_run_gives_the_same_bits() {
+    for integrator in INTEGRATORS {
+        let text = format!(
+            r#"
+            [particles]
+            count = 30
+            polydispersity = 0.2
+            [container]
+            width_d0 = 6
+            sides = "walls"
+            [plate]
+            frequency_hz = 30
+            amplitude_d0 = 0.5
+            [contact]
+            stiffness_per_s2 = 5e6
+            normal_damping_per_s = 300
+            shear_damping_per_s = 100
+            [friction]
+            pair_mu = 0.5
+            pair_stiffness_ratio = 0.2857
+            wall_mu = 0.3
+            wall_damping_per_s = 400
+            plate_mu = 0.4
+            plate_stiffness_ratio = 0.2857
+            [run]
+            integrator = "{integrator}"
+            steps_per_cycle = 5000
+            "#
+        );
+        let scene = parse(&text, &[]).unwrap();
+        let options = SimOptions {
+            energy_ledger: true,
+            ..SimOptions::default()
+        };
+        let mut a = Simulation::with_options(&scene, options).unwrap();
+        a.run(3000).unwrap();
+        let bytes = a.checkpoint_bytes();
+        let mut b = Simulation::resume(&scene, options, &bytes).unwrap_or_else(|e| panic!("{e}"));
+        a.run(2000).unwrap();
+        b.run(2000).unwrap();
+        assert_eq!(
+            common::state_bits(&a),
+            common::state_bits(&b),
+            "{integrator}"
+        );
+        assert_eq!(a.rotation_states(), b.rotation_states(), "{integrator}");
+        assert_eq!(a.friction_ledger(), b.friction_ledger(), "{integrator}");
+        let (w, _) = a.rotation_states().unwrap();
+        assert!(
+            w.iter().any(|&w| w != 0.0),
+            "{integrator}: the disks rotate"
+        );
+    }
+}

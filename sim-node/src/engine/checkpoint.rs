@@ -117,6 +117,8 @@ struct EngineState {
     near: Vec<u32>,
     plate_top: f64,
     ledger: Option<LedgerState>,
+    /// ω, θ, the springs and the books of the frictional path (docs/model.md §9).
+    friction: Option<super::friction::checkpoint::FrictionState>,
 }
 
 fn encode<T: Serialize>(v: &T) -> Vec<u8> {
@@ -189,6 +191,7 @@ impl Simulation {
                 initial: [l.initial.kinetic, l.initial.gravity, l.initial.elastic],
                 last_powers: l.last_powers(),
             }),
+            friction: d.friction.as_ref().map(|f| f.checkpoint(p)),
         };
         encode(&state)
     }
@@ -201,12 +204,6 @@ impl Simulation {
         options: SimOptions,
         bytes: &[u8],
     ) -> Result<Simulation, ResumeError> {
-        if scene.frictional() {
-            return Err(ResumeError::Mismatch(
-                "an engine checkpoint does not carry ω, θ and the tangential springs of the                  frictional step (docs/model.md §9): run a scene with [friction] or                  contact.normal_law = \"hertz\" from its start"
-                    .into(),
-            ));
-        }
         let (s, used): (EngineState, usize) =
             bincode::serde::decode_from_slice(bytes, bincode::config::standard())
                 .map_err(|e| ResumeError::Decode(e.to_string()))?;
@@ -347,6 +344,15 @@ impl Simulation {
             }
             (None, None) => {}
             _ => return mismatch("its energy ledger does not match the options".into()),
+        }
+        match (&mut d.friction, s.friction) {
+            (Some(f), Some(state)) => {
+                f.restore(state, &mut d.particles)
+                    .map_err(ResumeError::Mismatch)?;
+                f.set_shear(s.shear_damping, &sim.physics);
+            }
+            (None, None) => {}
+            _ => return mismatch("it is not of the same (frictional or paper's) step".into()),
         }
         // The list was checked by its restore; the strips and boundary candidates here.
         let list_ok =

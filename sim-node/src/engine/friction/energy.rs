@@ -115,6 +115,47 @@ impl FrictionLedger {
         self.last_springs = springs;
     }
 
+    /// The powers at the last step's end and the springs' energy then (the next
+    /// trapezoid starts from them, so a checkpoint keeps them).
+    pub(crate) fn last(&self) -> ([f64; 5], f64) {
+        let l = &self.last;
+        (
+            [
+                l.plate,
+                l.dissipated_normal,
+                l.dissipated_shear,
+                l.coulomb,
+                l.asymmetry,
+            ],
+            self.last_springs,
+        )
+    }
+
+    /// The books as [`FrictionLedger::last`] and the flows left them.
+    pub(crate) fn restored(
+        [plate_work, dissipated_normal, dissipated_shear, dissipated_friction, asymmetry_work]: [f64; 5],
+        initial: FrictionEnergy,
+        [plate, normal, shear, coulomb, asymmetry]: [f64; 5],
+        last_springs: f64,
+    ) -> FrictionLedger {
+        FrictionLedger {
+            plate_work,
+            dissipated_normal,
+            dissipated_shear,
+            dissipated_friction,
+            asymmetry_work,
+            initial,
+            last: Powers {
+                plate,
+                dissipated_normal: normal,
+                dissipated_shear: shear,
+                coulomb,
+                asymmetry,
+            },
+            last_springs,
+        }
+    }
+
     /// Δ(energy) − (plate work − dissipation + asymmetry work): zero for exact dynamics.
     pub fn residual(&self, now: &FrictionEnergy) -> f64 {
         (now.total() - self.initial.total())

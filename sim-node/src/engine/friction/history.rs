@@ -68,6 +68,20 @@ impl History {
         self.next.clear();
     }
 
+    /// Every pair's spring by key (in no particular order).
+    pub fn pairs(&self) -> impl Iterator<Item = (u64, f64)> + '_ {
+        self.pairs.iter().map(|(&k, &v)| (k, v))
+    }
+
+    /// The springs of a checkpoint ([`History::pairs`], and the boundaries' arrays).
+    pub fn restore(&mut self, pairs: Vec<(u64, f64)>, boundary: Vec<Vec<f64>>) {
+        self.pairs = pairs.into_iter().collect();
+        self.next.clear();
+        for (slot, v) in self.boundary.iter_mut().zip(boundary) {
+            *slot = v;
+        }
+    }
+
     /// Forgets the pairs kept in an evaluation that is not committed.
     pub fn discard(&mut self) {
         self.next.clear();

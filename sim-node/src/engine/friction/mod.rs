@@ -7,6 +7,7 @@
 //! and pays one branch per step for this path's existence.
 
 pub(crate) mod bound;
+pub(crate) mod checkpoint;
 mod contacts;
 pub(crate) mod energy;
 pub(crate) mod history;
