@@ -984,7 +984,7 @@ impl Scene {
                 bad(
                     key,
                     "set",
-                    "the Hertz law takes Y_H (contact.hertz_stiffness_per_s2_per_sqrt_m) and γ (contact.normal_damping_per_s) only; its restitution depends on the impact speed",
+                    &format!("remove {key} from the scene: the Hertz law takes Y_H (contact.hertz_stiffness_per_s2_per_sqrt_m) and γ (contact.normal_damping_per_s) only, and its restitution depends on the impact speed"),
                 )?;
             }
         }
