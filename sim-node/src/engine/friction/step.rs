@@ -174,11 +174,13 @@ const GEAR_C: [f64; 6] = [
     1.0 / 60.0,
 ];
 
-/// Gear's predictor (the Pascal triangle) of one coordinate `x` with velocity `v`.
+/// Gear's predictor (the Pascal triangle) of one coordinate `x` with velocity `v`
+/// (`inv_h` = 1/h: a product, as on the paper's path, rather than a division per
+/// coordinate).
 #[inline]
-fn predict_one(x: &mut f64, v: &mut f64, [r2, r3, r4, r5]: [&mut f64; 4], h: f64) {
+fn predict_one(x: &mut f64, v: &mut f64, [r2, r3, r4, r5]: [&mut f64; 4], h: f64, inv_h: f64) {
     *x += h * *v + *r2 + *r3 + *r4 + *r5;
-    *v += (2.0 * *r2 + 3.0 * *r3 + 4.0 * *r4 + 5.0 * *r5) / h;
+    *v += (2.0 * *r2 + 3.0 * *r3 + 4.0 * *r4 + 5.0 * *r5) * inv_h;
     *r2 += 3.0 * *r3 + 6.0 * *r4 + 10.0 * *r5;
     *r3 += 4.0 * *r4 + 10.0 * *r5;
     *r4 += 5.0 * *r5;
@@ -186,11 +188,18 @@ fn predict_one(x: &mut f64, v: &mut f64, [r2, r3, r4, r5]: [&mut f64; 4], h: f64
 
 /// Gear's corrector of one coordinate from its acceleration `a` at the prediction.
 #[inline]
-fn correct_one(x: &mut f64, v: &mut f64, a: f64, [r2, r3, r4, r5]: [&mut f64; 4], h: f64) {
+fn correct_one(
+    x: &mut f64,
+    v: &mut f64,
+    a: f64,
+    [r2, r3, r4, r5]: [&mut f64; 4],
+    h: f64,
+    inv_h: f64,
+) {
     let [c0, c1, _, c3, c4, c5] = GEAR_C;
     let delta = 0.5 * h * h * a - *r2;
     *x += c0 * delta;
-    *v += c1 * delta / h;
+    *v += c1 * delta * inv_h;
     *r2 += delta;
     *r3 += c3 * delta;
     *r4 += c4 * delta;
@@ -215,11 +224,18 @@ fn wrap(p: &mut Particles, i: usize, width: f64) {
 /// Gear's prediction of every particle (positions, velocities, θ, ω).
 fn predict(p: &mut Particles, g: &mut GearDerivatives, h: f64, width: f64, periodic: bool) {
     let rotation = !p.omega.is_empty();
+    let inv_h = 1.0 / h;
     for i in 0..p.len() {
-        predict_one(&mut p.x[i], &mut p.vx[i], at(&mut g.x, i), h);
-        predict_one(&mut p.y[i], &mut p.vy[i], at(&mut g.y, i), h);
+        predict_one(&mut p.x[i], &mut p.vx[i], at(&mut g.x, i), h, inv_h);
+        predict_one(&mut p.y[i], &mut p.vy[i], at(&mut g.y, i), h, inv_h);
         if rotation {
-            predict_one(&mut p.theta[i], &mut p.omega[i], at(&mut g.theta, i), h);
+            predict_one(
+                &mut p.theta[i],
+                &mut p.omega[i],
+                at(&mut g.theta, i),
+                h,
+                inv_h,
+            );
         }
         if periodic {
             wrap(p, i, width);
@@ -231,10 +247,25 @@ fn predict(p: &mut Particles, g: &mut GearDerivatives, h: f64, width: f64, perio
 /// clears; whether every position, velocity and ω is finite.
 fn correct(p: &mut Particles, g: &mut GearDerivatives, h: f64, width: f64, periodic: bool) -> bool {
     let rotation = !p.omega.is_empty();
+    let inv_h = 1.0 / h;
     let mut finite = true;
     for i in 0..p.len() {
-        correct_one(&mut p.x[i], &mut p.vx[i], p.ax[i], at(&mut g.x, i), h);
-        correct_one(&mut p.y[i], &mut p.vy[i], p.ay[i], at(&mut g.y, i), h);
+        correct_one(
+            &mut p.x[i],
+            &mut p.vx[i],
+            p.ax[i],
+            at(&mut g.x, i),
+            h,
+            inv_h,
+        );
+        correct_one(
+            &mut p.y[i],
+            &mut p.vy[i],
+            p.ay[i],
+            at(&mut g.y, i),
+            h,
+            inv_h,
+        );
         p.ax[i] = 0.0;
         p.ay[i] = 0.0;
         if rotation {
@@ -244,6 +275,7 @@ fn correct(p: &mut Particles, g: &mut GearDerivatives, h: f64, width: f64, perio
                 p.alpha[i],
                 at(&mut g.theta, i),
                 h,
+                inv_h,
             );
             p.alpha[i] = 0.0;
             finite &= p.omega[i].is_finite() && p.theta[i].is_finite();
