@@ -561,9 +561,10 @@ fn zero_friction_selects_the_papers_path_bit_for_bit() {
 }
 
 /// The springs are kept by particle identities across list builds and reorders: a bed on
-/// an incline (pairs and plate sticking and sliding) gives the same trajectory, to the
-/// rounding of sums taken in another order, with a skin of 0.1 d0 (a build every few
-/// steps once the bed moves) and with one so wide that the list is never rebuilt.
+/// an incline (pairs and plate sticking and sliding, across the periodic seam) gives the
+/// same trajectory, to the rounding of sums taken in another order, with a skin of 0.1 d0
+/// (a build every few steps once the bed moves) and with one so wide that the list is
+/// never rebuilt.
 #[test]
 fn springs_survive_list_builds_and_reorders() {
     for integrator in INTEGRATORS {
@@ -585,20 +586,18 @@ fn springs_survive_list_builds_and_reorders() {
                 "friction.pair_damping_per_s=200",
             ],
         );
-        // Two rows, the upper in the hollows of the lower, at rest.
+        // Two rows, the upper in the hollows of the lower, at rest, across the periodic
+        // seam of the 40 d0 box (pairs by the minimum image from the start).
         let bottom = R + D0 / 2.0;
+        let seam = |x: f64| if x >= 40.0 * D0 { x - 40.0 * D0 } else { x };
         let mut states = Vec::new();
         for k in 0..8 {
-            states.push(state((5.0 + k as f64) * D0 * 1.0001, bottom, 0.0, 0.0, D0));
+            let x = seam((36.0 + k as f64) * D0 * 1.0001);
+            states.push(state(x, bottom, 0.0, 0.0, D0));
         }
         for k in 0..4 {
-            states.push(state(
-                (5.5 + 2.0 * k as f64) * D0,
-                bottom + 0.8661 * D0,
-                0.0,
-                0.0,
-                D0,
-            ));
+            let x = seam((36.5 + 2.0 * k as f64) * D0);
+            states.push(state(x, bottom + 0.8661 * D0, 0.0, 0.0, D0));
         }
         let run = |skin_d0: f64| {
             let options = SimOptions {
@@ -619,7 +618,7 @@ fn springs_survive_list_builds_and_reorders() {
             builds_a > 20 && builds_b == 1,
             "{integrator}: builds: {builds_a}, {builds_b}"
         );
-        let moved = a[0].x_unwrapped - states[0].x;
+        let moved = a[0].x_unwrapped - states[0].x_unwrapped;
         assert!(moved > 2.0 * D0, "{integrator}: the bed moved {moved} m");
         for (k, (p, q)) in a.iter().zip(&b).enumerate() {
             assert!(

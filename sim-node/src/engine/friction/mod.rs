@@ -148,6 +148,17 @@ pub(crate) fn refusals(
         }
         return Ok(());
     }
+    if physics.normal_law == NormalLaw::Hertz
+        && !(physics.hertz_stiffness.is_finite() && physics.hertz_stiffness > 0.0)
+    {
+        return Err(EngineError::Unsupported {
+            key: "contact.hertz_stiffness_per_s2_per_sqrt_m",
+            reason: format!(
+                "the Hertz law needs Y_H > 0 (m^-1/2 s⁻²), not {}",
+                physics.hertz_stiffness
+            ),
+        });
+    }
     if options.threads > 1 {
         warnings.push(format!(
             "the frictional step (docs/model.md §9) runs on one thread: {} threads asked for, \

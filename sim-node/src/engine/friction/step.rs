@@ -144,11 +144,12 @@ impl Simulation {
         let lid = self.effects.lid;
         let (p, law) = (&mut d.particles, &d.boundary_law);
         let w = (width, periodic);
+        let advance = Advance { h, commit };
         match (walls, lid) {
-            (true, true) => boundaries::<Every<true, true>>(p, law, &plate, f, h, w.0, w.1),
-            (true, false) => boundaries::<Every<true, false>>(p, law, &plate, f, h, w.0, w.1),
-            (false, true) => boundaries::<Every<false, true>>(p, law, &plate, f, h, w.0, w.1),
-            (false, false) => boundaries::<Every<false, false>>(p, law, &plate, f, h, w.0, w.1),
+            (true, true) => boundaries::<Every<true, true>>(p, law, &plate, f, advance, w),
+            (true, false) => boundaries::<Every<true, false>>(p, law, &plate, f, advance, w),
+            (false, true) => boundaries::<Every<false, true>>(p, law, &plate, f, advance, w),
+            (false, false) => boundaries::<Every<false, false>>(p, law, &plate, f, advance, w),
         }
         let (g, gx) = (d.boundary_law.gravity, f.gravity_x);
         for (ax, ay) in p.ax.iter_mut().zip(p.ay.iter_mut()) {
@@ -161,6 +162,14 @@ impl Simulation {
             f.history.discard();
         }
     }
+}
+
+/// How far the springs advance in an evaluation (`h`), and whether it keeps them (the
+/// evaluation of a(0) does not).
+#[derive(Debug, Clone, Copy)]
+struct Advance {
+    h: f64,
+    commit: bool,
 }
 
 /// Gear's corrector coefficients for forces that depend on velocity (docs/model.md §4),
@@ -424,9 +433,8 @@ fn boundaries<E: BoundaryEffects>(
     law: &BoundaryLaw,
     plate: &PlateNow,
     f: &mut Frictional,
-    h: f64,
-    width: f64,
-    periodic: bool,
+    Advance { h, commit }: Advance,
+    (width, periodic): (f64, bool),
 ) {
     let laws: [ContactLaw; BOUNDARIES] = [f.plate, f.walls, f.walls];
     let Particles {
@@ -477,8 +485,10 @@ fn boundaries<E: BoundaryEffects>(
         if f.rotation {
             alpha[i] += spin;
         }
-        for (s, xi) in next.into_iter().enumerate() {
-            f.history.boundary[s][n] = xi;
+        if commit {
+            for (s, xi) in next.into_iter().enumerate() {
+                f.history.boundary[s][n] = xi;
+            }
         }
     }
 }
