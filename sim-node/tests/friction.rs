@@ -53,7 +53,7 @@ fn scene(
 }
 
 /// A Hertz scene: Y_H (m^-1/2 s⁻²), γ, a disk against the side walls.
-fn hertz_scene(integrator: &str, y_h: f64, gamma: f64, steps: u64) -> Scene {
+fn hertz_scene(integrator: &str, y_h: f64, gamma: f64, steps: u64, overrides: &[&str]) -> Scene {
     let text = format!(
         r#"
         [particles]
@@ -76,7 +76,7 @@ fn hertz_scene(integrator: &str, y_h: f64, gamma: f64, steps: u64) -> Scene {
         steps_per_cycle = {steps}
         "#
     );
-    parse(&text, &[]).unwrap_or_else(|e| panic!("{e}"))
+    parse(&text, overrides).unwrap_or_else(|e| panic!("{e}"))
 }
 
 fn parse(text: &str, overrides: &[&str]) -> Result<Scene, msgs::scene::SceneError> {
@@ -375,7 +375,7 @@ fn hertz_impact(scene: &Scene, v: f64) -> (f64, f64) {
 fn hertz_contact_time_falls_as_v_to_the_minus_one_fifth() {
     for integrator in INTEGRATORS {
         let y_h = 2e9;
-        let scene = hertz_scene(integrator, y_h, 0.0, 97_000);
+        let scene = hertz_scene(integrator, y_h, 0.0, 97_000, &[]);
         let mut times = Vec::new();
         for v in [0.03, 0.1, 0.3] {
             let (tc, e) = hertz_impact(&scene, v);
@@ -393,6 +393,59 @@ fn hertz_contact_time_falls_as_v_to_the_minus_one_fifth() {
             let slope = (t / t0).ln() / (v / v0).ln();
             assert!((slope + 0.2).abs() < 2e-3, "d ln t_c / d ln v = {slope}");
         }
+    }
+}
+
+/// A head-on pair meets with the relative speed v: its overlap obeys δ'' = −2 Y_H δ^{3/2}
+/// (each disk is pushed by Y_H δ^{3/2}), so it lasts 2 I δ_max/v with
+/// δ_max = (5v²/(8Y_H))^{2/5}.
+#[test]
+fn a_hertz_pair_has_twice_the_stiffness_of_a_boundary_contact() {
+    for integrator in INTEGRATORS {
+        let y_h = 2e9;
+        let scene = hertz_scene(
+            integrator,
+            y_h,
+            0.0,
+            97_000,
+            &["particles.count=2", "container.sides=\"periodic\""],
+        );
+        let v = 0.1;
+        let gap = 0.0137 * D0;
+        let (x1, x2) = (20.0 * D0, 21.0 * D0 + gap);
+        let mut sim = start(
+            &scene,
+            &[
+                state(x1, 20.0 * D0, v / 2.0, 0.0, D0),
+                state(x2, 20.0 * D0, -v / 2.0, 0.0, D0),
+            ],
+        );
+        let dt = sim.time_step();
+        let separation = |sim: &Simulation| {
+            let s = sim.states();
+            s[1].x - s[0].x - D0
+        };
+        let (mut last, mut t_in, mut tc) = (separation(&sim), None, None);
+        for k in 1..100_000u64 {
+            sim.step().unwrap();
+            let gap = separation(&sim);
+            let crossing = k as f64 * dt - dt * gap / (gap - last);
+            if last >= 0.0 && gap < 0.0 {
+                t_in = Some(crossing);
+            } else if last < 0.0 && gap >= 0.0 {
+                tc = Some(crossing - t_in.expect("entered"));
+                break;
+            }
+            last = gap;
+        }
+        let tc = tc.expect("the pair separated");
+        let expected = 2.0 * hertz_integral() * (5.0 * v * v / (8.0 * y_h)).powf(0.4) / v;
+        assert!(
+            (tc - expected).abs() < 1e-3 * expected,
+            "{integrator}: t_c = {tc:.6e}, 2Iδ_max/v = {expected:.6e}"
+        );
+        let s = sim.states();
+        assert!((s[0].vx + v / 2.0).abs() < 1e-4 * v && (s[1].vx - v / 2.0).abs() < 1e-4 * v);
     }
 }
 
@@ -456,7 +509,7 @@ fn restitution_is_constant_for_linear_and_rises_with_speed_for_hertz() {
             "{integrator}: linear e at two speeds: {es:?}"
         );
         let y_h = 2e9;
-        let hertz = hertz_scene(integrator, y_h, gamma, 100_000);
+        let hertz = hertz_scene(integrator, y_h, gamma, 100_000, &[]);
         let mut es = Vec::new();
         for v in [0.03, 0.3] {
             let (_, e) = hertz_impact(&hertz, v);
@@ -757,8 +810,15 @@ fn the_step_bound_covers_the_tangential_spring_and_hertz() {
             };
             let fixed = format!("run.steps_per_cycle={min_steps_per_cycle}");
             let scene = parse(&text, &[o, vec![fixed.as_str()]].concat()).unwrap();
-            Simulation::new(&scene)
+            let sim = Simulation::new(&scene)
                 .unwrap_or_else(|e| panic!("{integrator}: {overrides:?} at the advised step: {e}"));
+            // Stable at the bound, but a Hertz contact is resolved coarsely there: said so.
+            let hertz = overrides[0].contains("hertz");
+            assert!(
+                !hertz || sim.warnings().iter().any(|w| w.contains("coarsely")),
+                "{integrator}: {overrides:?}: {:?}",
+                sim.warnings()
+            );
         }
     }
 }

@@ -159,6 +159,20 @@ pub(crate) fn refusals(
             ),
         });
     }
+    if physics.normal_law == NormalLaw::Hertz {
+        // The accuracy rule of docs/model.md §4 with Hertz's stiffness at the stated overlap.
+        let stiffness = 1.5 * physics.hertz_stiffness * physics.hertz_max_overlap.sqrt();
+        let per_period = std::f64::consts::TAU / (2.0 * stiffness).sqrt() / physics.dt;
+        if per_period < 100.0 {
+            warnings.push(format!(
+                "dt = {:.3e} s gives {per_period:.0} steps per pair oscillation period at the \
+                 Hertz law's stiffness at contact.hertz_max_overlap_d0 (fewer than 100): \
+                 restitution and contact time are resolved coarsely there; raise \
+                 run.steps_per_cycle for accuracy",
+                physics.dt
+            ));
+        }
+    }
     if options.threads > 1 {
         warnings.push(format!(
             "the frictional step (docs/model.md §9) runs on one thread: {} threads asked for, \
