@@ -42,14 +42,25 @@ pub fn step_bound(physics: &Physics, n: usize, shear: f64) -> StepBound {
             .normal_damping
             .max(through_rim * (shear + tangential_damping));
     let fastest = omega_max.max(c_max);
-    let (product, rule) = match physics.integrator {
-        IntegratorKind::Gear5 => (
+    let hertz = physics.normal_law == NormalLaw::Hertz;
+    let (product, rule) = match (physics.integrator, hertz) {
+        (IntegratorKind::Gear5, false) => (
+            GEAR_SAFE_PRODUCT,
+            "Gear 5th order needs dt ≤ 0.15 / max(ω_max, c_max), with the tangential spring \
+             and dampings through rotation (×3) counted (docs/model.md §9)",
+        ),
+        (IntegratorKind::Gear5, true) => (
             GEAR_SAFE_PRODUCT,
             "Gear 5th order needs dt ≤ 0.15 / max(ω_max, c_max), with Hertz's stiffness at \
              contact.hertz_max_overlap_d0 and the tangential spring and dampings through \
              rotation (×3) counted (docs/model.md §9)",
         ),
-        IntegratorKind::Verlet => (
+        (IntegratorKind::Verlet, false) => (
+            VERLET_SAFE_PRODUCT,
+            "velocity Verlet needs dt ≤ 0.8 / max(ω_max, c_max), with the tangential spring \
+             and dampings through rotation (×3) counted (docs/model.md §9)",
+        ),
+        (IntegratorKind::Verlet, true) => (
             VERLET_SAFE_PRODUCT,
             "velocity Verlet needs dt ≤ 0.8 / max(ω_max, c_max), with Hertz's stiffness at \
              contact.hertz_max_overlap_d0 and the tangential spring and dampings through \
