@@ -4,13 +4,9 @@
 //! kick again. Gear 5th order: predict x, y and θ with their scaled derivatives, evaluate
 //! at the predicted positions and velocities, correct with the coefficients of §4.
 
+use super::contacts::{touching_boundaries, touching_pairs, Kinematics};
 use super::history::{pair_key, BOUNDARIES};
 use super::law::{spin_up, ContactLaw};
-
-/// Every boundary the geometry has (walls `W`, lid `L`): the shear flags of the paper's
-/// path do not matter here, where each boundary's law carries its own coefficients.
-pub(super) type Every<const W: bool, const L: bool> = Fx<W, W, true, true, true, L>;
-use super::contacts::{touching_boundaries, touching_pairs, Kinematics};
 use super::{Frictional, GearDerivatives};
 use crate::engine::boundary::{BoundaryEffects, BoundaryLaw, Fx};
 use crate::engine::integrate::wrapped;
@@ -19,6 +15,10 @@ use crate::engine::particles::Particles;
 use crate::engine::plate::PlateNow;
 use crate::engine::{Dynamic, Simulation, Stepper};
 use msgs::scene::IntegratorKind;
+
+/// Every boundary the geometry has (walls `W`, lid `L`): the shear flags of the paper's
+/// path do not matter here, where each boundary's law carries its own coefficients.
+pub(super) type Every<const W: bool, const L: bool> = Fx<W, W, true, true, true, L>;
 
 impl Simulation {
     /// a(0) and α(0) at the initial state: the forces with ξ = 0 and no step; Gear's
@@ -94,7 +94,9 @@ impl Simulation {
         self.now.plate.advance(h);
         let d = &mut self.now;
         let Stepper::Verlet(v, ..) = &mut d.stepper else {
-            unreachable!("the frictional path is built with velocity Verlet only")
+            unreachable!(
+                "the frictional path keeps the Verlet stepper, for its half-step velocities"
+            )
         };
         let f = d
             .friction
@@ -117,7 +119,9 @@ impl Simulation {
         self.frictional_forces(h, true);
         let d = &mut self.now;
         let Stepper::Verlet(v, ..) = &d.stepper else {
-            unreachable!("the frictional path is built with velocity Verlet only")
+            unreachable!(
+                "the frictional path keeps the Verlet stepper, for its half-step velocities"
+            )
         };
         let f = d
             .friction
