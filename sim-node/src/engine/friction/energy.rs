@@ -321,25 +321,29 @@ impl View<'_> {
         e
     }
 
-    /// The rates of every flow at this instant.
-    fn powers(&self) -> Powers {
+    /// The rates of every flow at this instant, and the springs' energy: one pass over the
+    /// contacts.
+    fn powers(&self) -> (Powers, f64) {
         let mut w = Powers::default();
-        let rates = |w: &mut Powers, s: &Seen| {
+        let rates = |w: &mut Powers, springs: &mut f64, s: &Seen| {
             let f = &s.force;
             let elastic = s.law.elastic(s.overlap);
             w.dissipated_normal -= s.mass * (f.normal - elastic) * f.vn;
             w.dissipated_shear += s.mass * s.law.shear_damping * f.vt * f.vt;
             w.coulomb += s.mass * f.coulomb * f.vt;
+            if s.law.tangential.mu > 0.0 {
+                *springs += 0.5 * s.mass * s.law.tangential.stiffness * s.xi * s.xi;
+            }
         };
-        let mut pairs = Powers::default();
-        let mut boundaries = Powers::default();
+        let (mut pairs, mut pair_springs) = (Powers::default(), 0.0);
+        let (mut boundaries, mut boundary_springs) = (Powers::default(), 0.0);
         self.contacts(
             |s, asymmetry| {
-                rates(&mut pairs, s);
+                rates(&mut pairs, &mut pair_springs, s);
                 pairs.asymmetry += asymmetry;
             },
             |s, _, (bx, by)| {
-                rates(&mut boundaries, s);
+                rates(&mut boundaries, &mut boundary_springs, s);
                 boundaries.plate += s.mass * (s.force.ax * bx + s.force.ay * by);
             },
         );
@@ -348,18 +352,18 @@ impl View<'_> {
         w.dissipated_shear = pairs.dissipated_shear + boundaries.dissipated_shear;
         w.coulomb = pairs.coulomb + boundaries.coulomb;
         w.asymmetry = pairs.asymmetry;
-        w
+        (w, pair_springs + boundary_springs)
     }
 
     /// Opens the books at this state.
     pub fn open(&self) -> FrictionLedger {
-        FrictionLedger::open(self.state(), self.powers())
+        FrictionLedger::open(self.state(), self.powers().0)
     }
 
     /// Adds the step of `h` that ended at this state.
     pub fn record(&self, ledger: &mut FrictionLedger, h: f64) {
-        let springs = self.state().springs;
-        ledger.record(h, self.powers(), springs);
+        let (powers, springs) = self.powers();
+        ledger.record(h, powers, springs);
     }
 }
 
