@@ -954,6 +954,13 @@ fn a_resumed_frictional_run_gives_the_same_bits() {
             ..SimOptions::default()
         };
         let mut a = Simulation::with_options(&scene, options).unwrap();
+        let two = SimOptions {
+            threads: 2,
+            ..options
+        };
+        let wide = Simulation::with_options(&scene, two).unwrap();
+        assert_eq!(wide.threads_in_use(), 1, "{integrator}: one thread");
+        assert!(wide.warnings().iter().any(|w| w.contains("one thread")));
         a.run(3000).unwrap();
         let bytes = a.checkpoint_bytes();
         let mut b = Simulation::resume(&scene, options, &bytes).unwrap_or_else(|e| panic!("{e}"));

@@ -756,8 +756,12 @@ impl Simulation {
     }
 
     /// Threads the step runs on now: [`SimOptions::threads`], or fewer when the box is too
-    /// narrow or holds too few particles per thread (see there).
+    /// narrow or holds too few particles per thread (see there); one on the frictional path
+    /// (docs/model.md §9).
     pub fn threads_in_use(&self) -> usize {
+        if self.now.friction.is_some() {
+            return 1;
+        }
         (self.now.strips.bounds.len() / 2).max(1)
     }
 
