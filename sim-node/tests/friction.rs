@@ -980,3 +980,111 @@ fn a_resumed_frictional_run_gives_the_same_bits() {
         );
     }
 }
+
+/// A grid of frictional scenes, from gentle to absurd (μ up to 5, k_t up to 50 Y, γ_t up to
+/// 10⁴ s⁻¹, both laws, both integrators, coarse and fine steps): each starts and steps
+/// with finite states, or is refused as unstable with a step count that then starts.
+#[test]
+fn frictional_scenes_start_or_are_refused_with_a_reason() {
+    let (mut started, mut refused) = (0, 0);
+    for integrator in INTEGRATORS {
+        for hertz in [false, true] {
+            for mu in [0.0, 0.1, 5.0] {
+                for kappa in [0.0, 0.3, 50.0] {
+                    for damping in [0.0, 1e4] {
+                        for steps in [200, 2000] {
+                            let law = if hertz {
+                                "normal_law = \"hertz\"\nhertz_stiffness_per_s2_per_sqrt_m = 1e9"
+                            } else {
+                                "stiffness_per_s2 = 5e6"
+                            };
+                            let text = format!(
+                                r#"
+                                [particles]
+                                count = 30
+                                polydispersity = 0.4
+                                [container]
+                                width_d0 = 6
+                                sides = "walls"
+                                [plate]
+                                frequency_hz = 50
+                                amplitude_d0 = 0.5
+                                [contact]
+                                {law}
+                                normal_damping_per_s = 300
+                                shear_damping_per_s = 50
+                                [friction]
+                                pair_mu = {mu}
+                                pair_stiffness_per_s2 = {k}
+                                pair_damping_per_s = {damping}
+                                wall_mu = {mu}
+                                wall_stiffness_per_s2 = {k}
+                                wall_damping_per_s = {damping}
+                                plate_mu = {mu}
+                                plate_stiffness_per_s2 = {k}
+                                plate_damping_per_s = {damping}
+                                [initial]
+                                placement = "random"
+                                velocities = "random"
+                                [run]
+                                integrator = "{integrator}"
+                                steps_per_cycle = {steps}
+                                "#,
+                                k = kappa * 5e6
+                            );
+                            let what = format!("{integrator}, Hertz {hertz}, μ {mu}, k_t/Y {kappa}, γ_t {damping}, {steps} steps");
+                            let scene = match parse(&text, &[]) {
+                                Ok(s) => s,
+                                Err(e) => {
+                                    // Only a Coulomb law with neither stiffness nor damping.
+                                    assert!(
+                                        mu > 0.0 && kappa == 0.0 && damping == 0.0,
+                                        "{what}: {e}"
+                                    );
+                                    assert_eq!(e.key, "friction.pair_mu");
+                                    continue;
+                                }
+                            };
+                            let run = |scene: &Scene| -> Result<(), EngineError> {
+                                let mut sim = Simulation::new(scene)?;
+                                for _ in 0..100 {
+                                    match sim.step() {
+                                        Ok(()) => {}
+                                        Err(EngineError::NonFinite { .. }) => break,
+                                        Err(e) => panic!("{what}: {e}"),
+                                    }
+                                }
+                                assert!(common::all_finite(&sim.states()), "{what}");
+                                if let Some((w, t)) = sim.rotation_states() {
+                                    assert!(w.iter().chain(&t).all(|v| v.is_finite()), "{what}");
+                                }
+                                Ok(())
+                            };
+                            match run(&scene) {
+                                Ok(()) => started += 1,
+                                Err(EngineError::Unstable {
+                                    min_steps_per_cycle,
+                                    ..
+                                }) => {
+                                    refused += 1;
+                                    assert!(min_steps_per_cycle > steps, "{what}");
+                                    let fixed =
+                                        format!("run.steps_per_cycle={min_steps_per_cycle}");
+                                    let scene = parse(&text, &[&fixed]).unwrap();
+                                    run(&scene).unwrap_or_else(|e| {
+                                        panic!("{what} at the advised step: {e}")
+                                    });
+                                }
+                                Err(e) => panic!("{what}: {e}"),
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    assert!(
+        started > 20 && refused > 20,
+        "started {started}, refused {refused}"
+    );
+}
