@@ -1045,8 +1045,16 @@ fn frictional_scenes_start_or_are_refused_with_a_reason() {
                                     continue;
                                 }
                             };
-                            let run = |scene: &Scene| -> Result<(), EngineError> {
-                                let mut sim = Simulation::new(scene)?;
+                            // None: started and stepped; Some(n): refused as unstable, n steps per cycle pass.
+                            let run = |scene: &Scene| -> Option<u64> {
+                                let mut sim = match Simulation::new(scene) {
+                                    Ok(sim) => sim,
+                                    Err(EngineError::Unstable {
+                                        min_steps_per_cycle,
+                                        ..
+                                    }) => return Some(min_steps_per_cycle),
+                                    Err(e) => panic!("{what}: {e}"),
+                                };
                                 for _ in 0..100 {
                                     match sim.step() {
                                         Ok(()) => {}
@@ -1058,24 +1066,18 @@ fn frictional_scenes_start_or_are_refused_with_a_reason() {
                                 if let Some((w, t)) = sim.rotation_states() {
                                     assert!(w.iter().chain(&t).all(|v| v.is_finite()), "{what}");
                                 }
-                                Ok(())
+                                None
                             };
                             match run(&scene) {
-                                Ok(()) => started += 1,
-                                Err(EngineError::Unstable {
-                                    min_steps_per_cycle,
-                                    ..
-                                }) => {
+                                None => started += 1,
+                                Some(min_steps_per_cycle) => {
                                     refused += 1;
                                     assert!(min_steps_per_cycle > steps, "{what}");
                                     let fixed =
                                         format!("run.steps_per_cycle={min_steps_per_cycle}");
                                     let scene = parse(&text, &[&fixed]).unwrap();
-                                    run(&scene).unwrap_or_else(|e| {
-                                        panic!("{what} at the advised step: {e}")
-                                    });
+                                    assert_eq!(run(&scene), None, "{what} at the advised step");
                                 }
-                                Err(e) => panic!("{what}: {e}"),
                             }
                         }
                     }
