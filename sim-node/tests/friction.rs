@@ -1090,3 +1090,56 @@ fn frictional_scenes_start_or_are_refused_with_a_reason() {
         "started {started}, refused {refused}"
     );
 }
+
+/// γ_s given as γ_s·f follows a change of f on the frictional path too: a disk that rubs
+/// along a wall after f is doubled moves as with γ_s = γ_s·f / 2f given outright.
+#[test]
+fn shear_that_follows_f_follows_it_on_the_frictional_path() {
+    for integrator in INTEGRATORS {
+        let base = &[
+            "friction.wall_mu=0.2",
+            "friction.wall_stiffness_ratio=0.2857",
+        ][..];
+        let follows = scene(
+            integrator,
+            1,
+            "walls",
+            5e6,
+            200.0,
+            40_000,
+            &[base, &["contact.shear_damping_times_frequency=4000"]].concat(),
+        );
+        let fixed = scene(
+            integrator,
+            1,
+            "walls",
+            5e6,
+            200.0,
+            40_000,
+            &[base, &["contact.shear_damping_per_s=200"]].concat(),
+        );
+        let disk = [state(
+            R + D0 / 2.0 + 0.0123 * D0,
+            20.0 * D0,
+            -0.02,
+            0.05,
+            D0,
+        )];
+        let mut a = start(&follows, &disk);
+        a.set_frequency(20.0).unwrap();
+        let mut b = start(&fixed, &disk);
+        a.run(3000).unwrap();
+        b.run(3000).unwrap();
+        assert_eq!(a.physics().shear_damping, 200.0);
+        assert_eq!(
+            common::state_bits(&a),
+            common::state_bits(&b),
+            "{integrator}"
+        );
+        assert_eq!(a.rotation_states(), b.rotation_states(), "{integrator}");
+        assert!(
+            b.states()[0].vx > 0.0,
+            "{integrator}: the disk came off the wall"
+        );
+    }
+}
