@@ -98,10 +98,14 @@ pub struct EnergyReport {
     pub dissipated_shear: f64,
     /// Work of the unequal pair forces of unequal masses (docs/model.md §1); 0 when monodisperse.
     pub asymmetry_work: f64,
+    /// The plate contacts' elastic energy gained along a modulated plate's slope, which the
+    /// vertical plate force does not pay for (docs/model.md §5); 0 when B = 0.
+    pub slope_work: f64,
     pub initial: EnergyState,
     #[serde(rename = "final")]
     pub end: EnergyState,
-    /// Δ energy − (plate work − dissipation + asymmetry work): the integration error.
+    /// Δ energy − (plate work + slope work − dissipation + asymmetry work): the integration
+    /// error.
     pub balance_residual: f64,
 }
 
@@ -396,6 +400,7 @@ fn simulate(args: &RunArgs, out: &Path, scene: &Scene, started: Started) -> Resu
                 dissipated_normal: l.dissipated_normal,
                 dissipated_shear: l.dissipated_shear,
                 asymmetry_work: l.asymmetry_work,
+                slope_work: l.slope_work,
                 initial: l.initial,
                 end,
                 balance_residual: l.residual(&end),

@@ -71,9 +71,10 @@ struct LedgerState {
     dissipated_normal: f64,
     dissipated_shear: f64,
     asymmetry_work: f64,
+    slope_work: f64,
     /// Kinetic, gravitational, elastic.
     initial: [f64; 3],
-    last_powers: [f64; 4],
+    last_powers: [f64; 5],
 }
 
 /// What a checkpoint of the engine holds (see the module docs).
@@ -186,6 +187,7 @@ impl Simulation {
                 dissipated_normal: l.dissipated_normal,
                 dissipated_shear: l.dissipated_shear,
                 asymmetry_work: l.asymmetry_work,
+                slope_work: l.slope_work,
                 initial: [l.initial.kinetic, l.initial.gravity, l.initial.elastic],
                 last_powers: l.last_powers(),
             }),
@@ -332,6 +334,7 @@ impl Simulation {
                 l.dissipated_normal = k.dissipated_normal;
                 l.dissipated_shear = k.dissipated_shear;
                 l.asymmetry_work = k.asymmetry_work;
+                l.slope_work = k.slope_work;
                 l.initial = EnergyState {
                     kinetic: k.initial[0],
                     gravity: k.initial[1],

@@ -12,10 +12,15 @@
 //!
 //! The first part is the change of the elastic energy m̄ Y δ²/2 and the dissipation
 //! m̄ (γ v_n² + γ_s v_t²); the second is the "asymmetry work" (zero when monodisperse).
-//! For the exact dynamics (and B = 0, where the plate's slope the model ignores vanishes)
+//!
+//! A modulated plate (B ≠ 0) adds one more term. Its contact's elastic energy m Y δ²/2 has
+//! δ = y − z0(x, t) − reach, so it changes by −m Y δ ∂z0/∂x v_x as the particle moves along
+//! the slope; but the model's plate force is along +y (the slope ignored, docs/model.md §2)
+//! and does no work on v_x. That power, the "slope work", is booked on its own. For the
+//! exact dynamics
 //!
 //! ```text
-//! Δ(kinetic + gravity + elastic) = plate work − dissipated (normal) − dissipated (shear) + asymmetry work
+//! Δ(kinetic + gravity + elastic) = plate work + slope work − dissipated (normal) − dissipated (shear) + asymmetry work
 //! ```
 //!
 //! and the residual of this balance measures the integration error. The ledger is a
@@ -56,6 +61,7 @@ pub struct Powers {
     dissipated_normal: f64,
     dissipated_shear: f64,
     asymmetry: f64,
+    slope: f64,
 }
 
 /// Energy flows integrated over the run (trapezoidal rule on the powers at step ends).
@@ -69,6 +75,10 @@ pub struct EnergyLedger {
     pub dissipated_shear: f64,
     /// Work of the mass asymmetry of pair forces (zero when monodisperse).
     pub asymmetry_work: f64,
+    /// The change of the plate contacts' elastic energy as particles move along a
+    /// modulated plate's slope, which the vertical plate force does not pay for (zero when
+    /// B = 0; see the module docs).
+    pub slope_work: f64,
     /// The state's energies when the ledger was opened.
     pub initial: EnergyState,
     #[serde(skip)]
@@ -92,34 +102,38 @@ impl EnergyLedger {
         self.dissipated_normal += half * (self.last.dissipated_normal + now.dissipated_normal);
         self.dissipated_shear += half * (self.last.dissipated_shear + now.dissipated_shear);
         self.asymmetry_work += half * (self.last.asymmetry + now.asymmetry);
+        self.slope_work += half * (self.last.slope + now.slope);
         self.last = now;
     }
 
-    /// The powers at the last step's end (plate, normal and shear dissipation, asymmetry):
-    /// the next step's trapezoid starts from them, so a checkpoint keeps them.
-    pub(crate) fn last_powers(&self) -> [f64; 4] {
+    /// The powers at the last step's end (plate, normal and shear dissipation, asymmetry,
+    /// slope): the next step's trapezoid starts from them, so a checkpoint keeps them.
+    pub(crate) fn last_powers(&self) -> [f64; 5] {
         let l = &self.last;
         [
             l.plate,
             l.dissipated_normal,
             l.dissipated_shear,
             l.asymmetry,
+            l.slope,
         ]
     }
 
-    pub(crate) fn set_last_powers(&mut self, p: [f64; 4]) {
+    pub(crate) fn set_last_powers(&mut self, p: [f64; 5]) {
         self.last = Powers {
             plate: p[0],
             dissipated_normal: p[1],
             dissipated_shear: p[2],
             asymmetry: p[3],
+            slope: p[4],
         };
     }
 
-    /// Δ(energy) − (plate work − dissipation + asymmetry work): zero for exact dynamics.
+    /// Δ(energy) − (plate work + slope work − dissipation + asymmetry work): zero for exact
+    /// dynamics.
     pub fn residual(&self, now: &EnergyState) -> f64 {
         (now.total() - self.initial.total())
-            - (self.plate_work - self.dissipated_normal - self.dissipated_shear
+            - (self.plate_work + self.slope_work - self.dissipated_normal - self.dissipated_shear
                 + self.asymmetry_work)
     }
 }
@@ -280,6 +294,12 @@ impl View<'_> {
             let m = self.mass(i);
             let (vx, vy) = (p.vx[i], p.vy[i]);
             self.for_each_boundary(i, |c| {
+                // The plate contact (its normal is −y seen from the particle; walls and
+                // the lid are flat): −m Y δ ∂z0/∂x v_x.
+                if c.ny < 0.0 {
+                    let slope = self.plate.local_slope(p.x[i]);
+                    w.slope -= m * blaw.stiffness * c.overlap * slope * vx;
+                }
                 let (dvx, dvy) = (vx - c.vx, vy - c.vy);
                 let vn = dvx * c.nx + dvy * c.ny;
                 let (tx, ty) = (-c.ny, c.nx);

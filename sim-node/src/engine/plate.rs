@@ -119,6 +119,18 @@ impl PlateNow {
             self.amplitude * (1.0 - self.modulation * (self.wave_number * x).cos())
         }
     }
+
+    /// ∂z0/∂x at `x`: A0 B (2π/L) sin(2πx/L) sin φ, the slope of the plate that its contact
+    /// force ignores (docs/model.md §2) and the energy ledger books (§5).
+    #[inline]
+    pub fn local_slope(&self, x: f64) -> f64 {
+        if self.modulation == 0.0 {
+            0.0
+        } else {
+            let k = self.wave_number;
+            self.amplitude * self.modulation * k * (k * x).sin() * self.sin_phase
+        }
+    }
 }
 
 #[cfg(test)]
@@ -140,5 +152,18 @@ mod tests {
         assert_eq!((p.amplitude, p.modulation, p.revision), (2e-3, 0.5, 1));
         // The plate height is continuous: at the switch sin φ ≈ 0 within one step.
         assert!(p.phase.sin().abs() < TAU * 50.0 * dt);
+    }
+
+    #[test]
+    fn the_slope_is_the_derivative_of_the_height() {
+        let now = Plate::new(50.0, 5e-4, 0.5, 1.1).now(0.02);
+        let height = |x: f64| now.local_amplitude(x) * now.sin_phase;
+        for x in [0.0, 0.003, 0.01, 0.017] {
+            let e = 1e-7;
+            let numeric = (height(x + e) - height(x - e)) / (2.0 * e);
+            assert!((now.local_slope(x) - numeric).abs() < 1e-7, "x = {x}");
+        }
+        let flat = Plate::new(50.0, 5e-4, 0.0, 1.1).now(0.02);
+        assert_eq!(flat.local_slope(0.003), 0.0);
     }
 }
