@@ -408,38 +408,31 @@ impl CycleAnalysis {
         }
     }
 
-    /// The hot loop: one pass, three independent sums, no branches on particle data.
+    /// The hot loop: one pass over the sample, which also bins it into the velocity field
+    /// when the field takes this sample (each particle is read once per step).
     #[inline]
     fn accumulate(&mut self, header: &StepHeader, particles: &[ParticleState]) {
-        let regions = self.regions;
-        let inverse_d0 = self.inverse_d0;
-        let (mut centre_vy, mut centre_count, mut edge_vy, mut edge_count, mut twice_energy) =
-            (0.0, 0u64, 0.0, 0u64, 0.0);
-        for p in particles {
-            let centre = regions.in_centre(p.x);
-            let edge = regions.in_edge(p.x);
-            centre_vy += if centre { p.vy } else { 0.0 };
-            centre_count += u64::from(centre);
-            edge_vy += if edge { p.vy } else { 0.0 };
-            edge_count += u64::from(edge);
-            let relative_diameter = p.diameter * inverse_d0;
-            twice_energy += relative_diameter * relative_diameter * (p.vx * p.vx + p.vy * p.vy);
-        }
-        let s = &mut self.sums;
-        s.centre_vy += centre_vy;
-        s.centre_count += centre_count;
-        s.edge_vy += edge_vy;
-        s.edge_count += edge_count;
-        s.twice_energy += twice_energy;
-        s.samples += 1;
-        s.last_step = header.step;
+        let bin = self.field_active && self.field_countdown == 0;
+        let sums = if bin {
+            self.field_countdown = self.config.field_sample_interval.max(1);
+            let mut binner = self.field.binner();
+            let sums = sample_sums(self.regions, self.inverse_d0, particles, |p| binner.add(p));
+            binner.finish();
+            sums
+        } else {
+            sample_sums(self.regions, self.inverse_d0, particles, |_| {})
+        };
         if self.field_active {
-            if self.field_countdown == 0 {
-                self.field.accumulate(particles);
-                self.field_countdown = self.config.field_sample_interval.max(1);
-            }
             self.field_countdown -= 1;
         }
+        let s = &mut self.sums;
+        s.centre_vy += sums.centre_vy;
+        s.centre_count += sums.centre_count;
+        s.edge_vy += sums.edge_vy;
+        s.edge_count += sums.edge_count;
+        s.twice_energy += sums.twice_energy;
+        s.samples += 1;
+        s.last_step = header.step;
         if header.drive_revision != self.drive.revision {
             self.drive_mismatches += 1;
         }
@@ -584,6 +577,40 @@ impl CycleAnalysis {
     pub fn displacements_finished(&self) -> bool {
         self.displacement.is_finished()
     }
+}
+
+/// One sample's sums over its particles (see [`sample_sums`]).
+#[derive(Debug, Clone, Copy, Default)]
+struct SampleSums {
+    centre_vy: f64,
+    centre_count: u64,
+    edge_vy: f64,
+    edge_count: u64,
+    twice_energy: f64,
+}
+
+/// The sums of one sample in particle order: three independent sums and two counts, no
+/// branches on particle data, and `also(p)` on every particle in the same pass.
+#[inline(always)]
+fn sample_sums(
+    regions: Regions,
+    inverse_d0: f64,
+    particles: &[ParticleState],
+    mut also: impl FnMut(&ParticleState),
+) -> SampleSums {
+    let mut s = SampleSums::default();
+    for p in particles {
+        let centre = regions.in_centre(p.x);
+        let edge = regions.in_edge(p.x);
+        s.centre_vy += if centre { p.vy } else { 0.0 };
+        s.centre_count += u64::from(centre);
+        s.edge_vy += if edge { p.vy } else { 0.0 };
+        s.edge_count += u64::from(edge);
+        let relative_diameter = p.diameter * inverse_d0;
+        s.twice_energy += relative_diameter * relative_diameter * (p.vx * p.vx + p.vy * p.vy);
+        also(p);
+    }
+    s
 }
 
 #[cfg(test)]

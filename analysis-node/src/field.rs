@@ -149,35 +149,30 @@ impl VelocityField {
     /// Adds one sample. Allocation-free; a particle costs two multiplications, four
     /// comparisons and three additions.
     pub fn accumulate(&mut self, particles: &[ParticleState]) {
-        let nx = self.grid.nx;
-        let nx_f = nx as f64;
-        let ny_f = self.grid.ny as f64;
-        let y_origin = self.grid.y_origin;
-        let (inverse_width, inverse_height) = (self.inverse_bin_width, self.inverse_bin_height);
-        let sums = &mut self.sums[..];
-        let mut outside = 0u64;
+        let mut binner = self.binner();
         for p in particles {
-            let fx = p.x * inverse_width;
-            let fy = (p.y - y_origin) * inverse_height;
-            // Explicit range checks instead of floor(): truncation of a value in [0, n) is
-            // the floor, and anything else (including NaN) is outside. All four comparisons
-            // in one test: one branch per particle instead of four.
-            if (fx >= 0.0) & (fx < nx_f) & (fy >= 0.0) & (fy < ny_f) {
-                // SAFETY: 0 ≤ fx < nx and 0 ≤ fy < ny, both at most u32::MAX (`new`), so the
-                // truncations are in range; unlike Rust's saturating `as` casts, whose
-                // checks cost more than the rest of the binning, they are one instruction.
-                let (ix, iy) =
-                    unsafe { (fx.to_int_unchecked::<u32>(), fy.to_int_unchecked::<u32>()) };
-                let bin = &mut sums[iy as usize * nx + ix as usize];
-                bin.vx += p.vx;
-                bin.vy += p.vy;
-                bin.count += 1;
-            } else {
-                outside += 1;
-            }
+            binner.add(p);
         }
-        self.outside += outside;
-        self.samples += 1;
+        binner.finish();
+    }
+
+    /// A sample's binning one particle at a time, for a pass that reads each particle once
+    /// for several sums (the cycle analysis): [`Binner::add`] every particle, then
+    /// [`Binner::finish`].
+    #[inline]
+    pub fn binner(&mut self) -> Binner<'_> {
+        Binner {
+            nx: self.grid.nx,
+            nx_f: self.grid.nx as f64,
+            ny_f: self.grid.ny as f64,
+            y_origin: self.grid.y_origin,
+            inverse_width: self.inverse_bin_width,
+            inverse_height: self.inverse_bin_height,
+            outside: 0,
+            sums: &mut self.sums[..],
+            samples: &mut self.samples,
+            total_outside: &mut self.outside,
+        }
     }
 
     /// Bin (ix, iy) with its mean velocity.
@@ -206,6 +201,52 @@ impl VelocityField {
     pub fn bins(&self) -> impl Iterator<Item = FieldBin> + '_ {
         let nx = self.grid.nx;
         (0..self.grid.bins()).map(move |k| self.bin(k % nx, k / nx))
+    }
+}
+
+/// One sample's binning in progress (see [`VelocityField::binner`]): the grid's constants
+/// in locals, so the loop that calls [`Binner::add`] keeps them in registers.
+pub struct Binner<'a> {
+    nx: usize,
+    nx_f: f64,
+    ny_f: f64,
+    y_origin: f64,
+    inverse_width: f64,
+    inverse_height: f64,
+    outside: u64,
+    sums: &'a mut [BinSums],
+    samples: &'a mut u64,
+    total_outside: &'a mut u64,
+}
+
+impl Binner<'_> {
+    /// Adds one particle of the sample.
+    #[inline(always)]
+    pub fn add(&mut self, p: &ParticleState) {
+        let fx = p.x * self.inverse_width;
+        let fy = (p.y - self.y_origin) * self.inverse_height;
+        // Explicit range checks instead of floor(): truncation of a value in [0, n) is
+        // the floor, and anything else (including NaN) is outside. All four comparisons
+        // in one test: one branch per particle instead of four.
+        if (fx >= 0.0) & (fx < self.nx_f) & (fy >= 0.0) & (fy < self.ny_f) {
+            // SAFETY: 0 ≤ fx < nx and 0 ≤ fy < ny, both at most u32::MAX (`new`), so the
+            // truncations are in range; unlike Rust's saturating `as` casts, whose
+            // checks cost more than the rest of the binning, they are one instruction.
+            let (ix, iy) = unsafe { (fx.to_int_unchecked::<u32>(), fy.to_int_unchecked::<u32>()) };
+            let bin = &mut self.sums[iy as usize * self.nx + ix as usize];
+            bin.vx += p.vx;
+            bin.vy += p.vy;
+            bin.count += 1;
+        } else {
+            self.outside += 1;
+        }
+    }
+
+    /// Ends the sample.
+    #[inline]
+    pub fn finish(self) {
+        *self.total_outside += self.outside;
+        *self.samples += 1;
     }
 }
 

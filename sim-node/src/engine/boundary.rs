@@ -76,6 +76,10 @@ pub struct BoundaryContact {
     pub vy: f64,
     /// γ_s of this boundary (0 where the scene switches it off).
     pub shear: f64,
+    /// ∂z0/∂x of the plate at the contact, 0 for the walls and the lid: the slope that the
+    /// force ignores and the energy ledger books (docs/model.md §5). The step does not read
+    /// it, so the compiler drops its arithmetic there.
+    pub slope: f64,
 }
 
 /// Calls `touch` for every boundary the particle at (x, y) with radius `radius` overlaps.
@@ -92,7 +96,7 @@ pub fn for_each_boundary_contact<E: BoundaryEffects>(
     let reach = radius + law.virtual_radius;
     // Cheap test against the highest the plate can be, before the cosine of A(x).
     if y - plate.max_height < reach {
-        let local = plate.local_amplitude(x);
+        let (local, slope) = plate.local_amplitude_and_slope(x);
         let gap = y - local * plate.sin_phase;
         if gap < reach {
             let shear = if E::PLATE_SHEAR { law.plate_shear } else { 0.0 };
@@ -104,6 +108,7 @@ pub fn for_each_boundary_contact<E: BoundaryEffects>(
                 vx: 0.0,
                 vy,
                 shear,
+                slope,
             });
         }
     }
@@ -117,6 +122,7 @@ pub fn for_each_boundary_contact<E: BoundaryEffects>(
                 vx: 0.0,
                 vy: 0.0,
                 shear,
+                slope: 0.0,
             });
         }
         let gap = law.width - x;
@@ -128,6 +134,7 @@ pub fn for_each_boundary_contact<E: BoundaryEffects>(
                 vx: 0.0,
                 vy: 0.0,
                 shear,
+                slope: 0.0,
             });
         }
     }
@@ -141,6 +148,7 @@ pub fn for_each_boundary_contact<E: BoundaryEffects>(
                 vx: 0.0,
                 vy: 0.0,
                 shear: 0.0,
+                slope: 0.0,
             });
         }
     }

@@ -294,12 +294,8 @@ impl View<'_> {
             let m = self.mass(i);
             let (vx, vy) = (p.vx[i], p.vy[i]);
             self.for_each_boundary(i, |c| {
-                // The plate contact (its normal is −y seen from the particle; walls and
-                // the lid are flat): −m Y δ ∂z0/∂x v_x.
-                if c.ny < 0.0 {
-                    let slope = self.plate.local_slope(p.x[i]);
-                    w.slope -= m * blaw.stiffness * c.overlap * slope * vx;
-                }
+                // −m Y δ ∂z0/∂x v_x (0 but at a modulated plate).
+                w.slope -= m * blaw.stiffness * c.overlap * c.slope * vx;
                 let (dvx, dvy) = (vx - c.vx, vy - c.vy);
                 let vn = dvx * c.nx + dvy * c.ny;
                 let (tx, ty) = (-c.ny, c.nx);

@@ -127,8 +127,35 @@ impl PlateNow {
         if self.modulation == 0.0 {
             0.0
         } else {
-            let k = self.wave_number;
-            self.amplitude * self.modulation * k * (k * x).sin() * self.sin_phase
+            self.slope_from_cos(x, (self.wave_number * x).cos())
+        }
+    }
+
+    /// [`PlateNow::local_slope`] from cos(2πx/L), which [`PlateNow::local_amplitude`]
+    /// computes anyway: sin(2πx/L) = ±√((1 − cos)(1 + cos)), positive where x mod L < L/2.
+    /// One square root instead of a second call of the sine; off by a few ulps of the
+    /// largest slope at most, where the slope is nearly zero.
+    #[inline(always)]
+    pub fn slope_from_cos(&self, x: f64, cos: f64) -> f64 {
+        let turns = x * self.wave_number * (0.5 / PI);
+        let rising = turns - turns.floor() < 0.5;
+        let sin = ((1.0 - cos) * (1.0 + cos)).max(0.0).sqrt();
+        let sin = if rising { sin } else { -sin };
+        self.amplitude * self.modulation * self.wave_number * sin * self.sin_phase
+    }
+
+    /// A(x) and ∂z0/∂x at `x`, with one cosine: the same A(x) as
+    /// [`PlateNow::local_amplitude`], bit for bit.
+    #[inline(always)]
+    pub fn local_amplitude_and_slope(&self, x: f64) -> (f64, f64) {
+        if self.modulation == 0.0 {
+            (self.amplitude, 0.0)
+        } else {
+            let cos = (self.wave_number * x).cos();
+            (
+                self.amplitude * (1.0 - self.modulation * cos),
+                self.slope_from_cos(x, cos),
+            )
         }
     }
 }
@@ -162,6 +189,17 @@ mod tests {
             let e = 1e-7;
             let numeric = (height(x + e) - height(x - e)) / (2.0 * e);
             assert!((now.local_slope(x) - numeric).abs() < 1e-7, "x = {x}");
+        }
+        // Either side of every zero of sin(2πx/L), and outside [0, L) (a disk pressed into a
+        // wall): the square root's sign.
+        for x in [-1e-4, 1e-4, 0.0099, 0.0101, 0.0199, 0.0201] {
+            let exact = 5e-4 * 0.5 * now.wave_number * (now.wave_number * x).sin() * now.sin_phase;
+            let (a, slope) = now.local_amplitude_and_slope(x);
+            assert!(
+                (slope - exact).abs() < 1e-12,
+                "x = {x}: {slope} against {exact}"
+            );
+            assert_eq!(a, now.local_amplitude(x));
         }
         let flat = Plate::new(50.0, 5e-4, 0.0, 1.1).now(0.02);
         assert_eq!(flat.local_slope(0.003), 0.0);
