@@ -596,6 +596,26 @@ fn sample_sums(
     regions: Regions,
     inverse_d0: f64,
     particles: &[ParticleState],
+    also: impl FnMut(&ParticleState),
+) -> SampleSums {
+    #[cfg(target_arch = "x86_64")]
+    {
+        sse2::sample_sums(regions, inverse_d0, particles, also)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        sample_sums_scalar(regions, inverse_d0, particles, also)
+    }
+}
+
+/// [`sample_sums`] one value at a time: the reference of the SSE2 loop, which gives the
+/// same bits.
+#[cfg_attr(all(target_arch = "x86_64", not(test)), allow(dead_code))]
+#[inline(always)]
+fn sample_sums_scalar(
+    regions: Regions,
+    inverse_d0: f64,
+    particles: &[ParticleState],
     mut also: impl FnMut(&ParticleState),
 ) -> SampleSums {
     let mut s = SampleSums::default();
@@ -613,6 +633,61 @@ fn sample_sums(
     s
 }
 
+/// The region sums of [`sample_sums_scalar`] with the centre in one lane and the edge in
+/// the other of SSE2 registers (every x86-64 CPU has SSE2): each lane adds the same values
+/// in the same order, so the sums are the same bits, but the selects are masks. (Written
+/// as selects, they became branches, which cost more instructions and mispredict at the
+/// regions' edges.)
+#[cfg(target_arch = "x86_64")]
+mod sse2 {
+    use std::arch::x86_64::*;
+
+    use super::{ParticleState, Regions, SampleSums};
+
+    #[inline(always)]
+    pub(super) fn sample_sums(
+        regions: Regions,
+        inverse_d0: f64,
+        particles: &[ParticleState],
+        mut also: impl FnMut(&ParticleState),
+    ) -> SampleSums {
+        // SAFETY: SSE2 is part of x86-64; these intrinsics only compute on registers.
+        unsafe {
+            // Lane 0 the centre: centre_from <= x < centre_to; lane 1 the edge:
+            // x >= edge_from || x < edge_below.
+            let from = _mm_set_pd(regions.edge_from, regions.centre_from);
+            let below = _mm_set_pd(regions.edge_below, regions.centre_to);
+            let mut vy_sums = _mm_setzero_pd();
+            let mut counts = _mm_setzero_si128();
+            let mut twice_energy = 0.0;
+            for p in particles {
+                let x = _mm_set1_pd(p.x);
+                let at_least = _mm_cmpge_pd(x, from);
+                let under = _mm_cmplt_pd(x, below);
+                // Lane 0 from the and, lane 1 from the or.
+                let inside = _mm_move_sd(_mm_or_pd(at_least, under), _mm_and_pd(at_least, under));
+                vy_sums = _mm_add_pd(vy_sums, _mm_and_pd(inside, _mm_set1_pd(p.vy)));
+                // A true lane is all ones, −1 as an integer.
+                counts = _mm_sub_epi64(counts, _mm_castpd_si128(inside));
+                let relative_diameter = p.diameter * inverse_d0;
+                twice_energy += relative_diameter * relative_diameter * (p.vx * p.vx + p.vy * p.vy);
+                also(p);
+            }
+            let mut v = [0.0f64; 2];
+            _mm_storeu_pd(v.as_mut_ptr(), vy_sums);
+            let mut c = [0u64; 2];
+            _mm_storeu_si128(c.as_mut_ptr().cast(), counts);
+            SampleSums {
+                centre_vy: v[0],
+                centre_count: c[0],
+                edge_vy: v[1],
+                edge_count: c[1],
+                twice_energy,
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -620,6 +695,51 @@ mod tests {
     use crate::test_support::{
         allocations, header, particle, scene, scene_of_width, STEPS_PER_CYCLE,
     };
+
+    /// The SSE2 loop of the sample sums gives the scalar loop's bits, on the regions'
+    /// bounds too, for particles in both regions, in neither, and outside the box.
+    #[test]
+    fn the_sample_sums_are_the_scalar_loops_bits() {
+        let regions = Regions::new(0.02, 0.001, msgs::scene::Sides::Periodic);
+        let bounds = [
+            regions.centre_from,
+            regions.centre_to,
+            regions.edge_below,
+            regions.edge_from,
+        ];
+        let mut particles = Vec::new();
+        for k in 0..997u32 {
+            let t = f64::from(k);
+            let x = match k % 5 {
+                0 => bounds[k as usize / 5 % 4],
+                1 => -0.001 + 0.022 * (t * 0.618).fract(),
+                _ => 0.02 * (t * 0.382).fract(),
+            };
+            particles.push(ParticleState {
+                x,
+                y: 0.003 * (t * 0.17).fract(),
+                vx: (t * 0.7).sin() * 0.1,
+                vy: (t * 1.3).cos() * 0.1 + 1e-17 * t,
+                x_unwrapped: x,
+                diameter: 0.001 * (0.75 + 0.5 * (t * 0.29).fract()),
+            });
+        }
+        let bits = |s: SampleSums| {
+            (
+                s.centre_vy.to_bits(),
+                s.centre_count,
+                s.edge_vy.to_bits(),
+                s.edge_count,
+                s.twice_energy.to_bits(),
+            )
+        };
+        let mut seen = (0, 0);
+        let fast = sample_sums(regions, 1000.0, &particles, |_| seen.0 += 1);
+        let slow = sample_sums_scalar(regions, 1000.0, &particles, |_| seen.1 += 1);
+        assert_eq!(bits(fast), bits(slow));
+        assert_eq!(seen, (particles.len(), particles.len()));
+        assert!(fast.centre_count > 100 && fast.edge_count > 100);
+    }
 
     /// Feeds steps `from..=to` with particles moved by `state(step, &mut particles)` and
     /// returns the progress of every sample.
