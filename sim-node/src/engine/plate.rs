@@ -119,6 +119,45 @@ impl PlateNow {
             self.amplitude * (1.0 - self.modulation * (self.wave_number * x).cos())
         }
     }
+
+    /// ∂z0/∂x at `x`: A0 B (2π/L) sin(2πx/L) sin φ, the slope of the plate that its contact
+    /// force ignores (docs/model.md §2) and the energy ledger books (§5).
+    #[inline]
+    pub fn local_slope(&self, x: f64) -> f64 {
+        if self.modulation == 0.0 {
+            0.0
+        } else {
+            self.slope_from_cos(x, (self.wave_number * x).cos())
+        }
+    }
+
+    /// [`PlateNow::local_slope`] from cos(2πx/L), which [`PlateNow::local_amplitude`]
+    /// computes anyway: sin(2πx/L) = ±√((1 − cos)(1 + cos)), positive where x mod L < L/2.
+    /// One square root instead of a second call of the sine; off by a few ulps of the
+    /// largest slope at most, where the slope is nearly zero.
+    #[inline(always)]
+    pub fn slope_from_cos(&self, x: f64, cos: f64) -> f64 {
+        let turns = x * self.wave_number * (0.5 / PI);
+        let rising = turns - turns.floor() < 0.5;
+        let sin = ((1.0 - cos) * (1.0 + cos)).max(0.0).sqrt();
+        let sin = if rising { sin } else { -sin };
+        self.amplitude * self.modulation * self.wave_number * sin * self.sin_phase
+    }
+
+    /// A(x) and ∂z0/∂x at `x`, with one cosine: the same A(x) as
+    /// [`PlateNow::local_amplitude`], bit for bit.
+    #[inline(always)]
+    pub fn local_amplitude_and_slope(&self, x: f64) -> (f64, f64) {
+        if self.modulation == 0.0 {
+            (self.amplitude, 0.0)
+        } else {
+            let cos = (self.wave_number * x).cos();
+            (
+                self.amplitude * (1.0 - self.modulation * cos),
+                self.slope_from_cos(x, cos),
+            )
+        }
+    }
 }
 
 #[cfg(test)]
@@ -140,5 +179,29 @@ mod tests {
         assert_eq!((p.amplitude, p.modulation, p.revision), (2e-3, 0.5, 1));
         // The plate height is continuous: at the switch sin φ ≈ 0 within one step.
         assert!(p.phase.sin().abs() < TAU * 50.0 * dt);
+    }
+
+    #[test]
+    fn the_slope_is_the_derivative_of_the_height() {
+        let now = Plate::new(50.0, 5e-4, 0.5, 1.1).now(0.02);
+        let height = |x: f64| now.local_amplitude(x) * now.sin_phase;
+        for x in [0.0, 0.003, 0.01, 0.017] {
+            let e = 1e-7;
+            let numeric = (height(x + e) - height(x - e)) / (2.0 * e);
+            assert!((now.local_slope(x) - numeric).abs() < 1e-7, "x = {x}");
+        }
+        // Either side of every zero of sin(2πx/L), and outside [0, L) (a disk pressed into a
+        // wall): the square root's sign.
+        for x in [-1e-4, 1e-4, 0.0099, 0.0101, 0.0199, 0.0201] {
+            let exact = 5e-4 * 0.5 * now.wave_number * (now.wave_number * x).sin() * now.sin_phase;
+            let (a, slope) = now.local_amplitude_and_slope(x);
+            assert!(
+                (slope - exact).abs() < 1e-12,
+                "x = {x}: {slope} against {exact}"
+            );
+            assert_eq!(a, now.local_amplitude(x));
+        }
+        let flat = Plate::new(50.0, 5e-4, 0.0, 1.1).now(0.02);
+        assert_eq!(flat.local_slope(0.003), 0.0);
     }
 }
