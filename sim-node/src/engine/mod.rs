@@ -19,6 +19,7 @@ pub use checkpoint::ResumeError;
 pub(crate) mod contact;
 pub(crate) mod energy;
 pub(crate) mod error;
+pub(crate) mod friction;
 pub(crate) mod from_file;
 pub(crate) mod grid;
 pub(crate) mod integrate;
@@ -44,6 +45,7 @@ use boundary::{BoundaryCandidates, BoundaryLaw};
 use contact::{select_pair_kernel, PairKernel, PairLaw};
 pub use energy::{EnergyLedger, EnergyState};
 pub use error::{DriveError, EngineError, InitialError};
+pub use friction::energy::{FrictionEnergy, FrictionLedger};
 use grid::CellGrid;
 use integrate::{
     select_passes, Gear, GearCorrect, GearPredict, HalfStepRing, RingRaw, StepConsts, Verlet,
@@ -169,6 +171,9 @@ struct Dynamic {
     rebuild_due: bool,
     /// The particles that can touch a boundary before the next rebuild (made with the list).
     near: BoundaryCandidates,
+    /// The frictional path's laws and springs, for a scene that asks for rotation,
+    /// Coulomb friction or the Hertz law (docs/model.md §9); `None` runs the paper's kernels.
+    friction: Option<Box<friction::Frictional>>,
 }
 
 /// One run of the paper's model.
@@ -273,6 +278,8 @@ impl Simulation {
             physics.d_max = g.iter().map(|s| s.diameter).fold(physics.d_max, f64::max);
         }
         let n = parameters.bed.count;
+        let mut warnings = Vec::new();
+        friction::refusals(&physics, &options, &mut warnings)?;
         let bound = StepBound::of(&physics, n, physics.shear_damping);
         if !bound.admits(physics.dt) && !parameters.skip_stability_check {
             return Err(unstable(
@@ -282,7 +289,6 @@ impl Simulation {
                 parameters.drive.frequency_hz,
             ));
         }
-        let mut warnings = Vec::new();
         warnings.extend(stability::accuracy_warning(&physics));
         let scene_effects = Effects::of(&parameters.bed, &physics);
         let mut effects = if options.general_kernels {
@@ -303,6 +309,11 @@ impl Simulation {
         .map_err(InitialError::Placement)?;
         if effects.polydisperse && particles.radius.is_empty() {
             particles.radius = vec![particles.radius0; n];
+        }
+        if effects.rotation {
+            particles.omega = vec![0.0; n];
+            particles.theta = vec![0.0; n];
+            particles.alpha = vec![0.0; n];
         }
         if let Some(states) = given {
             for (i, s) in states.iter().enumerate() {
@@ -392,6 +403,7 @@ impl Simulation {
                 strips: Strips::default(),
                 rebuild_due: true,
                 near: BoundaryCandidates::default(),
+                friction: None,
             },
             checkpoint: None,
             warnings,
@@ -403,6 +415,11 @@ impl Simulation {
         };
         sim.rebuild_neighbours();
         sim.mark_boundary_candidates();
+        if effects.frictional {
+            sim.now.friction = Some(Box::new(friction::Frictional::new(&sim.physics, n)));
+            sim.start_frictional();
+            return Ok(sim);
+        }
         // a(0): the Verlet pass with h = 0 adds boundaries to the pair accelerations and
         // leaves velocities as they are.
         let consts = StepConsts {
@@ -521,6 +538,9 @@ impl Simulation {
     /// next strip's phase A is done, then the even chunk's head once the previous strip's
     /// phase B is (waits between neighbours, not barriers of all threads).
     fn advance(&mut self) -> bool {
+        if self.now.friction.is_some() {
+            return self.advance_frictional();
+        }
         let h = self.physics.dt;
         if let Stepper::Gear(g, ..) = &mut self.now.stepper {
             g.take_prediction(&mut self.now.particles);
@@ -619,8 +639,17 @@ impl Simulation {
         }
     }
 
-    /// Kinetic, gravitational and elastic energy of the current state, m0·m²/s².
+    /// Kinetic, gravitational and elastic energy of the current state, m0·m²/s². On the
+    /// frictional path (docs/model.md §9) the kinetic energy includes the rotational one and
+    /// the elastic one the tangential springs (`friction_energy` has them apart).
     pub fn energy(&self) -> EnergyState {
+        if let Some(e) = self.friction_energy() {
+            return EnergyState {
+                kinetic: e.translational + e.rotational,
+                gravity: e.gravity,
+                elastic: e.elastic + e.springs,
+            };
+        }
         self.energy_view().state()
     }
 
@@ -657,6 +686,9 @@ impl Simulation {
                 apply(&mut v.vhx);
                 apply(&mut v.vhy);
             }
+        }
+        if let Some(f) = &mut d.friction {
+            f.permute(&mut apply);
         }
         clock.lap(Phase::Permute);
         self.split_strips(false);
@@ -710,7 +742,10 @@ impl Simulation {
                 + p.vy.len()
                 + p.ax.len()
                 + p.ay.len()
-                + p.radius.len());
+                + p.radius.len()
+                + p.omega.len()
+                + p.theta.len()
+                + p.alpha.len());
         bytes +=
             std::mem::size_of::<i32>() * p.wraps.len() + std::mem::size_of::<u32>() * p.id.len();
         bytes += match &self.now.stepper {
@@ -783,6 +818,23 @@ impl Simulation {
             x_unwrapped: p.x[i] + wraps * self.physics.width,
             diameter: 2.0 * p.radius_of(i),
         }
+    }
+
+    /// Every particle's angular velocity ω (rad/s, counter-clockwise) and angle θ turned
+    /// since the start (rad), in id order, when the scene turns rotation on (docs/model.md
+    /// §9); `None` for a scene without rotation.
+    pub fn rotation_states(&self) -> Option<(Vec<f64>, Vec<f64>)> {
+        let p = &self.now.particles;
+        if p.omega.is_empty() {
+            return None;
+        }
+        let n = p.len();
+        let (mut omega, mut theta) = (vec![0.0; n], vec![0.0; n]);
+        for (i, &id) in p.id.iter().enumerate() {
+            omega[id as usize] = p.omega[i];
+            theta[id as usize] = p.theta[i];
+        }
+        Some((omega, theta))
     }
 
     /// Writes every particle's state in id order (`out.len()` must be N).
@@ -891,6 +943,9 @@ impl Simulation {
         }
         if self.physics.wall_shear {
             d.boundary_law.wall_shear = shear;
+        }
+        if let Some(f) = &mut d.friction {
+            f.set_shear(shear, &self.physics);
         }
         d.plate.frequency = hz;
         d.plate.revision += 1;
