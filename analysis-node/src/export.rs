@@ -3,6 +3,9 @@
 //!
 //! Units follow the LAMMPS dump of `control-cli run --dump-every` (for OVITO): positions and
 //! radii in mm, velocities in mm/s, time in s, so the three exports show the same numbers.
+//! A run with rotation adds each disk's angular velocity ω (rad/s) and angle θ (rad): dump
+//! columns `omegaz` and `theta`, VTK point arrays `omega` and `angle`. Without rotation the
+//! files are those of the paper's model, byte for byte.
 //!
 //! A run (headless, a recording, a live subscriber) drives them the same way:
 //!
@@ -12,7 +15,8 @@
 //! let args = ExportArgs { vtk_every: Some(100), gif: true, ..ExportArgs::default() };
 //! let mut exports = Exports::new(&args, std::path::Path::new("out/run"), scene)?;
 //! for (header, states) in samples {
-//!     exports.push(header, states)?;
+//!     // A scene with rotation passes each disk's ω and θ (docs/model.md §9) instead of None.
+//!     exports.push(header, states, None)?;
 //! }
 //! exports.finish()?;
 //! # Ok(()) }
@@ -24,7 +28,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use msgs::scene::Sides;
-use msgs::{ParticleState, Scene, StepHeader};
+use msgs::{ParticleState, RotationState, Scene, StepHeader};
 
 /// What stops an export: an option out of range (refused before anything is written) or a
 /// file that cannot be created or written.
@@ -205,23 +209,31 @@ impl Exports {
         }
     }
 
-    /// Writes the sample to every export whose interval it falls on.
-    /// Whether [`Exports::push`] writes a frame of step `step` (and so reads its states).
+    /// Whether [`Exports::push`] writes a frame of step `step` (and so reads its states and
+    /// rotations).
     pub fn needs_particles(&self, step: u64) -> bool {
         self.dump.as_ref().is_some_and(|(k, _)| is_frame(*k, step))
             || self.vtk.as_ref().is_some_and(|(k, _)| is_frame(*k, step))
             || self.gif.as_ref().is_some_and(|(k, _)| is_frame(*k, step))
     }
 
-    pub fn push(&mut self, header: &StepHeader, states: &[ParticleState]) -> Result<()> {
+    /// Writes the sample to every export whose interval it falls on. `rotation` holds each
+    /// disk's ω and θ in id order for a scene with rotation (read only on a frame's step, so
+    /// a caller may pass stale or no rotations on other steps), `None` without rotation.
+    pub fn push(
+        &mut self,
+        header: &StepHeader,
+        states: &[ParticleState],
+        rotation: Option<&[RotationState]>,
+    ) -> Result<()> {
         if let Some((k, d)) = self.dump.as_mut() {
             if is_frame(*k, header.step) {
-                d.frame(header.step, states)?;
+                d.frame_rotating(header.step, states, rotation)?;
             }
         }
         if let Some((k, v)) = self.vtk.as_mut() {
             if is_frame(*k, header.step) {
-                v.frame(header, states)?;
+                v.frame_rotating(header, states, rotation)?;
             }
         }
         if let Some((k, g)) = self.gif.as_mut() {
@@ -250,7 +262,9 @@ impl Exports {
 
 /// LAMMPS `dump custom` text: `id type x y z ix iy iz vx vy vz radius`, z = 0, in mm and
 /// mm/s. x is in the box; `ix` counts the periodic images crossed (x + ix·L is the unwrapped
-/// position), which OVITO's "Unwrap trajectories" and displacement analyses read.
+/// position), which OVITO's "Unwrap trajectories" and displacement analyses read. A frame
+/// with rotation adds `omegaz` (rad/s, LAMMPS's name for ω about z) and `theta` (rad):
+/// OVITO reads columns by their names, so the extra ones never shift the others.
 pub struct LammpsDump {
     out: BufWriter<File>,
     path: PathBuf,
@@ -290,11 +304,28 @@ impl LammpsDump {
 
     /// Appends the frame of step `step`.
     pub fn frame(&mut self, step: u64, states: &[ParticleState]) -> Result<()> {
-        self.write_frame(step, states)
+        self.frame_rotating(step, states, None)
+    }
+
+    /// Appends the frame of step `step`, with each disk's ω and θ if `rotation` is given
+    /// (as many as `states`).
+    pub fn frame_rotating(
+        &mut self,
+        step: u64,
+        states: &[ParticleState],
+        rotation: Option<&[RotationState]>,
+    ) -> Result<()> {
+        check_rotation(states, rotation)?;
+        self.write_frame(step, states, rotation)
             .map_err(|e| ExportError::file("write", &self.path, e))
     }
 
-    fn write_frame(&mut self, step: u64, states: &[ParticleState]) -> std::io::Result<()> {
+    fn write_frame(
+        &mut self,
+        step: u64,
+        states: &[ParticleState],
+        rotation: Option<&[RotationState]>,
+    ) -> std::io::Result<()> {
         let mm = 1e3;
         let width = self.width * mm;
         let (lo, hi) = states.iter().fold((0.0f64, 0.0f64), |(lo, hi), p| {
@@ -314,11 +345,19 @@ impl LammpsDump {
             o,
             "ITEM: BOX BOUNDS {xb} ff pp\n0 {width}\n{lo} {hi}\n-0.5 0.5"
         )?;
-        writeln!(o, "ITEM: ATOMS id type x y z ix iy iz vx vy vz radius")?;
+        let extra = if rotation.is_some() {
+            " omegaz theta"
+        } else {
+            ""
+        };
+        writeln!(
+            o,
+            "ITEM: ATOMS id type x y z ix iy iz vx vy vz radius{extra}"
+        )?;
         let box_width = self.width;
         for (i, p) in states.iter().enumerate() {
             let image = ((p.x_unwrapped - p.x) / box_width).round() as i64;
-            writeln!(
+            write!(
                 o,
                 "{} 1 {} {} 0 {image} 0 0 {} {} 0 {}",
                 i + 1,
@@ -328,6 +367,10 @@ impl LammpsDump {
                 p.vy * mm,
                 p.diameter * mm / 2.0
             )?;
+            match rotation {
+                Some(r) => writeln!(o, " {} {}", r[i].omega, r[i].angle)?,
+                None => writeln!(o)?,
+            }
         }
         Ok(())
     }
@@ -349,6 +392,16 @@ impl LammpsDump {
             .flush()
             .map_err(|e| ExportError::file("write", &self.path, e))?;
         Ok(self.path)
+    }
+}
+
+/// A rotation for every disk or none: refused before a line of the frame is written.
+fn check_rotation(states: &[ParticleState], rotation: Option<&[RotationState]>) -> Result<()> {
+    match rotation {
+        Some(r) if r.len() != states.len() => Err(ExportError::Invalid(
+            "a frame needs one rotation per particle (the rotation and states samples are of different steps or scenes)",
+        )),
+        _ => Ok(()),
     }
 }
 
@@ -403,14 +456,25 @@ impl VtkSeries {
 
     /// Writes one frame; returns its path.
     pub fn frame(&mut self, header: &StepHeader, states: &[ParticleState]) -> Result<PathBuf> {
+        self.frame_rotating(header, states, None)
+    }
+
+    /// Writes one frame, with each disk's ω and θ if `rotation` is given; returns its path.
+    pub fn frame_rotating(
+        &mut self,
+        header: &StepHeader,
+        states: &[ParticleState],
+        rotation: Option<&[RotationState]>,
+    ) -> Result<PathBuf> {
+        check_rotation(states, rotation)?;
         let name = format!("{}-{:09}.vtp", self.stem, header.step);
         let path = self.dir.join(&name);
         let file = File::create(&path).map_err(|e| ExportError::file("create", &path, e))?;
         let mut w = BufWriter::new(file);
         let written = if self.binary {
-            write_vtp_binary(&mut w, header, states)
+            write_vtp_binary(&mut w, header, states, rotation)
         } else {
-            write_vtp(&mut w, header, states)
+            write_vtp(&mut w, header, states, rotation)
         };
         written
             .and_then(|_| w.flush())
@@ -576,12 +640,14 @@ pub fn write_boundary_vtp(
 }
 
 /// One frame as VTK XML PolyData (ASCII): the disk centres as points and vertices, point data
-/// `velocity` (mm/s, 3 components), `radius` (mm) and `id`; field data with the time, step,
-/// phase and drive. In ParaView: Glyph filter, sphere or 2D disk, scale by `radius`.
+/// `velocity` (mm/s, 3 components), `radius` (mm) and `id`, with rotation also `omega`
+/// (rad/s) and `angle` (rad); field data with the time, step, phase and drive. In ParaView:
+/// Glyph filter, sphere or 2D disk, scale by `radius`.
 pub fn write_vtp(
     w: &mut impl Write,
     header: &StepHeader,
     states: &[ParticleState],
+    rotation: Option<&[RotationState]>,
 ) -> std::io::Result<()> {
     let n = states.len();
     writeln!(w, "<?xml version=\"1.0\"?>")?;
@@ -640,6 +706,10 @@ pub fn write_vtp(
     )?;
     write_range(w, 0..n, "          ")?;
     writeln!(w, "        </DataArray>")?;
+    if let Some(r) = rotation {
+        ascii_scalars(w, "omega", r.iter().map(|r| r.omega))?;
+        ascii_scalars(w, "angle", r.iter().map(|r| r.angle))?;
+    }
     writeln!(w, "      </PointData>")?;
     writeln!(w, "      <Points>")?;
     writeln!(
@@ -668,6 +738,22 @@ pub fn write_vtp(
     writeln!(w, "    </Piece>")?;
     writeln!(w, "  </PolyData>")?;
     writeln!(w, "</VTKFile>")
+}
+
+/// One Float64 point array of one component, as text.
+fn ascii_scalars(
+    w: &mut impl Write,
+    name: &str,
+    values: impl Iterator<Item = f64>,
+) -> std::io::Result<()> {
+    writeln!(
+        w,
+        "        <DataArray type=\"Float64\" Name=\"{name}\" format=\"ascii\">"
+    )?;
+    for v in values {
+        writeln!(w, "          {v}")?;
+    }
+    writeln!(w, "        </DataArray>")
 }
 
 fn write_range(
@@ -738,6 +824,7 @@ pub fn write_vtp_binary(
     w: &mut impl Write,
     header: &StepHeader,
     states: &[ParticleState],
+    rotation: Option<&[RotationState]>,
 ) -> std::io::Result<()> {
     let n = states.len();
     let f64s = |values: &mut dyn Iterator<Item = f64>| -> Vec<u8> {
@@ -748,7 +835,7 @@ pub fn write_vtp_binary(
     };
     // The ASCII writer's head (the field data) up to the point data.
     let mut head = Vec::new();
-    write_vtp(&mut head, header, &[])?;
+    write_vtp(&mut head, header, &[], None)?;
     let head = String::from_utf8(head).expect("ASCII");
     let field_end = head.find("    <Piece").expect("a piece");
     w.write_all(&head.as_bytes()[..field_end])?;
@@ -765,6 +852,22 @@ pub fn write_vtp_binary(
     let radius = f64s(&mut states.iter().map(|p| p.diameter * MM / 2.0));
     binary_array(w, "Float64", "radius", 1, &radius)?;
     binary_array(w, "Int64", "id", 1, &i64s(0..n))?;
+    if let Some(r) = rotation {
+        binary_array(
+            w,
+            "Float64",
+            "omega",
+            1,
+            &f64s(&mut r.iter().map(|r| r.omega)),
+        )?;
+        binary_array(
+            w,
+            "Float64",
+            "angle",
+            1,
+            &f64s(&mut r.iter().map(|r| r.angle)),
+        )?;
+    }
     writeln!(w, "      </PointData>")?;
     writeln!(w, "      <Points>")?;
     let position = f64s(&mut states.iter().flat_map(|p| [p.x * MM, p.y * MM, 0.0]));
@@ -1172,7 +1275,7 @@ mod tests {
         let scene = scene();
         let (header, states) = sample(&scene, 32);
         let mut bytes = Vec::new();
-        write_vtp(&mut bytes, &header, &states).unwrap();
+        write_vtp(&mut bytes, &header, &states, None).unwrap();
         let text = String::from_utf8(bytes).unwrap();
         let tags = check_xml(&text);
         assert!(tags.contains(&"Piece".to_string()) && tags.contains(&"Verts".to_string()));
@@ -1235,7 +1338,7 @@ mod tests {
         let scene = scene();
         let (header, states) = sample(&scene, 32);
         let mut bytes = Vec::new();
-        write_vtp_binary(&mut bytes, &header, &states).unwrap();
+        write_vtp_binary(&mut bytes, &header, &states, None).unwrap();
         let text = String::from_utf8(bytes).unwrap();
         check_xml(&text);
         assert!(text.contains("NumberOfPoints=\"20\""));
@@ -1271,6 +1374,100 @@ mod tests {
             20
         );
         assert_eq!(array(&text, "TIME"), vec![header.time.to_string()]);
+    }
+
+    fn rotations(n: usize) -> Vec<RotationState> {
+        (0..n)
+            .map(|i| RotationState {
+                omega: 0.37 * i as f64 - 3.0,
+                angle: -1.0 / (1.0 + i as f64),
+            })
+            .collect()
+    }
+
+    /// ω and θ as `omegaz` and `theta` after `radius`, bit for bit; without rotation the
+    /// columns are the paper's model's, unchanged.
+    #[test]
+    fn a_rotating_dump_adds_omegaz_and_theta_after_radius() {
+        let scene = scene();
+        let (_, states) = sample(&scene, 5);
+        let rotation = rotations(states.len());
+        let dir = dir("rotating-dump");
+        let file = dir.join("dump.lammpstrj");
+        let mut dump = LammpsDump::create(&file, &scene).unwrap();
+        dump.frame_rotating(0, &states, Some(&rotation)).unwrap();
+        dump.frame(1, &states).unwrap();
+        dump.finish().unwrap();
+        let text = std::fs::read_to_string(&file).unwrap();
+        let headers: Vec<&str> = text
+            .lines()
+            .filter_map(|l| l.strip_prefix("ITEM: ATOMS "))
+            .collect();
+        assert_eq!(
+            headers,
+            vec![
+                "id type x y z ix iy iz vx vy vz radius omegaz theta",
+                "id type x y z ix iy iz vx vy vz radius"
+            ]
+        );
+        let rows: Vec<Vec<f64>> = text
+            .lines()
+            .skip_while(|l| !l.starts_with("ITEM: ATOMS"))
+            .skip(1)
+            .take(states.len())
+            .map(|l| l.split(' ').map(|v| v.parse().unwrap()).collect())
+            .collect();
+        for (row, r) in rows.iter().zip(&rotation) {
+            assert_eq!(row.len(), 14);
+            assert_eq!((row[12], row[13]), (r.omega, r.angle));
+        }
+        let mut short = LammpsDump::create(&file, &scene).unwrap();
+        let refused = short.frame_rotating(0, &states, Some(&rotation[1..]));
+        assert!(refused
+            .unwrap_err()
+            .to_string()
+            .contains("one rotation per particle"));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn rotating_vtp_frames_carry_omega_and_angle_in_both_formats() {
+        let scene = scene();
+        let (header, states) = sample(&scene, 9);
+        let rotation = rotations(states.len());
+        let mut bytes = Vec::new();
+        write_vtp(&mut bytes, &header, &states, Some(&rotation)).unwrap();
+        let text = String::from_utf8(bytes).unwrap();
+        check_xml(&text);
+        let omega = array(&text, "omega");
+        let angle = array(&text, "angle");
+        assert_eq!((omega.len(), angle.len()), (20, 20));
+        for (i, r) in rotation.iter().enumerate() {
+            assert_eq!(omega[i].parse::<f64>().unwrap(), r.omega);
+            assert_eq!(angle[i].parse::<f64>().unwrap(), r.angle);
+        }
+        let mut bytes = Vec::new();
+        write_vtp_binary(&mut bytes, &header, &states, Some(&rotation)).unwrap();
+        let text = String::from_utf8(bytes).unwrap();
+        check_xml(&text);
+        for (name, want) in [
+            (
+                "omega",
+                rotation.iter().map(|r| r.omega).collect::<Vec<_>>(),
+            ),
+            ("angle", rotation.iter().map(|r| r.angle).collect()),
+        ] {
+            let coded = array(&text, name).concat();
+            let data = unbase64(&coded[8..]);
+            let got: Vec<f64> = data
+                .chunks(8)
+                .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+                .collect();
+            assert_eq!(got, want, "{name}");
+        }
+        let mut plain = Vec::new();
+        write_vtp(&mut plain, &header, &states, None).unwrap();
+        assert!(!String::from_utf8(plain).unwrap().contains("Name=\"omega\""));
     }
 
     /// A particle that crossed the seam once to the right carries image flag 1, so x + ix·L
@@ -1391,7 +1588,7 @@ mod tests {
         let mut exports = Exports::new(&args, &out, &scene).unwrap();
         for step in 0..=40 {
             let (h, s) = sample(&scene, step);
-            exports.push(&h, &s).unwrap();
+            exports.push(&h, &s, None).unwrap();
         }
         let files = exports.finish().unwrap();
         assert_eq!(files, vec![out.join("vtk/run.pvd")]);
@@ -1441,7 +1638,7 @@ mod tests {
         // 16 steps per cycle, 8 frames per cycle by default: every 2nd step.
         for step in 0..32 {
             let (h, s) = sample(&scene, step);
-            exports.push(&h, &s).unwrap();
+            exports.push(&h, &s, None).unwrap();
         }
         exports.finish().unwrap();
         let file = File::open(out.join("run.gif")).unwrap();

@@ -87,6 +87,7 @@ pub mod node;
 pub mod outputs;
 pub mod plot;
 pub mod regions;
+pub mod rotation;
 pub mod stats;
 pub mod summary;
 

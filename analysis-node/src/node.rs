@@ -619,7 +619,7 @@ impl FollowedRun {
         let was_ready = self.analysis.is_ready();
         let progress = self.analysis.push(header, particles);
         if let Some(x) = self.exports.as_mut() {
-            x.push(header, particles)?;
+            x.push(header, particles, None)?;
         }
         if self.analysis.blocks().len() > blocks_before {
             let _ = results.send_copy(self.report(header));

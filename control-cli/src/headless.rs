@@ -10,12 +10,13 @@ use std::time::Instant;
 
 use analysis_node::export::{ExportArgs, Exports};
 use analysis_node::outputs::write_atomic;
+use analysis_node::rotation::{RotationStats, RotationSummary};
 use analysis_node::{write_epoch_outputs, CycleAnalysis, OutputOptions, Summary};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use msgs::scene::{CollisionForm, Scene};
-use msgs::ParticleState;
+use msgs::{ParticleState, RotationState};
 use serde::Serialize;
 use sim_node::engine::EnergyState;
 use sim_node::engine::{SimOptions, Simulation};
@@ -82,6 +83,9 @@ pub struct RunSummary {
     /// Energy flows over the whole run (relaxation included), m0·m²/s²; `None` with
     /// --no-energy-ledger.
     pub energy: Option<EnergyReport>,
+    /// The disks' rotation (docs/model.md §9); absent for a scene without rotation.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rotation: Option<RotationSummary>,
     /// Set when the run stopped early (e.g. a non-finite state); the numbers are what was
     /// measured until then.
     pub stopped_early: Option<String>,
@@ -300,9 +304,20 @@ fn simulate(args: &RunArgs, out: &Path, scene: &Scene, started: Started) -> Resu
         (_, false) => None,
     };
     let mut states: Vec<ParticleState> = Vec::with_capacity(sim.particle_count());
+    // With rotation, ω and θ are read on the same steps as the states, into one buffer.
+    let mut rotation: Option<(Vec<RotationState>, RotationStats)> =
+        sim.rotation_states().map(|_| {
+            (
+                Vec::with_capacity(sim.particle_count()),
+                RotationStats::new(scene.d0()),
+            )
+        });
     let started = Instant::now();
     let mut stopped_early = None;
     sim.copy_states(&mut states);
+    if let Some((r, _)) = rotation.as_mut() {
+        copy_rotation(&sim, r);
+    }
     match &resumed {
         // The checkpoint's sample is in the analysis already.
         Some(_) => {
@@ -316,10 +331,17 @@ fn simulate(args: &RunArgs, out: &Path, scene: &Scene, started: Started) -> Resu
         }
         None => {
             analysis.push(&sim.header(), &states)?;
+            if let Some((r, stats)) = rotation.as_mut().filter(|_| analysis.is_measuring()) {
+                stats.push(&states, r);
+            }
             // The initial state is a frame of every export, so that a viewer starts where the
             // run did.
             if let Some(x) = exports.as_mut() {
-                x.push(&sim.header(), &states)?;
+                x.push(
+                    &sim.header(),
+                    &states,
+                    rotation.as_ref().map(|(r, _)| &r[..]),
+                )?;
             }
             schedule.written(sim.header().cycle);
         }
@@ -338,10 +360,19 @@ fn simulate(args: &RunArgs, out: &Path, scene: &Scene, started: Started) -> Resu
                 .is_some_and(|x| x.needs_particles(header.step));
         if read {
             sim.copy_states(&mut states);
+            if let Some((r, _)) = rotation.as_mut() {
+                copy_rotation(&sim, r);
+            }
         }
         analysis.push(&header, &states)?;
+        if let Some((r, stats)) = rotation
+            .as_mut()
+            .filter(|_| read && analysis.is_measuring())
+        {
+            stats.push(&states, r);
+        }
         if let Some(x) = exports.as_mut() {
-            x.push(&header, &states)?;
+            x.push(&header, &states, rotation.as_ref().map(|(r, _)| &r[..]))?;
         }
         if schedule.due(&header) {
             let run = checkpoints::RunState {
@@ -401,6 +432,10 @@ fn simulate(args: &RunArgs, out: &Path, scene: &Scene, started: Started) -> Resu
                 balance_residual: l.residual(&end),
             }
         }),
+        rotation: rotation.as_mut().map(|(r, stats)| {
+            copy_rotation(&sim, r);
+            stats.summary(r)
+        }),
         stopped_early: stopped_early.clone(),
         warnings: sim.warnings().to_vec(),
         analysis: a,
@@ -415,6 +450,19 @@ fn simulate(args: &RunArgs, out: &Path, scene: &Scene, started: Started) -> Resu
         );
     }
     Ok(())
+}
+
+/// The engine's ω and θ in id order, into `out` (left as it is without rotation).
+fn copy_rotation(sim: &Simulation, out: &mut Vec<RotationState>) {
+    if let Some((omega, angle)) = sim.rotation_states() {
+        out.clear();
+        out.extend(
+            omega
+                .into_iter()
+                .zip(angle)
+                .map(|(omega, angle)| RotationState { omega, angle }),
+        );
+    }
 }
 
 fn progress_bar(len: u64) -> ProgressBar {
@@ -466,6 +514,13 @@ fn print_summary(s: &RunSummary, out: &Path) {
         "<E>              {} m0·m²/s²",
         pm(s.kinetic_energy_mean, s.kinetic_energy_stderr)
     );
+    if let Some(r) = &s.rotation {
+        println!(
+            "<E_rot>          {} m0·m²/s², ω rms at the end {:.4} rad/s",
+            pm(r.rotational_energy_mean, None),
+            r.omega_rms_final_rad_s
+        );
+    }
     println!(
         "cycles measured  {} (error of v1 - v2 from blocks of {})",
         s.cycles_measured,

@@ -769,7 +769,8 @@ pub fn replay(mut args: ReplayArgs) -> Result<i32, CliError> {
                 if i > first {
                     frame = reader.next_frame().map_err(io)?;
                 }
-                exports.push(&frame.header(), &frame.states())?;
+                // A recording holds the states service only: no rotation.
+                exports.push(&frame.header(), &frame.states(), None)?;
             }
         }
         for file in exports.finish()? {

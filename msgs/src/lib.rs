@@ -5,4 +5,4 @@ pub mod control;
 pub mod scene;
 pub mod wire;
 pub use scene::Scene;
-pub use wire::{ParticleState, StepHeader};
+pub use wire::{ParticleState, RotationState, StepHeader};

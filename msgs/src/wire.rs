@@ -25,6 +25,20 @@ pub struct ParticleState {
     pub diameter: f64,
 }
 
+/// The rotation of one disk at the end of a step (docs/model.md §9), beside its
+/// [`ParticleState`] of the same id: a scene with rotation publishes these on their own
+/// service, with the same [`StepHeader`] as the states of that step.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "bus", derive(ZeroCopySend))]
+#[cfg_attr(feature = "bus", type_name("granular.RotationState.v1"))]
+pub struct RotationState {
+    /// Angular velocity ω, rad/s, counter-clockwise positive.
+    pub omega: f64,
+    /// Angle θ turned since the start, rad (not wrapped), counter-clockwise positive.
+    pub angle: f64,
+}
+
 /// What every sample carries besides the particles: where in the run and in the drive it is.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -208,6 +222,13 @@ mod tests {
         assert_eq!(offset_of!(CycleReport, v1), 120);
         assert_eq!(offset_of!(CycleReport, v1_minus_v2_mean), 144);
         assert_eq!(offset_of!(CycleReport, energy_stderr), 200);
+    }
+
+    #[test]
+    fn rotation_state_layout_is_fixed() {
+        assert_eq!(size_of::<RotationState>(), 16);
+        assert_eq!(offset_of!(RotationState, omega), 0);
+        assert_eq!(offset_of!(RotationState, angle), 8);
     }
 
     #[test]
