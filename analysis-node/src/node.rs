@@ -14,7 +14,13 @@
 //! - Each closed measured cycle is published as a [`CycleReport`] on the results service,
 //!   with the epoch's running means and blocking error bars.
 //!
-//! Samples are analysed in place in shared memory; nothing is copied per sample.
+//! - A scene with rotation (docs/model.md §9) publishes ω and θ on a service of their own;
+//!   the node follows it too when an export asks for frames, matching each rotation
+//!   sample to the states sample of the same sequence number, so the dump and VTK frames
+//!   carry `omegaz`/`omega` and `theta`/`angle` as those of a headless run do.
+//!
+//! Samples are analysed in place in shared memory; nothing is copied per sample (but the
+//! rotations of an export's frames).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -23,8 +29,10 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use clap::Parser;
 use msgs::bus::iceoryx2;
-use msgs::bus::{self, events, Bus, CycleReport, StatesService, StatesSubscriber};
-use msgs::{ParticleState, Scene, StepHeader};
+use msgs::bus::{
+    self, events, Bus, CycleReport, RotationSubscriber, StatesService, StatesSubscriber,
+};
+use msgs::{ParticleState, RotationState, Scene, StepHeader};
 use serde::Serialize;
 
 use crate::export::{ExportArgs, Exports};
@@ -242,6 +250,19 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
             Err(e) if e.is_interrupted() => return Ok(RunSummary::empty(&prefix)),
             Err(e) => return Err(e.into()),
         };
+        // Before the states subscriber: the simulation waits for that one, so once it sends,
+        // the rotation publisher sees this subscriber too, and every states sample received
+        // has its rotation sent first.
+        let rotation = match bus::rotates(&scene) && args.exports.any() {
+            true => {
+                let service = bus.rotation(scene.particles.count as usize)?;
+                let subscriber = bus
+                    .rotation_subscriber(&service, args.lossless)
+                    .map_err(|e| too_many(&bus, bus::names::ROTATION, e))?;
+                Some(RotationFollower::new(service, subscriber))
+            }
+            false => None,
+        };
         let subscriber = if args.lossless {
             bus.states_subscriber_lossless(&states)
         } else {
@@ -271,6 +292,7 @@ pub fn run(args: AnalysisArgs) -> anyhow::Result<RunSummary> {
             args.relax_cycles.unwrap_or(scene.run.relax_cycles),
         );
         followed.no_figures = args.no_figures;
+        followed.rotation = rotation;
         followed.run_end_sent = early_end;
         if args.exports.any() {
             followed.exports = Some(Exports::new(&args.exports, &out, &scene)?);
@@ -418,6 +440,86 @@ struct FollowedRun {
     checkpoints: Option<(PathBuf, u64)>,
     /// Cycle of the last sample taken.
     last_cycle: Option<u64>,
+    /// The rotation service of a rotating scene, followed for the exports.
+    rotation: Option<RotationFollower>,
+}
+
+/// The rotation samples of a rotating run, matched to the states samples by sequence number.
+struct RotationFollower {
+    _service: bus::RotationService,
+    subscriber: RotationSubscriber,
+    /// Sequence of the last rotation sample received, and whether `held` is its copy.
+    last: Option<(u64, bool)>,
+    held: Vec<RotationState>,
+    /// Frames written without rotation because their rotation sample was lost.
+    missing: u64,
+}
+
+impl RotationFollower {
+    fn new(service: bus::RotationService, subscriber: RotationSubscriber) -> RotationFollower {
+        RotationFollower {
+            _service: service,
+            subscriber,
+            last: None,
+            held: Vec::new(),
+            missing: 0,
+        }
+    }
+
+    /// Takes every rotation sample up to the states sample `header`'s (sent before it, so
+    /// queued already) and returns that one's rotations if `needed` (copied, for a frame
+    /// only), `None` if it was lost. Called for every states sample, so that the rotation
+    /// queue empties as fast as the states queue.
+    fn for_sample(
+        &mut self,
+        bus: &Bus,
+        header: &StepHeader,
+        needed: bool,
+    ) -> anyhow::Result<Option<&[RotationState]>> {
+        let sequence = header.sequence;
+        loop {
+            match self.last {
+                Some((s, held)) if s == sequence => {
+                    return Ok((needed && held).then_some(&self.held[..]));
+                }
+                // The rotation of `sequence` never came; a later one waits for its own.
+                Some((s, _)) if s > sequence => return Ok(self.lost(needed)),
+                _ => {}
+            }
+            let Some(sample) = self
+                .subscriber
+                .receive()
+                .map_err(|e| bus.port_err(bus::names::ROTATION, e))?
+            else {
+                return Ok(self.lost(needed));
+            };
+            let h = sample.user_header();
+            if h.sequence < sequence {
+                self.last = Some((h.sequence, false));
+                continue;
+            }
+            let keep = (needed || h.sequence > sequence)
+                && h.scene_id == header.scene_id
+                && sample.payload().len() as u64 == header.particle_count;
+            if keep {
+                self.held.clear();
+                self.held.extend_from_slice(sample.payload());
+            }
+            self.last = Some((h.sequence, keep));
+        }
+    }
+
+    fn lost(&mut self, needed: bool) -> Option<&[RotationState]> {
+        if needed {
+            if self.missing == 0 {
+                eprintln!(
+                    "analysis-node: a rotation sample was lost; its frame is written without ω and θ (follow with --lossless to get every one)"
+                );
+            }
+            self.missing += 1;
+        }
+        None
+    }
 }
 
 impl FollowedRun {
@@ -443,6 +545,7 @@ impl FollowedRun {
             exports: None,
             checkpoints: None,
             last_cycle: None,
+            rotation: None,
         }
     }
 
@@ -470,7 +573,7 @@ impl FollowedRun {
                 .map_err(|e| bus.port_err(bus::names::STATES, e))?
             {
                 got += 1;
-                self.take(sample.user_header(), sample.payload(), results)?;
+                self.take(bus, sample.user_header(), sample.payload(), results)?;
                 if let Some(t) = trace.as_deref_mut() {
                     trace_line(t, sample.user_header(), sample.payload())?;
                 }
@@ -571,18 +674,18 @@ impl FollowedRun {
         mut trace: Option<&mut std::io::BufWriter<std::fs::File>>,
     ) -> anyhow::Result<()> {
         while let Ok(Some(sample)) = subscriber.receive() {
-            self.take(sample.user_header(), sample.payload(), results)?;
+            self.take(bus, sample.user_header(), sample.payload(), results)?;
             if let Some(t) = trace.as_deref_mut() {
                 trace_line(t, sample.user_header(), sample.payload())?;
             }
         }
-        let _ = bus;
         Ok(())
     }
 
     /// One sample: sequence bookkeeping, epochs, the analysis, results.
     fn take(
         &mut self,
+        bus: &Bus,
         header: &StepHeader,
         particles: &[ParticleState],
         results: &iceoryx2::port::publisher::Publisher<bus::Ipc, CycleReport, ()>,
@@ -619,7 +722,11 @@ impl FollowedRun {
         let was_ready = self.analysis.is_ready();
         let progress = self.analysis.push(header, particles);
         if let Some(x) = self.exports.as_mut() {
-            x.push(header, particles, None)?;
+            let rotation = match self.rotation.as_mut() {
+                Some(r) => r.for_sample(bus, header, x.needs_particles(header.step))?,
+                None => None,
+            };
+            x.push(header, particles, rotation)?;
         }
         if self.analysis.blocks().len() > blocks_before {
             let _ = results.send_copy(self.report(header));

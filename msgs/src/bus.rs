@@ -33,7 +33,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
 
 use crate::control::{ControlReply, ControlRequest};
-use crate::wire::{ParticleState, StepHeader};
+use crate::wire::{ParticleState, RotationState, StepHeader};
 
 /// Environment variable holding the iceoryx2 prefix of a run; child processes inherit it.
 pub const PREFIX_ENV: &str = "GRANULAR_IOX2_PREFIX";
@@ -53,6 +53,10 @@ pub mod names {
     pub const CONTROL: &str = "granular/control";
     /// `CycleReport`s of the analysis nodes.
     pub const RESULTS: &str = "granular/results";
+    /// `[RotationState]` with the `StepHeader` of the states sample of the same step, for a
+    /// scene with rotation (docs/model.md §9) only: sent just before that states sample, so
+    /// a subscriber that holds states sample `sequence` has its rotation queued already.
+    pub const ROTATION: &str = "granular/states/rotation";
     /// Event: new samples on `STATES`, and publisher created / dropped / dead.
     pub const WAKE: &str = "granular/states/wake";
 
@@ -94,6 +98,13 @@ pub fn state_queue_len(particle_count: usize) -> usize {
     (SUBSCRIBER_QUEUE_BYTES / bytes).clamp(4, 1024)
 }
 
+/// Whether a run of `scene` publishes [`names::ROTATION`]: a Coulomb law anywhere turns the
+/// disks (docs/model.md §9; the Hertz law alone does not). A subscriber that wants ω and θ
+/// decides from the scene before the first sample, as the engine does.
+pub fn rotates(scene: &crate::Scene) -> bool {
+    scene.tangential_rates().iter().any(|t| t.on())
+}
+
 /// One analysis node's report per closed measured cycle, published on [`names::RESULTS`].
 pub use crate::wire::CycleReport;
 
@@ -113,6 +124,9 @@ pub type Ipc = ipc::Service;
 pub type StatesService = publish_subscribe::PortFactory<Ipc, [ParticleState], StepHeader>;
 pub type StatesPublisher = Publisher<Ipc, [ParticleState], StepHeader>;
 pub type StatesSubscriber = Subscriber<Ipc, [ParticleState], StepHeader>;
+pub type RotationService = publish_subscribe::PortFactory<Ipc, [RotationState], StepHeader>;
+pub type RotationPublisher = Publisher<Ipc, [RotationState], StepHeader>;
+pub type RotationSubscriber = Subscriber<Ipc, [RotationState], StepHeader>;
 pub type SceneService = publish_subscribe::PortFactory<Ipc, [u8], ()>;
 pub type ResultsService = publish_subscribe::PortFactory<Ipc, CycleReport, ()>;
 pub type ControlService = request_response::PortFactory<Ipc, ControlRequest, (), ControlReply, ()>;
@@ -273,12 +287,31 @@ pub const LOSSLESS_SUBSCRIBER: &str = "lossless";
 enum Paced {
     /// Every subscriber (`sim-node --lossless`).
     All,
-    /// Only those named [`LOSSLESS_SUBSCRIBER`]; `lookup` finds a subscriber's name, and
-    /// the answers are kept (a port keeps its name and its unique id for life).
+    /// Only those named [`LOSSLESS_SUBSCRIBER`]; `lookup` says whether a subscriber of the
+    /// publisher's service is so named (`None`: not listed yet), and the answers are kept (a
+    /// port keeps its name and its unique id for life).
     Named {
-        lookup: StatesService,
+        lookup: Box<dyn Fn(u128) -> Option<bool> + Send>,
         known: std::sync::Mutex<std::collections::HashMap<u128, bool>>,
     },
+}
+
+/// [`Paced::Named`]'s lookup among the subscribers of `service`.
+fn lossless_lookup<T: Debug + ZeroCopySend + Send + 'static>(
+    service: publish_subscribe::PortFactory<Ipc, [T], StepHeader>,
+) -> Box<dyn Fn(u128) -> Option<bool> + Send> {
+    Box::new(move |receiver_port_id| {
+        let mut lossless = None;
+        service.dynamic_config().list_subscribers(|d| {
+            if d.subscriber_id.value() == receiver_port_id {
+                lossless = Some(d.subscriber_name.as_str() == LOSSLESS_SUBSCRIBER);
+                CallbackProgression::Stop
+            } else {
+                CallbackProgression::Continue
+            }
+        });
+        lossless
+    })
 }
 
 impl Paced {
@@ -290,15 +323,7 @@ impl Paced {
                 if let Some(lossless) = known.get(&receiver_port_id) {
                     return *lossless;
                 }
-                let mut lossless = None;
-                lookup.dynamic_config().list_subscribers(|d| {
-                    if d.subscriber_id.value() == receiver_port_id {
-                        lossless = Some(d.subscriber_name.as_str() == LOSSLESS_SUBSCRIBER);
-                        CallbackProgression::Stop
-                    } else {
-                        CallbackProgression::Continue
-                    }
-                });
+                let lossless = lookup(receiver_port_id);
                 // A receiver not (yet) listed is asked again next time.
                 if let Some(l) = lossless {
                     known.insert(receiver_port_id, l);
@@ -502,7 +527,7 @@ impl Bus {
             Paced::All
         } else {
             Paced::Named {
-                lookup: self.states(particle_count)?,
+                lookup: lossless_lookup(self.states(particle_count)?),
                 known: Default::default(),
             }
         };
@@ -551,6 +576,83 @@ impl Bus {
             .name(&name)
             .create()
             .map_err(|e| self.port_err(names::STATES, e))
+    }
+
+    /// The rotation service of a scene with rotation, for N particles: the settings of the
+    /// states service, so that a lossless subscriber of both is paced the same on both
+    /// (its rotation queue is as long as its states queue and emptied as fast, so a
+    /// publisher waiting on one never waits for the other).
+    pub fn rotation(&self, particle_count: usize) -> Result<RotationService, BusError> {
+        let name = Self::name(names::ROTATION);
+        retry_transient(|| {
+            self.node
+                .service_builder(&name)
+                .publish_subscribe::<[RotationState]>()
+                .user_header::<StepHeader>()
+                .enable_safe_overflow(false)
+                .history_size(0)
+                .subscriber_max_buffer_size(state_queue_len(particle_count))
+                .subscriber_max_borrowed_samples(2)
+                .max_publishers(1)
+                .max_subscribers(MAX_STATE_SUBSCRIBERS)
+                .max_nodes(MAX_NODES)
+                .open_or_create()
+        })
+        .map_err(|e| self.open_err(names::ROTATION, e))
+    }
+
+    /// The publisher of the rotation service, with the backpressure of
+    /// [`Bus::states_publisher`] (`lossless` the same as there).
+    pub fn rotation_publisher(
+        &self,
+        service: &RotationService,
+        particle_count: usize,
+        lossless: bool,
+    ) -> Result<RotationPublisher, BusError> {
+        let (strategy, paced) = if lossless {
+            (BackpressureStrategy::RetryUntilDelivered, Paced::All)
+        } else {
+            (
+                BackpressureStrategy::DiscardData,
+                Paced::Named {
+                    lookup: lossless_lookup(self.rotation(particle_count)?),
+                    known: Default::default(),
+                },
+            )
+        };
+        service
+            .publisher_builder()
+            .initial_max_slice_len(particle_count.max(1))
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .max_loaned_samples(2)
+            .backpressure_strategy(strategy)
+            .set_backpressure_handler(lossless_handler(
+                self.config().clone(),
+                self.dead_receiver.clone(),
+                self.terminate.clone(),
+                paced,
+            ))
+            .create()
+            .map_err(|e| self.port_err(names::ROTATION, e))
+    }
+
+    /// A subscriber of the rotation service; `lossless` as [`Bus::states_subscriber_lossless`]
+    /// (a node that follows both services losslessly subscribes to this one first, so
+    /// that every states sample it receives has its rotation sent to it too).
+    pub fn rotation_subscriber(
+        &self,
+        service: &RotationService,
+        lossless: bool,
+    ) -> Result<RotationSubscriber, BusError> {
+        let builder = service.subscriber_builder();
+        let created = if lossless {
+            let name = iceoryx2::prelude::PortName::new(LOSSLESS_SUBSCRIBER)
+                .expect("LOSSLESS_SUBSCRIBER is a valid port name");
+            builder.name(&name).create()
+        } else {
+            builder.create()
+        };
+        created.map_err(|e| self.port_err(names::ROTATION, e))
     }
 
     pub fn scene(&self) -> Result<SceneService, BusError> {

@@ -149,3 +149,75 @@ fn a_rotating_headless_run_writes_omega_and_angle() {
     assert_eq!(columns.last().map(String::as_str), Some("radius"));
     h.finish();
 }
+
+/// `launch` of a rotating scene: its analysis node follows the states and the rotation
+/// service and writes the dump and VTK frames of the headless run, byte for byte (ω and θ
+/// from the bus), with the same measurement.
+#[test]
+fn launch_writes_the_headless_runs_rotating_dump() {
+    let h = Harness::new("rotation-launch", DEADLINE);
+    let scene_path = fig1b();
+    let exports = ["--dump-every", "500", "--vtk-every", "3000"];
+    let mut outs = Vec::new();
+    for command in ["launch", "run"] {
+        let out = h.dir.join(command);
+        let out_s = out.display().to_string();
+        let mut args = vec![command, &scene_path, "--no-figures", "--out", &out_s];
+        args.extend(exports);
+        args.extend(ROTATING);
+        let ran = h.cli(&args);
+        assert!(
+            ran.status.success(),
+            "{command} failed: {}",
+            String::from_utf8_lossy(&ran.stderr)
+        );
+        outs.push(out);
+    }
+    let read = |p: &Path| std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    let (bus, headless) = (&outs[0], &outs[1]);
+    let dump = read(&bus.join("dump.lammpstrj"));
+    assert!(String::from_utf8_lossy(&dump).contains("radius omegaz theta\n"));
+    assert!(
+        dump == read(&headless.join("dump.lammpstrj")),
+        "the dumps differ"
+    );
+    for frame in ["vtk/frame-000000000.vtp", "vtk/frame-000003000.vtp"] {
+        assert!(
+            read(&bus.join(frame)) == read(&headless.join(frame)),
+            "{frame} differs"
+        );
+    }
+    let bus_summary = read_json(&bus.join("summary.json"));
+    assert_eq!(bus_summary["samples_lost"], 0);
+    assert_eq!(
+        bus_summary["epochs"][0]["v1_minus_v2_mm_s"],
+        read_json(&headless.join("summary.json"))["analysis"]["v1_minus_v2_mm_s"]
+    );
+    h.finish();
+}
+
+/// Which scenes publish the rotation service is the engine's choice: a Coulomb law turns
+/// the disks (at a wall too), the Hertz law alone does not.
+#[test]
+fn the_bus_knows_which_scenes_rotate() {
+    let linear = "stiffness_per_s2 = 1e6\nnormal_damping_per_s = 100";
+    let hertz = "normal_law = \"hertz\"\nhertz_stiffness_per_s2_per_sqrt_m = 1e8\nnormal_damping_per_s = 100";
+    let cases = [
+        (linear, "", false),
+        (linear, "wall_mu = 0.3\nwall_damping_per_s = 100", true),
+        (linear, "pair_mu = 0.3\npair_stiffness_ratio = 0.5", true),
+        (hertz, "", false),
+        (hertz, "plate_mu = 0.3\nplate_damping_per_s = 100", true),
+    ];
+    for (contact, friction, rotates) in cases {
+        let text = format!(
+            "[particles]\ncount = 4\n[container]\nwidth_d0 = 10\nsides = \"walls\"\n\
+             [plate]\nfrequency_hz = 10\namplitude_d0 = 0\n[contact]\n{contact}\n\
+             [friction]\n{friction}\n[run]\nintegrator = \"verlet\"\nsteps_per_cycle = 10000\n"
+        );
+        let scene = Scene::parse(&text, "rotates.toml", &[]).unwrap_or_else(|e| panic!("{e}"));
+        let sim = sim_node::engine::Simulation::new(&scene).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(sim.rotation_states().is_some(), rotates, "{text}");
+        assert_eq!(msgs::bus::rotates(&scene), rotates, "{text}");
+    }
+}

@@ -237,6 +237,9 @@ pub fn run(args: SimArgs) -> anyhow::Result<SimReport> {
 struct SimNode {
     bus: Bus,
     publisher: StatesPublisher,
+    /// A scene with rotation publishes each step's ω and θ on their own service, so that
+    /// every subscriber of the states goes on reading them as before (docs/architecture.md).
+    rotation: Option<(bus::RotationService, bus::RotationPublisher)>,
     server: iceoryx2::port::server::Server<bus::Ipc, ControlRequest, (), ControlReply, ()>,
     notifier: iceoryx2::port::notifier::Notifier<bus::Ipc>,
     // A late subscriber gets the scene from this publisher's history, delivered when the
@@ -292,6 +295,14 @@ impl SimNode {
         })?;
         let states = bus.states(n)?;
         let publisher = bus.states_publisher(&states, n, lossless)?;
+        let rotation = match sim.rotation_states() {
+            Some(_) => {
+                let service = bus.rotation(n)?;
+                let publisher = bus.rotation_publisher(&service, n, lossless)?;
+                Some((service, publisher))
+            }
+            None => None,
+        };
         // The end-of-run count's publisher exists before the scene is published: a
         // subscriber that has seen the scene connects to it on its next receive, and only a
         // connection made while this process lives still delivers the count after it exits
@@ -332,6 +343,7 @@ impl SimNode {
         Ok(SimNode {
             run_end,
             publisher,
+            rotation,
             server,
             notifier,
             scene_publisher,
@@ -354,9 +366,13 @@ impl SimNode {
         })
     }
 
-    /// Loans a sample, writes the state into it and sends it.
+    /// Loans a sample, writes the state into it and sends it; with rotation, the rotation
+    /// sample of the same header goes first.
     fn publish(&mut self, sim: &Simulation) -> anyhow::Result<()> {
         let n = sim.particle_count();
+        if !self.publish_rotation(sim)? {
+            return Ok(());
+        }
         let mut sample = self
             .publisher
             .loan_slice_uninit(n)
@@ -385,6 +401,40 @@ impl SimNode {
         }
         self.sequence += 1;
         Ok(())
+    }
+
+    /// Sends the rotation sample of this step if the scene rotates; false if a signal cut
+    /// the send short (the run ends, and the states sample is not sent either).
+    fn publish_rotation(&mut self, sim: &Simulation) -> anyhow::Result<bool> {
+        let (Some((_, publisher)), Some((omega, angle))) =
+            (self.rotation.as_ref(), sim.rotation_states())
+        else {
+            return Ok(true);
+        };
+        let mut sample = publisher
+            .loan_slice_uninit(omega.len())
+            .map_err(|e| self.bus.port_err(bus::names::ROTATION, e))?;
+        let mut header = sim.header();
+        header.sequence = self.sequence;
+        *sample.user_header_mut() = header;
+        for ((slot, omega), angle) in sample.payload_mut().iter_mut().zip(omega).zip(angle) {
+            slot.write(msgs::RotationState { omega, angle });
+        }
+        // SAFETY: the loop wrote every slot: the slice was loaned with as many as there are
+        // rotations.
+        let sample = unsafe { sample.assume_init() };
+        if let Err(e) = sample.send() {
+            if self.bus.termination_requested() {
+                self.signalled = true;
+                return Ok(false);
+            }
+            bail!(self.bus.port_err(bus::names::ROTATION, e));
+        }
+        if self.bus.termination_pending() {
+            self.signalled = true;
+            return Ok(false);
+        }
+        Ok(true)
     }
 
     fn reply_base(&self, sim: &Simulation, state: RunState) -> ControlReply {
