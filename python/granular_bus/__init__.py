@@ -20,6 +20,8 @@ from .bus import (
     Bus,
     BusError,
     CopySubscriber,
+    RotationSample,
+    RotationSubscriber,
     Scene,
     StatesSample,
     StatesSubscriber,
@@ -32,6 +34,7 @@ from .control import ControlClient, NoAnswer, NoSimulation, OutOfRange, Reply
 from .regions import Regions
 from .wire import (
     PARTICLE_DTYPE,
+    ROTATION_DTYPE,
     Command,
     ControlReply,
     ControlRequest,
@@ -39,6 +42,7 @@ from .wire import (
     ReportValid,
     ParticleState,
     ReplyStatus,
+    RotationState,
     RunEnd,
     RunState,
     StepHeader,

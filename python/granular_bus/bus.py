@@ -18,10 +18,12 @@ import numpy as np
 
 from .wire import (
     PARTICLE_DTYPE,
+    ROTATION_DTYPE,
     ControlReply,
     ControlRequest,
     CycleReport,
     ParticleState,
+    RotationState,
     RunEnd,
     StepHeader,
 )
@@ -42,6 +44,8 @@ __all__ = [
     "Scene",
     "StatesSample",
     "StatesSubscriber",
+    "RotationSample",
+    "RotationSubscriber",
     "CopySubscriber",
 ]
 
@@ -57,6 +61,10 @@ class names:
     """Service names (``msgs::bus::names``)."""
 
     STATES = "granular/states"
+    #: ``[RotationState]`` with the states' :class:`StepHeader`, sent just before the states
+    #: sample of the same sequence number; only a scene with rotation publishes it
+    #: (:attr:`Scene.rotates`).
+    ROTATION = "granular/states/rotation"
     SCENE = "granular/scene"
     SCENE_JSON = "granular/scene/json"
     CONTROL = "granular/control"
@@ -166,6 +174,9 @@ class Scene:
         self.sides: str = d["sides"]
         self.relax_cycles: int = d["relax_cycles"]
         self.measure_cycles: int = d["measure_cycles"]
+        #: Whether the disks rotate (a Coulomb law, docs/model.md §9): the run then
+        #: publishes :attr:`names.ROTATION` (read it with :meth:`Bus.rotation`).
+        self.rotates: bool = d.get("rotates", False)
 
     @property
     def name(self) -> str:
@@ -176,6 +187,23 @@ class Scene:
             f"Scene({self.name!r}, N={self.particle_count}, L={self.width} m,"
             f" d0={self.d0} m, {self.sides})"
         )
+
+
+def _slice_view(sample, header: StepHeader, dtype: np.dtype, what: str) -> np.ndarray:
+    """A read-only numpy view of a sample's slice of one element per particle."""
+    n = int(header.particle_count)
+    # The bindings' `payload().len()` counts bytes (9600 for 200 particles), not
+    # particles: the count is the header's, checked against iceoryx2's own element count.
+    elements = sample.header.number_of_elements
+    if n != elements or n * dtype.itemsize > sample.payload().len():
+        raise BusError(
+            f"a {what} sample claims {n} particles but carries {elements};"
+            " the publisher speaks another layout"
+        )
+    buffer = (ctypes.c_uint8 * (n * dtype.itemsize)).from_address(sample.payload_ptr)
+    view = np.frombuffer(buffer, dtype=dtype, count=n)
+    view.flags.writeable = False
+    return view
 
 
 class StatesSample:
@@ -193,21 +221,7 @@ class StatesSample:
         self._sample = sample
         # A copy: the header is small and often kept after the sample is released.
         self.header: StepHeader = StepHeader.from_buffer_copy(sample.user_header().contents)
-        n = int(self.header.particle_count)
-        # The bindings' `payload().len()` counts bytes (9600 for 200 particles), not
-        # particles: the count is the header's, checked against iceoryx2's own element count.
-        elements = sample.header.number_of_elements
-        if n != elements or n * PARTICLE_DTYPE.itemsize > sample.payload().len():
-            raise BusError(
-                f"a states sample claims {n} particles but carries {elements};"
-                " the publisher speaks another layout"
-            )
-        buffer = (ctypes.c_uint8 * (n * PARTICLE_DTYPE.itemsize)).from_address(
-            sample.payload_ptr
-        )
-        view = np.frombuffer(buffer, dtype=PARTICLE_DTYPE, count=n)
-        view.flags.writeable = False
-        self.particles: np.ndarray = view
+        self.particles: np.ndarray = _slice_view(sample, self.header, PARTICLE_DTYPE, "states")
 
     def release(self) -> None:
         """Hands the sample back to the publisher; the view must not be used afterwards."""
@@ -223,15 +237,44 @@ class StatesSample:
         self.release()
 
 
+class RotationSample:
+    """One received rotation sample: a copy of its :class:`StepHeader` (the same as the
+    states sample of that step, ``sequence`` included) and a zero-copy numpy view of every
+    disk's ω (``rotations["omega"]``, rad/s) and θ (``rotations["angle"]``, rad) in id
+    order. Valid until :meth:`release`, as a :class:`StatesSample`."""
+
+    __slots__ = ("header", "rotations", "_sample")
+
+    def __init__(self, sample):
+        self._sample = sample
+        self.header: StepHeader = StepHeader.from_buffer_copy(sample.user_header().contents)
+        self.rotations: np.ndarray = _slice_view(sample, self.header, ROTATION_DTYPE, "rotation")
+
+    def release(self) -> None:
+        """Hands the sample back to the publisher; the view must not be used afterwards."""
+        if self._sample is not None:
+            self.rotations = None
+            self._sample.delete()
+            self._sample = None
+
+    def __enter__(self) -> "RotationSample":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
 class StatesSubscriber:
     """A subscriber to :attr:`names.STATES`; :meth:`receive` returns a :class:`StatesSample`."""
+
+    _sample_type = StatesSample
 
     def __init__(self, port):
         self._port = port
 
-    def receive(self) -> Optional[StatesSample]:
+    def receive(self):
         sample = self._port.receive()
-        return None if sample is None else StatesSample(sample)
+        return None if sample is None else self._sample_type(sample)
 
     def drain(self) -> Iterator[StatesSample]:
         """Every sample waiting now, each released when the loop moves on."""
@@ -246,6 +289,14 @@ class StatesSubscriber:
 
     def close(self) -> None:
         self._port.delete()
+
+
+class RotationSubscriber(StatesSubscriber):
+    """A subscriber to :attr:`names.ROTATION`; :meth:`receive` returns a
+    :class:`RotationSample`. Match it to the states by ``header.sequence``: a rotation
+    sample is sent just before the states sample of the same sequence."""
+
+    _sample_type = RotationSample
 
 
 class CopySubscriber:
@@ -369,6 +420,26 @@ class Bus:
             )
         )
 
+    def rotation_service(self, particle_count: int):
+        """The rotation service: the states service's settings (``msgs::bus::Bus::rotation``)."""
+        return self._keep(
+            _retry_transient(
+                lambda: self.node.service_builder(_service_name(names.ROTATION))
+                .publish_subscribe(iox2.Slice[RotationState])
+                .user_header(StepHeader)
+                .enable_safe_overflow(False)
+                .history_size(0)
+                .subscriber_max_buffer_size(state_queue_len(particle_count))
+                .subscriber_max_borrowed_samples(2)
+                .max_publishers(1)
+                .max_subscribers(MAX_STATE_SUBSCRIBERS)
+                .max_nodes(MAX_NODES)
+                .open_or_create(),
+                names.ROTATION,
+                self.prefix,
+            )
+        )
+
     def results_service(self):
         return self._keep(
             _retry_transient(
@@ -442,6 +513,7 @@ class Bus:
         self._bytes_service(names.SCENE)
         self._bytes_service(names.SCENE_JSON)
         self.states_service(particle_count)
+        self.rotation_service(particle_count)
         self.results_service()
         self.run_end_service()
         self.wake_service()
@@ -450,6 +522,7 @@ class Bus:
             names.SCENE,
             names.SCENE_JSON,
             names.STATES,
+            names.ROTATION,
             names.RESULTS,
             names.RUN_END,
             names.WAKE,
@@ -484,6 +557,13 @@ class Bus:
         """A subscriber to the particle states of an N-particle run (N from :meth:`scene`)."""
         port = self.states_service(particle_count).subscriber_builder().create()
         return StatesSubscriber(self._port(port))
+
+    def rotation(self, particle_count: int) -> RotationSubscriber:
+        """A subscriber to the disks' ω and θ of an N-particle run that rotates
+        (:attr:`Scene.rotates`). Create it before :meth:`states`: a states sample then never
+        arrives without its rotation having been sent to this subscriber first."""
+        port = self.rotation_service(particle_count).subscriber_builder().create()
+        return RotationSubscriber(self._port(port))
 
     def results(self) -> "CopySubscriber":
         """A subscriber to the analysis nodes' per-cycle :class:`CycleReport` s (the newest

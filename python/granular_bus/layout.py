@@ -43,6 +43,7 @@ def python_layout() -> dict:
         "bus": {
             "names": {
                 "states": n.STATES,
+                "rotation": n.ROTATION,
                 "scene": n.SCENE,
                 "scene_json": n.SCENE_JSON,
                 "control": n.CONTROL,

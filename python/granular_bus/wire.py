@@ -14,6 +14,7 @@ import numpy as np
 
 __all__ = [
     "ParticleState",
+    "RotationState",
     "StepHeader",
     "CycleReport",
     "ReportValid",
@@ -24,6 +25,7 @@ __all__ = [
     "ReplyStatus",
     "RunState",
     "PARTICLE_DTYPE",
+    "ROTATION_DTYPE",
     "REASON_LEN",
     "WIRE_TYPES",
 ]
@@ -48,6 +50,23 @@ class ParticleState(ctypes.Structure):
     @staticmethod
     def type_name() -> str:
         return "granular.ParticleState.v1"
+
+
+class RotationState(ctypes.Structure):
+    """The rotation of one disk at the end of a step (docs/model.md §9), beside its
+    :class:`ParticleState` of the same id; on ``granular/states/rotation`` with the
+    :class:`StepHeader` of the states sample of that step, for a scene with rotation only."""
+
+    _fields_ = [
+        # ω, rad/s, counter-clockwise positive.
+        ("omega", _f64),
+        # θ turned since the start, rad (not wrapped).
+        ("angle", _f64),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "granular.RotationState.v1"
 
 
 class StepHeader(ctypes.Structure):
@@ -248,6 +267,15 @@ def _dtype_of(structure) -> np.dtype:
 
 #: numpy view of one :class:`ParticleState`: ``particles["vy"]`` is a float64 column.
 PARTICLE_DTYPE = _dtype_of(ParticleState)
+ROTATION_DTYPE = _dtype_of(RotationState)
 
 #: Every structure that travels on the bus, for the layout check.
-WIRE_TYPES = (ParticleState, StepHeader, CycleReport, RunEnd, ControlRequest, ControlReply)
+WIRE_TYPES = (
+    ParticleState,
+    RotationState,
+    StepHeader,
+    CycleReport,
+    RunEnd,
+    ControlRequest,
+    ControlReply,
+)

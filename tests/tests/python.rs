@@ -16,7 +16,7 @@ use msgs::bus::{self, events, Bus, CycleReport, RunEnd};
 use msgs::control::{Command as ControlCommand, ControlReply, ControlRequest, Param};
 use msgs::control::{ReplyStatus, RunState, REASON_LEN};
 use msgs::wire::report_valid;
-use msgs::{ParticleState, StepHeader};
+use msgs::{ParticleState, RotationState, StepHeader};
 use serde_json::{json, Value};
 use tests::{read_json, scene, workspace_root, Harness, PREFIX_ENV};
 
@@ -92,6 +92,7 @@ macro_rules! layout {
 fn rust_layout() -> Value {
     let types = json!({
         "ParticleState": layout!(ParticleState { x, y, vx, vy, x_unwrapped, diameter }),
+        "RotationState": layout!(RotationState { omega, angle }),
         "StepHeader": layout!(StepHeader {
             step, time, phase, frequency, amplitude, modulation, cycle, sequence, scene_id,
             drive_revision, particle_count, time_step,
@@ -121,6 +122,7 @@ fn rust_layout() -> Value {
         "bus": {
             "names": {
                 "states": n(bus::names::STATES),
+                "rotation": n(bus::names::ROTATION),
                 "scene": n(bus::names::SCENE),
                 "scene_json": n(bus::names::SCENE_JSON),
                 "control": n(bus::names::CONTROL),
@@ -215,6 +217,7 @@ fn open_every_service(
         Box::new(bus.scene().map_err(e)?),
         Box::new(bus.scene_json().map_err(e)?),
         Box::new(bus.states(particle_count).map_err(e)?),
+        Box::new(bus.rotation(particle_count).map_err(e)?),
         Box::new(bus.results().map_err(e)?),
         Box::new(bus.run_end().map_err(e)?),
         Box::new(bus.wake().map_err(e)?),
@@ -231,7 +234,7 @@ fn python_types_and_settings_match_rust() {
     let layout = rust_layout();
     let (ok, text) = python_check(&layout);
     assert!(ok, "the Python wire types differ from msgs:\n{text}");
-    assert!(text.contains("6 wire types"), "{text}");
+    assert!(text.contains("7 wire types"), "{text}");
 
     // The check can fail: a field moved in Rust is reported.
     let mut moved = layout.clone();
@@ -251,7 +254,7 @@ fn python_types_and_settings_match_rust() {
             .unwrap();
         let text = String::from_utf8_lossy(&out.stdout);
         assert!(
-            out.status.success() && text.contains("opened 7 services"),
+            out.status.success() && text.contains("opened 8 services"),
             "{text}"
         );
     }
@@ -296,7 +299,7 @@ fn python_types_and_settings_match_rust() {
         }
     }
     assert!(
-        seen.contains("opened 7 services"),
+        seen.contains("opened 8 services"),
         "Python could not create the services: {seen}"
     );
     {
@@ -524,5 +527,107 @@ with gb.Bus() as bus:
     assert!(said.contains("stop: done at step"), "{said}");
     assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
     assert_eq!(read_json(&report)["ended_by"], "stop-request");
+    h.finish();
+}
+
+/// A Python subscriber reads each disk's ω and θ of a rotating run from
+/// `granular/states/rotation`, matched to the states by sequence number: the values of a
+/// step are, bit for bit, the `omegaz` and `theta` of the headless run's dump at that step.
+#[test]
+fn python_reads_the_rotation_of_a_rotating_run() {
+    require_python();
+    let mut h = Harness::new("pyrot", DEADLINE);
+    let set = [
+        "run.relax_cycles=0",
+        "run.measure_cycles=1",
+        "run.integrator=verlet",
+        "friction.pair_mu=0.5",
+        "friction.pair_stiffness_ratio=0.5",
+        "friction.plate_mu=0.5",
+        "friction.plate_stiffness_ratio=0.5",
+    ];
+    let script = r#"
+import json, time, granular_bus as gb
+with gb.Bus() as bus:
+    scene = bus.scene()
+    n = scene.particle_count
+    rotation = bus.rotation(n)      # first: no states sample comes without its rotation
+    states = bus.states(n)
+    out, deadline = None, time.monotonic() + 60
+    while out is None and time.monotonic() < deadline:
+        for s in states.drain():
+            # Its rotation was sent just before it: take the rotations up to its sequence.
+            while out is None:
+                r = rotation.receive()
+                if r is None:
+                    break
+                with r:
+                    if r.header.sequence != s.header.sequence:
+                        continue
+                    if s.header.step == 1500:
+                        out = {"rotates": scene.rotates, "step": int(r.header.step),
+                               "omega": [repr(float(v)) for v in r.rotations["omega"]],
+                               "angle": [repr(float(v)) for v in r.rotations["angle"]]}
+                    break
+        time.sleep(0.0005)
+    print(json.dumps(out))
+"#;
+    let mut py = python(&h.prefix);
+    py.args(["-c", script]);
+    h.spawn("python", py);
+    let mut sim = h.command("sim-node");
+    sim.arg(scene("fig1b.toml"))
+        .args(["--lossless", "--wait-for-subscribers", "1"]);
+    for s in set {
+        sim.args(["--set", s]);
+    }
+    h.spawn("sim", sim);
+    assert!(h.wait("python", PATIENCE).success(), "{}", h.log("python"));
+    assert!(h.wait("sim", PATIENCE).success(), "{}", h.log("sim"));
+    let printed = std::fs::read_to_string(h.dir.join("python.out")).unwrap();
+    let got: Value =
+        serde_json::from_str(printed.trim()).unwrap_or_else(|e| panic!("{e}: {printed}"));
+    assert_eq!(got["rotates"], true, "{got}");
+    assert_eq!(got["step"], 1500, "{got}");
+
+    let out = h.dir.join("headless");
+    let out_s = out.display().to_string();
+    let scene_path = scene("fig1b.toml").display().to_string();
+    let mut args = vec!["run", &scene_path, "--no-figures", "--dump-every", "1500"];
+    args.extend(["--out", &out_s]);
+    for s in &set {
+        args.extend(["--set", s]);
+    }
+    let ran = h.cli(&args);
+    assert!(
+        ran.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ran.stderr)
+    );
+    let dump = std::fs::read_to_string(out.join("dump.lammpstrj")).unwrap();
+    let frame = &dump[dump.find("ITEM: TIMESTEP\n1500\n").expect("frame 1500")..];
+    let mut lines = frame.lines().skip_while(|l| !l.starts_with("ITEM: ATOMS"));
+    let columns: Vec<&str> = lines.next().unwrap().split(' ').skip(2).collect();
+    let (o, a) = (
+        columns.iter().position(|c| *c == "omegaz").unwrap(),
+        columns.iter().position(|c| *c == "theta").unwrap(),
+    );
+    let values = |key: &str| -> Vec<f64> {
+        got[key]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap().parse().unwrap())
+            .collect()
+    };
+    let (omega, angle) = (values("omega"), values("angle"));
+    assert_eq!(omega.len(), 200);
+    let mut turning = 0;
+    for (i, line) in lines.take(200).enumerate() {
+        let row: Vec<f64> = line.split(' ').map(|v| v.parse().unwrap()).collect();
+        assert_eq!((omega[i], angle[i]), (row[o], row[a]), "disk {}", i + 1);
+        turning += usize::from(row[o] != 0.0);
+    }
+    assert!(turning > 50, "the disks turn: {turning} of 200");
     h.finish();
 }

@@ -27,6 +27,8 @@ pub fn scene_json(scene: &Scene) -> Vec<u8> {
             "sides": scene.container.sides,
             "relax_cycles": scene.run.relax_cycles,
             "measure_cycles": scene.run.measure_cycles,
+            // Whether the run publishes `granular/states/rotation` (docs/model.md §9).
+            "rotates": msgs::bus::rotates(scene),
         },
     });
     serde_json::to_vec(&doc).expect("a scene serialises to JSON")
@@ -52,5 +54,6 @@ mod tests {
         assert_eq!(derived["time_step_s"].as_f64(), Some(scene.time_step()));
         assert_eq!(derived["relax_cycles"], 3);
         assert_eq!(derived["sides"], "periodic");
+        assert_eq!(derived["rotates"], false);
     }
 }
