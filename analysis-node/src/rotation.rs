@@ -45,7 +45,8 @@ pub struct RotationSummary {
     /// Mean of Σ ½ I ω² over the samples taken while measuring, m0·m²/s² (none before the
     /// measurement began).
     pub rotational_energy_mean: Option<f64>,
-    /// Samples in that mean (those since the start of the measurement, or since a resume).
+    /// Samples in that mean: every step from the first measured one (an engine checkpoint
+    /// does not carry ω, so a rotating run is never resumed).
     pub rotational_energy_samples: u64,
     /// √⟨ω²⟩ over the disks at the run's last step, rad/s.
     pub omega_rms_final_rad_s: f64,
