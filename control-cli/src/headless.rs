@@ -83,6 +83,10 @@ pub struct RunSummary {
     /// Energy flows over the whole run (relaxation included), m0·m²/s²; `None` with
     /// --no-energy-ledger.
     pub energy: Option<EnergyReport>,
+    /// The frictional path's books (docs/model.md §9), in place of `energy` on a scene with
+    /// rotation, Coulomb friction or the Hertz law.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub friction_energy: Option<FrictionEnergyReport>,
     /// The disks' rotation (docs/model.md §9); absent for a scene without rotation.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rotation: Option<RotationSummary>,
@@ -110,6 +114,17 @@ pub struct EnergyReport {
     pub end: EnergyState,
     /// Δ energy − (plate work + slope work − dissipation + asymmetry work): the integration
     /// error.
+    pub balance_residual: f64,
+}
+
+/// The frictional path's energy books and its state at the end (docs/model.md §9).
+#[derive(Debug, Serialize)]
+pub struct FrictionEnergyReport {
+    #[serde(flatten)]
+    pub books: sim_node::engine::FrictionLedger,
+    #[serde(rename = "final")]
+    pub end: sim_node::engine::FrictionEnergy,
+    /// Δ energy − (plate work − dissipation + asymmetry work): the integration error.
     pub balance_residual: f64,
 }
 
@@ -281,20 +296,44 @@ fn simulate(args: &RunArgs, out: &Path, scene: &Scene, started: Started) -> Resu
         pair: rates.pair(),
         wall: rates.wall(),
     };
+    let law =
+        if scene.contact.normal_law == msgs::scene::NormalLaw::Hertz {
+            // The Hertz law's restitution and contact time depend on the impact speed.
+            format!(
+            "Hertz Y_H = {:.4e} m^-1/2 s⁻², γ = {:.4e} s⁻¹, γ_s = {:.4e} s⁻¹ (e and t_c depend on \
+             the impact speed, docs/model.md §9)",
+            scene.contact.hertz_stiffness_per_s2_per_sqrt_m.unwrap_or(0.0),
+            contact.normal_damping_per_s,
+            contact.shear_damping_per_s,
+        )
+        } else {
+            format!(
+            "Y = {:.4e} s⁻², γ = {:.4e} s⁻¹, γ_s = {:.4e} s⁻¹ ⇔ pair e = {:.4}, t_c = {:.4} ms; \
+             wall e = {:.4}, t_c = {:.4} ms",
+            contact.stiffness_per_s2,
+            contact.normal_damping_per_s,
+            contact.shear_damping_per_s,
+            contact.pair.restitution,
+            contact.pair.contact_time_s * 1e3,
+            contact.wall.restitution,
+            contact.wall.contact_time_s * 1e3,
+        )
+        };
+    let f = &scene.friction;
+    let coulomb = if sim.effects().rotation {
+        format!(
+            "; rotation on, Coulomb μ pair {} wall {} plate {}",
+            f.pair_mu, f.wall_mu, f.plate_mu
+        )
+    } else {
+        String::new()
+    };
     eprintln!(
-        "{}: N = {}, {} at dt = {:.3e} s; Y = {:.4e} s⁻², γ = {:.4e} s⁻¹, γ_s = {:.4e} s⁻¹ \
-         ⇔ pair e = {:.4}, t_c = {:.4} ms; wall e = {:.4}, t_c = {:.4} ms",
+        "{}: N = {}, {} at dt = {:.3e} s; {law}{coulomb}",
         scene.scene.name,
         scene.particles.count,
         scene.run.integrator,
         sim.time_step(),
-        contact.stiffness_per_s2,
-        contact.normal_damping_per_s,
-        contact.shear_damping_per_s,
-        contact.pair.restitution,
-        contact.pair.contact_time_s * 1e3,
-        contact.wall.restitution,
-        contact.wall.contact_time_s * 1e3,
     );
     for w in sim.warnings() {
         eprintln!("warning: {w}");
@@ -449,6 +488,14 @@ fn simulate(args: &RunArgs, out: &Path, scene: &Scene, started: Started) -> Resu
                 end,
                 balance_residual: l.residual(&end),
             }
+        }),
+        friction_energy: sim.friction_ledger().and_then(|l| {
+            let end = sim.friction_energy()?;
+            Some(FrictionEnergyReport {
+                books: l.clone(),
+                end,
+                balance_residual: l.residual(&end),
+            })
         }),
         rotation: rotation.as_mut().map(|(r, stats)| {
             copy_rotation(&sim, r);

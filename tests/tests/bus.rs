@@ -690,20 +690,19 @@ fn stalled_subscriber_does_not_stall_the_sim() {
     let lost = summary["samples_lost"].as_u64().unwrap();
     assert!(lost > 3000, "lost {lost}: {summary}");
     let received = summary["samples_received"].as_u64().unwrap();
-    let sent = summary["last_sequence"].as_u64().unwrap() + 1;
-    assert_eq!(
-        received + lost,
-        sent,
-        "every sample is either received or counted lost"
-    );
     assert!(h.wait("b", PATIENCE).success(), "{}", h.log("b"));
     let lossless = read_json(&lossless_out.join("summary.json"));
     assert_eq!(lossless["samples_lost"], 0, "{lossless}");
     assert_eq!(lossless["first_sequence"], 0, "{lossless}");
-    assert!(lossless["last_sequence"].as_u64().unwrap() + 1 >= sent);
+    // The lossless subscriber received every sample the run sent.
+    let sent = lossless["last_sequence"].as_u64().unwrap() + 1;
+    assert_eq!(lossless["samples_received"].as_u64().unwrap(), sent);
+    // The stalled one counts sequence gaps and, from the run's own count at its end, the
+    // samples dropped after its last received one (which leave no gap).
     assert_eq!(
-        lossless["samples_received"].as_u64().unwrap(),
-        lossless["last_sequence"].as_u64().unwrap() + 1
+        received + lost,
+        sent,
+        "every sample is either received or counted lost: {summary}"
     );
     h.finish();
 }

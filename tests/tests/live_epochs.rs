@@ -168,9 +168,14 @@ fn steered_epochs_follow_the_drive_and_their_errors_shrink() {
         early.sort_by(f64::total_cmp);
         assert!(!early.is_empty(), "epoch {i}: {errors:?}");
         let early = early[early.len() / 2];
-        let late = errors.last().unwrap().1;
+        // The late error as the median of the last ten reports too: the blocking rule may
+        // step to a longer block at one report and back at the next.
+        let mut late: Vec<f64> = errors.iter().rev().take(10).map(|(_, e)| *e).collect();
+        late.sort_by(f64::total_cmp);
+        let late = late[late.len() / 2];
         eprintln!(
-            "epoch {i}: error of v1 - v2 {early:.3} mm/s over cycles 4-10, {late:.3} after {}",
+            "epoch {i}: error of v1 - v2 {early:.3} mm/s over cycles 4-10, {late:.3} over the \
+             last ten reports, up to cycle {}",
             errors.last().unwrap().0
         );
         assert!(

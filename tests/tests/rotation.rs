@@ -105,6 +105,16 @@ fn a_rotating_headless_run_writes_omega_and_angle() {
     let energy = rotation["rotational_energy_mean"].as_f64().unwrap();
     assert!(energy > 0.0, "{rotation}");
     assert_eq!(rotation["rotational_energy_samples"], 4000);
+    // The frictional path's books replace the paper path's in the summary, and they close.
+    let books = &summary["friction_energy"];
+    let plate_work = books["plate_work"].as_f64().unwrap();
+    let residual = books["balance_residual"].as_f64().unwrap();
+    assert!(plate_work > 0.0, "{books}");
+    assert!(residual.abs() < 1e-3 * plate_work, "{books}");
+    assert!(
+        books["final"]["rotational"].as_f64().unwrap() > 0.0,
+        "{books}"
+    );
     let (columns, rows) = last_frame(&out.join("dump.lammpstrj"));
     let tail: Vec<&str> = columns[columns.len() - 3..]
         .iter()
@@ -142,9 +152,9 @@ fn a_rotating_headless_run_writes_omega_and_angle() {
         "run failed: {}",
         String::from_utf8_lossy(&ran.stderr)
     );
-    assert!(read_json(&plain.join("summary.json"))
-        .get("rotation")
-        .is_none());
+    let plain_summary = read_json(&plain.join("summary.json"));
+    assert!(plain_summary.get("rotation").is_none());
+    assert!(plain_summary.get("friction_energy").is_none());
     let (columns, _) = last_frame(&plain.join("dump.lammpstrj"));
     assert_eq!(columns.last().map(String::as_str), Some("radius"));
     h.finish();

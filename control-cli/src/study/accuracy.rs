@@ -481,8 +481,8 @@ fn two_body(plan: &Plan, out: &mut Results) -> Result<()> {
     Ok(())
 }
 
-/// The ledger's residual over `energy_cycles` of the Fig. 1 scene with B = 0 (the model
-/// ignores the plate's slope, so with B ≠ 0 the balance has a model term), from the warm start.
+/// The ledger's residual over `energy_cycles` of the Fig. 1 scene with B = 0 (a flat plate, so
+/// that the slope work, which the ledger books for B ≠ 0, plays no part), from the warm start.
 fn energy(plan: &Plan, start: &[ParticleState], out: &mut Results) -> Result<()> {
     let options = SimOptions {
         energy_ledger: true,

@@ -585,8 +585,8 @@ pub fn markdown(r: &Results, edges: &[Edge], facts: &Facts, figs: &Path) -> Stri
             median over its ladder of minimum/steps) times the steps per cycle: on {machine}, \
             single timings scatter by tens of % when other work runs, while the cost per \
             step of this bed hardly depends on dt. The table below gives both.\n\
-         3. **Energy balance**: the same start with B = 0 (the model ignores the plate's slope, so with \
-            B ≠ 0 the balance has a model term), {ec} cycles, the energy ledger's residual \
+         3. **Energy balance**: the same start with B = 0 (a flat plate: the slope work that the \
+            ledger books for B ≠ 0, docs/model.md §5, plays no part), {ec} cycles, the energy ledger's residual \
             Δ(kinetic + gravity + elastic) − (plate work − normal and shear dissipation + asymmetry work) \
             relative to the plate work. The ledger integrates the powers with the trapezoidal rule, whose \
             own O(dt²) error is part of the residual.\n\
