@@ -659,6 +659,19 @@ fn springs_survive_list_builds_and_reorders() {
             };
             let mut sim = Simulation::with_particles(&scene, options, &states).unwrap();
             sim.run(16_000).unwrap();
+            // The allocation-free writer (the node's, into a loaned sample) puts every disk
+            // at its id, as the allocating one does, after the reorders of the list builds.
+            let (w, t) = sim.rotation_states().unwrap();
+            let mut slots = vec![std::mem::MaybeUninit::uninit(); sim.particle_count()];
+            assert!(sim.write_rotation_states(&mut slots));
+            for (k, slot) in slots.iter().enumerate() {
+                // SAFETY: `write_rotation_states` returned true: it wrote every slot.
+                let r: msgs::RotationState = unsafe { slot.assume_init() };
+                assert_eq!(
+                    (r.omega.to_bits(), r.angle.to_bits()),
+                    (w[k].to_bits(), t[k].to_bits())
+                );
+            }
             (
                 sim.states(),
                 sim.rotation_states().unwrap().0,

@@ -52,7 +52,7 @@ use integrate::{
     VerletDrift, VerletKick,
 };
 use msgs::scene::{IntegratorKind, Scene};
-use msgs::{ParticleState, StepHeader};
+use msgs::{ParticleState, RotationState, StepHeader};
 use neighbours::NeighbourList;
 pub use params::{Bed, Drive, Effects, Parameters, Physics};
 use particles::Particles;
@@ -839,6 +839,21 @@ impl Simulation {
             theta[id as usize] = p.theta[i];
         }
         Some((omega, theta))
+    }
+
+    /// [`Simulation::rotation_states`] written into `out` (`out.len()` must be N), e.g. a
+    /// loaned shared-memory sample, with no allocation; false (nothing written) for a scene
+    /// without rotation.
+    pub fn write_rotation_states(&self, out: &mut [MaybeUninit<RotationState>]) -> bool {
+        let p = &self.now.particles;
+        if p.omega.is_empty() {
+            return false;
+        }
+        assert_eq!(out.len(), p.len(), "one slot per particle");
+        for ((&id, &omega), &angle) in p.id.iter().zip(&p.omega).zip(&p.theta) {
+            out[id as usize].write(RotationState { omega, angle });
+        }
+        true
     }
 
     /// Writes every particle's state in id order (`out.len()` must be N).

@@ -406,22 +406,22 @@ impl SimNode {
     /// Sends the rotation sample of this step if the scene rotates; false if a signal cut
     /// the send short (the run ends, and the states sample is not sent either).
     fn publish_rotation(&mut self, sim: &Simulation) -> anyhow::Result<bool> {
-        let (Some((_, publisher)), Some((omega, angle))) =
-            (self.rotation.as_ref(), sim.rotation_states())
-        else {
+        let Some((_, publisher)) = self.rotation.as_ref() else {
             return Ok(true);
         };
         let mut sample = publisher
-            .loan_slice_uninit(omega.len())
+            .loan_slice_uninit(sim.particle_count())
             .map_err(|e| self.bus.port_err(bus::names::ROTATION, e))?;
         let mut header = sim.header();
         header.sequence = self.sequence;
         *sample.user_header_mut() = header;
-        for ((slot, omega), angle) in sample.payload_mut().iter_mut().zip(omega).zip(angle) {
-            slot.write(msgs::RotationState { omega, angle });
-        }
-        // SAFETY: the loop wrote every slot: the slice was loaned with as many as there are
-        // rotations.
+        let wrote = sim.write_rotation_states(sample.payload_mut());
+        anyhow::ensure!(
+            wrote,
+            "a rotation service for a scene whose disks do not rotate"
+        );
+        // SAFETY: `write_rotation_states` returned true, so it wrote slot `id` of every
+        // particle; the ids are a permutation of 0..N and the slice was loaned with N slots.
         let sample = unsafe { sample.assume_init() };
         if let Err(e) = sample.send() {
             if self.bus.termination_requested() {
