@@ -32,7 +32,7 @@ fn rms(values: impl ExactSizeIterator<Item = f64>) -> f64 {
 }
 
 /// Sums over the measured samples of a run with rotation.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct RotationStats {
     d0: f64,
     energy_sum: f64,
@@ -45,8 +45,8 @@ pub struct RotationSummary {
     /// Mean of Σ ½ I ω² over the samples taken while measuring, m0·m²/s² (none before the
     /// measurement began).
     pub rotational_energy_mean: Option<f64>,
-    /// Samples in that mean: every step from the first measured one (an engine checkpoint
-    /// does not carry ω, so a rotating run is never resumed).
+    /// Samples in that mean: every step from the first measured one (a resumed run's
+    /// checkpoint carries the sums, so they count the steps before it too).
     pub rotational_energy_samples: u64,
     /// √⟨ω²⟩ over the disks at the run's last step, rad/s.
     pub omega_rms_final_rad_s: f64,

@@ -296,29 +296,7 @@ fn simulate(args: &RunArgs, out: &Path, scene: &Scene, started: Started) -> Resu
         pair: rates.pair(),
         wall: rates.wall(),
     };
-    let law =
-        if scene.contact.normal_law == msgs::scene::NormalLaw::Hertz {
-            // The Hertz law's restitution and contact time depend on the impact speed.
-            format!(
-            "Hertz Y_H = {:.4e} m^-1/2 s⁻², γ = {:.4e} s⁻¹, γ_s = {:.4e} s⁻¹ (e and t_c depend on \
-             the impact speed, docs/model.md §9)",
-            scene.contact.hertz_stiffness_per_s2_per_sqrt_m.unwrap_or(0.0),
-            contact.normal_damping_per_s,
-            contact.shear_damping_per_s,
-        )
-        } else {
-            format!(
-            "Y = {:.4e} s⁻², γ = {:.4e} s⁻¹, γ_s = {:.4e} s⁻¹ ⇔ pair e = {:.4}, t_c = {:.4} ms; \
-             wall e = {:.4}, t_c = {:.4} ms",
-            contact.stiffness_per_s2,
-            contact.normal_damping_per_s,
-            contact.shear_damping_per_s,
-            contact.pair.restitution,
-            contact.pair.contact_time_s * 1e3,
-            contact.wall.restitution,
-            contact.wall.contact_time_s * 1e3,
-        )
-        };
+    let law = contact_law_line(&scene, &contact);
     let f = &scene.friction;
     let coulomb = if sim.effects().rotation {
         format!(
@@ -355,7 +333,10 @@ fn simulate(args: &RunArgs, out: &Path, scene: &Scene, started: Started) -> Resu
         sim.rotation_states().map(|_| {
             (
                 Vec::with_capacity(sim.particle_count()),
-                RotationStats::new(scene.d0()),
+                resumed
+                    .as_ref()
+                    .and_then(|run| run.rotation.clone())
+                    .unwrap_or_else(|| RotationStats::new(scene.d0())),
             )
         });
     let started = Instant::now();
@@ -422,6 +403,7 @@ fn simulate(args: &RunArgs, out: &Path, scene: &Scene, started: Started) -> Resu
         }
         if schedule.due(&header) {
             let run = checkpoints::RunState {
+                rotation: rotation.as_ref().map(|(_, stats)| stats.clone()),
                 dump_every: args.exports.dump_every,
                 dump_len: match exports.as_mut() {
                     Some(x) => x.durable_dump_len()?,
@@ -515,6 +497,34 @@ fn simulate(args: &RunArgs, out: &Path, scene: &Scene, started: Started) -> Resu
         );
     }
     Ok(())
+}
+
+/// The contact law as the run's first line states it: the linear law with its collision
+/// form (docs/model.md §3), or the Hertz law, whose e and t_c depend on the impact speed.
+fn contact_law_line(scene: &Scene, contact: &ContactEcho) -> String {
+    if scene.contact.normal_law == msgs::scene::NormalLaw::Hertz {
+        return format!(
+            "Hertz Y_H = {:.4e} m^-1/2 s⁻², γ = {:.4e} s⁻¹, γ_s = {:.4e} s⁻¹ (e and t_c depend \
+             on the impact speed, docs/model.md §9)",
+            scene
+                .contact
+                .hertz_stiffness_per_s2_per_sqrt_m
+                .unwrap_or(0.0),
+            contact.normal_damping_per_s,
+            contact.shear_damping_per_s,
+        );
+    }
+    format!(
+        "Y = {:.4e} s⁻², γ = {:.4e} s⁻¹, γ_s = {:.4e} s⁻¹ ⇔ pair e = {:.4}, t_c = {:.4} ms; \
+         wall e = {:.4}, t_c = {:.4} ms",
+        contact.stiffness_per_s2,
+        contact.normal_damping_per_s,
+        contact.shear_damping_per_s,
+        contact.pair.restitution,
+        contact.pair.contact_time_s * 1e3,
+        contact.wall.restitution,
+        contact.wall.contact_time_s * 1e3,
+    )
 }
 
 /// The engine's ω and θ in id order, into `out` (left as it is without rotation).

@@ -20,7 +20,16 @@ fn summary_without_timings(dir: &Path) -> serde_json::Value {
 }
 
 fn case(file: &str, integrator: &str, threads: usize, dump: bool) {
-    let tag = format!("ckpt_{}_{integrator}_{threads}", &file[..5]);
+    case_with(file, integrator, threads, dump, &[]);
+}
+
+/// [`case`] with more `--set` overrides (`extra`, e.g. a frictional scene's keys).
+fn case_with(file: &str, integrator: &str, threads: usize, dump: bool, extra: &[&str]) {
+    let tag = format!(
+        "ckpt_{}_{integrator}_{threads}{}",
+        &file[..5],
+        if extra.is_empty() { "" } else { "_x" }
+    );
     let mut h = Harness::new(&tag, Duration::from_secs(240));
     // N = 2100 in a box 210 d0 wide: enough for two threads to share the step.
     let mut args: Vec<String> = vec!["run".into(), scene(file).display().to_string()];
@@ -31,7 +40,10 @@ fn case(file: &str, integrator: &str, threads: usize, dump: bool) {
         "run.relax_cycles=1",
         "run.measure_cycles=3",
         &format!("run.integrator={integrator}"),
-    ] {
+    ]
+    .into_iter()
+    .chain(extra.iter().copied())
+    {
         args.extend(["--set".into(), set.to_string()]);
     }
     args.extend([
@@ -126,6 +138,29 @@ fn case(file: &str, integrator: &str, threads: usize, dump: bool) {
 #[test]
 fn resume_after_kill_periodic_verlet_one_thread() {
     case("fig1b.toml", "verlet", 1, true);
+}
+
+/// Disks that rotate, with Coulomb friction between them and at the plate (docs/model.md §9):
+/// the frictional path's state (ω, θ, springs) and the summary's rotation sums resume too.
+const FRICTION: [&str; 7] = [
+    // One thread (the frictional path's), so a smaller bed.
+    "particles.count=400",
+    "container.width_d0=40",
+    "friction.pair_mu=0.5",
+    "friction.pair_stiffness_ratio=0.2857",
+    "friction.plate_mu=0.3",
+    "friction.plate_stiffness_ratio=0.2857",
+    "run.steps_per_cycle=3000",
+];
+
+#[test]
+fn resume_after_kill_rotating_verlet() {
+    case_with("fig1b.toml", "verlet", 1, true, &FRICTION);
+}
+
+#[test]
+fn resume_after_kill_rotating_gear() {
+    case_with("fig1b.toml", "gear5", 1, false, &FRICTION);
 }
 
 #[test]

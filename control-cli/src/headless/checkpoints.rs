@@ -134,6 +134,9 @@ impl Schedule {
 /// What the run itself needs to resume besides the engine and the analysis.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunState {
+    /// The sums behind a rotating run's `rotation` block, so that a resumed run's mean
+    /// covers every measured step (None without rotation).
+    pub rotation: Option<analysis_node::rotation::RotationStats>,
     /// --dump-every of the run, and the bytes of dump.lammpstrj written at the checkpoint.
     pub dump_every: Option<u64>,
     pub dump_len: u64,
