@@ -9,6 +9,8 @@
 use crate::cycles::CycleBlock;
 use crate::displacement::DisplacementSet;
 use crate::field::VelocityField;
+use crate::regions::Regions;
+use crate::surface::SurfaceProfile;
 use std::fmt::Display;
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
@@ -79,6 +81,31 @@ pub fn write_velocity_field<W: Write>(
             mm_s(b.velocity.map(|v| v.0)),
             mm_s(b.velocity.map(|v| v.1)),
         )?;
+    }
+    out.flush()
+}
+
+/// The bed surface of every column of the field ([`SurfaceProfile`]), `d0` (m) the length
+/// unit, with the region of docs/model.md §5 each column's centre lies in (`edge`: v2's,
+/// `centre`: v1's), so that the heap at the wall is the mean of the `edge` rows minus that of
+/// the `centre` rows. An empty surface is a column never visited.
+pub fn write_surface<W: Write>(
+    mut out: W,
+    profile: &SurfaceProfile,
+    regions: &Regions,
+    d0: f64,
+) -> io::Result<()> {
+    writeln!(out, "x_d0,surface_d0,region")?;
+    for &(x, h) in &profile.columns {
+        let region = if regions.in_edge(x) {
+            "edge"
+        } else if regions.in_centre(x) {
+            "centre"
+        } else {
+            ""
+        };
+        let h = h.map(|h| (h / d0).to_string()).unwrap_or_default();
+        writeln!(out, "{},{h},{region}", x / d0)?;
     }
     out.flush()
 }

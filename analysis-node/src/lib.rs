@@ -9,6 +9,7 @@
 //! - [`plot`]: Fig. 1a/3a (displacements), Fig. 1b/3b (snapshot with the velocity field) and
 //!   Fig. 2/4 (series with error bars), as PNG and SVG with an embedded font.
 //! - [`outputs`]: all files of an epoch in one call ([`write_epoch_outputs`]).
+//! - [`surface`]: the bed surface per column of the field (the heap at the wall).
 //! - [`fits`]: the figures' least-squares fits with their covariance, and the bootstrap of a
 //!   series' peak.
 //!
@@ -90,6 +91,7 @@ pub mod regions;
 pub mod rotation;
 pub mod stats;
 pub mod summary;
+pub mod surface;
 
 #[cfg(test)]
 mod test_support;

@@ -6,6 +6,7 @@
 //! | `summary.json` | [`Summary`](crate::Summary) |
 //! | `blocks.csv` | per-cycle blocks ([`crate::csv::write_cycle_blocks`]) |
 //! | `field.csv` | the averaged velocity field ([`crate::csv::write_velocity_field`]) |
+//! | `surface.csv` | the bed surface per column of that field ([`crate::csv::write_surface`]) |
 //! | `displacements.csv` | per-particle displacements, once complete |
 //! | `displacements.png/.svg` | Fig. 1a / 3a style, once the displacements are complete |
 //! | `snapshot.png/.svg` | Fig. 1b / 3b style, once a cycle has closed |
@@ -20,6 +21,8 @@ pub use crate::atomic::{temp_path, write_atomic};
 use crate::csv;
 use crate::cycles::CycleAnalysis;
 use crate::plot::{self, BoxGeometry, FieldStyle, FigureFiles, PlotError};
+use crate::regions::Regions;
+use crate::surface::SurfaceProfile;
 use msgs::Scene;
 use std::path::{Path, PathBuf};
 
@@ -49,6 +52,7 @@ pub struct EpochFiles {
     pub summary_json: PathBuf,
     pub blocks_csv: PathBuf,
     pub velocity_field_csv: PathBuf,
+    pub surface_csv: PathBuf,
     pub displacements_csv: Option<PathBuf>,
     pub displacement_figure: Option<FigureFiles>,
     pub snapshot_figure: Option<FigureFiles>,
@@ -86,6 +90,7 @@ pub fn write_epoch_outputs(
         summary_json: dir.join("summary.json"),
         blocks_csv: dir.join("blocks.csv"),
         velocity_field_csv: dir.join("field.csv"),
+        surface_csv: dir.join("surface.csv"),
         ..Default::default()
     };
     if options.summary {
@@ -100,6 +105,11 @@ pub fn write_epoch_outputs(
         csv::write_velocity_field(w, analysis.velocity_field(), d0)
     })
     .map_err(io(&files.velocity_field_csv))?;
+    let surface = SurfaceProfile::of_field(analysis.velocity_field());
+    csv::write_file(&files.surface_csv, |w| {
+        csv::write_surface(w, &surface, &Regions::for_scene(scene), d0)
+    })
+    .map_err(io(&files.surface_csv))?;
     let drive = format!(
         "f = {} Hz, A0 = {:.2} d0, B = {}",
         summary.frequency_hz, summary.amplitude_d0, summary.modulation
@@ -180,6 +190,10 @@ mod tests {
             .lines()
             .count();
         assert_eq!(field_rows, 1 + a.velocity_field().grid.bins());
+        let surface = std::fs::read_to_string(&files.surface_csv).unwrap();
+        assert_eq!(surface.lines().count(), 1 + a.velocity_field().grid.nx);
+        assert!(surface.lines().any(|l| l.ends_with(",edge")));
+        assert!(surface.lines().any(|l| l.ends_with(",centre")));
         assert_eq!(
             std::fs::read_to_string(files.displacements_csv.as_ref().unwrap())
                 .unwrap()
