@@ -2,11 +2,13 @@
 //! the wall (docs/model.md §8, claim 7), where the surface near a wall stands above the
 //! surface in the middle.
 //!
-//! In each column of field bins the surface is the centre of the highest bin whose mean
-//! occupancy is at least half the median occupancy of the column's occupied bins (occupancy
-//! above 0.05). Half the median keeps the few particles thrown high in flight from counting
-//! as the surface, and the median (not the maximum) keeps one dense row at the plate from
-//! setting the scale. The field averages over every phase of the cycle, so this is the
+//! In each column of field bins the surface is where the mean occupancy falls through half
+//! the median occupancy of the column's occupied bins (occupancy above 0.05): above the
+//! highest bin that reaches it, interpolated linearly towards the next bin's centre. Half the
+//! median keeps the few particles thrown high in flight from counting as the surface, and the
+//! median (not the maximum) keeps one dense row at the plate from setting the scale. The
+//! interpolation resolves a fraction of a bin (the bins are about d0 high, and a slight heap
+//! is less than that). The field averages over every phase of the cycle, so this is the
 //! surface of the bed in flight as much as at rest.
 
 use crate::field::VelocityField;
@@ -22,7 +24,8 @@ pub struct SurfaceProfile {
     pub columns: Vec<(f64, Option<f64>)>,
 }
 
-/// The surface of one column given as (bin centre height, mean occupancy) pairs.
+/// The surface of one column given as (bin centre height, mean occupancy) pairs in
+/// ascending height.
 pub fn column_surface(column: &[(f64, f64)]) -> Option<f64> {
     let mut occupied: Vec<f64> = column
         .iter()
@@ -33,12 +36,14 @@ pub fn column_surface(column: &[(f64, f64)]) -> Option<f64> {
         return None;
     }
     occupied.sort_by(f64::total_cmp);
-    let median = occupied[occupied.len() / 2];
-    column
-        .iter()
-        .filter(|c| c.1 >= 0.5 * median)
-        .map(|c| c.0)
-        .fold(None, |m: Option<f64>, y| Some(m.map_or(y, |m| m.max(y))))
+    let threshold = 0.5 * occupied[occupied.len() / 2];
+    let top = column.iter().rposition(|c| c.1 >= threshold)?;
+    let (y, occupancy) = column[top];
+    Some(match column.get(top + 1) {
+        // occupancy ≥ threshold > above.1, so the crossing lies in [y, above.0).
+        Some(above) => y + (above.0 - y) * (occupancy - threshold) / (occupancy - above.1),
+        None => y,
+    })
 }
 
 impl SurfaceProfile {
@@ -84,10 +89,13 @@ mod tests {
     use msgs::ParticleState;
 
     #[test]
-    fn the_surface_is_the_highest_well_occupied_bin() {
-        // Median of the occupied bins is 0.8; 0.3 < 0.4 is a thrown particle, not surface.
+    fn the_surface_is_where_the_occupancy_falls_through_half_the_median() {
+        // Median of the occupied bins is 0.8; 0.3 < 0.4 is a thrown particle, not surface:
+        // the occupancy falls through 0.4 three quarters of the way from 2.5 to 3.5.
         let col = [(0.5, 0.9), (1.5, 0.8), (2.5, 0.7), (3.5, 0.3), (4.5, 0.0)];
-        assert_eq!(column_surface(&col), Some(2.5));
+        assert_eq!(column_surface(&col), Some(3.25));
+        // A column full to the top has its surface at the top bin's centre.
+        assert_eq!(column_surface(&col[..3]), Some(2.5));
         assert_eq!(column_surface(&[(0.5, 0.0), (1.5, 0.04)]), None);
     }
 
@@ -103,7 +111,7 @@ mod tests {
     }
 
     #[test]
-    fn a_bed_heaped_at_the_walls_has_a_positive_wall_minus_centre() {
+    fn a_bed_heaped_at_the_walls_has_a_positive_edge_minus_centre() {
         // 10 columns of unit bins; columns 0 and 9 filled 5 high, the others 3 high.
         let grid = FieldGrid {
             nx: 10,
@@ -124,9 +132,10 @@ mod tests {
             field.accumulate(&ps);
         }
         let p = SurfaceProfile::of_field(&field);
-        assert_eq!(p.columns[0], (0.5, Some(4.5)));
-        assert_eq!(p.columns[5], (5.5, Some(2.5)));
-        // Walls 2 d0 wide take columns 0, 1, 8, 9: (4.5 + 2.5) / 2 against columns 4, 5 (2.5).
+        // Full bins up to the top one, then empty: the surface half a bin above its centre.
+        assert_eq!(p.columns[0], (0.5, Some(5.0)));
+        assert_eq!(p.columns[5], (5.5, Some(3.0)));
+        // Walls 2 d0 wide take columns 0, 1, 8, 9: (5 + 3) / 2 against columns 4, 5 (3).
         let walls = Regions::new(10.0, 1.0, Sides::Walls);
         assert_eq!(p.edge_minus_centre(&walls), Some(1.0));
         // Periodic edges (the outer tenth each side) take only columns 0 and 9.
