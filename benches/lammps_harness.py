@@ -4,6 +4,7 @@
     cargo build --release -p sim-node --example lammps_bed
     python3 benches/lammps_harness.py [--sizes 200,10000,100000] [--two-ranks 10000]
                                       [--reading A] [--rounds 5] [--rounds-large 3] [--json OUT.json]
+                                      [--friction [--mu 0.5] [--kt-ratio 0.2857] [--damping-t 0]]
 
 The scene is the Fig. 3d wall scene (docs/model.md §2-§3), monodisperse (the only case where
 LAMMPS's gran/hooke, whose dashpot carries the pair's effective mass, is this engine's
@@ -31,6 +32,15 @@ timed window of either code must agree with the reference (kinetic energy per gr
 the harness exits with status 1 after the table. It prints, per N, ns per particle-step of
 both codes (medians over the rounds), the median of the per-round ratios LAMMPS / engine,
 LAMMPS's diagnostics of every run and the exact commands.
+
+With --friction the same bed runs with Coulomb friction on both sides (docs/model.md §9): the
+engine with `[friction]` μ, k_t/Y and γ_t alike for pairs, walls and plate (its frictional
+path, scalar and on one thread), LAMMPS with `pair_style gran/hooke/history` and `fix
+wall/gran hooke/history`, mapped as benches/lammps/model.lmp states (docs/model.md §9.5: kt =
+m0 k_t, gammat = 2 γ_t for a pair and γ_t at a boundary, xmu = μ) and `fix nve/sphere disc`
+(I = ½ m r²). The bed is settled with friction; the data file carries no spin, so both codes
+start with ω = 0 and no springs. The timed windows must also agree on the mean |ω|
+(--omega-tolerance). No two-rank rounds: the frictional path runs on one thread.
 """
 import argparse
 import json
@@ -100,8 +110,11 @@ def run(cmd, what):
     return p.stdout
 
 
+FRICTION = {}  # the engine's [friction] scene keys, with --friction
+
+
 def ours(bin_, mode, **kv):
-    cmd = [bin_, mode] + ["%s=%s" % (k, v) for k, v in kv.items()]
+    cmd = [bin_, mode] + ["%s=%s" % (k, v) for k, v in list(kv.items()) + list(FRICTION.items())]
     out = run(cmd, "the engine (%s)" % mode)
     r = json.loads(out.strip().splitlines()[-1])
     r["command"] = " ".join(cmd)
@@ -209,9 +222,16 @@ def check_lammps(r, n, ours_run, label):
     return ok
 
 
-def check_state(ke, com, ref, args, label):
-    """A timed window in the reference's steady state."""
+def check_state(ke, com, ref, args, label, omega=None, omega_ref=None):
+    """A timed window in the reference's steady state; with friction also the mean |ω|
+    against the engine's own window of the same round (the reference's spins, settled from
+    the rows, start the window warmer than a start from ω = 0)."""
     ok = True
+    if omega is not None and omega_ref is not None:
+        if not (omega_ref > 0 and abs(omega - omega_ref) <= args.omega_tolerance * omega_ref):
+            fail("%s: mean |ω| %.4g rad/s, the engine's %.4g (tolerance %.0f %%): the tangential laws "
+                 "are not mapped alike" % (label, omega, omega_ref, 100 * args.omega_tolerance))
+            ok = False
     tol = args.ke_tolerance_small if ref["n"] <= 1000 else args.ke_tolerance
     if not abs(ke - ref["ke_per_grain"]) <= tol * ref["ke_per_grain"]:
         fail("%s: kinetic energy per grain %.4g m0·m²/s², the reference %.4g (tolerance %.0f %%)"
@@ -249,8 +269,9 @@ def restitution(args, bin_, lmp, work):
     return out
 
 
-def sweep_space(n, ranks, quick):
-    """Settings tried, in order; each later group starts from the best so far."""
+def sweep_space(n, ranks, quick, friction=False):
+    """Settings tried, in order; each later group starts from the best so far. With friction
+    plain nve is left out: it does not integrate the spins."""
     if quick:
         return [[{"skin": s} for s in (0.3, 0.5)]] if ranks == 1 else [[{"newton": "off"}]]
     if ranks == 1:
@@ -262,9 +283,8 @@ def sweep_space(n, ranks, quick):
             [{"skin": s, "every": e} for s in (0.3, 0.4, 0.5, 0.6) for e in everies],
             [{"newton": "off"}],
             [{"sort": 0}, {"sort": 100}],
-            [{"integ": "nve"}],
             [{"flat": "no"}],
-        ]
+        ] + ([] if friction else [[{"integ": "nve"}]])
     return [
         [{"newton": "off"}],
         [{"procs": "2 1 1"}],
@@ -285,10 +305,10 @@ def sweep(args, lmp, n, ranks, data, ref_run, start):
     y, gamma = READINGS[args.reading]
     steps = min(window_steps(n), 4 * STEPS_PER_CYCLE if n <= 1000 else STEPS_PER_CYCLE if n <= 20000
                 else STEPS_PER_CYCLE // 2)
-    variables = {"data": data, "Y": y, "gam": gamma, "warmup": 200, "steps": steps, "sample": SAMPLE, "mass": args.mass}
+    variables = lammps_variables(args, data, steps)
     best, best_ns, rows = dict(start), None, []
     passes = 1 if n > 20000 or args.quick else 2
-    for group in sweep_space(n, ranks, args.quick):
+    for group in sweep_space(n, ranks, args.quick, args.friction):
         cands = [dict(best)] + [dict(best, **c) for c in group]
         times = [[] for _ in cands]
         for _ in range(passes):
@@ -317,8 +337,16 @@ def sweep(args, lmp, n, ranks, data, ref_run, start):
     return best, [{"settings": c, "result": r} for c, r in rows]
 
 
+def lammps_variables(args, data, steps):
+    y, gamma = READINGS[args.reading]
+    v = {"data": data, "Y": y, "gam": gamma, "warmup": 200, "steps": steps, "sample": SAMPLE, "mass": args.mass}
+    if args.friction:
+        v.update(mu=args.mu, ktr=args.kt_ratio, gt=args.damping_t)
+    return v
+
+
 def settle(args, bin_, n, work):
-    data = os.path.join(work, "bed-%d-%s.data" % (n, args.reading))
+    data = os.path.join(work, "bed-%d-%s%s.data" % (n, args.reading, "-friction" if args.friction else ""))
     steps = window_steps(n)
     ref = ours(bin_, "settle", n=n, reading=args.reading, cycles=args.settle_cycles,
                average=steps // STEPS_PER_CYCLE, warmup=200, sample=SAMPLE, out=data)
@@ -332,7 +360,16 @@ def settle(args, bin_, n, work):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sizes", default="200,10000,100000", help="N, comma-separated")
-    ap.add_argument("--two-ranks", default="10000", help="sizes also timed with 2 threads / 2 ranks ('' for none)")
+    ap.add_argument("--two-ranks", default=None,
+                    help="sizes also timed with 2 threads / 2 ranks ('' for none; default 10000, none with --friction)")
+    ap.add_argument("--friction", action="store_true",
+                    help="Coulomb friction with rotation on both sides (gran/hooke/history; docs/model.md §9)")
+    ap.add_argument("--mu", type=float, default=0.5, help="with --friction: μ of pairs, walls and plate")
+    ap.add_argument("--kt-ratio", type=float, default=0.2857,
+                    help="with --friction: k_t/Y of pairs, walls and plate (2/7, LAMMPS's default kt/kn)")
+    ap.add_argument("--damping-t", type=float, default=0.0, help="with --friction: γ_t (1/s) of pairs, walls and plate")
+    ap.add_argument("--omega-tolerance", type=float, default=0.15,
+                    help="with --friction: relative, LAMMPS's mean |ω| per timed window against the engine's")
     ap.add_argument("--reading", default="A", choices=sorted(READINGS), help="Y and γ (docs/model.md §3)")
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--rounds-large", type=int, default=3, help="rounds for N > 20000 (a LAMMPS round of 10^5 grains takes about a minute)")
@@ -354,6 +391,17 @@ def main():
     args = ap.parse_args()
     if args.rounds < 1 or args.rounds_large < 1:
         die("--rounds and --rounds-large must be at least 1")
+    if args.two_ranks is None:
+        args.two_ranks = "" if args.friction else "10000"
+    if args.friction:
+        if args.two_ranks:
+            die("--two-ranks with --friction: the frictional path runs on one thread; give --two-ranks ''")
+        if not (args.mu > 0 and args.kt_ratio > 0 and args.damping_t >= 0):
+            die("--friction needs --mu > 0, --kt-ratio > 0 (LAMMPS rescales its springs by 1/kt) and --damping-t >= 0")
+        for who in ("pair", "wall", "plate"):
+            FRICTION["friction.%s_mu" % who] = args.mu
+            FRICTION["friction.%s_stiffness_ratio" % who] = args.kt_ratio
+            FRICTION["friction.%s_damping_per_s" % who] = args.damping_t
     try:
         sizes = [int(s) for s in args.sizes.split(",") if s]
         two = [int(s) for s in args.two_ranks.split(",") if s]
@@ -377,7 +425,7 @@ def main():
     if not lmp_path:
         die("LAMMPS (%s) is not installed: apt-get install -y lammps" % args.lmp)
     styles = subprocess.run([lmp_path, "-h"], capture_output=True, text=True).stdout
-    if "gran/hooke" not in styles or "wall/gran" not in styles:
+    if "gran/hooke" not in styles or "wall/gran" not in styles or (args.friction and "gran/hooke/history" not in styles):
         die("%s has no GRANULAR package (pair gran/hooke, fix wall/gran): install Debian's lammps" % lmp_path)
     mpirun = shutil.which("mpirun")
     if any(n in two for n in sizes) and not mpirun:
@@ -388,7 +436,9 @@ def main():
     os.makedirs(work, exist_ok=True)
     lmp = Lammps(lmp_path, mpirun, work)
     y, gamma = READINGS[args.reading]
-    report = {"reading": args.reading, "Y": y, "gamma": gamma, "load_start": load(), "sizes": {}}
+    report = {"reading": args.reading, "Y": y, "gamma": gamma, "load_start": load(), "sizes": {},
+              "friction": {"mu": args.mu, "kt_ratio": args.kt_ratio, "damping_t": args.damping_t,
+                           "engine_keys": FRICTION} if args.friction else None}
     print("load average at the start: %s; %s; work files in %s" % (report["load_start"], lmp_path, work))
     report["restitution"] = restitution(args, args.bin, lmp, work)
 
@@ -407,7 +457,7 @@ def main():
                 best[ranks] = dict(best.get(1, BASE), **given)
             else:
                 best[ranks], sweeps[ranks] = sweep(args, lmp, n, ranks, data, probe, best.get(1, BASE))
-        variables = {"data": data, "Y": y, "gam": gamma, "warmup": 200, "steps": steps, "sample": SAMPLE, "mass": args.mass}
+        variables = lammps_variables(args, data, steps)
         rounds = []
         for k in range(args.rounds if n <= 20000 else args.rounds_large):
             row = {"load": load()}
@@ -416,11 +466,17 @@ def main():
                 if who == "engine":
                     r = ours(args.bin, "run", data=data, reading=args.reading, warmup=200, steps=steps, sample=SAMPLE, threads=t)
                     check_state(r["ke_per_grain"], r["com_height_d0"], ref, args, label)
+                    if r["rotates"] != args.friction or r["threads_used"] != t:
+                        fail("%s: the engine %s and ran on %d thread(s)" % (
+                            label, "rotates" if r["rotates"] else "does not rotate", r["threads_used"]))
                     row[(who, t)] = r
                 else:
                     r = lmp.go("in.bed", t, best[t], variables)
                     if check_lammps(r, n, probe, label):
-                        check_state(r["end"]["ke_per_grain"], r["end"]["com_height_d0"], ref, args, label)
+                        spin = (r["end"].get("omega_abs_per_s"), row[("engine", t)]["omega_abs_per_s"]) if args.friction else (None, None)
+                        if not args.friction and r["end"].get("omega_abs_per_s", 0) != 0:
+                            fail("%s: LAMMPS's disks spin without friction" % label)
+                        check_state(r["end"]["ke_per_grain"], r["end"]["com_height_d0"], ref, args, label, *spin)
                         r["ns_per_particle_step"] = ns_per_particle_step(r)
                         r["cpu_ns_per_particle_step"] = cpu_ns(r)
                     row[(who, t)] = r
@@ -438,7 +494,7 @@ def main():
 
 
 def summarise(n, steps, ref, rounds, configs, best, sweeps):
-    out = {"steps": steps, "reference": {k: ref[k] for k in ("ke_per_grain", "com_height_d0", "written_at_step")},
+    out = {"steps": steps, "reference": {k: ref.get(k) for k in ("ke_per_grain", "com_height_d0", "omega_abs_per_s", "written_at_step")},
            "best_settings": best, "sweeps": sweeps, "rounds": [], "table": {}}
     print("\nN=%d, %d timed steps per round (%d cycles), ns per particle-step:" % (n, steps, steps // STEPS_PER_CYCLE))
     for row in rounds:
@@ -467,6 +523,8 @@ def summarise(n, steps, ref, rounds, configs, best, sweeps):
             "engine_com": st.median(a["com_height_d0"] for a in e),
             "lammps_ke": st.median(b["end"]["ke_per_grain"] for b in l if "end" in b),
             "lammps_com": st.median(b["end"]["com_height_d0"] for b in l if "end" in b),
+            "engine_omega": st.median(a["omega_abs_per_s"] for a in e),
+            "lammps_omega": st.median(b["end"].get("omega_abs_per_s", 0) for b in l if "end" in b),
             "engine_builds": e[0]["list_builds"], "engine_pairs_per_particle": e[0]["pairs_per_particle"],
             "lammps_builds": [b.get("builds") for b in l], "lammps_dangerous": [b.get("dangerous") for b in l],
             "lammps_neighs_per_atom": [b.get("neighs_per_atom") for b in l],
@@ -484,6 +542,9 @@ def summarise(n, steps, ref, rounds, configs, best, sweeps):
               "centre of mass %.3f, %.3f, %.3f d0"
               % (entry["engine_ke"], entry["lammps_ke"], ref["ke_per_grain"], entry["engine_com"],
                  entry["lammps_com"], ref["com_height_d0"]))
+        if entry["engine_omega"] or entry["lammps_omega"]:
+            print("    mean |ω|: engine %.4g, LAMMPS %.4g rad/s (reference %.4g)"
+                  % (entry["engine_omega"], entry["lammps_omega"], ref.get("omega_abs_per_s", 0)))
         print("    engine: %d list builds, %.3f listed pairs per particle; LAMMPS: builds %s, dangerous %s, "
               "neighbours/atom %s, %% of loop %s"
               % (entry["engine_builds"], entry["engine_pairs_per_particle"], entry["lammps_builds"],

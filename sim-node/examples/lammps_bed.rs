@@ -12,6 +12,11 @@
 //! lammps_bed restitution reading=C|A out=FILE
 //! ```
 //!
+//! Any mode also takes `friction.KEY=VALUE` scene keys (scenes/README.md), the frictional
+//! comparison with LAMMPS `gran/hooke/history` (docs/model.md §9.5). The data file then
+//! carries no spin and no springs: both codes start from the settled positions and
+//! velocities with ω = 0 and every tangential spring relaxed.
+//!
 //! `settle` runs C cycles from the scene's rows and writes the state at the bottom of the
 //! stroke (φ = 3π/2: where `fix wall/gran ... wiggle` starts its plate) to FILE; it prints
 //! the kinetic energy per grain and the centre-of-mass height of every cycle, and their
@@ -19,7 +24,8 @@
 //! from FILE, steps W steps, then times S steps and samples the same two quantities after
 //! every P steps (LAMMPS samples the same steps). `restitution` writes three disks (a
 //! head-on pair and one disk flying at a side wall) to FILE and measures both restitution
-//! coefficients. Each mode prints one JSON object. Energies are per grain in m0·m²/s² (m0:
+//! coefficients. Each mode prints one JSON object; with friction its samples include the mean
+//! |ω| (rad/s). Energies are per grain in m0·m²/s² (m0:
 //! the mass of a d0 disk), heights in d0 above the plate's mean line.
 
 use std::f64::consts::PI;
@@ -54,6 +60,12 @@ fn main() {
         })
     };
     let reading = kv("reading").unwrap_or_else(|| "C".into());
+    let friction: Vec<String> = args
+        .iter()
+        .skip(1)
+        .filter(|a| a.starts_with("friction."))
+        .cloned()
+        .collect();
     match mode.as_str() {
         "settle" => settle(
             num("n", 200),
@@ -63,6 +75,7 @@ fn main() {
             num("warmup", 200),
             num("sample", 100),
             &kv("out").unwrap_or_else(|| fail("settle needs out=FILE")),
+            &friction,
         ),
         "run" => run(
             &kv("data").unwrap_or_else(|| fail("run needs data=FILE")),
@@ -71,10 +84,12 @@ fn main() {
             num("steps", 2000),
             num("sample", 100),
             num("threads", 1) as usize,
+            &friction,
         ),
         "restitution" => restitution(
             &reading,
             &kv("out").unwrap_or_else(|| fail("restitution needs out=FILE")),
+            &friction,
         ),
         other => fail(&format!(
             "unknown mode {other:?}: settle, run or restitution"
@@ -108,52 +123,91 @@ fn scene(n: u64, reading: &str, extra: &[String]) -> Scene {
     Scene::load(path.as_ref(), &overrides).unwrap_or_else(|e| fail(&e.to_string()))
 }
 
-/// Kinetic energy per grain (m0·m²/s²) and centre-of-mass height (d0).
-fn bed_stats(sim: &Simulation, states: &mut Vec<ParticleState>) -> (f64, f64) {
+/// One sample of the bed: translational kinetic energy per grain (m0·m²/s², LAMMPS's
+/// `compute ke`), centre-of-mass height (d0) and mean |ω| (rad/s, 0 without rotation).
+#[derive(Clone, Copy, Default)]
+struct Stats {
+    ke: f64,
+    com: f64,
+    omega: f64,
+}
+
+impl Stats {
+    fn add(&mut self, o: Stats) {
+        self.ke += o.ke;
+        self.com += o.com;
+        self.omega += o.omega;
+    }
+
+    fn scaled(self, k: f64) -> Stats {
+        Stats {
+            ke: self.ke * k,
+            com: self.com * k,
+            omega: self.omega * k,
+        }
+    }
+}
+
+fn bed_stats(sim: &Simulation, states: &mut Vec<ParticleState>) -> Stats {
     let n = sim.particle_count() as f64;
     sim.copy_states(states);
     let d0 = sim.parameters().physics.d0;
     let com = states.iter().map(|s| s.y).sum::<f64>() / n / d0;
-    (sim.kinetic_energy() / n, com)
+    let omega = sim
+        .rotation_states()
+        .map_or(0.0, |(w, _)| w.iter().map(|x| x.abs()).sum::<f64>() / n);
+    Stats {
+        ke: sim.kinetic_energy() / n,
+        com,
+        omega,
+    }
 }
 
 /// Runs `steps` steps and samples [`bed_stats`] after every `sample` of them (not at the
 /// start: LAMMPS's `fix ave/time ... start` samples the same steps); returns the means over
 /// each block of `block` steps.
-fn sampled_run(sim: &mut Simulation, steps: u64, sample: u64, block: u64) -> Vec<(f64, f64)> {
+fn sampled_run(sim: &mut Simulation, steps: u64, sample: u64, block: u64) -> Vec<Stats> {
     let mut states = Vec::new();
     let mut blocks = Vec::new();
-    let (mut ke, mut com, mut k) = (0.0, 0.0, 0.0);
+    let (mut sum, mut k) = (Stats::default(), 0.0);
     let mut done = 0;
     while done < steps {
         sim.run(sample)
             .unwrap_or_else(|e| fail(&format!("the engine stopped: {e}")));
         done += sample;
-        let (e, c) = bed_stats(sim, &mut states);
-        ke += e;
-        com += c;
+        sum.add(bed_stats(sim, &mut states));
         k += 1.0;
         if done.is_multiple_of(block) || done == steps {
-            blocks.push((ke / k, com / k));
-            (ke, com, k) = (0.0, 0.0, 0.0);
+            blocks.push(sum.scaled(1.0 / k));
+            (sum, k) = (Stats::default(), 0.0);
         }
     }
     blocks
 }
 
-fn mean(v: &[(f64, f64)]) -> (f64, f64) {
-    let k = v.len().max(1) as f64;
-    (
-        v.iter().map(|x| x.0).sum::<f64>() / k,
-        v.iter().map(|x| x.1).sum::<f64>() / k,
-    )
+fn mean(v: &[Stats]) -> Stats {
+    let mut sum = Stats::default();
+    for s in v {
+        sum.add(*s);
+    }
+    sum.scaled(1.0 / v.len().max(1) as f64)
 }
 
 /// Settles the bed from the scene's rows for `cycles` cycles plus three quarters (φ = 3π/2,
 /// the bottom of the stroke), writes the state, then runs on `warmup` steps and `average`
 /// cycles as `run` would from that file: the reference for both codes' timed windows.
-fn settle(n: u64, reading: &str, cycles: u64, average: u64, warmup: u64, sample: u64, out: &str) {
-    let scene = scene(n, reading, &[]);
+#[allow(clippy::too_many_arguments)]
+fn settle(
+    n: u64,
+    reading: &str,
+    cycles: u64,
+    average: u64,
+    warmup: u64,
+    sample: u64,
+    out: &str,
+    friction: &[String],
+) {
+    let scene = scene(n, reading, friction);
     let per_cycle = scene.run.steps_per_cycle;
     if average == 0
         || sample == 0
@@ -185,16 +239,17 @@ fn settle(n: u64, reading: &str, cycles: u64, average: u64, warmup: u64, sample:
     );
     run(&mut sim, warmup);
     let reference = sampled_run(&mut sim, average * per_cycle, sample, per_cycle);
-    let (ke, com) = mean(&reference);
+    let m = mean(&reference);
     let json = json!({
-        "mode": "settle", "n": n, "reading": reading, "cycles": cycles,
+        "mode": "settle", "n": n, "reading": reading, "cycles": cycles, "friction": friction,
         "written_at_step": written_at, "time_step_s": sim.time_step(),
         "steps_per_cycle": per_cycle, "warmup": warmup, "sample": sample,
-        "ke_per_grain": ke, "com_height_d0": com,
-        "reference_ke_cycles": reference.iter().map(|x| x.0).collect::<Vec<_>>(),
-        "reference_com_cycles": reference.iter().map(|x| x.1).collect::<Vec<_>>(),
-        "settling_ke_cycles": settling.iter().map(|x| x.0).collect::<Vec<_>>(),
-        "settling_com_cycles": settling.iter().map(|x| x.1).collect::<Vec<_>>(),
+        "ke_per_grain": m.ke, "com_height_d0": m.com, "omega_abs_per_s": m.omega,
+        "reference_ke_cycles": reference.iter().map(|x| x.ke).collect::<Vec<_>>(),
+        "reference_com_cycles": reference.iter().map(|x| x.com).collect::<Vec<_>>(),
+        "settling_ke_cycles": settling.iter().map(|x| x.ke).collect::<Vec<_>>(),
+        "settling_com_cycles": settling.iter().map(|x| x.com).collect::<Vec<_>>(),
+        "settling_omega_cycles": settling.iter().map(|x| x.omega).collect::<Vec<_>>(),
         "data": out,
     });
     println!("{json}");
@@ -284,38 +339,49 @@ fn read_data(path: &str, reading: &str) -> Vec<ParticleState> {
         .collect()
 }
 
-fn run(data: &str, reading: &str, warmup: u64, steps: u64, sample: u64, threads: usize) {
+fn run(
+    data: &str,
+    reading: &str,
+    warmup: u64,
+    steps: u64,
+    sample: u64,
+    threads: usize,
+    friction: &[String],
+) {
     if sample == 0 || !steps.is_multiple_of(sample) {
         fail("steps=S must be a positive multiple of sample=K");
     }
     let states = read_data(data, reading);
     let n = states.len() as u64;
-    let scene = scene(n, reading, &[format!("plate.initial_phase_rad={BOTTOM}")]);
+    let mut extra = vec![format!("plate.initial_phase_rad={BOTTOM}")];
+    extra.extend_from_slice(friction);
+    let scene = scene(n, reading, &extra);
     let options = SimOptions {
         threads,
         ..SimOptions::default()
     };
     let mut sim = Simulation::with_particles(&scene, options, &states)
         .unwrap_or_else(|e| fail(&e.to_string()));
-    let (ke_start, com_start) = bed_stats(&sim, &mut Vec::new());
+    let start = bed_stats(&sim, &mut Vec::new());
     sim.run(warmup)
         .unwrap_or_else(|e| fail(&format!("the engine stopped: {e}")));
     let builds0 = sim.neighbour_builds();
     let cpu0 = cpu_ns();
     let t = Instant::now();
-    let (ke, com) = mean(&sampled_run(&mut sim, steps, sample, steps));
+    let m = mean(&sampled_run(&mut sim, steps, sample, steps));
     let wall = t.elapsed().as_secs_f64();
     let cpu = (cpu_ns() - cpu0) as f64;
     let json = json!({
-        "mode": "run", "n": n, "reading": reading, "threads": threads,
+        "mode": "run", "n": n, "reading": reading, "threads": threads, "friction": friction,
+        "rotates": sim.rotation_states().is_some(),
         "threads_used": sim.threads_in_use(), "warmup": warmup, "steps": steps,
         "ns_per_particle_step": wall * 1e9 / (steps * n) as f64,
         "cpu_ns_per_particle_step": cpu / (steps * n) as f64,
         "list_builds": sim.neighbour_builds() - builds0,
         "pairs_per_particle": sim.listed_pairs() as f64 / n as f64,
         "skin_d0": SimOptions::default().skin_d0,
-        "ke_start": ke_start, "com_start": com_start,
-        "ke_per_grain": ke, "com_height_d0": com,
+        "ke_start": start.ke, "com_start": start.com,
+        "ke_per_grain": m.ke, "com_height_d0": m.com, "omega_abs_per_s": m.omega,
     });
     println!("{json}");
 }
@@ -333,9 +399,11 @@ fn cpu_ns() -> u64 {
 
 /// A head-on pair and a disk flying at the left wall, high above the plate (gravity acts on
 /// the pair alike and is normal to the wall's contact force, so neither e depends on it).
-fn restitution(reading: &str, out: &str) {
+fn restitution(reading: &str, out: &str, friction: &[String]) {
     let n = 3;
-    let scene = scene(n, reading, &["container.width_d0=20".into()]);
+    let mut extra = vec!["container.width_d0=20".to_string()];
+    extra.extend_from_slice(friction);
+    let scene = scene(n, reading, &extra);
     let d0 = scene.d0();
     let v = 0.1;
     let at = |x: f64, vx: f64| ParticleState {

@@ -2,7 +2,9 @@
 //! keeps working (both codes start from the engine's settled bed and stay in its steady
 //! state, LAMMPS's masses are the engine's, no dangerous neighbour-list build, the ratio is
 //! the median of the per-round ratios), and the broken 2D input (`set density`, whose
-//! spheres weigh 4/3 π r³ ρ) is refused loudly. Needs LAMMPS (`lmp`, Debian's package
+//! spheres weigh 4/3 π r³ ρ) is refused loudly. The frictional mode (`--friction`: the
+//! engine's Coulomb laws against `gran/hooke/history`, docs/model.md §9.5) runs the same bed
+//! with spinning disks in both codes. Needs LAMMPS (`lmp`, Debian's package
 //! `lammps`, which .ci/run installs) and python3: without them the test fails and says so.
 
 use std::path::{Path, PathBuf};
@@ -170,6 +172,79 @@ fn both_codes_time_the_same_steady_bed_and_lammps_shows_no_dangerous_build() {
                 "{threads}: {key} = {ke}, the reference {reference}"
             );
         }
+    }
+    let _ = std::fs::remove_dir_all(&work);
+}
+
+#[test]
+fn with_friction_both_codes_spin_alike_on_the_same_steady_bed() {
+    let work = scratch("friction");
+    let json = work.join("report.json");
+    let out = harness(
+        &work,
+        &[
+            "--friction",
+            "--rounds",
+            "2",
+            "--json",
+            json.to_str().expect("utf-8 path"),
+        ],
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "the frictional harness failed:\n{stdout}\n{stderr}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("the report")).expect("JSON");
+    assert_eq!(
+        report["friction"]["mu"].as_f64(),
+        Some(0.5),
+        "μ of the report"
+    );
+    let size = &report["sizes"]["200"];
+    let table = size["table"].as_object().expect("a table per thread count");
+    assert_eq!(
+        table.keys().collect::<Vec<_>>(),
+        ["1"],
+        "one thread only: the frictional path is scalar"
+    );
+    let row = &table["1"];
+    assert!(
+        row["lammps_command"]
+            .as_str()
+            .is_some_and(|c| c.contains("-var mu 0.5")),
+        "LAMMPS ran without friction: {}",
+        row["lammps_command"]
+    );
+    assert!(
+        row["engine_command"]
+            .as_str()
+            .is_some_and(|c| c.contains("friction.pair_mu=0.5")),
+        "the engine ran without friction: {}",
+        row["engine_command"]
+    );
+    for d in row["lammps_dangerous"].as_array().unwrap() {
+        assert_eq!(d.as_u64(), Some(0), "a dangerous build");
+    }
+    // Both codes' disks spin, and alike: the tangential laws are mapped alike.
+    let (ours, lammps) = (
+        row["engine_omega"].as_f64().unwrap(),
+        row["lammps_omega"].as_f64().unwrap(),
+    );
+    assert!(ours > 1.0, "the engine's disks barely spin: {ours} rad/s");
+    assert!(
+        (lammps - ours).abs() <= 0.15 * ours,
+        "mean |ω|: LAMMPS {lammps}, the engine {ours} rad/s"
+    );
+    let reference = size["reference"]["ke_per_grain"].as_f64().unwrap();
+    for key in ["engine_ke", "lammps_ke"] {
+        let ke = row[key].as_f64().unwrap();
+        assert!(
+            (ke - reference).abs() <= 0.15 * reference,
+            "{key} = {ke}, the reference {reference}"
+        );
     }
     let _ = std::fs::remove_dir_all(&work);
 }
