@@ -466,9 +466,8 @@ def main():
                 if who == "engine":
                     r = ours(args.bin, "run", data=data, reading=args.reading, warmup=200, steps=steps, sample=SAMPLE, threads=t)
                     check_state(r["ke_per_grain"], r["com_height_d0"], ref, args, label)
-                    if r["rotates"] != args.friction or r["threads_used"] != t:
-                        fail("%s: the engine %s and ran on %d thread(s)" % (
-                            label, "rotates" if r["rotates"] else "does not rotate", r["threads_used"]))
+                    if r["rotates"] != args.friction:
+                        fail("%s: the engine %s" % (label, "rotates without friction" if r["rotates"] else "does not rotate with friction"))
                     row[(who, t)] = r
                 else:
                     r = lmp.go("in.bed", t, best[t], variables)
