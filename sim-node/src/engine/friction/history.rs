@@ -3,6 +3,43 @@
 //! spring are not.
 
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
+/// The pairs' springs by key. The keys are two particle identities, never chosen from
+/// outside, so a multiply-fold hash stands in for SipHash, which costs a large share of a
+/// touching pair's evaluation (a lookup and an insertion per pair per step). The hash
+/// changes no spring and no order of any sum: only where a key sits in the table.
+type PairMap = HashMap<u64, f64, BuildHasherDefault<PairHasher>>;
+
+/// The multiply-fold hash of [`PairMap`]: the 128-bit product of the key with an odd
+/// constant (2⁶⁴/φ), its halves folded together, so both high and low bits depend on every
+/// bit of the key.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PairHasher(u64);
+
+#[inline]
+fn fold(k: u64) -> u64 {
+    let m = u128::from(k) * 0x9E37_79B9_7F4A_7C15_u128;
+    (m as u64) ^ ((m >> 64) as u64)
+}
+
+impl Hasher for PairHasher {
+    #[inline]
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = fold(self.0 ^ u64::from(b));
+        }
+    }
+
+    #[inline]
+    fn write_u64(&mut self, k: u64) {
+        self.0 = fold(self.0 ^ k);
+    }
+}
 
 /// The boundaries that carry a spring: the plate and the two side walls (the lid has none).
 pub const BOUNDARIES: usize = 3;
@@ -26,9 +63,9 @@ pub fn boundary_slot(nx: f64, ny: f64) -> Option<usize> {
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct History {
     /// Pairs by [`pair_key`] of their identities.
-    pairs: HashMap<u64, f64>,
+    pairs: PairMap,
     /// The pairs touching in the step being evaluated.
-    next: HashMap<u64, f64>,
+    next: PairMap,
     /// Per boundary ([`boundary_slot`]), per particle identity; 0 when not touching.
     pub boundary: [Vec<f64>; BOUNDARIES],
 }

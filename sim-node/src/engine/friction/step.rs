@@ -304,7 +304,9 @@ fn correct(p: &mut Particles, g: &mut GearDerivatives, h: f64, width: f64, perio
 }
 
 /// Half a kick and a whole drift, for positions and angles; leaves the predicted velocity
-/// v + h a (and ω + h α) for the force evaluation and clears the accelerations.
+/// v + h a (and ω + h α) for the force evaluation and clears the accelerations. The arrays
+/// are cut to N first, so that the loops index without bounds checks; the arithmetic of
+/// each particle is the same whichever loop it sits in.
 fn drift(
     p: &mut Particles,
     vhx: &mut [f64],
@@ -315,26 +317,38 @@ fn drift(
     periodic: bool,
 ) {
     let half = 0.5 * h;
-    for i in 0..p.len() {
-        let (vx, vy) = (p.vx[i] + half * p.ax[i], p.vy[i] + half * p.ay[i]);
-        vhx[i] = vx;
-        vhy[i] = vy;
-        let x = p.x[i] + h * vx;
-        p.y[i] += h * vy;
-        p.vx[i] = vx + half * p.ax[i];
-        p.vy[i] = vy + half * p.ay[i];
-        p.ax[i] = 0.0;
-        p.ay[i] = 0.0;
-        p.x[i] = x;
-        if periodic {
+    let n = p.len();
+    {
+        let (x, y) = (&mut p.x[..n], &mut p.y[..n]);
+        let (vx, vy) = (&mut p.vx[..n], &mut p.vy[..n]);
+        let (ax, ay) = (&mut p.ax[..n], &mut p.ay[..n]);
+        let (vhx, vhy) = (&mut vhx[..n], &mut vhy[..n]);
+        for i in 0..n {
+            let (u, w) = (vx[i] + half * ax[i], vy[i] + half * ay[i]);
+            vhx[i] = u;
+            vhy[i] = w;
+            x[i] += h * u;
+            y[i] += h * w;
+            vx[i] = u + half * ax[i];
+            vy[i] = w + half * ay[i];
+            ax[i] = 0.0;
+            ay[i] = 0.0;
+        }
+    }
+    if periodic {
+        for i in 0..n {
             wrap(p, i, width);
         }
-        if f.rotation {
-            let w = p.omega[i] + half * p.alpha[i];
-            f.omega_half[i] = w;
-            p.theta[i] += h * w;
-            p.omega[i] = w + half * p.alpha[i];
-            p.alpha[i] = 0.0;
+    }
+    if f.rotation {
+        let (omega, theta) = (&mut p.omega[..n], &mut p.theta[..n]);
+        let (alpha, omega_half) = (&mut p.alpha[..n], &mut f.omega_half[..n]);
+        for i in 0..n {
+            let w = omega[i] + half * alpha[i];
+            omega_half[i] = w;
+            theta[i] += h * w;
+            omega[i] = w + half * alpha[i];
+            alpha[i] = 0.0;
         }
     }
 }
@@ -343,13 +357,15 @@ fn drift(
 /// image across the seam): the list would miss a contact, so it is rebuilt first.
 fn moved_far(p: &Particles, list: &NeighbourList, width: f64, periodic: bool) -> bool {
     let trigger = list.trigger();
-    let (xb, yb) = (list.x_build(), list.y_build());
-    (0..p.len()).any(|i| {
-        let mut dx = p.x[i] - xb[i];
+    let n = p.len();
+    let (x, y) = (&p.x[..n], &p.y[..n]);
+    let (xb, yb) = (&list.x_build()[..n], &list.y_build()[..n]);
+    (0..n).any(|i| {
+        let mut dx = x[i] - xb[i];
         if periodic {
             dx = min_image(dx, width, 0.5 * width);
         }
-        let dy = p.y[i] - yb[i];
+        let dy = y[i] - yb[i];
         dx * dx + dy * dy > trigger
     })
 }
@@ -357,16 +373,23 @@ fn moved_far(p: &Particles, list: &NeighbourList, width: f64, periodic: bool) ->
 /// The second half kick; whether every position, velocity and ω is finite.
 fn kick(p: &mut Particles, vhx: &[f64], vhy: &[f64], f: &Frictional, h: f64) -> bool {
     let half = 0.5 * h;
+    let n = p.len();
     let mut finite = true;
-    for i in 0..p.len() {
-        p.vx[i] = vhx[i] + half * p.ax[i];
-        p.vy[i] = vhy[i] + half * p.ay[i];
-        finite &= [p.x[i], p.y[i], p.vx[i], p.vy[i]]
-            .iter()
-            .all(|v| v.is_finite());
-        if f.rotation {
-            p.omega[i] = f.omega_half[i] + half * p.alpha[i];
-            finite &= p.omega[i].is_finite() && p.theta[i].is_finite();
+    let (x, y) = (&p.x[..n], &p.y[..n]);
+    let (vx, vy) = (&mut p.vx[..n], &mut p.vy[..n]);
+    let (ax, ay) = (&p.ax[..n], &p.ay[..n]);
+    let (vhx, vhy) = (&vhx[..n], &vhy[..n]);
+    for i in 0..n {
+        vx[i] = vhx[i] + half * ax[i];
+        vy[i] = vhy[i] + half * ay[i];
+        finite &= x[i].is_finite() & y[i].is_finite() & vx[i].is_finite() & vy[i].is_finite();
+    }
+    if f.rotation {
+        let (omega, theta) = (&mut p.omega[..n], &p.theta[..n]);
+        let (alpha, omega_half) = (&p.alpha[..n], &f.omega_half[..n]);
+        for i in 0..n {
+            omega[i] = omega_half[i] + half * alpha[i];
+            finite &= omega[i].is_finite() & theta[i].is_finite();
         }
     }
     finite
