@@ -35,7 +35,7 @@ pub struct NeighbourList {
     owners: Vec<u32>,
     /// Positions at the last build, for the displacement test, which the final passes make
     /// only where [`NeighbourList::moved`] no longer rules it out (f32 copies at half the
-    /// bytes were tried and were slower with blocks of 1024: BENCHMARKS.md, "Tried and not
+    /// bytes were tried and were slower with blocks of 1024: benches/README.md, "Tried and not
     /// kept").
     x_build: Vec<f64>,
     y_build: Vec<f64>,
