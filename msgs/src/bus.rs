@@ -491,22 +491,7 @@ impl Bus {
 
     /// The states service for N particles (every process passes the N of the scene).
     pub fn states(&self, particle_count: usize) -> Result<StatesService, BusError> {
-        let name = Self::name(names::STATES);
-        retry_transient(|| {
-            self.node
-                .service_builder(&name)
-                .publish_subscribe::<[ParticleState]>()
-                .user_header::<StepHeader>()
-                .enable_safe_overflow(false)
-                .history_size(0)
-                .subscriber_max_buffer_size(state_queue_len(particle_count))
-                .subscriber_max_borrowed_samples(2)
-                .max_publishers(1)
-                .max_subscribers(MAX_STATE_SUBSCRIBERS)
-                .max_nodes(MAX_NODES)
-                .open_or_create()
-        })
-        .map_err(|e| self.open_err(names::STATES, e))
+        self.particle_stream(names::STATES, particle_count)
     }
 
     /// The publisher of the states service: lossless paces the simulation by its slowest
@@ -518,18 +503,99 @@ impl Bus {
         particle_count: usize,
         lossless: bool,
     ) -> Result<StatesPublisher, BusError> {
-        let strategy = if lossless {
-            BackpressureStrategy::RetryUntilDelivered
+        self.particle_publisher(names::STATES, service, particle_count, lossless)
+    }
+
+    /// A subscriber with the longest queue the service allows.
+    pub fn states_subscriber(&self, service: &StatesService) -> Result<StatesSubscriber, BusError> {
+        self.particle_subscriber(names::STATES, service, false)
+    }
+
+    /// A subscriber for which even the default publisher waits when its queue is full: it
+    /// sees every sample and paces the simulation (the analysis of `control-cli launch`).
+    pub fn states_subscriber_lossless(
+        &self,
+        service: &StatesService,
+    ) -> Result<StatesSubscriber, BusError> {
+        self.particle_subscriber(names::STATES, service, true)
+    }
+
+    /// The rotation service of a scene with rotation, for N particles: the settings of the
+    /// states service, so that a lossless subscriber of both is paced the same on both
+    /// (its rotation queue is as long as its states queue and emptied as fast, so a
+    /// publisher waiting on one never waits for the other).
+    pub fn rotation(&self, particle_count: usize) -> Result<RotationService, BusError> {
+        self.particle_stream(names::ROTATION, particle_count)
+    }
+
+    /// The publisher of the rotation service, with the backpressure of
+    /// [`Bus::states_publisher`] (`lossless` the same as there).
+    pub fn rotation_publisher(
+        &self,
+        service: &RotationService,
+        particle_count: usize,
+        lossless: bool,
+    ) -> Result<RotationPublisher, BusError> {
+        self.particle_publisher(names::ROTATION, service, particle_count, lossless)
+    }
+
+    /// A subscriber of the rotation service; `lossless` as [`Bus::states_subscriber_lossless`]
+    /// (a node that follows both services losslessly subscribes to this one first, so
+    /// that every states sample it receives has its rotation sent to it too).
+    pub fn rotation_subscriber(
+        &self,
+        service: &RotationService,
+        lossless: bool,
+    ) -> Result<RotationSubscriber, BusError> {
+        self.particle_subscriber(names::ROTATION, service, lossless)
+    }
+
+    /// A service of one `T` per particle with the step's header (states, rotation): one
+    /// publisher, no history, no safe overflow, the queue of [`state_queue_len`].
+    fn particle_stream<T: Debug + ZeroCopySend + Send + 'static>(
+        &self,
+        service: &str,
+        particle_count: usize,
+    ) -> Result<publish_subscribe::PortFactory<Ipc, [T], StepHeader>, BusError> {
+        let name = Self::name(service);
+        retry_transient(|| {
+            self.node
+                .service_builder(&name)
+                .publish_subscribe::<[T]>()
+                .user_header::<StepHeader>()
+                .enable_safe_overflow(false)
+                .history_size(0)
+                .subscriber_max_buffer_size(state_queue_len(particle_count))
+                .subscriber_max_borrowed_samples(2)
+                .max_publishers(1)
+                .max_subscribers(MAX_STATE_SUBSCRIBERS)
+                .max_nodes(MAX_NODES)
+                .open_or_create()
+        })
+        .map_err(|e| self.open_err(service, e))
+    }
+
+    /// The publisher of a [`Bus::particle_stream`]: lossless waits for every subscriber;
+    /// otherwise only for those whose port is named [`LOSSLESS_SUBSCRIBER`].
+    fn particle_publisher<T: Debug + ZeroCopySend + Send + 'static>(
+        &self,
+        service_name: &str,
+        service: &publish_subscribe::PortFactory<Ipc, [T], StepHeader>,
+        particle_count: usize,
+        lossless: bool,
+    ) -> Result<Publisher<Ipc, [T], StepHeader>, BusError> {
+        let (strategy, paced) = if lossless {
+            (BackpressureStrategy::RetryUntilDelivered, Paced::All)
         } else {
-            BackpressureStrategy::DiscardData
-        };
-        let paced = if lossless {
-            Paced::All
-        } else {
-            Paced::Named {
-                lookup: lossless_lookup(self.states(particle_count)?),
-                known: Default::default(),
-            }
+            (
+                BackpressureStrategy::DiscardData,
+                Paced::Named {
+                    lookup: lossless_lookup(
+                        self.particle_stream::<T>(service_name, particle_count)?,
+                    ),
+                    known: Default::default(),
+                },
+            )
         };
         service
             .publisher_builder()
@@ -551,99 +617,18 @@ impl Bus {
                 } else {
                     text
                 };
-                self.port_err(names::STATES, hint)
+                self.port_err(service_name, hint)
             })
     }
 
-    /// A subscriber with the longest queue the service allows.
-    pub fn states_subscriber(&self, service: &StatesService) -> Result<StatesSubscriber, BusError> {
-        service
-            .subscriber_builder()
-            .create()
-            .map_err(|e| self.port_err(names::STATES, e))
-    }
-
-    /// A subscriber for which even the default publisher waits when its queue is full: it
-    /// sees every sample and paces the simulation (the analysis of `control-cli launch`).
-    pub fn states_subscriber_lossless(
+    /// A subscriber of a [`Bus::particle_stream`] with the longest queue the service
+    /// allows; `lossless` names its port so that every publisher waits for it.
+    fn particle_subscriber<T: Debug + ZeroCopySend + Send + 'static>(
         &self,
-        service: &StatesService,
-    ) -> Result<StatesSubscriber, BusError> {
-        let name = iceoryx2::prelude::PortName::new(LOSSLESS_SUBSCRIBER)
-            .expect("LOSSLESS_SUBSCRIBER is a valid port name");
-        service
-            .subscriber_builder()
-            .name(&name)
-            .create()
-            .map_err(|e| self.port_err(names::STATES, e))
-    }
-
-    /// The rotation service of a scene with rotation, for N particles: the settings of the
-    /// states service, so that a lossless subscriber of both is paced the same on both
-    /// (its rotation queue is as long as its states queue and emptied as fast, so a
-    /// publisher waiting on one never waits for the other).
-    pub fn rotation(&self, particle_count: usize) -> Result<RotationService, BusError> {
-        let name = Self::name(names::ROTATION);
-        retry_transient(|| {
-            self.node
-                .service_builder(&name)
-                .publish_subscribe::<[RotationState]>()
-                .user_header::<StepHeader>()
-                .enable_safe_overflow(false)
-                .history_size(0)
-                .subscriber_max_buffer_size(state_queue_len(particle_count))
-                .subscriber_max_borrowed_samples(2)
-                .max_publishers(1)
-                .max_subscribers(MAX_STATE_SUBSCRIBERS)
-                .max_nodes(MAX_NODES)
-                .open_or_create()
-        })
-        .map_err(|e| self.open_err(names::ROTATION, e))
-    }
-
-    /// The publisher of the rotation service, with the backpressure of
-    /// [`Bus::states_publisher`] (`lossless` the same as there).
-    pub fn rotation_publisher(
-        &self,
-        service: &RotationService,
-        particle_count: usize,
+        service_name: &str,
+        service: &publish_subscribe::PortFactory<Ipc, [T], StepHeader>,
         lossless: bool,
-    ) -> Result<RotationPublisher, BusError> {
-        let (strategy, paced) = if lossless {
-            (BackpressureStrategy::RetryUntilDelivered, Paced::All)
-        } else {
-            (
-                BackpressureStrategy::DiscardData,
-                Paced::Named {
-                    lookup: lossless_lookup(self.rotation(particle_count)?),
-                    known: Default::default(),
-                },
-            )
-        };
-        service
-            .publisher_builder()
-            .initial_max_slice_len(particle_count.max(1))
-            .allocation_strategy(AllocationStrategy::PowerOfTwo)
-            .max_loaned_samples(2)
-            .backpressure_strategy(strategy)
-            .set_backpressure_handler(lossless_handler(
-                self.config().clone(),
-                self.dead_receiver.clone(),
-                self.terminate.clone(),
-                paced,
-            ))
-            .create()
-            .map_err(|e| self.port_err(names::ROTATION, e))
-    }
-
-    /// A subscriber of the rotation service; `lossless` as [`Bus::states_subscriber_lossless`]
-    /// (a node that follows both services losslessly subscribes to this one first, so
-    /// that every states sample it receives has its rotation sent to it too).
-    pub fn rotation_subscriber(
-        &self,
-        service: &RotationService,
-        lossless: bool,
-    ) -> Result<RotationSubscriber, BusError> {
+    ) -> Result<Subscriber<Ipc, [T], StepHeader>, BusError> {
         let builder = service.subscriber_builder();
         let created = if lossless {
             let name = iceoryx2::prelude::PortName::new(LOSSLESS_SUBSCRIBER)
@@ -652,7 +637,7 @@ impl Bus {
         } else {
             builder.create()
         };
-        created.map_err(|e| self.port_err(names::ROTATION, e))
+        created.map_err(|e| self.port_err(service_name, e))
     }
 
     pub fn scene(&self) -> Result<SceneService, BusError> {

@@ -206,7 +206,37 @@ def _slice_view(sample, header: StepHeader, dtype: np.dtype, what: str) -> np.nd
     return view
 
 
-class StatesSample:
+class _SliceSample:
+    """A received sample of one record per particle: a copy of its :class:`StepHeader` and a
+    zero-copy numpy view (the attribute ``_field``) of its records in shared memory, valid
+    until :meth:`release` (or the end of a ``with`` block)."""
+
+    __slots__ = ("header", "_sample")
+    _field = ""
+    _dtype = None
+    _what = ""
+
+    def __init__(self, sample):
+        self._sample = sample
+        # A copy: the header is small and often kept after the sample is released.
+        self.header: StepHeader = StepHeader.from_buffer_copy(sample.user_header().contents)
+        setattr(self, self._field, _slice_view(sample, self.header, self._dtype, self._what))
+
+    def release(self) -> None:
+        """Hands the sample back to the publisher; the view must not be used afterwards."""
+        if self._sample is not None:
+            setattr(self, self._field, None)
+            self._sample.delete()
+            self._sample = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+class StatesSample(_SliceSample):
     """One received states sample: a copy of its :class:`StepHeader` and a zero-copy numpy
     view of its particles in shared memory.
 
@@ -215,53 +245,22 @@ class StatesSample:
     once (``subscriber_max_borrowed_samples``), so release each one promptly.
     """
 
-    __slots__ = ("header", "particles", "_sample")
-
-    def __init__(self, sample):
-        self._sample = sample
-        # A copy: the header is small and often kept after the sample is released.
-        self.header: StepHeader = StepHeader.from_buffer_copy(sample.user_header().contents)
-        self.particles: np.ndarray = _slice_view(sample, self.header, PARTICLE_DTYPE, "states")
-
-    def release(self) -> None:
-        """Hands the sample back to the publisher; the view must not be used afterwards."""
-        if self._sample is not None:
-            self.particles = None
-            self._sample.delete()
-            self._sample = None
-
-    def __enter__(self) -> "StatesSample":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.release()
+    __slots__ = ("particles",)
+    _field = "particles"
+    _dtype = PARTICLE_DTYPE
+    _what = "states"
 
 
-class RotationSample:
+class RotationSample(_SliceSample):
     """One received rotation sample: a copy of its :class:`StepHeader` (the same as the
     states sample of that step, ``sequence`` included) and a zero-copy numpy view of every
     disk's ω (``rotations["omega"]``, rad/s) and θ (``rotations["angle"]``, rad) in id
     order. Valid until :meth:`release`, as a :class:`StatesSample`."""
 
-    __slots__ = ("header", "rotations", "_sample")
-
-    def __init__(self, sample):
-        self._sample = sample
-        self.header: StepHeader = StepHeader.from_buffer_copy(sample.user_header().contents)
-        self.rotations: np.ndarray = _slice_view(sample, self.header, ROTATION_DTYPE, "rotation")
-
-    def release(self) -> None:
-        """Hands the sample back to the publisher; the view must not be used afterwards."""
-        if self._sample is not None:
-            self.rotations = None
-            self._sample.delete()
-            self._sample = None
-
-    def __enter__(self) -> "RotationSample":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.release()
+    __slots__ = ("rotations",)
+    _field = "rotations"
+    _dtype = ROTATION_DTYPE
+    _what = "rotation"
 
 
 class StatesSubscriber:

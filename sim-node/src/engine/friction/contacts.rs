@@ -24,6 +24,13 @@ pub struct Kinematics<'a> {
     pub periodic: bool,
 }
 
+/// The accelerations and angular accelerations the contacts add to.
+pub struct Forces<'a> {
+    pub ax: &'a mut [f64],
+    pub ay: &'a mut [f64],
+    pub alpha: &'a mut [f64],
+}
+
 impl<'a> Kinematics<'a> {
     pub fn of(p: &'a Particles, width: f64, periodic: bool) -> Kinematics<'a> {
         Kinematics {
@@ -38,6 +45,42 @@ impl<'a> Kinematics<'a> {
             width,
             periodic,
         }
+    }
+
+    /// [`Kinematics::of`] beside the arrays the contact forces add to, borrowed from the
+    /// same particles at once.
+    pub fn with_forces(
+        p: &'a mut Particles,
+        width: f64,
+        periodic: bool,
+    ) -> (Kinematics<'a>, Forces<'a>) {
+        let Particles {
+            x,
+            y,
+            vx,
+            vy,
+            ax,
+            ay,
+            radius,
+            id,
+            omega,
+            alpha,
+            radius0,
+            ..
+        } = p;
+        let k = Kinematics {
+            x,
+            y,
+            vx,
+            vy,
+            omega,
+            radius,
+            radius0: *radius0,
+            id,
+            width,
+            periodic,
+        };
+        (k, Forces { ax, ay, alpha })
     }
 
     #[inline]

@@ -4,7 +4,7 @@
 //! kick again. Gear 5th order: predict x, y and θ with their scaled derivatives, evaluate
 //! at the predicted positions and velocities, correct with the coefficients of §4.
 
-use super::contacts::{touching_boundaries, touching_pairs, Kinematics};
+use super::contacts::{touching_boundaries, touching_pairs, Forces, Kinematics};
 use super::history::{pair_key, BOUNDARIES};
 use super::law::{spin_up, ContactLaw};
 use super::{Frictional, GearDerivatives};
@@ -406,37 +406,12 @@ fn pairs(
 ) {
     let law = f.pairs;
     let spring = law.tangential.mu > 0.0 && law.tangential.stiffness > 0.0;
-    let Particles {
-        x,
-        y,
-        vx,
-        vy,
-        ax,
-        ay,
-        radius,
-        id,
-        omega,
-        alpha,
-        radius0,
-        ..
-    } = p;
-    let k = Kinematics {
-        x,
-        y,
-        vx,
-        vy,
-        omega,
-        radius,
-        radius0: *radius0,
-        id,
-        width,
-        periodic,
-    };
+    let (k, Forces { ax, ay, alpha }) = Kinematics::with_forces(p, width, periodic);
     let rotation = f.rotation;
     let history = &mut f.history;
     touching_pairs(&k, list, |c| {
         let (i, j) = (c.i, c.j);
-        let key = pair_key(id[i], id[j]);
+        let key = pair_key(k.id[i], k.id[j]);
         let mut xi = if spring { history.pair(key) } else { 0.0 };
         let force = law.force(&c.touch, &mut xi, h);
         ax[i] += force.ax;
@@ -464,34 +439,9 @@ fn boundaries<E: BoundaryEffects>(
     (width, periodic): (f64, bool),
 ) {
     let laws: [ContactLaw; BOUNDARIES] = [f.plate, f.walls, f.walls];
-    let Particles {
-        x,
-        y,
-        vx,
-        vy,
-        ax,
-        ay,
-        radius,
-        id,
-        omega,
-        alpha,
-        radius0,
-        ..
-    } = p;
-    let k = Kinematics {
-        x,
-        y,
-        vx,
-        vy,
-        omega,
-        radius,
-        radius0: *radius0,
-        id,
-        width,
-        periodic,
-    };
+    let (k, Forces { ax, ay, alpha }) = Kinematics::with_forces(p, width, periodic);
     for i in 0..k.x.len() {
-        let n = id[i] as usize;
+        let n = k.id[i] as usize;
         let r = k.radius_of(i);
         let (mut bx, mut by, mut spin) = (0.0, 0.0, 0.0);
         let mut next = [0.0; BOUNDARIES];
