@@ -343,7 +343,7 @@ fn simulate(args: &RunArgs, out: &Path, scene: &Scene, started: Started) -> Resu
     let mut stopped_early = None;
     sim.copy_states(&mut states);
     if let Some((r, _)) = rotation.as_mut() {
-        copy_rotation(&sim, r);
+        sim.copy_rotation_states(r);
     }
     match &resumed {
         // The checkpoint's sample is in the analysis already.
@@ -388,7 +388,7 @@ fn simulate(args: &RunArgs, out: &Path, scene: &Scene, started: Started) -> Resu
         if read {
             sim.copy_states(&mut states);
             if let Some((r, _)) = rotation.as_mut() {
-                copy_rotation(&sim, r);
+                sim.copy_rotation_states(r);
             }
         }
         analysis.push(&header, &states)?;
@@ -480,7 +480,7 @@ fn simulate(args: &RunArgs, out: &Path, scene: &Scene, started: Started) -> Resu
             })
         }),
         rotation: rotation.as_mut().map(|(r, stats)| {
-            copy_rotation(&sim, r);
+            sim.copy_rotation_states(r);
             stats.summary(r)
         }),
         stopped_early: stopped_early.clone(),
@@ -525,19 +525,6 @@ fn contact_law_line(scene: &Scene, contact: &ContactEcho) -> String {
         contact.wall.restitution,
         contact.wall.contact_time_s * 1e3,
     )
-}
-
-/// The engine's ω and θ in id order, into `out` (left as it is without rotation).
-fn copy_rotation(sim: &Simulation, out: &mut Vec<RotationState>) {
-    if let Some((omega, angle)) = sim.rotation_states() {
-        out.clear();
-        out.extend(
-            omega
-                .into_iter()
-                .zip(angle)
-                .map(|(omega, angle)| RotationState { omega, angle }),
-        );
-    }
 }
 
 fn progress_bar(len: u64) -> ProgressBar {

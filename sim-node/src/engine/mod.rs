@@ -856,6 +856,23 @@ impl Simulation {
         true
     }
 
+    /// [`Simulation::write_rotation_states`] into `out`, replacing its contents and reusing
+    /// its capacity; false (and `out` left as it was) for a scene without rotation.
+    pub fn copy_rotation_states(&self, out: &mut Vec<RotationState>) -> bool {
+        if self.now.particles.omega.is_empty() {
+            return false;
+        }
+        let n = self.particle_count();
+        out.clear();
+        out.reserve(n);
+        let wrote = self.write_rotation_states(&mut out.spare_capacity_mut()[..n]);
+        debug_assert!(wrote);
+        // SAFETY: `write_rotation_states` returned true, so it wrote slot `id` of every
+        // particle, and `id` is a permutation of 0..n: every slot below n was written.
+        unsafe { out.set_len(n) };
+        true
+    }
+
     /// Writes every particle's state in id order (`out.len()` must be N).
     pub fn write_states(&self, out: &mut [MaybeUninit<ParticleState>]) {
         states::write(
