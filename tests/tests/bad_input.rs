@@ -770,15 +770,19 @@ fn a_closed_pipe_ends_commands_quietly() {
         vec!["completions", "bash"],
         vec!["node", "list"],
     ] {
+        // The reading end is closed before the command starts, so its first line finds no
+        // reader however fast it writes (closing it after the spawn raced a quick command).
+        let (reader, writer) = std::io::pipe().expect("a pipe");
+        drop(reader);
         let mut cmd = h.command("control-cli");
-        let mut child = cmd
+        let child = cmd
             .args(&args)
-            .stdout(Stdio::piped())
+            .stdout(writer)
             .stderr(Stdio::piped())
             .spawn()
             .expect("spawn control-cli");
-        // Close the reading end before the command writes: its first line finds no reader.
-        drop(child.stdout.take());
+        // The command holds the only writing end now.
+        drop(cmd);
         let out = child.wait_with_output().expect("wait");
         let e = stderr(&out);
         assert_eq!(out.status.code(), Some(141), "{args:?}: {e}");
